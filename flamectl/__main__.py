@@ -1,0 +1,3 @@
+from flamectl.cli.main import main
+
+main()

@@ -1,0 +1,1 @@
+"""Hardware abstraction: Protocols (``interfaces``), a lazy backend registry, sim and real backends."""

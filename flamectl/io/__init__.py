@@ -1,0 +1,1 @@
+"""On-disk formats: capture sessions, fits, calibration files, atomic writes."""

@@ -1,0 +1,49 @@
+"""flame-fit output (``fits.jsonl``): one JSON object per input frame, same ``id``.
+
+See ``shared/spec/capture-format.md``. Records are appended and fsync'd one by one
+(:class:`flamectl.io.atomic.JsonlAppender`), so an interrupted run keeps every fit made so far.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flamectl.errors import FormatError
+from flamectl.io.atomic import JsonlAppender, read_jsonl
+
+log = logging.getLogger(__name__)
+
+FitsWriter = JsonlAppender
+
+
+def read_fits(path: Path | str) -> dict[str, dict[str, Any]]:
+    """Read a fits file into ``{frame id: record}``. A truncated last line is skipped with a warning.
+
+    Raises FormatError if the file is missing, or a record lacks ``id`` or has a malformed
+    ``center``/``radius`` pair.
+    """
+    path = Path(path)
+    if not path.is_file():
+        msg = f"{path}: fits file not found"
+        raise FormatError(msg)
+    out: dict[str, dict[str, Any]] = {}
+    for n, rec in enumerate(read_jsonl(path, warn=log.warning), start=1):
+        if "id" not in rec:
+            msg = f"{path}: record {n}: missing 'id'"
+            raise FormatError(msg)
+        if "error" not in rec:
+            try:
+                c = np.asarray(rec["center"], dtype=np.float64)
+                r = np.asarray(rec["radius"], dtype=np.float64)
+            except (KeyError, TypeError, ValueError) as err:
+                msg = f"{path}: record {rec['id']}: 'center' (N,3) and 'radius' (N) are required"
+                raise FormatError(msg) from err
+            if c.ndim != 2 or c.shape[1] != 3 or r.shape != (c.shape[0],) or c.shape[0] < 2:
+                msg = f"{path}: record {rec['id']}: center must be (N,3) with N >= 2 and radius (N,)"
+                raise FormatError(msg)
+        out[str(rec["id"])] = rec
+    return out
