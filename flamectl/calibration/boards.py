@@ -175,7 +175,9 @@ class Board:
             return self._detect_circles(image)
         return self._detect_charuco(image)
 
-    def _detect_chessboard(self, img: NDArray[np.uint8], subpix_win: int | None) -> Detection | None:
+    def _detect_chessboard(
+        self, img: NDArray[np.uint8], subpix_win: int | None
+    ) -> Detection | None:
         size = (self.cols, self.rows)
         win = subpix_win or int(np.clip(round(min(img.shape) / 46), 2, 11))
         corners = None
@@ -189,8 +191,14 @@ class Board:
         if corners is None and self.detector in ("auto", "sb"):
             # The SB detector is markedly better on low-resolution (thermal) images; upsample tiny ones.
             scale = 2 if max(img.shape) < 400 else 1
-            work = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC) if scale > 1 else img
-            ok, c = cv2.findChessboardCornersSB(work, size, None, cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            work = (
+                cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+                if scale > 1
+                else img
+            )
+            ok, c = cv2.findChessboardCornersSB(
+                work, size, None, cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+            )
             if ok:
                 corners = (c.reshape(-1, 2) + 0.5) / scale - 0.5
                 method = "findChessboardCornersSB"
@@ -211,7 +219,11 @@ class Board:
             mask = np.zeros(img.shape, np.uint8)
             cv2.fillConvexPoly(mask, np.round(shrink).astype(np.int32), 1)
             vals = img[mask > 0]
-            return float(vals.mean()) if vals.size else float(img[int(quad[:, 1].mean()), int(quad[:, 0].mean())])
+            return (
+                float(vals.mean())
+                if vals.size
+                else float(img[int(quad[:, 1].mean()), int(quad[:, 0].mean())])
+            )
 
         return cell_mean(0, 0) < cell_mean(0, 1)
 
@@ -226,7 +238,11 @@ class Board:
         params.filterByInertia = False
         blob = cv2.SimpleBlobDetector_create(params)
         scale = 4 if max(img.shape) < 400 else 1
-        work = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC) if scale > 1 else img
+        work = (
+            cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+            if scale > 1
+            else img
+        )
         if scale > 1:
             params.minArea *= scale * scale
             params.maxArea *= scale * scale
@@ -355,7 +371,9 @@ def load_board_file(path: Path) -> Board:
     T = None
     if data.get("T_board_nozzle") is not None:
         try:
-            T = check_transform(np.asarray(data["T_board_nozzle"], dtype=np.float64), f"{path}: T_board_nozzle")
+            T = check_transform(
+                np.asarray(data["T_board_nozzle"], dtype=np.float64), f"{path}: T_board_nozzle"
+            )
         except (TypeError, ValueError, GeometryError) as err:
             msg = f"{path}: T_board_nozzle: expected a rigid 4x4 matrix ({err})"
             raise CalibrationError(msg) from err

@@ -8,6 +8,8 @@ area-averaged down, so corners land where :meth:`PinholeCamera.project` puts the
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -56,33 +58,51 @@ def board_texture(board: Board) -> tuple[NDArray[np.float32], float, tuple[float
     return tex, ppm, (x0 + 0.5 / ppm, y0 + 0.5 / ppm)
 
 
+@lru_cache(maxsize=8)
+def _rays(K: bytes, dist: bytes, width: int, height: int, supersample: int) -> Array:
+    cam = PinholeCamera(np.frombuffer(K).reshape(3, 3), np.frombuffer(dist), width, height).scaled(
+        supersample
+    )
+    return np.asarray(cam.pixel_rays.reshape(-1, 3))
+
+
 def render_reflectance(
     board: Board,
     camera: PinholeCamera,
     T_cam_board: ArrayLike,
     *,
-    background: float = 0.5,
-    supersample: int = 3,
-) -> NDArray[np.float32]:
-    """Board reflectance seen by ``camera`` at pose ``T_cam_board``, shape (height, width), in [0, 1]."""
+    supersample: int = 0,
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Board reflectance seen by ``camera`` at pose ``T_cam_board`` (1 = paper, 0 = ink, 1 off the
+    board) and the fraction of each pixel the board covers; both shape (height, width).
+
+    ``supersample`` defaults to 3 for images up to 320 px wide and 2 above.
+    """
+    ss = supersample or (3 if camera.width <= 320 else 2)
     tex, ppm, (tx0, ty0) = board_texture(board)
-    hi = camera.scaled(supersample) if supersample > 1 else camera
+    rays = _rays(camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, ss)
+    H, W = camera.height * ss, camera.width * ss
     T_board_cam = invert(np.asarray(T_cam_board, dtype=np.float64))
-    rays = hi.pixel_rays.reshape(-1, 3) @ T_board_cam[:3, :3].T
+    d = rays @ T_board_cam[:3, :3].T
     o = T_board_cam[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = -o[2] / rays[:, 2]
+        t = -o[2] / d[:, 2]
     hit = np.isfinite(t) & (t > 0)
-    x = np.where(hit, o[0] + t * rays[:, 0], -1e9)
-    y = np.where(hit, o[1] + t * rays[:, 1], -1e9)
-    map_x = ((x - tx0) * ppm).reshape(hi.height, hi.width).astype(np.float32)
-    map_y = ((y - ty0) * ppm).reshape(hi.height, hi.width).astype(np.float32)
-    out = cv2.remap(
-        tex, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=background
+    x = np.where(hit, o[0] + t * d[:, 0], -1e9)
+    y = np.where(hit, o[1] + t * d[:, 1], -1e9)
+    map_x = ((x - tx0) * ppm).reshape(H, W).astype(np.float32)
+    map_y = ((y - ty0) * ppm).reshape(H, W).astype(np.float32)
+    refl = cv2.remap(
+        tex, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0
     )
-    if supersample > 1:
-        out = cv2.resize(out, (camera.width, camera.height), interpolation=cv2.INTER_AREA)
-    return np.asarray(out, dtype=np.float32)
+    ones = np.ones_like(tex)
+    cover = cv2.remap(
+        ones, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
+    )
+    if ss > 1:
+        refl = cv2.resize(refl, (camera.width, camera.height), interpolation=cv2.INTER_AREA)
+        cover = cv2.resize(cover, (camera.width, camera.height), interpolation=cv2.INTER_AREA)
+    return np.asarray(refl, dtype=np.float32), np.asarray(cover, dtype=np.float32)
 
 
 def render_gray(
@@ -94,8 +114,8 @@ def render_gray(
     rng: np.random.Generator | None = None,
 ) -> NDArray[np.uint8]:
     """A printed board in an 8-bit grey image (ink ≈ 30, paper ≈ 220, Gaussian noise ``noise``)."""
-    refl = render_reflectance(board, camera, T_cam_board, background=0.55)
-    img = 30.0 + 190.0 * refl
+    refl, cover = render_reflectance(board, camera, T_cam_board)
+    img = 120.0 + cover * (30.0 + 190.0 * refl - 120.0)
     if noise > 0:
         img = img + (rng or np.random.default_rng()).normal(0.0, noise, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -114,11 +134,9 @@ def render_heated(
 ) -> NDArray[np.float32]:
     """A heated board in a thermal image, Kelvin: the ink (high emissivity) reads ``hot_K``, the bare
     board a little above ambient, the scene ``ambient_K``; optics blur ``blur_px`` and noise ``noise_K``."""
-    refl = render_reflectance(board, camera, T_cam_board, background=-1.0)
-    scene = refl < -0.5
+    refl, cover = render_reflectance(board, camera, T_cam_board)
     board_bg_K = ambient_K + 0.2 * (hot_K - ambient_K)
-    temp = np.where(scene, ambient_K, hot_K + (board_bg_K - hot_K) * np.clip(refl, 0.0, 1.0))
-    # partly covered scene pixels mix linearly (refl ∈ (-1, 0)): approximate by clipping
+    temp = ambient_K + cover * (hot_K + (board_bg_K - hot_K) * refl - ambient_K)
     if blur_px > 0:
         temp = cv2.GaussianBlur(temp.astype(np.float32), (0, 0), blur_px)
     if noise_K > 0:

@@ -1,0 +1,241 @@
+"""Centre-curve models of the flame, in the nozzle frame {H} (metres).
+
+A curve family turns a parameter vector into a :class:`CenterCurve`. Both built-in families are
+parametrised by the curve's midpoint ``X_M`` (the paper's choice), so the search is the same for
+both and the models differ only in the curve:
+
+- ``arc`` — the paper's circular arc that leaves the nozzle tangent to +Z, through ``X_M``.
+  ``alpha = 4 asin(|X_M[:2]| / |X_M|)``, ``beta = atan2(y, x)``, ``r = (|X_M| / 2) / sin(alpha / 4)``.
+  Points are evaluated with sinc forms, so the straight limit (alpha → 0, r → ∞) is exact and
+  finite: the arc becomes the segment from the nozzle to ``2 X_M``.
+- ``line`` — the straight baseline: the segment from the nozzle to ``2 X_M`` (any direction).
+
+New families register in :data:`CURVES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from flamectl.errors import GeometryError
+
+Array = NDArray[np.float64]
+
+_MIN_NORM = 1e-6
+
+
+def _sinc(x: Array | float) -> Array:
+    """sin(x)/x, 1 at 0."""
+    return np.asarray(np.sinc(np.asarray(x, dtype=np.float64) / np.pi), dtype=np.float64)
+
+
+class CenterCurve(Protocol):
+    """A flame centre curve starting at the nozzle (the origin of {H})."""
+
+    @property
+    def length(self) -> float:
+        """Arc length (m)."""
+        ...
+
+    def points(self, s: ArrayLike) -> Array:
+        """Points at arc lengths ``s`` (shape (N,)), shape (N, 3)."""
+        ...
+
+    def tangents(self, s: ArrayLike) -> Array:
+        """Unit tangents at arc lengths ``s``, shape (N, 3)."""
+        ...
+
+    def record_params(self) -> dict[str, Any]:
+        """The spec's model-specific keys (``midpoint``, ``alpha``, ``beta``, ``r``; None if n/a)."""
+        ...
+
+
+class CurveFamily(Protocol):
+    """Builds curves of one kind from a parameter vector (the search variables)."""
+
+    name: str
+    n_params: int
+
+    def from_params(self, p: ArrayLike) -> CenterCurve:
+        """The curve of parameter vector ``p`` (shape (n_params,)); clamps to the valid set."""
+        ...
+
+    def params_from_midpoint(self, X_M: ArrayLike) -> Array:
+        """Parameters of the curve whose midpoint is ``X_M`` (3,) in {H}."""
+        ...
+
+    def params_from_tip(self, tip: ArrayLike) -> Array:
+        """Parameters of the curve that ends at ``tip`` (3,) in {H}."""
+        ...
+
+
+@dataclass(frozen=True)
+class ArcCurve:
+    """Circular arc from the nozzle, tangent to +Z, with midpoint ``X_M`` (3,) in {H}.
+
+    ``kappa`` = 1/r is 0 for the straight limit; ``beta`` is 0 then.
+    """
+
+    X_M: Array
+
+    @property
+    def alpha(self) -> float:
+        """Central angle (rad), in [0, 2π]."""
+        n = float(np.linalg.norm(self.X_M))
+        rho = float(np.linalg.norm(self.X_M[:2]))
+        return 4.0 * float(np.arcsin(np.clip(rho / n, 0.0, 1.0)))
+
+    @property
+    def beta(self) -> float:
+        """Rotation of the bending plane about Z (rad)."""
+        return float(np.arctan2(self.X_M[1], self.X_M[0]))
+
+    @property
+    def kappa(self) -> float:
+        """Curvature 1/r (1/m); 0 when straight."""
+        n = float(np.linalg.norm(self.X_M))
+        return 2.0 * float(np.sin(self.alpha / 4.0)) / n
+
+    @property
+    def radius(self) -> float:
+        """Arc radius r (m); inf when straight."""
+        k = self.kappa
+        return float("inf") if k <= 0 else 1.0 / k
+
+    @property
+    def length(self) -> float:
+        n = float(np.linalg.norm(self.X_M))
+        q = self.alpha / 4.0
+        return float(2.0 * n / _sinc(q))
+
+    def _frame(self) -> tuple[Array, Array]:
+        rho = float(np.linalg.norm(self.X_M[:2]))
+        e = (
+            np.array([self.X_M[0] / rho, self.X_M[1] / rho, 0.0])
+            if rho > 1e-15
+            else np.array([1.0, 0.0, 0.0])
+        )
+        return e, np.array([0.0, 0.0, 1.0])
+
+    def points(self, s: ArrayLike) -> Array:
+        s = np.asarray(s, dtype=np.float64).reshape(-1)
+        k = self.kappa
+        x = k * s / 2.0
+        h = s * np.sin(x) * _sinc(x)  # 2 sin²(κs/2)/κ
+        z = s * _sinc(k * s)  # sin(κs)/κ
+        e, ez = self._frame()
+        return np.asarray(h[:, None] * e + z[:, None] * ez, dtype=np.float64)
+
+    def tangents(self, s: ArrayLike) -> Array:
+        s = np.asarray(s, dtype=np.float64).reshape(-1)
+        a = self.kappa * s
+        e, ez = self._frame()
+        return np.asarray(np.sin(a)[:, None] * e + np.cos(a)[:, None] * ez, dtype=np.float64)
+
+    def record_params(self) -> dict[str, Any]:
+        r = self.radius
+        return {
+            "midpoint": [float(v) for v in self.X_M],
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "r": r if np.isfinite(r) else None,
+        }
+
+
+@dataclass(frozen=True)
+class LineCurve:
+    """Straight segment from the nozzle to ``2 X_M`` (the baseline)."""
+
+    X_M: Array
+
+    @property
+    def length(self) -> float:
+        return 2.0 * float(np.linalg.norm(self.X_M))
+
+    def _u(self) -> Array:
+        return np.asarray(self.X_M / np.linalg.norm(self.X_M), dtype=np.float64)
+
+    def points(self, s: ArrayLike) -> Array:
+        s = np.asarray(s, dtype=np.float64).reshape(-1)
+        return np.asarray(s[:, None] * self._u(), dtype=np.float64)
+
+    def tangents(self, s: ArrayLike) -> Array:
+        s = np.asarray(s, dtype=np.float64).reshape(-1)
+        return np.asarray(np.tile(self._u(), (s.size, 1)), dtype=np.float64)
+
+    def record_params(self) -> dict[str, Any]:
+        return {"midpoint": [float(v) for v in self.X_M], "alpha": None, "beta": None, "r": None}
+
+
+def _as_point(p: ArrayLike, what: str) -> Array:
+    a = np.asarray(p, dtype=np.float64).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        msg = f"{what}: expected 3 finite numbers, got {a.tolist()}"
+        raise GeometryError(msg)
+    return a
+
+
+class ArcFamily:
+    """The paper's circular arc, parametrised by its midpoint ``X_M`` (its z is kept > 0)."""
+
+    name = "arc"
+    n_params = 3
+
+    def from_params(self, p: ArrayLike) -> ArcCurve:
+        X = _as_point(p, "arc midpoint").copy()
+        X[2] = max(X[2], _MIN_NORM)  # the arc bends at most a half turn up to its midpoint
+        return ArcCurve(X)
+
+    def params_from_midpoint(self, X_M: ArrayLike) -> Array:
+        return self.from_params(X_M).X_M
+
+    def params_from_tip(self, tip: ArrayLike) -> Array:
+        T = _as_point(tip, "arc tip").copy()
+        T[2] = max(T[2], _MIN_NORM)
+        n = float(np.linalg.norm(T))
+        rho = float(np.linalg.norm(T[:2]))
+        alpha = 2.0 * float(np.arcsin(np.clip(rho / n, 0.0, 1.0)))  # the chord to the tip: α/2
+        k = 2.0 * float(np.sin(alpha / 2.0)) / n
+        length = float(n / _sinc(alpha / 2.0))
+        half = length / 2.0
+        x = k * half / 2.0
+        h = half * float(np.sin(x) * _sinc(x))
+        z = half * float(_sinc(k * half))
+        e = T[:2] / rho if rho > 1e-15 else np.array([1.0, 0.0])
+        return np.array([h * e[0], h * e[1], z])
+
+
+class LineFamily:
+    """The straight-line baseline, parametrised by its midpoint ``X_M``."""
+
+    name = "line"
+    n_params = 3
+
+    def from_params(self, p: ArrayLike) -> LineCurve:
+        X = _as_point(p, "line midpoint").copy()
+        n = float(np.linalg.norm(X))
+        if n < _MIN_NORM:
+            X = np.array([0.0, 0.0, _MIN_NORM])
+        return LineCurve(X)
+
+    def params_from_midpoint(self, X_M: ArrayLike) -> Array:
+        return self.from_params(X_M).X_M
+
+    def params_from_tip(self, tip: ArrayLike) -> Array:
+        return self.from_params(_as_point(tip, "line tip") / 2.0).X_M
+
+
+CURVES: dict[str, CurveFamily] = {"arc": ArcFamily(), "line": LineFamily()}
+
+
+def curve_family(name: str) -> CurveFamily:
+    """The registered family called ``name``; GeometryError lists the known ones otherwise."""
+    try:
+        return CURVES[name]
+    except KeyError as err:
+        msg = f"unknown flame model {name!r} (known: {', '.join(sorted(CURVES))})"
+        raise GeometryError(msg) from err

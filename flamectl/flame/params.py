@@ -1,0 +1,126 @@
+"""Fit parameters of the online flame estimation, with physically motivated defaults.
+
+Defaults are chosen from the hardware (Lepton 3.5, f ≈ 150 px, 160×120; the body camera 0.4–1 m from
+the flame, the end-effector camera 5–12 cm from the nozzle; a hand-held-size propane burner head) and
+from the paper's text, never tuned to a particular data set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from flamectl.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FitParams:
+    """Parameters of :func:`flamectl.flame.fit_frame`. Lengths in metres, angles in degrees.
+
+    Attributes
+    ----------
+    d_m : float
+        Two-view surface points: maximum distance between the two back-projected boundary rays
+        (the paper's ``d``, "analogous to the voxel size"). 0.01 m ≈ 1.5–3 pixel footprints at the
+        body camera's 0.4–1 m working range (f ≈ 150 px → 3–7 mm per pixel) plus calibration error.
+    theta_deg : float
+        Two-view surface points: minimum angle between the rays (the paper's ``θ``). Depth error
+        grows as 1/sin θ; 10° keeps it below ~6× the ray gap.
+    gamma_deg : float
+        Single-view surface points: minimum angle between a boundary ray and the centre-curve
+        tangent (the paper's ``γ``). At 45° the position along the curve is no more uncertain than
+        the width itself; the end-effector camera, which looks along the flame, is mostly rejected.
+    burner_radius_m, burner_length_m : float
+        The burner head behind the nozzle (a cylinder of this radius from z = −length to z = 0 in
+        {H}). It is hot and above threshold in the end-effector view but is not flame: its
+        silhouette (dilated by ``burner_margin_px``) is ignored everywhere. 15 mm × 100 mm is a
+        common propane torch head (25–35 mm diameter).
+    burner_margin_px : int
+        Dilation of the burner mask for calibration error and the head's warm halo.
+    neck_gap_px : int
+        Silhouette pieces closer than this to the flame's component are kept (a cooler neck can
+        split the flame); farther pieces (a hot spot on the ground) are dropped.
+    min_component_px : int
+        Pieces smaller than this are noise.
+    n_samples : int
+        Centre-curve samples of the output tube (``center``/``radius`` have this many points).
+    n_search_samples : int
+        Samples of the tube rendered during the search (coarser, for speed).
+    n_width_knots : int
+        Width values refined jointly with the curve (knots at equal arc-length fractions).
+    max_boundary_points : int
+        Boundary points per view used for surface points (evenly subsampled).
+    gp_signal_std_m, gp_noise_std_m : float
+        Thin-plate GP prior standard deviation of the width about its mean (1.5 cm: torch flames are
+        1–5 cm in radius) and observation noise of a surface-point width (3 mm ≈ one pixel
+        footprint).
+    gp_support : float
+        Thin-plate kernel support R as a multiple of the curve length (must be ≥ 1).
+    min_radius_m, max_radius_m : float
+        Bounds on the cross-section radius.
+    min_length_m, max_length_m : float
+        Bounds on the centre-curve length (a torch flame is 0.1–1 m long).
+    max_evals : int
+        Objective evaluations allowed in the refinement (a hard latency cap).
+    tol_m : float
+        The search stops when its step on the curve parameters is below this.
+    n_depth_starts : int
+        Starts along the side view's tip ray (the multi-start of the staged search).
+    objective : str
+        Name of the refinement objective (see :data:`flamectl.flame.objective.OBJECTIVES`).
+    """
+
+    d_m: float = 0.01
+    theta_deg: float = 10.0
+    gamma_deg: float = 45.0
+    burner_radius_m: float = 0.015
+    burner_length_m: float = 0.10
+    burner_margin_px: int = 1
+    neck_gap_px: int = 4
+    min_component_px: int = 3
+    n_samples: int = 24
+    n_search_samples: int = 10
+    n_width_knots: int = 5
+    max_boundary_points: int = 120
+    gp_signal_std_m: float = 0.015
+    gp_noise_std_m: float = 0.003
+    gp_support: float = 1.25
+    min_radius_m: float = 0.002
+    max_radius_m: float = 0.15
+    min_length_m: float = 0.03
+    max_length_m: float = 1.5
+    max_evals: int = 160
+    tol_m: float = 0.002
+    n_depth_starts: int = 10
+    objective: str = "iou"
+
+    def __post_init__(self) -> None:
+        positive = ("d_m", "burner_radius_m", "gp_signal_std_m", "gp_noise_std_m", "tol_m")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                msg = f"flame_fit.{name}: must be positive, got {getattr(self, name)!r}"
+                raise ConfigError(msg)
+        if not 0 <= self.theta_deg < 90 or not 0 <= self.gamma_deg < 90:
+            msg = "flame_fit.theta_deg and gamma_deg must be in [0, 90)"
+            raise ConfigError(msg)
+        if self.n_samples < 2 or self.n_search_samples < 2 or self.n_width_knots < 2:
+            msg = "flame_fit: n_samples, n_search_samples and n_width_knots must be >= 2"
+            raise ConfigError(msg)
+        if self.gp_support < 1:
+            msg = f"flame_fit.gp_support: must be >= 1, got {self.gp_support}"
+            raise ConfigError(msg)
+        if not 0 < self.min_radius_m < self.max_radius_m:
+            msg = "flame_fit: need 0 < min_radius_m < max_radius_m"
+            raise ConfigError(msg)
+        if not 0 < self.min_length_m < self.max_length_m:
+            msg = "flame_fit: need 0 < min_length_m < max_length_m"
+            raise ConfigError(msg)
+
+    def with_overrides(self, **kw: Any) -> FitParams:
+        """A copy with some fields replaced; unknown names raise ConfigError."""
+        known = {f.name for f in fields(self)}
+        bad = sorted(set(kw) - known)
+        if bad:
+            msg = f"flame_fit: unknown parameter(s) {', '.join(bad)}"
+            raise ConfigError(msg)
+        return replace(self, **kw)
