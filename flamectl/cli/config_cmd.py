@@ -10,12 +10,16 @@ import typer
 from flamectl.cli.common import ConfigOpt, console, get_config
 from flamectl.config import config_to_yaml, find_config
 
-app = typer.Typer(help="Validate and show the YAML config all commands share.", no_args_is_help=True)
+app = typer.Typer(
+    help="Validate and show the YAML config all commands share.", no_args_is_help=True
+)
 
 
 @app.command("validate")
 def validate(
-    path: Annotated[Path | None, typer.Argument(help="Config file (default: the one in use).")] = None,
+    path: Annotated[
+        Path | None, typer.Argument(help="Config file (default: the one in use).")
+    ] = None,
     config: ConfigOpt = None,
 ) -> None:
     """Check a config file: unknown keys, wrong types and missing calibration files are errors."""

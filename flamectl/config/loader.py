@@ -43,7 +43,11 @@ def _format_error(path: Path, err: ValidationError) -> str:
     kind = e["type"]
     if kind == "extra_forbidden":
         what = "unknown key"
-        known = [x["loc"][-1] for x in errors if x["type"] == "missing" and x["loc"][:-1] == e["loc"][:-1]]
+        known = [
+            x["loc"][-1]
+            for x in errors
+            if x["type"] == "missing" and x["loc"][:-1] == e["loc"][:-1]
+        ]
         close = difflib.get_close_matches(str(e["loc"][-1]), [str(k) for k in known], n=1)
         if close:
             what += f" (did you mean {close[0]!r}?)"
@@ -53,7 +57,11 @@ def _format_error(path: Path, err: ValidationError) -> str:
         what = e["msg"]
         if what.startswith("Value error, "):
             what = what[len("Value error, ") :]
-        if "input" in e and kind not in ("model_type", "dict_type") and not isinstance(e["input"], dict):
+        if (
+            "input" in e
+            and kind not in ("model_type", "dict_type")
+            and not isinstance(e["input"], dict)
+        ):
             what += f" (got {e['input']!r})"
     more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
     return f"{path}: {loc}: {what}{more}"

@@ -13,8 +13,8 @@ from flamectl.geometry.transforms import (
     matrix_from_rotvec,
     quat_from_matrix,
     rotvec_from_matrix,
-    transform_points,
     transform_from_rt,
+    transform_points,
 )
 
 __all__ = [

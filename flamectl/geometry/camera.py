@@ -135,13 +135,15 @@ class PinholeCamera:
         if px.shape[0] == 0:
             return np.zeros((0, 2))
         n = _undistort(px, self.K, self.dist)
-        return np.asarray(n, dtype=np.float64).reshape(-1, 2)
+        out: Array = np.asarray(n, dtype=np.float64).reshape(-1, 2)
+        return out
 
     def backproject(self, pixels: ArrayLike) -> Array:
         """Distorted pixels → unit ray directions in the camera frame, shape (N, 3)."""
         n = self.undistort_points(pixels)
         rays = np.column_stack([n, np.ones(n.shape[0])])
-        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        unit: Array = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        return unit
 
     def rays_in(self, T_cam_frame: ArrayLike, pixels: ArrayLike) -> tuple[Array, Array]:
         """Back-projected rays expressed in another frame.
@@ -200,9 +202,7 @@ def camera_from_hfov(
     return PinholeCamera(K, np.asarray(dist, dtype=np.float64), width, height, name)
 
 
-def triangulate_dlt(
-    normalised: list[Array] | Array, P_list: list[Array] | Array
-) -> Array:
+def triangulate_dlt(normalised: list[Array] | Array, P_list: list[Array] | Array) -> Array:
     """Linear (DLT) triangulation of one point from several views, by SVD of ``A X = 0``.
 
     Parameters

@@ -264,7 +264,7 @@ class Robot:
         for fn in (self.torch.close_gas, self.arm.stop, self.base.stop):
             try:
                 fn()
-            except Exception as err:  # noqa: BLE001 - everything must be attempted
+            except Exception as err:
                 errors.append(err)
         devices: list[Any] = [self.torch, *self.thermal.values(), self.rgbd, self.arm, self.base]
         for dev in devices:
@@ -272,7 +272,7 @@ class Robot:
                 continue
             try:
                 dev.close()
-            except Exception as err:  # noqa: BLE001
+            except Exception as err:
                 errors.append(err)
         if errors:
             raise errors[0]

@@ -135,10 +135,10 @@ def _close_all(opened: dict[str, Any]) -> None:
     if torch is not None:
         try:
             torch.close_gas()
-        except Exception:  # noqa: BLE001 - keep closing the rest
+        except Exception:
             log.exception("closing the gas failed")
     for name, dev in reversed(list(opened.items())):
         try:
             dev.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.warning("closing %s failed", name, exc_info=True)

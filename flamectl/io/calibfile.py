@@ -52,7 +52,12 @@ def parse_camera_block(block: Any, where: str, name: str = "camera") -> PinholeC
         msg = f"{where}.dist: expected a list of numbers"
         raise CalibrationError(msg) from err
     w, h = block["width"], block["height"]
-    if not isinstance(w, int) or not isinstance(h, int) or isinstance(w, bool) or isinstance(h, bool):
+    if (
+        not isinstance(w, int)
+        or not isinstance(h, int)
+        or isinstance(w, bool)
+        or isinstance(h, bool)
+    ):
         msg = f"{where}.width/height: expected integers, got {w!r} and {h!r}"
         raise CalibrationError(msg)
     try:
@@ -118,7 +123,9 @@ def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
     extrinsics: dict[str, np.ndarray] = {}
     for key, val in extr_raw.items():
         try:
-            extrinsics[str(key)] = check_transform(np.asarray(val, dtype=np.float64), f"{path}: extrinsics.{key}")
+            extrinsics[str(key)] = check_transform(
+                np.asarray(val, dtype=np.float64), f"{path}: extrinsics.{key}"
+            )
         except (TypeError, ValueError) as err:
             msg = f"{path}: extrinsics.{key}: expected a rigid 4x4 matrix ({err})"
             raise CalibrationError(msg) from err

@@ -71,7 +71,13 @@ class Frame:
         return read_thermal_png(self.images[cam], self.scale_K, self.shapes.get(cam))
 
 
-def _parse_frame(rec: Mapping[str, Any], root: Path, where: str, scale_K: float, shapes: dict[str, tuple[int, int]]) -> Frame:
+def _parse_frame(
+    rec: Mapping[str, Any],
+    root: Path,
+    where: str,
+    scale_K: float,
+    shapes: dict[str, tuple[int, int]],
+) -> Frame:
     try:
         fid = str(rec["id"])
         images_raw = rec["images"]
@@ -85,7 +91,9 @@ def _parse_frame(rec: Mapping[str, Any], root: Path, where: str, scale_K: float,
     poses: dict[str, NDArray[np.float64]] = {}
     for cam, T in poses_raw.items():
         try:
-            poses[str(cam)] = check_transform(np.asarray(T, dtype=np.float64), f"{where}: T_cam_nozzle.{cam}")
+            poses[str(cam)] = check_transform(
+                np.asarray(T, dtype=np.float64), f"{where}: T_cam_nozzle.{cam}"
+            )
         except (TypeError, ValueError) as err:
             if isinstance(err, GeometryError):
                 raise FormatError(str(err)) from err
@@ -166,8 +174,15 @@ class Session:
             msg = f"{meta_path}: format: expected {FORMAT!r}, got {fmt!r}"
             raise FormatError(msg)
         thr = meta.get("threshold_K")
-        if not isinstance(thr, int | float) or isinstance(thr, bool) or not np.isfinite(thr) or thr <= 0:
-            msg = f"{meta_path}: threshold_K: expected a positive temperature in Kelvin, got {thr!r}"
+        if (
+            not isinstance(thr, int | float)
+            or isinstance(thr, bool)
+            or not np.isfinite(thr)
+            or thr <= 0
+        ):
+            msg = (
+                f"{meta_path}: threshold_K: expected a positive temperature in Kelvin, got {thr!r}"
+            )
             raise FormatError(msg)
         scale = meta.get("thermal_scale_K", DEFAULT_SCALE_K)
         if not isinstance(scale, int | float) or isinstance(scale, bool) or not scale > 0:
@@ -180,7 +195,9 @@ class Session:
         cameras: dict[str, PinholeCamera] = {}
         for name, block in cams_raw.items():
             try:
-                cameras[str(name)] = parse_camera_block(block, f"{meta_path}: cameras.{name}", str(name))
+                cameras[str(name)] = parse_camera_block(
+                    block, f"{meta_path}: cameras.{name}", str(name)
+                )
             except CalibrationError as err:
                 raise FormatError(str(err)) from err
         frames_file = root / str(meta.get("frames", "frames.jsonl"))
@@ -194,7 +211,13 @@ class Session:
         shapes = {n: c.shape for n, c in self.cameras.items()}
         records = read_jsonl(self.frames_file, warn=log.warning)
         for i, rec in enumerate(records):
-            yield _parse_frame(rec, self.root, f"{self.frames_file}: frame {rec.get('id', i)}", self.thermal_scale_K, shapes)
+            yield _parse_frame(
+                rec,
+                self.root,
+                f"{self.frames_file}: frame {rec.get('id', i)}",
+                self.thermal_scale_K,
+                shapes,
+            )
 
     def frame_list(self) -> list[Frame]:
         return list(self.frames())
@@ -233,7 +256,9 @@ class SessionWriter:
             }
             if extra_meta:
                 meta.update(dict(extra_meta))
-            atomic_write_text(meta_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
+            atomic_write_text(
+                meta_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None)
+            )
         self._lines = JsonlAppender(self.root / "frames.jsonl")
         self.count = len(read_jsonl(self.root / "frames.jsonl"))
 
@@ -258,10 +283,15 @@ class SessionWriter:
             "id": fid,
             "t": round(float(t), 6),
             "images": rel,
-            "T_cam_nozzle": {c: np.round(np.asarray(T, dtype=np.float64), 9).tolist() for c, T in T_cam_nozzle.items()},
+            "T_cam_nozzle": {
+                c: np.round(np.asarray(T, dtype=np.float64), 9).tolist()
+                for c, T in T_cam_nozzle.items()
+            },
         }
         if gravity_nozzle is not None:
-            rec["gravity_nozzle"] = np.round(np.asarray(gravity_nozzle, dtype=np.float64), 9).tolist()
+            rec["gravity_nozzle"] = np.round(
+                np.asarray(gravity_nozzle, dtype=np.float64), 9
+            ).tolist()
         if labels:
             rec["labels"] = dict(labels)
         if extra:

@@ -27,7 +27,11 @@ class EventLog:
         self._listeners: list[Callable[[dict[str, Any]], None]] = []
 
     def emit(self, event: str, **fields: Any) -> dict[str, Any]:
-        rec: dict[str, Any] = {"t": round(float(self._now()), 6), "event": event, "wall": round(time.time(), 3)}
+        rec: dict[str, Any] = {
+            "t": round(float(self._now()), 6),
+            "event": event,
+            "wall": round(time.time(), 3),
+        }
         rec.update(fields)
         with self._lock:
             self.records.append(rec)

@@ -43,7 +43,9 @@ def read_fits(path: Path | str) -> dict[str, dict[str, Any]]:
                 msg = f"{path}: record {rec['id']}: 'center' (N,3) and 'radius' (N) are required"
                 raise FormatError(msg) from err
             if c.ndim != 2 or c.shape[1] != 3 or r.shape != (c.shape[0],) or c.shape[0] < 2:
-                msg = f"{path}: record {rec['id']}: center must be (N,3) with N >= 2 and radius (N,)"
+                msg = (
+                    f"{path}: record {rec['id']}: center must be (N,3) with N >= 2 and radius (N,)"
+                )
                 raise FormatError(msg)
         out[str(rec["id"])] = rec
     return out

@@ -34,7 +34,9 @@ def read_thermal_png(
         msg = f"{path}: not a readable PNG (corrupt or truncated)"
         raise FormatError(msg)
     if img.ndim != 2 or img.dtype != np.uint16:
-        msg = f"{path}: expected a single-channel 16-bit PNG, got {img.dtype} with shape {img.shape}"
+        msg = (
+            f"{path}: expected a single-channel 16-bit PNG, got {img.dtype} with shape {img.shape}"
+        )
         raise FormatError(msg)
     if expect_shape is not None and img.shape != tuple(expect_shape):
         msg = f"{path}: expected size {expect_shape[1]}x{expect_shape[0]}, got {img.shape[1]}x{img.shape[0]}"
@@ -52,6 +54,8 @@ def encode_thermal_png(temp_K: NDArray[np.floating], scale_K: float = DEFAULT_SC
     return bytes(buf.tobytes())
 
 
-def write_thermal_png(path: Path, temp_K: NDArray[np.floating], scale_K: float = DEFAULT_SCALE_K) -> None:
+def write_thermal_png(
+    path: Path, temp_K: NDArray[np.floating], scale_K: float = DEFAULT_SCALE_K
+) -> None:
     """Write a radiometric PNG atomically."""
     atomic_write_bytes(Path(path), encode_thermal_png(temp_K, scale_K))

@@ -26,7 +26,9 @@ def _default_data() -> dict:
     data = yaml.safe_load(DEFAULT_CONFIG.read_text())
     # make calibration paths absolute so the file can live in tmp_path
     for cam in ("cam0", "cam1", "rgbd"):
-        data["cameras"][cam]["calibration"] = str((DEFAULT_CONFIG.parent / data["cameras"][cam]["calibration"]).resolve())
+        data["cameras"][cam]["calibration"] = str(
+            (DEFAULT_CONFIG.parent / data["cameras"][cam]["calibration"]).resolve()
+        )
     data["arm"]["calibration"] = str((DEFAULT_CONFIG.parent / data["arm"]["calibration"]).resolve())
     return data
 
@@ -40,7 +42,9 @@ def test_shipped_configs_validate(name: str) -> None:
 
 def test_default_is_all_simulated() -> None:
     cfg = load_config(DEFAULT_CONFIG)
-    assert {cfg.base.backend, cfg.arm.backend, cfg.torch.backend, cfg.cameras.cam0.backend} == {"sim"}
+    assert {cfg.base.backend, cfg.arm.backend, cfg.torch.backend, cfg.cameras.cam0.backend} == {
+        "sim"
+    }
 
 
 def test_relative_paths_resolve_against_the_config_folder(tmp_path: Path) -> None:
@@ -59,9 +63,19 @@ def test_relative_paths_resolve_against_the_config_folder(tmp_path: Path) -> Non
         (lambda d: d["cameras"]["cam0"].update(mount_="x"), "cameras.cam0.mount_: unknown key"),
         (lambda d: d.update(torhc={}), "torhc: unknown key"),
         (lambda d: d["torch"].update(gas_channel="one"), "torch.gas_channel"),
-        (lambda d: d["cameras"]["cam1"].update(calibration="/nope/cal.yaml"), "cameras.cam1.calibration: file not found"),
+        (
+            lambda d: d["cameras"]["cam1"].update(calibration="/nope/cal.yaml"),
+            "cameras.cam1.calibration: file not found",
+        ),
         (lambda d: d["base"].update(backend="spot"), "base: backend 'spot' needs 'hostname'"),
-        (lambda d: d["safety"].__setitem__("ignition_safety_time_s", 9) if "safety" in d else d.update(safety={"ignition_safety_time_s": 9}), "safety.ignition_safety_time_s"),
+        (
+            lambda d: (
+                d["safety"].__setitem__("ignition_safety_time_s", 9)
+                if "safety" in d
+                else d.update(safety={"ignition_safety_time_s": 9})
+            ),
+            "safety.ignition_safety_time_s",
+        ),
         (lambda d: d.pop("arm"), "arm: required key missing"),
     ],
 )
@@ -82,7 +96,10 @@ def test_cli_reports_typo_with_exit_2_and_no_traceback(tmp_path: Path) -> None:
     data["cameras"]["cam0"]["calibraton"] = data["cameras"]["cam0"].pop("calibration")
     p = _write(tmp_path, data)
     proc = subprocess.run(
-        [sys.executable, "-m", "flamectl", "config", "validate", str(p)], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "flamectl", "config", "validate", str(p)],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr + proc.stdout
@@ -121,7 +138,16 @@ def test_env_var_fallback_and_show(tmp_path: Path, monkeypatch: pytest.MonkeyPat
 def test_help_lists_every_command() -> None:
     res = runner.invoke(app, ["--help"])
     assert res.exit_code == 0
-    for cmd in ("calibrate", "capture", "flame-fit", "run-trial", "report", "config", "hw", "torch"):
+    for cmd in (
+        "calibrate",
+        "capture",
+        "flame-fit",
+        "run-trial",
+        "report",
+        "config",
+        "hw",
+        "torch",
+    ):
         assert cmd in res.output
 
 

@@ -40,11 +40,15 @@ def test_inverse_composes_to_identity(T: np.ndarray) -> None:
 
 
 @given(rigid(), rigid(), arrays(np.float64, (5, 3), elements=finite))
-def test_composition_matches_sequential_mapping(T_a_b: np.ndarray, T_b_c: np.ndarray, P: np.ndarray) -> None:
+def test_composition_matches_sequential_mapping(
+    T_a_b: np.ndarray, T_b_c: np.ndarray, P: np.ndarray
+) -> None:
     direct = transform_points(compose(T_a_b, T_b_c), P)
     stepwise = transform_points(T_a_b, transform_points(T_b_c, P))
     np.testing.assert_allclose(direct, stepwise, atol=1e-9)
-    np.testing.assert_allclose(invert(compose(T_a_b, T_b_c)), compose(invert(T_b_c), invert(T_a_b)), atol=1e-9)
+    np.testing.assert_allclose(
+        invert(compose(T_a_b, T_b_c)), compose(invert(T_b_c), invert(T_a_b)), atol=1e-9
+    )
 
 
 @given(rigid())
@@ -61,7 +65,11 @@ def test_rotvec_and_quat_round_trip(T: np.ndarray) -> None:
 def test_known_values() -> None:
     T = matrix_from_rotvec([0, 0, np.pi / 2], [1, 0, 0])
     np.testing.assert_allclose(transform_points(T, [1, 0, 0]), [1, 1, 0], atol=1e-12)
-    np.testing.assert_allclose(matrix_from_quat([0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)])[:3, :3], T[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(
+        matrix_from_quat([0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)])[:3, :3],
+        T[:3, :3],
+        atol=1e-12,
+    )
     assert rotation_angle_deg(T, np.eye(4)) == pytest.approx(90.0)
     np.testing.assert_allclose(se2_matrix(1, 2, np.pi / 2)[:3, 3], [1, 2, 0])
 

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flamectl.io.atomic import JsonlAppender, atomic_write_text, read_jsonl, to_jsonable
-from flamectl.io.calibfile import CalibrationFile, load_calibration, save_calibration
 from flamectl.errors import CalibrationError
 from flamectl.geometry.camera import camera_from_hfov
 from flamectl.geometry.transforms import matrix_from_rotvec
+from flamectl.io.atomic import JsonlAppender, atomic_write_text, read_jsonl, to_jsonable
+from flamectl.io.calibfile import CalibrationFile, load_calibration, save_calibration
 
 
 def test_atomic_write_keeps_old_content_when_writer_fails(tmp_path: Path) -> None:
@@ -64,7 +64,9 @@ def test_calibration_round_trip_and_errors(tmp_path: Path) -> None:
     p.write_text("K: [[1, 0], [0, 1]]\nwidth: 4\nheight: 3\n")
     with pytest.raises(CalibrationError, match="shape"):
         load_calibration(p)
-    p.write_text("width: 4\nheight: 3\nK: [[1,0,1],[0,1,1],[0,0,1]]\nextrinsics: {T_a_b: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,2]]}\n")
+    p.write_text(
+        "width: 4\nheight: 3\nK: [[1,0,1],[0,1,1],[0,0,1]]\nextrinsics: {T_a_b: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,2]]}\n"
+    )
     with pytest.raises(CalibrationError, match="last row"):
         load_calibration(p)
     p.write_text("width: [4\n")

@@ -42,7 +42,9 @@ def test_reads_all_flame_sample_frames(flame_sample: Path) -> None:
         assert np.linalg.norm(f.gravity_nozzle) == pytest.approx(1.0)
 
 
-def test_truncated_last_line_is_skipped_with_warning(flame_sample: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+def test_truncated_last_line_is_skipped_with_warning(
+    flame_sample: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     dst = tmp_path / "s"
     shutil.copytree(flame_sample, dst)
     text = (dst / "frames.jsonl").read_text()
@@ -67,7 +69,13 @@ def test_unknown_keys_are_ignored_and_minimal_files_read(tmp_path: Path) -> None
         )
     )
     write_thermal_png(root / "thermal" / "x.png", np.full((3, 4), 300.0))
-    rec = {"id": "x", "t": 1.5, "images": {"a": "thermal/x.png"}, "T_cam_nozzle": {"a": np.eye(4).tolist()}, "new": 3}
+    rec = {
+        "id": "x",
+        "t": 1.5,
+        "images": {"a": "thermal/x.png"},
+        "T_cam_nozzle": {"a": np.eye(4).tolist()},
+        "new": 3,
+    }
     (root / "frames.jsonl").write_text(json.dumps(rec) + "\n")
     s = Session.open(root)
     (f,) = s.frame_list()
@@ -79,11 +87,20 @@ def test_unknown_keys_are_ignored_and_minimal_files_read(tmp_path: Path) -> None
 def test_writer_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
     from flamectl.geometry.camera import camera_from_hfov
 
-    cams = {"cam0": camera_from_hfov(57, 160, 120, name="cam0"), "cam1": camera_from_hfov(57, 160, 120, name="cam1")}
+    cams = {
+        "cam0": camera_from_hfov(57, 160, 120, name="cam0"),
+        "cam1": camera_from_hfov(57, 160, 120, name="cam1"),
+    }
     with SessionWriter(tmp_path / "w", cams, threshold_K=373.15) as w:
         for i in range(3):
             imgs = {c: (300 + 300 * rng.random((120, 160))).astype(np.float32) for c in cams}
-            w.add(imgs, {c: np.eye(4) for c in cams}, t=i * 0.115, gravity_nozzle=[0, 0, 2.0], labels={"wind": "light"})
+            w.add(
+                imgs,
+                {c: np.eye(4) for c in cams},
+                t=i * 0.115,
+                gravity_nozzle=[0, 0, 2.0],
+                labels={"wind": "light"},
+            )
     s = Session.open(tmp_path / "w")
     frames = s.frame_list()
     assert [f.id for f in frames] == ["000001", "000002", "000003"]
@@ -93,7 +110,12 @@ def test_writer_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
     assert img.min() >= 300 - 0.01 and img.max() <= 600 + 0.01
     # reopening appends instead of overwriting
     with SessionWriter(tmp_path / "w", cams, threshold_K=373.15) as w:
-        assert w.add({c: np.full((120, 160), 300.0) for c in cams}, {c: np.eye(4) for c in cams}, t=1.0) == "000004"
+        assert (
+            w.add(
+                {c: np.full((120, 160), 300.0) for c in cams}, {c: np.eye(4) for c in cams}, t=1.0
+            )
+            == "000004"
+        )
     assert len(Session.open(tmp_path / "w").frame_list()) == 4
 
 
@@ -136,7 +158,9 @@ def test_kill_during_capture_leaves_a_readable_session(tmp_path: Path) -> None:
         (lambda d: d["cameras"]["cam0"].update(width="wide"), "width"),
     ],
 )
-def test_bad_session_yaml_is_one_clear_error(flame_sample: Path, tmp_path: Path, mutate, fragment: str) -> None:
+def test_bad_session_yaml_is_one_clear_error(
+    flame_sample: Path, tmp_path: Path, mutate, fragment: str
+) -> None:
     import yaml
 
     dst = tmp_path / "s"
