@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from flamectl.calibration.boards import Detection
@@ -32,8 +31,6 @@ from flamectl.errors import CalibrationError
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import (
     invert,
-    matrix_from_rotvec,
-    rotvec_from_matrix,
     transform_from_rt,
 )
 
@@ -51,7 +48,6 @@ ROBOT_WORLD_METHODS: dict[str, int] = {
     "rwhe-shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
     "rwhe-li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI,
 }
-REFINE = "refined"
 METHODS = (*HAND_EYE_METHODS, *ROBOT_WORLD_METHODS)
 
 MIN_POSES = 4
@@ -205,6 +201,8 @@ def _solve(method: str, G: Sequence[Array], C: Sequence[Array]) -> tuple[Array, 
         Rc, tc = _split(C)
         R, t = cv2.calibrateHandEye(Rg, tg, Rc, tc, method=HAND_EYE_METHODS[method])
         X = transform_from_rt(R, t)
+        if not _check(X):
+            raise ValueError("non-rigid X")
         Y, _, _, _ = robust_mean_pose([g @ X @ c for g, c in zip(G, C, strict=True)])
         return X, Y
     Rc, tc = _split(C)
@@ -216,38 +214,6 @@ def _solve(method: str, G: Sequence[Array], C: Sequence[Array]) -> tuple[Array, 
     X = invert(transform_from_rt(R_gc, t_gc))
     Y = invert(transform_from_rt(R_bw, t_bw))
     return X, Y
-
-
-def _refine(
-    X0: Array,
-    Y0: Array,
-    G: Sequence[Array],
-    dets: Sequence[Detection],
-    camera: PinholeCamera,
-) -> tuple[Array, Array]:
-    """Jointly refine ``X`` and ``Y`` by minimising the board reprojection error over all poses
-    (scipy ``least_squares``, soft-L1 loss, OpenCV ``projectPoints``), starting from ``X0``, ``Y0``."""
-    Ginv = [invert(g) for g in G]
-    obj = [d.object_points.astype(np.float64) for d in dets]
-    px = [d.pixels for d in dets]
-
-    def unpack(p: Array) -> tuple[Array, Array]:
-        return matrix_from_rotvec(p[0:3], p[3:6]), matrix_from_rotvec(p[6:9], p[9:12])
-
-    def residuals(p: Array) -> Array:
-        X, Y = unpack(p)
-        Xi = invert(X)
-        out = []
-        for gi, o, u in zip(Ginv, obj, px, strict=True):
-            C = Xi @ gi @ Y
-            rvec, _ = cv2.Rodrigues(C[:3, :3])
-            proj, _ = cv2.projectPoints(o, rvec, C[:3, 3], camera.K, camera.dist)
-            out.append((proj.reshape(-1, 2) - u).ravel())
-        return np.concatenate(out)
-
-    p0 = np.concatenate([rotvec_from_matrix(X0), X0[:3, 3], rotvec_from_matrix(Y0), Y0[:3, 3]])
-    sol = least_squares(residuals, p0, loss="soft_l1", f_scale=1.0, x_scale="jac", max_nfev=200)
-    return unpack(sol.x)
 
 
 def _check(T: Array) -> bool:
@@ -285,25 +251,13 @@ def _run_method(
     samples: Sequence[HandEyeSample],
     camera: PinholeCamera,
     centre: Array,
-    start: MethodResult | None = None,
 ) -> MethodResult:
-    dets = [s.detection for s in samples]
-
     def solve(idx: list[int]) -> tuple[Array, Array]:
-        if start is None:
-            return _solve(method, [G[j] for j in idx], [C[j] for j in idx])
-        assert start.X is not None and start.Y is not None
-        return _refine(
-            start.X,
-            start.Y,
-            [G[j] for j in idx],
-            [dets[j] for j in idx],
-            camera,  # type: ignore[misc]
-        )
+        return _solve(method, [G[j] for j in idx], [C[j] for j in idx])
 
     try:
         X, Y = solve(list(range(len(G))))
-    except cv2.error as err:
+    except (cv2.error, ValueError, np.linalg.LinAlgError) as err:
         return MethodResult(method, None, None, error=str(err).strip().splitlines()[-1])
     if not (_check(X) and _check(Y)):
         return MethodResult(
@@ -321,7 +275,7 @@ def _run_method(
         keep = [j for j in range(n) if j != i]
         try:
             Xi, Yi = solve(keep)
-        except cv2.error:
+        except (cv2.error, ValueError, np.linalg.LinAlgError):
             continue
         if not (_check(Xi) and _check(Yi)):
             continue
@@ -340,14 +294,9 @@ def calibrate_hand_eye(
     *,
     methods: Sequence[str] = METHODS,
     allow_degenerate: bool = False,
-    refine: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> HandEyeResult:
     """Run every method, score by leave-one-out, pick the best.
-
-    With ``refine`` (and board detections on every sample), the best closed-form solution is also
-    refined by minimising the reprojection error of all board points (``refined(<method>)``), scored
-    the same way; it wins only if its leave-one-out error is lower.
 
     Raises :class:`CalibrationError` for an unknown mode or method, a degenerate pose set (unless
     ``allow_degenerate``), or when every method fails.
@@ -374,14 +323,6 @@ def calibrate_hand_eye(
             progress(m)
         results.append(_run_method(m, G, C, samples, camera, centre))
     ok = [r for r in results if r.ok]
-    if ok and refine and len(dets) == len(samples):
-        seed = min(ok, key=lambda r: r.score)
-        if progress:
-            progress(f"{REFINE} (from {seed.name})")
-        ref = _run_method(f"{REFINE}({seed.name})", G, C, samples, camera, centre, start=seed)
-        results.append(ref)
-        if ref.ok:
-            ok.append(ref)
     if not ok:
         msg = "every hand-eye method failed: " + "; ".join(f"{r.name}: {r.error}" for r in results)
         raise CalibrationError(msg)

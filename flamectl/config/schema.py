@@ -60,6 +60,13 @@ class ThermalCameraConfig(Section):
     device: str | None = Field(default=None, description="V4L2 device, e.g. /dev/video0 (lepton)")
     low_gain: bool = Field(default=False, description="Lepton low-gain mode: 0.1 K per count")
     frame_timeout_s: float = Field(default=1.0, gt=0)
+    # lepton backend (flamectl/hardware/real/lepton.py)
+    telemetry: Literal["off", "header", "footer"] = Field(
+        default="off", description="Lepton telemetry rows enabled in the PureThermal firmware"
+    )
+    ffc_stall_s: float = Field(
+        default=0.5, gt=0, le=2.0, description="identical frames for this long = FFC in progress"
+    )
 
 
 class RgbdCameraConfig(Section):
@@ -89,6 +96,13 @@ class BaseConfig(Section):
     walk_timeout_s: float = Field(default=30.0, gt=0)
     max_speed_mps: float = Field(default=0.5, gt=0, le=1.6)
     estop_timeout_s: float = Field(default=2.0, gt=0)
+    # spot backend (flamectl/hardware/real/spot.py)
+    connect_timeout_s: float = Field(default=4.0, gt=0, le=60, description="reach / login / time sync")
+    rpc_timeout_s: float = Field(default=2.0, gt=0, le=30)
+    max_yaw_rate_rad_s: float = Field(default=1.0, gt=0, le=2.0)
+    take_lease: bool = Field(default=False, description="take the lease from another holder (tablet)")
+    lease_interval_s: float = Field(default=1.0, gt=0, le=10)
+    power_off_on_close: bool = Field(default=True, description="sit and cut motor power on close")
 
     @model_validator(mode="after")
     def _spot_needs_host(self) -> BaseConfig:
@@ -106,6 +120,21 @@ class ArmConfig(Section):
     calibration: CalibFile
     max_joint_speed_rad_s: float = Field(default=1.0, gt=0, le=3.14)
     move_timeout_s: float = Field(default=15.0, gt=0)
+    # z1 backend (flamectl/hardware/real/z1.py)
+    sdk_lib_dir: ResolvedPath | None = Field(
+        default=None, description="folder holding the built unitree_arm_interface*.so (z1_sdk/lib)"
+    )
+    has_gripper: bool = Field(default=False, description="a Unitree gripper is fitted (nozzle: no)")
+    pose_motion: Literal["movej", "movel"] = Field(default="movej", description="path of move_pose")
+    max_linear_speed_mps: float = Field(default=0.2, gt=0, le=1.0, description="MoveL speed")
+    tcp_offset_m: tuple[float, float, float] = Field(
+        default=(0.0, 0.0, 0.0), description="flange -> the tool point z1_ctrl's postures refer to"
+    )
+    connect_timeout_s: float = Field(default=2.0, gt=0, le=30, description="z1_ctrl must answer")
+    joint_tolerance_rad: float = Field(default=0.01, gt=0, le=0.2)
+    position_tolerance_m: float = Field(default=0.005, gt=0, le=0.1)
+    rotation_tolerance_rad: float = Field(default=0.02, gt=0, le=0.5)
+    home_on_close: bool = Field(default=True, description="backToStart when the arm is closed")
 
 
 class TorchConfig(Section):
@@ -120,6 +149,9 @@ class TorchConfig(Section):
     igniter_channel: int = Field(default=2, ge=1, le=16)
     heartbeat_period_s: float = Field(default=0.1, gt=0)
     unit_timeout_s: float = Field(default=0.3, gt=0)
+    # relay backend (flamectl/hardware/real/relay.py); channels are 1-based on every board
+    relay_channels: int = Field(default=2, ge=1, le=16, description="channels on the relay board")
+    serial_timeout_s: float = Field(default=0.5, gt=0, le=5.0, description="write / answer timeout")
 
     @model_validator(mode="after")
     def _checks(self) -> TorchConfig:
@@ -128,6 +160,9 @@ class TorchConfig(Section):
             raise ValueError(msg)
         if self.gas_channel == self.igniter_channel:
             msg = "gas_channel and igniter_channel must differ"
+            raise ValueError(msg)
+        if self.backend == "relay" and max(self.gas_channel, self.igniter_channel) > self.relay_channels:
+            msg = f"gas_channel and igniter_channel must be within relay_channels ({self.relay_channels})"
             raise ValueError(msg)
         if self.heartbeat_period_s >= self.unit_timeout_s:
             msg = "heartbeat_period_s must be shorter than unit_timeout_s"
@@ -142,23 +177,153 @@ class FlameFitConfig(Section):
     threshold_K: float | None = Field(default=None, gt=0, description="None: the session's")
 
 
-class SafetyConfig(Section):
-    """Torch controller limits (EN 298 / EN 746-2 / NFPA 86 inspired)."""
+class KeepOutZone(Section):
+    """A part of the robot the flame must never point at: a capsule (segment ``a_m``–``b_m`` swept by
+    ``radius_m``; ``b_m`` omitted = a sphere), in the ``frame`` it moves with (``body`` or ``ee``)."""
 
+    name: str
+    frame: Literal["body", "ee"] = "body"
+    a_m: tuple[float, float, float]
+    b_m: tuple[float, float, float] | None = None
+    radius_m: float = Field(gt=0, le=2.0)
+
+    @field_validator("a_m", "b_m")
+    @classmethod
+    def _finite(cls, v: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        if v is not None and not all(abs(x) < 100.0 for x in v):  # also rejects NaN
+            msg = "expected three finite coordinates in metres"
+            raise ValueError(msg)
+        return v
+
+
+def _spot_keep_out() -> tuple[KeepOutZone, ...]:
+    """Spot's own body, legs and the propane tank (body frame {B}, metres; nominal CAD sizes)."""
+    legs = [
+        KeepOutZone(name=f"leg_{n}", a_m=(x, y, 0.0), b_m=(x, 1.4 * y, -0.52), radius_m=0.08)
+        for n, x, y in (("fl", 0.30, 0.11), ("fr", 0.30, -0.11), ("hl", -0.30, 0.11), ("hr", -0.30, -0.11))
+    ]
+    return (
+        KeepOutZone(name="body", a_m=(-0.42, 0.0, 0.0), b_m=(0.42, 0.0, 0.0), radius_m=0.17),
+        *legs,
+        KeepOutZone(name="gas_tank", a_m=(-0.28, -0.13, 0.17), b_m=(-0.28, 0.13, 0.17), radius_m=0.12),
+    )
+
+
+class SafetyConfig(Section):
+    """Torch controller limits (EN 298 / EN 746-2 / NFPA 86 inspired); see ``flamectl/safety``.
+
+    Timing: ``ignition_safety_time_s`` is how long gas may flow before the flame is confirmed (hard
+    cap 5 s); in operation, loss of flame closes the gas after ``flame_loss_frames`` consecutive frames
+    without flame, and loss of thermal frames (or an FFC stall) after ``frame_loss_timeout_s``; both
+    stay within ``flame_loss_timeout_s`` (<= 0.5 s, about 4 Lepton frames). ``watchdog_timeout_s`` is
+    how long (wall time) the controller loop may stop ticking before the software watchdog closes the
+    gas. Interlocks: E-stop keep-alive age, base stationary, arm at its commanded pose, nozzle below
+    the horizon, nozzle axis clear of ``keep_out`` (plus the cameras and the arm base, taken from the
+    calibration) by ``keep_out_cone_half_angle_deg``, and no person-sized warm blob in either view.
+    """
+
+    # ignition and supervision
     ignition_safety_time_s: float = Field(default=3.0, gt=0, le=5.0)
-    flame_loss_timeout_s: float = Field(default=0.5, gt=0, le=1.0)
-    max_burn_s: float = Field(default=10.0, gt=0)
-    max_failed_ignitions: int = Field(default=2, ge=1, le=3)
+    max_failed_ignitions: int = Field(default=2, ge=1, le=3, description="consecutive, then lockout")
+    purge_s: float = Field(default=2.0, ge=0, le=60, description="wait after a failed ignition trial")
+    flame_loss_timeout_s: float = Field(default=0.5, gt=0, le=0.5)
+    flame_loss_frames: int = Field(default=2, ge=1, le=4, description="consecutive frames without flame")
+    frame_loss_timeout_s: float = Field(default=0.35, gt=0, le=0.5)
+    max_burn_s: float = Field(default=10.0, gt=0, le=60)
+    flame_threshold_K: float = Field(default=373.15, gt=273.15, lt=2000)
+    flame_probe_start_m: float = Field(default=0.02, ge=0, le=0.5)
+    flame_probe_end_m: float = Field(default=0.10, gt=0, le=1.0)
+    flame_probe_radius_px: float = Field(default=2.5, gt=0, le=20)
+    flame_min_hot_px: int = Field(default=3, ge=1)
+    flame_views: Literal["any", "all"] = Field(
+        default="all",
+        description="views (with the probe in the image) that must see the flame: 'all' is fail-safe "
+        "(a hot nozzle seen by one view cannot hide a flame-out)",
+    )
+    prefer_flame_sensor: bool = Field(default=True, description="use the TCU's flame sensor if present")
+    # heartbeat and watchdog
+    watchdog_timeout_s: float = Field(default=0.5, gt=0, le=2.0)
+    watchdog_period_s: float = Field(default=0.05, gt=0, le=0.5)
+    # FFC (Lepton flat-field correction: ~1 s frozen stream, announced ~2 s ahead)
+    ffc_at_arm: bool = Field(default=False, description="trigger an FFC on both cameras at every arm")
+    ffc_wait_s: float = Field(default=3.0, gt=0, le=10)
+    # interlocks
+    estop_keepalive_max_age_s: float = Field(default=1.0, gt=0, le=5.0)
+    arm_position_tol_m: float = Field(default=0.02, gt=0, le=0.2)
+    arm_rotation_tol_deg: float = Field(default=3.0, gt=0, le=30)
+    nozzle_min_below_horizon_deg: float = Field(default=10.0, ge=0, le=90)
+    keep_out_cone_half_angle_deg: float = Field(default=15.0, ge=0, le=60)
+    keep_out_reach_m: float = Field(default=1.5, gt=0, le=10)
+    keep_out: tuple[KeepOutZone, ...] = Field(default_factory=_spot_keep_out)
+    camera_keep_out_radius_m: float = Field(default=0.05, ge=0, le=0.5)
+    arm_base_keep_out_radius_m: float = Field(default=0.08, ge=0, le=0.5)
+    # person detection in the thermal views
+    person_check: bool = True
+    person_temp_min_K: float = Field(default=303.15, gt=0)
+    person_temp_max_K: float = Field(default=313.15, gt=0)
+    person_hot_K: float = Field(
+        default=318.15, gt=0, description="blobs touching hotter pixels are heated objects, not people"
+    )
+    person_min_blob_px: int = Field(default=12, ge=1)
+    person_area_m2: float = Field(
+        default=0.3, gt=0, le=3, description="smallest visible area of a person (for the range estimate)"
+    )
+    person_max_distance_m: float = Field(default=5.0, gt=0, le=100)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SafetyConfig:
+        if self.frame_loss_timeout_s > self.flame_loss_timeout_s:
+            msg = "frame_loss_timeout_s must not exceed flame_loss_timeout_s"
+            raise ValueError(msg)
+        if self.flame_probe_end_m <= self.flame_probe_start_m:
+            msg = "flame_probe_end_m must be greater than flame_probe_start_m"
+            raise ValueError(msg)
+        if not self.person_temp_min_K < self.person_temp_max_K <= self.person_hot_K:
+            msg = "expected person_temp_min_K < person_temp_max_K <= person_hot_K"
+            raise ValueError(msg)
+        if self.watchdog_period_s >= self.watchdog_timeout_s:
+            msg = "watchdog_period_s must be shorter than watchdog_timeout_s"
+            raise ValueError(msg)
+        return self
 
 
 class MissionConfig(Section):
-    """The weed-flaming trial."""
+    """The weed-flaming trial (``flamectl run-trial``; stages in ``flamectl/mission``).
 
-    dwell_s: float = Field(default=3.0, gt=0)
+    Detection: ``detector`` ``exg`` (excess green + Otsu, no weights: ``exg_min``, ``min_weed_area_px``)
+    or ``onnx`` (a YOLO-style model file ``onnx_model``; ``onnx_input_size`` [width, height] if the
+    model's input is dynamic; ``onnx_class_ids`` the classes that are weeds, all if unset).
+    Flame: ``flame_model`` used for aiming (``arc`` the paper's, ``line`` the baseline);
+    ``nominal_flame_length_m`` plans the base stand-off before the torch is lit; ``fit_frames``
+    thermal pairs are fitted at the parking pose, ``update_frames`` more at the pre-aim pose.
+    Aim: the nozzle stays ``min_nozzle_height_m`` .. ``max_nozzle_height_m`` above the ground and the
+    flame ``neighbour_margin_m`` off other plants; it dwells ``dwell_s`` on the weed.
+    Verification: hot = ``hotspot_delta_K`` above the post-flame image's median.
+    """
+
+    dwell_s: float = Field(default=3.0, gt=0, le=30)
     min_nozzle_height_m: float = Field(default=0.12, gt=0)
+    max_nozzle_height_m: float = Field(default=0.55, gt=0)
     flame_model: Literal["arc", "line"] = "arc"
     detector: Literal["exg", "onnx"] = "exg"
     onnx_model: ResolvedPath | None = None
+    onnx_input_size: tuple[int, int] | None = None
+    onnx_conf_threshold: float = Field(default=0.25, gt=0, lt=1)
+    onnx_class_ids: tuple[int, ...] | None = None
+    exg_min: float = Field(default=0.12, ge=0, le=2)
+    min_weed_area_px: int = Field(default=30, ge=1)
+    nominal_flame_length_m: float = Field(default=0.25, gt=0.02, le=1.5)
+    fit_frames: int = Field(default=5, ge=1, le=50)
+    update_frames: int = Field(default=3, ge=0, le=50)
+    neighbour_margin_m: float = Field(default=0.03, ge=0)
+    aim_plane: Literal["plant", "ground"] = Field(
+        default="plant", description="footprint plane: the weed's top (from depth) or the ground"
+    )
+    hotspot_delta_K: float = Field(default=15.0, gt=0)
+    survey_range_m: float = Field(default=1.2, gt=0.2, le=5.0)
+    closeup_height_m: float = Field(default=0.38, gt=0.1, le=1.0)
+    max_base_corrections: int = Field(default=2, ge=0, le=5)
+    reach_tolerance_m: float = Field(default=0.06, gt=0)
 
     @field_validator("onnx_model")
     @classmethod
@@ -167,6 +332,16 @@ class MissionConfig(Section):
             msg = f"file not found: {v}"
             raise ValueError(msg)
         return v
+
+    @model_validator(mode="after")
+    def _heights(self) -> MissionConfig:
+        if self.max_nozzle_height_m <= self.min_nozzle_height_m:
+            msg = "max_nozzle_height_m must be greater than min_nozzle_height_m"
+            raise ValueError(msg)
+        if self.detector == "onnx" and self.onnx_model is None:
+            msg = "detector 'onnx' needs 'onnx_model' (the model file)"
+            raise ValueError(msg)
+        return self
 
 
 class SimConfig(Section):

@@ -50,6 +50,11 @@ class FitParams:
         Width values refined jointly with the curve (knots at equal arc-length fractions).
     max_boundary_points : int
         Boundary points per view used for surface points (evenly subsampled).
+    max_gp_points : int
+        Surface-point widths used by the GP (evenly subsampled along the curve; Cholesky is O(N³)).
+    start_radius_m : float
+        Constant radius of the start tubes (a typical propane torch flame, 1.8 cm); the search
+        rescales it first.
     gp_signal_std_m, gp_noise_std_m : float
         Thin-plate GP prior standard deviation of the width about its mean (1.5 cm: torch flames are
         1–5 cm in radius) and observation noise of a surface-point width (3 mm ≈ one pixel
@@ -79,9 +84,11 @@ class FitParams:
     neck_gap_px: int = 4
     min_component_px: int = 3
     n_samples: int = 24
-    n_search_samples: int = 10
+    n_search_samples: int = 8
     n_width_knots: int = 5
     max_boundary_points: int = 120
+    max_gp_points: int = 120
+    start_radius_m: float = 0.018
     gp_signal_std_m: float = 0.015
     gp_noise_std_m: float = 0.003
     gp_support: float = 1.25
@@ -89,7 +96,7 @@ class FitParams:
     max_radius_m: float = 0.15
     min_length_m: float = 0.03
     max_length_m: float = 1.5
-    max_evals: int = 160
+    max_evals: int = 120
     tol_m: float = 0.002
     n_depth_starts: int = 10
     objective: str = "iou"

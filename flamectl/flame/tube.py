@@ -16,6 +16,7 @@ is exact and costs one gather.
 from __future__ import annotations
 
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -98,6 +99,8 @@ class ViewRaster:
         f = np.array([camera.fx, camera.fy]) * scale
         c = (np.array([camera.cx, camera.cy]) - lo) * scale
         self._f = f * (1 << _SHIFT)
+        # fillConvexPoly also sets pixels its edges touch: pull outlines in by half a raster pixel
+        self.shrink_per_z = 0.5 / float(np.mean(f))
         self._c = c * (1 << _SHIFT)
 
     def to_fixed(self, points_in_cam: Array) -> NDArray[np.int32]:
@@ -111,7 +114,8 @@ class ViewRaster:
     def read(self) -> Mask:
         """The real image's mask from the raster buffer."""
         return np.asarray(
-            self.buffer.ravel()[self.index].reshape(self.camera.shape).astype(bool), dtype=np.bool_
+            self.buffer.ravel()[self.index].view(np.bool_).reshape(self.camera.shape),
+            dtype=np.bool_,
         )
 
 
@@ -128,10 +132,11 @@ def view_raster(camera: PinholeCamera, scale: int = 2) -> ViewRaster:
     return per[scale]
 
 
-def sphere_outlines(centers_in_cam: Array, radii: Array) -> Array:
+def sphere_outlines(centers_in_cam: Array, radii: Array, shrink_per_z: float = 0.0) -> Array:
     """Points (N, m, 3) on each ball's contour generator (the circle where view rays graze it).
 
-    Balls that contain the camera centre get a huge outline (the whole image is covered).
+    ``shrink_per_z`` pulls the outline in by that many metres per metre of depth (the renderer's
+    half-raster-pixel correction). Balls that contain the camera centre get a huge outline.
     """
     C = centers_in_cam
     d2 = np.sum(C * C, axis=1)
@@ -140,18 +145,26 @@ def sphere_outlines(centers_in_cam: Array, radii: Array) -> Array:
     d2s = np.where(inside, (r * r) * 4.0, d2)
     axis = _unit(C)
     center = C * (1.0 - r * r / d2s)[:, None]
-    rho = r * np.sqrt(np.maximum(d2s - r * r, 0.0) / d2s) * _AREA_SCALE
+    rho = r * np.sqrt(np.maximum(d2s - r * r, 0.0) / d2s)
+    rho = np.maximum(rho - shrink_per_z * np.maximum(C[:, 2], _NEAR_M), 0.0) * _AREA_SCALE
     rho = np.where(inside, 1e3, rho)
     e1, e2 = _perp_basis(axis)
     ring = _COS[None, :, None] * e1[:, None, :] + _SIN[None, :, None] * e2[:, None, :]
     return np.asarray(center[:, None, :] + rho[:, None, None] * ring, dtype=np.float64)
 
 
-def disk_rim(center_in_cam: Array, normal_in_cam: Array, radius: float) -> Array:
-    """Points (m, 3) on the rim of a disk."""
-    e1, e2 = _perp_basis(_unit(normal_in_cam.reshape(1, 3)))
+def disk_rim(
+    center_in_cam: Array, normal_in_cam: Array, radius: float, shrink_per_z: float = 0.0
+) -> Array:
+    """Points (m, 3) on the rim of a disk (pulled in by ``shrink_per_z`` × depth)."""
+    a = normal_in_cam / max(float(np.sqrt(normal_in_cam @ normal_in_cam)), 1e-300)
+    h = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.array([a[1] * h[2] - a[2] * h[1], a[2] * h[0] - a[0] * h[2], a[0] * h[1] - a[1] * h[0]])
+    e1 /= np.sqrt(e1 @ e1)
+    e2 = np.array([a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2], a[0] * e1[1] - a[1] * e1[0]])
     ring = _COS[:, None] * e1 + _SIN[:, None] * e2
-    return np.asarray(center_in_cam + radius * _AREA_SCALE * ring, dtype=np.float64)
+    rr = max(radius - shrink_per_z * max(float(center_in_cam[2]), _NEAR_M), 0.0)
+    return np.asarray(center_in_cam + rr * _AREA_SCALE * ring, dtype=np.float64)
 
 
 def _cut_radius(r0: float, r1: float, seg_len: float) -> tuple[float, bool]:
@@ -180,35 +193,84 @@ def render_silhouette(
 
     A pixel is set iff its back-projected ray meets the tube (the paper's re-projected silhouette).
     """
-    ras = view_raster(camera, scale)
-    ras.buffer[:] = 0
-    R = T_cam_nozzle[:3, :3]
-    t = T_cam_nozzle[:3, 3]
-    C = center @ R.T + t
+    return render_views(center, radius, [view_raster(camera, scale)], [T_cam_nozzle])[0]
+
+
+def render_views(
+    center: Array,
+    radius: Array,
+    rasters: Sequence[ViewRaster],
+    T_cam_nozzle: Sequence[Array],
+) -> list[Mask]:
+    """Silhouettes of one tube in several views at once (the search's hot loop).
+
+    The returned masks are views of per-raster buffers: copy them to keep them across calls.
+    """
+    nv = len(rasters)
+    n = center.shape[0]
     r = np.asarray(radius, dtype=np.float64)
-    outl = sphere_outlines(C, r)
-    fixed = ras.to_fixed(outl)
-    n = C.shape[0]
-    buf = ras.buffer
-    # first segment: cut flat at center[0]
-    axis0 = C[1] - C[0]
-    seg0 = float(np.linalg.norm(axis0))
-    if seg0 > 1e-12:
-        rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0)
-        rim = disk_rim(C[0], axis0, rc)
-        pts = [ras.to_fixed(rim), fixed[1]]
-        if not cone:
-            front = np.sum((outl[0] - C[0]) * axis0, axis=1) >= 0
-            if np.any(front):
-                pts.append(fixed[0][front])
-        hull = cv2.convexHull(np.concatenate(pts))
-        cv2.fillConvexPoly(buf, hull, 1, cv2.LINE_8, _SHIFT)
-    for i in range(1, n - 1):
-        hull = cv2.convexHull(np.concatenate((fixed[i], fixed[i + 1])))
-        cv2.fillConvexPoly(buf, hull, 1, cv2.LINE_8, _SHIFT)
-    if n == 1:
-        cv2.fillConvexPoly(buf, cv2.convexHull(fixed[0]), 1, cv2.LINE_8, _SHIFT)
-    return ras.read()
+    Rs = np.stack([T[:3, :3] for T in T_cam_nozzle])  # (V, 3, 3)
+    ts = np.stack([T[:3, 3] for T in T_cam_nozzle])  # (V, 3)
+    C = np.einsum("vij,nj->vni", Rs, center) + ts[:, None, :]  # (V, N, 3)
+    shrink = np.array([ras.shrink_per_z for ras in rasters])
+    # contour generators of all balls in all views
+    d2 = np.einsum("vni,vni->vn", C, C)
+    r2 = r * r
+    inside = d2 <= r2 * (1 + 1e-9)
+    d2s = np.where(inside, 4.0 * r2, d2)
+    inv = 1.0 / np.sqrt(d2s)
+    axis = C * inv[..., None]
+    cen = C * (1.0 - r2 / d2s)[..., None]
+    z = np.maximum(C[..., 2], _NEAR_M)
+    rho = np.maximum(r * np.sqrt(np.maximum(1.0 - r2 / d2s, 0.0)) - shrink[:, None] * z, 0.0)
+    rho = np.where(inside, 1e3, rho * _AREA_SCALE)
+    # one helper axis per view: the balls of one flame lie within the camera's field of view
+    e1 = np.empty_like(C)
+    e1[..., 0] = 0.0
+    e1[..., 1] = axis[..., 2]
+    e1[..., 2] = -axis[..., 1]  # axis × x̂
+    e1 *= (1.0 / np.sqrt(np.maximum(np.einsum("vni,vni->vn", e1, e1), 1e-300)))[..., None]
+    e2 = np.empty_like(C)
+    e2[..., 0] = axis[..., 1] * e1[..., 2] - axis[..., 2] * e1[..., 1]
+    e2[..., 1] = axis[..., 2] * e1[..., 0] - axis[..., 0] * e1[..., 2]
+    e2[..., 2] = axis[..., 0] * e1[..., 1] - axis[..., 1] * e1[..., 0]
+    outl = (
+        cen[:, :, None, :]
+        + (rho[..., None, None])
+        * (_COS[None, None, :, None] * e1[:, :, None, :] + _SIN[None, None, :, None] * e2[:, :, None, :])
+    )  # (V, N, m, 3)
+    # the cut disk at center[0] (in {H}, then per view)
+    axis0 = center[1] - center[0]
+    seg0 = float(np.sqrt(axis0 @ axis0))
+    rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0) if seg0 > 1e-12 else (0.0, True)
+    a0 = axis0 / max(seg0, 1e-300)
+    h = np.array([1.0, 0.0, 0.0]) if abs(a0[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u1 = np.cross(a0, h)
+    u1 /= np.sqrt(u1 @ u1)
+    u2 = np.cross(a0, u1)
+    ring_H = _COS[:, None] * u1 + _SIN[:, None] * u2  # (m, 3)
+    out: list[Mask] = []
+    for v in range(nv):
+        ras = rasters[v]
+        buf = ras.buffer
+        buf[:] = 0
+        fixed = ras.to_fixed(outl[v])
+        if seg0 > 1e-12 and n >= 2:
+            rr = max(rc - shrink[v] * max(float(C[v, 0, 2]), _NEAR_M), 0.0) * _AREA_SCALE
+            rim = C[v, 0] + rr * (ring_H @ Rs[v].T)
+            pts = [ras.to_fixed(rim), fixed[1]]
+            if not cone:
+                front = (outl[v, 0] - C[v, 0]) @ (Rs[v] @ a0) >= 0
+                if np.any(front):
+                    pts.append(fixed[0][front])
+            cv2.fillConvexPoly(buf, cv2.convexHull(np.concatenate(pts)), 1, cv2.LINE_8, _SHIFT)
+        for i in range(1, n - 1):
+            hull = cv2.convexHull(np.concatenate((fixed[i], fixed[i + 1])))
+            cv2.fillConvexPoly(buf, hull, 1, cv2.LINE_8, _SHIFT)
+        if n == 1:
+            cv2.fillConvexPoly(buf, cv2.convexHull(fixed[0]), 1, cv2.LINE_8, _SHIFT)
+        out.append(ras.read())
+    return out
 
 
 def render_cylinder(

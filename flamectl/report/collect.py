@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,11 @@ class SessionInput:
     frames: list[Frame]
     fits: dict[str, FitsInput]
     trial: str | None = None
+    wind: str | None = None
+
+    def wind_of(self, frame: Frame) -> str | None:
+        """The frame's wind label, else the session's (a trial's ``wind``)."""
+        return frame.wind or self.wind
 
     def frame(self, frame_id: str) -> Frame | None:
         for f in self.frames:
@@ -256,6 +261,8 @@ def _find_closeup(path: Path, result: dict[str, Any]) -> Path | None:
         v = result.get(key)
         if isinstance(v, str) and (path / v).is_file():
             return path / v
+    if (path / "verify" / "closeup_rgb.png").is_file():
+        return path / "verify" / "closeup_rgb.png"
     cands = [
         p
         for p in sorted(path.rglob("*"))
@@ -280,10 +287,25 @@ def _find_hotspot(path: Path, result: dict[str, Any]) -> Path | None:
         v = result.get(key)
         if isinstance(v, str) and (path / v).is_file():
             return path / v
+    if (path / "verify" / "hotspot_rgb.png").is_file():
+        return path / "verify" / "hotspot_rgb.png"
     hits = sorted(
         p for p in path.rglob("*hotspot*") if p.is_file() and p.suffix.lower() in _IMAGE_EXT
     )
     return hits[0] if hits else None
+
+
+def _trial_wind(path: Path, result: dict[str, Any] | None) -> str | None:
+    """The trial's wind label: ``result.json``'s ``wind``, else ``trial.yaml``'s."""
+    w = (result or {}).get("wind")
+    if w is None and (path / "trial.yaml").is_file():
+        try:
+            info = yaml.safe_load((path / "trial.yaml").read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            info = None
+        if isinstance(info, dict):
+            w = info.get("wind")
+    return str(w) if isinstance(w, str) and w else None
 
 
 def _sessions_under(path: Path, depth: int = 3) -> list[Path]:
@@ -317,16 +339,17 @@ def load_trial(path: Path, inputs: Inputs) -> None:
         elif raw is not None:
             result = raw
     label = path.name
+    wind = _trial_wind(path, result)
     sessions: list[SessionInput] = []
     if is_session_dir(path):
         s = load_session(path, inputs, trial=label)
         if s is not None:
-            sessions.append(s)
+            sessions.append(replace(s, wind=wind))
     for sp in _sessions_under(path):
-        s = load_session(sp, inputs, extra_fit_dirs=[path] if sp.parent == path else [], trial=label)
+        extra = [path] if sp.parent == path else []
+        s = load_session(sp, inputs, extra_fit_dirs=extra, trial=label)
         if s is not None:
-            s = SessionInput(s.path, f"{label}/{sp.name}", s.session, s.frames, s.fits, label)
-            sessions.append(s)
+            sessions.append(replace(s, label=f"{label}/{sp.name}", wind=wind))
     inputs.sessions.extend(sessions)
     if result is None:
         return
@@ -394,7 +417,9 @@ def collect(paths: Iterable[Path | str]) -> Inputs:
         if not path.exists():
             inputs.skip(path, "not found")
         elif not path.is_dir():
-            inputs.skip(path, "not a folder (expected a trial folder, a folder of trials or a session)")
+            inputs.skip(
+                path, "not a folder (expected a trial folder, a folder of trials or a session)"
+            )
         elif not _walk(path, inputs, _MAX_DEPTH):
             inputs.skip(path, "no trial folders or capture sessions found in it")
     _dedupe_labels(inputs)
@@ -408,19 +433,13 @@ def _dedupe_labels(inputs: Inputs) -> None:
     for t in inputs.trials:
         counts[t.index] = counts.get(t.index, 0) + 1
     for i, t in enumerate(inputs.trials):
-        lab = str(t.index) if counts[t.index] == 1 else f"{t.index} ({t.path.parent.name}/{t.path.name})"
+        lab = (
+            str(t.index)
+            if counts[t.index] == 1
+            else f"{t.index} ({t.path.parent.name}/{t.path.name})"
+        )
         inputs.trials[i] = _replace_label(t, lab)
 
 
 def _replace_label(t: TrialInput, label: str) -> TrialInput:
-    from dataclasses import replace
-
     return replace(t, label=label)
-
-
-def read_yaml_quiet(path: Path) -> Any:
-    """YAML content or None (for optional metadata such as ``trial.yaml``)."""
-    try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
-        return None

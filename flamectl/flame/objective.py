@@ -1,0 +1,69 @@
+"""Refinement objectives: how well rendered silhouettes match the observed ones.
+
+An objective scores the rendered silhouettes of a candidate flame against the observations; the
+search maximises it. ``iou`` is the paper's: the sum over views of IoU(observed flame, rendered),
+counted over the pixels not ignored (the burner head). Register new objectives in
+:data:`OBJECTIVES`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.errors import ConfigError
+from flamectl.flame.silhouette import ViewObservation
+from flamectl.flame.tube import Mask
+
+
+class Objective(Protocol):
+    """Scores rendered silhouettes (one per view, same order as the views); higher is better."""
+
+    def __call__(self, rendered: Sequence[Mask]) -> float: ...
+
+
+class SumIoU:
+    """The paper's objective: Σ_views |I ∩ I_r| / |I ∪ I_r| over non-ignored pixels."""
+
+    def __init__(self, views: Sequence[ViewObservation]) -> None:
+        self.obs = [np.asarray(v.flame & v.valid, dtype=np.bool_) for v in views]
+        self.valid = [v.valid for v in views]
+        self.n_obs = [int(np.count_nonzero(o)) for o in self.obs]
+
+    def per_view(self, rendered: Sequence[Mask]) -> list[float]:
+        out = []
+        for r, o, val, n in zip(rendered, self.obs, self.valid, self.n_obs, strict=True):
+            rv = r & val
+            inter = np.count_nonzero(rv & o)
+            union = n + np.count_nonzero(rv) - inter
+            out.append(inter / union if union else 0.0)
+        return out
+
+    def __call__(self, rendered: Sequence[Mask]) -> float:
+        return float(sum(self.per_view(rendered)))
+
+
+ObjectiveFactory = Callable[[Sequence[ViewObservation]], Objective]
+
+OBJECTIVES: dict[str, ObjectiveFactory] = {"iou": SumIoU}
+
+
+def make_objective(name: str, views: Sequence[ViewObservation]) -> Objective:
+    """The objective registered as ``name`` for these views."""
+    try:
+        factory = OBJECTIVES[name]
+    except KeyError as err:
+        msg = f"flame_fit.objective: unknown {name!r} (known: {', '.join(sorted(OBJECTIVES))})"
+        raise ConfigError(msg) from err
+    return factory(views)
+
+
+def precision_iou(observed: NDArray[np.bool_], rendered: NDArray[np.bool_]) -> tuple[float, float]:
+    """The spec's scores: precision |I ∩ I_r| / |I_r| and IoU |I ∩ I_r| / |I ∪ I_r| (0 if empty)."""
+    inter = int(np.count_nonzero(observed & rendered))
+    nr = int(np.count_nonzero(rendered))
+    union = int(np.count_nonzero(observed)) + nr - inter
+    return (inter / nr if nr else 0.0), (inter / union if union else 0.0)

@@ -1,0 +1,146 @@
+"""Observed silhouettes: threshold, burner mask, flame components, boundary points, centroid.
+
+Per view: pixels above the threshold are the raw silhouette (what the spec scores against). The
+burner head (a cylinder behind the nozzle, from the known nozzle geometry) is hot but not flame:
+its silhouette is *ignored* (neither flame nor background) in the search. Of the rest, the flame
+is the component nearest the projected nozzle, plus pieces within ``neck_gap_px`` of it (a cooler
+neck can split the flame); other pieces (a hot spot on the ground) are dropped. Boundary points are
+the flame contour's pixels that are neither on the image border nor next to the burner mask: only
+they are true flame boundary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.flame.params import FitParams
+from flamectl.flame.tube import Mask, render_cylinder
+from flamectl.geometry.camera import PinholeCamera
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class ViewObservation:
+    """One view, ready for fitting.
+
+    Attributes
+    ----------
+    camera : PinholeCamera
+    T_cam_nozzle : ndarray (4, 4)
+    raw : (H, W) bool — pixels above threshold (the spec's observed silhouette).
+    flame : (H, W) bool — the flame's component(s), burner removed.
+    ignore : (H, W) bool — the burner head's (dilated) silhouette.
+    boundary_px : ndarray (M, 2) — flame boundary pixels (u, v), border/burner edges removed.
+    centroid_px : ndarray (2,) or None — centre of the flame area (distorted pixels).
+    nozzle_px : ndarray (2,) — projection of the nozzle (may be outside the image or NaN).
+    border_cut : bool — the flame touches the image border (its centroid is biased).
+    """
+
+    camera: PinholeCamera
+    T_cam_nozzle: Array
+    raw: Mask
+    flame: Mask
+    ignore: Mask
+    boundary_px: Array
+    centroid_px: Array | None
+    nozzle_px: Array
+    border_cut: bool
+
+    @property
+    def valid(self) -> Mask:
+        """Pixels that count in the objective."""
+        return np.asarray(~self.ignore, dtype=np.bool_)
+
+
+def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
+    """The burner head's silhouette (dilated by ``burner_margin_px``)."""
+    m = render_cylinder(
+        params.burner_radius_m, -params.burner_length_m, 0.0, camera, T_cam_nozzle, scale=1
+    )
+    if params.burner_margin_px > 0 and m.any():
+        k = 2 * params.burner_margin_px + 1
+        m = cv2.dilate(m.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    return m
+
+
+def select_flame(
+    candidate: Mask, nozzle_px: Array, params: FitParams, ignore: Mask | None = None
+) -> Mask:
+    """The flame's components of ``candidate``: nearest the nozzle (or touching the burner mask,
+    which hides the nozzle), grown by pieces within ``neck_gap_px``."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(candidate.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(candidate)
+    big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= params.min_component_px]
+    if not big:
+        return np.zeros_like(candidate)
+    h, w = candidate.shape
+    if np.all(np.isfinite(nozzle_px)):
+        # distance of every pixel to the nozzle point, clipped to the image
+        target = np.zeros((h, w), np.uint8)
+        uu = int(np.clip(round(float(nozzle_px[0])), 0, w - 1))
+        vv = int(np.clip(round(float(nozzle_px[1])), 0, h - 1))
+        target[vv, uu] = 1
+        if ignore is not None:
+            target[ignore] = 1  # the burner hides the nozzle: its mask is "at the nozzle"
+        dist = cv2.distanceTransform(1 - target, cv2.DIST_L2, 3)
+        if not (0 <= nozzle_px[0] < w and 0 <= nozzle_px[1] < h):
+            off = float(np.hypot(nozzle_px[0] - uu, nozzle_px[1] - vv))
+            dist = dist + off
+        seed = min(big, key=lambda i: float(dist[labels == i].min()))
+    else:
+        seed = max(big, key=lambda i: int(stats[i, cv2.CC_STAT_AREA]))
+    keep = labels == seed
+    if params.neck_gap_px > 0:
+        k = 2 * params.neck_gap_px + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        chosen = {seed}
+        while True:
+            grown = cv2.dilate(keep.astype(np.uint8), kernel).astype(bool)
+            touch = set(np.unique(labels[grown & (labels > 0)]).tolist()) & set(big)
+            new = touch - chosen
+            if not new:
+                break
+            chosen |= new
+            keep = np.isin(labels, list(chosen))
+    return np.asarray(keep, dtype=np.bool_)
+
+
+def observe(
+    temp_K: NDArray[np.floating],
+    camera: PinholeCamera,
+    T_cam_nozzle: Array,
+    threshold_K: float,
+    params: FitParams,
+) -> ViewObservation:
+    """Silhouettes, boundary points and centroid of one view (temperatures in Kelvin)."""
+    raw = np.asarray(temp_K > threshold_K, dtype=np.bool_)
+    ignore = burner_mask(camera, T_cam_nozzle, params)
+    nozzle = camera.project_from(T_cam_nozzle, np.zeros((1, 3)))[0]
+    flame = select_flame(raw & ~ignore, nozzle, params, ignore)
+    h, w = raw.shape
+    boundary = np.zeros((0, 2))
+    centroid = None
+    border_cut = False
+    if flame.any():
+        contours, _ = cv2.findContours(flame.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int64)
+        on_border = (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
+        border_cut = bool(on_border.any())
+        near_burner = cv2.dilate(ignore.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        ok = ~on_border & ~near_burner[pts[:, 1], pts[:, 0]]
+        pts = pts[ok]
+        if pts.shape[0] > params.max_boundary_points:
+            sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
+            pts = pts[sel]
+        boundary = pts.astype(np.float64)
+        v, u = np.nonzero(flame)
+        centroid = np.array([u.mean(), v.mean()])
+    return ViewObservation(
+        camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut
+    )

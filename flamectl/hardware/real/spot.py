@@ -1,0 +1,590 @@
+"""Boston Dynamics Spot through bosdyn-client (extra ``spot``: ``pip install 'flamectl[spot]'``).
+
+Opening (:func:`open_base`): reach the robot (robot-id, no login needed) → credentials → login →
+time sync → software E-stop endpoint with keep-alive → body lease with
+``LeaseKeepAlive``. The motors are powered on by the first :meth:`SpotBase.stand` (never by merely
+opening, so ``flamectl hw check`` does not power the robot), and powered off safely (sit, then cut)
+by :meth:`SpotBase.close`.
+
+Credentials never come from the config file: ``BOSDYN_CLIENT_USERNAME`` / ``BOSDYN_CLIENT_PASSWORD``
+(the SDK's variables), else ``base.credentials_file``, which must be readable by its owner only
+(``chmod 600``) and holds ``username: ...`` and ``password: ...`` lines. Secrets are never logged.
+
+Command building and feedback interpretation are pure functions (:func:`build_walk_command`,
+:func:`goal_in_odom`, :func:`walk_progress`, :func:`health_from_state`) on the SDK's real protobufs,
+so they are tested without a robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import stat
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.errors import HardwareError
+from flamectl.hardware.interfaces import BaseHealth, Pose2D
+
+log = logging.getLogger(__name__)
+
+SPOT_EXTRA = "pip install 'flamectl[spot]'"
+ENV_USERNAME = "BOSDYN_CLIENT_USERNAME"
+ENV_PASSWORD = "BOSDYN_CLIENT_PASSWORD"
+ODOM = "odom"
+BODY = "body"
+#: Body speeds below these count as standing still (m/s, rad/s).
+STILL_LINEAR_MPS = 0.03
+STILL_ANGULAR_RAD_S = 0.05
+
+
+def import_bosdyn() -> Any:
+    """Import bosdyn.client, or HardwareError naming the extra to install."""
+    # gRPC's C core logs TLS handshake failures on stderr at INFO unless told otherwise.
+    os.environ.setdefault("GRPC_VERBOSITY", "ERROR")
+    try:
+        import bosdyn.client
+        import bosdyn.client.frame_helpers
+        import bosdyn.client.math_helpers
+        import bosdyn.client.robot_command
+    except ImportError as err:
+        msg = f"the Spot backend needs bosdyn-client, which is not installed: {SPOT_EXTRA}"
+        raise HardwareError(msg) from err
+    return bosdyn.client
+
+
+# -- credentials -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Credentials:
+    """Spot login. The password never appears in ``repr`` (nor in logs)."""
+
+    username: str
+    password: str = field(repr=False)
+    source: str = "environment"
+
+
+def load_credentials(
+    credentials_file: Path | None = None, environ: dict[str, str] | None = None
+) -> Credentials:
+    """Credentials from the environment, else from an owner-only file; HardwareError otherwise."""
+    env = os.environ if environ is None else environ
+    user, password = env.get(ENV_USERNAME), env.get(ENV_PASSWORD)
+    if user and password:
+        return Credentials(user, password, "environment")
+    if credentials_file is not None:
+        return _read_credentials_file(Path(credentials_file))
+    msg = (
+        f"Spot credentials missing: set {ENV_USERNAME} and {ENV_PASSWORD}, or point "
+        "base.credentials_file at a file only you can read (chmod 600)"
+    )
+    raise HardwareError(msg)
+
+
+def _read_credentials_file(path: Path) -> Credentials:
+    try:
+        st = path.stat()
+    except OSError as err:
+        msg = f"Spot credentials file {path} cannot be read: {err.strerror}"
+        raise HardwareError(msg) from err
+    if not stat.S_ISREG(st.st_mode):
+        msg = f"Spot credentials file {path} is not a regular file"
+        raise HardwareError(msg)
+    if st.st_mode & 0o077:
+        msg = (
+            f"Spot credentials file {path} is accessible by group/others "
+            f"(mode {stat.S_IMODE(st.st_mode):o}); refusing it: chmod 600 {path}"
+        )
+        raise HardwareError(msg)
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        msg = f"Spot credentials file {path} is not owned by you; refusing it"
+        raise HardwareError(msg)
+    values: dict[str, str] = {}
+    for raw in path.read_text(encoding="utf-8").splitlines():
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        sep = ":" if ":" in line and ("=" not in line or line.index(":") < line.index("=")) else "="
+        key, _, value = line.partition(sep)
+        values[key.strip().lower()] = value.strip().strip("'\"")
+    user = values.get("username") or values.get(ENV_USERNAME.lower())
+    password = values.get("password") or values.get(ENV_PASSWORD.lower())
+    if not user or not password:
+        msg = f"Spot credentials file {path} needs 'username: ...' and 'password: ...' lines"
+        raise HardwareError(msg)
+    return Credentials(user, password, str(path))
+
+
+# -- pure command building / feedback interpretation --------------------------------------------
+
+
+def goal_in_odom(goal: Pose2D, snapshot: Any) -> tuple[float, float, float]:
+    """An SE(2) goal as (x, y, yaw) in the odom frame.
+
+    ``goal.frame`` is ``odom`` (returned as is) or ``body`` / ``flat_body``: then it is composed with
+    the body's gravity-aligned pose in odom taken from the frame tree ``snapshot``
+    (``bosdyn.api.FrameTreeSnapshot``).
+    """
+    if goal.frame == ODOM:
+        return float(goal.x), float(goal.y), float(goal.yaw)
+    if goal.frame not in (BODY, "flat_body"):
+        msg = f"Spot goals must be in the odom or body frame, got {goal.frame!r}"
+        raise HardwareError(msg)
+    bosdyn = import_bosdyn()
+    fh, mh = bosdyn.frame_helpers, bosdyn.math_helpers
+    odom_T_body = fh.get_se2_a_tform_b(snapshot, fh.ODOM_FRAME_NAME, fh.BODY_FRAME_NAME)
+    if odom_T_body is None:
+        msg = "Spot frame tree has no odom → body transform"
+        raise HardwareError(msg)
+    odom_T_goal = odom_T_body * mh.SE2Pose(goal.x, goal.y, goal.yaw)
+    return float(odom_T_goal.x), float(odom_T_goal.y), float(odom_T_goal.angle)
+
+
+def build_walk_command(
+    goal_odom: tuple[float, float, float],
+    *,
+    max_speed_mps: float,
+    max_yaw_rate_rad_s: float,
+    end_time_local_s: float,
+    time_converter: Any,
+) -> Any:
+    """The ``RobotCommand`` walking to ``goal_odom`` = (x, y, yaw) in odom, speed-limited.
+
+    ``end_time_local_s`` is the local wall-clock time (``time.time()``) by which the robot must
+    stop trying; ``time_converter`` (``bosdyn.util.RobotTimeConverter``, from the time sync) turns
+    it into robot time for the trajectory's ``end_time``.
+    """
+    bosdyn = import_bosdyn()
+    from bosdyn.api import geometry_pb2
+    from bosdyn.api.spot import robot_command_pb2 as spot_command_pb2
+
+    builder = bosdyn.robot_command.RobotCommandBuilder
+    limit = geometry_pb2.SE2VelocityLimit(
+        max_vel=geometry_pb2.SE2Velocity(
+            linear=geometry_pb2.Vec2(x=max_speed_mps, y=max_speed_mps), angular=max_yaw_rate_rad_s
+        ),
+        min_vel=geometry_pb2.SE2Velocity(
+            linear=geometry_pb2.Vec2(x=-max_speed_mps, y=-max_speed_mps),
+            angular=-max_yaw_rate_rad_s,
+        ),
+    )
+    params = builder.mobility_params()
+    params.vel_limit.CopyFrom(limit)
+    params.locomotion_hint = spot_command_pb2.HINT_AUTO
+    x, y, yaw = goal_odom
+    cmd = builder.synchro_se2_trajectory_point_command(
+        goal_x=x, goal_y=y, goal_heading=yaw, frame_name=bosdyn.frame_helpers.ODOM_FRAME_NAME, params=params
+    )
+    request = cmd.synchronized_command.mobility_command.se2_trajectory_request
+    request.end_time.CopyFrom(time_converter.robot_timestamp_from_local_secs(end_time_local_s))
+    return cmd
+
+
+def walk_progress(feedback: Any) -> tuple[bool, str | None]:
+    """Interpret a ``RobotCommandFeedbackResponse`` of a walk: (arrived, failure reason or None)."""
+    from bosdyn.api import basic_command_pb2
+
+    mobility = feedback.feedback.synchronized_feedback.mobility_command_feedback
+    status = basic_command_pb2.RobotCommandFeedbackStatus
+    if mobility.status != status.STATUS_PROCESSING:
+        return False, f"command no longer processing ({status.Status.Name(mobility.status)})"
+    traj = mobility.se2_trajectory_feedback
+    fb = basic_command_pb2.SE2TrajectoryCommand.Feedback
+    arrived = traj.status == fb.STATUS_AT_GOAL and traj.body_movement_status == fb.BODY_STATUS_SETTLED
+    return arrived, None
+
+
+def T_from_se3(pose: Any) -> NDArray[np.float64]:
+    """4×4 matrix of a ``math_helpers.SE3Pose``."""
+    return np.asarray(pose.to_matrix(), dtype=np.float64)
+
+
+def pose2d_from_T(T_odom_body: NDArray[np.float64]) -> Pose2D:
+    """The planar body pose (x, y, yaw about +Z) in odom."""
+    return Pose2D(
+        float(T_odom_body[0, 3]),
+        float(T_odom_body[1, 3]),
+        math.atan2(float(T_odom_body[1, 0]), float(T_odom_body[0, 0])),
+        ODOM,
+    )
+
+
+def health_from_state(
+    robot_state: Any, *, keepalive_age_s: float, lease_ok: bool, walking: bool
+) -> BaseHealth:
+    """BaseHealth from a ``bosdyn.api.RobotState`` plus what the client knows itself."""
+    from bosdyn.api import robot_state_pb2
+
+    estopped = any(
+        e.state == robot_state_pb2.EStopState.STATE_ESTOPPED for e in robot_state.estop_states
+    )
+    vel = robot_state.kinematic_state.velocity_of_body_in_odom
+    lin = math.hypot(vel.linear.x, vel.linear.y)
+    ang = abs(vel.angular.z)
+    moving = walking or lin > STILL_LINEAR_MPS or ang > STILL_ANGULAR_RAD_S
+    return BaseHealth(
+        estop_engaged=estopped,
+        estop_keepalive_age_s=keepalive_age_s,
+        lease_ok=lease_ok,
+        moving=moving,
+    )
+
+
+# -- keep-alives that remember their last success ----------------------------------------------
+
+
+def _tracked_estop_keepalive(endpoint: Any, **kwargs: Any) -> Any:
+    from bosdyn.client.estop import EstopKeepAlive
+
+    class TrackedEstopKeepAlive(EstopKeepAlive):  # type: ignore[misc]
+        last_ok: float | None = None
+
+        def _ok(self) -> None:
+            self.last_ok = time.monotonic()
+            super()._ok()
+
+    return TrackedEstopKeepAlive(endpoint, **kwargs)
+
+
+def _tracked_lease_keepalive(lease_client: Any, **kwargs: Any) -> Any:
+    from bosdyn.client.lease import LeaseKeepAlive
+
+    class TrackedLeaseKeepAlive(LeaseKeepAlive):  # type: ignore[misc]
+        last_ok: float | None = None
+
+        def _ok(self) -> None:
+            self.last_ok = time.monotonic()
+            super()._ok()
+
+    return TrackedLeaseKeepAlive(lease_client, **kwargs)
+
+
+# -- the backend -------------------------------------------------------------------------------
+
+
+@dataclass
+class SpotClients:
+    """What :class:`SpotBase` talks to (real SDK objects, or test doubles)."""
+
+    robot: Any
+    command: Any
+    state: Any
+    lease: Any = None
+    estop_endpoint: Any = None
+    estop_keepalive: Any = None
+    lease_keepalive: Any = None
+
+
+class SpotBase:
+    """The :class:`~flamectl.hardware.interfaces.Base` on a real Spot."""
+
+    def __init__(self, clients: SpotClients, section: Any, hostname: str = "spot") -> None:
+        self.c = clients
+        self.hostname = hostname
+        self.max_speed_mps = float(section.max_speed_mps)
+        self.max_yaw_rate_rad_s = float(getattr(section, "max_yaw_rate_rad_s", 1.0))
+        self.walk_timeout_s = float(section.walk_timeout_s)
+        self.rpc_timeout_s = float(getattr(section, "rpc_timeout_s", 2.0))
+        self.lease_interval_s = float(getattr(section, "lease_interval_s", 1.0))
+        self.power_off_on_close = bool(getattr(section, "power_off_on_close", True))
+        self.feedback_period_s = 0.1
+        self._walking = False
+        self._powered_by_us = False
+        self._closed = False
+        self._lock = threading.RLock()
+
+    # -- state ------------------------------------------------------------------------------
+    def _call(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except HardwareError:
+            raise
+        except Exception as err:
+            msg = f"Spot {self.hostname}: {what} failed: {type(err).__name__}: {err}"
+            raise HardwareError(msg) from err
+
+    def robot_state(self) -> Any:
+        return self._call("reading the robot state", self.c.state.get_robot_state, timeout=self.rpc_timeout_s)
+
+    def frame_tree(self) -> Any:
+        """The current ``FrameTreeSnapshot`` (odom, vision, body, flat_body, feet, ...)."""
+        return self.robot_state().kinematic_state.transforms_snapshot
+
+    def T_a_b(self, frame_a: str, frame_b: str, snapshot: Any = None) -> NDArray[np.float64]:
+        """``T_a_b`` between two frames of the frame tree, shape (4, 4)."""
+        from bosdyn.client.frame_helpers import get_a_tform_b
+
+        snap = self.frame_tree() if snapshot is None else snapshot
+        pose = get_a_tform_b(snap, frame_a, frame_b)
+        if pose is None:
+            msg = f"Spot frame tree has no transform {frame_a} → {frame_b}"
+            raise HardwareError(msg)
+        return T_from_se3(pose)
+
+    def T_odom_body(self) -> NDArray[np.float64]:
+        return self.T_a_b(ODOM, BODY)
+
+    def pose(self) -> Pose2D:
+        return pose2d_from_T(self.T_odom_body())
+
+    def _keepalive_age_s(self) -> float:
+        last = getattr(self.c.estop_keepalive, "last_ok", None)
+        return math.inf if last is None else max(0.0, time.monotonic() - last)
+
+    def _lease_ok(self) -> bool:
+        ka = self.c.lease_keepalive
+        if ka is None or not ka.is_alive():
+            return False
+        try:
+            ka.lease_wallet.get_lease()
+        except Exception:  # noqa: BLE001 - revoked / not owned / none: all mean "no lease"
+            return False
+        last = getattr(ka, "last_ok", None)
+        return last is not None and time.monotonic() - last < 3 * self.lease_interval_s + 1.0
+
+    def health(self) -> BaseHealth:
+        return health_from_state(
+            self.robot_state(),
+            keepalive_age_s=self._keepalive_age_s(),
+            lease_ok=self._lease_ok(),
+            walking=self._walking,
+        )
+
+    # -- motion -----------------------------------------------------------------------------
+    def _ensure_powered(self) -> None:
+        robot = self.c.robot
+        if self._call("reading the power state", robot.is_powered_on, timeout=self.rpc_timeout_s):
+            return
+        log.info("Spot %s: powering on the motors", self.hostname)
+        self._call("powering on", robot.power_on, timeout_sec=20)
+        self._powered_by_us = True
+
+    def stand(self) -> None:
+        from bosdyn.client.robot_command import blocking_stand
+
+        with self._lock:
+            self._ensure_powered()
+            self._call("standing up", blocking_stand, self.c.command, timeout_sec=10)
+
+    def sit(self) -> None:
+        from bosdyn.client.robot_command import blocking_sit
+
+        with self._lock:
+            self._call("sitting down", blocking_sit, self.c.command, timeout_sec=10)
+
+    def walk_to(self, goal: Pose2D, timeout_s: float | None = None) -> None:
+        """Walk to an SE(2) goal (odom, or body: converted through the frame tree) and block."""
+        timeout = self.walk_timeout_s if timeout_s is None else float(timeout_s)
+        with self._lock:
+            goal_odom = goal_in_odom(goal, self.frame_tree() if goal.frame != ODOM else None)
+            converter = self._call(
+                "time sync", self.c.robot.time_sync.get_robot_time_converter, timesync_timeout_sec=1.0
+            )
+            cmd = build_walk_command(
+                goal_odom,
+                max_speed_mps=self.max_speed_mps,
+                max_yaw_rate_rad_s=self.max_yaw_rate_rad_s,
+                end_time_local_s=time.time() + timeout,
+                time_converter=converter,
+            )
+            cmd_id = self._call("sending the walk command", self.c.command.robot_command, cmd, timeout=self.rpc_timeout_s)
+            self._walking = True
+            try:
+                self._wait_walk(cmd_id, goal_odom, timeout)
+            finally:
+                self._walking = False
+
+    def _wait_walk(self, cmd_id: Any, goal_odom: tuple[float, float, float], timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            fb = self._call(
+                "reading walk feedback",
+                self.c.command.robot_command_feedback,
+                cmd_id,
+                timeout=self.rpc_timeout_s,
+            )
+            arrived, failure = walk_progress(fb)
+            if arrived:
+                return
+            if failure is not None:
+                msg = f"Spot {self.hostname}: walk to {_fmt_goal(goal_odom)} failed: {failure}"
+                raise HardwareError(msg)
+            if time.monotonic() >= deadline:
+                self._stop_quietly()
+                msg = f"Spot {self.hostname}: walk to {_fmt_goal(goal_odom)} timed out after {timeout_s:g} s"
+                raise HardwareError(msg)
+            time.sleep(self.feedback_period_s)
+
+    def stop(self) -> None:
+        from bosdyn.client.robot_command import RobotCommandBuilder
+
+        if self._closed:
+            return
+        self._call("stopping", self.c.command.robot_command, RobotCommandBuilder.stop_command(), timeout=self.rpc_timeout_s)
+
+    def _stop_quietly(self) -> None:
+        try:
+            self.stop()
+        except HardwareError:
+            log.warning("Spot %s: stop command failed", self.hostname, exc_info=True)
+
+    # -- shutdown ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop, power off safely (sit, then cut) if we powered on, return the lease, end the E-stop."""
+        with self._lock:
+            if self._closed:
+                return
+            errors: list[BaseException] = []
+            if self._powered_by_us and self.power_off_on_close:
+                self._stop_quietly()
+                try:
+                    self._call("powering off", self.c.robot.power_off, cut_immediately=False, timeout_sec=20)
+                except HardwareError as err:
+                    log.error("%s", err)
+                    errors.append(err)
+            self._closed = True
+            for name, fn in (
+                ("lease keep-alive", getattr(self.c.lease_keepalive, "shutdown", None)),
+                ("E-stop keep-alive", getattr(self.c.estop_keepalive, "shutdown", None)),
+                ("E-stop endpoint", getattr(self.c.estop_endpoint, "deregister", None)),
+                ("time sync", getattr(self.c.robot, "stop_time_sync", None)),
+            ):
+                if fn is None:
+                    continue
+                try:
+                    fn()
+                except Exception as err:  # noqa: BLE001 - release everything we can
+                    log.warning("Spot %s: ending the %s failed: %s", self.hostname, name, err)
+            if errors:
+                raise errors[0]
+
+
+def _fmt_goal(goal: tuple[float, float, float]) -> str:
+    return f"(x={goal[0]:.2f} m, y={goal[1]:.2f} m, yaw={math.degrees(goal[2]):.0f}°) in odom"
+
+
+# -- opening -----------------------------------------------------------------------------------
+
+
+def _explain(err: BaseException, host: str, step: str) -> HardwareError:
+    """One line for an SDK error at a step of opening."""
+    from bosdyn.client import exceptions as ex
+    from bosdyn.client import time_sync
+    from bosdyn.client.auth import InvalidLoginError
+    from bosdyn.client.lease import ResourceAlreadyClaimedError
+
+    if isinstance(err, ex.UnknownDnsNameError):
+        msg = f"Spot hostname {host!r} does not resolve (check base.hostname)"
+    elif isinstance(err, ex.TimedOutError):
+        msg = f"Spot at {host} did not answer in time ({step}): robot off or not on its network?"
+    elif isinstance(err, ex.UnableToConnectToRobotError):
+        msg = f"Spot at {host} unreachable (robot off, wrong base.hostname, or not on its network)"
+    elif isinstance(err, ex.ProxyConnectionError | ex.PersistentRpcError) and step == "reaching the robot":
+        msg = f"Spot at {host} unreachable: {type(err).__name__} (is base.hostname the robot?)"
+    elif isinstance(err, time_sync.TimeSyncError):
+        msg = f"Spot at {host}: time sync not established ({type(err).__name__}): check the network"
+    elif isinstance(err, InvalidLoginError):
+        msg = f"Spot at {host} refused the login (check {ENV_USERNAME} / {ENV_PASSWORD})"
+    elif isinstance(err, ResourceAlreadyClaimedError):
+        msg = (
+            f"Spot at {host}: the body lease is held by another client (the tablet?); release it "
+            "or set base.take_lease: true"
+        )
+    else:
+        msg = f"Spot at {host}: {step} failed: {type(err).__name__}: {err}"
+    return HardwareError(msg)
+
+
+def connect(section: Any) -> SpotClients:
+    """Log in, sync time, register the E-stop endpoint and take the lease (not powering on)."""
+    bosdyn = import_bosdyn()
+    from bosdyn.client.estop import EstopClient, EstopEndpoint
+    from bosdyn.client.lease import LeaseClient
+    from bosdyn.client.robot_command import RobotCommandClient
+    from bosdyn.client.robot_id import RobotIdClient
+    from bosdyn.client.robot_state import RobotStateClient
+
+    host = section.hostname
+    timeout = float(getattr(section, "connect_timeout_s", 5.0))
+    step = "connecting"
+    clients: SpotClients | None = None
+    try:
+        sdk = bosdyn.create_standard_sdk("flamectl")
+        robot = sdk.create_robot(host)
+        step = "reaching the robot"
+        robot.ensure_client(RobotIdClient.default_service_name).get_id(timeout=timeout)
+        creds = load_credentials(getattr(section, "credentials_file", None))
+        step = "logging in"
+        robot.authenticate(creds.username, creds.password, timeout=timeout)
+        del creds
+        step = "time sync"
+        robot.start_time_sync()
+        robot.time_sync.wait_for_sync(timeout_sec=timeout)
+        clients = SpotClients(
+            robot=robot,
+            command=robot.ensure_client(RobotCommandClient.default_service_name),
+            state=robot.ensure_client(RobotStateClient.default_service_name),
+            lease=robot.ensure_client(LeaseClient.default_service_name),
+        )
+        step = "registering the E-stop endpoint"
+        estop_client = robot.ensure_client(EstopClient.default_service_name)
+        endpoint = EstopEndpoint(estop_client, "flamectl", float(section.estop_timeout_s))
+        endpoint.force_simple_setup()
+        clients.estop_endpoint = endpoint
+        keepalive = _tracked_estop_keepalive(endpoint, rpc_timeout_seconds=min(timeout, float(section.estop_timeout_s)))
+        clients.estop_keepalive = keepalive
+        keepalive.allow()  # raises if the check-in fails
+        keepalive.last_ok = time.monotonic()
+        step = "taking the body lease"
+        if getattr(section, "take_lease", False):
+            clients.lease.take(timeout=timeout)
+        else:
+            clients.lease.acquire(timeout=timeout)
+        clients.lease_keepalive = _tracked_lease_keepalive(
+            clients.lease,
+            must_acquire=True,
+            return_at_exit=True,
+            rpc_interval_seconds=float(getattr(section, "lease_interval_s", 1.0)),
+        )
+        clients.lease_keepalive.last_ok = time.monotonic()
+    except HardwareError:
+        _release(clients)
+        raise
+    except Exception as err:
+        _release(clients)
+        raise _explain(err, host, step) from err
+    return clients
+
+
+def _release(clients: SpotClients | None) -> None:
+    if clients is None:
+        return
+    for obj, method in (
+        (clients.lease_keepalive, "shutdown"),
+        (clients.estop_keepalive, "shutdown"),
+        (clients.estop_endpoint, "deregister"),
+        (clients.robot, "stop_time_sync"),
+    ):
+        fn = getattr(obj, method, None) if obj is not None else None
+        if fn is None:
+            continue
+        try:
+            fn()
+        except Exception:  # noqa: BLE001
+            log.debug("releasing %s failed", method, exc_info=True)
+
+
+def open_base(section: Any, ctx: Any) -> SpotBase:
+    """Registry factory for ``base.backend: spot`` (section: :class:`BaseConfig`)."""
+    if not section.hostname:
+        msg = "base.backend 'spot' needs base.hostname"
+        raise HardwareError(msg)
+    return SpotBase(connect(section), section, section.hostname)

@@ -1,0 +1,341 @@
+"""Manipulation planning: the nozzle pose whose predicted flame footprint is centred on the weed.
+
+The flame is a tube (``center`` (N, 3), ``radius`` (N,) in {H}: the fits.jsonl pair, so any model
+works) estimated at a known nozzle orientation ``R_odom_nozzle``. Wind and buoyancy act in the
+world frame, so the estimate holds for that orientation: the planner keeps it and searches the
+nozzle *position* only (the paper's "combined position of the centre of the weed and the flame
+surface"). The footprint is the tube's cross-section with the horizontal target plane (the
+plant's top, or the ground); for each candidate nozzle height it is computed once with the
+nozzle at the origin, and the nozzle is then placed so that the footprint's centroid lands on the
+weed centre. Heights are scored by
+
+    coverage (share of the weed disk inside the footprint)
+    − spill_weight · spill (share of the footprint outside the weed disk)
+    − neighbour_weight · share of the footprint on neighbouring plants (with a margin),
+
+and the best one that is IK-feasible (within joint limits, with a margin) and keeps the nozzle at
+least ``min_nozzle_height_m`` above the ground wins. Orientations are chosen before the flame is
+lit, with a nominal flame (:func:`nominal_tube`), by :func:`choose_orientation`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.errors import FlamectlError
+from flamectl.flame.tube import Tube
+from flamectl.geometry.transforms import compose, invert, transform_from_rt
+
+Array = NDArray[np.float64]
+IkFn = Callable[[Array, Array | None], Array | None]
+"""``ik(T_arm_ee, q_seed) -> q | None`` (the :class:`flamectl.hardware.interfaces.Arm` method)."""
+
+
+class AimError(FlamectlError):
+    """No feasible flaming pose (out of reach, too low, every candidate on a neighbour)."""
+
+
+# -- geometry ------------------------------------------------------------------------------
+def nozzle_rotation(azimuth_rad: float, tilt_rad: float, roll_rad: float = 0.0) -> Array:
+    """``R_odom_nozzle`` (3, 3): +Z_H tilted ``tilt_rad`` from straight down toward ``azimuth_rad``.
+
+    With roll 0, +Y_H is horizontal (to the left of the pointing direction) and +X_H completes the
+    frame; ``roll_rad`` turns the nozzle about its own axis.
+    """
+    ca, sa = np.cos(azimuth_rad), np.sin(azimuth_rad)
+    fwd = np.array([ca, sa, 0.0])
+    z = np.sin(tilt_rad) * fwd + np.cos(tilt_rad) * np.array([0.0, 0.0, -1.0])
+    y = np.array([-sa, ca, 0.0])
+    x = np.cross(y, z)
+    R0 = np.column_stack([x, y, z])
+    cr, sr = np.cos(roll_rad), np.sin(roll_rad)
+    Rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(R0 @ Rz, dtype=np.float64)
+
+
+def nominal_tube(length_m: float, r0_m: float = 0.008, r1_m: float = 0.03, n: int = 16) -> Tube:
+    """A straight flame along +Z_H (planning before the torch is lit): radius r0 → r1 → round tip."""
+    s = np.linspace(0.0, length_m, n)
+    u = s / length_m
+    r = r0_m + (r1_m - r0_m) * np.sin(np.pi * np.minimum(u, 0.999) * 0.75) / np.sin(0.75 * np.pi)
+    r = np.where(u > 0.85, r * np.sqrt(np.clip((1 - u) / 0.15, 0.05, 1.0)), r)
+    return Tube(np.column_stack([np.zeros(n), np.zeros(n), s]), r)
+
+
+def mean_tube(tubes: Sequence[Tube]) -> Tube:
+    """Point-wise median of tubes with the same number of samples (a robust mean flame)."""
+    if not tubes:
+        msg = "mean_tube: no tubes"
+        raise ValueError(msg)
+    n = tubes[0].center.shape[0]
+    same = [t for t in tubes if t.center.shape[0] == n]
+    C = np.median(np.stack([t.center for t in same]), axis=0)
+    r = np.median(np.stack([t.radius for t in same]), axis=0)
+    return Tube(C, r)
+
+
+@dataclass(frozen=True, eq=False)
+class Footprint:
+    """The flame's cross-section with a horizontal plane, relative to the nozzle's (x, y).
+
+    ``points`` (M, 2): the centres of the covered grid cells (odom axes, origin under the nozzle);
+    ``cell_m``: the grid spacing; ``area_m2``; ``centroid`` (2,) (NaN if empty).
+    """
+
+    points: Array
+    cell_m: float
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.points.shape[0] * self.cell_m**2)
+
+    @property
+    def empty(self) -> bool:
+        return self.points.shape[0] == 0
+
+    @property
+    def centroid(self) -> Array:
+        if self.empty:
+            return np.full(2, np.nan)
+        return np.asarray(self.points.mean(axis=0), dtype=np.float64)
+
+
+def footprint(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003) -> Footprint:
+    """Cross-section of the tube (nozzle at the origin, rotated by ``R_odom_nozzle``) with the plane
+    ``z = plane_dz_m`` (negative: below the nozzle), sampled on a ``cell_m`` grid."""
+    R = np.asarray(R_odom_nozzle, dtype=np.float64)
+    # densify the centre line to find where it is within reach of the plane
+    C = tube.center @ R.T
+    r = tube.radius
+    k = 6
+    t = np.linspace(0.0, 1.0, k, endpoint=False)
+    Cd = np.concatenate([C[:-1] + tt * (C[1:] - C[:-1]) for tt in t] + [C[-1:]])
+    rd = np.concatenate([r[:-1] + tt * (r[1:] - r[:-1]) for tt in t] + [r[-1:]])
+    near = np.abs(Cd[:, 2] - plane_dz_m) <= rd + cell_m
+    if not np.any(near):
+        return Footprint(np.zeros((0, 2)), cell_m)
+    lo = np.min(Cd[near, :2] - rd[near, None], axis=0) - cell_m
+    hi = np.max(Cd[near, :2] + rd[near, None], axis=0) + cell_m
+    xs = np.arange(lo[0], hi[0] + cell_m, cell_m)
+    ys = np.arange(lo[1], hi[1] + cell_m, cell_m)
+    X, Y = np.meshgrid(xs, ys, indexing="xy")
+    P = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, plane_dz_m)])
+    inside = tube.contains(P @ R)  # odom offsets → {H}: R^T p, row-wise p @ R
+    return Footprint(P[inside, :2].copy(), cell_m)
+
+
+# -- the target ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Neighbour:
+    """A plant to keep the flame off: centre (x, y) in odom and radius (m)."""
+
+    xy: tuple[float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class AimTarget:
+    """The weed: centre (x, y, z) in odom (z = the target plane), extent radius, neighbours, ground."""
+
+    center: tuple[float, float, float]
+    radius_m: float
+    ground_z: float
+    neighbours: tuple[Neighbour, ...] = ()
+
+
+@dataclass(frozen=True)
+class AimScore:
+    coverage: float
+    spill: float
+    neighbour: float
+    score: float
+
+
+def score_footprint(
+    fp: Footprint,
+    offset_xy: Array,
+    target: AimTarget,
+    *,
+    spill_weight: float = 4.0,
+    neighbour_weight: float = 20.0,
+    neighbour_margin_m: float = 0.03,
+    coverage_radius_frac: float = 1.0,
+) -> AimScore:
+    """Score a footprint placed at nozzle (x, y) = ``offset_xy`` against the target."""
+    if fp.empty:
+        return AimScore(0.0, 1.0, 0.0, -1e9)
+    P = fp.points + np.asarray(offset_xy, dtype=np.float64)[:2]
+    c = np.asarray(target.center[:2])
+    rw = max(target.radius_m * coverage_radius_frac, 1e-3)
+    d = np.linalg.norm(P - c, axis=1)
+    in_weed = d <= rw
+    covered_area = float(np.count_nonzero(in_weed)) * fp.cell_m**2
+    coverage = min(covered_area / (np.pi * rw * rw), 1.0)
+    spill = 1.0 - float(np.count_nonzero(in_weed)) / P.shape[0]
+    on_nb = np.zeros(P.shape[0], dtype=bool)
+    for nb in target.neighbours:
+        on_nb |= np.linalg.norm(P - np.asarray(nb.xy), axis=1) <= nb.radius_m + neighbour_margin_m
+    nbs = float(np.count_nonzero(on_nb)) / P.shape[0]
+    return AimScore(coverage, spill, nbs, coverage - spill_weight * spill - neighbour_weight * nbs)
+
+
+# -- the plan ------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class AimPlan:
+    """A flaming pose.
+
+    ``T_odom_nozzle``, ``T_arm_ee`` (4, 4); ``q`` (6,) joint angles; ``height_m`` nozzle height above
+    the ground; ``footprint_center`` (2,) predicted footprint centroid in odom; ``margin_rad``
+    smallest distance of a joint to its limit.
+    """
+
+    T_odom_nozzle: Array
+    T_arm_ee: Array
+    q: Array
+    height_m: float
+    footprint_center: Array
+    footprint_area_m2: float
+    score: AimScore
+    margin_rad: float
+    candidates: int = field(default=0)
+
+    def to_record(self) -> dict[str, object]:
+        return {
+            "nozzle_odom": [round(float(v), 5) for v in self.T_odom_nozzle[:3, 3]],
+            "nozzle_dir_odom": [round(float(v), 5) for v in self.T_odom_nozzle[:3, 2]],
+            "height_m": round(self.height_m, 4),
+            "q": [round(float(v), 5) for v in self.q],
+            "footprint_center_odom": [round(float(v), 5) for v in self.footprint_center],
+            "footprint_area_cm2": round(self.footprint_area_m2 * 1e4, 2),
+            "coverage": round(self.score.coverage, 4),
+            "spill": round(self.score.spill, 4),
+            "neighbour_overlap": round(self.score.neighbour, 4),
+            "joint_margin_deg": round(float(np.degrees(self.margin_rad)), 2),
+        }
+
+
+@dataclass(frozen=True)
+class ArmModel:
+    """What the planner needs of the arm: its IK, limits, where its base is, the nozzle mount."""
+
+    ik: IkFn
+    lower_rad: Array
+    upper_rad: Array
+    T_odom_arm: Array
+    T_ee_nozzle: Array
+    min_margin_rad: float = float(np.radians(3.0))
+
+    def solve(self, T_odom_nozzle: Array, q_seed: Array | None) -> tuple[Array, Array, float] | None:
+        """(q, T_arm_ee, margin) reaching the nozzle pose with a joint margin, or None."""
+        T_arm_ee = compose(invert(self.T_odom_arm), T_odom_nozzle, invert(self.T_ee_nozzle))
+        q = self.ik(T_arm_ee, q_seed)
+        if q is None:
+            return None
+        q = np.asarray(q, dtype=np.float64)
+        margin = float(np.min(np.minimum(q - self.lower_rad, self.upper_rad - q)))
+        if margin < self.min_margin_rad:
+            return None
+        return q, T_arm_ee, margin
+
+
+def plan_aim(
+    tube: Tube,
+    R_odom_nozzle: Array,
+    target: AimTarget,
+    arm: ArmModel,
+    *,
+    min_nozzle_height_m: float,
+    max_nozzle_height_m: float = 0.6,
+    height_step_m: float = 0.005,
+    q_seed: Array | None = None,
+    max_ik: int = 6,
+    cell_m: float = 0.003,
+    spill_weight: float = 4.0,
+) -> AimPlan:
+    """The best IK-feasible nozzle position for the flame ``tube`` at orientation ``R_odom_nozzle``.
+
+    Raises :class:`AimError` if no height gives a footprint, or none of the best ``max_ik``
+    candidates is reachable.
+    """
+    R = np.asarray(R_odom_nozzle, dtype=np.float64)
+    cz = float(target.center[2])
+    cands: list[tuple[float, float, Array, Footprint, AimScore]] = []
+    h = min_nozzle_height_m
+    while h <= max_nozzle_height_m + 1e-9:
+        nozzle_z = target.ground_z + h
+        fp = footprint(tube, R, cz - nozzle_z, cell_m)
+        if not fp.empty:
+            xy = np.asarray(target.center[:2]) - fp.centroid
+            sc = score_footprint(fp, xy, target, spill_weight=spill_weight)
+            cands.append((sc.score, h, xy, fp, sc))
+        h += height_step_m
+    if not cands:
+        msg = (
+            f"aim: the flame does not reach the target plane from any nozzle height in "
+            f"[{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m above the ground"
+        )
+        raise AimError(msg)
+    cands.sort(key=lambda c: -c[0])
+    tried = 0
+    for sc_val, h, xy, fp, sc in cands:
+        if tried >= max_ik:
+            break
+        if sc_val < -1e8:
+            break
+        T = transform_from_rt(R, [xy[0], xy[1], target.ground_z + h])
+        tried += 1
+        sol = arm.solve(T, q_seed)
+        if sol is None:
+            continue
+        q, T_arm_ee, margin = sol
+        return AimPlan(T, T_arm_ee, q, h, xy + fp.centroid, fp.area_m2, sc, margin, len(cands))
+    msg = f"aim: none of the {tried} best flaming poses is reachable within joint limits"
+    raise AimError(msg)
+
+
+def choose_orientation(
+    tube: Tube,
+    target: AimTarget,
+    arm: ArmModel,
+    *,
+    azimuth_rad: float,
+    min_nozzle_height_m: float,
+    tilts_deg: Sequence[float] = (30.0, 20.0, 40.0, 10.0, 50.0, 0.0),
+    rolls_deg: Sequence[float] = (0.0, 180.0, 90.0, -90.0),
+    q_seed: Array | None = None,
+    accept: Callable[[Array, AimPlan], bool] | None = None,
+) -> tuple[Array, AimPlan]:
+    """A nozzle orientation from which ``tube`` can be aimed at the target, and that aim.
+
+    Tilts (from straight down toward ``azimuth_rad``: away from the robot) and rolls are tried in
+    order; the first orientation whose aim is feasible (and passes ``accept(R, plan)``, e.g. a
+    check that a park pose exists too) wins.
+    """
+    last: Exception | None = None
+    for tilt in tilts_deg:
+        for roll in rolls_deg:
+            R = nozzle_rotation(azimuth_rad, np.radians(tilt), np.radians(roll))
+            try:
+                plan = plan_aim(
+                    tube, R, target, arm, min_nozzle_height_m=min_nozzle_height_m, q_seed=q_seed, max_ik=2
+                )
+            except AimError as err:
+                last = err
+                continue
+            if accept is None or accept(R, plan):
+                return R, plan
+    msg = f"aim: no nozzle orientation can flame the weed ({last})"
+    raise AimError(msg)
+
+
+def raised(plan_T: Array, dz_m: float, back_xy: Array | None = None) -> Array:
+    """A nozzle pose moved up by ``dz_m`` (and horizontally by ``back_xy``), same orientation."""
+    T = np.asarray(plan_T, dtype=np.float64).copy()
+    T[2, 3] += dz_m
+    if back_xy is not None:
+        T[:2, 3] += np.asarray(back_xy, dtype=np.float64)[:2]
+    return T

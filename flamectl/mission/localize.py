@@ -1,0 +1,137 @@
+"""Weed localisation in an RGB-D view: detect, take the centre and its depth, carry it to odom.
+
+For each detection the plant's 3-D points (its mask pixels, or the central half of its box for box
+detectors) are taken from the depth image into the odom frame through the calibration chain
+(``T_odom_rgbd``). The plant's top height is their median z; the weed centre is where the ray
+through the box centre meets the horizontal plane at that height (a tilted camera's z-depth is
+not a horizontal plane, so the ray is intersected rather than scaled by a depth). The extent is
+the box's half-diagonal-free size: half the larger side, at the plant's range. The ground height
+is the median z of the valid non-vegetation points (None if too few).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.geometry.camera import PinholeCamera
+from flamectl.geometry.transforms import transform_points
+from flamectl.mission.detect import Detection, Detector, box_pixels
+from flamectl.mission.verify import rgbd_points
+
+Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
+
+
+@dataclass(frozen=True, eq=False)
+class PlantLocation:
+    """One plant located in odom.
+
+    Attributes
+    ----------
+    detection : Detection
+        In the image it was seen in.
+    center_odom : ndarray (3,)
+        Weed centre (x, y on the ground; z = the plant's top height), metres.
+    radius_m : float
+        Half the larger box side at the plant's range: its extent on the ground.
+    footprint_odom : ndarray (M, 2)
+        Ground-plane (x, y) of the plant's 3-D points (subsampled), for keep-off checks.
+    depth_m : float
+        Median z-depth of the plant's pixels.
+    """
+
+    detection: Detection
+    center_odom: Array
+    radius_m: float
+    depth_m: float
+    footprint_odom: Array = field(repr=False)
+
+    def to_record(self) -> dict[str, object]:
+        return {
+            **self.detection.to_record(),
+            "center_odom": [round(float(v), 5) for v in self.center_odom],
+            "radius_m": round(self.radius_m, 4),
+            "depth_m": round(self.depth_m, 4),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class SceneLocation:
+    """Every plant of one RGB-D view, and the ground height (odom z, None if unknown)."""
+
+    plants: list[PlantLocation]
+    ground_z: float | None
+    T_odom_rgbd: Array
+
+
+def _plant_pixels(det: Detection, shape: tuple[int, int]) -> Mask:
+    if det.mask is not None:
+        return det.mask
+    x0, y0, x1, y1 = box_pixels(det.bbox, shape)
+    qx, qy = (x1 - x0) // 4, (y1 - y0) // 4
+    m = np.zeros(shape, dtype=bool)
+    m[y0 + qy : max(y1 - qy, y0 + qy + 1), x0 + qx : max(x1 - qx, x0 + qx + 1)] = True
+    return m
+
+
+def locate_plant(
+    det: Detection,
+    points_odom: Array,
+    valid: Mask,
+    camera: PinholeCamera,
+    T_odom_rgbd: Array,
+    depth_m: NDArray[np.floating],
+) -> PlantLocation | None:
+    """Locate one detection (None if it has no valid depth)."""
+    pix = _plant_pixels(det, camera.shape) & valid
+    if np.count_nonzero(pix) < 3:
+        return None
+    P = points_odom[pix]
+    top_z = float(np.median(P[:, 2]))
+    d = float(np.median(np.asarray(depth_m)[pix]))
+    origin = T_odom_rgbd[:3, 3]
+    ray = T_odom_rgbd[:3, :3] @ camera.backproject(np.array([det.center_px]))[0]
+    if abs(ray[2]) > 1e-6:
+        s = (top_z - origin[2]) / ray[2]
+        center = origin + s * ray if s > 0 else P.mean(axis=0)
+    else:
+        center = P.mean(axis=0)
+    radius = 0.5 * max(det.width_px, det.height_px) * d / camera.fx
+    step = max(1, P.shape[0] // 400)
+    return PlantLocation(det, np.asarray(center, dtype=np.float64), float(radius), d, P[::step, :2].copy())
+
+
+def locate_scene(
+    color_bgr: NDArray[np.uint8],
+    depth_m: NDArray[np.floating],
+    camera: PinholeCamera,
+    T_odom_rgbd: Array,
+    detector: Detector,
+    detections: Sequence[Detection] | None = None,
+) -> SceneLocation:
+    """Detect (unless ``detections`` are given) and locate every plant of an RGB-D frame."""
+    dets = list(detections) if detections is not None else detector.detect(color_bgr)
+    P_cam, valid = rgbd_points(depth_m, camera)
+    P_odom = transform_points(T_odom_rgbd, P_cam)
+    plants = []
+    veg = np.zeros(camera.shape, dtype=bool)
+    for det in dets:
+        loc = locate_plant(det, P_odom, valid, camera, T_odom_rgbd, depth_m)
+        veg |= det.bbox_mask(camera.shape)
+        if loc is not None:
+            plants.append(loc)
+    ground = valid & ~veg
+    ground_z = float(np.median(P_odom[ground][:, 2])) if np.count_nonzero(ground) > 50 else None
+    return SceneLocation(plants, ground_z, T_odom_rgbd)
+
+
+def nearest_plant(scene: SceneLocation, xy: Array) -> PlantLocation | None:
+    """The plant whose centre is nearest (horizontally) to ``xy`` (2,) in odom."""
+    if not scene.plants:
+        return None
+    p = np.asarray(xy, dtype=np.float64)[:2]
+    return min(scene.plants, key=lambda pl: float(np.linalg.norm(pl.center_odom[:2] - p)))

@@ -1,0 +1,850 @@
+"""The torch controller: the only code that opens the gas (``torch.open_gas()`` is called in
+exactly one place, :meth:`TorchController._open_gas`).
+
+Designed like an automatic burner control (EN 298 / EN 746-2 / NFPA 86): an ignition trial with a
+safety time, continuous flame supervision, interlocks checked before arming and all the time the gas
+is open, a dead-man heartbeat and a software watchdog, and a manual-reset lockout.
+
+States and transitions (:data:`TRANSITIONS`; the gas may be open only in ``ignition_trial`` and
+``burning``, and every transition to any other state closes the gas *before* anything else)::
+
+    idle ──arm_ok──▶ armed ──ignite──▶ ignition_trial ──flame_confirmed──▶ burning
+     ▲                 │ disarm/trip         │ timeout/trip/stop                │ trip/max_burn/stop
+     │                 ▼                     ▼                                  ▼
+     └───────────── idle ◀──closed── shutdown ◀─────────────────────────────────┘
+    any ──lockout──▶ lockout ──reset──▶ idle      (reset only by ``flamectl torch reset``)
+
+Usage (the mission)::
+
+    with TorchController.from_config(robot, config, events) as torch:   # or TorchController(robot, safety, events)
+        install_signal_handlers(torch)              # SIGINT/SIGTERM: gas closed first, then KeyboardInterrupt
+        robot.arm.move_pose(T_arm_ee)
+        torch.arm(T_arm_ee)                         # interlocks; SafetyError (+ "interlock" event) if refused
+        torch.ignite()                              # ignition trial; SafetyError / LockoutError on failure
+        result = torch.burn(3.0, on_frames=fit)     # supervised burn; fit(frames) each tick; then shutdown
+    # leaving the block (normally, by any exception or a signal) closes the gas first.
+
+API
+---
+``TorchController(robot, safety, events, *, torch_id="torch", state_dir=None, torch_has_watchdog=None,
+heartbeat_period_s=0.1)``
+    ``robot``: :class:`flamectl.hardware.interfaces.Robot` (clock, base, arm, torch, thermal,
+    extrinsics); ``safety``: :class:`SafetyConfig`; ``events``: the trial's :class:`EventLog`.
+``from_config(robot, config, events)``: the same, with the lockout file keyed by the torch backend/port.
+``arm(commanded_T_arm_ee)``
+    idle → armed after checking every interlock (E-stop/keep-alive/lease, base stationary, flange at
+    ``commanded_T_arm_ee`` within tolerance, nozzle below the horizon and clear of the keep-out
+    cones, no person in either view, the nozzle in a thermal view). Handles an imminent Lepton FFC
+    first (triggers it and waits it out). Re-arming while armed updates the pose.
+    Raises SafetyError (state stays idle) or LockoutError.
+``ignite(on_frames=None) -> dict[str, ThermalFrame]``
+    armed → ignition_trial: igniter on, gas open, supervised ticks until the flame is confirmed
+    (→ burning, igniter off) within ``ignition_safety_time_s``. Otherwise gas closed, SafetyError;
+    after ``max_failed_ignitions`` consecutive failures (persisted) → lockout, LockoutError.
+``tick() -> dict[str, ThermalFrame]``
+    One supervision step while the gas is open: reads one frame from every thermal camera (within
+    the frame-loss deadline), heartbeats the torch, checks interlocks and the flame. Returns the
+    frames (so the mission can fit the flame while burning). On any trip: gas closed, SafetyError.
+``burn(seconds, on_frames=None) -> BurnResult``
+    Ignites first if armed; ticks for ``seconds`` of flame (<= ``max_burn_s``), calling
+    ``on_frames(frames)`` after each tick, then :meth:`shutdown`. If a camera announces an FFC
+    with more than :data:`FFC_RIDE_S` of burn left the burn ends early (``completed=False``), so the
+    ~1 s stall never falls inside a burn. ``on_frames`` must return quickly (the software watchdog
+    closes the gas if a tick takes longer than ``watchdog_timeout_s`` wall time).
+``shutdown(reason)``: gas closed (if open), read back, → idle (from armed: disarm). Idempotent.
+``close_gas_now(reason)``: close the gas immediately from any thread (no state lock needed).
+``state``, ``gas_open``, ``status()``; ``add_tick_hook(fn)``: ``fn(controller)`` at the start of
+every tick (fault injection).
+
+Events (``events.emit``; ``t`` is the robot clock): ``torch_state`` {from, to, reason},
+``interlock`` {name, detail, state}, ``ignition_trial`` {attempt}, ``gas_open``,
+``flame_confirmed`` {after_s, source, hot_px}, ``ignition_failed`` {attempt, of},
+``gas_closed`` {reason, trip, open_s, latency_s: robot-clock seconds since the last tick at which
+everything was fine — an upper bound on the time from the fault's onset to closing},
+``lockout`` {reason}, ``watchdog_trip`` {age_s}, ``ffc`` {cam, action}, ``torch_warning`` {message}.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.config.schema import Config, SafetyConfig
+from flamectl.errors import HardwareError, LockoutError, SafetyError
+from flamectl.hardware.interfaces import Robot, ThermalFrame
+from flamectl.io.events import EventLog
+from flamectl.safety import interlocks as il
+from flamectl.safety.interlocks import RobotModel, Trip
+from flamectl.safety.lockout import LockoutStore, torch_id
+from flamectl.safety.supervision import Evidence, Supervisor, probe_mask
+from flamectl.safety.watchdog import Watchdog
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+log = logging.getLogger(__name__)
+
+Array = NDArray[np.float64]
+Frames = dict[str, ThermalFrame]
+
+FFC_RIDE_S = 1.5
+"""A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
+
+NO_WATCHDOG_WARNING = (
+    "the torch has no hardware watchdog (plain relay board): the software watchdog thread is the "
+    "only guard, and a crashed or killed host leaves the gas as it was"
+)
+
+
+class TorchState(enum.StrEnum):
+    IDLE = "idle"
+    ARMED = "armed"
+    IGNITION_TRIAL = "ignition_trial"
+    BURNING = "burning"
+    SHUTDOWN = "shutdown"
+    LOCKOUT = "lockout"
+
+
+class TorchInput(enum.StrEnum):
+    """Inputs of the state machine."""
+
+    ARM_OK = "arm_ok"
+    DISARM = "disarm"
+    IGNITE = "ignite"
+    FLAME_CONFIRMED = "flame_confirmed"
+    IGNITION_TIMEOUT = "ignition_timeout"
+    TRIP = "trip"
+    MAX_BURN = "max_burn"
+    STOP = "stop"
+    CLOSED = "closed"
+    LOCKOUT = "lockout"
+    RESET = "reset"
+
+
+S, I = TorchState, TorchInput
+GAS_STATES = frozenset({S.IGNITION_TRIAL, S.BURNING})
+"""The only states in which the gas may be open."""
+
+TRANSITIONS: dict[tuple[TorchState, TorchInput], TorchState] = {
+    (S.IDLE, I.ARM_OK): S.ARMED,
+    (S.IDLE, I.DISARM): S.IDLE,
+    (S.IDLE, I.TRIP): S.IDLE,
+    (S.IDLE, I.STOP): S.IDLE,
+    (S.ARMED, I.ARM_OK): S.ARMED,
+    (S.ARMED, I.DISARM): S.IDLE,
+    (S.ARMED, I.TRIP): S.IDLE,
+    (S.ARMED, I.STOP): S.IDLE,
+    (S.ARMED, I.IGNITE): S.IGNITION_TRIAL,
+    (S.IGNITION_TRIAL, I.FLAME_CONFIRMED): S.BURNING,
+    (S.IGNITION_TRIAL, I.IGNITION_TIMEOUT): S.SHUTDOWN,
+    (S.IGNITION_TRIAL, I.TRIP): S.SHUTDOWN,
+    (S.IGNITION_TRIAL, I.STOP): S.SHUTDOWN,
+    (S.BURNING, I.TRIP): S.SHUTDOWN,
+    (S.BURNING, I.MAX_BURN): S.SHUTDOWN,
+    (S.BURNING, I.STOP): S.SHUTDOWN,
+    (S.SHUTDOWN, I.CLOSED): S.IDLE,
+    (S.SHUTDOWN, I.TRIP): S.SHUTDOWN,
+    (S.SHUTDOWN, I.STOP): S.SHUTDOWN,
+    (S.LOCKOUT, I.RESET): S.IDLE,
+    (S.LOCKOUT, I.TRIP): S.LOCKOUT,
+    (S.LOCKOUT, I.STOP): S.LOCKOUT,
+    **{(s, I.LOCKOUT): S.LOCKOUT for s in S},
+}
+
+
+def next_state(state: TorchState, inp: TorchInput) -> TorchState | None:
+    """The state after ``inp`` in ``state``, or None if that input is not allowed there."""
+    return TRANSITIONS.get((state, inp))
+
+
+@dataclass(frozen=True)
+class BurnResult:
+    """How a :meth:`TorchController.burn` ended: seconds of confirmed flame, completed or why not."""
+
+    burn_s: float
+    completed: bool
+    reason: str
+
+
+class TerminatedBySignal(KeyboardInterrupt):
+    """Raised in the main thread by :func:`install_signal_handlers` (after the gas was closed)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"terminated by {signal.Signals(signum).name}")
+
+
+class _TripSignal(Exception):
+    def __init__(self, trip: Trip, inp: TorchInput = TorchInput.TRIP) -> None:
+        super().__init__(str(trip))
+        self.trip = trip
+        self.inp = inp
+
+
+class TorchController:
+    """See the module docstring."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        safety: SafetyConfig,
+        events: EventLog,
+        *,
+        torch_id: str = "torch",
+        state_dir: Path | None = None,
+        torch_has_watchdog: bool | None = None,
+        heartbeat_period_s: float = 0.1,
+    ) -> None:
+        self.robot = robot
+        self.safety = safety
+        self.events = events
+        self.torch = robot.torch
+        self.clock = robot.clock
+        self.store = LockoutStore(torch_id, state_dir)
+        self.cameras = list(robot.thermal)
+        intrinsics = {n: cam.intrinsics for n, cam in robot.thermal.items()}
+        self.model = RobotModel(robot.extrinsics, intrinsics, safety)
+        self.supervisor = Supervisor(safety, self.cameras)
+        self._lock = threading.RLock()
+        self._state = S.LOCKOUT if self.store.load().locked else S.IDLE
+        self._gas_open = False
+        self._gas_open_t: float | None = None
+        self._last_ok_t: float | None = None
+        self._commanded: Array | None = None
+        self._masks: dict[str, NDArray[np.bool_] | None] = {}
+        self._trial_start_t = 0.0
+        self._burn_start_t: float | None = None
+        self._last_failure_t: float | None = None
+        self._last_seq: dict[str, int] = {}
+        self._last_trip: Trip | None = None
+        self._hooks: list[Callable[[TorchController], None]] = []
+        self._ffc_noted: set[str] = set()
+        hw = torch_has_watchdog
+        if hw is None:
+            try:
+                hw = bool(self.torch.hardware_watchdog)
+            except Exception:  # noqa: BLE001 - a broken torch has no watchdog we can rely on
+                hw = False
+        self.hardware_watchdog = hw
+        self.heartbeat_period_s = float(heartbeat_period_s)
+        self.watchdog = self._new_watchdog()
+        self._entered = False
+        self._prev_tick_t: float | None = None
+        self._last_hb = 0.0
+
+    def _new_watchdog(self) -> Watchdog:
+        return Watchdog(
+            self.safety.watchdog_timeout_s,
+            min(self.safety.watchdog_period_s, self.safety.watchdog_timeout_s / 2),
+            on_trip=self._watchdog_trip,
+            on_beat=self._watchdog_beat if self.hardware_watchdog else None,
+            on_emergency=lambda: self.close_gas_now("signal"),
+        )
+
+    def _ensure_watchdog(self) -> None:
+        if self.watchdog.stopped:
+            self.watchdog = self._new_watchdog()
+        self.watchdog.start()
+
+    @classmethod
+    def from_config(
+        cls, robot: Robot, config: Config, events: EventLog, *, state_dir: Path | None = None
+    ) -> TorchController:
+        """A controller whose lockout file is that of the configured torch (backend + port)."""
+        tid = torch_id(config.torch.backend, config.torch.port)
+        return cls(
+            robot,
+            config.safety,
+            events,
+            torch_id=tid,
+            state_dir=state_dir,
+            heartbeat_period_s=config.torch.heartbeat_period_s,
+        )
+
+    # ----------------------------------------------------------------------------------------
+    # state
+
+    @property
+    def state(self) -> TorchState:
+        return self._state
+
+    @property
+    def gas_open(self) -> bool:
+        """Whether this controller has the gas open (commanded)."""
+        return self._gas_open
+
+    def status(self) -> dict[str, Any]:
+        st = self.store.load()
+        return {
+            "state": str(self._state),
+            "gas_open": self._gas_open,
+            "hardware_watchdog": self.hardware_watchdog,
+            "locked": st.locked,
+            "lockout_reason": st.reason,
+            "failed_ignitions": st.failed_ignitions,
+            "last_trip": str(self._last_trip) if self._last_trip else None,
+        }
+
+    def add_tick_hook(self, fn: Callable[[TorchController], None]) -> None:
+        """Call ``fn(controller)`` at the start of every tick (and of arm/ignite)."""
+        self._hooks.append(fn)
+
+    def _fire(self, inp: TorchInput, reason: str, **fields: Any) -> TorchState:
+        with self._lock:
+            old = self._state
+            new = next_state(old, inp)
+            if new is None:
+                msg = f"torch: {inp} is not allowed in state {old}"
+                raise SafetyError(msg)
+            if new not in GAS_STATES:
+                self._close_gas(reason, **fields)
+            self._state = new
+            if new != old:
+                self.events.emit("torch_state", **{"from": str(old), "to": str(new), "reason": reason})
+            return new
+
+    # ----------------------------------------------------------------------------------------
+    # the gas
+
+    def _open_gas(self) -> None:
+        """THE ONLY call of ``torch.open_gas()`` in flamectl."""
+        with self._lock:
+            if self._state not in GAS_STATES:
+                msg = f"refusing to open the gas in state {self._state}"
+                raise SafetyError(msg)
+            self._gas_open = True
+            self._gas_open_t = self.clock.now()
+            self.torch.open_gas()
+        self.events.emit("gas_open", state=str(self._state))
+
+    def _close_gas(self, reason: str, **fields: Any) -> None:
+        """Close the gas and switch the igniter off (both attempted; errors logged)."""
+        errors: list[str] = []
+        try:
+            self.torch.close_gas()
+        except Exception as err:  # noqa: BLE001 - the rest must still happen
+            errors.append(f"close_gas: {err}")
+        try:
+            self.torch.set_igniter(False)
+        except Exception as err:  # noqa: BLE001
+            errors.append(f"igniter: {err}")
+        with self._lock:
+            was_open = self._gas_open
+            self._gas_open = False
+            self.watchdog.watch(False)
+        if was_open:
+            now = self.clock.now()
+            rec: dict[str, Any] = {"reason": reason}
+            rec.update(fields)
+            if self._gas_open_t is not None:
+                rec["open_s"] = round(now - self._gas_open_t, 6)
+            if "trip" in fields and self._last_ok_t is not None:
+                rec["latency_s"] = round(now - self._last_ok_t, 6)
+            if errors:
+                # the torch did not acknowledge: the valve is closed only if the unit's own timer
+                # (flamectl-tcu) or the loss of relay-board power (normally-closed valve) closed it
+                rec["confirmed"] = False
+                rec["errors"] = errors
+            self.events.emit("gas_closed", **rec)
+        for e in errors:
+            log.error("closing the gas: %s", e)
+
+    def close_gas_now(self, reason: str) -> None:
+        """Close the gas at once, from any thread (watchdog, signal path). Then the state follows."""
+        try:
+            self.torch.close_gas()
+        except Exception:  # noqa: BLE001
+            log.exception("emergency close_gas failed")
+        if self._lock.acquire(timeout=1.0):
+            try:
+                if self._state in GAS_STATES:
+                    self._last_trip = Trip(reason, f"gas closed by {reason}")
+                    self._fire(I.TRIP, reason, trip=reason)
+                    self._finish_shutdown(reason)
+                elif self._state == S.ARMED:
+                    self._fire(I.TRIP, reason, trip=reason)
+            finally:
+                self._lock.release()
+
+    def _finish_shutdown(self, reason: str) -> None:
+        """shutdown → idle once the gas reads back closed; → lockout if the valve stays open."""
+        if self._state != S.SHUTDOWN:
+            return
+        try:
+            still_open = bool(self.torch.gas_is_open())
+        except Exception as err:  # noqa: BLE001 - an unreachable torch: cannot verify
+            log.warning("gas read-back failed after closing (%s)", err)
+            still_open = False
+        if still_open:
+            self._lockout(f"the gas valve did not close ({reason})")
+            return
+        self._fire(I.CLOSED, reason)
+
+    def _lockout(self, reason: str) -> None:
+        try:
+            self.store.lock(reason)
+        finally:
+            self._fire(I.LOCKOUT, reason)
+            self.events.emit("lockout", reason=reason)
+
+    def _trip(self, trip: Trip, inp: TorchInput = TorchInput.TRIP) -> SafetyError:
+        """Close the gas for ``trip`` and return the error to raise."""
+        with self._lock:
+            self._last_trip = trip
+            state = self._state
+            self.events.emit("interlock", name=trip.name, detail=trip.detail, state=str(state))
+            if next_state(state, inp) is not None:
+                self._fire(inp, str(trip), trip=trip.name)
+            self._finish_shutdown(str(trip))
+        return SafetyError(f"torch stopped: {trip}")
+
+    # ----------------------------------------------------------------------------------------
+    # context
+
+    def __enter__(self) -> TorchController:
+        self._entered = True
+        self._ensure_watchdog()
+        self.events.emit(
+            "torch_controller",
+            state=str(self._state),
+            hardware_watchdog=self.hardware_watchdog,
+            torch=self.store.torch,
+        )
+        if not self.hardware_watchdog:
+            log.warning(NO_WATCHDOG_WARNING)
+            self.events.emit("torch_warning", message=NO_WATCHDOG_WARNING)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        # the gas first, then everything else
+        try:
+            self.torch.close_gas()
+        except Exception:  # noqa: BLE001
+            log.exception("closing the gas on exit failed")
+        reason = "controller closed" if exc is None else f"{type(exc).__name__}: {exc}".rstrip(": ")
+        try:
+            self.shutdown(reason)
+        except Exception:  # noqa: BLE001
+            log.exception("torch shutdown on exit failed")
+        finally:
+            self.watchdog.stop()
+            self._entered = False
+
+    # ----------------------------------------------------------------------------------------
+    # checks
+
+    def _check_lockout(self) -> None:
+        if self._state == S.LOCKOUT or self.store.load().locked:
+            with self._lock:
+                if self._state != S.LOCKOUT:
+                    self._fire(I.LOCKOUT, "lockout state file")
+            reason = self.store.load().reason or "locked out"
+            msg = f"torch locked out ({reason}); clear it with `flamectl torch reset`"
+            raise LockoutError(msg)
+
+    def _read_frames(self, supervised: bool) -> Frames:
+        frames: Frames = {}
+        for name, cam in self.robot.thermal.items():
+            now = self.clock.now()
+            if supervised:
+                timeout = self.supervisor.frame_deadline(name) - now
+                if timeout <= 0:
+                    raise _TripSignal(Trip("thermal_frames_lost", f"{name} delivered no frame in time"))
+            else:
+                timeout = 1.0
+            try:
+                f = cam.read(timeout_s=max(1e-3, float(timeout)))
+            except HardwareError as err:
+                raise _TripSignal(Trip("thermal_frames_lost", f"{name}: {err}")) from err
+            if self._last_seq.get(name) == f.seq and not f.ffc_in_progress:
+                continue  # the same frame again: the stream is not advancing
+            self._last_seq[name] = f.seq
+            frames[name] = f
+        return frames
+
+    def _check_pose_interlocks(self, T_arm_ee_measured: Array, T_odom_body: Array) -> Trip | None:
+        assert self._commanded is not None
+        trip = il.check_arm_pose(T_arm_ee_measured, self._commanded, self.safety)
+        if trip:
+            return trip
+        T_body_nozzle = self.model.T_body_nozzle(T_arm_ee_measured)
+        trip = il.check_nozzle_horizon(T_odom_body, T_body_nozzle, self.safety)
+        if trip:
+            return trip
+        return il.check_keep_out(self.model, T_arm_ee_measured, self.safety)
+
+    def _check_interlocks(self, frames: Frames) -> Trip | None:
+        try:
+            health = self.robot.base.health()
+        except HardwareError as err:
+            return Trip("base_unreachable", str(err))
+        trip = il.check_base(health, self.safety)
+        if trip:
+            return trip
+        try:
+            T_meas = self.robot.arm.forward_kinematics()
+            T_odom_body = self.robot.base.T_odom_body()
+        except HardwareError as err:
+            return Trip("arm_pose", f"cannot read the arm/base pose: {err}")
+        trip = self._check_pose_interlocks(T_meas, T_odom_body)
+        if trip:
+            return trip
+        for name, f in frames.items():
+            trip = il.check_person(name, f.temp_K, self.robot.thermal[name].intrinsics, self.safety)
+            if trip:
+                return trip
+        return None
+
+    def _precheck(self) -> Trip | None:
+        """Every interlock on fresh frames from every camera (before arming / igniting)."""
+        frames = self._read_frames(supervised=False)
+        missing = [n for n in self.cameras if n not in frames]
+        if missing:
+            return Trip("thermal_frames_lost", f"no new frame from {', '.join(missing)}")
+        for name, f in frames.items():
+            if f.ffc_in_progress:
+                return Trip("ffc_stall", f"{name} is doing a flat-field correction")
+        return self._check_interlocks(frames)
+
+    def _run_hooks(self) -> None:
+        for fn in list(self._hooks):
+            fn(self)
+
+    def _kick(self) -> None:
+        """The loop is alive: kick the software watchdog and refresh the torch's dead-man timer."""
+        self.watchdog.kick()
+        self.torch.heartbeat()
+        self._last_hb = time.monotonic()
+
+    def _watchdog_beat(self) -> None:
+        # the loop is alive (checked by the watchdog); keep the unit refreshed between ticks
+        since = time.monotonic() - self._last_hb
+        if not self._gas_open or since + self.watchdog.period_s <= self.heartbeat_period_s:
+            return  # the next check still comes in time
+        try:
+            self.torch.heartbeat()
+            self._last_hb = time.monotonic()
+        except Exception as err:  # noqa: BLE001 - any heartbeat failure closes the gas
+            self.close_gas_now(f"heartbeat failed: {err}")
+
+    def _watchdog_trip(self, age: float) -> None:
+        try:
+            self.torch.close_gas()
+        finally:
+            self.events.emit("watchdog_trip", age_s=round(age, 3))
+            self.close_gas_now("watchdog")
+
+    def _handle_ffc(self) -> None:
+        """Before arming: run an announced (or requested) FFC now and wait until it is over."""
+        frames = self._read_frames(supervised=False)
+        pending = [n for n, f in frames.items() if f.ffc_imminent or f.ffc_in_progress]
+        trigger = list(self.cameras) if self.safety.ffc_at_arm else [
+            n for n, f in frames.items() if f.ffc_imminent and not f.ffc_in_progress
+        ]
+        for name in trigger:
+            self.events.emit("ffc", cam=name, action="triggered before arming")
+            self.robot.thermal[name].run_ffc()
+        waiting = set(pending) | set(trigger)
+        deadline = self.clock.now() + self.safety.ffc_wait_s
+        while waiting:
+            if self.clock.now() > deadline:
+                detail = f"FFC did not finish within {self.safety.ffc_wait_s:g} s ({', '.join(sorted(waiting))})"
+                raise _TripSignal(Trip("ffc_stall", detail))
+            for name in list(waiting):
+                try:
+                    f = self.robot.thermal[name].read(timeout_s=1.0)
+                except HardwareError as err:
+                    raise _TripSignal(Trip("thermal_frames_lost", f"{name} lost during FFC: {err}")) from err
+                if not (f.ffc_in_progress or f.ffc_imminent):
+                    waiting.discard(name)
+                    self.events.emit("ffc", cam=name, action="done")
+
+    # ----------------------------------------------------------------------------------------
+    # the API
+
+    def arm(self, commanded_T_arm_ee: Array) -> None:
+        """idle → armed if every interlock holds (see the module docstring)."""
+        self._check_lockout()
+        if self._state not in (S.IDLE, S.ARMED):
+            msg = f"cannot arm the torch in state {self._state}"
+            raise SafetyError(msg)
+        T = np.asarray(commanded_T_arm_ee, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            msg = "arm(): the commanded flange pose must be a finite 4x4 matrix"
+            raise SafetyError(msg)
+        self._ensure_watchdog()
+        self._run_hooks()
+        self._commanded = T
+        try:
+            self._handle_ffc()
+            trip = self._precheck()
+        except _TripSignal as sig:
+            trip = sig.trip
+        if trip is None:
+            self._masks = {
+                n: probe_mask(self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T), self.safety)
+                for n in self.cameras
+            }
+            if all(m is None for m in self._masks.values()):
+                trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
+        if trip is not None:
+            self._last_trip = trip
+            self.events.emit("interlock", name=trip.name, detail=trip.detail, state=str(self._state))
+            if self._state == S.ARMED:
+                self._fire(I.TRIP, str(trip), trip=trip.name)
+            msg = f"torch not armed: {trip}"
+            raise SafetyError(msg)
+        self._fire(I.ARM_OK, "interlocks satisfied")
+
+    def disarm(self, reason: str = "disarm") -> None:
+        if self._state == S.ARMED:
+            self._fire(I.DISARM, reason)
+
+    def ignite(self, on_frames: Callable[[Frames], None] | None = None) -> Frames:
+        """The ignition trial (see the module docstring). Returns the confirming tick's frames."""
+        self._check_lockout()
+        if self._state != S.ARMED:
+            msg = f"cannot ignite in state {self._state} (arm first)"
+            raise SafetyError(msg)
+        if self._last_failure_t is not None:
+            wait = self._last_failure_t + self.safety.purge_s - self.clock.now()
+            if wait > 0:
+                self.clock.sleep(wait)
+        attempt = self.store.load().failed_ignitions + 1
+        try:
+            self._run_hooks()
+            trip = self._precheck()
+        except _TripSignal as sig:
+            trip = sig.trip
+        if trip is not None:
+            raise self._trip(trip)
+        now = self.clock.now()
+        self.supervisor.start(now)
+        self._trial_start_t = now
+        self._last_ok_t = now
+        self._fire(I.IGNITE, "ignition trial")
+        self.events.emit(
+            "ignition_trial",
+            attempt=attempt,
+            of=self.safety.max_failed_ignitions,
+            safety_time_s=self.safety.ignition_safety_time_s,
+        )
+        try:
+            self.watchdog.watch(True)
+            self.torch.set_igniter(True)
+            self._open_gas()
+        except BaseException as err:
+            self._fail(err)
+            raise
+        while True:
+            frames = self.tick()
+            if on_frames is not None:
+                self._guarded(on_frames, frames)
+            if self._state == S.BURNING:
+                return frames
+
+    def _guarded(self, fn: Callable[[Frames], None], frames: Frames) -> None:
+        try:
+            fn(frames)
+        except BaseException as err:
+            self._fail(err)
+            raise
+
+    def _fail(self, err: BaseException) -> None:
+        """An exception while the gas may be open: gas closed first, state follows."""
+        self.close_gas_now(f"exception: {type(err).__name__}: {err}".rstrip(": "))
+
+    def tick(self) -> Frames:
+        """One supervision step while the gas is open (see the module docstring)."""
+        if self._state not in GAS_STATES:
+            why = f" ({self._last_trip})" if self._last_trip else ""
+            msg = f"torch not burning (state {self._state}){why}"
+            raise SafetyError(msg)
+        try:
+            self._run_hooks()
+            self.watchdog.kick()
+            frames = self._read_frames(supervised=True)
+            self._kick()
+            now = self.clock.now()
+            if not frames and self._prev_tick_t is not None and now <= self._prev_tick_t:
+                self.clock.sleep(0.01)  # no new frame and no time passed: do not spin
+                now = self.clock.now()
+            self._prev_tick_t = now
+            trip = self.supervisor.frames_trip(frames, now) or self._check_interlocks(frames)
+            if trip:
+                raise _TripSignal(trip)
+            sensor = self.torch.flame_sensor()
+            ev = self.supervisor.evidence(frames, self._masks, sensor)
+            if ev.trip:
+                raise _TripSignal(ev.trip)
+            if self._state != S.IGNITION_TRIAL and self._state != S.BURNING:
+                raise _TripSignal(self._last_trip or Trip("stopped", "the gas was closed"))
+            if self._state == S.IGNITION_TRIAL:
+                self._ignition_step(ev, now)
+            else:
+                trip = self.supervisor.flame_trip(ev, now)
+                if trip:
+                    raise _TripSignal(trip)
+                assert self._burn_start_t is not None
+                if now - self._burn_start_t >= self.safety.max_burn_s:
+                    raise _TripSignal(
+                        Trip("max_burn_time", f"burning for {now - self._burn_start_t:.1f} s "
+                             f"(limit {self.safety.max_burn_s:g} s)"),
+                        I.MAX_BURN,
+                    )
+            self._last_ok_t = now
+            self._note_ffc(frames)
+            return frames
+        except _TripSignal as sig:
+            raise self._trip(sig.trip, sig.inp) from sig.__cause__
+        except SafetyError as err:
+            if self._state in GAS_STATES:
+                self._fail(err)
+            raise
+        except HardwareError as err:
+            raise self._trip(Trip("device_error", str(err))) from err
+        except BaseException as err:
+            self._fail(err)
+            raise
+
+    def _ignition_step(self, ev: Evidence, now: float) -> None:
+        if self.supervisor.confirmed(ev, now):
+            after = now - self._trial_start_t
+            self._burn_start_t = now
+            self._fire(I.FLAME_CONFIRMED, "flame confirmed")
+            self.torch.set_igniter(False)
+            self.events.emit("flame_confirmed", after_s=round(after, 6), source=ev.source, hot_px=ev.hot_px)
+            self.store.record_success()
+            return
+        if now - self._trial_start_t >= self.safety.ignition_safety_time_s:
+            self._ignition_failed(now)
+
+    def _ignition_failed(self, now: float) -> None:
+        limit = self.safety.ignition_safety_time_s
+        trip = Trip("ignition_failed", f"no flame confirmed within the ignition safety time ({limit:g} s)")
+        self._last_trip = trip
+        self._fire(I.IGNITION_TIMEOUT, str(trip), trip=trip.name)
+        self._finish_shutdown(str(trip))
+        self._last_failure_t = now
+        count = self.store.record_failure()
+        of = self.safety.max_failed_ignitions
+        self.events.emit("ignition_failed", attempt=count, of=of)
+        if count >= of:
+            self._lockout(f"{count} consecutive failed ignition trials")
+            msg = f"torch locked out after {count} consecutive failed ignition trials; clear with `flamectl torch reset`"
+            raise LockoutError(msg)
+        msg = f"ignition failed: {trip.detail} (trial {count} of {of} before lockout)"
+        raise SafetyError(msg)
+
+    def _note_ffc(self, frames: Frames) -> None:
+        for name, f in frames.items():
+            if f.ffc_imminent and name not in self._ffc_noted:
+                self._ffc_noted.add(name)
+                self.events.emit("ffc", cam=name, action="announced during a burn")
+            elif not f.ffc_imminent:
+                self._ffc_noted.discard(name)
+
+    def burn(self, seconds: float, on_frames: Callable[[Frames], None] | None = None) -> BurnResult:
+        """A supervised burn of ``seconds`` (see the module docstring); ends with :meth:`shutdown`."""
+        if not 0 < seconds <= self.safety.max_burn_s:
+            msg = f"burn of {seconds:g} s requested: must be > 0 and <= safety.max_burn_s ({self.safety.max_burn_s:g} s)"
+            raise SafetyError(msg)
+        if self._state == S.ARMED:
+            frames = self.ignite()
+            if on_frames is not None:
+                self._guarded(on_frames, frames)
+        if self._state != S.BURNING:
+            msg = f"cannot burn in state {self._state}"
+            raise SafetyError(msg)
+        assert self._burn_start_t is not None
+        start = self._burn_start_t
+        while True:
+            frames = self.tick()
+            if on_frames is not None:
+                self._guarded(on_frames, frames)
+            elapsed = self.clock.now() - start
+            if elapsed >= seconds:
+                self.shutdown("burn complete")
+                return BurnResult(elapsed, True, "burn complete")
+            soon = [n for n, f in frames.items() if f.ffc_imminent]
+            if soon and seconds - elapsed > FFC_RIDE_S:
+                reason = f"thermal camera FFC imminent ({', '.join(soon)}): burn ended early"
+                self.shutdown(reason)
+                return BurnResult(elapsed, False, reason)
+
+    def shutdown(self, reason: str = "shutdown") -> None:
+        """Gas closed (if open) and verified, → idle. From armed: disarm. Idempotent."""
+        with self._lock:
+            if self._state in GAS_STATES:
+                self._fire(I.STOP, reason)
+                self._finish_shutdown(reason)
+            elif self._state == S.SHUTDOWN:
+                self._finish_shutdown(reason)
+            elif self._state == S.ARMED:
+                self._fire(I.DISARM, reason)
+            else:
+                self._close_gas(reason)
+
+    def reset(self, by: str | None = None) -> None:
+        """Clear a lockout (what ``flamectl torch reset`` does, for an open controller)."""
+        self.store.reset(by)
+        with self._lock:
+            if self._state == S.LOCKOUT:
+                self._fire(I.RESET, f"manual reset{f' by {by}' if by else ''}")
+
+
+# --------------------------------------------------------------------------------------------
+# signals
+
+
+class SignalGuard:
+    """Installed SIGINT/SIGTERM handlers of one controller; :meth:`restore` puts the old ones back."""
+
+    def __init__(self, controller: TorchController, signals: tuple[int, ...]) -> None:
+        self.controller = controller
+        self.previous: dict[int, Any] = {}
+        if threading.current_thread() is not threading.main_thread():
+            log.warning("signal handlers not installed: not in the main thread")
+            return
+        for s in signals:
+            self.previous[s] = signal.signal(s, self._handler)
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        # async-signal context: only set events (the watchdog thread closes the gas at once),
+        # then unwind the main thread through `with controller` (which closes it again).
+        self.controller.watchdog.emergency()
+        raise TerminatedBySignal(signum)
+
+    def restore(self) -> None:
+        for s, h in self.previous.items():
+            signal.signal(s, h)
+        self.previous.clear()
+
+    def __enter__(self) -> SignalGuard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.restore()
+
+
+def install_signal_handlers(
+    controller: TorchController, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
+) -> SignalGuard:
+    """SIGINT/SIGTERM → the gas closed first (by the watchdog thread, at once), then
+    :class:`TerminatedBySignal` (a KeyboardInterrupt, with ``.signum``) raised in the main thread,
+    which unwinds through ``with controller`` (closing the gas again; idempotent).
+
+    Installs at once; use the returned guard as a context manager (or call ``.restore()``) to put
+    the previous handlers back. Outside the main thread it does nothing (with a warning).
+    """
+    return SignalGuard(controller, signals)

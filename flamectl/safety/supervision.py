@@ -1,0 +1,168 @@
+"""Flame supervision: is there a flame at the nozzle, and is the supervision itself alive?
+
+Flame evidence, per tick (one frame per thermal camera):
+
+- with a dedicated flame sensor reported by the torch (``Torch.flame_sensor()`` not None) and
+  ``safety.prefer_flame_sensor``, the sensor alone decides;
+- otherwise the thermal views do: the nozzle axis from ``flame_probe_start_m`` to
+  ``flame_probe_end_m`` ahead of the nozzle tip is projected into each view (forward kinematics +
+  calibration), and a view *sees the flame* when at least ``flame_min_hot_px`` pixels within
+  ``flame_probe_radius_px`` of that segment exceed ``flame_threshold_K``. ``flame_views`` says
+  whether ``any`` or ``all`` of the views that have the probe in their image must see it. The probe
+  starts ahead of the tip so that the hot nozzle metal alone is not taken for a flame.
+
+Supervision is lost (a :class:`Trip`) when a camera's last valid frame is older than
+``frame_loss_timeout_s`` (``thermal_frames_lost``), when a camera reports a flat-field correction in
+progress (``ffc_stall``: the Lepton's stream freezes for about a second, longer than the flame-loss
+limit, so there is no point waiting), or when no view has the nozzle in its image. While burning,
+``flame_loss_frames`` consecutive ticks without flame evidence, or ``flame_loss_timeout_s`` since the
+last evidence, are a ``flame_lost`` trip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.config.schema import SafetyConfig
+from flamectl.geometry.camera import PinholeCamera
+from flamectl.hardware.interfaces import ThermalFrame
+from flamectl.safety.interlocks import Trip
+
+Array = NDArray[np.float64]
+
+
+def probe_mask(
+    camera: PinholeCamera, T_cam_nozzle: Array, safety: SafetyConfig
+) -> NDArray[np.bool_] | None:
+    """Pixels near the projected flame-root segment, shape (height, width); None if not in view."""
+    z = np.linspace(safety.flame_probe_start_m, safety.flame_probe_end_m, 12)
+    pts = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
+    px = camera.project_from(T_cam_nozzle, pts)
+    inside = camera.in_image(px)
+    if not inside.any():
+        return None
+    px = px[inside]
+    v, u = np.mgrid[0 : camera.height, 0 : camera.width]
+    mask = np.zeros(camera.shape, dtype=bool)
+    r2 = safety.flame_probe_radius_px**2
+    # distance of every pixel to the projected polyline (densified so points are < 1 px apart)
+    dense = [px[:1]]
+    for a, b in zip(px[:-1], px[1:], strict=True):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a))))
+        dense.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
+    for p in np.vstack(dense):
+        u0, u1 = int(max(0, np.floor(p[0] - 3 - safety.flame_probe_radius_px))), int(
+            min(camera.width, np.ceil(p[0] + 4 + safety.flame_probe_radius_px))
+        )
+        v0, v1 = int(max(0, np.floor(p[1] - 3 - safety.flame_probe_radius_px))), int(
+            min(camera.height, np.ceil(p[1] + 4 + safety.flame_probe_radius_px))
+        )
+        du = u[v0:v1, u0:u1] - p[0]
+        dv = v[v0:v1, u0:u1] - p[1]
+        mask[v0:v1, u0:u1] |= du * du + dv * dv <= r2
+    return mask
+
+
+def hot_pixels(temp_K: NDArray[np.floating], mask: NDArray[np.bool_], safety: SafetyConfig) -> int:
+    """Pixels in ``mask`` hotter than ``flame_threshold_K``."""
+    img = np.asarray(temp_K)
+    if img.shape != mask.shape:
+        return 0
+    with np.errstate(invalid="ignore"):
+        return int(np.count_nonzero((img > safety.flame_threshold_K) & mask))
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """One tick's flame evidence: ``flame``, from ``source`` (``sensor`` or ``thermal``), per view."""
+
+    flame: bool
+    source: str
+    hot_px: dict[str, int]
+    trip: Trip | None = None
+
+
+class Supervisor:
+    """Stateful supervision over consecutive ticks (times on the robot clock)."""
+
+    def __init__(self, safety: SafetyConfig, cameras: list[str]) -> None:
+        self.safety = safety
+        self.cameras = list(cameras)
+        self.last_valid: dict[str, float] = {}
+        self.last_flame_t: float | None = None
+        self.flameless = 0
+
+    def start(self, now: float) -> None:
+        """Begin supervising (gas about to open): frames count as fresh from now."""
+        self.last_valid = dict.fromkeys(self.cameras, now)
+        self.last_flame_t = None
+        self.flameless = 0
+
+    def frame_deadline(self, cam: str) -> float:
+        """Robot-clock time by which ``cam`` must deliver a valid frame."""
+        return self.last_valid.get(cam, -np.inf) + self.safety.frame_loss_timeout_s
+
+    def frames_trip(self, frames: dict[str, ThermalFrame | None], now: float) -> Trip | None:
+        """Update frame freshness; a Trip if a stream stalled, dropped out or is in FFC."""
+        for cam in self.cameras:
+            f = frames.get(cam)
+            if f is not None and f.ffc_in_progress:
+                return Trip("ffc_stall", f"{cam} is doing a flat-field correction (stream frozen)")
+            if f is not None:
+                self.last_valid[cam] = max(self.last_valid.get(cam, -np.inf), now)
+        for cam in self.cameras:
+            age = now - self.last_valid.get(cam, -np.inf)
+            if age > self.safety.frame_loss_timeout_s + 1e-9:
+                return Trip(
+                    "thermal_frames_lost",
+                    f"no valid frame from {cam} for {age:.2f} s "
+                    f"(limit {self.safety.frame_loss_timeout_s:g} s)",
+                )
+        return None
+
+    def evidence(
+        self,
+        frames: dict[str, ThermalFrame | None],
+        masks: dict[str, NDArray[np.bool_] | None],
+        sensor: bool | None,
+    ) -> Evidence:
+        """This tick's flame evidence (the sensor if present and preferred, else the views)."""
+        if sensor is not None and self.safety.prefer_flame_sensor:
+            return Evidence(bool(sensor), "sensor", {})
+        hot: dict[str, int] = {}
+        seen: list[bool] = []
+        for cam in self.cameras:
+            f, m = frames.get(cam), masks.get(cam)
+            if f is None or m is None:
+                continue
+            hot[cam] = hot_pixels(f.temp_K, m, self.safety)
+            seen.append(hot[cam] >= self.safety.flame_min_hot_px)
+        if not seen:
+            trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
+            return Evidence(False, "thermal", hot, trip)
+        flame = any(seen) if self.safety.flame_views == "any" else all(seen)
+        return Evidence(flame, "thermal", hot)
+
+    def flame_trip(self, ev: Evidence, now: float) -> Trip | None:
+        """While burning: a Trip once the flame has been missing too long."""
+        if ev.flame:
+            self.last_flame_t = now
+            self.flameless = 0
+            return None
+        self.flameless += 1
+        since = now - self.last_flame_t if self.last_flame_t is not None else np.inf
+        if self.flameless >= self.safety.flame_loss_frames or since >= self.safety.flame_loss_timeout_s:
+            return Trip(
+                "flame_lost",
+                f"no flame at the nozzle for {self.flameless} frame(s) ({ev.source})",
+            )
+        return None
+
+    def confirmed(self, ev: Evidence, now: float) -> bool:
+        if ev.flame:
+            self.last_flame_t = now
+            self.flameless = 0
+        return ev.flame

@@ -1,0 +1,215 @@
+"""Lepton backend: counts → Kelvin, Y16 setup order, FFC stall detection, with a fake capture."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from flamectl.errors import HardwareError
+from flamectl.geometry.camera import PinholeCamera
+from flamectl.hardware.interfaces import ThermalCamera
+from flamectl.hardware.real import lepton
+
+pytestmark = pytest.mark.timeout(60)
+
+K = np.array([[147.3, 0, 79.5], [0, 147.3, 59.5], [0, 0, 1.0]])
+INTR = PinholeCamera(K, np.zeros(5), 160, 120, "cam0")
+
+
+def _frame(value: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    f = np.full((120, 160), value, dtype=np.uint16)
+    if rng is not None:
+        f += rng.integers(0, 20, f.shape, dtype=np.uint16)
+    return f
+
+
+class FakeCapture:
+    """cv2.VideoCapture-like: ``read()`` returns scripted frames at a fixed period."""
+
+    def __init__(self, frames: list[np.ndarray | None], period_s: float = 0.02, then: str = "block") -> None:
+        self.frames = list(frames)
+        self.period_s = period_s
+        self.then = then
+        self.props: list[tuple[int, float]] = []
+        self.released = threading.Event()
+        self.delivered = 0
+
+    def set(self, prop: int, value: float) -> bool:
+        self.props.append((prop, value))
+        return True
+
+    def read(self):
+        if self.released.wait(self.period_s):
+            return False, None
+        if not self.frames:
+            if self.then == "fail":
+                return False, None
+            self.released.wait()  # the stream stopped
+            return False, None
+        f = self.frames.pop(0)
+        if f is None:  # a gap: no frame for a while
+            self.released.wait(0.6)
+            return self.read()
+        self.delivered += 1
+        return True, f
+
+    def release(self) -> None:
+        self.released.set()
+
+
+def test_counts_to_kelvin_high_and_low_gain() -> None:
+    counts = np.array([[29315, 30000], [0, 65535]], dtype=np.uint16)
+    k = lepton.counts_to_kelvin(counts)
+    assert k.dtype == np.float32
+    assert np.allclose(k, [[293.15, 300.0], [0.0, 655.35]], atol=1e-3)
+    low = lepton.counts_to_kelvin(np.array([2931, 10000], dtype=np.uint16), low_gain=True)
+    assert np.allclose(low, [293.1, 1000.0], atol=1e-3)
+
+
+def test_y16_requested_before_rgb_conversion_is_turned_off() -> None:
+    cap = FakeCapture([])
+    lepton.configure_y16(cap)
+    assert cap.props == [
+        (cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"Y16 ")),
+        (cv2.CAP_PROP_CONVERT_RGB, 0),
+    ]
+    cap.release()
+
+
+def test_frame_buffers_are_reinterpreted_as_y16() -> None:
+    f = (np.arange(120 * 160, dtype=np.uint32) % 65536).astype(np.uint16).reshape(120, 160)
+    raw = np.frombuffer(f.astype("<u2").tobytes(), dtype=np.uint8).reshape(1, -1)
+    assert np.array_equal(lepton.as_y16(raw), f)
+    assert np.array_equal(lepton.as_y16(f.reshape(-1)), f)
+    with pytest.raises(HardwareError, match="8-bit colour"):
+        lepton.as_y16(np.zeros((120, 160, 3), np.uint8))
+    with pytest.raises(HardwareError, match="Y16 frame has"):
+        lepton.as_y16(np.zeros((60, 80), np.uint16))
+
+
+def test_stall_detector_on_virtual_time() -> None:
+    det = lepton.StallDetector(stall_s=0.5)
+    a, b = _frame(30000), _frame(30001)
+    t = 0.0
+    assert det.update(a, t) is False
+    flags = []
+    for _ in range(9):  # ~1 s frozen at 9 Hz
+        t += 1 / 9
+        flags.append(det.update(a, t))
+    assert flags[:4] == [False] * 4  # < 0.5 s: could be a duplicate frame
+    assert all(flags[5:])  # > 0.5 s frozen: FFC
+    assert det.update(b, t + 0.1) is False  # the stream moves again
+    det.forced_until = t + 1.0  # after run_ffc, identical frames are flagged at once
+    assert det.update(b, t + 0.2) is True
+
+
+def test_camera_reads_converts_and_flags_the_ffc_stall(rng: np.random.Generator) -> None:
+    moving = [_frame(29315, rng) for _ in range(8)]
+    frozen = [moving[-1].copy() for _ in range(30)]  # 0.6 s at 20 ms
+    after = [_frame(30000, rng) for _ in range(5)]
+    cap = FakeCapture(moving + frozen + after)
+    cam = lepton.LeptonCamera("cam0", cap, INTR, device="fake", ffc_stall_s=0.3)
+    assert isinstance(cam, ThermalCamera)
+    frames = []
+    try:
+        while cap.frames or len(frames) < 5:
+            frames.append(cam.read(timeout_s=1.0))
+            if len(frames) > 200:
+                break
+    finally:
+        cam.close()
+    assert cam.intrinsics is INTR
+    assert frames[0].temp_K.shape == (120, 160)
+    assert 293.1 < float(frames[0].temp_K.mean()) < 293.4
+    seqs = [f.seq for f in frames]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert not any(f.ffc_in_progress for f in frames[:5])
+    assert any(f.ffc_in_progress for f in frames)  # the frozen stretch was flagged
+    last = frames[-1]
+    assert not last.ffc_in_progress and float(last.temp_K.mean()) > 299.9
+
+
+def test_read_timeout_during_a_stall_is_reported() -> None:
+    cap = FakeCapture([_frame(30000), _frame(30001), None, _frame(30002)])
+    cam = lepton.LeptonCamera("cam1", cap, INTR, device="fake")
+    try:
+        cam.read(timeout_s=1.0)
+        cam.read(timeout_s=1.0)
+        with pytest.raises(HardwareError, match="no new frame for .* FFC stalls the Lepton"):
+            cam.read(timeout_s=0.2)
+        assert cam.read(timeout_s=1.0).temp_K[0, 0] == pytest.approx(300.02)  # and it recovers
+    finally:
+        cam.close()
+
+
+def test_telemetry_ffc_states_and_frame_counter() -> None:
+    def with_footer(value: int, ffc_state: int, counter: int) -> np.ndarray:
+        f = np.zeros((122, 160), np.uint16)
+        f[:120] = value
+        f[120, 3] = (ffc_state << 4) | 0x0008
+        f[120, 20], f[120, 21] = counter & 0xFFFF, counter >> 16
+        return f
+
+    frames = [with_footer(30000, 1, 70000), with_footer(30001, 2, 70001), with_footer(30002, 3, 70002)]
+    cam = lepton.LeptonCamera("cam0", FakeCapture(frames), INTR, telemetry="footer")
+    try:
+        got = [cam.read(timeout_s=1.0) for _ in range(3)]
+    finally:
+        cam.close()
+    assert [(f.ffc_imminent, f.ffc_in_progress) for f in got] == [(True, False), (False, True), (False, False)]
+    assert [f.seq for f in got] == [70000, 70001, 70002]
+    assert got[0].temp_K.shape == (120, 160)
+
+
+def test_run_ffc_sends_sys_run_ffc_to_the_extension_unit(tmp_path: Path) -> None:
+    calls = []
+    cam = lepton.LeptonCamera(
+        "cam0", FakeCapture([]), INTR, device="/dev/video9", run_command=lambda d, c: calls.append((d, c))
+    )
+    cam.run_ffc()
+    cam.close()
+    assert calls == [("/dev/video9", 0x0242)]
+
+    seen = {}
+
+    def fake_ioctl(fd: int, request: int, query) -> int:
+        seen.update(
+            request=request, unit=query.unit, selector=query.selector, query=query.query,
+            size=query.size, data=query.data[0],
+        )
+        return 0
+
+    dev = tmp_path / "video9"
+    dev.write_bytes(b"")
+    lepton.lepton_run_command(str(dev), lepton.LEP_CID_SYS_RUN_FFC, ioctl=fake_ioctl)
+    assert seen == dict(request=0xC0107521, unit=6, selector=17, query=0x01, size=1, data=17)
+
+
+def test_vanished_camera_is_reported(tmp_path: Path) -> None:
+    dev = tmp_path / "video0"
+    dev.write_bytes(b"")
+    cap = FakeCapture([_frame(30000)], then="fail")
+    cam = lepton.LeptonCamera("cam0", cap, INTR, device=str(dev))
+    cam.device = "/dev/flamectl-test-video-gone"  # the node disappeared
+    try:
+        cam.read(timeout_s=1.0)
+        with pytest.raises(HardwareError, match="vanished"):
+            cam.read(timeout_s=1.0)
+    finally:
+        cam.close()
+
+
+def test_missing_device_is_one_line_before_opencv_is_touched(tmp_path: Path) -> None:
+    section = SimpleNamespace(device="/dev/video_nope", calibration=tmp_path / "none.yaml", low_gain=False)
+    t0 = time.monotonic()
+    with pytest.raises(HardwareError, match=r"^cam0: Lepton /dev/video_nope not found"):
+        lepton.open_thermal(section, SimpleNamespace(name="cam0"))
+    assert time.monotonic() - t0 < 0.5
+    with pytest.raises(HardwareError, match="needs 'device'"):
+        lepton.open_thermal(SimpleNamespace(device=None), SimpleNamespace(name="cam1"))
