@@ -83,7 +83,9 @@ class HandEyeDataset:
             raise CalibrationError(msg)
         intr = None
         if hdr.get("intrinsics"):
-            intr = parse_camera_block(hdr["intrinsics"], f"{hdr_path}: intrinsics", str(hdr.get("camera")))
+            intr = parse_camera_block(
+                hdr["intrinsics"], f"{hdr_path}: intrinsics", str(hdr.get("camera"))
+            )
         records: list[PoseRecord] = []
         poses_path = root / "poses.jsonl"
         seen: set[int] = set()
@@ -91,7 +93,9 @@ class HandEyeDataset:
             for n, rec in enumerate(read_jsonl(poses_path, warn), start=1):
                 where = f"{poses_path}:{n}"
                 try:
-                    T = check_transform(np.asarray(rec["T_arm_ee"], dtype=np.float64), f"{where}: T_arm_ee")
+                    T = check_transform(
+                        np.asarray(rec["T_arm_ee"], dtype=np.float64), f"{where}: T_arm_ee"
+                    )
                     idx = int(rec["index"])
                     image = root / str(rec["image"])
                     rid = str(rec.get("id", f"{idx:06d}"))

@@ -113,7 +113,7 @@ def calibrate_intrinsics(
     for nm, det in detections:
         if det is None:
             views[nm] = ViewResult(
-                nm, False, reason=f"no {board.kind} {board.cols}x{board.rows} found"
+                nm, False, reason=f"board {board.kind} {board.cols}x{board.rows} not found"
             )
         else:
             found.append((nm, det))

@@ -50,12 +50,8 @@ class NozzleResult:
         return [v for v in self.views if v.used]
 
 
-def calibrate_nozzle(
-    camera: PinholeCamera,
-    board: Board,
-    detections: Sequence[tuple[str, Detection | None]],
-) -> NozzleResult:
-    """Robust ``T_cam_nozzle`` from detections of the nozzle board."""
+def check_nozzle_board(board: Board) -> None:
+    """Raise :class:`CalibrationError` unless ``board`` can give a camera-to-nozzle pose."""
     if board.T_board_nozzle is None:
         msg = (
             f"board {board.name or board.spec()} has no T_board_nozzle; use a nozzle board file "
@@ -68,6 +64,16 @@ def calibrate_nozzle(
             "extrinsics need one odd and one even count, a circle grid or a ChArUco board"
         )
         raise CalibrationError(msg)
+
+
+def calibrate_nozzle(
+    camera: PinholeCamera,
+    board: Board,
+    detections: Sequence[tuple[str, Detection | None]],
+) -> NozzleResult:
+    """Robust ``T_cam_nozzle`` from detections of the nozzle board."""
+    check_nozzle_board(board)
+    assert board.T_board_nozzle is not None
     Ts: list[Array] = []
     names: list[str] = []
     rms: list[float] = []
@@ -112,6 +118,7 @@ def nozzle_from_images(
     camera: PinholeCamera, board: Board, paths: Sequence[Path | str]
 ) -> NozzleResult:
     """Detect the nozzle board in every image and calibrate (missing/corrupt images raise)."""
+    check_nozzle_board(board)
     if not paths:
         msg = "no images given"
         raise CalibrationError(msg)

@@ -63,6 +63,11 @@ def _load_intrinsics(camera: str, intrinsics: Path | None, config: Path | None) 
     return cal.camera, path
 
 
+def _rms(a: np.ndarray) -> float:
+    f = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(np.square(f)))) if f.size else float("inf")
+
+
 def _fmt_T(T: np.ndarray) -> str:
     from scipy.spatial.transform import Rotation
 
@@ -76,14 +81,20 @@ def _fmt_T(T: np.ndarray) -> str:
 
 @app.command("intrinsics")
 def intrinsics(
-    images: Annotated[list[Path], typer.Argument(help="Board images (8-bit, or 16-bit thermal PNG).")],
+    images: Annotated[
+        list[Path], typer.Argument(help="Board images (8-bit, or 16-bit thermal PNG).")
+    ],
     board: BoardOpt,
     out: Annotated[Path, typer.Option("--out", "-o", help="Calibration file to write (YAML).")],
     name: Annotated[str, typer.Option(help="Camera name recorded in the file.")] = "camera",
-    fix_k3: Annotated[bool, typer.Option("--fix-k3", help="Hold k3 at 0 (few or low-res views).")] = False,
+    fix_k3: Annotated[
+        bool, typer.Option("--fix-k3", help="Hold k3 at 0 (few or low-res views).")
+    ] = False,
     max_view_error: Annotated[
         float | None,
-        typer.Option("--max-view-error", help="Reject views above this RMS (px). Default: automatic."),
+        typer.Option(
+            "--max-view-error", help="Reject views above this RMS (px). Default: automatic."
+        ),
     ] = None,
     no_reject: Annotated[bool, typer.Option("--no-reject", help="Keep every view.")] = False,
     subpix_win: Annotated[
@@ -106,7 +117,9 @@ def intrinsics(
     )
     table = Table(title=f"views ({len(res.used)} of {len(res.views)} used)")
     for col in ("image", "points", "RMS px", "tilt deg", "status"):
-        table.add_column(col, justify="right" if col in ("points", "RMS px", "tilt deg") else "left")
+        table.add_column(
+            col, justify="right" if col in ("points", "RMS px", "tilt deg") else "left"
+        )
     for v in res.views:
         table.add_row(
             Path(v.name).name,
@@ -123,7 +136,9 @@ def intrinsics(
         f"fx = {c.fx:.2f} ± {s[0]:.2f}   fy = {c.fy:.2f} ± {s[1]:.2f}   "
         f"cx = {c.cx:.2f} ± {s[2]:.2f}   cy = {c.cy:.2f} ± {s[3]:.2f}   ({c.width}x{c.height})"
     )
-    console.print("K = " + np.array2string(c.K, precision=3, suppress_small=True).replace("\n", "\n    "))
+    console.print(
+        "K = " + np.array2string(c.K, precision=3, suppress_small=True).replace("\n", "\n    ")
+    )
     console.print("dist (k1 k2 p1 p2 k3) = " + np.array2string(c.dist, precision=5))
     for w in res.warnings:
         _warn(w)
@@ -133,7 +148,9 @@ def intrinsics(
 
 @app.command("nozzle")
 def nozzle(
-    images: Annotated[list[Path], typer.Argument(help="Images of the nozzle board from the camera.")],
+    images: Annotated[
+        list[Path], typer.Argument(help="Images of the nozzle board from the camera.")
+    ],
     camera: CameraOpt,
     board: Annotated[
         str, typer.Option("--board", "-b", help="Nozzle board file (with T_board_nozzle).")
@@ -141,7 +158,9 @@ def nozzle(
     intrinsics_file: IntrinsicsOpt = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="File to write T_cam_nozzle into. Default: the intrinsics file."),
+        typer.Option(
+            "--out", "-o", help="File to write T_cam_nozzle into. Default: the intrinsics file."
+        ),
     ] = None,
     config: ConfigOpt = None,
 ) -> None:
@@ -209,13 +228,16 @@ def hand_eye(
     mode: Annotated[
         str | None,
         typer.Option(
-            "--mode", help="eye-in-hand (camera on the flange) or eye-to-hand. Default: the dataset's."
+            "--mode",
+            help="eye-in-hand (camera on the flange) or eye-to-hand. Default: the dataset's.",
         ),
     ] = None,
     intrinsics_file: IntrinsicsOpt = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="File to write the result into. Default: the intrinsics file."),
+        typer.Option(
+            "--out", "-o", help="File to write the result into. Default: the intrinsics file."
+        ),
     ] = None,
     drop_outliers: Annotated[
         bool, typer.Option("--drop-outliers", help="Re-run without the flagged poses.")
@@ -260,14 +282,13 @@ def hand_eye(
         if not r.ok:
             table.add_row(r.name, "-", "-", "-", "-", "-", f"[red]failed[/red]: {r.error[:60]}")
             continue
-        rms = lambda a: float(np.sqrt(np.mean(np.square(a[np.isfinite(a)])))) if np.isfinite(a).any() else float("inf")  # noqa: E731
         table.add_row(
             r.name,
             f"{r.score:.3f}",
             f"{float(np.median(r.loo_trans_mm)):.2f}",
             f"{float(np.median(r.loo_rot_deg)):.3f}",
-            f"{rms(r.trans_res_mm):.2f}",
-            f"{rms(r.rot_res_deg):.3f}",
+            f"{_rms(r.trans_res_mm):.2f}",
+            f"{_rms(r.rot_res_deg):.3f}",
             "[bold green]best[/bold green]" if r is res.best else "",
         )
     console.print(table)
@@ -285,7 +306,7 @@ def hand_eye(
             arm = load_calibration(cfg.arm.calibration)
             if "T_body_arm" in arm.extrinsics:
                 extr["T_body_cam"] = arm.extrinsics["T_body_arm"] @ res.best.X
-        except Exception as err:  # noqa: BLE001 - T_body_cam is a convenience
+        except Exception as err:
             _warn(f"T_body_cam not written (no arm calibration with T_body_arm: {err})")
     target = out or cam_path
     if target is None:
@@ -305,8 +326,11 @@ def hand_eye(
             if r.ok
         },
         "per_pose": {
-            n: {"loo_px": float(best.loo_px[i]), "resid_mm": float(best.trans_res_mm[i]),
-                "resid_deg": float(best.rot_res_deg[i])}
+            n: {
+                "loo_px": float(best.loo_px[i]),
+                "resid_mm": float(best.trans_res_mm[i]),
+                "resid_deg": float(best.rot_res_deg[i]),
+            }
             for i, n in enumerate(res.sample_names)
         },
         res.y_name: best.Y,

@@ -92,6 +92,15 @@ def print_summary(rep: Report) -> None:
             console.print(f"  {s.path}: {s.reason}", highlight=False, soft_wrap=True)
 
 
+def _check_format(value: str) -> str:
+    from flamectl.report.build import FORMATS
+
+    if value not in FORMATS:
+        msg = f"expected one of {', '.join(FORMATS)}, got {value!r}"
+        raise typer.BadParameter(msg)
+    return value
+
+
 def report(
     paths: Annotated[
         list[Path],
@@ -109,7 +118,10 @@ def report(
         ),
     ] = None,
     format: Annotated[
-        str, typer.Option("--format", "-f", help="Page(s) to write: html, md or both.")
+        str,
+        typer.Option(
+            "--format", "-f", help="Page(s) to write: html, md or both.", callback=_check_format
+        ),
     ] = "both",
     samples: Annotated[
         int,
@@ -122,12 +134,8 @@ def report(
     Table I is re-computed from the fits and the session images; damaged or missing inputs are
     skipped and listed in the report.
     """
-    from flamectl.errors import FormatError
-    from flamectl.report.build import FORMATS, build_report, write_report
+    from flamectl.report.build import build_report, write_report
 
-    if format not in FORMATS:
-        msg = f"--format: expected one of {', '.join(FORMATS)}, got {format!r}"
-        raise FormatError(msg)
     dest = out if out is not None else default_out(paths)
     status = (
         err_console.status("building the report…", spinner="dots")

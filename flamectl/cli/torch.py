@@ -1,16 +1,83 @@
-"""`flamectl torch` (issue #8 builds it)."""
+"""``flamectl torch``: the torch controller's persisted state (lockout) and its manual reset."""
 
 from __future__ import annotations
 
+import getpass
+import json
+from typing import Annotated
+
 import typer
 
-from flamectl.cli.common import ConfigOpt
-from flamectl.cli.notyet import not_yet
+from flamectl.cli.common import ConfigOpt, console, get_config
+from flamectl.safety.controller import NO_WATCHDOG_WARNING
+from flamectl.safety.lockout import LockoutStore, torch_id
 
-app = typer.Typer(help="Not implemented yet (issue #8).", no_args_is_help=True)
+app = typer.Typer(
+    help="Torch controller state: lockout status and the manual reset.", no_args_is_help=True
+)
 
 
-@app.command("check")
-def _placeholder(config: ConfigOpt = None) -> None:
-    """Not implemented yet."""
-    not_yet("torch", 8)
+def _store(config: ConfigOpt) -> tuple[LockoutStore, str, bool]:
+    cfg = get_config(config, check_files=False)
+    backend = cfg.torch.backend
+    store = LockoutStore(torch_id(backend, cfg.torch.port))
+    return store, backend, backend in ("tcu", "sim")
+
+
+@app.command("status")
+def status(
+    config: ConfigOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the state as JSON.")] = False,
+) -> None:
+    """Show whether the configured torch is locked out (and why), and its failed-ignition count."""
+    store, backend, hw_watchdog = _store(config)
+    st = store.load()
+    if as_json:
+        data = {
+            "torch": store.torch,
+            "backend": backend,
+            "state_file": str(store.path),
+            "locked": st.locked,
+            "reason": st.reason,
+            "since": st.since,
+            "failed_ignitions": st.failed_ignitions,
+            "hardware_watchdog": hw_watchdog,
+        }
+        typer.echo(json.dumps(data))
+        return
+    if st.locked:
+        console.print(
+            f"[bold red]LOCKED OUT[/bold red] {store.torch}: {st.reason} (since {st.since})"
+        )
+        console.print("clear it with: flamectl torch reset")
+    else:
+        console.print(
+            f"[green]ready[/green] {store.torch} (failed ignitions in a row: {st.failed_ignitions})"
+        )
+    console.print(f"state file: {store.path}", highlight=False)
+    if backend == "relay":
+        console.print(f"[yellow]warning:[/yellow] {NO_WATCHDOG_WARNING}")
+
+
+@app.command("reset")
+def reset(
+    config: ConfigOpt = None,
+    yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not ask for confirmation.")] = False,
+) -> None:
+    """Clear a torch lockout (after finding and fixing why the ignition failed)."""
+    store, _, _ = _store(config)
+    st = store.load()
+    if not st.locked and st.failed_ignitions == 0:
+        console.print(f"{store.torch} is not locked out; nothing to reset")
+        return
+    if st.locked and not yes:
+        typer.confirm(
+            f"Torch {store.torch} is locked out ({st.reason}). Clear the lockout?", abort=True
+        )
+    try:
+        by = getpass.getuser()
+    except Exception:
+        by = None
+    old = store.reset(by=by)
+    what = f"lockout cleared ({old.reason})" if old.locked else "failed-ignition count cleared"
+    console.print(f"[green]{what}[/green]: {store.torch}")

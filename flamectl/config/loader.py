@@ -62,7 +62,8 @@ def _format_error(path: Path, err: ValidationError) -> str:
             and kind not in ("model_type", "dict_type")
             and not isinstance(e["input"], dict)
         ):
-            what += f" (got {e['input']!r})"
+            got = repr(e["input"])
+            what += f" (got {got if len(got) <= 60 else got[:57] + '...'})"
     more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
     return f"{path}: {loc}: {what}{more}"
 
@@ -87,6 +88,9 @@ def load_config(path: Path | str | None = None, *, check_files: bool = True) -> 
         raise ConfigError(msg) from err
     except (UnicodeDecodeError, OSError) as err:
         msg = f"{p}: cannot be read ({err})"
+        raise ConfigError(msg) from err
+    except RecursionError as err:
+        msg = f"{p}: not valid YAML: nested too deeply"
         raise ConfigError(msg) from err
     if data is None:
         data = {}

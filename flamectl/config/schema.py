@@ -23,7 +23,11 @@ from pydantic import (
 
 def _resolve(p: Path, info: ValidationInfo) -> Path:
     base = (info.context or {}).get("base_dir")
-    p = Path(p).expanduser()
+    try:
+        p = Path(p).expanduser()
+    except RuntimeError as err:  # "~nosuchuser/..."
+        msg = f"cannot expand {str(p)!r}: {err}"
+        raise ValueError(msg) from err
     if not p.is_absolute() and base is not None:
         p = Path(base) / p
     return Path(p.resolve()) if base is not None else p
@@ -47,7 +51,7 @@ CalibFile = Annotated[Path, AfterValidator(_existing_file)]
 class Section(BaseModel):
     """Base of every config section: unknown keys are errors, values are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class ThermalCameraConfig(Section):
@@ -345,11 +349,54 @@ class MissionConfig(Section):
 
 
 class SimConfig(Section):
-    """The built-in field simulator (used by every ``sim`` backend)."""
+    """The built-in field simulator (used by every ``sim`` backend; see ``flamectl.hardware.sim``).
+
+    ``calib_error_*``: how far the simulator's true mounting and intrinsics are from the calibration
+    files (the believed values): each camera's extrinsic is rotated by ``calib_error_rot_deg`` about
+    a random axis and shifted by ``calib_error_trans_m`` in a random direction, its focal lengths
+    scaled by 1 ± ``calib_error_focal_frac`` and its principal point moved by ``calib_error_pp_px``
+    (all drawn from the seed). Zero everywhere: the files are the truth.
+    """
 
     seed: int = 0
-    wind: Literal["light", "strong"] = "light"
     realtime: bool = Field(default=False, description="sleep in real time instead of simulated")
+    # weather
+    wind: Literal["light", "strong"] = "light"
+    wind_speed_mps: float | None = Field(default=None, ge=0, le=20, description="None: drawn (light 0.3-1, strong 2.5-4.5)")
+    wind_direction_deg: float | None = Field(default=None, description="direction the wind blows toward, world frame; None: drawn")
+    wind_turbulence: float = Field(default=0.3, ge=0, le=2, description="relative std of wind fluctuations")
+    gust_rate_per_min: float | None = Field(default=None, ge=0, description="None: 2 (light), 6 (strong)")
+    gust_strength: float = Field(default=0.8, ge=0, le=5)
+    ambient_K: float = Field(default=295.15, gt=200, lt=340)
+    soil_excess_K: float = Field(default=6.0, ge=-10, le=40, description="sun-warmed soil above ambient")
+    sky_K: float = Field(default=262.0, gt=150, lt=330)
+    # field
+    field_size_m: tuple[float, float] = (8.0, 6.0)
+    field_origin_m: tuple[float, float] = (-1.5, -3.0)
+    n_weeds: int = Field(default=8, ge=0, le=200)
+    crop_rows_y_m: tuple[float, ...] = (-0.75, 0.75)
+    # flame
+    flame_length_m: float = Field(default=0.40, gt=0.05, le=1.5)
+    flame_core_K: float = Field(default=1450.0, gt=500, le=2300, description="peak gas temperature")
+    ignition_success: float = Field(default=0.95, ge=0, le=1, description="chance an ignition attempt lights")
+    # sensors
+    thermal_noise_K: float = Field(default=0.05, ge=0, description="Lepton temporal noise (NETD)")
+    thermal_fpn_K: float = Field(default=0.12, ge=0, description="fixed-pattern noise")
+    thermal_fps: float = Field(default=8.7, gt=0, lt=9.0)
+    ffc_period_s: float = Field(default=180.0, gt=1)
+    depth_noise_m: float = Field(default=0.002, ge=0)
+    # calibration error injection (true vs believed)
+    calib_error_rot_deg: float = Field(default=0.3, ge=0, le=20)
+    calib_error_trans_m: float = Field(default=0.002, ge=0, le=0.2)
+    calib_error_focal_frac: float = Field(default=0.003, ge=0, le=0.2)
+    calib_error_pp_px: float = Field(default=0.5, ge=0, le=20)
+    # base
+    odom_drift_frac: float = Field(default=0.01, ge=0, le=0.5, description="odometry scale error")
+    odom_yaw_drift_deg_per_m: float = Field(default=0.5, ge=0, le=20)
+    start_standing: bool = True
+    # torch unit
+    torch_flame_sensor: bool = Field(default=False, description="simulate a dedicated flame sensor")
+    torch_hardware_watchdog: bool = Field(default=False, description="simulate a tcu-style dead-man timer")
 
 
 class Config(Section):

@@ -29,8 +29,11 @@ _MIN_NORM = 1e-6
 
 
 def _sinc(x: Array | float) -> Array:
-    """sin(x)/x, 1 at 0."""
-    return np.asarray(np.sinc(np.asarray(x, dtype=np.float64) / np.pi), dtype=np.float64)
+    """sin(x)/x, 1 at 0 (Taylor series near 0, so no 0/0)."""
+    a = np.asarray(x, dtype=np.float64)
+    small = np.abs(a) < 1e-4
+    safe = np.where(small, 1.0, a)
+    return np.asarray(np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe), dtype=np.float64)
 
 
 class CenterCurve(Protocol):

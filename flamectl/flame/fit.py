@@ -35,9 +35,17 @@ from flamectl.flame.objective import Objective, make_objective, precision_iou
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
-from flamectl.flame.tube import render_silhouette
-from flamectl.flame.width import GPWidth, ThinPlateGP, WidthModel, interpolant, knot_operator
+from flamectl.flame.tube import ViewSet, render_views, view_raster
+from flamectl.flame.width import (
+    GPWidth,
+    ThinPlateGP,
+    WidthFunction,
+    WidthModel,
+    interpolant,
+    knot_operator,
+)
 from flamectl.geometry.camera import PinholeCamera, triangulate_dlt
+from flamectl.geometry.transforms import invert
 
 Array = NDArray[np.float64]
 
@@ -78,6 +86,51 @@ class FitResult:
         return rec
 
 
+def simplex_search(
+    f: Callable[[Array], float],
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+) -> tuple[Array, float, int]:
+    """Maximise ``f`` by Nelder–Mead from the simplex ``x0 + steps·e_i``; stops when the simplex is
+    smaller than ``min_steps`` in every coordinate or after ``budget`` evaluations."""
+    from scipy.optimize import minimize
+
+    n = x0.size
+    sim = np.vstack([x0, x0 + np.diag(steps)])
+    best = [x0.copy(), f0]
+    count = [0]
+
+    def g(y: Array) -> float:
+        count[0] += 1
+        fy = f(y)
+        if fy > best[1]:
+            best[0], best[1] = y.copy(), fy
+        return -fy
+
+    tol = float(np.min(min_steps / np.maximum(steps, 1e-300)))
+    scaled0 = np.zeros(n)
+
+    def gs(z: Array) -> float:
+        return g(x0 + z * steps)
+
+    minimize(
+        gs,
+        scaled0,
+        method="Nelder-Mead",
+        options={
+            "initial_simplex": (sim - x0) / steps,
+            "maxfev": budget,
+            "xatol": tol,
+            "fatol": 1e-4,
+            "adaptive": n > 4,
+        },
+    )
+    return best[0], float(best[1]), count[0]
+
+
 def compass_search(
     f: Callable[[Array], float],
     x0: Array,
@@ -86,17 +139,18 @@ def compass_search(
     min_steps: Array,
     budget: int,
 ) -> tuple[Array, float, int]:
-    """Maximise ``f`` by compass (pattern) search: try ±step per coordinate, take the first gain,
-    repeat in the same direction while it gains, halve all steps after a sweep without one; stop
-    when every step is below ``min_steps`` or after ``budget`` evaluations."""
-    x = x0.copy()
-    fx = f0
-    st = steps.copy()
+    """Maximise ``f`` by Hooke–Jeeves pattern search: an exploratory sweep tries ±step on each
+    coordinate (keeping gains); a successful sweep is followed by a pattern move along the
+    sweep's total displacement (which follows valleys that are diagonal to the axes); a sweep
+    without gain halves the steps. Stops when every step is below ``min_steps`` or after
+    ``budget`` evaluations. Returns (x, f(x), evaluations used)."""
     used = 0
-    while used < budget and np.any(st >= min_steps):
-        gained = False
+
+    def explore(base: Array, fb: float, st: Array) -> tuple[Array, float]:
+        nonlocal used
+        x, fx = base.copy(), fb
         for i in range(x.size):
-            if st[i] < min_steps[i]:
+            if st[i] < min_steps[i] or used >= budget:
                 continue
             for sign in (1.0, -1.0):
                 y = x.copy()
@@ -104,28 +158,40 @@ def compass_search(
                 fy = f(y)
                 used += 1
                 if fy > fx + 1e-12:
-                    x, fx, gained = y, fy, True
-                    while used < budget:  # keep going while it pays
-                        y = x.copy()
-                        y[i] += sign * st[i]
-                        fy = f(y)
-                        used += 1
-                        if fy > fx + 1e-12:
-                            x, fx = y, fy
-                        else:
-                            break
+                    x, fx = y, fy
                     break
                 if used >= budget:
                     break
-            if used >= budget:
+        return x, fx
+
+    x, fx = x0.copy(), f0
+    st = steps.astype(np.float64).copy()
+    while used < budget and np.any(st >= min_steps):
+        xn, fn = explore(x, fx, st)
+        if fn <= fx + 1e-12:
+            st *= 0.5
+            continue
+        while used < budget:  # pattern moves while they pay
+            xp = xn + (xn - x)
+            x, fx = xn, fn
+            fp = f(xp)
+            used += 1
+            xq, fq = explore(xp, fp, st)
+            if fq > fx + 1e-12:
+                xn, fn = xq, fq
+            else:
                 break
-        if not gained:
-            st = st * 0.5
     return x, fx, used
 
 
+_SEARCH = simplex_search
+
+
 class _Problem:
-    """The search: curve parameters + log knot widths → objective, counting evaluations."""
+    """The search. Variables: the tip's pixel (u, v) in the side view, its depth λ (m) along that
+    pixel's ray, and log knot widths. The side view (the camera farthest from the nozzle) sees the
+    whole flame, so (u, v) are well determined by it and λ mostly by the other view: the compass
+    search is well conditioned in these coordinates. The tip maps to the family's parameters."""
 
     def __init__(
         self,
@@ -139,13 +205,39 @@ class _Problem:
         self.objective = objective
         self.params = params
         self.n_evals = 0
-        self.np_ = family.n_params
+        dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
+        self.side = views[int(np.argmax(dist))]
+        T_H_side = invert(self.side.T_cam_nozzle)
+        self._R_H_side = T_H_side[:3, :3]
+        self._o_side = T_H_side[:3, 3]
         self.u = np.linspace(0.0, 1.0, params.n_search_samples)
         self.u_knots = np.linspace(0.0, 1.0, params.n_width_knots)
         self.A = knot_operator(self.u, self.u_knots, params.gp_support, params.gp_signal_std_m)
+        self.viewset = ViewSet([view_raster(v.camera, 1) for v in views], [v.T_cam_nozzle for v in views])
+
+    def set_fidelity(self, n_samples: int, scale: int) -> None:
+        """Render with ``n_samples`` balls on a raster of ``scale`` pixels per pixel from now on."""
+        self.u = np.linspace(0.0, 1.0, n_samples)
+        self.A = knot_operator(self.u, self.u_knots, self.params.gp_support, self.params.gp_signal_std_m)
+        self.viewset = ViewSet(
+            [view_raster(v.camera, scale) for v in self.views], [v.T_cam_nozzle for v in self.views]
+        )
+
+    def tip(self, x: Array) -> Array:
+        d = self.side.camera.backproject(x[None, :2])[0] @ self._R_H_side.T
+        return np.asarray(self._o_side + x[2] * d, dtype=np.float64)
+
+    def x_from_tip(self, tip: Array, logw: Array) -> Array | None:
+        T = self.side.T_cam_nozzle
+        px = self.side.camera.project_from(T, tip[None])[0]
+        if not np.all(np.isfinite(px)):
+            return None
+        o, d = self.side.camera.rays_in(T, px[None])
+        lam = float((tip - o) @ d[0])
+        return np.concatenate([px, [lam], logw])
 
     def curve(self, x: Array) -> CenterCurve:
-        return self.family.from_params(x[: self.np_])
+        return self.family.from_params(self.family.params_from_tip(self.tip(x)))
 
     def radii(self, logw: Array, A: Array) -> Array:
         w = np.exp(logw)
@@ -156,11 +248,13 @@ class _Problem:
         )
 
     def tube(self, x: Array) -> tuple[Array, Array] | None:
+        if x[2] <= 0.01:
+            return None
         c = self.curve(x)
         L = c.length
         if not self.params.min_length_m <= L <= self.params.max_length_m:
             return None
-        return c.points(self.u * L), self.radii(x[self.np_ :], self.A)
+        return c.points(self.u * L), self.radii(x[3:], self.A)
 
     def __call__(self, x: Array) -> float:
         self.n_evals += 1
@@ -170,17 +264,41 @@ class _Problem:
             return -1.0
         if t is None:
             return -1.0
-        center, radius = t
-        masks = [
-            render_silhouette(center, radius, v.camera, v.T_cam_nozzle, scale=1) for v in self.views
-        ]
-        return self.objective(masks)
+        return self.objective(render_views(t[0], t[1], self.viewset))
 
 
-def _starts(
-    family: CurveFamily, views: Sequence[ViewObservation], params: FitParams
+def _width_from_surface(
+    prob: _Problem,
+    x: Array,
+    views: Sequence[ViewObservation],
+    wm: WidthModel,
+    params: FitParams,
+) -> WidthFunction | None:
+    """The width model fitted to surface-point widths on the curve of ``x`` (None if < 3 points)."""
+    poly = Polyline.of(prob.curve(x))
+    u_s, w_s = width_samples(
+        views,
+        poly,
+        params.d_m,
+        np.radians(params.theta_deg),
+        np.radians(params.gamma_deg),
+        params.max_radius_m,
+    )
+    if u_s.size > params.max_gp_points:  # even subsample along the curve (Cholesky is O(N³))
+        order = np.argsort(u_s)
+        sel = order[np.linspace(0, u_s.size - 1, params.max_gp_points).round().astype(int)]
+        u_s, w_s = u_s[sel], w_s[sel]
+    if u_s.size < 3:
+        return None
+    return wm.fit(u_s, w_s)
+
+
+def _start_tips(
+    family: CurveFamily, views: Sequence[ViewObservation], side: ViewObservation, params: FitParams
 ) -> list[Array]:
-    """Candidate curve parameters: the paper's DLT of silhouette centres, and tips along rays."""
+    """Candidate tips in {H}: the paper's start (the curve through the DLT triangulation of the
+    silhouette centres, X_M) first, then points along the ray of the side view's flame pixel
+    farthest from the nozzle, at several depths."""
     out: list[Array] = []
     with_c = [v for v in views if v.centroid_px is not None]
     if len(with_c) >= 2:
@@ -188,37 +306,31 @@ def _starts(
             norm = [v.camera.undistort_points(v.centroid_px)[0] for v in with_c]
             X_M = triangulate_dlt(norm, [v.T_cam_nozzle[:3] for v in with_c])
             if np.all(np.isfinite(X_M)) and np.linalg.norm(X_M) > 1e-3:
-                out.append(family.params_from_midpoint(X_M))
+                c = family.from_params(family.params_from_midpoint(X_M))
+                out.append(c.points([c.length])[0])
         except GeometryError:
             pass
-    for v in views:
-        if not v.flame.any():
+    v = side
+    vv, uu = np.nonzero(v.flame)
+    nz = v.nozzle_px if np.all(np.isfinite(v.nozzle_px)) else np.array([uu.mean(), vv.mean()])
+    k = int(np.argmax((uu - nz[0]) ** 2 + (vv - nz[1]) ** 2))
+    far = np.array([[uu[k], vv[k]]], dtype=np.float64)
+    o, d = v.camera.rays_in(v.T_cam_nozzle, far)
+    d = d[0]
+    lam_c = float(-(o @ d))
+    span = params.max_length_m * 0.5
+    for lam in np.linspace(lam_c - span, lam_c + span, 4 * params.n_depth_starts + 1):
+        if lam <= 0.01:
             continue
-        vv, uu = np.nonzero(v.flame)
-        nz = v.nozzle_px if np.all(np.isfinite(v.nozzle_px)) else np.array([uu.mean(), vv.mean()])
-        k = int(np.argmax((uu - nz[0]) ** 2 + (vv - nz[1]) ** 2))
-        far = np.array([[uu[k], vv[k]]], dtype=np.float64)
-        o, d = v.camera.rays_in(v.T_cam_nozzle, far)
-        d = d[0]
-        lam_c = float(-(o @ d))
-        span = params.max_length_m * 0.6
-        for lam in np.linspace(lam_c - span, lam_c + span, params.n_depth_starts * 2 + 1):
-            if lam <= 0.01:
-                continue
-            tip = o + lam * d
-            n = float(np.linalg.norm(tip))
-            if not params.min_length_m <= n <= params.max_length_m * 0.8 or tip[2] <= 0:
-                continue
-            out.append(family.params_from_tip(tip))
+        tip = o + lam * d
+        n = float(np.linalg.norm(tip))
+        if not params.min_length_m <= n <= params.max_length_m * 0.8 or tip[2] <= 0:
+            continue
+        out.append(tip)
+    if len(out) > params.n_depth_starts + 1:  # keep the paper's start and an even spread
+        idx = np.unique(np.linspace(1, len(out) - 1, params.n_depth_starts).round().astype(int))
+        out = [out[0], *[out[i] for i in idx]]
     return out
-
-
-def _thin_starts(starts: list[Array], n: int) -> list[Array]:
-    """At most ``n`` starts, evenly chosen, the first (the paper's) always kept."""
-    if len(starts) <= n:
-        return starts
-    idx = np.unique(np.linspace(0, len(starts) - 1, n).round().astype(int))
-    return [starts[i] for i in idx]
 
 
 def fit_views(
@@ -243,77 +355,82 @@ def fit_views(
         params.gp_signal_std_m, params.gp_noise_std_m, params.gp_support
     )
     K = params.n_width_knots
-    npar = family.n_params
+    logw0 = np.full(K, np.log(params.start_radius_m))
 
-    # starts: the paper's DLT midpoint and tips along the side view's ray, a typical width
-    starts = _thin_starts(_starts(family, vlist, params), params.n_depth_starts + 1)
-    if not starts:
+    # starts, scored with a typical constant width
+    cands: list[tuple[float, Array]] = []
+    for tip in _start_tips(family, vlist, prob.side, params):
+        x = prob.x_from_tip(tip, logw0)
+        if x is not None:
+            cands.append((prob(x), x))
+    if not cands:
         msg = "no start for the search (no flame pixel with a usable ray)"
         raise FitError(msg)
-    cands: list[tuple[float, Array]] = []
-    for p in starts:
-        x = np.concatenate([p, np.full(K, np.log(params.start_radius_m))])
-        cands.append((prob(x), x))
     cands.sort(key=lambda c: -c[0])
 
-    # stage 1: curve + one global width, from the two best distinct starts
-    budget1 = params.max_evals // 2
-    best_f, best_x = -np.inf, cands[0][1]
-    scale_len = max(float(np.linalg.norm(cands[0][1][:npar])), 0.05)
-    steps1 = np.array([0.25 * scale_len] * npar + [0.3])
-    mins1 = np.array([params.tol_m * 2] * npar + [0.05])
+    # stage 1: tip (u, v, λ) + a log-linear width profile (level, slope), from the best starts
+    budget1 = int(params.max_evals * 0.4) - prob.n_evals
+    steps1 = np.array([3.0, 3.0, 0.08, 0.3, 0.5])
+    mins1 = np.array([0.4, 0.4, params.tol_m, 0.05, 0.1])
+    slope = prob.u_knots - 0.5
+    best_f, best_x = cands[0]
     for f0, x0 in cands[:2]:
 
         def f1(y: Array, base: Array = x0) -> float:
-            x = base.copy()
-            x[:npar] = y[:npar]
-            x[npar:] = base[npar:] + y[npar]
-            return prob(x)
+            return prob(np.concatenate([y[:3], base[3:] + y[3] + y[4] * slope]))
 
-        y0 = np.concatenate([x0[:npar], [0.0]])
-        y, fy, _ = compass_search(f1, y0, f0, steps1, mins1, budget1 // 2)
-        if fy > best_f:
-            best_f = fy
-            best_x = x0.copy()
-            best_x[:npar] = y[:npar]
-            best_x[npar:] = x0[npar:] + y[npar]
-
-    # GP widths from surface points on the stage-1 curve
-    curve = prob.curve(best_x)
-    poly = Polyline.of(curve)
-    u_s, w_s = width_samples(
-        vlist,
-        poly,
-        params.d_m,
-        np.radians(params.theta_deg),
-        np.radians(params.gamma_deg),
-        params.max_radius_m,
-    )
-    data_gp: GPWidth | None = None
-    if u_s.size > params.max_gp_points:  # even subsample along the curve (Cholesky is O(N³))
-        order = np.argsort(u_s)
-        sel = order[np.linspace(0, u_s.size - 1, params.max_gp_points).round().astype(int)]
-        u_s, w_s = u_s[sel], w_s[sel]
-    if u_s.size >= 3:
-        data_gp = wm.fit(u_s, w_s)  # type: ignore[assignment]
-        w_knots = np.clip(
-            data_gp.mean(prob.u_knots) if data_gp is not None else np.exp(best_x[npar:]),
-            params.min_radius_m,
-            params.max_radius_m,
+        y, fy, _ = _SEARCH(
+            f1, np.concatenate([x0[:3], [0.0, 0.0]]), f0, steps1, mins1, budget1 // 2
         )
-        x_gp = np.concatenate([best_x[:npar], np.log(w_knots)])
-        f_gp = prob(x_gp)
-        if f_gp > best_f:
-            best_f, best_x = f_gp, x_gp
+        if fy > best_f:
+            best_f, best_x = fy, np.concatenate([y[:3], x0[3:] + y[3] + y[4] * slope])
 
-    # stage 2: joint refinement of curve and knot widths
-    steps2 = np.array([4 * params.tol_m] * npar + [0.15] * K)
-    mins2 = np.array([params.tol_m] * npar + [0.04] * K)
+    # alternate: GP widths from surface points on the current curve, then the tip (+ a global
+    # width scale) with that profile; the widths are measured, not searched
+    data_gp: GPWidth | None = None
+    for _ in range(params.n_alternations):
+        fitted = _width_from_surface(prob, best_x, vlist, wm, params)
+        if fitted is None:
+            break
+        w_knots = np.clip(fitted.mean(prob.u_knots), params.min_radius_m, params.max_radius_m)
+        x_gp = np.concatenate([best_x[:3], np.log(w_knots)])
+        f_gp = prob(x_gp)
+        if f_gp <= best_f:
+            break
+        data_gp = fitted if isinstance(fitted, GPWidth) else None
+        best_f, best_x = f_gp, x_gp
+        base = best_x.copy()
+
+        def f2(y: Array, base: Array = base) -> float:
+            return prob(np.concatenate([y[:3], base[3:] + y[3]]))
+
+        y, fy, _ = _SEARCH(
+            f2,
+            np.concatenate([base[:3], [0.0]]),
+            best_f,
+            np.array([1.5, 1.5, 0.03, 0.1]),
+            np.array([0.4, 0.4, params.tol_m, 0.03]),
+            params.max_evals // (3 * params.n_alternations),
+        )
+        if fy > best_f:
+            best_f, best_x = fy, np.concatenate([y[:3], base[3:] + y[3]])
+
+    # stage 2: joint refinement of the tip and the knot widths
+    steps2 = np.array([1.0, 1.0, 4 * params.tol_m] + [0.15] * K)
+    mins2 = np.array([0.25, 0.25, params.tol_m] + [0.04] * K)
     budget2 = max(params.max_evals - prob.n_evals, 0)
-    best_x, best_f, _ = compass_search(prob, best_x, best_f, steps2, mins2, budget2)
+    best_x, best_f, _ = _SEARCH(prob, best_x, best_f, steps2, mins2, budget2)
+
+    # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
+    if params.polish_evals > 0:
+        prob.set_fidelity(params.n_samples, 2)
+        best_f = prob(best_x)
+        best_x, best_f, _ = compass_search(
+            prob, best_x, best_f, steps2 / 2, mins2, params.polish_evals
+        )
 
     # the model: GP interpolant through the refined knots, variance from the data GP
-    w_fin = np.clip(np.exp(best_x[npar:]), params.min_radius_m, params.max_radius_m)
+    w_fin = np.clip(np.exp(best_x[3:]), params.min_radius_m, params.max_radius_m)
     width = interpolant(
         prob.u_knots, w_fin, params.gp_support, params.gp_signal_std_m, var_source=data_gp
     )

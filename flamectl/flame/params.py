@@ -71,6 +71,11 @@ class FitParams:
         The search stops when its step on the curve parameters is below this.
     n_depth_starts : int
         Starts along the side view's tip ray (the multi-start of the staged search).
+    polish_evals : int
+        Final compass-search evaluations at output fidelity (``n_samples`` balls, 2× raster).
+    n_alternations : int
+        Rounds of (GP widths from surface points on the current curve → tip search with that
+        profile) between the coarse search and the joint refinement.
     objective : str
         Name of the refinement objective (see :data:`flamectl.flame.objective.OBJECTIVES`).
     """
@@ -99,6 +104,8 @@ class FitParams:
     max_evals: int = 120
     tol_m: float = 0.002
     n_depth_starts: int = 10
+    n_alternations: int = 2
+    polish_evals: int = 30
     objective: str = "iou"
 
     def __post_init__(self) -> None:

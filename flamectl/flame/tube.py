@@ -193,28 +193,41 @@ def render_silhouette(
 
     A pixel is set iff its back-projected ray meets the tube (the paper's re-projected silhouette).
     """
-    return render_views(center, radius, [view_raster(camera, scale)], [T_cam_nozzle])[0]
+    vs = ViewSet([view_raster(camera, scale)], [T_cam_nozzle])
+    return render_views(center, radius, vs)[0].copy()
 
 
-def render_views(
-    center: Array,
-    radius: Array,
-    rasters: Sequence[ViewRaster],
-    T_cam_nozzle: Sequence[Array],
-) -> list[Mask]:
+class ViewSet:
+    """Several views (rasters + poses) stacked for :func:`render_views`."""
+
+    def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
+        self.rasters = list(rasters)
+        self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
+        self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
+        self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
+        self.shrink = np.array([ras.shrink_per_z for ras in self.rasters])
+
+
+def _cross3(a: Array, b: Array) -> Array:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
     """Silhouettes of one tube in several views at once (the search's hot loop).
 
-    The returned masks are views of per-raster buffers: copy them to keep them across calls.
+    The returned masks alias per-raster buffers: copy them to keep them across calls.
     """
+    rasters = views.rasters
     nv = len(rasters)
     n = center.shape[0]
     r = np.asarray(radius, dtype=np.float64)
-    Rs = np.stack([T[:3, :3] for T in T_cam_nozzle])  # (V, 3, 3)
-    ts = np.stack([T[:3, 3] for T in T_cam_nozzle])  # (V, 3)
-    C = np.einsum("vij,nj->vni", Rs, center) + ts[:, None, :]  # (V, N, 3)
-    shrink = np.array([ras.shrink_per_z for ras in rasters])
+    Rs = views.Rs
+    C = center @ views.RsT + views.ts[:, None, :]  # (V, N, 3)
+    shrink = views.shrink
     # contour generators of all balls in all views
-    d2 = np.einsum("vni,vni->vn", C, C)
+    d2 = (C * C).sum(axis=2)
     r2 = r * r
     inside = d2 <= r2 * (1 + 1e-9)
     d2s = np.where(inside, 4.0 * r2, d2)
@@ -229,7 +242,7 @@ def render_views(
     e1[..., 0] = 0.0
     e1[..., 1] = axis[..., 2]
     e1[..., 2] = -axis[..., 1]  # axis × x̂
-    e1 *= (1.0 / np.sqrt(np.maximum(np.einsum("vni,vni->vn", e1, e1), 1e-300)))[..., None]
+    e1 *= (1.0 / np.sqrt(np.maximum((e1 * e1).sum(axis=2), 1e-300)))[..., None]
     e2 = np.empty_like(C)
     e2[..., 0] = axis[..., 1] * e1[..., 2] - axis[..., 2] * e1[..., 1]
     e2[..., 1] = axis[..., 2] * e1[..., 0] - axis[..., 0] * e1[..., 2]
@@ -245,9 +258,9 @@ def render_views(
     rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0) if seg0 > 1e-12 else (0.0, True)
     a0 = axis0 / max(seg0, 1e-300)
     h = np.array([1.0, 0.0, 0.0]) if abs(a0[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u1 = np.cross(a0, h)
+    u1 = _cross3(a0, h)
     u1 /= np.sqrt(u1 @ u1)
-    u2 = np.cross(a0, u1)
+    u2 = _cross3(a0, u1)
     ring_H = _COS[:, None] * u1 + _SIN[:, None] * u2  # (m, 3)
     out: list[Mask] = []
     for v in range(nv):

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 Array = NDArray[np.float64]
 
@@ -89,9 +89,10 @@ class GPWidth:
             return self.var_source.var(u)
         uu = np.asarray(u, dtype=np.float64).reshape(-1)
         k = thin_plate(uu, self.u_train, self.R, self.signal_std)
-        v = cho_solve(self.chol, k.T)
+        c, lower = self.chol
+        v = solve_triangular(c, k.T, lower=lower, trans=0 if lower else 1, check_finite=False)
         prior = self.signal_std**2
-        return np.asarray(np.maximum(prior - np.sum(k * v.T, axis=1), 0.0), dtype=np.float64)
+        return np.asarray(np.maximum(prior - np.sum(v * v, axis=0), 0.0), dtype=np.float64)
 
     def knots(self, n: int) -> tuple[Array, Array]:
         """``n`` knots at equal fractions of [0, 1] and the mean there: (u (n,), w (n,))."""

@@ -127,7 +127,7 @@ def read_jsonl(path: Path, warn: Callable[[str], None] | None = None) -> list[di
                 continue
             try:
                 rec = json.loads(s)
-            except json.JSONDecodeError:
+            except (json.JSONDecodeError, RecursionError):
                 if warn:
                     warn(f"{path}:{n}: skipped an unreadable line (truncated by a crash?)")
                 continue

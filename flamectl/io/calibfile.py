@@ -24,6 +24,16 @@ from flamectl.io.atomic import atomic_write_text, to_jsonable
 SUPPORTED_MODELS = ("pinhole",)
 
 
+def _finite_number(x: Any) -> bool:
+    """A finite int/float (not a bool; huge ints that overflow a float are not finite)."""
+    if not isinstance(x, int | float) or isinstance(x, bool):
+        return False
+    try:
+        return bool(np.isfinite(float(x)))
+    except OverflowError:
+        return False
+
+
 def parse_camera_block(block: Any, where: str, name: str = "camera") -> PinholeCamera:
     """Validate a camera block (a mapping) and build the camera.
 
@@ -43,12 +53,12 @@ def parse_camera_block(block: Any, where: str, name: str = "camera") -> PinholeC
         raise CalibrationError(msg)
     try:
         K = np.asarray(block["K"], dtype=np.float64)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         msg = f"{where}.K: expected a 3x3 matrix of numbers"
         raise CalibrationError(msg) from err
     try:
         dist = np.asarray(block.get("dist", []) or [], dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         msg = f"{where}.dist: expected a list of numbers"
         raise CalibrationError(msg) from err
     w, h = block["width"], block["height"]
@@ -103,8 +113,12 @@ def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
         raise CalibrationError(msg)
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
-        msg = f"{path}: not valid YAML ({str(err).splitlines()[0]})"
+    except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        msg = f"{path}: not valid YAML ({first})"
+        raise CalibrationError(msg) from err
+    except OSError as err:
+        msg = f"{path}: cannot be read ({err.strerror or err})"
         raise CalibrationError(msg) from err
     if not isinstance(data, dict):
         msg = f"{path}: expected a mapping at the top level"
@@ -113,8 +127,8 @@ def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
     if "K" in data or "width" in data:
         camera = parse_camera_block(data, str(path), name or path.stem)
     rms = data.get("rms_px")
-    if rms is not None and not isinstance(rms, int | float):
-        msg = f"{path}: rms_px: expected a number, got {rms!r}"
+    if rms is not None and not (_finite_number(rms) and rms >= 0):
+        msg = f"{path}: rms_px: expected a finite number >= 0, got {rms!r}"
         raise CalibrationError(msg)
     extr_raw = data.get("extrinsics") or {}
     if not isinstance(extr_raw, dict):
@@ -126,10 +140,13 @@ def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
             extrinsics[str(key)] = check_transform(
                 np.asarray(val, dtype=np.float64), f"{path}: extrinsics.{key}"
             )
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             msg = f"{path}: extrinsics.{key}: expected a rigid 4x4 matrix ({err})"
             raise CalibrationError(msg) from err
     prov = data.get("provenance") or {}
+    if not isinstance(prov, dict):
+        msg = f"{path}: provenance: expected a mapping, got {type(prov).__name__}"
+        raise CalibrationError(msg)
     return CalibrationFile(camera, float(rms) if rms is not None else None, extrinsics, dict(prov))
 
 

@@ -71,6 +71,16 @@ class Frame:
         return read_thermal_png(self.images[cam], self.scale_K, self.shapes.get(cam))
 
 
+def _finite_number(x: Any) -> bool:
+    """A finite int/float (not a bool; huge ints that overflow a float are not finite)."""
+    if not isinstance(x, int | float) or isinstance(x, bool):
+        return False
+    try:
+        return bool(np.isfinite(float(x)))
+    except OverflowError:
+        return False
+
+
 def _parse_frame(
     rec: Mapping[str, Any],
     root: Path,
@@ -94,7 +104,7 @@ def _parse_frame(
             poses[str(cam)] = check_transform(
                 np.asarray(T, dtype=np.float64), f"{where}: T_cam_nozzle.{cam}"
             )
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             if isinstance(err, GeometryError):
                 raise FormatError(str(err)) from err
             msg = f"{where}: T_cam_nozzle.{cam}: expected a 4x4 matrix of numbers"
@@ -104,7 +114,7 @@ def _parse_frame(
     if g is not None:
         try:
             gravity = np.asarray(g, dtype=np.float64).reshape(3)
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             msg = f"{where}: gravity_nozzle: expected 3 numbers"
             raise FormatError(msg) from err
         n = float(np.linalg.norm(gravity))
@@ -113,15 +123,20 @@ def _parse_frame(
             raise FormatError(msg)
         gravity = gravity / n
     t = rec.get("t", 0.0)
-    if not isinstance(t, int | float) or isinstance(t, bool):
-        msg = f"{where}: t: expected a number of seconds, got {t!r}"
+    if not _finite_number(t):
+        msg = f"{where}: t: expected a finite number of seconds, got {t!r}"
         raise FormatError(msg)
+    try:
+        images = {str(c): (root / str(p)).resolve() for c, p in images_raw.items()}
+    except (ValueError, OSError) as err:  # e.g. an embedded NUL byte
+        msg = f"{where}: images: bad path ({err})"
+        raise FormatError(msg) from err
     labels = rec.get("labels") or {}
     known = {"id", "t", "images", "T_cam_nozzle", "gravity_nozzle", "labels"}
     return Frame(
         id=fid,
         t=float(t),
-        images={str(c): (root / str(p)).resolve() for c, p in images_raw.items()},
+        images=images,
         T_cam_nozzle=poses,
         gravity_nozzle=gravity,
         labels=dict(labels) if isinstance(labels, dict) else {},
@@ -163,8 +178,12 @@ class Session:
             raise FormatError(msg)
         try:
             meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError) as err:
-            msg = f"{meta_path}: not valid YAML ({str(err).splitlines()[0]})"
+        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            msg = f"{meta_path}: not valid YAML ({first})"
+            raise FormatError(msg) from err
+        except OSError as err:
+            msg = f"{meta_path}: cannot be read ({err.strerror or err})"
             raise FormatError(msg) from err
         if not isinstance(meta, dict):
             msg = f"{meta_path}: expected a mapping"
@@ -174,19 +193,14 @@ class Session:
             msg = f"{meta_path}: format: expected {FORMAT!r}, got {fmt!r}"
             raise FormatError(msg)
         thr = meta.get("threshold_K")
-        if (
-            not isinstance(thr, int | float)
-            or isinstance(thr, bool)
-            or not np.isfinite(thr)
-            or thr <= 0
-        ):
+        if not _finite_number(thr) or thr <= 0:
             msg = (
                 f"{meta_path}: threshold_K: expected a positive temperature in Kelvin, got {thr!r}"
             )
             raise FormatError(msg)
         scale = meta.get("thermal_scale_K", DEFAULT_SCALE_K)
-        if not isinstance(scale, int | float) or isinstance(scale, bool) or not scale > 0:
-            msg = f"{meta_path}: thermal_scale_K: expected a positive number, got {scale!r}"
+        if not _finite_number(scale) or not scale > 0:
+            msg = f"{meta_path}: thermal_scale_K: expected a finite positive number, got {scale!r}"
             raise FormatError(msg)
         cams_raw = meta.get("cameras")
         if not isinstance(cams_raw, dict) or not cams_raw:

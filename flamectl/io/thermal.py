@@ -25,10 +25,14 @@ def read_thermal_png(
         Missing or undecodable file, not single-channel 16-bit, or not of ``expect_shape``.
     """
     path = Path(path)
-    if not path.is_file():
-        msg = f"{path}: thermal image not found"
-        raise FormatError(msg)
-    data = np.fromfile(path, dtype=np.uint8)
+    try:
+        if not path.is_file():
+            msg = f"{path}: thermal image not found"
+            raise FormatError(msg)
+        data = np.fromfile(path, dtype=np.uint8)
+    except (OSError, ValueError) as err:  # unreadable, or a path with a NUL byte
+        msg = f"{path}: thermal image cannot be read ({err})"
+        raise FormatError(msg) from err
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         msg = f"{path}: not a readable PNG (corrupt or truncated)"

@@ -114,9 +114,10 @@ def is_report_dir(path: Path) -> bool:
     if not j.is_file():
         return False
     try:
-        return json.loads(j.read_text(encoding="utf-8")).get("format") == REPORT_MARKER
-    except (OSError, ValueError, AttributeError):
+        meta = json.loads(j.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return False
+    return isinstance(meta, dict) and meta.get("format") == REPORT_MARKER
 
 
 def is_session_dir(path: Path) -> bool:

@@ -175,13 +175,17 @@ def flame3d_figure(
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     others = iter([BLUE, *_OTHER])
+    handles: list[Patch] = []
     for m, (center, radius) in tubes.items():
         X, Y, Z = (100 * a for a in tube_mesh(center, radius))
         if m == main_model:
             ax.plot_surface(X, Y, Z, color=RED, alpha=0.75, linewidth=0, shade=True)
             ax.plot(*(100 * np.asarray(center)).T, color="k", lw=1, ls="--")
+            handles.insert(0, Patch(facecolor=RED, label=m))
         else:
-            ax.plot_wireframe(X, Y, Z, color=next(others), linewidth=0.4, rstride=3, cstride=4)
+            col = BLUE if m == "line" else next(others)
+            ax.plot_wireframe(X, Y, Z, color=col, linewidth=0.4, rstride=3, cstride=4)
+            handles.append(Patch(facecolor="none", edgecolor=col, label=m))
         pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
         lo = np.minimum(lo, pts.min(axis=0))
         hi = np.maximum(hi, pts.max(axis=0))
@@ -190,10 +194,10 @@ def flame3d_figure(
     span = float(np.max(hi - lo)) or 1.0
     mid = (hi + lo) / 2
     L = 0.15 * span
-    for k, col in enumerate(("r", "g", "b")):
+    for k, axis_col in enumerate(("r", "g", "b")):
         d = np.zeros(3)
         d[k] = L
-        ax.plot([0, d[0]], [0, d[1]], [0, d[2]], color=col, lw=1.5)
+        ax.plot([0, d[0]], [0, d[1]], [0, d[2]], color=axis_col, lw=1.5)
     if gravity_nozzle is not None:
         g = np.asarray(gravity_nozzle, dtype=np.float64) * 0.3 * span
         ax.quiver(*mid, *g, color="0.3", lw=1)
@@ -207,6 +211,7 @@ def flame3d_figure(
     ax.tick_params(labelsize=6)
     ax.view_init(elev=20, azim=-60)
     ax.set_title(title, fontsize=9)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", frameon=False)
     return to_png(fig)
 
 
@@ -263,7 +268,7 @@ def closeup_image(
     rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
     if hotspot is not None and hotspot.shape == rgb.shape[:2]:
         red = np.array([int(255 * c) for c in RED], dtype=np.float64)
-        rgb[hotspot] = (0.4 * rgb[hotspot] + 0.6 * red).astype(np.uint8)
+        rgb[hotspot] = (0.3 * rgb[hotspot] + 0.7 * red).astype(np.uint8)
         contours, _ = cv2.findContours(
             hotspot.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
         )
@@ -279,10 +284,11 @@ def closeup_image(
             8 * th,
             th,
         )
-    if weed_bbox is not None:
+    if weed_bbox is not None:  # pixel-edge coordinates: the box covers columns u0 .. u1 - 1
         u0, v0, u1, v1 = (round(float(x)) for x in weed_bbox[:4])
-        cv2.rectangle(rgb, (u0, v0), (u1, v1), tuple(int(255 * c) for c in GREEN), th + 1)
-    return rgb
+        colour = tuple(int(255 * c) for c in GREEN)
+        cv2.rectangle(rgb, (u0, v0), (max(u1 - 1, u0), max(v1 - 1, v0)), colour, th + 1)
+    return np.asarray(rgb, dtype=np.uint8)
 
 
 def closeup_figure(title: str, rgb: NDArray[np.uint8], note: str = "") -> bytes:
@@ -318,8 +324,10 @@ def trials_figure(
     o = np.array([np.nan if v is None else v for v in offset_cm])
     ok = np.array([s == "ok" for s in status])
     ax.bar(x[ok], np.nan_to_num(p[ok]), color=(0.3, 0.55, 0.85), label="precision (%)")
-    if np.any(~ok):
-        ax.bar(x[~ok], np.nan_to_num(p[~ok]), color="0.8", hatch="//", label="aborted")
+    if np.any(~ok):  # aborted: a hatched placeholder, no number
+        ax.bar(x[~ok], 100.0, color="none", edgecolor="0.6", hatch="//", label="aborted")
+        for xi in x[~ok]:
+            ax.text(xi, 50, "aborted", rotation=90, ha="center", va="center", fontsize=7)
     ax.set_ylim(0, 105)
     ax.set_ylabel("precision (%)")
     ax.set_xticks(x, [str(v) for v in labels], fontsize=7)

@@ -46,9 +46,7 @@ def _arr(v: Any, n: int | None = None) -> Array | None:
     return a if np.all(np.isfinite(a)) else None
 
 
-def surface_widths(
-    si: SessionInput, frame: Frame, center: Array
-) -> tuple[Array, Array] | None:
+def surface_widths(si: SessionInput, frame: Frame, center: Array) -> tuple[Array, Array] | None:
     """Surface-point widths on the polyline ``center``: (l (K,), w (K,)) metres, or None."""
     from flamectl.flame.params import FitParams
     from flamectl.flame.silhouette import observe
@@ -89,6 +87,8 @@ def width_data(si: SessionInput, frame: Frame, rec: dict[str, Any]) -> WidthData
     l_m = arc_length(center)
     L = float(l_m[-1])
     notes: list[str] = []
+    pl: Array | None = None
+    pw: Array | None = None
     pts = _arr(rec.get("surface_points"))
     if pts is not None and pts.ndim == 2 and pts.shape[1] == 2:
         pl, pw = pts[:, 0], pts[:, 1]
@@ -99,8 +99,8 @@ def width_data(si: SessionInput, frame: Frame, rec: dict[str, Any]) -> WidthData
         except (FlamectlError, ValueError, IndexError) as err:
             got = None
             notes.append(f"surface points not re-computable ({err})")
-        pl, pw = got if got is not None else (None, None)
         if got is not None:
+            pl, pw = got
             notes.append(f"{pl.size} surface points re-computed from the session")
     lo, hi = _arr(rec.get("radius_lo"), n), _arr(rec.get("radius_hi"), n)
     gp_mean = None

@@ -41,6 +41,7 @@ heartbeat_period_s=0.1)``
     armed → ignition_trial: igniter on, gas open, supervised ticks until the flame is confirmed
     (→ burning, igniter off) within ``ignition_safety_time_s``. Otherwise gas closed, SafetyError;
     after ``max_failed_ignitions`` consecutive failures (persisted) → lockout, LockoutError.
+``start_ignition()``: the first half of ``ignite()`` (gas open, state ignition_trial); then ``tick()``.
 ``tick() -> dict[str, ThermalFrame]``
     One supervision step while the gas is open: reads one frame from every thermal camera (within
     the frame-loss deadline), heartbeats the torch, checks interlocks and the flame. Returns the
@@ -53,7 +54,7 @@ heartbeat_period_s=0.1)``
     closes the gas if a tick takes longer than ``watchdog_timeout_s`` wall time).
 ``shutdown(reason)``: gas closed (if open), read back, → idle (from armed: disarm). Idempotent.
 ``close_gas_now(reason)``: close the gas immediately from any thread (no state lock needed).
-``state``, ``gas_open``, ``status()``; ``add_tick_hook(fn)``: ``fn(controller)`` at the start of
+``state``, ``gas_open``, ``burning_since``, ``status()``; ``add_tick_hook(fn)``: ``fn(controller)`` at the start of
 every tick (fault injection).
 
 Events (``events.emit``; ``t`` is the robot clock): ``torch_state`` {from, to, reason},
@@ -131,34 +132,34 @@ class TorchInput(enum.StrEnum):
     RESET = "reset"
 
 
-S, I = TorchState, TorchInput
+S, In = TorchState, TorchInput
 GAS_STATES = frozenset({S.IGNITION_TRIAL, S.BURNING})
 """The only states in which the gas may be open."""
 
 TRANSITIONS: dict[tuple[TorchState, TorchInput], TorchState] = {
-    (S.IDLE, I.ARM_OK): S.ARMED,
-    (S.IDLE, I.DISARM): S.IDLE,
-    (S.IDLE, I.TRIP): S.IDLE,
-    (S.IDLE, I.STOP): S.IDLE,
-    (S.ARMED, I.ARM_OK): S.ARMED,
-    (S.ARMED, I.DISARM): S.IDLE,
-    (S.ARMED, I.TRIP): S.IDLE,
-    (S.ARMED, I.STOP): S.IDLE,
-    (S.ARMED, I.IGNITE): S.IGNITION_TRIAL,
-    (S.IGNITION_TRIAL, I.FLAME_CONFIRMED): S.BURNING,
-    (S.IGNITION_TRIAL, I.IGNITION_TIMEOUT): S.SHUTDOWN,
-    (S.IGNITION_TRIAL, I.TRIP): S.SHUTDOWN,
-    (S.IGNITION_TRIAL, I.STOP): S.SHUTDOWN,
-    (S.BURNING, I.TRIP): S.SHUTDOWN,
-    (S.BURNING, I.MAX_BURN): S.SHUTDOWN,
-    (S.BURNING, I.STOP): S.SHUTDOWN,
-    (S.SHUTDOWN, I.CLOSED): S.IDLE,
-    (S.SHUTDOWN, I.TRIP): S.SHUTDOWN,
-    (S.SHUTDOWN, I.STOP): S.SHUTDOWN,
-    (S.LOCKOUT, I.RESET): S.IDLE,
-    (S.LOCKOUT, I.TRIP): S.LOCKOUT,
-    (S.LOCKOUT, I.STOP): S.LOCKOUT,
-    **{(s, I.LOCKOUT): S.LOCKOUT for s in S},
+    (S.IDLE, In.ARM_OK): S.ARMED,
+    (S.IDLE, In.DISARM): S.IDLE,
+    (S.IDLE, In.TRIP): S.IDLE,
+    (S.IDLE, In.STOP): S.IDLE,
+    (S.ARMED, In.ARM_OK): S.ARMED,
+    (S.ARMED, In.DISARM): S.IDLE,
+    (S.ARMED, In.TRIP): S.IDLE,
+    (S.ARMED, In.STOP): S.IDLE,
+    (S.ARMED, In.IGNITE): S.IGNITION_TRIAL,
+    (S.IGNITION_TRIAL, In.FLAME_CONFIRMED): S.BURNING,
+    (S.IGNITION_TRIAL, In.IGNITION_TIMEOUT): S.SHUTDOWN,
+    (S.IGNITION_TRIAL, In.TRIP): S.SHUTDOWN,
+    (S.IGNITION_TRIAL, In.STOP): S.SHUTDOWN,
+    (S.BURNING, In.TRIP): S.SHUTDOWN,
+    (S.BURNING, In.MAX_BURN): S.SHUTDOWN,
+    (S.BURNING, In.STOP): S.SHUTDOWN,
+    (S.SHUTDOWN, In.CLOSED): S.IDLE,
+    (S.SHUTDOWN, In.TRIP): S.SHUTDOWN,
+    (S.SHUTDOWN, In.STOP): S.SHUTDOWN,
+    (S.LOCKOUT, In.RESET): S.IDLE,
+    (S.LOCKOUT, In.TRIP): S.LOCKOUT,
+    (S.LOCKOUT, In.STOP): S.LOCKOUT,
+    **{(s, In.LOCKOUT): S.LOCKOUT for s in S},
 }
 
 
@@ -233,7 +234,7 @@ class TorchController:
         if hw is None:
             try:
                 hw = bool(self.torch.hardware_watchdog)
-            except Exception:  # noqa: BLE001 - a broken torch has no watchdog we can rely on
+            except Exception:
                 hw = False
         self.hardware_watchdog = hw
         self.heartbeat_period_s = float(heartbeat_period_s)
@@ -279,6 +280,11 @@ class TorchController:
         return self._state
 
     @property
+    def burning_since(self) -> float | None:
+        """Robot-clock time the flame was confirmed, while burning (else None)."""
+        return self._burn_start_t if self._state == S.BURNING else None
+
+    @property
     def gas_open(self) -> bool:
         """Whether this controller has the gas open (commanded)."""
         return self._gas_open
@@ -310,7 +316,9 @@ class TorchController:
                 self._close_gas(reason, **fields)
             self._state = new
             if new != old:
-                self.events.emit("torch_state", **{"from": str(old), "to": str(new), "reason": reason})
+                self.events.emit(
+                    "torch_state", **{"from": str(old), "to": str(new), "reason": reason}
+                )
             return new
 
     # ----------------------------------------------------------------------------------------
@@ -332,11 +340,11 @@ class TorchController:
         errors: list[str] = []
         try:
             self.torch.close_gas()
-        except Exception as err:  # noqa: BLE001 - the rest must still happen
+        except Exception as err:
             errors.append(f"close_gas: {err}")
         try:
             self.torch.set_igniter(False)
-        except Exception as err:  # noqa: BLE001
+        except Exception as err:
             errors.append(f"igniter: {err}")
         with self._lock:
             was_open = self._gas_open
@@ -363,16 +371,16 @@ class TorchController:
         """Close the gas at once, from any thread (watchdog, signal path). Then the state follows."""
         try:
             self.torch.close_gas()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.exception("emergency close_gas failed")
         if self._lock.acquire(timeout=1.0):
             try:
                 if self._state in GAS_STATES:
                     self._last_trip = Trip(reason, f"gas closed by {reason}")
-                    self._fire(I.TRIP, reason, trip=reason)
+                    self._fire(In.TRIP, reason, trip=reason)
                     self._finish_shutdown(reason)
                 elif self._state == S.ARMED:
-                    self._fire(I.TRIP, reason, trip=reason)
+                    self._fire(In.TRIP, reason, trip=reason)
             finally:
                 self._lock.release()
 
@@ -382,19 +390,19 @@ class TorchController:
             return
         try:
             still_open = bool(self.torch.gas_is_open())
-        except Exception as err:  # noqa: BLE001 - an unreachable torch: cannot verify
+        except Exception as err:
             log.warning("gas read-back failed after closing (%s)", err)
             still_open = False
         if still_open:
             self._lockout(f"the gas valve did not close ({reason})")
             return
-        self._fire(I.CLOSED, reason)
+        self._fire(In.CLOSED, reason)
 
     def _lockout(self, reason: str) -> None:
         try:
             self.store.lock(reason)
         finally:
-            self._fire(I.LOCKOUT, reason)
+            self._fire(In.LOCKOUT, reason)
             self.events.emit("lockout", reason=reason)
 
     def _trip(self, trip: Trip, inp: TorchInput = TorchInput.TRIP) -> SafetyError:
@@ -425,16 +433,18 @@ class TorchController:
             self.events.emit("torch_warning", message=NO_WATCHDOG_WARNING)
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object
+    ) -> None:
         # the gas first, then everything else
         try:
             self.torch.close_gas()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.exception("closing the gas on exit failed")
         reason = "controller closed" if exc is None else f"{type(exc).__name__}: {exc}".rstrip(": ")
         try:
             self.shutdown(reason)
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.exception("torch shutdown on exit failed")
         finally:
             self.watchdog.stop()
@@ -447,7 +457,7 @@ class TorchController:
         if self._state == S.LOCKOUT or self.store.load().locked:
             with self._lock:
                 if self._state != S.LOCKOUT:
-                    self._fire(I.LOCKOUT, "lockout state file")
+                    self._fire(In.LOCKOUT, "lockout state file")
             reason = self.store.load().reason or "locked out"
             msg = f"torch locked out ({reason}); clear it with `flamectl torch reset`"
             raise LockoutError(msg)
@@ -459,7 +469,9 @@ class TorchController:
             if supervised:
                 timeout = self.supervisor.frame_deadline(name) - now
                 if timeout <= 0:
-                    raise _TripSignal(Trip("thermal_frames_lost", f"{name} delivered no frame in time"))
+                    raise _TripSignal(
+                        Trip("thermal_frames_lost", f"{name} delivered no frame in time")
+                    )
             else:
                 timeout = 1.0
             try:
@@ -534,7 +546,7 @@ class TorchController:
         try:
             self.torch.heartbeat()
             self._last_hb = time.monotonic()
-        except Exception as err:  # noqa: BLE001 - any heartbeat failure closes the gas
+        except Exception as err:
             self.close_gas_now(f"heartbeat failed: {err}")
 
     def _watchdog_trip(self, age: float) -> None:
@@ -548,9 +560,11 @@ class TorchController:
         """Before arming: run an announced (or requested) FFC now and wait until it is over."""
         frames = self._read_frames(supervised=False)
         pending = [n for n, f in frames.items() if f.ffc_imminent or f.ffc_in_progress]
-        trigger = list(self.cameras) if self.safety.ffc_at_arm else [
-            n for n, f in frames.items() if f.ffc_imminent and not f.ffc_in_progress
-        ]
+        trigger = (
+            list(self.cameras)
+            if self.safety.ffc_at_arm
+            else [n for n, f in frames.items() if f.ffc_imminent and not f.ffc_in_progress]
+        )
         for name in trigger:
             self.events.emit("ffc", cam=name, action="triggered before arming")
             self.robot.thermal[name].run_ffc()
@@ -564,7 +578,9 @@ class TorchController:
                 try:
                     f = self.robot.thermal[name].read(timeout_s=1.0)
                 except HardwareError as err:
-                    raise _TripSignal(Trip("thermal_frames_lost", f"{name} lost during FFC: {err}")) from err
+                    raise _TripSignal(
+                        Trip("thermal_frames_lost", f"{name} lost during FFC: {err}")
+                    ) from err
                 if not (f.ffc_in_progress or f.ffc_imminent):
                     waiting.discard(name)
                     self.events.emit("ffc", cam=name, action="done")
@@ -592,30 +608,46 @@ class TorchController:
             trip = sig.trip
         if trip is None:
             self._masks = {
-                n: probe_mask(self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T), self.safety)
+                n: probe_mask(
+                    self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T), self.safety
+                )
                 for n in self.cameras
             }
             if all(m is None for m in self._masks.values()):
                 trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
         if trip is not None:
             self._last_trip = trip
-            self.events.emit("interlock", name=trip.name, detail=trip.detail, state=str(self._state))
+            self.events.emit(
+                "interlock", name=trip.name, detail=trip.detail, state=str(self._state)
+            )
             if self._state == S.ARMED:
-                self._fire(I.TRIP, str(trip), trip=trip.name)
+                self._fire(In.TRIP, str(trip), trip=trip.name)
             msg = f"torch not armed: {trip}"
             raise SafetyError(msg)
-        self._fire(I.ARM_OK, "interlocks satisfied")
+        self._fire(In.ARM_OK, "interlocks satisfied")
 
     def disarm(self, reason: str = "disarm") -> None:
         if self._state == S.ARMED:
-            self._fire(I.DISARM, reason)
+            self._fire(In.DISARM, reason)
 
     def ignite(self, on_frames: Callable[[Frames], None] | None = None) -> Frames:
         """The ignition trial (see the module docstring). Returns the confirming tick's frames."""
+        self.start_ignition()
+        while True:
+            frames = self.tick()
+            if on_frames is not None:
+                self._guarded(on_frames, frames)
+            if self._state == S.BURNING:
+                return frames
+
+    def start_ignition(self) -> None:
+        """armed → ignition_trial (igniter on, gas open) and return; then :meth:`tick` until
+        ``state`` is ``burning`` (a tick raises SafetyError/LockoutError if the trial fails)."""
         self._check_lockout()
         if self._state != S.ARMED:
             msg = f"cannot ignite in state {self._state} (arm first)"
             raise SafetyError(msg)
+        self._ensure_watchdog()
         if self._last_failure_t is not None:
             wait = self._last_failure_t + self.safety.purge_s - self.clock.now()
             if wait > 0:
@@ -632,7 +664,8 @@ class TorchController:
         self.supervisor.start(now)
         self._trial_start_t = now
         self._last_ok_t = now
-        self._fire(I.IGNITE, "ignition trial")
+        self._prev_tick_t = None
+        self._fire(In.IGNITE, "ignition trial")
         self.events.emit(
             "ignition_trial",
             attempt=attempt,
@@ -646,12 +679,6 @@ class TorchController:
         except BaseException as err:
             self._fail(err)
             raise
-        while True:
-            frames = self.tick()
-            if on_frames is not None:
-                self._guarded(on_frames, frames)
-            if self._state == S.BURNING:
-                return frames
 
     def _guarded(self, fn: Callable[[Frames], None], frames: Frames) -> None:
         try:
@@ -698,9 +725,12 @@ class TorchController:
                 assert self._burn_start_t is not None
                 if now - self._burn_start_t >= self.safety.max_burn_s:
                     raise _TripSignal(
-                        Trip("max_burn_time", f"burning for {now - self._burn_start_t:.1f} s "
-                             f"(limit {self.safety.max_burn_s:g} s)"),
-                        I.MAX_BURN,
+                        Trip(
+                            "max_burn_time",
+                            f"burning for {now - self._burn_start_t:.1f} s "
+                            f"(limit {self.safety.max_burn_s:g} s)",
+                        ),
+                        In.MAX_BURN,
                     )
             self._last_ok_t = now
             self._note_ffc(frames)
@@ -721,9 +751,11 @@ class TorchController:
         if self.supervisor.confirmed(ev, now):
             after = now - self._trial_start_t
             self._burn_start_t = now
-            self._fire(I.FLAME_CONFIRMED, "flame confirmed")
+            self._fire(In.FLAME_CONFIRMED, "flame confirmed")
             self.torch.set_igniter(False)
-            self.events.emit("flame_confirmed", after_s=round(after, 6), source=ev.source, hot_px=ev.hot_px)
+            self.events.emit(
+                "flame_confirmed", after_s=round(after, 6), source=ev.source, hot_px=ev.hot_px
+            )
             self.store.record_success()
             return
         if now - self._trial_start_t >= self.safety.ignition_safety_time_s:
@@ -731,9 +763,11 @@ class TorchController:
 
     def _ignition_failed(self, now: float) -> None:
         limit = self.safety.ignition_safety_time_s
-        trip = Trip("ignition_failed", f"no flame confirmed within the ignition safety time ({limit:g} s)")
+        trip = Trip(
+            "ignition_failed", f"no flame confirmed within the ignition safety time ({limit:g} s)"
+        )
         self._last_trip = trip
-        self._fire(I.IGNITION_TIMEOUT, str(trip), trip=trip.name)
+        self._fire(In.IGNITION_TIMEOUT, str(trip), trip=trip.name)
         self._finish_shutdown(str(trip))
         self._last_failure_t = now
         count = self.store.record_failure()
@@ -786,12 +820,12 @@ class TorchController:
         """Gas closed (if open) and verified, → idle. From armed: disarm. Idempotent."""
         with self._lock:
             if self._state in GAS_STATES:
-                self._fire(I.STOP, reason)
+                self._fire(In.STOP, reason)
                 self._finish_shutdown(reason)
             elif self._state == S.SHUTDOWN:
                 self._finish_shutdown(reason)
             elif self._state == S.ARMED:
-                self._fire(I.DISARM, reason)
+                self._fire(In.DISARM, reason)
             else:
                 self._close_gas(reason)
 
@@ -800,7 +834,7 @@ class TorchController:
         self.store.reset(by)
         with self._lock:
             if self._state == S.LOCKOUT:
-                self._fire(I.RESET, f"manual reset{f' by {by}' if by else ''}")
+                self._fire(In.RESET, f"manual reset{f' by {by}' if by else ''}")
 
 
 # --------------------------------------------------------------------------------------------

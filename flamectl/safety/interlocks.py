@@ -178,7 +178,9 @@ def check_arm_pose(T_measured: Array, T_commanded: Array, safety: SafetyConfig) 
 # nozzle direction and keep-out cone
 
 
-def check_nozzle_horizon(T_odom_body: Array, T_body_nozzle: Array, safety: SafetyConfig) -> Trip | None:
+def check_nozzle_horizon(
+    T_odom_body: Array, T_body_nozzle: Array, safety: SafetyConfig
+) -> Trip | None:
     """The nozzle axis points at least ``nozzle_min_below_horizon_deg`` below the horizon."""
     axis = np.asarray(T_odom_body, dtype=np.float64)[:3, :3] @ np.asarray(T_body_nozzle)[:3, 2]
     n = float(np.linalg.norm(axis))
@@ -199,14 +201,14 @@ def cone_hits_capsule(
 ) -> bool:
     """True if the cone (apex ``origin``, unit ``axis``) up to ``reach_m`` touches the capsule.
 
-    The capsule is covered by balls along its segment (spacing <= radius, each inflated by half the
-    spacing, so the union contains the capsule); a ball of radius r at distance d is hit when the
+    The capsule is covered by balls along its segment (spacing <= radius / 4, each inflated by half
+    the spacing, so the union contains the capsule); a ball of radius r at distance d is hit when the
     angle between the axis and the ball centre is within ``half_angle + asin(r / d)``, or the apex
     is inside the ball.
     """
     seg = cap.b - cap.a
     length = float(np.linalg.norm(seg))
-    n = max(1, int(np.ceil(length / max(cap.radius, 1e-3))))
+    n = max(1, int(np.ceil(length / max(0.25 * cap.radius, 1e-3))))
     spacing = length / n
     r = cap.radius + spacing / 2
     for i in range(n + 1):
@@ -223,9 +225,7 @@ def cone_hits_capsule(
     return False
 
 
-def check_keep_out(
-    model: RobotModel, T_arm_ee: Array, safety: SafetyConfig
-) -> Trip | None:
+def check_keep_out(model: RobotModel, T_arm_ee: Array, safety: SafetyConfig) -> Trip | None:
     """The nozzle's flame cone is clear of the robot's own body, cameras and gas tank."""
     T = model.T_body_nozzle(T_arm_ee)
     origin, axis = T[:3, 3], T[:3, 2] / np.linalg.norm(T[:3, 2])
@@ -263,7 +263,9 @@ def warm_blobs(
         hot = (img > safety.person_hot_K) | ~np.isfinite(img)
     if not warm.any():
         return []
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(warm.astype(np.uint8), connectivity=8)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(
+        warm.astype(np.uint8), connectivity=8
+    )
     # blobs adjacent to hot pixels: label ids present in the dilated hot mask
     touching: set[int] = set()
     if hot.any():
@@ -287,7 +289,9 @@ def check_person(
     """No person-sized warm blob within ``person_max_distance_m`` in this view."""
     if not safety.person_check:
         return None
-    near = [b for b in warm_blobs(temp_K, camera, safety) if b.range_m <= safety.person_max_distance_m]
+    near = [
+        b for b in warm_blobs(temp_K, camera, safety) if b.range_m <= safety.person_max_distance_m
+    ]
     if near:
         b = min(near, key=lambda x: x.range_m)
         return Trip(

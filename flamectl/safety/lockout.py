@@ -71,7 +71,7 @@ class LockoutStore:
         try:
             data = json.loads(self.path.read_text(encoding="utf-8"))
             if not isinstance(data, dict):
-                raise ValueError("not a JSON object")  # noqa: TRY301
+                raise ValueError("not a JSON object")
             return LockoutState(
                 locked=bool(data.get("locked", True)),
                 reason=data.get("reason"),

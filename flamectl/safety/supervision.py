@@ -21,6 +21,7 @@ last evidence, are a ``flame_lost`` trip.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,15 +51,17 @@ def probe_mask(
     r2 = safety.flame_probe_radius_px**2
     # distance of every pixel to the projected polyline (densified so points are < 1 px apart)
     dense = [px[:1]]
-    for a, b in zip(px[:-1], px[1:], strict=True):
+    for a, b in itertools.pairwise(px):
         n = max(1, int(np.ceil(np.linalg.norm(b - a))))
         dense.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
     for p in np.vstack(dense):
-        u0, u1 = int(max(0, np.floor(p[0] - 3 - safety.flame_probe_radius_px))), int(
-            min(camera.width, np.ceil(p[0] + 4 + safety.flame_probe_radius_px))
+        u0, u1 = (
+            int(max(0, np.floor(p[0] - 3 - safety.flame_probe_radius_px))),
+            int(min(camera.width, np.ceil(p[0] + 4 + safety.flame_probe_radius_px))),
         )
-        v0, v1 = int(max(0, np.floor(p[1] - 3 - safety.flame_probe_radius_px))), int(
-            min(camera.height, np.ceil(p[1] + 4 + safety.flame_probe_radius_px))
+        v0, v1 = (
+            int(max(0, np.floor(p[1] - 3 - safety.flame_probe_radius_px))),
+            int(min(camera.height, np.ceil(p[1] + 4 + safety.flame_probe_radius_px))),
         )
         du = u[v0:v1, u0:u1] - p[0]
         dv = v[v0:v1, u0:u1] - p[1]
@@ -154,7 +157,10 @@ class Supervisor:
             return None
         self.flameless += 1
         since = now - self.last_flame_t if self.last_flame_t is not None else np.inf
-        if self.flameless >= self.safety.flame_loss_frames or since >= self.safety.flame_loss_timeout_s:
+        if (
+            self.flameless >= self.safety.flame_loss_frames
+            or since >= self.safety.flame_loss_timeout_s
+        ):
             return Trip(
                 "flame_lost",
                 f"no flame at the nozzle for {self.flameless} frame(s) ({ev.source})",

@@ -229,7 +229,7 @@ class TcuUnit:
             self._close(now, "host")
             return encode("OK CLOSE")
         if cmd == "STATUS" and not args:
-            age = int(round((now - self.last_refresh) * 1000)) if self.gas else -1
+            age = round((now - self.last_refresh) * 1000) if self.gas else -1
             return encode(
                 f"OK STATUS gas={int(self.gas)} ign={int(self.igniter)} flame={self._flame_str()} "
                 f"age_ms={age} trip={self.trip}"

@@ -113,7 +113,7 @@ class Watchdog:
                 continue
             if age > self.timeout_s:
                 self.trips += 1
-                self._call(lambda: self._on_trip(age))
+                self._call(lambda a=age: self._on_trip(a))
             else:
                 self._call(self._on_beat)
 
@@ -123,7 +123,7 @@ class Watchdog:
             return
         try:
             fn()
-        except Exception:  # noqa: BLE001 - the watchdog thread must survive anything
+        except Exception:
             log.exception("torch watchdog callback failed")
 
     def __enter__(self) -> Watchdog:

@@ -17,10 +17,18 @@ from flamectl.geometry.transforms import (
 )
 
 THERMAL = PinholeCamera(
-    np.array([[147.3, 0, 80.2], [0, 147.9, 59.1], [0, 0, 1.0]]), [-0.08, 0.02, 0, 0, 0], 160, 120, "cam1"
+    np.array([[147.3, 0, 80.2], [0, 147.9, 59.1], [0, 0, 1.0]]),
+    [-0.08, 0.02, 0, 0, 0],
+    160,
+    120,
+    "cam1",
 )
 RGBD = PinholeCamera(
-    np.array([[615.0, 0, 321.0], [0, 614.0, 238.5], [0, 0, 1.0]]), [0.05, -0.1, 0, 0, 0], 640, 480, "rgbd"
+    np.array([[615.0, 0, 321.0], [0, 614.0, 238.5], [0, 0, 1.0]]),
+    [0.05, -0.1, 0, 0, 0],
+    640,
+    480,
+    "rgbd",
 )
 
 
@@ -85,10 +93,13 @@ def hand_eye_scene(
         # Y = G X C, G = T_arm_ee (eye-in-hand) or T_ee_arm (eye-to-hand)
         G = Y @ invert(C) @ invert(X)
         T_arm_ee = G if mode == "eye-in-hand" else invert(G)
-        px = camera.project_from(C, board.object_points) + rng.normal(0, px_noise, (board.n_points, 2))
+        px = camera.project_from(C, board.object_points) + rng.normal(
+            0, px_noise, (board.n_points, 2)
+        )
         det = Detection(px, board.object_points.copy(), "synthetic")
         C_meas, _ = board_pose(camera, det)
-        noise = matrix_from_rotvec(np.radians(rng.normal(0, fk_rot_deg, 3)), rng.normal(0, fk_trans_m, 3))
+        noise = matrix_from_rotvec(
+            np.radians(rng.normal(0, fk_rot_deg, 3)), rng.normal(0, fk_trans_m, 3)
+        )
         samples.append(HandEyeSample(f"{i:06d}", T_arm_ee @ noise, C_meas, det))
     return HandEyeScene(X, Y, samples, camera, board)
-

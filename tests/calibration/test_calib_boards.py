@@ -82,9 +82,11 @@ def test_detection_matches_projection(spec: str, camera, dist) -> None:
     rng = np.random.default_rng(0)
     board = parse_board_spec(spec)
     for _ in range(3):
-        T = random_view(rng, board, camera, dist, cone_deg=35)
+        T = random_view(rng, board, camera, dist, cone_deg=35, margin_px=7)
         if camera is THERMAL:
-            img, thermal = to_gray8(np.round(render_heated(board, camera, T, rng=rng) / 0.01).astype(np.uint16))
+            img, thermal = to_gray8(
+                np.round(render_heated(board, camera, T, rng=rng) / 0.01).astype(np.uint16)
+            )
             assert thermal
         else:
             img = render_gray(board, camera, T, rng=rng)

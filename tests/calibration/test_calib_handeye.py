@@ -52,7 +52,9 @@ def test_eye_to_hand_recovers_fixed_camera() -> None:
 def test_eye_in_hand_thermal_160x120() -> None:
     """The end-effector Lepton with a heated circle grid: coarser, still usable."""
     board = parse_board_spec("circles:4x11:0.02")
-    scene = hand_eye_scene(np.random.default_rng(3), camera=THERMAL, board=board, dist_m=(0.25, 0.4))
+    scene = hand_eye_scene(
+        np.random.default_rng(3), camera=THERMAL, board=board, dist_m=(0.25, 0.4)
+    )
     res = calibrate_hand_eye(scene.samples, scene.camera, "eye-in-hand")
     assert res.best.X is not None
     assert rotation_angle_deg(res.best.X, scene.X) < 0.6
@@ -64,7 +66,9 @@ def test_rotations_about_one_axis_are_refused() -> None:
     Y = matrix_from_rotvec([np.pi, 0, 0], [0.45, -0.1, -0.1])
     samples = []
     for k in range(15):
-        G = matrix_from_rotvec([0, 0, 0.08 * k], [0.3 + 0.01 * k, 0.02 * k, 0.3]) @ matrix_from_rotvec([0.3, 0.1, 0])
+        G = matrix_from_rotvec(
+            [0, 0, 0.08 * k], [0.3 + 0.01 * k, 0.02 * k, 0.3]
+        ) @ matrix_from_rotvec([0.3, 0.1, 0])
         samples.append(HandEyeSample(str(k), G, invert(X) @ invert(G) @ Y))
     with pytest.raises(CalibrationError, match="all rotations are about one axis") as info:
         calibrate_hand_eye(samples, THERMAL)

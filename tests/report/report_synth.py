@@ -25,6 +25,7 @@ from flamectl.io.capture import SessionWriter
 Array = NDArray[np.float64]
 
 THRESHOLD_K = 373.15
+GROUPS = ("light", "strong", "overall")
 
 
 def cameras() -> dict[str, PinholeCamera]:
@@ -143,6 +144,74 @@ def scores(observed: NDArray[np.bool_], rendered: NDArray[np.bool_]) -> tuple[fl
     return (inter / nr if nr else 0.0), (inter / union if union else 1.0)
 
 
+def expected_table_one(
+    sources: list[tuple[Path, list[Path], str | None]],
+) -> tuple[dict, dict]:
+    """Table I computed independently from files: ``sources`` = (session folder, fits files,
+    default wind label). Returns {(model, group): (n, n_failed, precision, iou)} and
+    {(model, session, frame id): (precision, iou)}."""
+    per_frame: dict[tuple[str, str, str], tuple[float, float]] = {}
+    cells: dict[tuple[str, str], list] = {}
+    for session, fits_files, default_wind in sources:
+        meta = yaml.safe_load((session / "session.yaml").read_text())
+        thr = float(meta["threshold_K"])
+        scale = float(meta.get("thermal_scale_K", 0.01))
+        cams = {
+            n: PinholeCamera(
+                np.array(b["K"], float), np.array(b["dist"], float), b["width"], b["height"]
+            )
+            for n, b in meta["cameras"].items()
+        }
+        frames = {}
+        for line in (session / "frames.jsonl").read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            frames[str(rec["id"])] = rec
+        latest: dict[tuple[str, str], dict] = {}
+        for fp in fits_files:
+            for line in fp.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if str(rec["id"]) in frames:
+                    latest[(rec.get("model", "unknown"), str(rec["id"]))] = rec
+        for (m, fid), rec in latest.items():
+            fr = frames[fid]
+            wind = (fr.get("labels") or {}).get("wind") or default_wind
+            groups = [g for g in GROUPS if g == "overall" or g == wind]
+            for g in groups:
+                cells.setdefault((m, g), [0, 0, [], []])
+            if "error" in rec:
+                for g in groups:
+                    cells[(m, g)][1] += 1
+                continue
+            ps, ious = [], []
+            for cam, rel in fr["images"].items():
+                raw = cv2.imread(str(session / rel), cv2.IMREAD_UNCHANGED)
+                observed = raw.astype(np.float64) * scale > thr
+                T = np.array(fr["T_cam_nozzle"][cam], float)
+                rendered = oracle_silhouette(
+                    np.array(rec["center"], float), np.array(rec["radius"], float), cams[cam], T
+                )
+                p, i = scores(observed, rendered)
+                ps.append(p)
+                ious.append(i)
+            per_frame[(m, str(session), fid)] = (float(np.mean(ps)), float(np.mean(ious)))
+            for g in groups:
+                c = cells[(m, g)]
+                c[0] += 1
+                c[2].append(np.mean(ps))
+                c[3].append(np.mean(ious))
+    out = {
+        k: (n, nf, float(np.mean(p)) if p else None, float(np.mean(i)) if i else None)
+        for k, (n, nf, p, i) in cells.items()
+    }
+    return out, per_frame
+
+
 def thermal_image(
     mask: NDArray[np.bool_], rng: np.random.Generator, hot_spot: bool = False
 ) -> NDArray[np.float64]:
@@ -162,7 +231,10 @@ def fit_record(fid: str, model: str, center: Array, radius: Array, **extra: Any)
         "center": np.round(center, 6).tolist(),
         "radius": np.round(radius, 6).tolist(),
         # a deliberately wrong own score: the report must not copy it
-        "score": {"cam0": {"precision": 0.123, "iou": 0.0456}, "cam1": {"precision": 0.2, "iou": 0.1}},
+        "score": {
+            "cam0": {"precision": 0.123, "iou": 0.0456},
+            "cam1": {"precision": 0.2, "iou": 0.1},
+        },
         "ms": 1.0,
     }
     rec.update(extra)
@@ -190,10 +262,14 @@ def write_session(
         for i, wind in enumerate(winds):
             bend = rng.uniform(0.05, 0.3) if wind == "light" else rng.uniform(0.5, 1.0)
             length = rng.uniform(0.18, 0.28)
-            center, radius = arc_tube(bend, length, rng.uniform(0.008, 0.012), rng.uniform(0.02, 0.03))
+            center, radius = arc_tube(
+                bend, length, rng.uniform(0.008, 0.012), rng.uniform(0.02, 0.03)
+            )
             T = poses(rng)
             images = {
-                c: thermal_image(oracle_silhouette(center, radius, cam, T[c]), rng, hot_spot=i % 2 == 1)
+                c: thermal_image(
+                    oracle_silhouette(center, radius, cam, T[c]), rng, hot_spot=i % 2 == 1
+                )
                 for c, cam in cams.items()
             }
             fid = w.add(images, T, t=float(i), labels={"wind": wind} if wind else None)
@@ -201,8 +277,12 @@ def write_session(
                 if i in error_frames:
                     fits[m][fid] = {"id": fid, "model": m, "error": "no flame visible"}
                 elif m == "arc":
-                    c2, r2 = arc_tube(bend * rng.uniform(0.8, 1.2), length * rng.uniform(0.9, 1.1),
-                                      radius[0] * 1.1, radius[-1] * 0.9)
+                    c2, r2 = arc_tube(
+                        bend * rng.uniform(0.8, 1.2),
+                        length * rng.uniform(0.9, 1.1),
+                        radius[0] * 1.1,
+                        radius[-1] * 0.9,
+                    )
                     fits[m][fid] = fit_record(fid, m, c2, r2, midpoint=c2[len(c2) // 2].tolist())
                 elif m == "line":
                     c2, r2 = line_tube(center[-1] * rng.uniform(0.9, 1.1), float(radius.mean()))
@@ -219,7 +299,7 @@ def write_session(
                     fh.write(json.dumps(rec) + "\n")
     else:
         with open(fdir / fits_name, "w") as fh:
-            for m, recs in fits.items():
+            for recs in fits.values():
                 for rec in recs.values():
                     fh.write(json.dumps({**rec, "stage": "flame_fit", "used": True}) + "\n")
     return fits
@@ -246,7 +326,11 @@ def write_trial(
         json.dumps({"t": 0.0, "event": "trial_start", "wall": 0.0}) + "\n"
     )
     write_session(
-        root / "capture", [None] * n_frames, seed=seed, models=("arc",), fits_dir=root,
+        root / "capture",
+        [None] * n_frames,
+        seed=seed,
+        models=("arc",),
+        fits_dir=root,
         fits_name="fits.jsonl",
     )
     rng = np.random.default_rng(seed + 100)
@@ -264,15 +348,28 @@ def write_trial(
     cv2.imwrite(str(root / "rgbd" / "000001_color.png"), color)
     cv2.imwrite(str(root / "rgbd" / "000001_depth.png"), np.full((h, w), 600, dtype=np.uint16))
     (root / "rgbd" / "frames.jsonl").write_text(
-        json.dumps({"id": "000001", "t": 1.0, "stage": "closeup", "color": "rgbd/000001_color.png",
-                    "depth": "rgbd/000001_depth.png", "depth_scale_m": 0.001}) + "\n"
+        json.dumps(
+            {
+                "id": "000001",
+                "t": 1.0,
+                "stage": "closeup",
+                "color": "rgbd/000001_color.png",
+                "depth": "rgbd/000001_depth.png",
+                "depth_scale_m": 0.001,
+            }
+        )
+        + "\n"
     )
     if with_result:
         result = {
-            "trial": index, "status": status, "reason": reason,
+            "trial": index,
+            "status": status,
+            "reason": reason,
             "precision": precision if status == "ok" else None,
             "center_offset_cm": offset_cm if status == "ok" else None,
-            "weed_bbox": box, "hotspot_center": [145.0 + index, 118.0], "wind": wind,
+            "weed_bbox": box,
+            "hotspot_center": [145.0 + index, 118.0],
+            "wind": wind,
         }
         (root / "result.json").write_text(json.dumps(result, indent=2))
     return root

@@ -13,86 +13,29 @@ import re
 import shutil
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
-import yaml
-from report_synth import oracle_silhouette, scores
+from report_synth import GROUPS, expected_table_one
 
-from flamectl.geometry.camera import PinholeCamera
 from flamectl.report.build import build_report, write_report
 from flamectl.report.tables import mask_scores
 
-GROUPS = ("light", "strong", "overall")
+
+def _num(v: str) -> float | None:
+    return float(v) if v != "" else None
 
 
-def expected_table_one(session: Path, fits_files: list[Path]) -> tuple[dict, dict]:
-    """{(model, group): (n, n_failed, precision, iou)} and {(model, frame): (p, iou)}, independently."""
-    meta = yaml.safe_load((session / "session.yaml").read_text())
-    thr = float(meta["threshold_K"])
-    scale = float(meta.get("thermal_scale_K", 0.01))
-    cams = {
-        n: PinholeCamera(np.array(b["K"], float), np.array(b["dist"], float), b["width"], b["height"])
-        for n, b in meta["cameras"].items()
-    }
-    frames = {}
-    for line in (session / "frames.jsonl").read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        frames[rec["id"]] = rec
-    per_frame: dict[tuple[str, str], tuple[float, float]] = {}
-    cells: dict[tuple[str, str], list] = {}
-    for fp in fits_files:
-        for line in fp.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            fr = frames.get(rec["id"])
-            if fr is None:
-                continue
-            wind = (fr.get("labels") or {}).get("wind")
-            m = rec["model"]
-            for g in GROUPS:
-                if g == "overall" or g == wind:
-                    cells.setdefault((m, g), [0, 0, [], []])
-            if "error" in rec:
-                for g in GROUPS:
-                    if g == "overall" or g == wind:
-                        cells[(m, g)][1] += 1
-                continue
-            ps, ious = [], []
-            for cam, rel in fr["images"].items():
-                raw = cv2.imread(str(session / rel), cv2.IMREAD_UNCHANGED)
-                observed = raw.astype(np.float64) * scale > thr
-                T = np.array(fr["T_cam_nozzle"][cam], float)
-                rendered = oracle_silhouette(np.array(rec["center"]), np.array(rec["radius"]), cams[cam], T)
-                p, i = scores(observed, rendered)
-                ps.append(p)
-                ious.append(i)
-            per_frame[(m, rec["id"])] = (float(np.mean(ps)), float(np.mean(ious)))
-            for g in GROUPS:
-                if g == "overall" or g == wind:
-                    c = cells[(m, g)]
-                    c[0] += 1
-                    c[2].append(np.mean(ps))
-                    c[3].append(np.mean(ious))
-    out = {
-        k: (n, nf, float(np.mean(p)) if p else None, float(np.mean(i)) if i else None)
-        for k, (n, nf, p, i) in cells.items()
-    }
-    return out, per_frame
-
-
-def read_table1_csv(path: Path) -> dict[tuple[str, str], tuple[int, int, float | None, float | None]]:
+def read_table1_csv(
+    path: Path,
+) -> dict[tuple[str, str], tuple[int, int, float | None, float | None]]:
     out = {}
     with open(path) as fh:
         for row in csv.DictReader(fh):
-            f = (lambda v: float(v) if v != "" else None)
             out[(row["model"], row["wind"])] = (
-                int(row["frames"]), int(row["failed"]), f(row["precision"]), f(row["iou"])
+                int(row["frames"]),
+                int(row["failed"]),
+                _num(row["precision"]),
+                _num(row["iou"]),
             )
     return out
 
@@ -111,10 +54,10 @@ def test_table_one_is_recomputed_and_matches_an_independent_oracle(
     fit_session: tuple[Path, dict], tmp_path: Path
 ) -> None:
     root, _ = fit_session
-    rep = build_report([root], samples=1)
+    rep = build_report([root], samples=0)
     write_report(rep, tmp_path / "out")
     got = read_table1_csv(tmp_path / "out" / "table1.csv")
-    want, per_frame = expected_table_one(root, sorted(root.glob("fits-*.jsonl")))
+    want, per_frame = expected_table_one([(root, sorted(root.glob("fits-*.jsonl")), None)])
     assert rep.table1.models == ["line", "arc", "poly"]  # the paper's order, then any other model
     assert set(got) == {(m, g) for m in ("line", "arc", "poly") for g in GROUPS}
     for key, (n, nf, p, i) in want.items():
@@ -129,7 +72,7 @@ def test_table_one_is_recomputed_and_matches_an_independent_oracle(
         rows = [r for r in csv.DictReader(fh) if r["precision"]]
     assert len(rows) == len(per_frame)
     for r in rows:
-        p, i = per_frame[(r["model"], r["frame"])]
+        p, i = per_frame[(r["model"], str(root), r["frame"])]
         assert float(r["precision"]) == pytest.approx(p, abs=0.03)
         assert float(r["iou"]) == pytest.approx(i, abs=0.03)
         assert float(r["own_precision"]) == pytest.approx((0.123 + 0.2) / 2)
@@ -161,14 +104,33 @@ def test_table_one_on_the_flame_sample(
         for npz in sorted((flame_sample_gt / "vox").glob("*.npz")):
             c = np.load(npz)["centerline"]
             c = c[np.linspace(0, len(c) - 1, 20).round().astype(int)]
-            fa.write(json.dumps({"id": npz.stem, "model": "arc", "center": c.tolist(),
-                                 "radius": np.linspace(0.01, 0.03, 20).tolist()}) + "\n")
+            fa.write(
+                json.dumps(
+                    {
+                        "id": npz.stem,
+                        "model": "arc",
+                        "center": c.tolist(),
+                        "radius": np.linspace(0.01, 0.03, 20).tolist(),
+                    }
+                )
+                + "\n"
+            )
             z = np.linspace(0.0, 0.25, 6)
-            fl.write(json.dumps({"id": npz.stem, "model": "line",
-                                 "center": np.column_stack([0 * z, 0 * z, z]).tolist(),
-                                 "radius": [0.025] * 6}) + "\n")
+            fl.write(
+                json.dumps(
+                    {
+                        "id": npz.stem,
+                        "model": "line",
+                        "center": np.column_stack([0 * z, 0 * z, z]).tolist(),
+                        "radius": [0.025] * 6,
+                    }
+                )
+                + "\n"
+            )
     rep = build_report([sess], samples=0)
-    want, _ = expected_table_one(sess, [sess / "fits-arc.jsonl", sess / "fits-line.jsonl"])
+    want, _ = expected_table_one(
+        [(sess, [sess / "fits-arc.jsonl", sess / "fits-line.jsonl"], None)]
+    )
     assert rep.table1.cell("arc", "light").n == 9
     assert rep.table1.cell("arc", "strong").n == 15
     for (m, g), (n, nf, p, i) in want.items():

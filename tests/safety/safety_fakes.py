@@ -92,6 +92,14 @@ class FakeTorch:
     def hardware_watchdog(self) -> bool:
         return self._hw
 
+    def unplug(self) -> None:
+        """The torch's link is cut. The software cannot close the valve any more; the hardware
+        does (a flamectl-tcu's dead-man timer, or a USB relay board losing power and the
+        normally-closed valve de-energising), which this fake models as an immediate close."""
+        self.disconnected = True
+        self.gas = False
+        self.world.flame = False
+
     def _check(self) -> None:
         if self.disconnected:
             raise HardwareError("fake torch unreachable")
@@ -167,7 +175,9 @@ class FakeCamera:
         if self.robot.world.person.get(self.name):
             img[20:70, 10:40] = 307.0
         in_ffc = clock.t < self.ffc_in_progress_until
-        return ThermalFrame(img, clock.t, self.seq, ffc_in_progress=in_ffc, ffc_imminent=self.ffc_imminent)
+        return ThermalFrame(
+            img, clock.t, self.seq, ffc_in_progress=in_ffc, ffc_imminent=self.ffc_imminent
+        )
 
     def run_ffc(self) -> None:
         self.ffc_runs += 1
@@ -223,12 +233,12 @@ class FakeArm:
             raise HardwareError("fake arm fault")
         return self.T @ self.offset
 
-    def inverse_kinematics(self, T_arm_ee, q_seed=None):  # noqa: ANN001, ANN201
+    def inverse_kinematics(self, T_arm_ee, q_seed=None):
         return np.zeros(6)
 
-    def move_joints(self, q, timeout_s: float = 10.0) -> None: ...  # noqa: ANN001
+    def move_joints(self, q, timeout_s: float = 10.0) -> None: ...
 
-    def move_pose(self, T_arm_ee, timeout_s: float = 10.0) -> None:  # noqa: ANN001
+    def move_pose(self, T_arm_ee, timeout_s: float = 10.0) -> None:
         self.T = np.asarray(T_arm_ee, dtype=float)
 
     def stop(self) -> None: ...
@@ -268,9 +278,7 @@ class FakeRobot(Robot):
     def world_step(self) -> None:
         w = self.world
         t = self.ftorch
-        if not t.gas:
-            w.flame = False
-        elif w.flame_out:
+        if not t.gas or w.flame_out:
             w.flame = False
         elif not w.flame and t.igniter and w.ignites and w.gas_opened_t is not None:
             w.flame = w.clock.now() - w.gas_opened_t >= w.ignition_delay_s

@@ -31,6 +31,11 @@ def _burning(c: TorchController, robot: FakeRobot) -> None:
     assert robot.ftorch.gas
 
 
+def _ticks(c: TorchController, n: int) -> None:
+    for _ in range(n):
+        c.tick()
+
+
 def _closed_after(events: EventLog, t0: float) -> float:
     closed = [r for r in events.of("gas_closed") if r["t"] >= t0 - 1e-6]
     assert closed, "gas_closed not logged"
@@ -65,8 +70,7 @@ def test_flame_out_closes_within_half_a_second(
     robot.clock.sleep(0.01)
     robot.world.flame_out = True
     with pytest.raises(SafetyError, match="flame_lost"):
-        for _ in range(20):
-            controller.tick()
+        _ticks(controller, 20)
     assert not robot.ftorch.gas
     assert _closed_after(events, t_fault) <= 0.5
     assert events.of("gas_closed")[-1]["trip"] == "flame_lost"
@@ -82,8 +86,7 @@ def test_thermal_dropout_closes_within_half_a_second(
     t_fault = robot.clock.now()
     robot.thermal[cam].dropout = True
     with pytest.raises(SafetyError, match="thermal_frames_lost"):
-        for _ in range(20):
-            controller.tick()
+        _ticks(controller, 20)
     assert not robot.ftorch.gas
     assert _closed_after(events, t_fault) <= 0.5
 
@@ -95,12 +98,13 @@ def test_frozen_stream_is_lost_supervision(
     t_fault = robot.clock.now()
     robot.thermal["cam1"].freeze = True  # same seq again and again
     with pytest.raises(SafetyError, match="thermal_frames_lost"):
-        for _ in range(20):
-            controller.tick()
+        _ticks(controller, 20)
     assert _closed_after(events, t_fault) <= 0.5
 
 
-def test_ffc_stall_closes_at_once(controller: TorchController, robot: FakeRobot, events: EventLog) -> None:
+def test_ffc_stall_closes_at_once(
+    controller: TorchController, robot: FakeRobot, events: EventLog
+) -> None:
     _burning(controller, robot)
     t_fault = robot.clock.now()
     robot.thermal["cam0"].run_ffc()
@@ -142,7 +146,7 @@ def test_announced_ffc_during_a_long_burn_ends_it_early(
         (lambda r: setattr(r.arm, "fault", True), "arm_pose"),
         (lambda r: r.world.person.__setitem__("cam0", True), "person"),
         (lambda r: r.world.person.__setitem__("cam1", True), "person"),
-        (lambda r: setattr(r.ftorch, "disconnected", True), "device_error"),
+        (lambda r: r.ftorch.unplug(), "device_error"),
     ],
 )
 def test_interlock_trips_while_burning(
@@ -153,13 +157,13 @@ def test_interlock_trips_while_burning(
     t_fault = robot.clock.now()
     fault(robot)
     with pytest.raises(SafetyError, match=name):
-        for _ in range(10):
-            controller.tick()
+        _ticks(controller, 10)
     if name != "device_error":
         assert not robot.ftorch.gas
-    assert robot.ftorch.calls[-2:] in (["close_gas", "igniter_off"], ["close_gas", "close_gas"]) or (
-        "close_gas" in robot.ftorch.calls
-    )
+    assert robot.ftorch.calls[-2:] in (
+        ["close_gas", "igniter_off"],
+        ["close_gas", "close_gas"],
+    ) or ("close_gas" in robot.ftorch.calls)
     assert _closed_after(events, t_fault) <= 0.5
     assert events.of("interlock")[-1]["name"] == name
     assert controller.state == TorchState.IDLE
@@ -183,7 +187,9 @@ def test_arm_pose_drift_trips(controller: TorchController, robot: FakeRobot) -> 
         (lambda r: setattr(r.thermal["cam0"], "dropout", True), "thermal_frames_lost"),
     ],
 )
-def test_arm_refused(controller: TorchController, robot: FakeRobot, events: EventLog, setup, name: str) -> None:
+def test_arm_refused(
+    controller: TorchController, robot: FakeRobot, events: EventLog, setup, name: str
+) -> None:
     setup(robot)
     with pytest.raises(SafetyError, match=name):
         controller.arm(robot.arm.T)
@@ -192,12 +198,16 @@ def test_arm_refused(controller: TorchController, robot: FakeRobot, events: Even
     assert events.of("interlock")[-1]["name"] == name
 
 
-def test_arm_refused_when_not_at_commanded_pose(controller: TorchController, robot: FakeRobot) -> None:
+def test_arm_refused_when_not_at_commanded_pose(
+    controller: TorchController, robot: FakeRobot
+) -> None:
     with pytest.raises(SafetyError, match="arm_pose"):
         controller.arm(flaming_pose(x=0.45))
 
 
-def test_keep_out_refuses_pointing_at_the_robot(controller: TorchController, robot: FakeRobot) -> None:
+def test_keep_out_refuses_pointing_at_the_robot(
+    controller: TorchController, robot: FakeRobot
+) -> None:
     # flange above the body, nozzle pointing straight down at it
     T = flaming_pose(down_deg=90.0, x=0.0, z=0.35)
     robot.arm.T = T
@@ -233,7 +243,10 @@ def test_failed_ignition_then_lockout_persisted_and_reset(
         with pytest.raises(LockoutError):
             c.ignite()
         # purge time respected before the second trial
-        assert events.of("gas_open")[-1]["t"] - events.of("gas_closed")[0]["t"] >= safety.purge_s - 1e-5
+        assert (
+            events.of("gas_open")[-1]["t"] - events.of("gas_closed")[0]["t"]
+            >= safety.purge_s - 1e-5
+        )
         assert robot.clock.now() > t_fail
         assert c.state == TorchState.LOCKOUT
         assert events.of("lockout")
@@ -252,17 +265,21 @@ def test_failed_ignition_then_lockout_persisted_and_reset(
     assert robot.ftorch.calls.count("open_gas") == 3
 
 
-def test_failure_counter_survives_a_restart(robot: FakeRobot, safety: SafetyConfig, events: EventLog) -> None:
+def test_failure_counter_survives_a_restart(
+    robot: FakeRobot, safety: SafetyConfig, events: EventLog
+) -> None:
     robot.world.ignites = False
-    with TorchController(robot, safety, events) as c, pytest.raises(SafetyError):
+    with TorchController(robot, safety, events) as c, pytest.raises(SafetyError):  # noqa: PT012
         c.arm(robot.arm.T)
         c.ignite()
-    with TorchController(robot, safety, events) as c, pytest.raises(LockoutError):
+    with TorchController(robot, safety, events) as c, pytest.raises(LockoutError):  # noqa: PT012
         c.arm(robot.arm.T)
         c.ignite()
 
 
-def test_success_resets_the_failure_counter(robot: FakeRobot, safety: SafetyConfig, events: EventLog) -> None:
+def test_success_resets_the_failure_counter(
+    robot: FakeRobot, safety: SafetyConfig, events: EventLog
+) -> None:
     with TorchController(robot, safety, events) as c:
         robot.world.ignites = False
         c.arm(robot.arm.T)
@@ -278,14 +295,15 @@ def test_success_resets_the_failure_counter(robot: FakeRobot, safety: SafetyConf
         assert not isinstance(ei.value, LockoutError)
 
 
-def test_flame_sensor_is_preferred(controller: TorchController, robot: FakeRobot, events: EventLog) -> None:
+def test_flame_sensor_is_preferred(
+    controller: TorchController, robot: FakeRobot, events: EventLog
+) -> None:
     robot.ftorch.sensor = True
     _burning(controller, robot)
     assert events.of("flame_confirmed")[-1]["source"] == "sensor"
     robot.world.flame_out = True
     with pytest.raises(SafetyError, match="flame_lost"):
-        for _ in range(5):
-            controller.tick()
+        _ticks(controller, 5)
 
 
 def test_max_burn_time(robot: FakeRobot, events: EventLog) -> None:
@@ -295,12 +313,13 @@ def test_max_burn_time(robot: FakeRobot, events: EventLog) -> None:
             c.burn(2.0)
         _burning(c, robot)
         with pytest.raises(SafetyError, match="max_burn_time"):
-            for _ in range(30):
-                c.tick()
+            _ticks(c, 30)
         assert not robot.ftorch.gas
 
 
-def test_exception_in_on_frames_closes_the_gas_first(controller: TorchController, robot: FakeRobot) -> None:
+def test_exception_in_on_frames_closes_the_gas_first(
+    controller: TorchController, robot: FakeRobot
+) -> None:
     controller.arm(robot.arm.T)
 
     def boom(frames: dict) -> None:
@@ -313,8 +332,10 @@ def test_exception_in_on_frames_closes_the_gas_first(controller: TorchController
     assert controller.state == TorchState.IDLE
 
 
-def test_context_exit_closes_the_gas(robot: FakeRobot, safety: SafetyConfig, events: EventLog) -> None:
-    with pytest.raises(ZeroDivisionError), TorchController(robot, safety, events) as c:
+def test_context_exit_closes_the_gas(
+    robot: FakeRobot, safety: SafetyConfig, events: EventLog
+) -> None:
+    with pytest.raises(ZeroDivisionError), TorchController(robot, safety, events) as c:  # noqa: PT012
         _burning(c, robot)
         _ = 1 / 0
     assert not robot.ftorch.gas
@@ -343,10 +364,10 @@ def test_watchdog_heartbeats_a_hardware_unit(robot: FakeRobot, events: EventLog)
         _burning(c, robot)
         n = robot.ftorch.heartbeats
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 0.3:
+        while time.monotonic() - t0 < 0.6:
             c.watchdog.kick()
             time.sleep(0.01)
-        assert robot.ftorch.heartbeats >= n + 5
+        assert robot.ftorch.heartbeats >= n + 4  # ~every heartbeat_period_s (0.1 s)
         c.shutdown("done")
 
 
@@ -358,9 +379,15 @@ def test_no_hardware_watchdog_warns(safety: SafetyConfig) -> None:
     assert "software watchdog" in events.of("torch_warning")[0]["message"]
 
 
-def test_sigterm_closes_the_gas_then_unwinds(robot: FakeRobot, safety: SafetyConfig, events: EventLog) -> None:
+def test_sigterm_closes_the_gas_then_unwinds(
+    robot: FakeRobot, safety: SafetyConfig, events: EventLog
+) -> None:
     prev = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(TerminatedBySignal) as ei, TorchController(robot, safety, events) as c, install_signal_handlers(c):
+    with (  # noqa: PT012
+        pytest.raises(TerminatedBySignal) as ei,
+        TorchController(robot, safety, events) as c,
+        install_signal_handlers(c),
+    ):
         _burning(c, robot)
         threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
         while True:
@@ -372,7 +399,9 @@ def test_sigterm_closes_the_gas_then_unwinds(robot: FakeRobot, safety: SafetyCon
     assert c.state == TorchState.IDLE
 
 
-def test_stuck_valve_locks_out(controller: TorchController, robot: FakeRobot, events: EventLog) -> None:
+def test_stuck_valve_locks_out(
+    controller: TorchController, robot: FakeRobot, events: EventLog
+) -> None:
     _burning(controller, robot)
     robot.ftorch.stuck_open = True
     controller.shutdown("done")

@@ -26,10 +26,21 @@ def _ask(unit: TcuUnit, body: str, now: float) -> str:
 
 
 def test_framing_roundtrip() -> None:
-    assert encode("HB 42") == b"HB 42*" + f"{ord('H') ^ ord('B') ^ ord(' ') ^ ord('4') ^ ord('2'):02X}".encode() + b"\n"
+    assert (
+        encode("HB 42")
+        == b"HB 42*"
+        + f"{ord('H') ^ ord('B') ^ ord(' ') ^ ord('4') ^ ord('2'):02X}".encode()
+        + b"\n"
+    )
     assert decode(encode("STATUS")) == "STATUS"
     assert decode(encode("STATUS").replace(b"\n", b"\r\n")) == "STATUS"
-    for bad in (b"STATUS\n", b"STATUS*00\n", b"STATUS*ZZ\n", b"ST\x01ATUS*" + b"00\n", b"X" * 80 + b"*00\n"):
+    for bad in (
+        b"STATUS\n",
+        b"STATUS*00\n",
+        b"STATUS*ZZ\n",
+        b"ST\x01ATUS*" + b"00\n",
+        b"X" * 80 + b"*00\n",
+    ):
         with pytest.raises(ProtocolError):
             decode(bad)
 
@@ -70,7 +81,12 @@ def test_unit_fails_safe_on_garbage() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.one_of(st.binary(max_size=40), st.sampled_from([encode("OPEN"), encode("HB 1"), b"\n"])), max_size=20))
+@given(
+    st.lists(
+        st.one_of(st.binary(max_size=40), st.sampled_from([encode("OPEN"), encode("HB 1"), b"\n"])),
+        max_size=20,
+    )
+)
 def test_unit_never_opens_without_open_and_never_raises(chunks: list[bytes]) -> None:
     u = TcuUnit()
     t = 0.0
@@ -134,13 +150,17 @@ def test_unit_closes_by_itself_when_heartbeats_stop(emu: TcuEmulator) -> None:
         torch.close()
 
 
+def _heartbeats(torch: TcuTorch, n: int) -> None:
+    for _ in range(n):
+        torch.heartbeat()
+
+
 def test_unplugged_unit_is_a_hardware_error(emu: TcuEmulator) -> None:
     torch = _torch(emu)
     torch.open_gas()
     emu.close()
     with pytest.raises(HardwareError):
-        for _ in range(3):
-            torch.heartbeat()
+        _heartbeats(torch, 3)
     torch.close()
 
 
@@ -153,7 +173,15 @@ def test_wrong_device_is_refused(tmp_path: Path) -> None:
 def test_emulator_runs_as_a_process_and_survives_its_host(tmp_path: Path) -> None:
     link, record = tmp_path / "tty", tmp_path / "rec.jsonl"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "flamectl.hardware.emulators.tcu", "--link", str(link), "--record", str(record)],
+        [
+            sys.executable,
+            "-m",
+            "flamectl.hardware.emulators.tcu",
+            "--link",
+            str(link),
+            "--record",
+            str(record),
+        ],
         stdout=subprocess.PIPE,
         text=True,
         cwd=REPO,

@@ -50,7 +50,9 @@ class RelayBoardEmulator:
             self.link.symlink_to(self.pts)
         self.port = str(self.link) if self.link is not None else self.pts
         self.vanished = False
-        self._thread = threading.Thread(target=self._run, name=f"{self.protocol}-emulator", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, name=f"{self.protocol}-emulator", daemon=True
+        )
         self._thread.start()
 
     # -- what tests look at ------------------------------------------------------------------
@@ -171,7 +173,11 @@ class LcusBoardEmulator(RelayBoardEmulator):
             return b""
         frame, self._frame = bytes(self._frame), bytearray()
         _, ch, op, total = frame
-        if total != (LCUS_HEADER + ch + op) & 0xFF or op not in (0, 1) or not self._switch(ch, op == 1):
+        if (
+            total != (LCUS_HEADER + ch + op) & 0xFF
+            or op not in (0, 1)
+            or not self._switch(ch, op == 1)
+        ):
             self.errors.append(frame)
             return b""
         self.commands.append(("on" if op else "off", ch))

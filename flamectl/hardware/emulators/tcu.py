@@ -59,7 +59,10 @@ class TcuEmulator:
         self._lock = threading.Lock()
         self._rec_fh = open(record, "a", encoding="utf-8") if record else None  # noqa: SIM115
         self.unit = TcuUnit(
-            timeout_ms=timeout_ms, sensor=sensor, flame=lambda: self.flame, on_event=self._unit_event
+            timeout_ms=timeout_ms,
+            sensor=sensor,
+            flame=lambda: self.flame,
+            on_event=self._unit_event,
         )
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
@@ -76,7 +79,12 @@ class TcuEmulator:
 
     # -- records -----------------------------------------------------------------------------
     def _record(self, event: str, **fields: Any) -> None:
-        rec = {"wall": round(time.time(), 6), "mono": round(time.monotonic(), 6), "event": event, **fields}
+        rec = {
+            "wall": round(time.time(), 6),
+            "mono": round(time.monotonic(), 6),
+            "event": event,
+            **fields,
+        }
         with self._lock:
             self.records.append(rec)
             if self._rec_fh is not None:
@@ -168,11 +176,15 @@ class TcuEmulator:
 def main(argv: list[str] | None = None) -> None:
     import argparse
 
-    parser = argparse.ArgumentParser(description="Emulate a flamectl-tcu torch control unit on a pty.")
+    parser = argparse.ArgumentParser(
+        description="Emulate a flamectl-tcu torch control unit on a pty."
+    )
     parser.add_argument("--link", help="also expose the port at this path (a symlink)")
     parser.add_argument("--timeout-ms", type=int, default=DEFAULT_TIMEOUT_MS)
     parser.add_argument("--sensor", choices=SENSORS, default="none")
-    parser.add_argument("--record", help="append the JSONL record (every byte, every transition) here")
+    parser.add_argument(
+        "--record", help="append the JSONL record (every byte, every transition) here"
+    )
     args = parser.parse_args(argv)
     stop = threading.Event()
 
@@ -182,7 +194,11 @@ def main(argv: list[str] | None = None) -> None:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     emu = TcuEmulator(
-        link=args.link, timeout_ms=args.timeout_ms, sensor=args.sensor, record=args.record, echo=sys.stdout
+        link=args.link,
+        timeout_ms=args.timeout_ms,
+        sensor=args.sensor,
+        record=args.record,
+        echo=sys.stdout,
     )
     print(emu.port, flush=True)
     try:

@@ -61,7 +61,9 @@ def counts_to_kelvin(counts: NDArray[np.uint16], low_gain: bool = False) -> NDAr
     return (np.asarray(counts, dtype=np.float32) * np.float32(scale)).astype(np.float32)
 
 
-def as_y16(frame: Any, width: int = WIDTH, height: int = HEIGHT, telemetry_rows: int = 0) -> NDArray[np.uint16]:
+def as_y16(
+    frame: Any, width: int = WIDTH, height: int = HEIGHT, telemetry_rows: int = 0
+) -> NDArray[np.uint16]:
     """A captured frame as (height + telemetry_rows, width) uint16, whatever buffer shape V4L2 gave."""
     a = np.asarray(frame)
     rows = height + telemetry_rows
@@ -79,7 +81,9 @@ def as_y16(frame: Any, width: int = WIDTH, height: int = HEIGHT, telemetry_rows:
     raise HardwareError(msg)
 
 
-def split_telemetry(raw: NDArray[np.uint16], telemetry: str) -> tuple[NDArray[np.uint16], NDArray[np.uint16] | None]:
+def split_telemetry(
+    raw: NDArray[np.uint16], telemetry: str
+) -> tuple[NDArray[np.uint16], NDArray[np.uint16] | None]:
     """(image, telemetry row A or None) of a frame with 0 or 2 telemetry rows."""
     if telemetry == "header":
         return raw[2:], raw[0]
@@ -144,7 +148,9 @@ def lepton_run_command(
     """Run a Lepton SDK command through the PureThermal extension unit (as GetThermal does)."""
     selector = ((command_id & 0x00FF) >> 2) + 1
     buf = (ctypes.c_uint8 * 1)(selector)
-    query = _UvcXuControlQuery(unit, selector, UVC_SET_CUR, 1, ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8)))
+    query = _UvcXuControlQuery(
+        unit, selector, UVC_SET_CUR, 1, ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8))
+    )
     try:
         fd = os.open(device, os.O_RDWR)
     except OSError as err:
@@ -169,6 +175,9 @@ def open_v4l2_y16(device: str) -> Any:
         msg = f"Lepton {device}: V4L2 could not open it (busy, or not a capture device?)"
         raise HardwareError(msg)
     configure_y16(cap)
+    # a stalled camera must not block the grabber (and close()) for V4L2's default 10 s
+    if hasattr(cv2, "CAP_PROP_READ_TIMEOUT_MSEC"):
+        cap.set(cv2.CAP_PROP_READ_TIMEOUT_MSEC, 1000)
     return cap
 
 
@@ -233,7 +242,7 @@ class LeptonCamera:
         while not self._stop.is_set():
             try:
                 ok, frame = self._cap.read()
-            except Exception as err:  # noqa: BLE001 - reported to the reader
+            except Exception as err:
                 self._fail(err)
                 return
             if self._stop.is_set():
@@ -251,7 +260,11 @@ class LeptonCamera:
                 return
 
     def _cap_gone(self) -> bool:
-        return bool(self.device) and self.device.startswith("/dev/") and not os.path.exists(self.device)
+        return (
+            bool(self.device)
+            and self.device.startswith("/dev/")
+            and not os.path.exists(self.device)
+        )
 
     def _fail(self, err: BaseException) -> None:
         with self._cond:
@@ -318,10 +331,13 @@ class LeptonCamera:
         self._run_command(self.device, LEP_CID_SYS_RUN_FFC)
 
     def close(self) -> None:
+        """Stop the grabber, then release the capture (never while a read is in progress)."""
         self._stop.set()
+        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            log.warning("Lepton %s: grabber still blocked in read(); releasing anyway", self.name)
         with contextlib.suppress(Exception):
             self._cap.release()
-        self._thread.join(timeout=2.0)
 
 
 def open_thermal(section: Any, ctx: Any) -> LeptonCamera:
@@ -329,17 +345,17 @@ def open_thermal(section: Any, ctx: Any) -> LeptonCamera:
     name = getattr(ctx, "name", "lepton")
     device = section.device
     if not device:
-        msg = f"{name}: backend 'lepton' needs 'device' (e.g. /dev/video0)"
+        msg = f"Lepton {name}: backend 'lepton' needs 'device' (e.g. /dev/video0)"
         raise HardwareError(msg)
     if device.startswith("/dev/") and not os.path.exists(device):
-        msg = f"{name}: Lepton {device} not found (is the PureThermal board plugged in?)"
+        msg = f"Lepton {device} ({name}) not found (is the PureThermal board plugged in?)"
         raise HardwareError(msg)
     if device.startswith("/dev/") and not os.access(device, os.R_OK | os.W_OK):
-        msg = f"{name}: Lepton {device}: permission denied (add your user to the 'video' group)"
+        msg = f"Lepton {device} ({name}): permission denied (add your user to the 'video' group)"
         raise HardwareError(msg)
     calib = load_calibration(section.calibration, name)
     if calib.camera is None:
-        msg = f"{name}: {section.calibration} has no camera block (K, dist, width, height)"
+        msg = f"Lepton {name}: {section.calibration} has no camera block (K, dist, width, height)"
         raise HardwareError(msg)
     cap = open_v4l2_y16(device)
     clock = getattr(getattr(ctx, "clock", None), "now", time.monotonic)

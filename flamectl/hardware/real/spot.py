@@ -181,7 +181,11 @@ def build_walk_command(
     params.locomotion_hint = spot_command_pb2.HINT_AUTO
     x, y, yaw = goal_odom
     cmd = builder.synchro_se2_trajectory_point_command(
-        goal_x=x, goal_y=y, goal_heading=yaw, frame_name=bosdyn.frame_helpers.ODOM_FRAME_NAME, params=params
+        goal_x=x,
+        goal_y=y,
+        goal_heading=yaw,
+        frame_name=bosdyn.frame_helpers.ODOM_FRAME_NAME,
+        params=params,
     )
     request = cmd.synchronized_command.mobility_command.se2_trajectory_request
     request.end_time.CopyFrom(time_converter.robot_timestamp_from_local_secs(end_time_local_s))
@@ -198,7 +202,9 @@ def walk_progress(feedback: Any) -> tuple[bool, str | None]:
         return False, f"command no longer processing ({status.Status.Name(mobility.status)})"
     traj = mobility.se2_trajectory_feedback
     fb = basic_command_pb2.SE2TrajectoryCommand.Feedback
-    arrived = traj.status == fb.STATUS_AT_GOAL and traj.body_movement_status == fb.BODY_STATUS_SETTLED
+    arrived = (
+        traj.status == fb.STATUS_AT_GOAL and traj.body_movement_status == fb.BODY_STATUS_SETTLED
+    )
     return arrived, None
 
 
@@ -312,7 +318,9 @@ class SpotBase:
             raise HardwareError(msg) from err
 
     def robot_state(self) -> Any:
-        return self._call("reading the robot state", self.c.state.get_robot_state, timeout=self.rpc_timeout_s)
+        return self._call(
+            "reading the robot state", self.c.state.get_robot_state, timeout=self.rpc_timeout_s
+        )
 
     def frame_tree(self) -> Any:
         """The current ``FrameTreeSnapshot`` (odom, vision, body, flat_body, feet, ...)."""
@@ -345,7 +353,7 @@ class SpotBase:
             return False
         try:
             ka.lease_wallet.get_lease()
-        except Exception:  # noqa: BLE001 - revoked / not owned / none: all mean "no lease"
+        except Exception:
             return False
         last = getattr(ka, "last_ok", None)
         return last is not None and time.monotonic() - last < 3 * self.lease_interval_s + 1.0
@@ -386,7 +394,9 @@ class SpotBase:
         with self._lock:
             goal_odom = goal_in_odom(goal, self.frame_tree() if goal.frame != ODOM else None)
             converter = self._call(
-                "time sync", self.c.robot.time_sync.get_robot_time_converter, timesync_timeout_sec=1.0
+                "time sync",
+                self.c.robot.time_sync.get_robot_time_converter,
+                timesync_timeout_sec=1.0,
             )
             cmd = build_walk_command(
                 goal_odom,
@@ -395,14 +405,21 @@ class SpotBase:
                 end_time_local_s=time.time() + timeout,
                 time_converter=converter,
             )
-            cmd_id = self._call("sending the walk command", self.c.command.robot_command, cmd, timeout=self.rpc_timeout_s)
+            cmd_id = self._call(
+                "sending the walk command",
+                self.c.command.robot_command,
+                cmd,
+                timeout=self.rpc_timeout_s,
+            )
             self._walking = True
             try:
                 self._wait_walk(cmd_id, goal_odom, timeout)
             finally:
                 self._walking = False
 
-    def _wait_walk(self, cmd_id: Any, goal_odom: tuple[float, float, float], timeout_s: float) -> None:
+    def _wait_walk(
+        self, cmd_id: Any, goal_odom: tuple[float, float, float], timeout_s: float
+    ) -> None:
         deadline = time.monotonic() + timeout_s
         while True:
             fb = self._call(
@@ -428,7 +445,12 @@ class SpotBase:
 
         if self._closed:
             return
-        self._call("stopping", self.c.command.robot_command, RobotCommandBuilder.stop_command(), timeout=self.rpc_timeout_s)
+        self._call(
+            "stopping",
+            self.c.command.robot_command,
+            RobotCommandBuilder.stop_command(),
+            timeout=self.rpc_timeout_s,
+        )
 
     def _stop_quietly(self) -> None:
         try:
@@ -446,7 +468,12 @@ class SpotBase:
             if self._powered_by_us and self.power_off_on_close:
                 self._stop_quietly()
                 try:
-                    self._call("powering off", self.c.robot.power_off, cut_immediately=False, timeout_sec=20)
+                    self._call(
+                        "powering off",
+                        self.c.robot.power_off,
+                        cut_immediately=False,
+                        timeout_sec=20,
+                    )
                 except HardwareError as err:
                     log.error("%s", err)
                     errors.append(err)
@@ -461,7 +488,7 @@ class SpotBase:
                     continue
                 try:
                     fn()
-                except Exception as err:  # noqa: BLE001 - release everything we can
+                except Exception as err:
                     log.warning("Spot %s: ending the %s failed: %s", self.hostname, name, err)
             if errors:
                 raise errors[0]
@@ -487,7 +514,10 @@ def _explain(err: BaseException, host: str, step: str) -> HardwareError:
         msg = f"Spot at {host} did not answer in time ({step}): robot off or not on its network?"
     elif isinstance(err, ex.UnableToConnectToRobotError):
         msg = f"Spot at {host} unreachable (robot off, wrong base.hostname, or not on its network)"
-    elif isinstance(err, ex.ProxyConnectionError | ex.PersistentRpcError) and step == "reaching the robot":
+    elif (
+        isinstance(err, ex.ProxyConnectionError | ex.PersistentRpcError)
+        and step == "reaching the robot"
+    ):
         msg = f"Spot at {host} unreachable: {type(err).__name__} (is base.hostname the robot?)"
     elif isinstance(err, time_sync.TimeSyncError):
         msg = f"Spot at {host}: time sync not established ({type(err).__name__}): check the network"
@@ -539,7 +569,9 @@ def connect(section: Any) -> SpotClients:
         endpoint = EstopEndpoint(estop_client, "flamectl", float(section.estop_timeout_s))
         endpoint.force_simple_setup()
         clients.estop_endpoint = endpoint
-        keepalive = _tracked_estop_keepalive(endpoint, rpc_timeout_seconds=min(timeout, float(section.estop_timeout_s)))
+        keepalive = _tracked_estop_keepalive(
+            endpoint, rpc_timeout_seconds=min(timeout, float(section.estop_timeout_s))
+        )
         clients.estop_keepalive = keepalive
         keepalive.allow()  # raises if the check-in fails
         keepalive.last_ok = time.monotonic()
@@ -578,7 +610,7 @@ def _release(clients: SpotClients | None) -> None:
             continue
         try:
             fn()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.debug("releasing %s failed", method, exc_info=True)
 
 

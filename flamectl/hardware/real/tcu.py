@@ -8,6 +8,7 @@ command/answer exchange): the controller's watchdog thread heartbeats while the 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -36,7 +37,7 @@ class TcuTorch:
         self.sensor = "none"
         hello = self._command("HELLO")
         words = hello.split()
-        if len(words) < 3 or words[2] != PROTOCOL:
+        if len(words) < 2 or words[1] != PROTOCOL:
             msg = f"{DEVICE} on {port}: expected {PROTOCOL}, got {hello!r}"
             raise HardwareError(msg)
         fields = parse_fields(words)
@@ -77,8 +78,9 @@ class TcuTorch:
         if answer.startswith("ERR"):
             msg = f"{DEVICE} on {self.port} refused {body!r}: {answer}"
             raise HardwareError(msg)
-        if not answer.startswith("OK "):
-            msg = f"{DEVICE} on {self.port}: unexpected answer {answer!r}"
+        cmd = body.split()[0]
+        if not answer.startswith(f"OK {cmd}"):
+            msg = f"{DEVICE} on {self.port}: unexpected answer {answer!r} to {cmd}"
             raise HardwareError(msg)
         return answer[3:]
 
@@ -131,10 +133,8 @@ class TcuTorch:
         except HardwareError:
             log.warning("closing the gas on %s failed (the unit's timer closes it)", self.port)
         finally:
-            try:
+            with contextlib.suppress(SERIAL_ERRORS):
                 self._ser.close()
-            except SERIAL_ERRORS:
-                pass
 
 
 def open_torch(section: Any, ctx: Any) -> TcuTorch:

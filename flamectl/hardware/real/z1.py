@@ -89,14 +89,16 @@ def _guarded(what: str, fn: Callable[..., Any], *args: Any, timeout_s: float) ->
     def run() -> None:
         try:
             result["value"] = fn(*args)
-        except BaseException as err:  # noqa: BLE001 - re-raised in the caller's thread
+        except BaseException as err:
             result["error"] = err
 
     t = threading.Thread(target=run, name=f"z1-{what}", daemon=True)
     t.start()
     t.join(timeout_s)
     if t.is_alive():
-        msg = f"Z1: {what} did not return within {timeout_s:g} s (is z1_ctrl running and the arm on?)"
+        msg = (
+            f"Z1: {what} did not return within {timeout_s:g} s (is z1_ctrl running and the arm on?)"
+        )
         raise HardwareError(msg)
     if "error" in result:
         err = result["error"]
@@ -122,7 +124,9 @@ class Z1Arm:
         self.rot_tol_rad = float(getattr(section, "rotation_tolerance_rad", 0.02))
         self.home_on_close = bool(getattr(section, "home_on_close", True))
         offset = np.eye(4)
-        offset[:3, 3] = np.asarray(getattr(section, "tcp_offset_m", (0.0, 0.0, 0.0)), dtype=np.float64)
+        offset[:3, 3] = np.asarray(
+            getattr(section, "tcp_offset_m", (0.0, 0.0, 0.0)), dtype=np.float64
+        )
         self.T_ee_tcp = offset  # flange {E} → the tool frame z1_ctrl's postures refer to
         self.poll_s = 0.02
         self._lower = np.array(kin.JOINT_LOWER_RAD, dtype=np.float64)
@@ -137,7 +141,7 @@ class Z1Arm:
             model = self.arm._ctrlComp.armModel
             lo = np.asarray(model.getJointQMin(), dtype=np.float64).reshape(-1)[:6]
             hi = np.asarray(model.getJointQMax(), dtype=np.float64).reshape(-1)[:6]
-        except Exception:  # noqa: BLE001 - older bindings do not expose the model
+        except Exception:
             return
         if lo.shape == (6,) and hi.shape == (6,) and np.all(lo < hi):
             self._lower = np.maximum(self._lower, lo)
@@ -183,7 +187,12 @@ class Z1Arm:
 
     # -- motion -----------------------------------------------------------------------------
     def _to_jointctrl(self) -> None:
-        _guarded("startTrack(JOINTCTRL)", self.arm.startTrack, self.S.JOINTCTRL, timeout_s=self.call_timeout_s)
+        _guarded(
+            "startTrack(JOINTCTRL)",
+            self.arm.startTrack,
+            self.S.JOINTCTRL,
+            timeout_s=self.call_timeout_s,
+        )
 
     def _command(self, q: Array, qd: Array) -> None:
         tau = np.zeros(6)
@@ -220,7 +229,9 @@ class Z1Arm:
                 time.sleep(dt)
             self._wait(
                 "joint move",
-                lambda: float(np.max(np.abs(self.joint_positions() - target))) <= self.joint_tol_rad,
+                lambda: (
+                    float(np.max(np.abs(self.joint_positions() - target))) <= self.joint_tol_rad
+                ),
                 t0 + timeout,
             )
 
@@ -241,14 +252,18 @@ class Z1Arm:
                 name, speed = "MoveL", self.max_linear_speed_mps
             else:
                 name, speed = "MoveJ", self.max_joint_speed_rad_s
-            ok = _guarded(name, getattr(self.arm, name), posture, speed, timeout_s=self.call_timeout_s)
+            ok = _guarded(
+                name, getattr(self.arm, name), posture, speed, timeout_s=self.call_timeout_s
+            )
             if ok is False:
                 msg = f"Z1: z1_ctrl refused {name} to {np.round(posture, 3).tolist()} (no IK in its model)"
                 raise HardwareError(msg)
 
             def arrived() -> bool:
                 dp, dr = kin.pose_error(self.forward_kinematics(), T)
-                return dp <= self.pos_tol_m and dr <= self.rot_tol_rad and self._in_state("JOINTCTRL")
+                return (
+                    dp <= self.pos_tol_m and dr <= self.rot_tol_rad and self._in_state("JOINTCTRL")
+                )
 
             self._wait(name, arrived, t0 + timeout)
 
@@ -263,14 +278,19 @@ class Z1Arm:
             home = np.asarray(kin.HOME_Q, dtype=np.float64)
             self._wait(
                 "backToStart",
-                lambda: float(np.max(np.abs(self.joint_positions() - home))) <= 2 * self.joint_tol_rad + 0.01
-                and self._in_state("JOINTCTRL"),
+                lambda: (
+                    float(np.max(np.abs(self.joint_positions() - home)))
+                    <= 2 * self.joint_tol_rad + 0.01
+                    and self._in_state("JOINTCTRL")
+                ),
                 t0 + timeout,
             )
 
     def _posture(self, T: Array) -> Array:
         fn = getattr(self.mod, "homoToPosture", None)
-        return np.asarray(fn(T), dtype=np.float64).reshape(6) if fn is not None else posture_from_T(T)
+        return (
+            np.asarray(fn(T), dtype=np.float64).reshape(6) if fn is not None else posture_from_T(T)
+        )
 
     def _wait(self, what: str, done: Callable[[], bool], deadline: float) -> None:
         while not done():
@@ -312,7 +332,7 @@ class Z1Arm:
                 self._closed = True
                 try:
                     self.arm.loopOff()
-                except Exception:  # noqa: BLE001
+                except Exception:
                     log.warning("Z1: loopOff failed", exc_info=True)
 
 
@@ -335,7 +355,7 @@ def connect(binding: Any, section: Any) -> Any:
         if time.monotonic() >= deadline:
             try:
                 arm.loopOff()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.debug("loopOff failed", exc_info=True)
             msg = (
                 f"Z1: no answer from z1_ctrl within {timeout:g} s (is the controller running and "

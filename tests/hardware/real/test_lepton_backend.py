@@ -32,7 +32,9 @@ def _frame(value: int, rng: np.random.Generator | None = None) -> np.ndarray:
 class FakeCapture:
     """cv2.VideoCapture-like: ``read()`` returns scripted frames at a fixed period."""
 
-    def __init__(self, frames: list[np.ndarray | None], period_s: float = 0.02, then: str = "block") -> None:
+    def __init__(
+        self, frames: list[np.ndarray | None], period_s: float = 0.02, then: str = "block"
+    ) -> None:
         self.frames = list(frames)
         self.period_s = period_s
         self.then = then
@@ -47,14 +49,11 @@ class FakeCapture:
     def read(self):
         if self.released.wait(self.period_s):
             return False, None
-        if not self.frames:
-            if self.then == "fail":
-                return False, None
-            self.released.wait()  # the stream stopped
+        if not self.frames:  # the stream stopped ("fail": and the device went away)
             return False, None
         f = self.frames.pop(0)
-        if f is None:  # a gap: no frame for a while
-            self.released.wait(0.6)
+        if f is None:  # a gap: no frame for a while (a read blocked in the driver)
+            time.sleep(0.6)
             return self.read()
         self.delivered += 1
         return True, f
@@ -156,13 +155,21 @@ def test_telemetry_ffc_states_and_frame_counter() -> None:
         f[120, 20], f[120, 21] = counter & 0xFFFF, counter >> 16
         return f
 
-    frames = [with_footer(30000, 1, 70000), with_footer(30001, 2, 70001), with_footer(30002, 3, 70002)]
+    frames = [
+        with_footer(30000, 1, 70000),
+        with_footer(30001, 2, 70001),
+        with_footer(30002, 3, 70002),
+    ]
     cam = lepton.LeptonCamera("cam0", FakeCapture(frames), INTR, telemetry="footer")
     try:
         got = [cam.read(timeout_s=1.0) for _ in range(3)]
     finally:
         cam.close()
-    assert [(f.ffc_imminent, f.ffc_in_progress) for f in got] == [(True, False), (False, True), (False, False)]
+    assert [(f.ffc_imminent, f.ffc_in_progress) for f in got] == [
+        (True, False),
+        (False, True),
+        (False, False),
+    ]
     assert [f.seq for f in got] == [70000, 70001, 70002]
     assert got[0].temp_K.shape == (120, 160)
 
@@ -170,7 +177,11 @@ def test_telemetry_ffc_states_and_frame_counter() -> None:
 def test_run_ffc_sends_sys_run_ffc_to_the_extension_unit(tmp_path: Path) -> None:
     calls = []
     cam = lepton.LeptonCamera(
-        "cam0", FakeCapture([]), INTR, device="/dev/video9", run_command=lambda d, c: calls.append((d, c))
+        "cam0",
+        FakeCapture([]),
+        INTR,
+        device="/dev/video9",
+        run_command=lambda d, c: calls.append((d, c)),
     )
     cam.run_ffc()
     cam.close()
@@ -180,15 +191,26 @@ def test_run_ffc_sends_sys_run_ffc_to_the_extension_unit(tmp_path: Path) -> None
 
     def fake_ioctl(fd: int, request: int, query) -> int:
         seen.update(
-            request=request, unit=query.unit, selector=query.selector, query=query.query,
-            size=query.size, data=query.data[0],
+            request=request,
+            unit=query.unit,
+            selector=query.selector,
+            query=query.query,
+            size=query.size,
+            data=query.data[0],
         )
         return 0
 
     dev = tmp_path / "video9"
     dev.write_bytes(b"")
     lepton.lepton_run_command(str(dev), lepton.LEP_CID_SYS_RUN_FFC, ioctl=fake_ioctl)
-    assert seen == dict(request=0xC0107521, unit=6, selector=17, query=0x01, size=1, data=17)
+    assert seen == {
+        "request": 0xC0107521,
+        "unit": 6,
+        "selector": 17,
+        "query": 0x01,
+        "size": 1,
+        "data": 17,
+    }
 
 
 def test_vanished_camera_is_reported(tmp_path: Path) -> None:
@@ -206,9 +228,11 @@ def test_vanished_camera_is_reported(tmp_path: Path) -> None:
 
 
 def test_missing_device_is_one_line_before_opencv_is_touched(tmp_path: Path) -> None:
-    section = SimpleNamespace(device="/dev/video_nope", calibration=tmp_path / "none.yaml", low_gain=False)
+    section = SimpleNamespace(
+        device="/dev/video_nope", calibration=tmp_path / "none.yaml", low_gain=False
+    )
     t0 = time.monotonic()
-    with pytest.raises(HardwareError, match=r"^cam0: Lepton /dev/video_nope not found"):
+    with pytest.raises(HardwareError, match=r"^Lepton /dev/video_nope \(cam0\) not found"):
         lepton.open_thermal(section, SimpleNamespace(name="cam0"))
     assert time.monotonic() - t0 < 0.5
     with pytest.raises(HardwareError, match="needs 'device'"):

@@ -19,7 +19,6 @@ from flamectl.hardware.interfaces import Relay, Torch
 from flamectl.hardware.real.relay import (
     LcusRelay,
     NumatoRelay,
-    RelayTorch,
     lcus_frame,
     numato_command,
     numato_index,
@@ -82,7 +81,7 @@ def test_lcus_exact_bytes_on_the_wire(lcus: LcusBoardEmulator) -> None:
         relay.set(2, True)
         relay.set(1, False)
         rx = lcus.wait_rx(12)
-        assert rx == bytes.fromhex("A00101A2" "A00201A3" "A00100A1")
+        assert rx == bytes.fromhex("A00101A2A00201A3A00100A1")
         assert lcus.commands == [("on", 1), ("on", 2), ("off", 1)]
         assert lcus.states == [False, True]
         assert lcus.tx == b""  # the board never answers
@@ -129,9 +128,7 @@ def test_numato_exact_bytes_and_read_back(numato: NumatoBoardEmulator) -> None:
         assert relay.get(2) is False
         relay.set(1, False)
         assert relay.get(1) is False
-        assert numato.rx == (
-            b"relay on 0\r" b"relay read 0\r" b"relay read 1\r" b"relay off 0\r" b"relay read 0\r"
-        )
+        assert numato.rx == (b"relay on 0\rrelay read 0\rrelay read 1\rrelay off 0\rrelay read 0\r")
         assert numato.commands == [("on", 1), ("read", 1), ("read", 2), ("off", 1), ("read", 1)]
         assert numato.tx.startswith(b"relay on 0\n\r>relay read 0\n\ron\n\r>")
         relay.set(4, True)
@@ -238,7 +235,7 @@ def test_relay_torch_close_gas_from_another_thread() -> None:
             try:
                 for _ in range(20):
                     torch.close_gas()
-            except BaseException as err:  # noqa: BLE001
+            except BaseException as err:
                 errors.append(err)
 
         threads = [threading.Thread(target=closer) for _ in range(3)]

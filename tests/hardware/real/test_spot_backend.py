@@ -18,12 +18,12 @@ from flamectl.hardware.interfaces import Base, Pose2D
 
 pytest.importorskip("bosdyn.client", reason="bosdyn-client (extra 'spot') not installed")
 
-from bosdyn.api import basic_command_pb2, geometry_pb2, robot_command_pb2, robot_state_pb2  # noqa: E402
-from bosdyn.api.spot import robot_command_pb2 as spot_command_pb2  # noqa: E402
-from bosdyn.client import frame_helpers, math_helpers  # noqa: E402
-from bosdyn.util import RobotTimeConverter, timestamp_to_sec  # noqa: E402
+from bosdyn.api import basic_command_pb2, geometry_pb2, robot_command_pb2, robot_state_pb2
+from bosdyn.api.spot import robot_command_pb2 as spot_command_pb2
+from bosdyn.client import frame_helpers, math_helpers
+from bosdyn.util import RobotTimeConverter, timestamp_to_sec
 
-from flamectl.hardware.real import spot  # noqa: E402
+from flamectl.hardware.real import spot
 
 pytestmark = [
     pytest.mark.timeout(60),
@@ -33,13 +33,17 @@ pytestmark = [
 TRAJ_FB = basic_command_pb2.SE2TrajectoryCommand.Feedback
 
 
-def _snapshot(x: float = 2.0, y: float = 1.0, z: float = 0.5, yaw: float = math.pi / 2, pitch: float = 0.0):
+def _snapshot(
+    x: float = 2.0, y: float = 1.0, z: float = 0.5, yaw: float = math.pi / 2, pitch: float = 0.0
+):
     """A frame tree like Spot's: body at the root, odom below it (body_tform_odom)."""
     rot = math_helpers.Quat.from_yaw(yaw) * math_helpers.Quat.from_pitch(pitch)
     odom_T_body = math_helpers.SE3Pose(x, y, z, rot)
     snap = geometry_pb2.FrameTreeSnapshot()
     edges: dict[str, Any] = {}
-    frame_helpers.add_edge_to_tree(edges, math_helpers.SE3Pose(0, 0, 0, math_helpers.Quat()).to_proto(), "", "body")
+    frame_helpers.add_edge_to_tree(
+        edges, math_helpers.SE3Pose(0, 0, 0, math_helpers.Quat()).to_proto(), "", "body"
+    )
     frame_helpers.add_edge_to_tree(edges, odom_T_body.inverse().to_proto(), "body", "odom")
     flat = math_helpers.SE3Pose(0, 0, 0, math_helpers.Quat.from_pitch(pitch).inverse())
     frame_helpers.add_edge_to_tree(edges, flat.to_proto(), "body", "flat_body")
@@ -54,14 +58,24 @@ def _state(snapshot=None, vx: float = 0.0, estopped: bool = False) -> robot_stat
     st.kinematic_state.velocity_of_body_in_odom.linear.x = vx
     e = st.estop_states.add()
     e.name = "hardware_estop"
-    e.state = robot_state_pb2.EStopState.STATE_ESTOPPED if estopped else robot_state_pb2.EStopState.STATE_NOT_ESTOPPED
+    e.state = (
+        robot_state_pb2.EStopState.STATE_ESTOPPED
+        if estopped
+        else robot_state_pb2.EStopState.STATE_NOT_ESTOPPED
+    )
     return st
 
 
-def _feedback(traj_status: int, body: int = TRAJ_FB.BODY_STATUS_MOVING, cmd_status: int | None = None):
+def _feedback(
+    traj_status: int, body: int = TRAJ_FB.BODY_STATUS_MOVING, cmd_status: int | None = None
+):
     fb = robot_command_pb2.RobotCommandFeedbackResponse()
     mob = fb.feedback.synchronized_feedback.mobility_command_feedback
-    mob.status = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING if cmd_status is None else cmd_status
+    mob.status = (
+        basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
+        if cmd_status is None
+        else cmd_status
+    )
     mob.se2_trajectory_feedback.status = traj_status
     mob.se2_trajectory_feedback.body_movement_status = body
     return fb
@@ -115,18 +129,33 @@ def test_goal_in_body_is_converted_through_the_frame_tree() -> None:
 
 def test_walk_progress_reads_the_feedback() -> None:
     assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL)) == (False, None)
-    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_MOVING)) == (False, None)
-    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_SETTLED)) == (True, None)
+    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_MOVING)) == (
+        False,
+        None,
+    )
+    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_SETTLED)) == (
+        True,
+        None,
+    )
     overridden = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_COMMAND_OVERRIDDEN
-    arrived, failure = spot.walk_progress(_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL, cmd_status=overridden))
+    arrived, failure = spot.walk_progress(
+        _feedback(TRAJ_FB.STATUS_GOING_TO_GOAL, cmd_status=overridden)
+    )
     assert not arrived
     assert "STATUS_COMMAND_OVERRIDDEN" in failure
 
 
 def test_health_and_pose_from_robot_state() -> None:
     h = spot.health_from_state(_state(), keepalive_age_s=0.2, lease_ok=True, walking=False)
-    assert (h.estop_engaged, h.lease_ok, h.moving, h.estop_keepalive_age_s) == (False, True, False, 0.2)
-    h = spot.health_from_state(_state(vx=0.3, estopped=True), keepalive_age_s=0.2, lease_ok=False, walking=False)
+    assert (h.estop_engaged, h.lease_ok, h.moving, h.estop_keepalive_age_s) == (
+        False,
+        True,
+        False,
+        0.2,
+    )
+    h = spot.health_from_state(
+        _state(vx=0.3, estopped=True), keepalive_age_s=0.2, lease_ok=False, walking=False
+    )
     assert h.estop_engaged and h.moving and not h.lease_ok
     assert spot.health_from_state(_state(), keepalive_age_s=0, lease_ok=True, walking=True).moving
     T = spot.T_from_se3(frame_helpers.get_a_tform_b(_snapshot(), "odom", "body"))
@@ -184,7 +213,9 @@ class FakeRobot:
     def __init__(self) -> None:
         self.calls: list[str] = []
         self.powered = False
-        self.time_sync = SimpleNamespace(get_robot_time_converter=lambda **kw: RobotTimeConverter(0))
+        self.time_sync = SimpleNamespace(
+            get_robot_time_converter=lambda **kw: RobotTimeConverter(0)
+        )
 
     def is_powered_on(self, timeout: float | None = None) -> bool:
         return self.powered
@@ -224,7 +255,9 @@ def _base(feedback: list[Any], walk_timeout_s: float = 5.0):
         estop_keepalive=FakeKeepAlive(robot.calls, "estop"),
         lease_keepalive=FakeKeepAlive(robot.calls, "lease"),
     )
-    section = SimpleNamespace(max_speed_mps=0.4, walk_timeout_s=walk_timeout_s, max_yaw_rate_rad_s=0.7)
+    section = SimpleNamespace(
+        max_speed_mps=0.4, walk_timeout_s=walk_timeout_s, max_yaw_rate_rad_s=0.7
+    )
     base = spot.SpotBase(clients, section, "spot-test")
     base.feedback_period_s = 0.01
     return base, robot, cmd

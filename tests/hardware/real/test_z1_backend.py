@@ -12,6 +12,7 @@ import threading
 import time
 import types
 from types import SimpleNamespace
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ class FakeArmInterface:
 
     controller_running = True
     stuck = False
-    instances: list[FakeArmInterface] = []
+    instances: ClassVar[list[FakeArmInterface]] = []
 
     def __init__(self, hasGripper: bool = True) -> None:
         self.hasGripper = hasGripper
@@ -81,7 +82,8 @@ class FakeArmInterface:
         self.wait = True
         self.lowstate = LowlevelState(self)
         model = SimpleNamespace(
-            getJointQMin=lambda: kin.JOINT_LOWER_RAD.copy(), getJointQMax=lambda: kin.JOINT_UPPER_RAD.copy()
+            getJointQMin=lambda: kin.JOINT_LOWER_RAD.copy(),
+            getJointQMax=lambda: kin.JOINT_UPPER_RAD.copy(),
         )
         self._ctrlComp = SimpleNamespace(dt=0.002, armModel=model)
         self._run = False
@@ -92,7 +94,10 @@ class FakeArmInterface:
     def _loop(self) -> None:
         while self._run:
             with self.lock:
-                if self.state in (ArmFSMState.MOVEJ, ArmFSMState.MOVEL, BACKTOSTART_CPP) and not self.stuck:
+                if (
+                    self.state in (ArmFSMState.MOVEJ, ArmFSMState.MOVEL, BACKTOSTART_CPP)
+                    and not self.stuck
+                ):
                     step = self.goal - self.q_meas
                     lim = self.goal_speed * 0.002
                     self.q_meas = self.q_meas + np.clip(step, -lim, lim)
@@ -149,7 +154,9 @@ class FakeArmInterface:
             self.goal, self.goal_speed, self.state = q, speed if name == "MoveJ" else 3.0, state
         return True
 
-    def MoveJ(self, posture, *args) -> bool:  # MoveJ(posture, maxSpeed) | MoveJ(posture, gripperPos, maxSpeed)
+    def MoveJ(
+        self, posture, *args
+    ) -> bool:  # MoveJ(posture, maxSpeed) | MoveJ(posture, gripperPos, maxSpeed)
         return self._move("MoveJ", ArmFSMState.MOVEJ, posture, args[-1])
 
     def MoveL(self, posture, *args) -> bool:
@@ -190,16 +197,16 @@ def binding(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
 
 
 def _section(**kw) -> SimpleNamespace:
-    base = dict(
-        max_joint_speed_rad_s=3.0,
-        move_timeout_s=5.0,
-        connect_timeout_s=0.5,
-        pose_motion="movej",
-        max_linear_speed_mps=0.25,
-        home_on_close=True,
-        sdk_lib_dir=None,
-        has_gripper=False,
-    )
+    base = {
+        "max_joint_speed_rad_s": 3.0,
+        "move_timeout_s": 5.0,
+        "connect_timeout_s": 0.5,
+        "pose_motion": "movej",
+        "max_linear_speed_mps": 0.25,
+        "home_on_close": True,
+        "sdk_lib_dir": None,
+        "has_gripper": False,
+    }
     base.update(kw)
     return SimpleNamespace(**base)
 
@@ -263,7 +270,7 @@ def test_move_pose_movej_with_speed_limit_and_blocking(arm: z1.Z1Arm) -> None:
     fake = FakeArmInterface.instances[-1]
     T = kin.forward_kinematics(Q_WORK)
     arm.move_pose(T, timeout_s=5.0)
-    name, posture, speed = next(c for c in fake.calls if c[0] == "MoveJ")
+    _name, posture, speed = next(c for c in fake.calls if c[0] == "MoveJ")
     assert speed == 3.0  # max_joint_speed_rad_s
     assert np.allclose(posture, z1.posture_from_T(T))
     assert not fake.wait  # the SDK call does not block; we supervise with a timeout

@@ -1,0 +1,594 @@
+"""The trial runner: the paper's pipeline (Fig. 3) end to end, through the hardware interfaces only.
+
+Stages (each emits events into the trial folder, see :mod:`flamectl.mission.trialdir`):
+
+1. ``detect`` — survey views from the end-effector RGB-D camera; every plant is detected
+   (:mod:`.detect`) and located in odom (:mod:`.localize`); the target is the plant nearest the
+   robot. Event ``detected``.
+2. ``base`` — the stand-off pose (:mod:`.plan_base`) from the arm's flaming sweet spot; the base
+   walks there. Events ``base_goal``, ``base_arrived``.
+3. ``locate`` — a close-up RGB-D view of the weed: centre, extent, neighbours, ground height
+   (re-planning the base if the weed is off the sweet spot). Event ``weed_located``.
+4. ``flame_fit`` — the nozzle orientation is chosen for the weed (:func:`.aim.choose_orientation`),
+   the torch lit at a safe parking pose with that orientation where the body camera sees the
+   flame side-on, thermal pairs recorded, the gas closed, the pairs fitted (:mod:`.estimate`).
+   Events ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the safety controller),
+   ``flame_fit``.
+5. ``aim`` — the nozzle position whose predicted footprint is centred on the weed
+   (:func:`.aim.plan_aim`); the arm moves there, the torch burns for ``dwell_s`` (the pairs of the
+   dwell are recorded and fitted afterwards: the estimate updated at the aiming pose), the arm
+   retreats. Events ``aim``, ``burn_end``.
+6. ``verify`` — post-flame thermal image from the close-up pose, hot spot, reprojection into the
+   RGB close-up, precision and centre offset (:mod:`.verify`). Event ``verified``.
+
+The torch is only ever driven through :class:`flamectl.safety.TorchController` (arm / burn /
+shutdown), whose context closes the gas on any exit. Ground truth (``robot.sim``) is never read
+here; :func:`flamectl.mission.truth.score_truth` adds it to result.json afterwards.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.config.schema import Config
+from flamectl.errors import FitError, FlamectlError, HardwareError, MissionAborted, SafetyError
+from flamectl.flame.params import FitParams
+from flamectl.flame.tube import Tube, render_cylinder
+from flamectl.geometry.camera import PinholeCamera
+from flamectl.geometry.transforms import compose, invert, look_at, transform_points
+from flamectl.hardware.interfaces import Pose2D, RgbdFrame, Robot, ThermalFrame
+from flamectl.mission.aim import (
+    AimError,
+    AimPlan,
+    AimTarget,
+    ArmModel,
+    Neighbour,
+    choose_orientation,
+    nominal_tube,
+    plan_aim,
+)
+from flamectl.mission.chain import Chain, chain_of
+from flamectl.mission.detect import Detector, make_detector
+from flamectl.mission.estimate import FlameEstimate, ThermalPair, fit_pairs
+from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene, nearest_plant
+from flamectl.mission.plan_base import BodyShape, Plant, PlanningError, plan_base, sweet_spot, weed_in_arm
+from flamectl.mission.trialdir import TrialDir
+from flamectl.mission.verify import evaluate, hotspot_mask, overlay, reproject_mask
+
+log = logging.getLogger(__name__)
+
+Array = NDArray[np.float64]
+STAGES = ("detect", "base", "locate", "flame_fit", "aim", "verify")
+
+
+class StageError(MissionAborted):
+    """A stage could not complete (nothing detected, unreachable, no flame fit...)."""
+
+
+@dataclass
+class RunCache:
+    """What trials of one run share: the flaming sweet spot per body height."""
+
+    reach_m: dict[float, float] = field(default_factory=dict)
+
+
+@dataclass
+class Mission:
+    """One trial on an opened robot. Use :meth:`run` inside a torch-controller context."""
+
+    robot: Robot
+    config: Config
+    td: TrialDir
+    torch: Any  # flamectl.safety.TorchController
+    flame_model: str = "arc"
+    detector: Detector | None = None
+    fit_params: FitParams | None = None
+    cache: RunCache = field(default_factory=RunCache)
+    on_stage: Callable[[str, str], None] | None = None
+    poll: Callable[[], object] | None = None
+    q_seed: Array | None = None
+    # state filled as the trial goes
+    ground_z: float = 0.0
+    weed: PlantLocation | None = None
+    closeup_q: Array | None = None
+    closeup_frame: RgbdFrame | None = None
+    closeup_T_odom_rgbd: Array | None = None
+    neighbours: list[PlantLocation] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.m = self.config.mission
+        self.detector = self.detector or make_detector(self.m)
+        self.fit_params = self.fit_params or FitParams()
+        self.ev = self.td.events
+        self.threshold_K = float(self.config.flame_fit.threshold_K or self.config.safety.flame_threshold_K)
+        self.thermal_cams = {n: c.intrinsics for n, c in self.robot.thermal.items()}
+
+    # -- helpers ---------------------------------------------------------------------------
+    def stage(self, name: str, detail: str = "") -> None:
+        if self.poll is not None:
+            self.poll()  # scheduled faults (--inject NAME@SECONDS) strike between stages too
+        self.ev.emit("stage", name=name, detail=detail)
+        if self.on_stage is not None:
+            self.on_stage(name, detail)
+
+    def chain(self, q: Array | None = None) -> Chain:
+        return chain_of(self.robot, q)
+
+    def arm_model(self, T_odom_body: Array | None = None) -> ArmModel:
+        arm = self.robot.arm
+        T_ob = np.asarray(self.robot.base.T_odom_body()) if T_odom_body is None else T_odom_body
+        return ArmModel(
+            lambda T, q: arm.inverse_kinematics(T, q),
+            np.asarray(arm.joint_lower_rad),
+            np.asarray(arm.joint_upper_rad),
+            compose(T_ob, self.robot.extrinsics["T_body_arm"]),
+            np.asarray(self.robot.extrinsics["T_ee_nozzle"]),
+        )
+
+    def move_q(self, q: Array) -> None:
+        self.robot.arm.move_joints(np.asarray(q, dtype=np.float64), timeout_s=self.config.arm.move_timeout_s)
+        self.q_seed = np.asarray(q, dtype=np.float64)
+
+    def ik_for_camera(self, T_odom_cam: Array, key: str = "T_ee_rgbd") -> Array | None:
+        T_odom_ee = compose(T_odom_cam, invert(self.robot.extrinsics[key]))
+        T_arm_ee = compose(invert(self.chain().T_odom_arm), T_odom_ee)
+        q = self.robot.arm.inverse_kinematics(T_arm_ee, self.q_seed)
+        return None if q is None else np.asarray(q, dtype=np.float64)
+
+    def read_rgbd(self, stage: str) -> tuple[RgbdFrame, Array]:
+        if self.robot.rgbd is None:
+            msg = "the mission needs the end-effector RGB-D camera (cameras.rgbd)"
+            raise StageError(msg)
+        frame = self.robot.rgbd.read(timeout_s=2.0)
+        ch = self.chain()
+        T = ch.T_odom_rgbd
+        self.td.add_rgbd(frame.color_bgr, frame.depth_m, frame.intrinsics, frame.t, stage, T, ch.T_body_rgbd)
+        return frame, T
+
+    def look_at_ground(self, target: Array, eyes: list[Array]) -> Array | None:
+        """Joint angles putting the RGB-D camera at one of ``eyes`` looking at ``target`` (odom)."""
+        for eye in eyes:
+            for up in ((0.0, 0.0, 1.0), None):
+                if up is None:  # looking almost straight down: image "up" away from the body
+                    fwd = np.asarray(target[:2]) - self.chain().T_odom_arm[:2, 3]
+                    up = (*(fwd / max(np.linalg.norm(fwd), 1e-9)), 0.0)
+                T = look_at(eye, target, up=up)
+                q = self.ik_for_camera(T)
+                if q is not None:
+                    return q
+        return None
+
+    # -- 1. detect ---------------------------------------------------------------------------
+    def survey(self) -> SceneLocation:
+        self.stage("detect", "survey")
+        ch = self.chain()
+        arm_xy = ch.T_odom_arm[:3, 3]
+        yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
+        best: SceneLocation | None = None
+        for turn_deg in (0.0, 35.0, -35.0, 70.0, -70.0):
+            a = yaw + np.radians(turn_deg)
+            d = np.array([np.cos(a), np.sin(a), 0.0])
+            ground = np.array([arm_xy[0], arm_xy[1], self.ground_z]) + self.m.survey_range_m * d
+            eyes = [arm_xy + 0.25 * d + np.array([0.0, 0.0, h]) for h in (0.3, 0.2, 0.4)]
+            q = self.look_at_ground(ground, eyes)
+            if q is None:
+                continue
+            self.move_q(q)
+            frame, T = self.read_rgbd("survey")
+            scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, self.detector)
+            if scene.ground_z is not None:
+                self.ground_z = scene.ground_z
+            if scene.plants:
+                best = scene
+                break
+        if best is None:
+            msg = "detect: no weed in any survey view"
+            raise StageError(msg)
+        return best
+
+    def pick_target(self, scene: SceneLocation) -> PlantLocation:
+        body = self.robot.base.T_odom_body()[:2, 3]
+        return min(scene.plants, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
+
+    # -- 2. base -----------------------------------------------------------------------------
+    def reach(self) -> float:
+        """The sweet spot distance (arm frame, straight ahead) for the current body height."""
+        T_ob = np.asarray(self.robot.base.T_odom_body())
+        h = round(float(T_ob[2, 3] - self.ground_z), 2)
+        if h in self.cache.reach_m:
+            return self.cache.reach_m[h]
+        # a body standing at the origin facing +x at this height
+        T0 = np.eye(4)
+        T0[2, 3] = self.ground_z + h
+        arm = self.arm_model(T0)
+        tube = nominal_tube(self.m.nominal_flame_length_m)
+        ax = arm.T_odom_arm[:2, 3]
+
+        def feasible(r: float) -> bool:
+            tgt = AimTarget((float(ax[0] + r), float(ax[1]), self.ground_z + 0.03), 0.05, self.ground_z)
+            try:
+                choose_orientation(
+                    tube, tgt, arm, azimuth_rad=0.0, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                    tilts_deg=(30.0, 45.0, 15.0), rolls_deg=(0.0,),
+                    accept=lambda R, p: self.interlocks_ok(p.T_arm_ee, T0),
+                )
+            except AimError:
+                return False
+            return True
+
+        r = sweet_spot(feasible, lo_m=0.3, hi_m=0.8, step_m=0.05)
+        self.cache.reach_m[h] = r
+        return r
+
+    def plan_and_walk(self, target_xy: Array, plants: list[PlantLocation], radius_m: float) -> None:
+        self.stage("base", "planning")
+        reach = self.reach()
+        others = [Plant((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m) for p in plants]
+        cur = self.robot.base.pose()
+        goal = plan_base(
+            target_xy, cur, others, arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3], reach_m=reach,
+            body=BodyShape(), weed_radius_m=radius_m,
+        )
+        self.ev.emit("base_goal", reach_m=round(reach, 3), **goal.to_record())
+        self.stage("base", f"walking {np.hypot(goal.pose.x - cur.x, goal.pose.y - cur.y):.2f} m")
+        self.stow()
+        self.robot.base.walk_to(goal.pose, timeout_s=self.config.base.walk_timeout_s)
+        got = self.robot.base.pose()
+        self.ev.emit(
+            "base_arrived",
+            pose={"x": round(got.x, 4), "y": round(got.y, 4), "yaw": round(got.yaw, 4)},
+            error_m=round(float(np.hypot(got.x - goal.pose.x, got.y - goal.pose.y)), 4),
+        )
+
+    def stow(self) -> None:
+        """Arm folded over the body for walking (the first survey seed pose kept as IK seed)."""
+        q = np.asarray(self.robot.arm.joint_positions(), dtype=np.float64)
+        lo, hi = np.asarray(self.robot.arm.joint_lower_rad), np.asarray(self.robot.arm.joint_upper_rad)
+        home = np.clip(np.zeros_like(q), lo + 1e-3, hi - 1e-3)
+        if np.max(np.abs(q - home)) > 1e-2:
+            self.robot.arm.move_joints(home, timeout_s=self.config.arm.move_timeout_s)
+
+    # -- 3. locate ---------------------------------------------------------------------------
+    def closeup(self, expect_xy: Array) -> PlantLocation:
+        self.stage("locate", "close-up")
+        ch = self.chain()
+        arm_xy = ch.T_odom_arm[:3, 3]
+        tgt = np.array([expect_xy[0], expect_xy[1], self.ground_z])
+        d = tgt - arm_xy
+        d[2] = 0.0
+        d /= max(float(np.linalg.norm(d)), 1e-9)
+        hgt = self.m.closeup_height_m
+        eyes = [tgt - back * d + np.array([0.0, 0.0, h]) for h in (hgt, hgt - 0.08, hgt + 0.08) for back in (0.2, 0.3, 0.1)]
+        q = self.look_at_ground(tgt, eyes)
+        if q is None:
+            msg = f"locate: no arm pose gives a close-up of the weed at ({tgt[0]:.2f}, {tgt[1]:.2f})"
+            raise StageError(msg)
+        self.move_q(q)
+        frame, T = self.read_rgbd("closeup")
+        scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, self.detector)
+        if scene.ground_z is not None:
+            self.ground_z = scene.ground_z
+        weed = nearest_plant(scene, expect_xy)
+        if weed is None or np.linalg.norm(weed.center_odom[:2] - expect_xy[:2]) > 0.25:
+            msg = "locate: the weed is not in the close-up view"
+            raise StageError(msg)
+        self.weed = weed
+        self.neighbours = [p for p in scene.plants if p is not weed]
+        self.closeup_q = np.asarray(self.robot.arm.joint_positions(), dtype=np.float64)
+        self.closeup_frame = frame
+        self.closeup_T_odom_rgbd = T
+        self.td.write_image("verify/closeup_rgb.png", frame.color_bgr)
+        return weed
+
+    def locate(self, scene: SceneLocation, target: PlantLocation) -> PlantLocation:
+        others = [p for p in scene.plants if p is not target]
+        self.plan_and_walk(target.center_odom[:2], others, target.radius_m)
+        expect = target.center_odom[:2]
+        for attempt in range(self.m.max_base_corrections + 1):
+            weed = self.closeup(expect)
+            arm_xy = self.robot.extrinsics["T_body_arm"][:2, 3]
+            wx, wy = weed_in_arm(self.robot.base.pose(), weed.center_odom, arm_xy)
+            off = float(np.hypot(wx - self.reach(), wy))
+            self.ev.emit(
+                "weed_located",
+                attempt=attempt,
+                ground_z=round(self.ground_z, 4),
+                weed_in_arm=[round(wx, 4), round(wy, 4)],
+                off_sweet_spot_m=round(off, 4),
+                neighbours=[p.to_record() for p in self.neighbours],
+                **weed.to_record(),
+            )
+            if off <= self.m.reach_tolerance_m or attempt == self.m.max_base_corrections:
+                return weed
+            expect = weed.center_odom[:2]
+            self.plan_and_walk(expect, self.neighbours, weed.radius_m)
+        return weed  # pragma: no cover
+
+    # -- 4./5. flame, aim --------------------------------------------------------------------
+    def interlocks_ok(self, T_arm_ee: Array, T_odom_body: Array | None = None) -> bool:
+        """Whether the safety controller's pose interlocks would allow a burn at this flange pose."""
+        from flamectl.safety import interlocks as il
+
+        model = self.torch.model
+        T_ob = np.asarray(self.robot.base.T_odom_body()) if T_odom_body is None else T_odom_body
+        T_bn = model.T_body_nozzle(T_arm_ee)
+        return (
+            il.check_nozzle_horizon(T_ob, T_bn, self.config.safety) is None
+            and il.check_keep_out(model, T_arm_ee, self.config.safety) is None
+        )
+
+    def aim_target(self) -> AimTarget:
+        assert self.weed is not None
+        z = float(self.weed.center_odom[2]) if self.m.aim_plane == "plant" else self.ground_z
+        nbs = tuple(Neighbour((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m) for p in self.neighbours)
+        return AimTarget(
+            (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z), self.weed.radius_m, self.ground_z, nbs
+        )
+
+    def park_pose(self, R: Array, tube: Tube, arm: ArmModel) -> tuple[Array, Array] | None:
+        """A safe pose of orientation ``R`` where both thermal cameras see the whole flame side-on
+        (its middle on the body camera's optical axis) and the flame touches nothing."""
+        ch = self.chain()
+        cam = "cam0" if "cam0" in self.robot.thermal else next(iter(self.robot.thermal))
+        T_oc = ch.T_odom_cam(cam)
+        intr = self.thermal_cams[cam]
+        mid_h = tube.center[len(tube.center) // 2]
+        tops = [float(p.center_odom[2]) for p in [*( [self.weed] if self.weed else []), *self.neighbours]]
+        floor = max([self.ground_z, *tops]) + 0.06
+        for dist in (0.45, 0.4, 0.5, 0.35, 0.55, 0.6, 0.3, 0.7):
+            m = T_oc[:3, 3] + dist * T_oc[:3, 2]
+            p = m - R @ mid_h
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = p
+            pts = transform_points(T, tube.center)
+            if float(np.min(pts[:, 2] - tube.radius)) < floor:
+                continue
+            uv = intr.project(transform_points(invert(T_oc), pts))
+            if not np.all(intr.in_image(uv, margin_px=6)):
+                continue
+            sol = arm.solve(T, self.q_seed)
+            if sol is None:
+                continue
+            q, T_arm_ee, _ = sol
+            if not self.interlocks_ok(T_arm_ee):
+                continue
+            return q, T_arm_ee
+        return None
+
+    def record_pairs(self, stage: str, sink: list[ThermalPair]) -> Callable[[dict[str, ThermalFrame]], None]:
+        """An ``on_frames`` callback: store each complete pair (capture session + memory)."""
+        ses = self.td.session(self.thermal_cams, self.threshold_K)
+        wind = self.config.sim.wind if self.robot.sim is not None else None
+
+        def on_frames(frames: dict[str, ThermalFrame]) -> None:
+            if len(frames) < len(self.thermal_cams):
+                return
+            if any(f.ffc_in_progress for f in frames.values()):
+                return
+            ch = self.chain()
+            Tcn = {n: ch.T_cam_nozzle(n) for n in frames}
+            g = ch.gravity_nozzle()
+            images = {n: f.temp_K for n, f in frames.items()}
+            t = max(f.t for f in frames.values())
+            labels: dict[str, Any] = {"stage": stage}
+            if wind:
+                labels["wind"] = wind
+            fid = ses.add(images, Tcn, t, g, labels)
+            sink.append(ThermalPair(images, Tcn, g, t, fid))
+
+        return on_frames
+
+    def fit(self, pairs: list[ThermalPair], stage: str) -> FlameEstimate:
+        def on_record(rec: dict[str, Any]) -> None:
+            rec = {**rec, "stage": stage}
+            self.td.add_fit(rec)
+            if "error" in rec:
+                self.ev.emit("flame_fit", id=rec["id"], stage=stage, error=rec["error"])
+            else:
+                score = rec.get("score", {})
+                self.ev.emit(
+                    "flame_fit", id=rec["id"], stage=stage, model=rec.get("model"), ms=rec.get("ms"),
+                    tip=rec["center"][-1], iou={c: s.get("iou") for c, s in score.items()},
+                )
+
+        return fit_pairs(pairs, self.thermal_cams, self.threshold_K, self.flame_model, self.fit_params, on_record)
+
+    def estimate_flame(self) -> tuple[Array, Tube, AimPlan]:
+        """Choose the orientation, light the torch at the parking pose, fit the flame."""
+        self.stage("flame_fit", "choosing the nozzle orientation")
+        arm = self.arm_model()
+        target = self.aim_target()
+        nominal = nominal_tube(self.m.nominal_flame_length_m)
+        parks: dict[int, tuple[Array, Array]] = {}
+        c = self.chain()
+        fwd = target.center[:2] - c.T_odom_arm[:2, 3]
+        az = float(np.arctan2(fwd[1], fwd[0]))
+
+        def accept(R: Array, plan: AimPlan) -> bool:
+            if not self.interlocks_ok(plan.T_arm_ee):
+                return False
+            park = self.park_pose(R, nominal, arm)
+            if park is None:
+                return False
+            parks[id(R)] = park
+            return True
+
+        try:
+            R, _ = choose_orientation(
+                nominal, target, arm, azimuth_rad=az, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                q_seed=self.q_seed, accept=accept,
+            )
+        except AimError as err:
+            raise StageError(str(err)) from err
+        q_park, T_park = parks[id(R)]
+        self.stage("flame_fit", "parking pose")
+        self.move_q(q_park)
+        pairs: list[ThermalPair] = []
+        self.torch.arm(self.robot.arm.forward_kinematics())
+        self.stage("flame_fit", "burning")
+        seconds = min(max(self.m.fit_frames / 8.0 + 0.25, 0.5), self.config.safety.max_burn_s)
+        self.torch.burn(seconds, on_frames=self.record_pairs("flame_fit", pairs))
+        self.stage("flame_fit", f"fitting {len(pairs)} pairs")
+        est = self.fit(pairs[-self.m.fit_frames :], "flame_fit")
+        if not est.ok:
+            msg = f"flame_fit: {len(est.errors)} pairs, none fitted ({est.errors[:1]})"
+            raise StageError(msg)
+        self.ev.emit("flame_fit_summary", stage="flame_fit", **est.summary())
+        tube = est.tube()
+        try:
+            plan = plan_aim(
+                tube, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed,
+            )
+        except AimError as err:
+            raise StageError(str(err)) from err
+        return R, tube, plan
+
+    def aim_and_flame(self, R: Array, tube: Tube, plan: AimPlan) -> None:
+        self.stage("aim", "moving to the flaming pose")
+        self.ev.emit("aim", model=self.flame_model, **plan.to_record())
+        approach = plan.T_odom_nozzle.copy()
+        approach[2, 3] += 0.08
+        arm = self.arm_model()
+        sol = arm.solve(approach, plan.q)
+        if sol is not None:
+            self.move_q(sol[0])
+        self.move_q(plan.q)
+        pairs: list[ThermalPair] = []
+        remaining = self.m.dwell_s
+        burned = 0.0
+        for _ in range(3):
+            self.torch.arm(self.robot.arm.forward_kinematics())
+            self.stage("aim", f"flaming {remaining:.1f} s")
+            res = self.torch.burn(min(remaining, self.config.safety.max_burn_s), on_frames=self.record_pairs("aim_fit", pairs))
+            burned += res.burn_s
+            remaining = self.m.dwell_s - burned
+            if res.completed or remaining < 0.2:
+                break
+        self.ev.emit("burn_end", burn_s=round(burned, 3), dwell_s=self.m.dwell_s)
+        self.stage("aim", "retreat")
+        up = plan.T_odom_nozzle.copy()
+        up[2, 3] += 0.12
+        sol = arm.solve(up, plan.q)
+        if sol is not None:
+            self.move_q(sol[0])
+        if pairs and self.m.update_frames > 0:
+            est = self.fit(pairs[-self.m.update_frames :], "aim_fit")
+            if est.ok:
+                self.ev.emit("flame_fit_summary", stage="aim_fit", **est.summary())
+
+    # -- 6. verify ---------------------------------------------------------------------------
+    def verify(self) -> dict[str, Any]:
+        self.stage("verify", "post-flame images")
+        assert self.closeup_q is not None and self.closeup_frame is not None and self.weed is not None
+        assert self.closeup_T_odom_rgbd is not None
+        self.move_q(self.closeup_q)
+        cam = "cam1" if "cam1" in self.robot.thermal else next(iter(self.robot.thermal))
+        tf = self.robot.thermal[cam].read(timeout_s=2.0)
+        for _ in range(10):
+            if not tf.ffc_in_progress:
+                break
+            tf = self.robot.thermal[cam].read(timeout_s=2.0)
+        post, T_post = self.read_rgbd("post_flame")
+        ch = self.chain()
+        T_odom_th = ch.T_odom_cam(cam)
+        intr = self.thermal_cams[cam]
+        burner = self.burner_mask(cam, ch)
+        hot_th, thr = hotspot_mask(tf.temp_K, self.m.hotspot_delta_K, exclude=burner)
+        pre = self.closeup_frame
+        T_th_rgbd = compose(invert(T_odom_th), self.closeup_T_odom_rgbd)
+        hot_rgb = reproject_mask(hot_th, intr, pre.depth_m, pre.intrinsics, T_th_rgbd)
+        bbox = self.weed.detection.bbox
+        vr = evaluate(hot_rgb, bbox, pre.depth_m, pre.intrinsics, self.closeup_T_odom_rgbd, self.weed.center_odom, thr)
+        ses = self.td.session(self.thermal_cams, self.threshold_K)
+        ses.add({cam: tf.temp_K}, {cam: ch.T_cam_nozzle(cam)}, tf.t, ch.gravity_nozzle(), {"stage": "post_flame"})
+        self.td.write_thermal("verify/post_thermal.png", tf.temp_K)
+        self.td.write_image("verify/hotspot_thermal.png", (hot_th * 255).astype(np.uint8))
+        self.td.write_image("verify/hotspot_rgb.png", (hot_rgb * 255).astype(np.uint8))
+        self.td.write_image("verify/overlay.png", overlay(pre.color_bgr, hot_rgb, bbox))
+        details = {
+            **vr.to_record(),
+            "camera": cam,
+            "hot_thermal_px": int(hot_th.sum()),
+            "weed_bbox": list(bbox),
+            "weed_center_px": list(self.weed.detection.center_px),
+            "weed_center_odom": self.weed.center_odom.tolist(),
+            "weed_radius_m": self.weed.radius_m,
+            "T_odom_thermal": T_odom_th.tolist(),
+            "T_odom_rgbd_closeup": self.closeup_T_odom_rgbd.tolist(),
+            "T_odom_rgbd_post": T_post.tolist(),
+        }
+        self.td.write_json("verify/verify.json", details)
+        self.ev.emit(
+            "verified", precision=vr.precision, center_offset_cm=vr.center_offset_cm,
+            hot_px=vr.hot_px, threshold_K=round(thr, 2),
+        )
+        if vr.precision is None:
+            msg = "verify: no hot spot in the post-flame thermal image"
+            raise StageError(msg)
+        return {
+            "precision": vr.precision,
+            "center_offset_cm": vr.center_offset_cm,
+            "weed_bbox": [round(float(v), 2) for v in bbox],
+            "hotspot_center": [round(v, 2) for v in vr.hotspot_center] if vr.hotspot_center else None,
+            "weed_center_odom": [round(float(v), 5) for v in self.weed.center_odom],
+            "hotspot_center_odom": [round(v, 5) for v in vr.hotspot_center_odom] if vr.hotspot_center_odom else None,
+        }
+
+    def burner_mask(self, cam: str, ch: Chain) -> NDArray[np.bool_]:
+        p = self.fit_params
+        assert p is not None
+        intr = self.thermal_cams[cam]
+        m = render_cylinder(p.burner_radius_m * 1.3, -p.burner_length_m * 1.2, 0.005, intr, ch.T_cam_nozzle(cam))
+        import cv2
+
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+        return cv2.dilate(m.astype(np.uint8), k).astype(bool)
+
+    # -- all ---------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        t0 = self.robot.clock.now()
+        self.robot.base.stand()
+        self.ground_z = float(self.robot.base.T_odom_body()[2, 3]) - 0.5  # refined from depth
+        scene = self.survey()
+        target = self.pick_target(scene)
+        self.ev.emit(
+            "detected", n=len(scene.plants), detector=self.detector.name if self.detector else None,
+            target=target.to_record(), plants=[p.to_record() for p in scene.plants],
+        )
+        weed = self.locate(scene, target)
+        R, tube, plan = self.estimate_flame()
+        del weed
+        self.aim_and_flame(R, tube, plan)
+        out = self.verify()
+        self.stow()
+        out["sim_time_s"] = round(self.robot.clock.now() - t0, 3)
+        return out
+
+
+ABORT_ERRORS = (FlamectlError, FitError, HardwareError, SafetyError, PlanningError, AimError)
+
+
+def trial_outcome_reason(err: BaseException) -> str:
+    """A one-line reason for result.json."""
+    return f"{type(err).__name__}: {err}".rstrip(": ")
+
+
+def wall() -> float:
+    return time.perf_counter()
+
+
+def camera_of(robot: Robot, name: str) -> PinholeCamera:
+    return robot.thermal[name].intrinsics
+
+
+def trial_pose(robot: Robot) -> Pose2D:
+    return robot.base.pose()

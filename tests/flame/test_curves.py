@@ -1,0 +1,65 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flamectl.errors import GeometryError
+from flamectl.flame.curves import CURVES, ArcCurve, ArcFamily, curve_family
+
+
+def test_arc_closed_form_matches_paper() -> None:
+    X_M = np.array([0.05, 0.02, 0.15])
+    c = ArcCurve(X_M)
+    n = np.linalg.norm(X_M)
+    alpha = 4 * np.arcsin(np.linalg.norm(X_M[:2]) / n)
+    assert c.alpha == pytest.approx(alpha)
+    assert c.beta == pytest.approx(np.arctan2(0.02, 0.05))
+    assert c.radius == pytest.approx((n / 2) / np.sin(alpha / 4))
+    assert c.length == pytest.approx(c.radius * alpha)
+    np.testing.assert_allclose(c.points([c.length / 2])[0], X_M, atol=1e-12)
+    # the arc centre X_O = R_Z(β) [r 0 0] is equidistant from every point
+    X_O = c.radius * np.array([np.cos(c.beta), np.sin(c.beta), 0.0])
+    d = np.linalg.norm(c.points(np.linspace(0, c.length, 9)) - X_O, axis=1)
+    np.testing.assert_allclose(d, c.radius, rtol=1e-10)
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-15, 1e-9, 1e-6, 1e-3])
+def test_straight_limit_is_finite(eps: float) -> None:
+    c = ArcFamily().from_params([eps, 0.0, 0.2])
+    pts = c.points(np.linspace(0, c.length, 11))
+    tan = c.tangents(np.linspace(0, c.length, 11))
+    assert np.all(np.isfinite(pts)) and np.all(np.isfinite(tan))
+    assert c.length == pytest.approx(0.4, rel=1e-4)
+    np.testing.assert_allclose(pts[-1], [2 * eps, 0, 0.4], atol=1e-5)
+    rec = c.record_params()
+    assert rec["alpha"] == pytest.approx(0.0, abs=1e-4)
+    assert rec["r"] is None or np.isfinite(rec["r"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(0.01, 0.5), st.sampled_from(["arc", "line"])
+)
+def test_curve_properties(x: float, y: float, z: float, name: str) -> None:
+    fam = CURVES[name]
+    c = fam.from_params([x, y, z])
+    s = np.linspace(0, c.length, 33)
+    P = c.points(s)
+    T = c.tangents(s)
+    np.testing.assert_allclose(P[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(T, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(P[16], [x, y, z], atol=1e-9)  # midpoint parametrisation
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+    assert seg == pytest.approx(c.length, rel=2e-3)
+    if name == "arc":
+        np.testing.assert_allclose(T[0], [0, 0, 1], atol=1e-12)  # leaves the nozzle along +Z
+    # tip round trip
+    p2 = fam.params_from_tip(P[-1])
+    np.testing.assert_allclose(p2, [x, y, z], atol=1e-7)
+
+
+def test_unknown_family() -> None:
+    with pytest.raises(GeometryError, match="known: arc, line"):
+        curve_family("spline")

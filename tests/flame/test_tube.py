@@ -1,0 +1,112 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from flame_synth import cameras, poses
+
+from flamectl.errors import FormatError, GeometryError
+from flamectl.flame import FlameModel, Tube, model_from_fit_record
+from flamectl.flame.curves import ArcFamily
+from flamectl.flame.evaluate import evaluate_3d, voxel_iou
+from flamectl.flame.width import interpolant
+from flamectl.geometry.transforms import invert
+
+
+def _model() -> FlameModel:
+    curve = ArcFamily().from_params([0.04, 0.01, 0.15])
+    width = interpolant(np.linspace(0, 1, 4), [0.008, 0.015, 0.02, 0.012], 1.25, 0.015)
+    return FlameModel.from_curve(curve, width, 16, "arc")
+
+
+def test_cylinder_sdf_exact() -> None:
+    t = Tube(np.array([[0, 0, 0], [0, 0, 0.1], [0, 0, 0.2]]), np.array([0.02, 0.02, 0.02]))
+    P = np.array([[0.03, 0, 0.1], [0, 0, 0.1], [0, 0, 0.23], [0, 0, -0.01], [0.01, 0, -0.001]])
+    np.testing.assert_allclose(t.sdf(P), [0.01, -0.02, 0.01, 0.01, 0.001], atol=1e-12)
+    # flat cut at the nozzle, round tip
+    assert not t.contains([[0.0, 0.0, -0.001]])[0]
+    assert t.contains([[0.0, 0.0, 0.219]])[0]
+
+
+def test_sdf_matches_brute_force(rng: np.random.Generator) -> None:
+    m = _model()
+    P = rng.uniform([-0.1, -0.1, -0.05], [0.2, 0.1, 0.35], size=(3000, 3))
+    d = m.sdf(P)
+    # brute force: distance to a dense sampling of the balls' hull surfaces, on the outside
+    c, r = m.center, m.radius
+    t = np.linspace(0, 1, 400)
+    balls_c = np.concatenate([c[i] + t[:, None] * (c[i + 1] - c[i]) for i in range(len(c) - 1)])
+    balls_r = np.concatenate([r[i] + t * (r[i + 1] - r[i]) for i in range(len(c) - 1)])
+    inside_dense = (np.linalg.norm(P[:, None] - balls_c[None], axis=2) <= balls_r[None]).any(axis=1)
+    front = (P - c[0]) @ (c[1] - c[0]) >= 0
+    far = np.abs(d) > 1e-3
+    inside_dense = inside_dense & (front | (np.linalg.norm(P - c[1], axis=1) < 0))
+    # the union of interpolated balls is inside the hull union; allow the first-segment cut
+    assert np.all(inside_dense[far & (d > 0)] == 0)
+    assert np.mean(inside_dense[far & (d < 0)]) > 0.97
+
+
+def test_silhouette_matches_ray_marching() -> None:
+    m = _model()
+    cams, Ts = cameras(), poses()
+    for name in ("cam0", "cam1"):
+        cam, T = cams[name], Ts[name]
+        sil = m.silhouette(cam, T, scale=2)
+        Ti = invert(T)
+        rays = cam.pixel_rays.reshape(-1, 3) @ Ti[:3, :3].T
+        o = Ti[:3, 3]
+        best = np.full(rays.shape[0], np.inf)
+        for lam in np.linspace(0.001, 1.0, 1500):
+            best = np.minimum(best, m.sdf(o + lam * rays))
+        truth = best <= 0
+        sure_in = best < -1e-3
+        assert sil.ravel()[sure_in].all(), name
+        diff = np.count_nonzero(sil.ravel() ^ truth)
+        assert diff <= 0.05 * truth.sum() + 20, (name, diff, truth.sum())
+
+
+def test_record_round_trip() -> None:
+    m = _model()
+    rec = m.to_fit_record()
+    json.dumps(rec)
+    assert rec["model"] == "arc" and len(rec["center"]) == 16
+    assert set(rec) >= {"center", "radius", "radius_lo", "radius_hi", "midpoint", "alpha", "beta", "r"}
+    assert np.all(np.array(rec["radius_lo"]) <= np.array(rec["radius"]))
+    assert np.all(np.array(rec["radius_hi"]) >= np.array(rec["radius"]))
+    m2 = model_from_fit_record({"id": "1", **rec})
+    np.testing.assert_allclose(m2.center, m.center, atol=1e-5)
+    P = np.random.default_rng(1).uniform(-0.1, 0.3, size=(500, 3))
+    np.testing.assert_allclose(m2.sdf(P), m.sdf(P), atol=2e-5)
+    np.testing.assert_allclose(m2.tip, m.tip, atol=1e-5)
+    with pytest.raises(FormatError):
+        model_from_fit_record({"id": "2", "error": "no flame"})
+    with pytest.raises(FormatError):
+        model_from_fit_record({"id": "3", "center": [[0, 0, 0]], "radius": [0.1]})
+
+
+def test_footprint_of_vertical_cylinder() -> None:
+    t = Tube(np.array([[0, 0, 0], [0, 0, 0.3]]), np.array([0.02, 0.02]))
+    fp = FlameModel(t).footprint([0, 0, 0.15], [0, 0, 1], cell_m=0.001)
+    assert fp.area_m2 == pytest.approx(np.pi * 0.02**2, rel=0.05)
+    np.testing.assert_allclose(fp.centroid, [0, 0, 0.15], atol=1e-3)
+    assert fp.polygon.shape[1] == 3
+    np.testing.assert_allclose(fp.polygon[:, 2], 0.15, atol=1e-12)
+    empty = FlameModel(t).footprint([0, 0, 0.5], [0, 0, 1])
+    assert empty.area_m2 == 0 and empty.centroid is None
+    with pytest.raises(GeometryError):
+        FlameModel(t).footprint([0, 0, 0], [0, 0, 0])
+
+
+def test_voxel_iou_self_and_shifted() -> None:
+    m = _model()
+    o = np.array([-0.1, -0.1, -0.02])
+    occ = m.tube.voxelize(o, 0.005, (60, 40, 70))
+    assert voxel_iou(m.tube, occ, o, 0.005)[0] == pytest.approx(1.0)
+    shifted = Tube(m.center + [0.01, 0, 0], m.radius)
+    ev = evaluate_3d(shifted, shifted.center[-1], occ, o, 0.005, m.tip)
+    assert 0.2 < ev.iou < 0.9
+    assert ev.tip_error_m == pytest.approx(0.01)
+    # a tube leaving the grid is charged for the voxels outside it
+    long = Tube(np.vstack([m.center, m.center[-1] + [0, 0, 0.5]]), np.append(m.radius, 0.02))
+    assert voxel_iou(long, occ, o, 0.005)[0] < 0.6
