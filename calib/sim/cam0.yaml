@@ -2,15 +2,17 @@ model: pinhole
 width: 160
 height: 120
 K:
-- [147.34167088267662, 0.0, 79.5]
-- [0.0, 147.34167088267662, 59.5]
+- [146.9, 0.0, 80.4]
+- [0.0, 147.2, 60.7]
 - [0.0, 0.0, 1.0]
-dist: [-0.08, 0.02, 0.0, 0.0, 0.0]
+dist: [-0.075, 0.018, 0.0, 0.0, 0.0]
+rms_px: 0.0
 extrinsics:
   T_body_cam:
-  - [0.0, -0.7432941462471663, 0.6689647316224496, 0.45]
-  - [-1.0, -0.0, 0.0, 0.0]
-  - [0.0, -0.6689647316224496, -0.7432941462471663, 0.05]
+  - [0.9572541987605636, -0.12671271455383482, 0.26001593590714744, 0.47]
+  - [-0.28924798867973384, -0.4193504632362748, 0.8605119348552059, -0.14]
+  - [0.0, -0.8989377492095435, -0.4380763895099573, 0.02]
   - [0.0, 0.0, 0.0, 1.0]
-provenance: {date: '2026-12-14T00:43:01+00:00', method: nominal CAD values, note: replace
-    by running `flamectl calibrate`}
+provenance: {date: '2026-12-14T01:11:48+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
+  note: the simulator's nominal mounting; regenerate with `python -m flamectl.hardware.sim.mounts
+    calib/sim`; replace by running `flamectl calibrate`}

@@ -2,15 +2,17 @@ model: pinhole
 width: 160
 height: 120
 K:
-- [147.34167088267662, 0.0, 79.5]
-- [0.0, 147.34167088267662, 59.5]
+- [148.0, 0.0, 79.1]
+- [0.0, 148.3, 59.3]
 - [0.0, 0.0, 1.0]
-dist: [-0.08, 0.02, 0.0, 0.0, 0.0]
+dist: [-0.105, 0.028, 0.0, 0.0, 0.0]
+rms_px: 0.0
 extrinsics:
   T_ee_cam:
-  - [0.0, -0.16007115855366247, 0.9871054777475852, 0.03]
-  - [-1.0, -0.0, 0.0, 0.0]
-  - [0.0, -0.9871054777475852, -0.16007115855366247, 0.06]
+  - [0.0730406655217446, 0.33018073754298843, 0.9410875313889292, 0.1965064186032523]
+  - [0.996983670420908, 0.0006552706460200199, -0.07760883670327112, 0.020184266570504452]
+  - [-0.026241609977194012, 0.9439175023146614, -0.32913694221380885, -0.03892273289041754]
   - [0.0, 0.0, 0.0, 1.0]
-provenance: {date: '2026-12-14T00:43:01+00:00', method: nominal CAD values, note: replace
-    by running `flamectl calibrate`}
+provenance: {date: '2026-12-14T01:11:48+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
+  note: the simulator's nominal mounting; regenerate with `python -m flamectl.hardware.sim.mounts
+    calib/sim`; replace by running `flamectl calibrate`}

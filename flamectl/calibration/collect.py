@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -40,16 +41,20 @@ from flamectl.io.atomic import atomic_write_text
 Array = NDArray[np.float64]
 
 # Where the board goes (nominal; the technician places it roughly so, the simulator exactly):
-# eye-in-hand: flat on the ground in front of the arm, face up (arm frame {M}).
-BOARD_CENTRE_IN_ARM = np.array([0.45, 0.0, -0.60])  # on a 2 cm stand on the ground
+# eye-in-hand: face up on a stand in front of the arm (arm frame {M}).
+BOARD_CENTRE_IN_ARM = np.array([0.42, 0.0, -0.25])  # on a stand, ~0.37 m above the ground
 # eye-to-hand: on a plate at the flange, 6 cm out along the flange x axis, facing along +x.
 T_EE_BOARD_CENTRE: Array = transform_from_rt(
     np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]).T, [0.06, 0.0, 0.0]
 )
-VIEW_DISTANCE_M = {"thermal": (0.25, 0.42), "rgbd": (0.3, 0.55)}
+VIEW_DISTANCE_M = {"thermal": (0.3, 0.5), "rgbd": (0.3, 0.55)}
 CONE_DEG = 32.0
 ROLL_RAD = 0.7
 SETTLE_S = 0.5
+# The torch head seen by a flange camera (nominal envelope, nozzle frame {H}): a cylinder along -Z
+# from the tip; views whose board would fall behind it are not planned.
+TORCH_RADIUS_M = 0.025
+TORCH_LENGTH_M = 0.17
 
 
 @dataclass
@@ -69,7 +74,7 @@ def board_origin_pose(board: Board, T_frame_centre: Array) -> Array:
 
 def default_board_pose(board: Board, mode: str) -> tuple[Array, str]:
     """The nominal board pose and its parent frame: ``(T_arm_board, "arm")`` for eye-in-hand
-    (flat on the ground, face up), ``(T_ee_board, "ee")`` for eye-to-hand."""
+    (face up on a stand in front of the arm), ``(T_ee_board, "ee")`` for eye-to-hand."""
     if mode == "eye-in-hand":
         face_up = transform_from_rt(np.diag([1.0, -1.0, -1.0]), BOARD_CENTRE_IN_ARM)
         return board_origin_pose(board, face_up), "arm"
@@ -89,54 +94,74 @@ def plan_poses(
     distance_m: tuple[float, float] = (0.25, 0.45),
     candidates: int = 0,
     q_seed: Array | None = None,
+    blocked: NDArray[np.bool_] | None = None,
 ) -> list[Array]:
     """Joint targets of ``n`` diverse, reachable poses that see the whole board.
 
     ``T_board_parent`` is the board pose in its parent (``T_arm_board`` eye-in-hand, ``T_ee_board``
     eye-to-hand); ``T_x_nominal`` the believed camera mount (``T_ee_cam`` or ``T_arm_cam``).
+    ``blocked`` (height, width) marks pixels the board must avoid (the torch in a flange camera).
     Raises :class:`CalibrationError` if fewer than ``n`` reachable views are found.
     """
     rng = np.random.default_rng(seed)
     ctr = board.object_points.mean(axis=0)
-    cands: list[tuple[Array, Array]] = []  # (q, T_cam_board)
-    tries = candidates or 30 * n
-    for _ in range(tries):
+    # aim the board centre at the middle of the unblocked part of the image
+    T_off = np.eye(4)
+    if blocked is not None and not blocked.all():
+        v, u = np.nonzero(~blocked)
+        ray = camera.backproject(np.array([[u.mean(), v.mean()]]))[0]
+        axis = np.cross([0.0, 0.0, 1.0], ray)
+        ang = float(np.arcsin(min(1.0, np.linalg.norm(axis))))
+        if ang > 1e-9:
+            T_off = matrix_from_rotvec(axis / np.linalg.norm(axis) * ang).T
+            T_off[3, :3] = 0.0
+    views: list[tuple[Array, Array]] = []  # (T_arm_ee, T_cam_board), all in view; IK comes later
+    for _ in range(candidates or 30 * n):
         th = np.radians(CONE_DEG) * np.sqrt(rng.uniform())
         ph = rng.uniform(0, 2 * np.pi)
         d = np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), -np.cos(th)])
         aim = ctr + np.r_[rng.uniform(-0.02, 0.02, 2), 0.0]
         T_board_cam = look_at(aim + rng.uniform(*distance_m) * d, aim, up=(0.0, -1.0, 0.0))
         T_board_cam = T_board_cam @ matrix_from_rotvec([0.0, 0.0, rng.uniform(-ROLL_RAD, ROLL_RAD)])
+        T_board_cam = T_board_cam @ T_off
         T_cam_board = invert(T_board_cam)
         px = camera.project_from(T_cam_board, board.object_points)
         if not camera.in_image(px, 0.08 * min(camera.width, camera.height)).all():
             continue
+        if blocked is not None:
+            iu = np.clip(np.round(px).astype(int), 0, [camera.width - 1, camera.height - 1])
+            if blocked[iu[:, 1], iu[:, 0]].any():
+                continue
         if mode == "eye-in-hand":
             T_arm_ee = T_board_parent @ T_board_cam @ invert(T_x_nominal)
         else:  # T_arm_cam = T_x_nominal; board on the flange
             T_arm_ee = T_x_nominal @ T_cam_board @ invert(T_board_parent)
-        q = arm.inverse_kinematics(T_arm_ee, q_seed)
+        views.append((T_arm_ee, T_cam_board))
+    if not views:
+        msg = "no candidate view shows the whole board; check the camera intrinsics and distances"
+        raise CalibrationError(msg)
+    # Greedy farthest-point selection on the camera's orientation relative to the board, asking
+    # the arm's IK only for the view picked next (IK is the expensive part).
+    rots = Rotation.from_matrix(np.array([v[1][:3, :3] for v in views]))
+    alive = np.ones(len(views), bool)
+    dmin = (rots.mean().inv() * rots).magnitude() * -1.0  # first pick: the most central view
+    qs: list[Array] = []
+    while len(qs) < n and alive.any():
+        k = int(np.argmax(np.where(alive, dmin, -np.inf)))
+        alive[k] = False
+        q = arm.inverse_kinematics(views[k][0], q_seed)
         if q is None:
             continue
-        cands.append((np.asarray(q, dtype=np.float64), T_cam_board))
-    if len(cands) < n:
+        qs.append(np.asarray(q, dtype=np.float64))
+        d_k = (rots[k].inv() * rots).magnitude()
+        dmin = d_k if len(qs) == 1 else np.minimum(dmin, d_k)
+    if len(qs) < n:
         msg = (
-            f"only {len(cands)} reachable views of the board found for {n} poses; move the board "
+            f"only {len(qs)} reachable views of the board found for {n} poses; move the board "
             "closer to the arm or ask for fewer poses"
         )
         raise CalibrationError(msg)
-    # greedy farthest-point selection on rotation (camera orientation relative to the board)
-    rots = Rotation.from_matrix(np.array([c[1][:3, :3] for c in cands]))
-    mean = rots.mean()
-    first = int(np.argmin((mean.inv() * rots).magnitude()))
-    chosen = [first]
-    dmin = (rots[first].inv() * rots).magnitude()
-    while len(chosen) < n:
-        k = int(np.argmax(dmin))
-        chosen.append(k)
-        dmin = np.minimum(dmin, (rots[k].inv() * rots).magnitude())
     # visit in nearest-neighbour order in joint space, to keep the moves short
-    qs = [cands[k][0] for k in chosen]
     order = [0]
     left = set(range(1, len(qs)))
     while left:
@@ -145,6 +170,27 @@ def plan_poses(
         order.append(nxt)
         left.remove(nxt)
     return [qs[i] for i in order]
+
+
+def torch_mask(
+    camera: PinholeCamera, T_cam_nozzle: Array, margin_px: float = 0.0
+) -> NDArray[np.bool_]:
+    """Pixels covered by the torch head (nominal envelope, see ``TORCH_*``), grown by ``margin_px``
+    plus a board-feature margin; shape (height, width)."""
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    zs = np.linspace(0.0, -TORCH_LENGTH_M, 12)
+    ring = np.stack([TORCH_RADIUS_M * np.cos(ang), TORCH_RADIUS_M * np.sin(ang)], axis=1)
+    pts = np.array([[x, y, z] for z in zs for x, y in ring])
+    px = camera.project_from(T_cam_nozzle, pts)
+    mask = np.zeros((camera.height, camera.width), np.uint8)
+    good = px[np.isfinite(px).all(axis=1)]
+    if len(good) >= 3:
+        hull = cv2.convexHull(np.clip(good, -1e4, 1e4).astype(np.float32))
+        cv2.fillConvexPoly(mask, np.round(hull).astype(np.int32), 1)
+    grow = round(margin_px + 0.05 * min(camera.width, camera.height))
+    if grow > 0:
+        mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+    return mask.astype(bool)
 
 
 def _grab(robot: Any, camera_name: str, timeout_s: float = 2.0) -> NDArray[Any]:
@@ -235,6 +281,9 @@ def collect_dataset(
             ]
         else:
             say(f"planning {n_poses} poses ({mode}, board on {parent}) ...")
+            blocked = None
+            if mode == "eye-in-hand" and "T_ee_nozzle" in robot.extrinsics:
+                blocked = torch_mask(intr, invert(T_x) @ robot.extrinsics["T_ee_nozzle"])
             plan = plan_poses(
                 robot.arm,
                 intr,
@@ -246,6 +295,7 @@ def collect_dataset(
                 seed=seed,
                 distance_m=VIEW_DISTANCE_M[kind],
                 q_seed=robot.arm.joint_positions(),
+                blocked=blocked,
             )
             atomic_write_text(plan_file, yaml.safe_dump({"q": [q.tolist() for q in plan]}))
         ds = HandEyeDataset.open(out)

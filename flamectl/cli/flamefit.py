@@ -140,7 +140,9 @@ def _table(results: dict[str, list[dict[str, Any]]]) -> Table:
     )
     table.add_column("")
     for lab in labels:
-        table.add_column(f"{lab.capitalize()} Wind" if lab in ("light", "strong") else lab, justify="right")
+        table.add_column(
+            f"{lab.capitalize()} Wind" if lab in ("light", "strong") else lab, justify="right"
+        )
     table.add_column("Overall", justify="right")
     for m in sorted(results, key=lambda k: (k != "line", k)):  # paper order: line, then arc
         s = sums[m]
@@ -157,7 +159,8 @@ def _table(results: dict[str, list[dict[str, Any]]]) -> Table:
 
 def flame_fit(
     session: Annotated[
-        Path, typer.Argument(help="Capture session folder (flamectl-capture/1).", show_default=False)
+        Path,
+        typer.Argument(help="Capture session folder (flamectl-capture/1).", show_default=False),
     ],
     model: Annotated[
         str, typer.Option("--model", "-m", help="Centre-curve model: arc, line, or both.")
@@ -174,11 +177,11 @@ def flame_fit(
     ] = None,
     threshold: Annotated[
         float | None,
-        typer.Option("--threshold", help="Silhouette threshold in Kelvin (default: the session's)."),
+        typer.Option(
+            "--threshold", help="Silhouette threshold in Kelvin (default: the session's)."
+        ),
     ] = None,
-    workers: Annotated[
-        int, typer.Option("--workers", "-j", min=1, help="Worker processes.")
-    ] = 1,
+    workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Worker processes.")] = 1,
     config: ConfigOpt = None,
 ) -> None:
     """Fit the flame model (paper's arc + GP width + IoU refinement) to every frame of a session.

@@ -1,16 +1,123 @@
-"""`flamectl hw` (issue #4 builds it)."""
+"""`flamectl hw`: the configured devices — ``hw check`` opens and probes each one."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 import typer
+from rich.table import Table
 
-from flamectl.cli.common import ConfigOpt
-from flamectl.cli.notyet import not_yet
+from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config
+from flamectl.config.schema import Config
+from flamectl.errors import FlamectlError, HardwareError
 
-app = typer.Typer(help="Not implemented yet (issue #4).", no_args_is_help=True)
+app = typer.Typer(help="Hardware: probe the configured devices.", no_args_is_help=True)
+
+
+@dataclass
+class Probe:
+    device: str
+    kind: str
+    backend: str
+    ok: bool
+    detail: str
+
+
+def _describe(kind: str, dev: Any, section: Any) -> str:
+    """Exercise a device a little and say what it answered."""
+    if kind == "thermal":
+        f = dev.read(section.frame_timeout_s)
+        cam = dev.intrinsics
+        return f"{cam.width}x{cam.height}, frame {f.seq}, {float(f.temp_K.min()):.1f}-{float(f.temp_K.max()):.1f} K"
+    if kind == "rgbd":
+        f = dev.read(2.0)
+        valid = float(np.mean(f.depth_m > 0)) * 100
+        h, w = f.color_bgr.shape[:2]
+        return f"{w}x{h} colour, depth valid {valid:.0f}%"
+    if kind == "base":
+        h = dev.health()
+        p = dev.pose()
+        bits = ["E-stop ENGAGED" if h.estop_engaged else "E-stop released"]
+        bits.append("lease ok" if h.lease_ok else "NO LEASE")
+        bits.append(f"pose ({p.x:.2f}, {p.y:.2f}, {np.degrees(p.yaw):.0f}°) in {p.frame}")
+        return ", ".join(bits)
+    if kind == "arm":
+        q = dev.joint_positions()
+        inside = bool(np.all(q >= dev.joint_lower_rad - 1e-6) and np.all(q <= dev.joint_upper_rad + 1e-6))
+        return f"q = {np.round(np.degrees(q), 1).tolist()}°" + ("" if inside else " (OUTSIDE LIMITS)")
+    if kind == "torch":
+        dev.close_gas()
+        state = "open" if dev.gas_is_open() else "closed"
+        wd = "hardware watchdog" if dev.hardware_watchdog else "no hardware watchdog"
+        sensor = dev.flame_sensor()
+        fs = "no flame sensor" if sensor is None else f"flame sensor {'on' if sensor else 'off'}"
+        return f"gas {state}, {wd}, {fs}"
+    return "opened"
+
+
+def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
+    """Open, probe and close every configured device (and load the calibration files)."""
+    from flamectl.hardware.registry import BackendContext, believed_extrinsics, make_world, resolve
+
+    rows: list[Probe] = []
+    try:
+        world = make_world(config, seed)
+    except Exception as err:  # noqa: BLE001 - reported as a row, never a traceback
+        world = None
+        rows.append(Probe("simulator", "sim", "sim", False, f"{type(err).__name__}: {err}"))
+    if world is not None:
+        clock = world.clock
+    else:
+        from flamectl.hardware.clock import WallClock
+
+        clock = WallClock()
+    devices: list[tuple[str, str, Any]] = [("torch", "torch", config.torch), ("base", "base", config.base)]
+    devices += [("arm", "arm", config.arm)]
+    devices += [(n, "thermal", getattr(config.cameras, n)) for n in ("cam0", "cam1")]
+    if config.cameras.rgbd is not None:
+        devices.append(("rgbd", "rgbd", config.cameras.rgbd))
+    for name, kind, section in devices:
+        dev = None
+        try:
+            factory = resolve(kind, section.backend)
+            dev = factory(section, BackendContext(config, clock, world, name))
+            rows.append(Probe(name, kind, section.backend, True, _describe(kind, dev, section)))
+        except Exception as err:  # noqa: BLE001 - one line per device
+            msg = str(err) if isinstance(err, FlamectlError) else f"{type(err).__name__}: {err}"
+            rows.append(Probe(name, kind, section.backend, False, msg.splitlines()[0] if msg else "failed"))
+        finally:
+            if dev is not None:
+                try:
+                    if kind == "torch":
+                        dev.close_gas()
+                    dev.close()
+                except Exception:  # noqa: BLE001, S110 - already reported
+                    pass
+    try:
+        ext = believed_extrinsics(config)
+        rows.append(Probe("calibration", "files", "-", True, ", ".join(sorted(ext))))
+    except FlamectlError as err:
+        rows.append(Probe("calibration", "files", "-", False, str(err)))
+    return rows
 
 
 @app.command("check")
-def _placeholder(config: ConfigOpt = None) -> None:
-    """Not implemented yet."""
-    not_yet("hw", 4)
+def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
+    """Open and probe every configured device; print device, backend, status and detail.
+
+    Exits 4 if any device is unavailable.
+    """
+    cfg = get_config(config)
+    rows = probe_devices(cfg, seed)
+    table = Table(title=f"devices of {cfg.name}", show_lines=False)
+    for col in ("device", "kind", "backend", "status", "detail"):
+        table.add_column(col, overflow="fold")
+    for r in rows:
+        status = "[green]ok[/green]" if r.ok else "[bold red]FAIL[/bold red]"
+        table.add_row(r.device, r.kind, r.backend, status, r.detail)
+    console.print(table)
+    failed = [r for r in rows if not r.ok]
+    if failed:
+        raise typer.Exit(HardwareError.exit_code)

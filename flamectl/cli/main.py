@@ -6,6 +6,7 @@ import sys
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from flamectl import __version__
 from flamectl.cli import config_cmd
@@ -70,5 +71,5 @@ def main() -> None:
     try:
         app()
     except FlamectlError as err:
-        err_console.print(f"[bold red]error:[/bold red] {err}", highlight=False, soft_wrap=True)
+        err_console.print(f"[bold red]error:[/bold red] {escape(str(err))}", highlight=False, soft_wrap=True)
         sys.exit(err.exit_code)

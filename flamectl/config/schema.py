@@ -237,7 +237,12 @@ class SafetyConfig(Section):
     flame_threshold_K: float = Field(default=373.15, gt=273.15, lt=2000)
     flame_probe_start_m: float = Field(default=0.02, ge=0, le=0.5)
     flame_probe_end_m: float = Field(default=0.10, gt=0, le=1.0)
-    flame_probe_radius_px: float = Field(default=2.5, gt=0, le=20)
+    flame_probe_radius_m: float = Field(default=0.01, gt=0, le=0.2, description="probe radius at the tip")
+    flame_probe_cone_deg: float = Field(default=20.0, ge=0, le=60, description="probe widening (wind)")
+    nozzle_head_radius_m: float = Field(
+        default=0.025, ge=0, le=0.2, description="burner head (hot metal): excluded from the probe"
+    )
+    nozzle_head_length_m: float = Field(default=0.10, ge=0, le=1.0)
     flame_min_hot_px: int = Field(default=3, ge=1)
     flame_views: Literal["any", "all"] = Field(
         default="all",
@@ -269,6 +274,9 @@ class SafetyConfig(Section):
         default=318.15, gt=0, description="blobs touching hotter pixels are heated objects, not people"
     )
     person_min_blob_px: int = Field(default=12, ge=1)
+    person_min_contrast_K: float = Field(
+        default=5.0, ge=0, le=30, description="a person's blob is this much warmer than the view's median"
+    )
     person_area_m2: float = Field(
         default=0.3, gt=0, le=3, description="smallest visible area of a person (for the range estimate)"
     )
@@ -368,7 +376,7 @@ class SimConfig(Section):
     gust_rate_per_min: float | None = Field(default=None, ge=0, description="None: 2 (light), 6 (strong)")
     gust_strength: float = Field(default=0.8, ge=0, le=5)
     ambient_K: float = Field(default=295.15, gt=200, lt=340)
-    soil_excess_K: float = Field(default=6.0, ge=-10, le=40, description="sun-warmed soil above ambient")
+    soil_excess_K: float = Field(default=4.0, ge=-10, le=40, description="sun-warmed soil above ambient")
     sky_K: float = Field(default=262.0, gt=150, lt=330)
     # field
     field_size_m: tuple[float, float] = (8.0, 6.0)

@@ -28,7 +28,9 @@ class Eval3D:
     n_inter: int
 
 
-def voxel_iou(tube: Tube, occ: NDArray[np.bool_], origin: ArrayLike, voxel: float) -> tuple[float, int, int]:
+def voxel_iou(
+    tube: Tube, occ: NDArray[np.bool_], origin: ArrayLike, voxel: float
+) -> tuple[float, int, int]:
     """IoU of ``tube`` voxelised on the lattice of ``occ`` with ``occ``: (iou, n_fit, n_inter).
 
     Tube voxels beyond the grid are counted (estimated from the tube's volume outside the grid
@@ -51,9 +53,16 @@ def voxel_iou(tube: Tube, occ: NDArray[np.bool_], origin: ArrayLike, voxel: floa
 
 
 def evaluate_3d(
-    tube: Tube, tip: ArrayLike, occ: NDArray[np.bool_], origin: ArrayLike, voxel: float, gt_tip: ArrayLike
+    tube: Tube,
+    tip: ArrayLike,
+    occ: NDArray[np.bool_],
+    origin: ArrayLike,
+    voxel: float,
+    gt_tip: ArrayLike,
 ) -> Eval3D:
     """3-D IoU and tip error (distance between ``tip`` and ``gt_tip``, both (3,) in {H})."""
     iou, n_fit, inter = voxel_iou(tube, occ, origin, voxel)
-    err = float(np.linalg.norm(np.asarray(tip, dtype=np.float64) - np.asarray(gt_tip, dtype=np.float64)))
+    err = float(
+        np.linalg.norm(np.asarray(tip, dtype=np.float64) - np.asarray(gt_tip, dtype=np.float64))
+    )
     return Eval3D(iou, err, n_fit, int(occ.sum()), inter)

@@ -79,9 +79,7 @@ class FitResult:
         """The spec's fits.jsonl record."""
         rec: dict[str, object] = {"id": frame_id}
         rec.update(self.model.to_fit_record())
-        rec["score"] = {
-            c: {k: round(v, 4) for k, v in s.items()} for c, s in self.score.items()
-        }
+        rec["score"] = {c: {k: round(v, 4) for k, v in s.items()} for c, s in self.score.items()}
         rec["ms"] = round(self.ms, 2)
         return rec
 
@@ -213,12 +211,16 @@ class _Problem:
         self.u = np.linspace(0.0, 1.0, params.n_search_samples)
         self.u_knots = np.linspace(0.0, 1.0, params.n_width_knots)
         self.A = knot_operator(self.u, self.u_knots, params.gp_support, params.gp_signal_std_m)
-        self.viewset = ViewSet([view_raster(v.camera, 1) for v in views], [v.T_cam_nozzle for v in views])
+        self.viewset = ViewSet(
+            [view_raster(v.camera, 1) for v in views], [v.T_cam_nozzle for v in views]
+        )
 
     def set_fidelity(self, n_samples: int, scale: int) -> None:
         """Render with ``n_samples`` balls on a raster of ``scale`` pixels per pixel from now on."""
         self.u = np.linspace(0.0, 1.0, n_samples)
-        self.A = knot_operator(self.u, self.u_knots, self.params.gp_support, self.params.gp_signal_std_m)
+        self.A = knot_operator(
+            self.u, self.u_knots, self.params.gp_support, self.params.gp_signal_std_m
+        )
         self.viewset = ViewSet(
             [view_raster(v.camera, scale) for v in self.views], [v.T_cam_nozzle for v in self.views]
         )

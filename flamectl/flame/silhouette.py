@@ -73,7 +73,9 @@ def select_flame(
 ) -> Mask:
     """The flame's components of ``candidate``: nearest the nozzle (or touching the burner mask,
     which hides the nozzle), grown by pieces within ``neck_gap_px``."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(candidate.astype(np.uint8), connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        candidate.astype(np.uint8), connectivity=8
+    )
     if n <= 1:
         return np.zeros_like(candidate)
     big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= params.min_component_px]
@@ -128,9 +130,13 @@ def observe(
     centroid = None
     border_cut = False
     if flame.any():
-        contours, _ = cv2.findContours(flame.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        contours, _ = cv2.findContours(
+            flame.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+        )
         pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int64)
-        on_border = (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
+        on_border = (
+            (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
+        )
         border_cut = bool(on_border.any())
         near_burner = cv2.dilate(ignore.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         ok = ~on_border & ~near_burner[pts[:, 1], pts[:, 0]]

@@ -92,7 +92,10 @@ class ViewRaster:
         lo = np.floor(ideal.min(axis=0)) - 2.0
         hi = np.ceil(ideal.max(axis=0)) + 2.0
         self.origin = lo
-        self.size = (int((hi[1] - lo[1]) * scale) + 1, int((hi[0] - lo[0]) * scale) + 1)  # rows, cols
+        self.size = (
+            int((hi[1] - lo[1]) * scale) + 1,
+            int((hi[0] - lo[0]) * scale) + 1,
+        )  # rows, cols
         rc = np.rint((ideal - lo) * scale).astype(np.int64)
         self.index = rc[:, 1] * self.size[1] + rc[:, 0]
         self.buffer = np.zeros(self.size, dtype=np.uint8)
@@ -161,7 +164,9 @@ def disk_rim(
     h = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.array([a[1] * h[2] - a[2] * h[1], a[2] * h[0] - a[0] * h[2], a[0] * h[1] - a[1] * h[0]])
     e1 /= np.sqrt(e1 @ e1)
-    e2 = np.array([a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2], a[0] * e1[1] - a[1] * e1[0]])
+    e2 = np.array(
+        [a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2], a[0] * e1[1] - a[1] * e1[0]]
+    )
     ring = _COS[:, None] * e1 + _SIN[:, None] * e2
     rr = max(radius - shrink_per_z * max(float(center_in_cam[2]), _NEAR_M), 0.0)
     return np.asarray(center_in_cam + rr * _AREA_SCALE * ring, dtype=np.float64)
@@ -247,10 +252,9 @@ def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
     e2[..., 0] = axis[..., 1] * e1[..., 2] - axis[..., 2] * e1[..., 1]
     e2[..., 1] = axis[..., 2] * e1[..., 0] - axis[..., 0] * e1[..., 2]
     e2[..., 2] = axis[..., 0] * e1[..., 1] - axis[..., 1] * e1[..., 0]
-    outl = (
-        cen[:, :, None, :]
-        + (rho[..., None, None])
-        * (_COS[None, None, :, None] * e1[:, :, None, :] + _SIN[None, None, :, None] * e2[:, :, None, :])
+    outl = cen[:, :, None, :] + (rho[..., None, None]) * (
+        _COS[None, None, :, None] * e1[:, :, None, :]
+        + _SIN[None, None, :, None] * e2[:, :, None, :]
     )  # (V, N, m, 3)
     # the cut disk at center[0] (in {H}, then per view)
     axis0 = center[1] - center[0]
@@ -358,7 +362,9 @@ class Tube:
         c = np.asarray(self.center, dtype=np.float64)
         r = np.asarray(self.radius, dtype=np.float64).reshape(-1)
         if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] < 2 or r.shape != (c.shape[0],):
-            msg = f"Tube: center must be (N, 3) with N >= 2 and radius (N,), got {c.shape}, {r.shape}"
+            msg = (
+                f"Tube: center must be (N, 3) with N >= 2 and radius (N,), got {c.shape}, {r.shape}"
+            )
             raise GeometryError(msg)
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(r))) or np.any(r < 0):
             msg = "Tube: center and radius must be finite, radius >= 0"

@@ -258,29 +258,31 @@ def _trial_index(result: dict[str, Any], path: Path) -> int:
 
 
 def _find_closeup(path: Path, result: dict[str, Any]) -> Path | None:
+    """The RGB close-up the weed box refers to: named by the result, ``verify/closeup_rgb.png``,
+    the last ``stage: closeup`` frame of ``rgbd/frames.jsonl``, or a file called ``*closeup*``.
+    (A survey image is never used: the weed box is not in its coordinates.)"""
     for key in ("closeup", "rgb_closeup", "rgb_image", "closeup_image"):
         v = result.get(key)
         if isinstance(v, str) and (path / v).is_file():
             return path / v
     if (path / "verify" / "closeup_rgb.png").is_file():
         return path / "verify" / "closeup_rgb.png"
-    cands = [
+    index = path / "rgbd" / "frames.jsonl"
+    if index.is_file():
+        try:
+            recs = read_jsonl(index)
+        except OSError:
+            recs = []
+        for rec in reversed(recs):
+            c = rec.get("color")
+            if rec.get("stage") == "closeup" and isinstance(c, str) and (path / c).is_file():
+                return path / c
+    hits = sorted(
         p
-        for p in sorted(path.rglob("*"))
-        if p.suffix.lower() in _IMAGE_EXT
-        and p.is_file()
-        and not is_session_dir(p.parent.parent)
-        and "depth" not in p.name.lower()
-        and "hotspot" not in p.name.lower()
-    ]
-    for pref in ("closeup", "color", "rgb"):
-        hits = [p for p in cands if pref in p.name.lower()]
-        if hits:
-            return hits[-1]
-    rgbd = [p for p in cands if "rgb" in p.parent.name.lower()]
-    if rgbd:
-        return rgbd[-1]
-    return None
+        for p in path.rglob("*closeup*")
+        if p.is_file() and p.suffix.lower() in _IMAGE_EXT and "depth" not in p.name.lower()
+    )
+    return hits[-1] if hits else None
 
 
 def _find_hotspot(path: Path, result: dict[str, Any]) -> Path | None:

@@ -87,7 +87,7 @@ from flamectl.io.events import EventLog
 from flamectl.safety import interlocks as il
 from flamectl.safety.interlocks import RobotModel, Trip
 from flamectl.safety.lockout import LockoutStore, torch_id
-from flamectl.safety.supervision import Evidence, Supervisor, probe_mask
+from flamectl.safety.supervision import Evidence, Supervisor, head_mask, probe_mask
 from flamectl.safety.watchdog import Watchdog
 
 if TYPE_CHECKING:
@@ -223,6 +223,7 @@ class TorchController:
         self._last_ok_t: float | None = None
         self._commanded: Array | None = None
         self._masks: dict[str, NDArray[np.bool_] | None] = {}
+        self._heads: dict[str, NDArray[np.bool_]] = {}
         self._trial_start_t = 0.0
         self._burn_start_t: float | None = None
         self._last_failure_t: float | None = None
@@ -512,7 +513,8 @@ class TorchController:
         if trip:
             return trip
         for name, f in frames.items():
-            trip = il.check_person(name, f.temp_K, self.robot.thermal[name].intrinsics, self.safety)
+            cam = self.robot.thermal[name].intrinsics
+            trip = il.check_person(name, f.temp_K, cam, self.safety, self._heads.get(name))
             if trip:
                 return trip
         return None
@@ -601,20 +603,18 @@ class TorchController:
         self._ensure_watchdog()
         self._run_hooks()
         self._commanded = T
+        self._masks, self._heads = {}, {}
+        for n in self.cameras:
+            cam, T_cn = self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T)
+            self._masks[n] = probe_mask(cam, T_cn, self.safety)
+            self._heads[n] = head_mask(cam, T_cn, self.safety)
         try:
             self._handle_ffc()
             trip = self._precheck()
         except _TripSignal as sig:
             trip = sig.trip
-        if trip is None:
-            self._masks = {
-                n: probe_mask(
-                    self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T), self.safety
-                )
-                for n in self.cameras
-            }
-            if all(m is None for m in self._masks.values()):
-                trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
+        if trip is None and all(m is None for m in self._masks.values()):
+            trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
         if trip is not None:
             self._last_trip = trip
             self.events.emit(

@@ -13,7 +13,10 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
 - ``person``: no person-sized warm blob (``person_temp_min_K``..``person_temp_max_K``) in a view
   within ``person_max_distance_m``; a blob's range is estimated from its size in pixels assuming it
   shows at least ``person_area_m2`` of a person. Blobs touching pixels hotter than ``person_hot_K``
-  are heated objects (the flame, burnt ground), not people.
+  are heated objects (the flame, burnt ground), not people; blobs less than
+  ``person_min_contrast_K`` warmer (on average) than the view's median are sun-warmed ground.
+  (A thermal camera cannot see a person against ground as warm as the person: on such days the
+  person interlock is blind, which the operator must know.)
 
 Everything here is pure (no device I/O): :class:`RobotModel` is built from the calibrated extrinsics.
 """
@@ -254,13 +257,20 @@ class WarmBlob:
 
 
 def warm_blobs(
-    temp_K: NDArray[np.floating], camera: PinholeCamera, safety: SafetyConfig
+    temp_K: NDArray[np.floating],
+    camera: PinholeCamera,
+    safety: SafetyConfig,
+    ignore: NDArray[np.bool_] | None = None,
 ) -> list[WarmBlob]:
-    """Person-temperature blobs of at least ``person_min_blob_px`` not touching hotter pixels."""
+    """Person-temperature blobs of at least ``person_min_blob_px`` not touching hotter pixels.
+
+    ``ignore``: pixels that are the robot's own hardware (the burner head), left out."""
     img = np.asarray(temp_K, dtype=np.float32)
     with np.errstate(invalid="ignore"):
         warm = (img >= safety.person_temp_min_K) & (img <= safety.person_temp_max_K)
         hot = (img > safety.person_hot_K) | ~np.isfinite(img)
+    if ignore is not None and ignore.shape == warm.shape:
+        warm &= ~ignore
     if not warm.any():
         return []
     n, labels, stats, cents = cv2.connectedComponentsWithStats(
@@ -272,11 +282,14 @@ def warm_blobs(
         ring = cv2.dilate(hot.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         touching = {int(x) for x in np.unique(labels[ring & warm])}
     f = float(np.sqrt(camera.fx * camera.fy))
+    background = float(np.nanmedian(img)) if np.isfinite(img).any() else 0.0
     out: list[WarmBlob] = []
     for i in range(1, n):
         area = int(stats[i, cv2.CC_STAT_AREA])
         if area < safety.person_min_blob_px or i in touching:
             continue
+        if float(img[labels == i].mean()) - background < safety.person_min_contrast_K:
+            continue  # sun-warmed ground, not a warm body standing out of it
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))
         out.append(WarmBlob(area, (float(cents[i, 0]), float(cents[i, 1])), rng))
@@ -284,14 +297,17 @@ def warm_blobs(
 
 
 def check_person(
-    cam: str, temp_K: NDArray[np.floating], camera: PinholeCamera, safety: SafetyConfig
+    cam: str,
+    temp_K: NDArray[np.floating],
+    camera: PinholeCamera,
+    safety: SafetyConfig,
+    ignore: NDArray[np.bool_] | None = None,
 ) -> Trip | None:
     """No person-sized warm blob within ``person_max_distance_m`` in this view."""
     if not safety.person_check:
         return None
-    near = [
-        b for b in warm_blobs(temp_K, camera, safety) if b.range_m <= safety.person_max_distance_m
-    ]
+    blobs = warm_blobs(temp_K, camera, safety, ignore)
+    near = [b for b in blobs if b.range_m <= safety.person_max_distance_m]
     if near:
         b = min(near, key=lambda x: x.range_m)
         return Trip(

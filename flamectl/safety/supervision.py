@@ -4,12 +4,15 @@ Flame evidence, per tick (one frame per thermal camera):
 
 - with a dedicated flame sensor reported by the torch (``Torch.flame_sensor()`` not None) and
   ``safety.prefer_flame_sensor``, the sensor alone decides;
-- otherwise the thermal views do: the nozzle axis from ``flame_probe_start_m`` to
-  ``flame_probe_end_m`` ahead of the nozzle tip is projected into each view (forward kinematics +
-  calibration), and a view *sees the flame* when at least ``flame_min_hot_px`` pixels within
-  ``flame_probe_radius_px`` of that segment exceed ``flame_threshold_K``. ``flame_views`` says
-  whether ``any`` or ``all`` of the views that have the probe in their image must see it. The probe
-  starts ahead of the tip so that the hot nozzle metal alone is not taken for a flame.
+- otherwise the thermal views do: a cone about the nozzle axis from ``flame_probe_start_m`` to
+  ``flame_probe_end_m`` ahead of the tip (radius ``flame_probe_radius_m`` widening by
+  ``flame_probe_cone_deg``, so a wind-bent root still counts) is projected into each view (forward
+  kinematics + calibration), minus the silhouette of the burner head (``nozzle_head_radius_m`` ×
+  ``nozzle_head_length_m`` behind the tip); a view *sees the flame* when at least
+  ``flame_min_hot_px`` of those pixels exceed ``flame_threshold_K``. ``flame_views`` says whether
+  ``any`` or ``all`` (default: fail-safe) of the views that have the probe in their image must see
+  it. Excluding the head and starting ahead of the tip keep hot metal after a long burn from
+  passing for a flame.
 
 Supervision is lost (a :class:`Trip`) when a camera's last valid frame is older than
 ``frame_loss_timeout_s`` (``thermal_frames_lost``), when a camera reports a flat-field correction in
@@ -24,6 +27,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -35,38 +39,52 @@ from flamectl.safety.interlocks import Trip
 Array = NDArray[np.float64]
 
 
+def _ring(z: float, r: float, n: int = 16) -> Array:
+    a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([r * np.cos(a), r * np.sin(a), np.full(n, z)])
+
+
+def solid_mask(
+    camera: PinholeCamera, T_cam_nozzle: Array, z_m: Array, radius_m: Array
+) -> NDArray[np.bool_]:
+    """Pixels covered by the solid of revolution about the nozzle axis (+Z of {H}) through the
+    circles of ``radius_m`` at ``z_m``: the union of the convex hulls of consecutive circles."""
+    mask = np.zeros(camera.shape, dtype=np.uint8)
+    rings = [
+        camera.project_from(T_cam_nozzle, _ring(float(z), float(r)))
+        for z, r in zip(z_m, radius_m, strict=True)
+    ]
+    for a, b in itertools.pairwise(rings):
+        pts = np.vstack([a, b])
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts) < 3:
+            continue
+        pts = np.clip(np.round(pts), -1e5, 1e5).astype(np.int32)
+        cv2.fillConvexPoly(mask, cv2.convexHull(pts), 1)
+    return mask.astype(bool)
+
+
+def head_mask(
+    camera: PinholeCamera, T_cam_nozzle: Array, safety: SafetyConfig
+) -> NDArray[np.bool_]:
+    """Pixels of the burner head (a cylinder behind the tip, hot metal after a burn), dilated 1 px."""
+    if safety.nozzle_head_radius_m <= 0 or safety.nozzle_head_length_m <= 0:
+        return np.zeros(camera.shape, dtype=bool)
+    z = np.linspace(-safety.nozzle_head_length_m, 0.005, 8)
+    m = solid_mask(camera, T_cam_nozzle, z, np.full(z.shape, safety.nozzle_head_radius_m))
+    return cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+
+
 def probe_mask(
     camera: PinholeCamera, T_cam_nozzle: Array, safety: SafetyConfig
 ) -> NDArray[np.bool_] | None:
-    """Pixels near the projected flame-root segment, shape (height, width); None if not in view."""
-    z = np.linspace(safety.flame_probe_start_m, safety.flame_probe_end_m, 12)
-    pts = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
-    px = camera.project_from(T_cam_nozzle, pts)
-    inside = camera.in_image(px)
-    if not inside.any():
-        return None
-    px = px[inside]
-    v, u = np.mgrid[0 : camera.height, 0 : camera.width]
-    mask = np.zeros(camera.shape, dtype=bool)
-    r2 = safety.flame_probe_radius_px**2
-    # distance of every pixel to the projected polyline (densified so points are < 1 px apart)
-    dense = [px[:1]]
-    for a, b in itertools.pairwise(px):
-        n = max(1, int(np.ceil(np.linalg.norm(b - a))))
-        dense.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
-    for p in np.vstack(dense):
-        u0, u1 = (
-            int(max(0, np.floor(p[0] - 3 - safety.flame_probe_radius_px))),
-            int(min(camera.width, np.ceil(p[0] + 4 + safety.flame_probe_radius_px))),
-        )
-        v0, v1 = (
-            int(max(0, np.floor(p[1] - 3 - safety.flame_probe_radius_px))),
-            int(min(camera.height, np.ceil(p[1] + 4 + safety.flame_probe_radius_px))),
-        )
-        du = u[v0:v1, u0:u1] - p[0]
-        dv = v[v0:v1, u0:u1] - p[1]
-        mask[v0:v1, u0:u1] |= du * du + dv * dv <= r2
-    return mask
+    """Where the flame root must show: the cone ``flame_probe_start_m``..``flame_probe_end_m``
+    ahead of the tip (radius ``flame_probe_radius_m`` widening by ``flame_probe_cone_deg``),
+    minus the burner head's silhouette. Shape (height, width); None if not in the image."""
+    z = np.linspace(safety.flame_probe_start_m, safety.flame_probe_end_m, 10)
+    r = safety.flame_probe_radius_m + z * np.tan(np.radians(safety.flame_probe_cone_deg))
+    mask = solid_mask(camera, T_cam_nozzle, z, r) & ~head_mask(camera, T_cam_nozzle, safety)
+    return mask if mask.any() else None
 
 
 def hot_pixels(temp_K: NDArray[np.floating], mask: NDArray[np.bool_], safety: SafetyConfig) -> int:

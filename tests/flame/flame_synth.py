@@ -88,4 +88,6 @@ def synth_flame(
     for n, cam in cams.items():
         sil = fm.silhouette(cam, Ts[n], scale=4)
         images[n] = np.where(sil, FLAME_K, AMBIENT_K).astype(np.float32)
-    return SynthFlame(fm, np.asarray(X_M, dtype=np.float64), u, np.asarray(w_knots), images, cams, Ts)
+    return SynthFlame(
+        fm, np.asarray(X_M, dtype=np.float64), u, np.asarray(w_knots), images, cams, Ts
+    )

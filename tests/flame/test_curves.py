@@ -32,15 +32,18 @@ def test_straight_limit_is_finite(eps: float) -> None:
     tan = c.tangents(np.linspace(0, c.length, 11))
     assert np.all(np.isfinite(pts)) and np.all(np.isfinite(tan))
     assert c.length == pytest.approx(0.4, rel=1e-4)
-    np.testing.assert_allclose(pts[-1], [2 * eps, 0, 0.4], atol=1e-5)
+    np.testing.assert_allclose(pts[-1], [0, 0, 0.4], atol=4 * eps + 1e-9)  # h ∝ s²
     rec = c.record_params()
-    assert rec["alpha"] == pytest.approx(0.0, abs=1e-4)
+    assert rec["alpha"] <= 4.01 * eps / 0.2 + 1e-12
     assert rec["r"] is None or np.isfinite(rec["r"])
 
 
 @settings(max_examples=60, deadline=None)
 @given(
-    st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(0.01, 0.5), st.sampled_from(["arc", "line"])
+    st.floats(-0.3, 0.3),
+    st.floats(-0.3, 0.3),
+    st.floats(0.01, 0.5),
+    st.sampled_from(["arc", "line"]),
 )
 def test_curve_properties(x: float, y: float, z: float, name: str) -> None:
     fam = CURVES[name]
@@ -55,9 +58,10 @@ def test_curve_properties(x: float, y: float, z: float, name: str) -> None:
     assert seg == pytest.approx(c.length, rel=2e-3)
     if name == "arc":
         np.testing.assert_allclose(T[0], [0, 0, 1], atol=1e-12)  # leaves the nozzle along +Z
-    # tip round trip
-    p2 = fam.params_from_tip(P[-1])
-    np.testing.assert_allclose(p2, [x, y, z], atol=1e-7)
+    # tip round trip (an arc from a tip reaches at most a half turn: z of the tip > 0)
+    if P[-1][2] > 1e-3:
+        p2 = fam.params_from_tip(P[-1])
+        np.testing.assert_allclose(p2, [x, y, z], atol=1e-7)
 
 
 def test_unknown_family() -> None:

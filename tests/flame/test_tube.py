@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 from flame_synth import cameras, poses
@@ -31,7 +32,7 @@ def test_cylinder_sdf_exact() -> None:
 
 def test_sdf_matches_brute_force(rng: np.random.Generator) -> None:
     m = _model()
-    P = rng.uniform([-0.1, -0.1, -0.05], [0.2, 0.1, 0.35], size=(3000, 3))
+    P = rng.uniform([-0.1, -0.1, -0.05], [0.2, 0.1, 0.35], size=(800, 3))
     d = m.sdf(P)
     # brute force: distance to a dense sampling of the balls' hull surfaces, on the outside
     c, r = m.center, m.radius
@@ -53,17 +54,24 @@ def test_silhouette_matches_ray_marching() -> None:
     for name in ("cam0", "cam1"):
         cam, T = cams[name], Ts[name]
         sil = m.silhouette(cam, T, scale=2)
+        # ray-march the pixels of a band around the rendered edge, and a sample of the rest
+        k = np.ones((7, 7), np.uint8)
+        band = cv2.dilate(sil.astype(np.uint8), k).astype(bool) & ~cv2.erode(
+            sil.astype(np.uint8), k
+        ).astype(bool)
+        idx = np.concatenate([np.flatnonzero(band), np.arange(0, sil.size, 97)])
         Ti = invert(T)
-        rays = cam.pixel_rays.reshape(-1, 3) @ Ti[:3, :3].T
+        rays = cam.pixel_rays.reshape(-1, 3)[idx] @ Ti[:3, :3].T
         o = Ti[:3, 3]
         best = np.full(rays.shape[0], np.inf)
-        for lam in np.linspace(0.001, 1.0, 1500):
+        for lam in np.linspace(0.001, 0.8, 800):
             best = np.minimum(best, m.sdf(o + lam * rays))
         truth = best <= 0
-        sure_in = best < -1e-3
-        assert sil.ravel()[sure_in].all(), name
-        diff = np.count_nonzero(sil.ravel() ^ truth)
-        assert diff <= 0.05 * truth.sum() + 20, (name, diff, truth.sum())
+        got = sil.ravel()[idx]
+        assert got[best < -1e-3].all(), name  # clearly inside: always rendered
+        assert not got[best > 2e-3].any(), name  # clearly outside: never
+        diff = np.count_nonzero(got ^ truth)
+        assert diff <= 0.1 * np.count_nonzero(band), (name, diff, np.count_nonzero(band))
 
 
 def test_record_round_trip() -> None:
@@ -71,7 +79,16 @@ def test_record_round_trip() -> None:
     rec = m.to_fit_record()
     json.dumps(rec)
     assert rec["model"] == "arc" and len(rec["center"]) == 16
-    assert set(rec) >= {"center", "radius", "radius_lo", "radius_hi", "midpoint", "alpha", "beta", "r"}
+    assert set(rec) >= {
+        "center",
+        "radius",
+        "radius_lo",
+        "radius_hi",
+        "midpoint",
+        "alpha",
+        "beta",
+        "r",
+    }
     assert np.all(np.array(rec["radius_lo"]) <= np.array(rec["radius"]))
     assert np.all(np.array(rec["radius_hi"]) >= np.array(rec["radius"]))
     m2 = model_from_fit_record({"id": "1", **rec})

@@ -47,7 +47,9 @@ def test_run_trial_then_report(tmp_path: Path) -> None:
     r = _flamectl("run-trial", "--trials", "5", "--out", str(T), timeout=1200)
     if r.returncode == 3 and "not implemented" in r.stderr:
         pytest.skip("`flamectl run-trial` is not built yet (issue #7): " + r.stderr.strip())
-    assert r.returncode == 0, (
+    # run-trial exits 6 (MissionAborted) when a trial aborted; its folders are complete, and an
+    # aborted trial is exactly what the report must list: both codes are accepted
+    assert r.returncode in (0, 6), (
         f"run-trial failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     )
     r = _flamectl("report", str(T), timeout=600)

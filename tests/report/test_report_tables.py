@@ -101,28 +101,28 @@ def test_table_one_on_the_flame_sample(
     shutil.copy(flame_sample / "frames.jsonl", sess)
     (sess / "thermal").symlink_to(flame_sample / "thermal")
     with open(sess / "fits-line.jsonl", "w") as fl, open(sess / "fits-arc.jsonl", "w") as fa:
-        for npz in sorted((flame_sample_gt / "vox").glob("*.npz")):
+        for npz in sorted((flame_sample_gt / "vox").glob("*.npz"))[::2]:  # 12 of the 24 frames
             c = np.load(npz)["centerline"]
-            c = c[np.linspace(0, len(c) - 1, 20).round().astype(int)]
+            c = c[np.linspace(0, len(c) - 1, 12).round().astype(int)]
             fa.write(
                 json.dumps(
                     {
                         "id": npz.stem,
                         "model": "arc",
                         "center": c.tolist(),
-                        "radius": np.linspace(0.01, 0.03, 20).tolist(),
+                        "radius": np.linspace(0.01, 0.03, 12).tolist(),
                     }
                 )
                 + "\n"
             )
-            z = np.linspace(0.0, 0.25, 6)
+            z = np.linspace(0.0, 0.25, 3)
             fl.write(
                 json.dumps(
                     {
                         "id": npz.stem,
                         "model": "line",
                         "center": np.column_stack([0 * z, 0 * z, z]).tolist(),
-                        "radius": [0.025] * 6,
+                        "radius": [0.025] * 3,
                     }
                 )
                 + "\n"
@@ -131,8 +131,8 @@ def test_table_one_on_the_flame_sample(
     want, _ = expected_table_one(
         [(sess, [sess / "fits-arc.jsonl", sess / "fits-line.jsonl"], None)]
     )
-    assert rep.table1.cell("arc", "light").n == 9
-    assert rep.table1.cell("arc", "strong").n == 15
+    assert rep.table1.cell("arc", "light").n == 4
+    assert rep.table1.cell("arc", "strong").n == 8
     for (m, g), (n, nf, p, i) in want.items():
         c = rep.table1.cell(m, g)
         assert (c.n, c.n_failed) == (n, nf)

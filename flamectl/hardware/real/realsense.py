@@ -30,7 +30,10 @@ def import_pyrealsense2() -> Any:
     try:
         import pyrealsense2 as rs
     except ImportError as err:
-        msg = f"the RealSense backend needs pyrealsense2, which is not installed: {REALSENSE_EXTRA}"
+        msg = (
+            "the RealSense backend needs pyrealsense2, which is not installed: install the "
+            f"'realsense' extra ({REALSENSE_EXTRA})"
+        )
         raise HardwareError(msg) from err
     return rs
 

@@ -55,7 +55,10 @@ def import_bosdyn() -> Any:
         import bosdyn.client.math_helpers
         import bosdyn.client.robot_command
     except ImportError as err:
-        msg = f"the Spot backend needs bosdyn-client, which is not installed: {SPOT_EXTRA}"
+        msg = (
+            "the Spot backend needs bosdyn-client, which is not installed: install the 'spot' "
+            f"extra ({SPOT_EXTRA})"
+        )
         raise HardwareError(msg) from err
     return bosdyn.client
 

@@ -359,8 +359,9 @@ def open_thermal(section: Any, ctx: Any) -> SimThermalCamera:
     if cal.camera is None:
         msg = f"{section.calibration}: no camera block (K, dist, width, height) for {ctx.name}"
         raise HardwareError(msg)
-    phase = 0.0 if ctx.name == "cam0" else 0.043
-    return SimThermalCamera(world, ctx.name, cal.camera, phase)
+    # both Leptons run off one frame clock (a shared sync line), so cam0 and cam1 frames of the same
+    # index show the same instant: "synchronised pairs"
+    return SimThermalCamera(world, ctx.name, cal.camera, 0.0)
 
 
 def open_rgbd(section: Any, ctx: Any) -> SimRgbdCamera:

@@ -95,6 +95,10 @@ class Field:
     _last_cool_t: float = field(default=0.0, repr=False)
 
     @property
+    def max_height_m(self) -> float:
+        return float(max((p.height_m for p in self.plants), default=0.0)) + 0.01
+
+    @property
     def shape(self) -> tuple[int, int]:
         return (int(self.soil_K.shape[0]), int(self.soil_K.shape[1]))
 
@@ -114,7 +118,7 @@ class Field:
         size_m: tuple[float, float] = (8.0, 6.0),
         origin_m: tuple[float, float] = (-1.5, -3.0),
         ambient_K: float = 295.15,
-        soil_excess_K: float = 6.0,
+        soil_excess_K: float = 4.0,
         n_weeds: int = 8,
         crop_rows_y_m: tuple[float, ...] = (-0.75, 0.75),
         crop_spacing_m: float = 0.45,
@@ -126,7 +130,7 @@ class Field:
         H = round(size_m[1] / res_m)
         origin = np.array(origin_m, dtype=np.float64) + 0.5 * res_m
         # soil temperature: sun-warmed with low-frequency patches (moisture, shade)
-        noise = _smooth_noise(rng, (H, W), scale_px=40) * 1.6 + _smooth_noise(rng, (H, W), scale_px=6) * 0.5
+        noise = _smooth_noise(rng, (H, W), scale_px=40) * 1.0 + _smooth_noise(rng, (H, W), scale_px=6) * 0.3
         soil = (ambient_K + soil_excess_K + noise).astype(np.float32)
         # plants
         plants: list[Plant] = []
@@ -159,7 +163,7 @@ class Field:
         Ht, Wt = round(size_m[1] / tex_res_m), round(size_m[0] / tex_res_m)
         base = np.array([55, 82, 112], dtype=np.float32)  # BGR dry brown soil
         tex = base[None, None, :] * (1.0 + 0.22 * _smooth_noise(rng, (Ht, Wt), scale_px=30)[..., None])
-        tex *= 1.0 + 0.12 * rng.standard_normal((Ht, Wt, 1)).astype(np.float32)
+        tex *= (1.0 + 0.12 * rng.standard_normal((Ht, Wt, 1), dtype=np.float32))
         albedo = np.clip(tex, 0, 255).astype(np.uint8)
         pid = np.full((H, W), -1, np.int16)
         height = np.zeros((H, W), np.float32)
@@ -167,10 +171,16 @@ class Field:
         for idx, p in enumerate(plants):
             poly = p.polygon()
             cells = np.round((poly - origin) / res_m).astype(np.int32)
-            mask = np.zeros((H, W), np.uint8)
-            cv2.fillPoly(mask, [cells], 1)
-            pid[mask > 0] = idx
-            height[mask > 0] = np.maximum(height[mask > 0], p.height_m)
+            c0, r0 = np.maximum(cells.min(axis=0) - 1, 0)
+            c1, r1 = np.minimum(cells.max(axis=0) + 2, [W, H])
+            if c1 <= c0 or r1 <= r0:
+                continue
+            mask = np.zeros((r1 - r0, c1 - c0), np.uint8)
+            cv2.fillPoly(mask, [cells - [c0, r0]], 1)
+            sub = mask > 0
+            pid[r0:r1, c0:c1][sub] = idx
+            hv = height[r0:r1, c0:c1]
+            hv[sub] = np.maximum(hv[sub], p.height_m)
             tpoly = np.round(((poly - tex_origin) / tex_res_m) * 16).astype(np.int32)
             col = np.array(_GREEN[p.species], dtype=np.float64) * rng.uniform(0.85, 1.15)
             cv2.fillPoly(albedo, [tpoly], tuple(float(c) for c in col), cv2.LINE_AA, shift=4)
@@ -225,8 +235,9 @@ class Field:
 
         The surface temperature relaxes toward the gas temperature at the surface at
         ``heat_rate_per_s``, limited to ``heat_cap_K`` above the soil (moisture boils off)."""
-        reach = 3.0 * np.maximum(flame.sigma_a, flame.sigma_b)
-        low = flame.centers[:, 2] - reach < 0.3  # plants are below 0.3 m
+        reach = 3.5 * np.maximum(flame.sigma_a, flame.sigma_b)
+        top = self.max_height_m
+        low = (flame.centers[:, 2] - reach < top) & (flame.excess_K > 5.0)
         if not np.any(low) or dt <= 0:
             return
         c = flame.centers[low]
@@ -279,5 +290,5 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: fl
     h, w = max(2, int(H / scale_px) + 2), max(2, int(W / scale_px) + 2)
     small = rng.standard_normal((h, w)).astype(np.float32)
     big = cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC)
-    s = float(big.std()) or 1.0
+    s = float(big[::7, ::7].std()) or 1.0
     return np.asarray(big / s, dtype=np.float32)

@@ -56,7 +56,7 @@ class FlameSpec:
     wind_pickup_m: float = 0.10
     turbulence_m: float = 0.010
     flicker: float = 0.06
-    absorption_per_m: float = 11.0
+    absorption_per_m: float = 3.2
     n_blobs: int = 48
 
 
@@ -114,7 +114,6 @@ class FlameState:
     def excess_at(self, points_world: ArrayLike, chunk: int = 40000) -> Array:
         """Excess temperature (K above ambient) of the gas at world points (P, 3)."""
         P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-        A = self.precision_matrices()
         amp = self.weight * self.excess_K
         out = np.zeros(P.shape[0])
         # only blobs whose 4-sigma box can reach a point matter
@@ -125,8 +124,8 @@ class FlameState:
             near = np.all((self.centers + reach[:, None] >= lo) & (self.centers - reach[:, None] <= hi), axis=1)
             acc = np.zeros(X.shape[0])
             for k in np.flatnonzero(near):
-                D = X - self.centers[k]
-                q = np.einsum("pi,ij,pj->p", D, A[k], D)
+                pr = (X - self.centers[k]) @ np.column_stack([self.axis_t[k], self.axis_a[k], self.axis_b[k]])
+                q = (pr[:, 0] / self.sigma_t[k]) ** 2 + (pr[:, 1] / self.sigma_a[k]) ** 2 + (pr[:, 2] / self.sigma_b[k]) ** 2
                 acc += amp[k] * np.exp(-0.5 * np.minimum(q, 60.0))
             out[i0 : i0 + chunk] = acc
         return out

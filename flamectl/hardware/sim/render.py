@@ -83,6 +83,7 @@ class SceneView:
     flame: FlameState | None
     T_world_nozzle: Array
     burner_excess_K: float
+    burner_heated_m: float = 0.12
     persons: list[Person] = field(default_factory=list)
     boards: list[tuple[BoardPlacement, Array]] = field(default_factory=list)  # (placement, T_world_board)
 
@@ -193,7 +194,7 @@ def _opaque(
     tb = np.where(neck, tn, tb)
     hit = tb < t
     if np.any(hit):
-        ex = scene.burner_excess_K * np.exp(np.where(neck, zn, zb) / 0.045)
+        ex = scene.burner_excess_K * np.exp(np.where(neck, zn, zb) / max(scene.burner_heated_m, 1e-3))
         tk = scene.ambient_K + 2.0 + ex
         t = np.where(hit, tb, t)
         temp = np.where(hit, tk, temp)

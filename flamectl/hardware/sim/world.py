@@ -292,6 +292,7 @@ class SimWorld:
             "heartbeat_t": 0.0,
             "watchdog_tripped": False,
             "burner_K": 0.0,
+            "burner_len_m": 0.01,
         }
         self.faults: set[str] = set()
         self.persons: list[Person] = []
@@ -299,6 +300,7 @@ class SimWorld:
         self._next_board = 1
         self._flame_cache: tuple[float, FlameState | None] | None = None
         self._last_cool = 0.0
+        self._deposit_dt = 0.0
 
     @classmethod
     def from_config(cls, config: Config, seed: int | None = None) -> SimWorld:
@@ -565,6 +567,7 @@ class SimWorld:
             flame=self.flame_state() if with_flame else None,
             T_world_nozzle=self.T_world_nozzle(),
             burner_excess_K=float(self.torch["burner_K"]),
+            burner_heated_m=float(self.torch["burner_len_m"]),
             persons=list(self.persons),
             boards=boards,
         )
@@ -688,13 +691,22 @@ class SimWorld:
             tr["intensity"] = min(1.0, tr["intensity"] + h / 0.25)
         else:
             tr["intensity"] = max(0.0, tr["intensity"] - h / 0.08)
-        # the burner head heats while lit (τ 20 s) and cools when out (τ 60 s)
-        target = 260.0 * tr["intensity"]
-        tau = 20.0 if target > tr["burner_K"] else 60.0
+        # the burner head: the nozzle face heats within a fraction of a second of ignition, and the
+        # heat creeps back along the head (heated length growing to ~12 cm over ~6 s); it cools
+        # slowly once out
+        target = 110.0 * tr["intensity"]
+        tau = 0.3 if target > tr["burner_K"] else 40.0
         tr["burner_K"] += (target - tr["burner_K"]) * (1.0 - np.exp(-h / tau))
-        # heat deposition where the flame touches the ground and the plants
-        if tr["intensity"] > 1e-3 and self.T_world_nozzle()[2, 3] < 1.2:
-            st = self.flame_state()
-            if st is not None:
-                self.field.cool(t)
-                self.field.deposit(st, h)
+        len_target = 0.12 if tr["lit"] else 0.2
+        tr["burner_len_m"] += (len_target - tr["burner_len_m"]) * (1.0 - np.exp(-h / (6.0 if tr["lit"] else 60.0)))
+        # heat deposition where the flame touches the ground and the plants (every 0.1 s)
+        if tr["intensity"] > 1e-3:
+            self._deposit_dt += h
+            if self._deposit_dt >= 0.1 - 1e-9 and self.T_world_nozzle()[2, 3] < 1.2:
+                st = self.flame_state()
+                if st is not None:
+                    self.field.cool(t)
+                    self.field.deposit(st, self._deposit_dt)
+                self._deposit_dt = 0.0
+        else:
+            self._deposit_dt = 0.0

@@ -47,6 +47,7 @@ def test_hw_check_lists_every_device_unavailable_without_traceback() -> None:
         "unitree_arm_interface",
         "/dev/video0",
         "/dev/video2",
-        "flamectl[realsense]",
+        "pyrealsense2",
+        "'realsense' extra",
     ):
         assert reason in " ".join(out.split()), f"{reason!r} missing:\n{out}"

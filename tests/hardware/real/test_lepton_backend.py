@@ -33,11 +33,11 @@ class FakeCapture:
     """cv2.VideoCapture-like: ``read()`` returns scripted frames at a fixed period."""
 
     def __init__(
-        self, frames: list[np.ndarray | None], period_s: float = 0.02, then: str = "block"
+        self, frames: list[np.ndarray | None], period_s: float = 0.02, gap_s: float = 0.6
     ) -> None:
         self.frames = list(frames)
         self.period_s = period_s
-        self.then = then
+        self.gap_s = gap_s
         self.props: list[tuple[int, float]] = []
         self.released = threading.Event()
         self.delivered = 0
@@ -53,7 +53,7 @@ class FakeCapture:
             return False, None
         f = self.frames.pop(0)
         if f is None:  # a gap: no frame for a while (a read blocked in the driver)
-            time.sleep(0.6)
+            time.sleep(self.gap_s)
             return self.read()
         self.delivered += 1
         return True, f
@@ -128,21 +128,23 @@ def test_camera_reads_converts_and_flags_the_ffc_stall(rng: np.random.Generator)
     assert 293.1 < float(frames[0].temp_K.mean()) < 293.4
     seqs = [f.seq for f in frames]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
-    assert not any(f.ffc_in_progress for f in frames[:5])
+    assert not frames[0].ffc_in_progress
+    for f in frames:  # only copies of the frozen image are ever flagged
+        if f.ffc_in_progress:
+            assert np.array_equal(np.rint(f.temp_K / 0.01).astype(np.uint16), moving[-1])
     assert any(f.ffc_in_progress for f in frames)  # the frozen stretch was flagged
     last = frames[-1]
     assert not last.ffc_in_progress and float(last.temp_K.mean()) > 299.9
 
 
 def test_read_timeout_during_a_stall_is_reported() -> None:
-    cap = FakeCapture([_frame(30000), _frame(30001), None, _frame(30002)])
+    cap = FakeCapture([_frame(30000), None, _frame(30002)], gap_s=1.5)
     cam = lepton.LeptonCamera("cam1", cap, INTR, device="fake")
     try:
-        cam.read(timeout_s=1.0)
-        cam.read(timeout_s=1.0)
+        assert cam.read(timeout_s=1.0).temp_K[0, 0] == pytest.approx(300.0)
         with pytest.raises(HardwareError, match="no new frame for .* FFC stalls the Lepton"):
             cam.read(timeout_s=0.2)
-        assert cam.read(timeout_s=1.0).temp_K[0, 0] == pytest.approx(300.02)  # and it recovers
+        assert cam.read(timeout_s=3.0).temp_K[0, 0] == pytest.approx(300.02)  # and it recovers
     finally:
         cam.close()
 
@@ -216,7 +218,7 @@ def test_run_ffc_sends_sys_run_ffc_to_the_extension_unit(tmp_path: Path) -> None
 def test_vanished_camera_is_reported(tmp_path: Path) -> None:
     dev = tmp_path / "video0"
     dev.write_bytes(b"")
-    cap = FakeCapture([_frame(30000)], then="fail")
+    cap = FakeCapture([_frame(30000)])
     cam = lepton.LeptonCamera("cam0", cap, INTR, device=str(dev))
     cam.device = "/dev/flamectl-test-video-gone"  # the node disappeared
     try:

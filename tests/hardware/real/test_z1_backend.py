@@ -310,8 +310,9 @@ def test_move_joints_is_speed_limited_and_reaches_target(arm: z1.Z1Arm) -> None:
     q = np.array([c[1] for c in fake.cmds])
     qd = np.array([c[2] for c in fake.cmds])
     assert np.max(np.abs(qd)) <= 3.0 + 1e-9
-    speeds = np.abs(np.diff(q, axis=0)) / np.maximum(np.diff(t), 1e-4)[:, None]
-    assert np.percentile(speeds.max(axis=1), 95) < 3.0 * 1.5  # commanded ramp respects the limit
+    # the commanded ramp cannot be faster than the limit: it takes at least max|dq| / 3 rad/s
+    assert t[-1] - t[0] >= 0.95 * float(np.max(np.abs(target - kin.HOME_Q))) / 3.0
+    assert np.all(np.abs(np.diff(q, axis=0)) <= np.abs(target - kin.HOME_Q) + 1e-12)
     assert np.allclose(qd[-1], 0.0)
     with pytest.raises(HardwareError, match="outside the joint limits"):
         arm.move_joints(np.array([0.0, -0.5, 0.0, 0.0, 0.0, 0.0]))

@@ -1,0 +1,70 @@
+"""Benchmark of the full arc pipeline (steps 1–6 of issue #3) on one core.
+
+Usage: ``python benchmarks/flame_fit.py [SESSION] [--model arc] [--repeat 3]``
+
+Loads every frame of SESSION (default ../shared/data/flame-sample) into memory first (decoding
+PNGs is not part of the pipeline), pins BLAS to one thread, then times ``fit_frame`` per frame:
+prints frames per second and latency percentiles, both wall-clock and process CPU time (on a
+machine shared with other jobs, CPU time is the fairer figure; wall time is what the robot sees).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import cv2
+import numpy as np
+
+from flamectl.flame import FitParams, fit_frame
+from flamectl.io.capture import Session
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("session", nargs="?", default=str(REPO.parent / "shared/data/flame-sample"))
+    ap.add_argument("--model", default="arc")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    s = Session.open(args.session)
+    frames = s.frame_list()
+    data = [({c: f.load_image(c) for c in ("cam0", "cam1")}, f.T_cam_nozzle) for f in frames]
+    params = FitParams()
+    fit_frame(data[0][0], s.cameras, data[0][1], s.threshold_K, params, args.model)  # warm caches
+    wall: list[float] = []
+    cpu: list[float] = []
+    errors = 0
+    for _ in range(args.repeat):
+        for images, T in data:
+            w0, c0 = time.perf_counter(), time.process_time()
+            try:
+                fit_frame(images, s.cameras, T, s.threshold_K, params, args.model)
+            except Exception:
+                errors += 1
+            wall.append((time.perf_counter() - w0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+    for name, v in (("wall", np.array(wall)), ("cpu", np.array(cpu))):
+        p50, p90, p99 = np.percentile(v, [50, 90, 99])
+        print(
+            f"{args.model} {name:4s}: {1e3 / v.mean():6.1f} pairs/s  mean {v.mean():6.1f} ms  "
+            f"p50 {p50:6.1f}  p90 {p90:6.1f}  p99 {p99:6.1f}  max {v.max():6.1f} ms  "
+            f"(n={v.size}, errors={errors})"
+        )
+    print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""The fit pipeline on synthetic flames of known arc and width (rendered by flamectl's renderer)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from flame_synth import THRESHOLD_K, synth_flame
+
+from flamectl.errors import FitError
+from flamectl.flame import FitParams, fit_frame
+from flamectl.flame.curves import ArcCurve
+
+WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
+# the acceptance runs with a larger evaluation budget than the real-time default
+ACCURATE = FitParams(max_evals=400, polish_evals=60)
+
+
+def _errors(X_M: list[float], params: FitParams, model: str = "arc") -> tuple[float, float, float]:
+    sf = synth_flame(np.array(X_M), WIDTHS, family=model)
+    r = fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, params, model)
+    u = np.linspace(0.05, 0.95, 19)
+    assert r.model.width is not None and r.model.curve is not None
+    w_err = float(np.max(np.abs(r.model.width.mean(u) - sf.model.width.mean(u))))
+    X = np.asarray(r.model.params["midpoint"])
+    a_err = float("nan")
+    if model == "arc":
+        a_err = float(np.degrees(abs(ArcCurve(X).alpha - ArcCurve(sf.X_M).alpha)))
+    return float(np.linalg.norm(X - sf.X_M)), a_err, w_err
+
+
+@pytest.mark.parametrize("X_M", [[0.0, 0.03, 0.16], [0.02, 0.0, 0.15], [0.03, -0.02, 0.14]])
+def test_arc_recovered(X_M: list[float]) -> None:
+    xm, a, w = _errors(X_M, ACCURATE)
+    assert xm < 0.005 and a < 1.0 and w < 0.003, (xm, a, w)
+
+
+def test_straight_flame_recovered() -> None:
+    xm, a, w = _errors([0.0, 0.0, 0.15], ACCURATE)
+    assert np.isfinite([xm, a, w]).all()
+    assert xm < 0.005 and a < 1.0 and w < 0.003, (xm, a, w)
+
+
+def test_line_model_on_straight_flame() -> None:
+    xm, _, w = _errors([0.01, 0.02, 0.15], ACCURATE, model="line")
+    assert xm < 0.005 and w < 0.003, (xm, w)
+
+
+def test_default_budget_is_close() -> None:
+    xm, a, w = _errors([0.0, 0.03, 0.16], FitParams())
+    assert xm < 0.015 and a < 3.0 and w < 0.005, (xm, a, w)
+
+
+def test_empty_view_is_a_fit_error() -> None:
+    sf = synth_flame(np.array([0.0, 0.0, 0.15]), WIDTHS)
+    images = dict(sf.images)
+    images["cam1"] = np.full_like(images["cam1"], 290.0)
+    with pytest.raises(FitError, match="cam1"):
+        fit_frame(images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K)
