@@ -76,9 +76,10 @@ def render_reflectance(
     """Board reflectance seen by ``camera`` at pose ``T_cam_board`` (1 = paper, 0 = ink, 1 off the
     board) and the fraction of each pixel the board covers; both shape (height, width).
 
-    ``supersample`` defaults to 3 for images up to 320 px wide and 2 above.
+    ``supersample`` defaults to 3 for images up to 320 px wide and 1 above (bilinear texture
+    lookup is smooth enough there).
     """
-    ss = supersample or (3 if camera.width <= 320 else 2)
+    ss = supersample or (3 if camera.width <= 320 else 1)
     tex, ppm, (tx0, ty0) = board_texture(board)
     rays = _rays(camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, ss)
     H, W = camera.height * ss, camera.width * ss

@@ -168,6 +168,7 @@ def nozzle(
     from flamectl.calibration.boards import parse_board_spec
     from flamectl.calibration.nozzle import nozzle_from_images, nozzle_provenance
     from flamectl.calibration.output import update_calibration
+    from flamectl.io.calibfile import load_calibration
 
     b = parse_board_spec(board)
     cam, cam_path = _load_intrinsics(camera, intrinsics_file, config)
@@ -192,6 +193,10 @@ def nozzle(
     for w in res.warnings:
         _warn(w)
     target = out or cam_path
+    old = load_calibration(target) if Path(target).is_file() else None
+    if old is not None and "T_ee_cam" in old.extrinsics:
+        T_ee_nozzle = old.extrinsics["T_ee_cam"] @ res.T_cam_nozzle
+        console.print(f"T_ee_nozzle (with this file's T_ee_cam): {_fmt_T(T_ee_nozzle)}")
     prov = nozzle_provenance(res, b)
     prov["intrinsics"] = str(cam_path)
     update_calibration(target, cam, {"T_cam_nozzle": res.T_cam_nozzle}, prov)
@@ -310,7 +315,10 @@ def hand_eye(
             _warn(f"T_body_cam not written (no arm calibration with T_body_arm: {err})")
     target = out or cam_path
     if target is None:
-        target = Path(dataset) / "handeye.yaml"
+        try:
+            target = _camera_file(ds.camera_name, config)
+        except Exception:
+            target = Path(dataset) / "handeye.yaml"
     best = res.best
     prov: dict[str, Any] = {
         "method": f"opencv hand-eye, best of {len(res.methods)} by leave-one-out: {best.name}",

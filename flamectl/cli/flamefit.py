@@ -163,8 +163,15 @@ def flame_fit(
         typer.Argument(help="Capture session folder (flamectl-capture/1).", show_default=False),
     ],
     model: Annotated[
-        str, typer.Option("--model", "-m", help="Centre-curve model: arc, line, or both.")
-    ] = "arc",
+        str | None,
+        typer.Option(
+            "--model",
+            "-m",
+            help="Centre-curve model: arc, line, or both. Default: the config's flame_fit.model, "
+            "else arc.",
+            show_default=False,
+        ),
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -191,7 +198,7 @@ def flame_fit(
     """
     params, cfg_model, cfg_threshold = _params_from_config(config)
     sess = Session.open(session)
-    choice = model if model != "arc" or cfg_model is None else model
+    choice = model or cfg_model or "arc"
     models = sorted(CURVES) if choice == "both" else [choice]
     for m in models:
         if m not in CURVES:

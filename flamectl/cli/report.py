@@ -30,7 +30,7 @@ def _table_one(rep: Report) -> Table:
     tab.add_column("Model", style="bold")
     for g in t1.groups:
         tab.add_column(g.capitalize() + (" wind" if g != OVERALL else ""), justify="right")
-    for m in t1.models:
+    for m in t1.shown_models:
         row = [model_title(m)]
         for g in t1.groups:
             c = t1.cell(m, g)
@@ -78,14 +78,14 @@ def _table_two(rep: Report) -> Table:
 
 
 def print_summary(rep: Report) -> None:
-    if rep.table1.models:
-        console.print(_table_one(rep))
-    else:
-        console.print("Table I: no fits found.")
-    if rep.table2.rows:
-        console.print(_table_two(rep))
-    else:
-        console.print("Table II: no trial results found.")
+    t1 = _table_one(rep)
+    if not rep.table1.models:
+        t1.caption = "no fits found"
+    console.print(t1)
+    t2 = _table_two(rep)
+    if not rep.table2.rows:
+        t2.caption = "no trial results found"
+    console.print(t2)
     if rep.skipped:
         console.print(f"[yellow]{len(rep.skipped)} input(s) skipped:[/yellow]")
         for s in rep.skipped:
@@ -128,11 +128,13 @@ def report(
         typer.Option("--samples", min=0, help="Frames per wind label drawn in the flame figures."),
     ] = 2,
 ) -> None:
-    """Tables, overlays and plots of trials and flame fits, as a self-contained HTML page and its
-    Markdown twin (plus the figures as PNG and the numbers as CSV/JSON).
+    """Tables, overlays and plots of trials and flame fits: a self-contained HTML page.
 
-    Table I is re-computed from the fits and the session images; damaged or missing inputs are
-    skipped and listed in the report.
+    Also its Markdown twin, the figures as PNG and the numbers as CSV/JSON.
+
+    Table I is re-computed from the fits and the session images, Table II read from result.json.
+
+    Damaged or missing inputs are skipped and listed in the report.
     """
     from flamectl.report.build import build_report, write_report
 

@@ -236,14 +236,14 @@ class SafetyConfig(Section):
     max_burn_s: float = Field(default=10.0, gt=0, le=60)
     flame_threshold_K: float = Field(default=373.15, gt=273.15, lt=2000)
     flame_probe_start_m: float = Field(default=0.02, ge=0, le=0.5)
-    flame_probe_end_m: float = Field(default=0.10, gt=0, le=1.0)
+    flame_probe_end_m: float = Field(default=0.20, gt=0, le=1.0)
     flame_probe_radius_m: float = Field(default=0.01, gt=0, le=0.2, description="probe radius at the tip")
-    flame_probe_cone_deg: float = Field(default=20.0, ge=0, le=60, description="probe widening (wind)")
+    flame_probe_cone_deg: float = Field(default=30.0, ge=0, le=60, description="probe widening (wind)")
     nozzle_head_radius_m: float = Field(
-        default=0.025, ge=0, le=0.2, description="burner head (hot metal): excluded from the probe"
+        default=0.022, ge=0, le=0.2, description="burner head (hot metal): excluded from the probe"
     )
-    nozzle_head_length_m: float = Field(default=0.10, ge=0, le=1.0)
-    flame_min_hot_px: int = Field(default=3, ge=1)
+    nozzle_head_length_m: float = Field(default=0.17, ge=0, le=1.0, description="head + neck")
+    flame_min_hot_px: int = Field(default=5, ge=1)
     flame_views: Literal["any", "all"] = Field(
         default="all",
         description="views (with the probe in the image) that must see the flame: 'all' is fail-safe "
@@ -270,10 +270,9 @@ class SafetyConfig(Section):
     person_check: bool = True
     person_temp_min_K: float = Field(default=303.15, gt=0)
     person_temp_max_K: float = Field(default=313.15, gt=0)
-    person_hot_K: float = Field(
-        default=318.15, gt=0, description="blobs touching hotter pixels are heated objects, not people"
-    )
-    person_min_blob_px: int = Field(default=12, ge=1)
+    person_min_blob_px: int = Field(default=30, ge=1)
+    person_hot_margin_px: int = Field(default=4, ge=0, le=20, description="cut around hotter pixels")
+    person_min_width_px: int = Field(default=5, ge=1, le=31, description="thinner is not a person")
     person_min_contrast_K: float = Field(
         default=5.0, ge=0, le=30, description="a person's blob is this much warmer than the view's median"
     )
@@ -290,8 +289,8 @@ class SafetyConfig(Section):
         if self.flame_probe_end_m <= self.flame_probe_start_m:
             msg = "flame_probe_end_m must be greater than flame_probe_start_m"
             raise ValueError(msg)
-        if not self.person_temp_min_K < self.person_temp_max_K <= self.person_hot_K:
-            msg = "expected person_temp_min_K < person_temp_max_K <= person_hot_K"
+        if not self.person_temp_min_K < self.person_temp_max_K:
+            msg = "expected person_temp_min_K < person_temp_max_K"
             raise ValueError(msg)
         if self.watchdog_period_s >= self.watchdog_timeout_s:
             msg = "watchdog_period_s must be shorter than watchdog_timeout_s"
@@ -324,7 +323,7 @@ class MissionConfig(Section):
     onnx_class_ids: tuple[int, ...] | None = None
     exg_min: float = Field(default=0.12, ge=0, le=2)
     min_weed_area_px: int = Field(default=30, ge=1)
-    nominal_flame_length_m: float = Field(default=0.25, gt=0.02, le=1.5)
+    nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
     fit_frames: int = Field(default=5, ge=1, le=50)
     update_frames: int = Field(default=3, ge=0, le=50)
     neighbour_margin_m: float = Field(default=0.03, ge=0)

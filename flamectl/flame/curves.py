@@ -15,7 +15,8 @@ New families register in :data:`CURVES`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -76,21 +77,34 @@ class CurveFamily(Protocol):
         ...
 
 
+def _sinc1(x: float) -> float:
+    return 1.0 - x * x / 6.0 if abs(x) < 1e-4 else math.sin(x) / x
+
+
 @dataclass(frozen=True)
 class ArcCurve:
     """Circular arc from the nozzle, tangent to +Z, with midpoint ``X_M`` (3,) in {H}.
 
-    ``kappa`` = 1/r is 0 for the straight limit; ``beta`` is 0 then.
+    ``kappa`` = 1/r is 0 for the straight limit; ``beta`` is 0 then. Derived values are computed
+    once, at construction (the search builds thousands of these).
     """
 
     X_M: Array
+    alpha: float = field(init=False)
+    kappa: float = field(init=False)
+    length: float = field(init=False)
+    _e: Array = field(init=False, repr=False)
 
-    @property
-    def alpha(self) -> float:
-        """Central angle (rad), in [0, 2π]."""
-        n = float(np.linalg.norm(self.X_M))
-        rho = float(np.linalg.norm(self.X_M[:2]))
-        return 4.0 * float(np.arcsin(np.clip(rho / n, 0.0, 1.0)))
+    def __post_init__(self) -> None:
+        X = self.X_M
+        n = math.sqrt(float(X[0] * X[0] + X[1] * X[1] + X[2] * X[2]))
+        rho = math.hypot(float(X[0]), float(X[1]))
+        q = math.asin(min(max(rho / n, 0.0), 1.0)) if n > 0 else 0.0  # α/4
+        object.__setattr__(self, "alpha", 4.0 * q)
+        object.__setattr__(self, "kappa", 2.0 * math.sin(q) / n if n > 0 else 0.0)
+        object.__setattr__(self, "length", 2.0 * n / _sinc1(q))
+        e = np.array([X[0] / rho, X[1] / rho, 0.0]) if rho > 1e-15 else np.array([1.0, 0.0, 0.0])
+        object.__setattr__(self, "_e", e)
 
     @property
     def beta(self) -> float:
@@ -98,31 +112,13 @@ class ArcCurve:
         return float(np.arctan2(self.X_M[1], self.X_M[0]))
 
     @property
-    def kappa(self) -> float:
-        """Curvature 1/r (1/m); 0 when straight."""
-        n = float(np.linalg.norm(self.X_M))
-        return 2.0 * float(np.sin(self.alpha / 4.0)) / n
-
-    @property
     def radius(self) -> float:
         """Arc radius r (m); inf when straight."""
         k = self.kappa
         return float("inf") if k <= 0 else 1.0 / k
 
-    @property
-    def length(self) -> float:
-        n = float(np.linalg.norm(self.X_M))
-        q = self.alpha / 4.0
-        return float(2.0 * n / _sinc(q))
-
     def _frame(self) -> tuple[Array, Array]:
-        rho = float(np.linalg.norm(self.X_M[:2]))
-        e = (
-            np.array([self.X_M[0] / rho, self.X_M[1] / rho, 0.0])
-            if rho > 1e-15
-            else np.array([1.0, 0.0, 0.0])
-        )
-        return e, np.array([0.0, 0.0, 1.0])
+        return self._e, np.array([0.0, 0.0, 1.0])
 
     def points(self, s: ArrayLike) -> Array:
         s = np.asarray(s, dtype=np.float64).reshape(-1)
@@ -130,8 +126,11 @@ class ArcCurve:
         x = k * s / 2.0
         h = s * np.sin(x) * _sinc(x)  # 2 sin²(κs/2)/κ
         z = s * _sinc(k * s)  # sin(κs)/κ
-        e, ez = self._frame()
-        return np.asarray(h[:, None] * e + z[:, None] * ez, dtype=np.float64)
+        out = np.empty((s.size, 3))
+        out[:, 0] = h * self._e[0]
+        out[:, 1] = h * self._e[1]
+        out[:, 2] = z
+        return out
 
     def tangents(self, s: ArrayLike) -> Array:
         s = np.asarray(s, dtype=np.float64).reshape(-1)
@@ -176,7 +175,7 @@ class LineCurve:
 
 def _as_point(p: ArrayLike, what: str) -> Array:
     a = np.asarray(p, dtype=np.float64).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not math.isfinite(float(a[0] + a[1] + a[2])):
         msg = f"{what}: expected 3 finite numbers, got {a.tolist()}"
         raise GeometryError(msg)
     return a
@@ -197,19 +196,18 @@ class ArcFamily:
         return self.from_params(X_M).X_M
 
     def params_from_tip(self, tip: ArrayLike) -> Array:
-        T = _as_point(tip, "arc tip").copy()
-        T[2] = max(T[2], _MIN_NORM)
-        n = float(np.linalg.norm(T))
-        rho = float(np.linalg.norm(T[:2]))
-        alpha = 2.0 * float(np.arcsin(np.clip(rho / n, 0.0, 1.0)))  # the chord to the tip: α/2
-        k = 2.0 * float(np.sin(alpha / 2.0)) / n
-        length = float(n / _sinc(alpha / 2.0))
-        half = length / 2.0
+        T = _as_point(tip, "arc tip")
+        tx, ty, tz = float(T[0]), float(T[1]), max(float(T[2]), _MIN_NORM)
+        n = math.sqrt(tx * tx + ty * ty + tz * tz)
+        rho = math.hypot(tx, ty)
+        half_alpha = math.asin(min(rho / n, 1.0))  # the chord to the tip makes α/2 with +Z
+        k = 2.0 * math.sin(half_alpha) / n
+        half = 0.5 * n / _sinc1(half_alpha)
         x = k * half / 2.0
-        h = half * float(np.sin(x) * _sinc(x))
-        z = half * float(_sinc(k * half))
-        e = T[:2] / rho if rho > 1e-15 else np.array([1.0, 0.0])
-        return np.array([h * e[0], h * e[1], z])
+        h = half * math.sin(x) * _sinc1(x)
+        z = half * _sinc1(k * half)
+        ex, ey = (tx / rho, ty / rho) if rho > 1e-15 else (1.0, 0.0)
+        return np.array([h * ex, h * ey, z])
 
 
 class LineFamily:

@@ -98,14 +98,16 @@ def simplex_search(
 
     n = x0.size
     sim = np.vstack([x0, x0 + np.diag(steps)])
-    best = [x0.copy(), f0]
-    count = [0]
+    best_x = x0.copy()
+    best_f = f0
+    count = 0
 
     def g(y: Array) -> float:
-        count[0] += 1
+        nonlocal best_x, best_f, count
+        count += 1
         fy = f(y)
-        if fy > best[1]:
-            best[0], best[1] = y.copy(), fy
+        if fy > best_f:
+            best_x, best_f = y.copy(), fy
         return -fy
 
     tol = float(np.min(min_steps / np.maximum(steps, 1e-300)))
@@ -126,7 +128,7 @@ def simplex_search(
             "adaptive": n > 4,
         },
     )
-    return best[0], float(best[1]), count[0]
+    return best_x, float(best_f), count
 
 
 def compass_search(
@@ -266,6 +268,10 @@ class _Problem:
             return -1.0
         if t is None:
             return -1.0
+        fast = getattr(self.objective, "score_rasters", None)
+        if fast is not None:
+            render_views(t[0], t[1], self.viewset, read=False)
+            return float(fast(self.viewset))
         return self.objective(render_views(t[0], t[1], self.viewset))
 
 
@@ -305,7 +311,7 @@ def _start_tips(
     with_c = [v for v in views if v.centroid_px is not None]
     if len(with_c) >= 2:
         try:
-            norm = [v.camera.undistort_points(v.centroid_px)[0] for v in with_c]
+            norm = [v.camera.undistort_points(np.asarray(v.centroid_px))[0] for v in with_c]
             X_M = triangulate_dlt(norm, [v.T_cam_nozzle[:3] for v in with_c])
             if np.all(np.isfinite(X_M)) and np.linalg.norm(X_M) > 1e-3:
                 c = family.from_params(family.params_from_midpoint(X_M))

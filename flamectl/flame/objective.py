@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import ConfigError
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.flame.tube import Mask
+from flamectl.flame.tube import Mask, ViewSet
 
 
 class Objective(Protocol):
@@ -32,6 +32,7 @@ class SumIoU:
         self.obs = [np.asarray(v.flame & v.valid, dtype=np.bool_) for v in views]
         self.valid = [v.valid for v in views]
         self.n_obs = [int(np.count_nonzero(o)) for o in self.obs]
+        self._weights: dict[tuple[int, int], tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
 
     def per_view(self, rendered: Sequence[Mask]) -> list[float]:
         out = []
@@ -44,6 +45,21 @@ class SumIoU:
 
     def __call__(self, rendered: Sequence[Mask]) -> float:
         return float(sum(self.per_view(rendered)))
+
+    def score_rasters(self, views: ViewSet) -> float:
+        """The same sum computed in raster space (dot products with per-raster-pixel counts)."""
+        total = 0.0
+        for i, ras in enumerate(views.rasters):
+            key = (i, id(ras))
+            w = self._weights.get(key)
+            if w is None:
+                w = (ras.weights(self.obs[i]), ras.weights(self.valid[i]))
+                self._weights[key] = w
+            b = ras.buffer.ravel()
+            inter = float(b @ w[0])
+            union = self.n_obs[i] + float(b @ w[1]) - inter
+            total += inter / union if union > 0 else 0.0
+        return total
 
 
 ObjectiveFactory = Callable[[Sequence[ViewObservation]], Objective]

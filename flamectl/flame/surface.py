@@ -9,6 +9,7 @@ width (its distance to the curve) at an arc-length fraction.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,7 +120,7 @@ def single_view_points(
 
 
 def width_samples(
-    views: list[ViewObservation],
+    views: Sequence[ViewObservation],
     poly: Polyline,
     d_m: float,
     theta_rad: float,

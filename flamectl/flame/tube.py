@@ -98,7 +98,7 @@ class ViewRaster:
         )  # rows, cols
         rc = np.rint((ideal - lo) * scale).astype(np.int64)
         self.index = rc[:, 1] * self.size[1] + rc[:, 0]
-        self.buffer = np.zeros(self.size, dtype=np.uint8)
+        self.buffer = np.zeros(self.size, dtype=np.float32)  # float32: IoU by BLAS dot products
         f = np.array([camera.fx, camera.fy]) * scale
         c = (np.array([camera.cx, camera.cy]) - lo) * scale
         self._f = f * (1 << _SHIFT)
@@ -112,14 +112,18 @@ class ViewRaster:
         xy = points_in_cam[..., :2] / z[..., None]
         out = xy * self._f + self._c
         np.clip(out, -(2**26), 2**26, out=out)
-        return out.astype(np.int32)
+        return np.asarray(out.astype(np.int32), dtype=np.int32)
 
     def read(self) -> Mask:
         """The real image's mask from the raster buffer."""
-        return np.asarray(
-            self.buffer.ravel()[self.index].view(np.bool_).reshape(self.camera.shape),
-            dtype=np.bool_,
+        return np.asarray(self.buffer.ravel()[self.index] > 0, dtype=np.bool_).reshape(
+            self.camera.shape
         )
+
+    def weights(self, mask: Mask) -> NDArray[np.float32]:
+        """Per raster pixel, how many pixels of ``mask`` (H, W) read it (for raster-space sums)."""
+        w = np.bincount(self.index, weights=mask.ravel().astype(np.float64), minlength=self.buffer.size)
+        return np.asarray(w, dtype=np.float32)
 
 
 _RASTERS: weakref.WeakKeyDictionary[PinholeCamera, dict[int, ViewRaster]] = (
@@ -211,6 +215,10 @@ class ViewSet:
         self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
         self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
         self.shrink = np.array([ras.shrink_per_z for ras in self.rasters])
+        self.fx = np.array([ras._f[0] for ras in self.rasters])
+        self.fy = np.array([ras._f[1] for ras in self.rasters])
+        self.cx = np.array([ras._c[0] for ras in self.rasters])
+        self.cy = np.array([ras._c[1] for ras in self.rasters])
 
 
 def _cross3(a: Array, b: Array) -> Array:
@@ -219,10 +227,11 @@ def _cross3(a: Array, b: Array) -> Array:
     )
 
 
-def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
+def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True) -> list[Mask]:
     """Silhouettes of one tube in several views at once (the search's hot loop).
 
-    The returned masks alias per-raster buffers: copy them to keep them across calls.
+    With ``read=False`` only the rasters (``views.rasters[i].buffer``) are filled and an empty
+    list is returned (for objectives that score in raster space).
     """
     rasters = views.rasters
     nv = len(rasters)
@@ -231,31 +240,36 @@ def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
     Rs = views.Rs
     C = center @ views.RsT + views.ts[:, None, :]  # (V, N, 3)
     shrink = views.shrink
-    # contour generators of all balls in all views
-    d2 = (C * C).sum(axis=2)
+    # contour generators of all balls in all views, straight to fixed-point raster coordinates
+    cx, cy, cz = C[..., 0], C[..., 1], C[..., 2]
+    d2 = cx * cx + cy * cy + cz * cz
     r2 = r * r
     inside = d2 <= r2 * (1 + 1e-9)
-    d2s = np.where(inside, 4.0 * r2, d2)
-    inv = 1.0 / np.sqrt(d2s)
-    axis = C * inv[..., None]
-    cen = C * (1.0 - r2 / d2s)[..., None]
-    z = np.maximum(C[..., 2], _NEAR_M)
-    rho = np.maximum(r * np.sqrt(np.maximum(1.0 - r2 / d2s, 0.0)) - shrink[:, None] * z, 0.0)
-    rho = np.where(inside, 1e3, rho * _AREA_SCALE)
-    # one helper axis per view: the balls of one flame lie within the camera's field of view
-    e1 = np.empty_like(C)
-    e1[..., 0] = 0.0
-    e1[..., 1] = axis[..., 2]
-    e1[..., 2] = -axis[..., 1]  # axis × x̂
-    e1 *= (1.0 / np.sqrt(np.maximum((e1 * e1).sum(axis=2), 1e-300)))[..., None]
-    e2 = np.empty_like(C)
-    e2[..., 0] = axis[..., 1] * e1[..., 2] - axis[..., 2] * e1[..., 1]
-    e2[..., 1] = axis[..., 2] * e1[..., 0] - axis[..., 0] * e1[..., 2]
-    e2[..., 2] = axis[..., 0] * e1[..., 1] - axis[..., 1] * e1[..., 0]
-    outl = cen[:, :, None, :] + (rho[..., None, None]) * (
-        _COS[None, None, :, None] * e1[:, :, None, :]
-        + _SIN[None, None, :, None] * e2[:, :, None, :]
-    )  # (V, N, m, 3)
+    any_inside = bool(inside.any())
+    if any_inside:
+        d2 = np.where(inside, 4.0 * r2, d2)
+    k = 1.0 - r2 / d2
+    inv = 1.0 / np.sqrt(d2)
+    ax, ay, az = cx * inv, cy * inv, cz * inv
+    rho = r * np.sqrt(np.maximum(k, 0.0)) - shrink[:, None] * np.maximum(cz, _NEAR_M)
+    rho = np.maximum(rho, 0.0) * _AREA_SCALE
+    if any_inside:
+        rho = np.where(inside, 1e3, rho)
+    ne = 1.0 / np.sqrt(np.maximum(ay * ay + az * az, 1e-300))
+    e1y, e1z = az * ne, -ay * ne  # e1 = axis × x̂ (normalised); e1x = 0
+    e2x, e2y, e2z = ay * e1z - az * e1y, -ax * e1z, ax * e1y  # e2 = axis × e1
+    rr = rho[..., None]
+    Px = (cx * k)[..., None] + rr * (_SIN * e2x[..., None])
+    Py = (cy * k)[..., None] + rr * (_COS * e1y[..., None] + _SIN * e2y[..., None])
+    Pz = (cz * k)[..., None] + rr * (_COS * e1z[..., None] + _SIN * e2z[..., None])
+    iz = 1.0 / np.maximum(Pz, _NEAR_M)
+    U = Px * iz * views.fx[:, None, None] + views.cx[:, None, None]
+    W = Py * iz * views.fy[:, None, None] + views.cy[:, None, None]
+    fixed_all = np.empty(U.shape + (2,), dtype=np.int32)
+    np.clip(U, -(2.0**26), 2.0**26, out=U)
+    np.clip(W, -(2.0**26), 2.0**26, out=W)
+    fixed_all[..., 0] = U
+    fixed_all[..., 1] = W
     # the cut disk at center[0] (in {H}, then per view)
     axis0 = center[1] - center[0]
     seg0 = float(np.sqrt(axis0 @ axis0))
@@ -270,14 +284,15 @@ def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
     for v in range(nv):
         ras = rasters[v]
         buf = ras.buffer
-        buf[:] = 0
-        fixed = ras.to_fixed(outl[v])
+        buf.fill(0.0)
+        fixed = fixed_all[v]
         if seg0 > 1e-12 and n >= 2:
             rr = max(rc - shrink[v] * max(float(C[v, 0, 2]), _NEAR_M), 0.0) * _AREA_SCALE
             rim = C[v, 0] + rr * (ring_H @ Rs[v].T)
             pts = [ras.to_fixed(rim), fixed[1]]
             if not cone:
-                front = (outl[v, 0] - C[v, 0]) @ (Rs[v] @ a0) >= 0
+                ring0 = np.stack([Px[v, 0], Py[v, 0], Pz[v, 0]], axis=1)
+                front = (ring0 - C[v, 0]) @ (Rs[v] @ a0) >= 0
                 if np.any(front):
                     pts.append(fixed[0][front])
             cv2.fillConvexPoly(buf, cv2.convexHull(np.concatenate(pts)), 1, cv2.LINE_8, _SHIFT)
@@ -286,7 +301,8 @@ def render_views(center: Array, radius: Array, views: ViewSet) -> list[Mask]:
             cv2.fillConvexPoly(buf, hull, 1, cv2.LINE_8, _SHIFT)
         if n == 1:
             cv2.fillConvexPoly(buf, cv2.convexHull(fixed[0]), 1, cv2.LINE_8, _SHIFT)
-        out.append(ras.read())
+        if read:
+            out.append(ras.read())
     return out
 
 

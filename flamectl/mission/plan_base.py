@@ -7,11 +7,10 @@ height — for the middle of the feasible range). The base goal puts the weed th
 weed, the body origin sits at ``weed − R(yaw) (T_body_arm.xy + (reach_m, 0))``.
 
 The approach direction starts at the bearing from the robot's current position to the weed and
-turns in steps to either side until the robot's footprint (a rectangle, with clearance) covers no
-plant and the line from the arm to the weed passes no other plant closer than ``corridor_m``; the
-candidate needing the shortest walk among the first feasible bearings wins. The weed itself only
-has to lie outside the bare footprint (the arm reaches over the nose), other plants outside the
-footprint grown by the clearance.
+turns in steps to either side until no foot of the robot stands on or next to a plant (nor the body
+over a plant taller than its belly, :class:`BodyShape`) and the line from the arm to the weed passes
+no other plant closer than ``corridor_m``; the candidate needing the shortest walk among the first
+feasible bearings wins.
 """
 
 from __future__ import annotations
@@ -34,28 +33,42 @@ class PlanningError(FlamectlError):
 
 @dataclass(frozen=True)
 class BodyShape:
-    """The base's footprint on the ground: a rectangle about the body origin (Spot: 1.1 × 0.5 m)."""
+    """What of the base touches plants: its feet (and, for plants taller than the belly, the body).
+
+    Spot: body 1.1 × 0.5 m about the body origin, the belly ~0.3 m above the ground when standing,
+    feet ~0.3 m ahead/behind and ~0.17 m to the sides of the origin. A plant must stay
+    ``clearance_m`` away from every foot; a plant taller than ``belly_m`` also from the body outline.
+    """
 
     front_m: float = 0.55
     back_m: float = 0.55
     half_width_m: float = 0.25
-    clearance_m: float = 0.10
+    feet: tuple[tuple[float, float], ...] = ((0.32, 0.17), (0.32, -0.17), (-0.32, 0.17), (-0.32, -0.17))
+    foot_radius_m: float = 0.08
+    belly_m: float = 0.30
+    clearance_m: float = 0.08
 
-    def covers(self, pose: Pose2D, xy: Array, radius_m: float = 0.0) -> bool:
-        """Whether a plant (centre ``xy``, radius) touches the footprint at ``pose`` (+ clearance)."""
+    def covers(self, pose: Pose2D, xy: Array, radius_m: float = 0.0, height_m: float = 0.0) -> bool:
+        """Whether a plant (centre ``xy``, radius, height) is too close to the base at ``pose``."""
         c, s = np.cos(pose.yaw), np.sin(pose.yaw)
         d = np.asarray(xy, dtype=np.float64)[:2] - [pose.x, pose.y]
         lx, ly = c * d[0] + s * d[1], -s * d[0] + c * d[1]
         m = self.clearance_m + radius_m
-        return bool(-self.back_m - m <= lx <= self.front_m + m and abs(ly) <= self.half_width_m + m)
+        for fx, fy in self.feet:
+            if np.hypot(lx - fx, ly - fy) <= self.foot_radius_m + m:
+                return True
+        if height_m > self.belly_m:
+            return bool(-self.back_m - m <= lx <= self.front_m + m and abs(ly) <= self.half_width_m + m)
+        return False
 
 
 @dataclass(frozen=True)
 class Plant:
-    """A plant known in odom: centre (x, y) and radius."""
+    """A plant known in odom: centre (x, y), radius and height above the ground (m)."""
 
     xy: tuple[float, float]
     radius_m: float
+    height_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -129,8 +142,8 @@ def plan_base(
     for off in offsets:
         yaw = bearing + np.radians(off)
         pose = goal_for_bearing(w, yaw, arm, reach_m)
-        blocked = body.covers(pose, w, weed_radius_m - body.clearance_m) or any(
-            body.covers(pose, np.asarray(p.xy), p.radius_m) for p in others
+        blocked = body.covers(pose, w, weed_radius_m) or any(
+            body.covers(pose, np.asarray(p.xy), p.radius_m, p.height_m) for p in others
         )
         if not blocked and corridor_m > 0:
             c, s = np.cos(yaw), np.sin(yaw)

@@ -26,7 +26,16 @@ _ROT_WEIGHT_M = 0.2
 class IkHelper:
     """Seeded IK for one arm (see the module docstring). Deterministic (fixed table seed)."""
 
-    def __init__(self, arm: Any, n_table: int = 3000, seed: int = 0, pos_tol_m: float = 2e-4, rot_tol: float = 2e-3) -> None:
+    def __init__(
+        self,
+        arm: Any,
+        n_table: int = 4000,
+        seed: int = 0,
+        pos_tol_m: float = 2e-4,
+        rot_tol: float = 2e-3,
+        table: tuple[Array, Array, Array] | None = None,
+        max_cost: float = 0.4,
+    ) -> None:
         self.arm = arm
         self.lo = np.asarray(arm.joint_lower_rad, dtype=np.float64)
         self.hi = np.asarray(arm.joint_upper_rad, dtype=np.float64)
@@ -34,12 +43,18 @@ class IkHelper:
         self.seed = seed
         self.pos_tol_m = pos_tol_m
         self.rot_tol = rot_tol
-        self._Q: Array | None = None
-        self._P: Array | None = None
-        self._R: Array | None = None
+        self._Q: Array | None = table[0] if table else None
+        self._P: Array | None = table[1] if table else None
+        self._R: Array | None = table[2] if table else None
+        self.max_cost = max_cost
         self.recent: list[Array] = []
         self.calls = 0
         self.failures = 0
+
+    def table(self) -> tuple[Array, Array, Array]:
+        """(configurations (N, 6), flange positions (N, 3), flattened rotations (N, 9)); shareable
+        between helpers of arms with the same kinematics."""
+        return self._table()
 
     def _table(self) -> tuple[Array, Array, Array]:
         if self._Q is None:
@@ -50,13 +65,15 @@ class IkHelper:
         assert self._P is not None and self._R is not None
         return self._Q, self._P, self._R
 
-    def nearest(self, T_arm_ee: Array, k: int = 3) -> Array:
-        """The ``k`` table configurations whose flange poses are closest to ``T_arm_ee``."""
+    def nearest(self, T_arm_ee: Array, k: int = 3) -> tuple[Array, Array]:
+        """The ``k`` table configurations whose flange poses are closest to ``T_arm_ee``, and their
+        pose distances (m + 0.2 × chordal rotation)."""
         Q, P, R = self._table()
         c = np.linalg.norm(P - T_arm_ee[:3, 3], axis=1) + _ROT_WEIGHT_M * np.linalg.norm(
             R - T_arm_ee[:3, :3].reshape(9), axis=1
         )
-        return Q[np.argsort(c)[:k]]
+        idx = np.argsort(c)[:k]
+        return Q[idx], c[idx]
 
     def _residual(self, q: Array, T: Array) -> Array:
         F = np.asarray(self.arm.forward_kinematics(q), dtype=np.float64)
@@ -67,7 +84,7 @@ class IkHelper:
         x0 = np.clip(q0, self.lo + eps, self.hi - eps)
         res = least_squares(
             self._residual, x0, bounds=(self.lo, self.hi), args=(T,), method="trf",
-            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=40,
+            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=25,
         )
         q = np.clip(res.x, self.lo, self.hi)
         F = np.asarray(self.arm.forward_kinematics(q), dtype=np.float64)
@@ -88,7 +105,11 @@ class IkHelper:
             fk = [np.asarray(self.arm.forward_kinematics(q))[:3, 3] for q in self.recent]
             j = int(np.argmin([np.linalg.norm(p - T[:3, 3]) for p in fk]))
             starts.append(self.recent[j])
-        starts += list(self.nearest(T, 3))
+        near, cost = self.nearest(T, 2)
+        if not starts and cost[0] > self.max_cost:
+            self.failures += 1  # nothing in the table comes close: not reachable
+            return None
+        starts += list(near)
         for q0 in starts:
             q = self._local(T, q0)
             if q is None:

@@ -29,6 +29,7 @@ here; :func:`flamectl.mission.truth.score_truth` adds it to result.json afterwar
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.config.schema import Config
-from flamectl.errors import FitError, FlamectlError, HardwareError, MissionAborted, SafetyError
+from flamectl.errors import FitError, FlamectlError, HardwareError, LockoutError, MissionAborted, SafetyError
 from flamectl.flame.params import FitParams
 from flamectl.flame.tube import Tube, render_cylinder
 from flamectl.geometry.camera import PinholeCamera
@@ -50,8 +51,8 @@ from flamectl.mission.aim import (
     AimTarget,
     ArmModel,
     Neighbour,
-    choose_orientation,
     nominal_tube,
+    nozzle_rotation,
     plan_aim,
 )
 from flamectl.mission.chain import Chain, chain_of
@@ -59,6 +60,7 @@ from flamectl.mission.detect import Detector, make_detector
 from flamectl.mission.estimate import FlameEstimate, ThermalPair, fit_pairs
 from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene, nearest_plant
 from flamectl.mission.plan_base import BodyShape, Plant, PlanningError, plan_base, sweet_spot, weed_in_arm
+from flamectl.mission.reach import IkHelper
 from flamectl.mission.trialdir import TrialDir
 from flamectl.mission.verify import evaluate, hotspot_mask, overlay, reproject_mask
 
@@ -74,9 +76,21 @@ class StageError(MissionAborted):
 
 @dataclass
 class RunCache:
-    """What trials of one run share: the flaming sweet spot per body height."""
+    """What trials of one run share: the flaming sweet spot per body height, the IK seed table,
+    and which camera/nozzle rolls the arm could reach last (tried first next time)."""
 
     reach_m: dict[float, float] = field(default_factory=dict)
+    ik_table: tuple[Array, Array, Array] | None = None
+    camera_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
+    nozzle_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
+    tilts: list[float] = field(default_factory=lambda: [0.0, 10.0, 20.0, 30.0])
+
+    @staticmethod
+    def prefer(order: list[float], value: float) -> None:
+        """Move ``value`` to the front of ``order``."""
+        if value in order:
+            order.remove(value)
+        order.insert(0, value)
 
 
 @dataclass
@@ -109,6 +123,8 @@ class Mission:
         self.ev = self.td.events
         self.threshold_K = float(self.config.flame_fit.threshold_K or self.config.safety.flame_threshold_K)
         self.thermal_cams = {n: c.intrinsics for n, c in self.robot.thermal.items()}
+        self.ik = IkHelper(self.robot.arm, table=self.cache.ik_table)
+        self.cache.ik_table = self.ik.table()
 
     # -- helpers ---------------------------------------------------------------------------
     def stage(self, name: str, detail: str = "") -> None:
@@ -125,7 +141,7 @@ class Mission:
         arm = self.robot.arm
         T_ob = np.asarray(self.robot.base.T_odom_body()) if T_odom_body is None else T_odom_body
         return ArmModel(
-            lambda T, q: arm.inverse_kinematics(T, q),
+            lambda T, q: self.ik.solve(T, q),
             np.asarray(arm.joint_lower_rad),
             np.asarray(arm.joint_upper_rad),
             compose(T_ob, self.robot.extrinsics["T_body_arm"]),
@@ -139,8 +155,7 @@ class Mission:
     def ik_for_camera(self, T_odom_cam: Array, key: str = "T_ee_rgbd") -> Array | None:
         T_odom_ee = compose(T_odom_cam, invert(self.robot.extrinsics[key]))
         T_arm_ee = compose(invert(self.chain().T_odom_arm), T_odom_ee)
-        q = self.robot.arm.inverse_kinematics(T_arm_ee, self.q_seed)
-        return None if q is None else np.asarray(q, dtype=np.float64)
+        return self.ik.solve(T_arm_ee, self.q_seed)
 
     def read_rgbd(self, stage: str) -> tuple[RgbdFrame, Array]:
         if self.robot.rgbd is None:
@@ -152,31 +167,35 @@ class Mission:
         self.td.add_rgbd(frame.color_bgr, frame.depth_m, frame.intrinsics, frame.t, stage, T, ch.T_body_rgbd)
         return frame, T
 
-    def look_at_ground(self, target: Array, eyes: list[Array]) -> Array | None:
-        """Joint angles putting the RGB-D camera at one of ``eyes`` looking at ``target`` (odom)."""
+    def look_at_ground(self, target: Array, eyes: list[Array], accept: Callable[[Array], bool] | None = None) -> Array | None:
+        """Joint angles putting the RGB-D camera at one of ``eyes`` looking at ``target`` (odom).
+
+        The camera's roll about its axis is free (detection does not care which way is up): the
+        roll that worked last is tried first."""
         for eye in eyes:
-            for up in ((0.0, 0.0, 1.0), None):
-                if up is None:  # looking almost straight down: image "up" away from the body
-                    fwd = np.asarray(target[:2]) - self.chain().T_odom_arm[:2, 3]
-                    up = (*(fwd / max(np.linalg.norm(fwd), 1e-9)), 0.0)
-                T = look_at(eye, target, up=up)
+            for roll in list(self.cache.camera_rolls):
+                a = np.radians(roll)
+                Rz = np.eye(4)
+                Rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+                T = compose(look_at(eye, target, up=(0.0, 0.0, 1.0)), Rz)
                 q = self.ik_for_camera(T)
-                if q is not None:
+                if q is not None and (accept is None or accept(q)):
+                    RunCache.prefer(self.cache.camera_rolls, roll)
                     return q
         return None
 
     # -- 1. detect ---------------------------------------------------------------------------
     def survey(self) -> SceneLocation:
+        """Look ahead (then to the sides) from a raised arm until plants are in view."""
         self.stage("detect", "survey")
         ch = self.chain()
-        arm_xy = ch.T_odom_arm[:3, 3]
+        arm_p = ch.T_odom_arm[:3, 3]
         yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
-        best: SceneLocation | None = None
-        for turn_deg in (0.0, 35.0, -35.0, 70.0, -70.0):
+        for turn_deg in (0.0, 35.0, -35.0, 65.0, -65.0):
             a = yaw + np.radians(turn_deg)
             d = np.array([np.cos(a), np.sin(a), 0.0])
-            ground = np.array([arm_xy[0], arm_xy[1], self.ground_z]) + self.m.survey_range_m * d
-            eyes = [arm_xy + 0.25 * d + np.array([0.0, 0.0, h]) for h in (0.3, 0.2, 0.4)]
+            ground = np.array([arm_p[0], arm_p[1], self.ground_z]) + self.m.survey_range_m * d
+            eyes = [arm_p + fwd * d + np.array([0.0, 0.0, up]) for fwd, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))]
             q = self.look_at_ground(ground, eyes)
             if q is None:
                 continue
@@ -186,51 +205,94 @@ class Mission:
             if scene.ground_z is not None:
                 self.ground_z = scene.ground_z
             if scene.plants:
-                best = scene
-                break
-        if best is None:
-            msg = "detect: no weed in any survey view"
-            raise StageError(msg)
-        return best
+                return scene
+        msg = "detect: no weed in any survey view"
+        raise StageError(msg)
 
     def pick_target(self, scene: SceneLocation) -> PlantLocation:
         body = self.robot.base.T_odom_body()[:2, 3]
         return min(scene.plants, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
 
     # -- 2. base -----------------------------------------------------------------------------
+    def burn(self, seconds: float, on_frames: Callable[[dict[str, ThermalFrame]], None]) -> Any:
+        """Arm at the current flange pose and burn; one more ignition trial if the first fails
+        (the controller enforces the purge time and locks out after its limit)."""
+        for attempt in range(2):
+            self.torch.arm(self.robot.arm.forward_kinematics())
+            n_failed = len(self.ev.of("ignition_failed"))
+            try:
+                return self.torch.burn(seconds, on_frames=on_frames)
+            except SafetyError:
+                failed_ignition = len(self.ev.of("ignition_failed")) > n_failed
+                if not failed_ignition or attempt == 1 or isinstance(sys.exc_info()[1], LockoutError):
+                    raise
+                self.stage(self.ev.of("stage")[-1].get("name", "flame_fit"), "ignition failed: retrying")
+        msg = "unreachable"  # pragma: no cover
+        raise AssertionError(msg)
+
+    def orientations(self, azimuth_rad: float) -> list[tuple[float, float, Array]]:
+        """Candidate nozzle orientations (tilt°, roll°, R), the ones that worked last first."""
+        return [
+            (t, r, nozzle_rotation(azimuth_rad, np.radians(t), np.radians(r)))
+            for t in self.cache.tilts
+            for r in self.cache.nozzle_rolls
+        ]
+
+    def remember(self, tilt: float, roll: float) -> None:
+        RunCache.prefer(self.cache.tilts, tilt)
+        RunCache.prefer(self.cache.nozzle_rolls, roll)
+
     def reach(self) -> float:
-        """The sweet spot distance (arm frame, straight ahead) for the current body height."""
+        """The sweet spot distance (arm frame, straight ahead) for the current body height: the
+        middle of the distances at which the nominal flame can be aimed at a weed."""
         T_ob = np.asarray(self.robot.base.T_odom_body())
         h = round(float(T_ob[2, 3] - self.ground_z), 2)
         if h in self.cache.reach_m:
             return self.cache.reach_m[h]
-        # a body standing at the origin facing +x at this height
-        T0 = np.eye(4)
+        self.stage("base", "finding the flaming workspace")
+        T0 = np.eye(4)  # a body standing at the origin facing +x at this height
         T0[2, 3] = self.ground_z + h
         arm = self.arm_model(T0)
         tube = nominal_tube(self.m.nominal_flame_length_m)
         ax = arm.T_odom_arm[:2, 3]
 
-        def feasible(r: float) -> bool:
-            tgt = AimTarget((float(ax[0] + r), float(ax[1]), self.ground_z + 0.03), 0.05, self.ground_z)
+        def target(r: float) -> AimTarget:
+            return AimTarget((float(ax[0] + r), float(ax[1]), self.ground_z + 0.05), 0.06, self.ground_z)
+
+        def ok(R: Array, r: float) -> bool:
             try:
-                choose_orientation(
-                    tube, tgt, arm, azimuth_rad=0.0, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                    tilts_deg=(30.0, 45.0, 15.0), rolls_deg=(0.0,),
-                    accept=lambda R, p: self.interlocks_ok(p.T_arm_ee, T0),
-                )
+                plan = plan_aim(tube, R, target(r), arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                                max_nozzle_height_m=self.m.max_nozzle_height_m, max_ik=3)
             except AimError:
                 return False
-            return True
+            return self.interlocks_ok(plan.T_arm_ee, T0)
 
-        r = sweet_spot(feasible, lo_m=0.3, hi_m=0.8, step_m=0.05)
+        mid = 0.5
+        found: tuple[float, float, Array] | None = None
+        for r0 in (mid, mid - 0.1, mid + 0.1):
+            for tilt, roll, R in self.orientations(0.0):
+                if ok(R, r0):
+                    found = (tilt, roll, R)
+                    break
+            if found:
+                break
+        if found is None:
+            msg = "base planning: the arm cannot aim the nominal flame at the ground anywhere ahead"
+            raise StageError(msg)
+        self.remember(found[0], found[1])
+        R = found[2]
+        r = sweet_spot(lambda d: ok(R, d), lo_m=0.3, hi_m=0.8, step_m=0.05)
         self.cache.reach_m[h] = r
+        self.ev.emit("workspace", reach_m=r, tilt_deg=found[0], roll_deg=found[1], body_height_m=h)
         return r
 
     def plan_and_walk(self, target_xy: Array, plants: list[PlantLocation], radius_m: float) -> None:
         self.stage("base", "planning")
         reach = self.reach()
-        others = [Plant((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m) for p in plants]
+        others = [
+            Plant((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m, float(p.center_odom[2] - self.ground_z))
+            for p in plants
+        ]
         cur = self.robot.base.pose()
         goal = plan_base(
             target_xy, cur, others, arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3], reach_m=reach,
@@ -332,7 +394,7 @@ class Mission:
             (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z), self.weed.radius_m, self.ground_z, nbs
         )
 
-    def park_pose(self, R: Array, tube: Tube, arm: ArmModel) -> tuple[Array, Array] | None:
+    def park_pose(self, R: Array, tube: Tube, arm: ArmModel, q_near: Array | None = None) -> tuple[Array, Array] | None:
         """A safe pose of orientation ``R`` where both thermal cameras see the whole flame side-on
         (its middle on the body camera's optical axis) and the flame touches nothing."""
         ch = self.chain()
@@ -354,7 +416,7 @@ class Mission:
             uv = intr.project(transform_points(invert(T_oc), pts))
             if not np.all(intr.in_image(uv, margin_px=6)):
                 continue
-            sol = arm.solve(T, self.q_seed)
+            sol = arm.solve(T, q_near if q_near is not None else self.q_seed)
             if sol is None:
                 continue
             q, T_arm_ee, _ = sol
@@ -407,41 +469,48 @@ class Mission:
         arm = self.arm_model()
         target = self.aim_target()
         nominal = nominal_tube(self.m.nominal_flame_length_m)
-        parks: dict[int, tuple[Array, Array]] = {}
         c = self.chain()
-        fwd = target.center[:2] - c.T_odom_arm[:2, 3]
+        fwd = np.asarray(target.center[:2]) - c.T_odom_arm[:2, 3]
         az = float(np.arctan2(fwd[1], fwd[0]))
-
-        def accept(R: Array, plan: AimPlan) -> bool:
+        chosen: tuple[float, float, Array, tuple[Array, Array]] | None = None
+        for tilt, roll, R in self.orientations(az):
+            try:
+                plan = plan_aim(
+                    nominal, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                    max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=2,
+                )
+            except AimError:
+                continue
             if not self.interlocks_ok(plan.T_arm_ee):
-                return False
-            park = self.park_pose(R, nominal, arm)
+                continue
+            park = self.park_pose(R, nominal, arm, plan.q)
             if park is None:
-                return False
-            parks[id(R)] = park
-            return True
-
-        try:
-            R, _ = choose_orientation(
-                nominal, target, arm, azimuth_rad=az, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                q_seed=self.q_seed, accept=accept,
-            )
-        except AimError as err:
-            raise StageError(str(err)) from err
-        q_park, T_park = parks[id(R)]
-        self.stage("flame_fit", "parking pose")
+                continue
+            chosen = (tilt, roll, R, park)
+            break
+        if chosen is None:
+            msg = "aim: no nozzle orientation both reaches the weed and has a parking pose in view of the cameras"
+            raise StageError(msg)
+        tilt, roll, R, (q_park, T_park_arm_ee) = chosen
+        self.remember(tilt, roll)
+        self.stage("flame_fit", f"parking pose (tilt {tilt:g}°)")
         self.move_q(q_park)
+        T_park = self.chain().T_odom_nozzle
+        self.ev.emit(
+            "park", q=[round(float(v), 5) for v in q_park], tilt_deg=tilt, roll_deg=roll,
+            nozzle_odom=[round(float(v), 4) for v in T_park[:3, 3]],
+            nozzle_dir_odom=[round(float(v), 4) for v in T_park[:3, 2]],
+        )
         pairs: list[ThermalPair] = []
-        self.torch.arm(self.robot.arm.forward_kinematics())
         self.stage("flame_fit", "burning")
         seconds = min(max(self.m.fit_frames / 8.0 + 0.25, 0.5), self.config.safety.max_burn_s)
-        self.torch.burn(seconds, on_frames=self.record_pairs("flame_fit", pairs))
+        self.burn(seconds, self.record_pairs("flame_fit", pairs))
         self.stage("flame_fit", f"fitting {len(pairs)} pairs")
         est = self.fit(pairs[-self.m.fit_frames :], "flame_fit")
         if not est.ok:
             msg = f"flame_fit: {len(est.errors)} pairs, none fitted ({est.errors[:1]})"
             raise StageError(msg)
-        self.ev.emit("flame_fit_summary", stage="flame_fit", **est.summary())
+        self.ev.emit("flame_fit_summary", stage="flame_fit", tilt_deg=tilt, roll_deg=roll, **est.summary())
         tube = est.tube()
         try:
             plan = plan_aim(
@@ -466,9 +535,8 @@ class Mission:
         remaining = self.m.dwell_s
         burned = 0.0
         for _ in range(3):
-            self.torch.arm(self.robot.arm.forward_kinematics())
             self.stage("aim", f"flaming {remaining:.1f} s")
-            res = self.torch.burn(min(remaining, self.config.safety.max_burn_s), on_frames=self.record_pairs("aim_fit", pairs))
+            res = self.burn(min(remaining, self.config.safety.max_burn_s), self.record_pairs("aim_fit", pairs))
             burned += res.burn_s
             remaining = self.m.dwell_s - burned
             if res.completed or remaining < 0.2:

@@ -33,7 +33,14 @@ from flamectl import __version__
 from flamectl.errors import FlamectlError, FormatError
 from flamectl.io.atomic import atomic_write_bytes, to_jsonable
 from flamectl.report import figures as fig
-from flamectl.report.collect import REPORT_MARKER, Inputs, SessionInput, Skipped, collect
+from flamectl.report.collect import (
+    REPORT_MARKER,
+    Inputs,
+    SessionInput,
+    Skipped,
+    collect,
+    is_report_dir,
+)
 from flamectl.report.tables import (
     OVERALL,
     FrameScore,
@@ -426,11 +433,12 @@ def write_report(rep: Report, out: Path, fmt: str = "both") -> list[Path]:
         raise FormatError(msg)
     out = Path(out)
     figdir = out / "figures"
+    if is_report_dir(out):  # an earlier report here: drop its figures that this one does not have
+        names = {f.name for f in rep.figures}
+        for old in figdir.glob("*.png"):
+            if old.name not in names:
+                old.unlink(missing_ok=True)
     figdir.mkdir(parents=True, exist_ok=True)
-    names = {f.name for f in rep.figures}
-    for old in figdir.glob("*.png"):  # figures of an earlier run that this one does not have
-        if old.name not in names:
-            old.unlink(missing_ok=True)
     written: list[Path] = []
     if fmt in ("html", "both"):
         p = out / "report.html"

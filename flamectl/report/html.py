@@ -67,27 +67,24 @@ def e(s: object) -> str:
 
 
 def table_one_html(t1: TableOne) -> str:
-    if not t1.models:
-        return '<p class="note" id="table-1-empty">No fits found: Table I is empty.</p>'
     head1 = '<tr><th class="l" rowspan="2">Model</th>' + "".join(
         f'<th colspan="3">{e(g.capitalize() + (" wind" if g != OVERALL else ""))}</th>'
         for g in t1.groups
     )
     head2 = "<tr>" + "<th>Precision</th><th>IoU</th><th>Frames</th>" * len(t1.groups) + "</tr>"
     body = []
-    for m in t1.models:
+    for m in t1.shown_models:
         cells = []
         for g in t1.groups:
             c = t1.cell(m, g)
             n = f"{c.n}" + (f" (+{c.n_failed} failed)" if c.n_failed else "")
             cells.append(f"<td>{fmt_pct(c.precision)}</td><td>{fmt_pct(c.iou)}</td><td>{n}</td>")
         body.append(f'<tr><td class="l">{e(model_title(m))}</td>{"".join(cells)}</tr>')
-    return f'<table id="table-1" class="table-1">{head1}</tr>{head2}{"".join(body)}</table>'
+    empty = "" if t1.models else '<p class="note">No fits found: Table I is empty.</p>'
+    return f'<table id="table-1" class="table-1">{head1}</tr>{head2}{"".join(body)}</table>{empty}'
 
 
 def table_two_html(t2: TableTwo) -> str:
-    if not t2.rows:
-        return '<p class="note" id="table-2-empty">No trial results found: Table II is empty.</p>'
     rows = []
     for r in t2.rows:
         cls = "" if r.status == "ok" else ' class="aborted"'
@@ -104,7 +101,8 @@ def table_two_html(t2: TableTwo) -> str:
         "<tr><th>Trial</th><th>Precision</th><th>Center offset (cm)</th><th>Status</th>"
         '<th class="l">Reason</th></tr>'
     )
-    return f'<table id="table-2" class="table-2">{head}{"".join(rows)}</table>'
+    empty = "" if t2.rows else '<p class="note">No trial results found: Table II is empty.</p>'
+    return f'<table id="table-2" class="table-2">{head}{"".join(rows)}</table>{empty}'
 
 
 def _img(name: str, png: bytes, alt: str) -> str:

@@ -16,8 +16,6 @@ def _cell(s: object) -> str:
 
 
 def table_one_md(t1: TableOne) -> str:
-    if not t1.models:
-        return "_No fits found: Table I is empty._\n"
     cols = ["Model"]
     for g in t1.groups:
         name = g.capitalize() + (" wind" if g != OVERALL else "")
@@ -26,19 +24,18 @@ def table_one_md(t1: TableOne) -> str:
         "| " + " | ".join(cols) + " |",
         "|" + "|".join([":--", *["--:"] * (len(cols) - 1)]) + "|",
     ]
-    for m in t1.models:
+    for m in t1.shown_models:
         row = [model_title(m)]
         for g in t1.groups:
             c = t1.cell(m, g)
             n = f"{c.n}" + (f" (+{c.n_failed} failed)" if c.n_failed else "")
             row += [fmt_pct(c.precision), fmt_pct(c.iou), n]
         lines.append("| " + " | ".join(_cell(v) for v in row) + " |")
-    return "\n".join(lines) + "\n"
+    empty = "" if t1.models else "\n_No fits found: Table I is empty._\n"
+    return "\n".join(lines) + "\n" + empty
 
 
 def table_two_md(t2: TableTwo) -> str:
-    if not t2.rows:
-        return "_No trial results found: Table II is empty._\n"
     lines = [
         "| Trial | Precision | Center offset (cm) | Status | Reason |",
         "|--:|--:|--:|:--|:--|",
@@ -52,7 +49,8 @@ def table_two_md(t2: TableTwo) -> str:
         f"| **Avg.** | **{fmt_pct(t2.avg_precision)}** | **{fmt_cm(t2.avg_center_offset_cm)}** | "
         f"{t2.n_ok} ok | |"
     )
-    return "\n".join(lines) + "\n"
+    empty = "" if t2.rows else "\n_No trial results found: Table II is empty._\n"
+    return "\n".join(lines) + "\n" + empty
 
 
 def _figures(rep: Report, group: str, figdir: str, empty: str) -> list[str]:

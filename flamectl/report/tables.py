@@ -121,6 +121,12 @@ class TableOne:
     def cell(self, model: str, group: str) -> Cell:
         return self.cells.get((model, group), Cell(0, 0, None, None))
 
+    @property
+    def shown_models(self) -> list[str]:
+        """Rows to display: the models found, else the paper's two (empty), so the table's
+        layout is always there."""
+        return self.models or list(_MODEL_ORDER)
+
 
 def _own(rec: dict[str, Any]) -> tuple[float | None, float | None]:
     sc = rec.get("score")

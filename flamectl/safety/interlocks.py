@@ -12,9 +12,10 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   legs and gas tank, the thermal/RGB-D cameras and the arm base (positions from the calibration);
 - ``person``: no person-sized warm blob (``person_temp_min_K``..``person_temp_max_K``) in a view
   within ``person_max_distance_m``; a blob's range is estimated from its size in pixels assuming it
-  shows at least ``person_area_m2`` of a person. Blobs touching pixels hotter than ``person_hot_K``
-  are heated objects (the flame, burnt ground), not people; blobs less than
-  ``person_min_contrast_K`` warmer (on average) than the view's median are sun-warmed ground.
+  shows at least ``person_area_m2`` of a person. The warm fringe of hotter objects (the flame's
+  halo, burnt ground) is cut away (``person_hot_margin_px``, then an opening of
+  ``person_min_width_px``), so a person next to the flame in the image is still seen; blobs less
+  than ``person_min_contrast_K`` warmer (on average) than the background are sun-warmed ground.
   (A thermal camera cannot see a person against ground as warm as the person: on such days the
   person interlock is blind, which the operator must know.)
 
@@ -262,31 +263,42 @@ def warm_blobs(
     safety: SafetyConfig,
     ignore: NDArray[np.bool_] | None = None,
 ) -> list[WarmBlob]:
-    """Person-temperature blobs of at least ``person_min_blob_px`` not touching hotter pixels.
+    """Solid person-temperature blobs standing out of the background (see the module docstring).
 
-    ``ignore``: pixels that are the robot's own hardware (the burner head), left out."""
+    Steps: the band ``person_temp_min_K``..``person_temp_max_K``, minus ``ignore`` (the robot's own
+    burner head) and minus a ``person_hot_margin_px`` strip around anything hotter than the band
+    (the flame's warm fringe); a morphological opening removes what is thinner than
+    ``person_min_width_px`` (what is left of fringes, noise); blobs of at least
+    ``person_min_blob_px`` whose mean is ``person_min_contrast_K`` above the background (the median
+    of the pixels cooler than the band) remain.
+    """
     img = np.asarray(temp_K, dtype=np.float32)
     with np.errstate(invalid="ignore"):
         warm = (img >= safety.person_temp_min_K) & (img <= safety.person_temp_max_K)
-        hot = (img > safety.person_hot_K) | ~np.isfinite(img)
+        hot = (img > safety.person_temp_max_K) | ~np.isfinite(img)
+        cool = img < safety.person_temp_min_K
     if ignore is not None and ignore.shape == warm.shape:
         warm &= ~ignore
-    if not warm.any():
+    m = safety.person_hot_margin_px
+    if m > 0 and hot.any():
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1))
+        warm &= ~cv2.dilate(hot.astype(np.uint8), k).astype(bool)
+    w = safety.person_min_width_px
+    u8 = warm.astype(np.uint8)
+    if w > 1:
+        u8 = cv2.morphologyEx(u8, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (w, w)))
+    if not u8.any():
         return []
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(
-        warm.astype(np.uint8), connectivity=8
-    )
-    # blobs adjacent to hot pixels: label ids present in the dilated hot mask
-    touching: set[int] = set()
-    if hot.any():
-        ring = cv2.dilate(hot.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        touching = {int(x) for x in np.unique(labels[ring & warm])}
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(u8, connectivity=8)
+    if cool.sum() >= 0.05 * img.size:
+        background = float(np.median(img[cool]))
+    else:
+        background = float(safety.person_temp_min_K)  # hardly any background: assume the band's edge
     f = float(np.sqrt(camera.fx * camera.fy))
-    background = float(np.nanmedian(img)) if np.isfinite(img).any() else 0.0
     out: list[WarmBlob] = []
     for i in range(1, n):
         area = int(stats[i, cv2.CC_STAT_AREA])
-        if area < safety.person_min_blob_px or i in touching:
+        if area < safety.person_min_blob_px:
             continue
         if float(img[labels == i].mean()) - background < safety.person_min_contrast_K:
             continue  # sun-warmed ground, not a warm body standing out of it

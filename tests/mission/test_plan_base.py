@@ -25,11 +25,11 @@ def test_goal_puts_the_weed_at_the_reach_ahead_of_the_arm(seed: int) -> None:
     assert g.bearing_offset_deg == 0.0
 
 
-def test_plant_under_the_body_turns_the_approach() -> None:
+def test_plant_under_a_foot_turns_the_approach() -> None:
     weed = np.array([2.0, 0.0])
     start = Pose2D(0.0, 0.0, 0.0)
     direct = goal_for_bearing(weed, 0.0, ARM, 0.5)
-    blocker = Plant((direct.x, direct.y), 0.05)  # right where the body would stand
+    blocker = Plant((direct.x + 0.32, direct.y + 0.17), 0.05)  # where the front-left foot would stand
     g = plan_base(weed, start, [blocker], arm_xy=ARM, reach_m=0.5)
     assert g.bearing_offset_deg != 0.0
     assert not BodyShape().covers(g.pose, np.asarray(blocker.xy), blocker.radius_m)
@@ -45,7 +45,7 @@ def test_the_weed_itself_is_not_a_blocker_and_body_keeps_clear_of_it() -> None:
 
 def test_surrounded_weed_fails() -> None:
     weed = np.array([0.0, 0.0])
-    ring = [Plant((0.95 * np.cos(a), 0.95 * np.sin(a)), 0.1) for a in np.linspace(0, 2 * np.pi, 24, endpoint=False)]
+    ring = [Plant((0.95 * np.cos(a), 0.95 * np.sin(a)), 0.1, 0.5) for a in np.linspace(0, 2 * np.pi, 24, endpoint=False)]
     with pytest.raises(PlanningError, match="blocked"):
         plan_base(weed, Pose2D(3, 0, 0), ring, arm_xy=ARM, reach_m=0.5, step_deg=10)
 
@@ -59,11 +59,15 @@ def test_corridor_keeps_other_plants_off_the_arm_line() -> None:
 
 
 def test_body_shape_covers() -> None:
-    b = BodyShape(0.5, 0.5, 0.2, 0.0)
-    p = Pose2D(1.0, 1.0, np.pi / 2)
-    assert b.covers(p, np.array([1.0, 1.45]))  # ahead (yaw 90°: +y)
-    assert not b.covers(p, np.array([1.3, 1.0]))  # to the side beyond half width
-    assert b.covers(p, np.array([1.21, 1.0]), radius_m=0.02)
+    b = BodyShape(0.5, 0.5, 0.2, feet=((0.3, 0.15),), foot_radius_m=0.05, clearance_m=0.0)
+    p = Pose2D(1.0, 1.0, np.pi / 2)  # facing +y: the foot (0.3 ahead, 0.15 left) is at (0.85, 1.3)
+    assert b.covers(p, np.array([0.85, 1.3]))
+    assert not b.covers(p, np.array([0.85, 1.38]))
+    assert b.covers(p, np.array([0.85, 1.38]), radius_m=0.04)
+    # a short plant under the belly is fine, a tall one is not
+    assert not b.covers(p, np.array([1.0, 1.45]))
+    assert b.covers(p, np.array([1.0, 1.45]), height_m=0.4)
+    assert not b.covers(p, np.array([1.3, 1.0]), height_m=0.4)  # beside the body
 
 
 def test_sweet_spot_is_the_middle_of_the_longest_feasible_run() -> None:

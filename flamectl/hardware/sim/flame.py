@@ -29,6 +29,7 @@ test ``inside(points_in_nozzle)`` = ``T(X) > threshold_K``. :func:`compare_fit` 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -228,8 +229,29 @@ def tube_inside(points: ArrayLike, center: ArrayLike, radius: ArrayLike) -> NDAr
     return inside
 
 
+@dataclass(frozen=True, eq=False)
+class TubeTruth:
+    """A true flame given as a tube (``center`` (N, 3), ``radius`` (N,), {H}) — e.g. the
+    ``sim_truth`` record ``flamectl capture`` stores with each simulated frame. Same interface as
+    :class:`FlameTruth` for :func:`compare_fit` (its occupancy is the tube's, not the isotherm's)."""
+
+    center: Array
+    radius: Array
+
+    @classmethod
+    def from_record(cls, rec: dict[str, Any]) -> TubeTruth:
+        return cls(np.asarray(rec["center"], dtype=np.float64), np.asarray(rec["radius"], dtype=np.float64))
+
+    def inside(self, points_in_nozzle: ArrayLike) -> NDArray[np.bool_]:
+        return tube_inside(points_in_nozzle, self.center, self.radius)
+
+    def bounds(self, margin_m: float = 0.03) -> tuple[Array, Array]:
+        r = float(np.max(self.radius)) if self.radius.size else 0.0
+        return self.center.min(axis=0) - r - margin_m, self.center.max(axis=0) + r + margin_m
+
+
 def compare_fit(
-    truth: FlameTruth,
+    truth: FlameTruth | TubeTruth,
     center: ArrayLike,
     radius: ArrayLike,
     *,
