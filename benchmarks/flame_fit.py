@@ -34,6 +34,7 @@ def main() -> int:
     ap.add_argument("session", nargs="?", default=str(REPO.parent / "shared/data/flame-sample"))
     ap.add_argument("--model", default="arc")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--max-evals", type=int, default=None, help="override FitParams.max_evals")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if hasattr(os, "sched_setaffinity"):
@@ -41,7 +42,7 @@ def main() -> int:
     s = Session.open(args.session)
     frames = s.frame_list()
     data = [({c: f.load_image(c) for c in ("cam0", "cam1")}, f.T_cam_nozzle) for f in frames]
-    params = FitParams()
+    params = FitParams() if args.max_evals is None else FitParams(max_evals=args.max_evals)
     fit_frame(data[0][0], s.cameras, data[0][1], s.threshold_K, params, args.model)  # warm caches
     wall: list[float] = []
     cpu: list[float] = []

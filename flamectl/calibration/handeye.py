@@ -12,7 +12,7 @@ PnP, every pose satisfies ``Y = G_i X C_i``. OpenCV solves it: ``calibrateHandEy
 Andreff, Daniilidis; ``Y`` then from a robust mean of ``G_i X C_i``) and ``calibrateRobotWorldHandEye``
 (Shah, Li; ``X`` and ``Y`` together). Each method is scored by leave-one-out prediction: calibrate
 without pose i, predict ``C_i = X⁻¹ G_i⁻¹ Y``, reproject the board and compare with the detected
-points (pixels). The best (lowest median) wins.
+points (pixels). The best (lowest RMS over the held-out poses) wins.
 """
 
 from __future__ import annotations
@@ -115,10 +115,10 @@ class MethodResult:
 
     @property
     def score(self) -> float:
-        """Median leave-one-out reprojection error, pixels (inf if the method failed)."""
+        """RMS leave-one-out reprojection error, pixels (inf if the method failed on any fold)."""
         if not self.ok or self.loo_px.size == 0:
             return float("inf")
-        return float(np.median(self.loo_px))
+        return float(np.sqrt(np.mean(np.square(self.loo_px))))
 
 
 @dataclass(frozen=True, eq=False)

@@ -280,7 +280,7 @@ def hand_eye(
         f"{len(samples)} poses; largest rotation {d.max_rotation_deg:.0f} deg, spread about principal "
         f"axes {d.axis_spread_deg[0]:.1f} / {d.axis_spread_deg[1]:.1f} / {d.axis_spread_deg[2]:.1f} deg"
     )
-    table = Table(title=f"hand-eye methods ({m}); score = median leave-one-out reprojection")
+    table = Table(title=f"hand-eye methods ({m}); score = RMS leave-one-out reprojection")
     for col in ("method", "LOO px", "LOO mm", "LOO deg", "resid mm", "resid deg", ""):
         table.add_column(col, justify="left" if col in ("method", "") else "right")
     for r in sorted(res.methods, key=lambda r: r.score):
@@ -326,7 +326,7 @@ def hand_eye(
         "inputs": {"dataset": str(dataset), "intrinsics": intr_src, "poses": res.sample_names},
         "residuals": {
             r.name: {
-                "loo_px_median": r.score,
+                "loo_px_rms": r.score,
                 "loo_mm_median": float(np.median(r.loo_trans_mm)),
                 "loo_deg_median": float(np.median(r.loo_rot_deg)),
             }

@@ -274,12 +274,12 @@ class SafetyConfig(Section):
     person_hot_margin_px: int = Field(default=4, ge=0, le=20, description="cut around hotter pixels")
     person_min_width_px: int = Field(default=5, ge=1, le=31, description="thinner is not a person")
     person_min_contrast_K: float = Field(
-        default=5.0, ge=0, le=30, description="a person's blob is this much warmer than the view's median"
+        default=3.0, ge=0, le=30, description="a person is this much warmer than the background"
     )
     person_area_m2: float = Field(
-        default=0.3, gt=0, le=3, description="smallest visible area of a person (for the range estimate)"
+        default=0.6, gt=0, le=3, description="visible area of a person (for the range estimate)"
     )
-    person_max_distance_m: float = Field(default=5.0, gt=0, le=100)
+    person_max_distance_m: float = Field(default=3.0, gt=0, le=100)
 
     @model_validator(mode="after")
     def _consistent(self) -> SafetyConfig:

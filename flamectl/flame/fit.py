@@ -431,7 +431,7 @@ def fit_views(
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
     if params.polish_evals > 0:
-        prob.set_fidelity(params.n_samples, 2)
+        prob.set_fidelity(params.n_polish_samples, 1)
         best_f = prob(best_x)
         best_x, best_f, _ = compass_search(
             prob, best_x, best_f, steps2 / 2, mins2, params.polish_evals

@@ -72,7 +72,9 @@ class FitParams:
     n_depth_starts : int
         Starts along the side view's tip ray (the multi-start of the staged search).
     polish_evals : int
-        Final compass-search evaluations at output fidelity (``n_samples`` balls, 2× raster).
+        Final compass-search evaluations on a finer tube (``n_polish_samples`` balls).
+    n_polish_samples : int
+        Tube samples during the polish.
     n_alternations : int
         Rounds of (GP widths from surface points on the current curve → tip search with that
         profile) between the coarse search and the joint refinement.
@@ -101,11 +103,12 @@ class FitParams:
     max_radius_m: float = 0.15
     min_length_m: float = 0.03
     max_length_m: float = 1.5
-    max_evals: int = 120
+    max_evals: int = 80
     tol_m: float = 0.002
     n_depth_starts: int = 10
-    n_alternations: int = 2
-    polish_evals: int = 30
+    n_alternations: int = 1
+    polish_evals: int = 20
+    n_polish_samples: int = 14
     objective: str = "iou"
 
     def __post_init__(self) -> None:

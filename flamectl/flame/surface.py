@@ -21,7 +21,7 @@ from flamectl.geometry.lines import closest_points_lines
 
 Array = NDArray[np.float64]
 
-_DENSE = 64
+_DENSE = 24
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,9 @@ class ViewRaster:
 
     def weights(self, mask: Mask) -> NDArray[np.float32]:
         """Per raster pixel, how many pixels of ``mask`` (H, W) read it (for raster-space sums)."""
-        w = np.bincount(self.index, weights=mask.ravel().astype(np.float64), minlength=self.buffer.size)
+        w = np.bincount(
+            self.index, weights=mask.ravel().astype(np.float64), minlength=self.buffer.size
+        )
         return np.asarray(w, dtype=np.float32)
 
 

@@ -250,11 +250,13 @@ def check_keep_out(model: RobotModel, T_arm_ee: Array, safety: SafetyConfig) -> 
 
 @dataclass(frozen=True)
 class WarmBlob:
-    """A warm blob: pixel area, centroid (u, v) and estimated range (metres)."""
+    """A warm blob: pixel area, centroid (u, v), estimated range (metres), mean and background (K)."""
 
     area_px: int
     centroid: tuple[float, float]
     range_m: float
+    mean_K: float = 0.0
+    background_K: float = 0.0
 
 
 def warm_blobs(
@@ -300,11 +302,12 @@ def warm_blobs(
         area = int(stats[i, cv2.CC_STAT_AREA])
         if area < safety.person_min_blob_px:
             continue
-        if float(img[labels == i].mean()) - background < safety.person_min_contrast_K:
+        mean = float(img[labels == i].mean())
+        if mean - background < safety.person_min_contrast_K:
             continue  # sun-warmed ground, not a warm body standing out of it
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))
-        out.append(WarmBlob(area, (float(cents[i, 0]), float(cents[i, 1])), rng))
+        out.append(WarmBlob(area, (float(cents[i, 0]), float(cents[i, 1])), rng, mean, background))
     return out
 
 
