@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -37,12 +36,16 @@ def _params_from_config(config: Path | None) -> tuple[FitParams, str | None, flo
             raise
         return FitParams(), None, None
     sec = cfg.flame_fit
-    names = {f.name for f in dataclasses.fields(FitParams)}
-    over = {k: v for k, v in sec.model_dump().items() if k in names and v is not None}
-    return FitParams().with_overrides(**over), sec.model, sec.threshold_K
+    return sec.fit_params(), sec.model, sec.threshold_K
 
 
 def _init_worker(session: str, params: FitParams, threshold: float) -> None:
+    try:  # one BLAS thread per worker: the fit is many tiny solves
+        from threadpoolctl import threadpool_limits
+
+        _worker["limits"] = threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        pass
     _worker["session"] = Session.open(session)
     _worker["params"] = params
     _worker["threshold"] = threshold
@@ -136,23 +139,20 @@ def _table(results: dict[str, list[dict[str, Any]]]) -> Table:
     labels = sorted({k for s in sums.values() for k in s if k != "overall"})
     table = Table(
         title="Flame estimation (paper Table I): mean reprojection precision / mean IoU",
-        caption="per frame: mean of the two views; frames that could not be fitted count as 0",
+        caption="per frame: mean of both views; unfittable frames count as 0",
     )
     table.add_column("")
-    for lab in labels:
-        table.add_column(
-            f"{lab.capitalize()} Wind" if lab in ("light", "strong") else lab, justify="right"
-        )
-    table.add_column("Overall", justify="right")
+    first = next(iter(sums.values()))
+    for lab in [*labels, "overall"]:
+        name = f"{lab.capitalize()} Wind" if lab in ("light", "strong") else lab.capitalize()
+        n = first[lab][2] if lab in first else 0
+        table.add_column(f"{name} (n={n})", justify="right")
     for m in sorted(results, key=lambda k: (k != "line", k)):  # paper order: line, then arc
         s = sums[m]
-        cells = []
-        for lab in [*labels, "overall"]:
-            if lab in s:
-                p, i, n = s[lab]
-                cells.append(f"{100 * p:.1f}% / {100 * i:.1f}%  (n={n})")
-            else:
-                cells.append("–")
+        cells = [
+            f"{100 * s[lab][0]:.1f}% / {100 * s[lab][1]:.1f}%" if lab in s else "–"
+            for lab in [*labels, "overall"]
+        ]
         table.add_row(MODEL_NAMES.get(m, m), *cells)
     return table
 

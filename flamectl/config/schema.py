@@ -8,7 +8,7 @@ Sections: ``cameras``, ``base``, ``arm``, ``torch``, ``flame_fit``, ``safety``, 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import (
     AfterValidator,
@@ -19,6 +19,9 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+
+if TYPE_CHECKING:
+    from flamectl.flame.params import FitParams
 
 
 def _resolve(p: Path, info: ValidationInfo) -> Path:
@@ -175,10 +178,51 @@ class TorchConfig(Section):
 
 
 class FlameFitConfig(Section):
-    """Online flame estimation parameters (see :class:`flamectl.flame.FitParams` for meanings)."""
+    """Online flame estimation parameters (see :class:`flamectl.flame.FitParams` for meanings).
+
+    Every field but ``model`` and ``threshold_K`` mirrors a FitParams field of the same name and
+    default (a test keeps them equal).
+    """
 
     model: Literal["arc", "line"] = "arc"
     threshold_K: float | None = Field(default=None, gt=0, description="None: the session's")
+    d_m: float = Field(default=0.01, gt=0, le=0.1, description="two-view ray gap d")
+    theta_deg: float = Field(default=10.0, ge=0, lt=90, description="two-view ray angle θ")
+    gamma_deg: float = Field(default=45.0, ge=0, lt=90, description="single-view angle γ")
+    burner_radius_m: float = Field(default=0.015, gt=0, le=0.2)
+    burner_length_m: float = Field(default=0.10, ge=0, le=1.0)
+    burner_margin_px: int = Field(default=1, ge=0, le=20)
+    neck_gap_px: int = Field(default=4, ge=0, le=50)
+    min_component_px: int = Field(default=3, ge=1)
+    n_samples: int = Field(default=24, ge=2, le=200)
+    n_search_samples: int = Field(default=6, ge=2, le=200)
+    n_width_knots: int = Field(default=5, ge=2, le=20)
+    max_boundary_points: int = Field(default=120, ge=10)
+    max_gp_points: int = Field(default=120, ge=3)
+    start_radius_m: float = Field(default=0.018, gt=0)
+    gp_signal_std_m: float = Field(default=0.015, gt=0)
+    gp_noise_std_m: float = Field(default=0.003, gt=0)
+    gp_support: float = Field(default=1.25, ge=1)
+    min_radius_m: float = Field(default=0.002, gt=0)
+    max_radius_m: float = Field(default=0.15, gt=0)
+    min_length_m: float = Field(default=0.03, gt=0)
+    max_length_m: float = Field(default=1.5, gt=0)
+    max_evals: int = Field(default=80, ge=0, description="refinement evaluation cap")
+    tol_m: float = Field(default=0.002, gt=0)
+    n_depth_starts: int = Field(default=10, ge=1)
+    polish_evals: int = Field(default=20, ge=0)
+    n_polish_samples: int = Field(default=14, ge=2)
+    n_alternations: int = Field(default=1, ge=0)
+    objective: str = "iou"
+
+    def fit_params(self) -> FitParams:
+        """The :class:`flamectl.flame.FitParams` these settings describe (ConfigError if invalid)."""
+        import dataclasses
+
+        from flamectl.flame.params import FitParams
+
+        names = {f.name for f in dataclasses.fields(FitParams)}
+        return FitParams(**{k: v for k, v in self.model_dump().items() if k in names})
 
 
 class KeepOutZone(Section):
@@ -235,7 +279,7 @@ class SafetyConfig(Section):
     frame_loss_timeout_s: float = Field(default=0.35, gt=0, le=0.5)
     max_burn_s: float = Field(default=10.0, gt=0, le=60)
     flame_threshold_K: float = Field(default=373.15, gt=273.15, lt=2000)
-    flame_probe_start_m: float = Field(default=0.02, ge=0, le=0.5)
+    flame_probe_start_m: float = Field(default=0.04, ge=0, le=0.5)
     flame_probe_end_m: float = Field(default=0.20, gt=0, le=1.0)
     flame_probe_radius_m: float = Field(default=0.01, gt=0, le=0.2, description="probe radius at the tip")
     flame_probe_cone_deg: float = Field(default=30.0, ge=0, le=60, description="probe widening (wind)")
@@ -243,11 +287,12 @@ class SafetyConfig(Section):
         default=0.022, ge=0, le=0.2, description="burner head (hot metal): excluded from the probe"
     )
     nozzle_head_length_m: float = Field(default=0.17, ge=0, le=1.0, description="head + neck")
+    nozzle_head_margin_px: int = Field(default=6, ge=0, le=20)
     flame_min_hot_px: int = Field(default=5, ge=1)
     flame_views: Literal["any", "all"] = Field(
-        default="all",
-        description="views (with the probe in the image) that must see the flame: 'all' is fail-safe "
-        "(a hot nozzle seen by one view cannot hide a flame-out)",
+        default="any",
+        description="views (with the probe in the image) that must see the flame; 'all' is stricter "
+        "but trips when a crosswind blows the flame out of the end-effector camera's view",
     )
     prefer_flame_sensor: bool = Field(default=True, description="use the TCU's flame sensor if present")
     # heartbeat and watchdog
@@ -258,8 +303,11 @@ class SafetyConfig(Section):
     ffc_wait_s: float = Field(default=3.0, gt=0, le=10)
     # interlocks
     estop_keepalive_max_age_s: float = Field(default=1.0, gt=0, le=5.0)
-    arm_position_tol_m: float = Field(default=0.02, gt=0, le=0.2)
-    arm_rotation_tol_deg: float = Field(default=3.0, gt=0, le=30)
+    arm_position_tol_m: float = Field(default=0.01, gt=0, le=0.2)
+    arm_rotation_tol_deg: float = Field(default=2.0, gt=0, le=30)
+    arm_max_speed_mps: float = Field(
+        default=0.02, gt=0, le=1.0, description="the held flange moving faster: the arm is failing"
+    )
     nozzle_min_below_horizon_deg: float = Field(default=10.0, ge=0, le=90)
     keep_out_cone_half_angle_deg: float = Field(default=15.0, ge=0, le=60)
     keep_out_reach_m: float = Field(default=1.5, gt=0, le=10)
@@ -276,10 +324,13 @@ class SafetyConfig(Section):
     person_min_contrast_K: float = Field(
         default=3.0, ge=0, le=30, description="a person is this much warmer than the background"
     )
+    person_edge_K: float = Field(
+        default=3.0, ge=0, le=30, description="a person's outline is this much warmer than outside"
+    )
     person_area_m2: float = Field(
         default=0.6, gt=0, le=3, description="visible area of a person (for the range estimate)"
     )
-    person_max_distance_m: float = Field(default=3.0, gt=0, le=100)
+    person_max_distance_m: float = Field(default=3.5, gt=0, le=100)
 
     @model_validator(mode="after")
     def _consistent(self) -> SafetyConfig:
@@ -323,10 +374,22 @@ class MissionConfig(Section):
     onnx_class_ids: tuple[int, ...] | None = None
     exg_min: float = Field(default=0.12, ge=0, le=2)
     min_weed_area_px: int = Field(default=30, ge=1)
+    max_target_height_m: float = Field(
+        default=0.15, gt=0, description="taller plants are not flamed (crops; flaming works on young weeds)"
+    )
     nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
     fit_frames: int = Field(default=5, ge=1, le=50)
     update_frames: int = Field(default=3, ge=0, le=50)
     neighbour_margin_m: float = Field(default=0.03, ge=0)
+    aim_footprint: Literal["heat", "section"] = Field(
+        default="heat", description="heat: the flame the ground stops spreads over it; section: the flame's cross-section"
+    )
+    flame_extension: float = Field(
+        default=0.25, ge=0, le=2, description="hot gas reaches this fraction of the fitted flame's length beyond its tip"
+    )
+    footprint_margin_m: float = Field(
+        default=0.015, ge=0, le=0.2, description="keep the predicted footprint this far inside the weed's box"
+    )
     aim_plane: Literal["plant", "ground"] = Field(
         default="plant", description="footprint plane: the weed's top (from depth) or the ground"
     )

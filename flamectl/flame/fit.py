@@ -245,11 +245,12 @@ class _Problem:
 
     def radii(self, logw: Array, A: Array) -> Array:
         w = np.exp(logw)
-        m = float(np.mean(w))
-        r = m + A @ (w - m)
-        return np.asarray(
-            np.clip(r, self.params.min_radius_m, self.params.max_radius_m), dtype=np.float64
-        )
+        m = float(w.sum()) / w.size
+        r = A @ (w - m)
+        r += m
+        np.maximum(r, self.params.min_radius_m, out=r)
+        np.minimum(r, self.params.max_radius_m, out=r)
+        return r
 
     def tube(self, x: Array) -> tuple[Array, Array] | None:
         if x[2] <= 0.01:

@@ -127,7 +127,7 @@ class FlameModel:
         ``midpoint``/``alpha``/``beta``/``r``). The caller adds ``id``, ``score`` and ``ms``."""
 
         def rnd(a: Array) -> list[Any]:
-            return np.round(np.asarray(a, dtype=np.float64), digits).tolist()  # type: ignore[no-any-return]
+            return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()  # type: ignore[no-any-return]
 
         rec: dict[str, Any] = {
             "model": self.model,

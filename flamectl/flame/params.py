@@ -91,7 +91,7 @@ class FitParams:
     neck_gap_px: int = 4
     min_component_px: int = 3
     n_samples: int = 24
-    n_search_samples: int = 8
+    n_search_samples: int = 6
     n_width_knots: int = 5
     max_boundary_points: int = 120
     max_gp_points: int = 120

@@ -272,6 +272,8 @@ def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True
     np.clip(W, -(2.0**26), 2.0**26, out=W)
     fixed_all[..., 0] = U
     fixed_all[..., 1] = W
+    # the two balls of every segment, contiguous per segment for convexHull
+    pairs = np.concatenate((fixed_all[:, :-1], fixed_all[:, 1:]), axis=2)
     # the cut disk at center[0] (in {H}, then per view)
     axis0 = center[1] - center[0]
     seg0 = float(np.sqrt(axis0 @ axis0))
@@ -299,8 +301,7 @@ def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True
                     pts.append(fixed[0][front])
             cv2.fillConvexPoly(buf, cv2.convexHull(np.concatenate(pts)), 1, cv2.LINE_8, _SHIFT)
         for i in range(1, n - 1):
-            hull = cv2.convexHull(np.concatenate((fixed[i], fixed[i + 1])))
-            cv2.fillConvexPoly(buf, hull, 1, cv2.LINE_8, _SHIFT)
+            cv2.fillConvexPoly(buf, cv2.convexHull(pairs[v, i]), 1, cv2.LINE_8, _SHIFT)
         if n == 1:
             cv2.fillConvexPoly(buf, cv2.convexHull(fixed[0]), 1, cv2.LINE_8, _SHIFT)
         if read:

@@ -7,7 +7,8 @@ nozzle *position* only (the paper's "combined position of the centre of the weed
 surface"). The footprint is the tube's cross-section with the horizontal target plane (the
 plant's top, or the ground); for each candidate nozzle height it is computed once with the
 nozzle at the origin, and the nozzle is then placed so that the footprint's centroid lands on the
-weed centre. Heights are scored by
+weed centre. Two footprint models: ``section`` (the tube's cross-section with the plane) and
+``heat`` (default, :func:`heat_footprint`: the part of the flame the ground stops spreads over it). Heights are scored by
 
     coverage (share of the weed disk inside the footprint)
     − spill_weight · spill (share of the footprint outside the weed disk)
@@ -128,6 +129,67 @@ def footprint(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float
     return Footprint(P[inside, :2].copy(), cell_m)
 
 
+def extend_tube(tube: Tube, fraction: float, n: int = 6) -> Tube:
+    """The tube continued straight along its tip tangent by ``fraction`` of its length (radius kept)."""
+    if fraction <= 0:
+        return tube
+    C, r = tube.center, tube.radius
+    seg = np.linalg.norm(np.diff(C, axis=0), axis=1)
+    length = float(np.sum(seg))
+    k = max(2, len(C) // 6)
+    d = C[-1] - C[-k]
+    nd = float(np.linalg.norm(d))
+    if nd < 1e-9 or length <= 0:
+        return tube
+    d /= nd
+    rr = float(r[-2]) if len(r) > 1 else float(r[-1])
+    s = np.linspace(0.0, fraction * length, n + 1)[1:]
+    Cx = C[-1] + s[:, None] * d
+    R = np.concatenate([r[:-1], [rr], np.full(n - 1, rr), [0.5 * rr]])
+    return Tube(np.concatenate([C, Cx]), R)
+
+
+def heat_footprint(
+    tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003, extension: float = 0.0
+) -> Footprint:
+    """Where the flame heats a horizontal plane ``z = plane_dz_m`` (nozzle at the origin).
+
+    The flame cannot pass through the ground: the part of it that would lie below the plane is
+    spread over the plane where it would have gone. So the footprint is the vertical shadow of
+    the tube's part at or below the plane (each centre sample a disk of its radius; a sample above
+    the plane by less than its radius contributes its cross-section), after continuing the tube by
+    ``extension`` × its length along the tip tangent (the gas beyond the visible flame still
+    heats)."""
+    t = extend_tube(tube, extension)
+    R = np.asarray(R_odom_nozzle, dtype=np.float64)
+    C = t.center @ R.T
+    r = t.radius
+    k = 6
+    w = np.linspace(0.0, 1.0, k, endpoint=False)
+    Cd = np.concatenate([C[:-1] + tt * (C[1:] - C[:-1]) for tt in w] + [C[-1:]])
+    rd = np.concatenate([r[:-1] + tt * (r[1:] - r[:-1]) for tt in w] + [r[-1:]])
+    dz = Cd[:, 2] - plane_dz_m
+    sel = dz <= rd
+    if not np.any(sel):
+        return Footprint(np.zeros((0, 2)), cell_m)
+    rad = np.where(dz[sel] > 0, np.sqrt(np.maximum(rd[sel] ** 2 - dz[sel] ** 2, 0.0)), rd[sel])
+    xy = Cd[sel, :2]
+    keep = rad > 0.25 * cell_m
+    if not np.any(keep):
+        return Footprint(np.zeros((0, 2)), cell_m)
+    xy, rad = xy[keep], rad[keep]
+    lo = np.min(xy - rad[:, None], axis=0) - cell_m
+    hi = np.max(xy + rad[:, None], axis=0) + cell_m
+    xs = np.arange(lo[0], hi[0] + cell_m, cell_m)
+    ys = np.arange(lo[1], hi[1] + cell_m, cell_m)
+    X, Y = np.meshgrid(xs, ys, indexing="xy")
+    G = np.column_stack([X.ravel(), Y.ravel()])
+    covered = np.zeros(G.shape[0], dtype=bool)
+    for c, rr in zip(xy, rad, strict=True):
+        covered |= np.sum((G - c) ** 2, axis=1) <= rr * rr
+    return Footprint(G[covered].copy(), cell_m)
+
+
 # -- the target ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Neighbour:
@@ -139,12 +201,20 @@ class Neighbour:
 
 @dataclass(frozen=True)
 class AimTarget:
-    """The weed: centre (x, y, z) in odom (z = the target plane), extent radius, neighbours, ground."""
+    """The weed: centre (x, y, z) in odom (z = the target plane), extent radius, neighbours, ground.
+
+    ``region``: the convex outline (odom x, y, counter-clockwise or not) the flamed area should stay
+    inside — the weed's detected bounding box carried onto the target plane; None: the disk of
+    ``radius_m``. ``margin_m``: how far inside it the predicted footprint should stay (the heat
+    spreads a little beyond the flame's isotherm; aiming is not perfect).
+    """
 
     center: tuple[float, float, float]
     radius_m: float
     ground_z: float
     neighbours: tuple[Neighbour, ...] = ()
+    region: tuple[tuple[float, float], ...] | None = None
+    margin_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -175,12 +245,31 @@ def score_footprint(
     in_weed = d <= rw
     covered_area = float(np.count_nonzero(in_weed)) * fp.cell_m**2
     coverage = min(covered_area / (np.pi * rw * rw), 1.0)
-    spill = 1.0 - float(np.count_nonzero(in_weed)) / P.shape[0]
+    if target.region is not None:
+        inside = polygon_depth(P, np.asarray(target.region, dtype=np.float64)) >= target.margin_m
+    else:
+        inside = d <= rw - target.margin_m
+    spill = 1.0 - float(np.count_nonzero(inside)) / P.shape[0]
     on_nb = np.zeros(P.shape[0], dtype=bool)
     for nb in target.neighbours:
         on_nb |= np.linalg.norm(P - np.asarray(nb.xy), axis=1) <= nb.radius_m + neighbour_margin_m
     nbs = float(np.count_nonzero(on_nb)) / P.shape[0]
     return AimScore(coverage, spill, nbs, coverage - spill_weight * spill - neighbour_weight * nbs)
+
+
+def polygon_depth(points: Array, polygon: Array) -> Array:
+    """Signed distance (m) of points (N, 2) inside a convex polygon (K, 2): > 0 inside."""
+    poly = np.asarray(polygon, dtype=np.float64)
+    area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
+    if area2 < 0:
+        poly = poly[::-1]
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    depth = np.full(P.shape[0], np.inf)
+    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        e = b - a
+        n = np.array([-e[1], e[0]]) / max(float(np.linalg.norm(e)), 1e-12)  # inward for CCW
+        depth = np.minimum(depth, (P - a) @ n)
+    return depth
 
 
 # -- the plan ------------------------------------------------------------------------------
@@ -255,19 +344,30 @@ def plan_aim(
     max_ik: int = 6,
     cell_m: float = 0.003,
     spill_weight: float = 4.0,
+    model: str = "heat",
+    extension: float = 0.0,
 ) -> AimPlan:
     """The best IK-feasible nozzle position for the flame ``tube`` at orientation ``R_odom_nozzle``.
 
-    Raises :class:`AimError` if no height gives a footprint, or none of the best ``max_ik``
-    candidates is reachable.
+    The lowest reachable nozzle height above the weed (for this orientation) is found first by
+    bisection on IK feasibility, so that the scored heights are all reachable; then the best
+    ``max_ik`` candidates are solved in score order. Raises :class:`AimError` if no reachable height
+    gives a footprint, or none of the candidates is reachable.
     """
     R = np.asarray(R_odom_nozzle, dtype=np.float64)
     cz = float(target.center[2])
+    h_lo = lowest_reachable_height(R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed)
+    if h_lo is None:
+        msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
+        raise AimError(msg)
     cands: list[tuple[float, float, Array, Footprint, AimScore]] = []
-    h = min_nozzle_height_m
+    h = h_lo
     while h <= max_nozzle_height_m + 1e-9:
         nozzle_z = target.ground_z + h
-        fp = footprint(tube, R, cz - nozzle_z, cell_m)
+        if model == "heat":
+            fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
+        else:
+            fp = footprint(tube, R, cz - nozzle_z, cell_m)
         if not fp.empty:
             xy = np.asarray(target.center[:2]) - fp.centroid
             sc = score_footprint(fp, xy, target, spill_weight=spill_weight)
@@ -295,6 +395,35 @@ def plan_aim(
         return AimPlan(T, T_arm_ee, q, h, xy + fp.centroid, fp.area_m2, sc, margin, len(cands))
     msg = f"aim: none of the {tried} best flaming poses is reachable within joint limits"
     raise AimError(msg)
+
+
+def lowest_reachable_height(
+    R: Array, target: AimTarget, arm: ArmModel, lo_m: float, hi_m: float, q_seed: Array | None, tol_m: float = 0.01
+) -> float | None:
+    """The lowest nozzle height above the ground (at the weed's x, y, orientation ``R``) that the
+    arm reaches, to ``tol_m`` (bisection; feasibility taken as monotone in height there)."""
+
+    def ok(h: float) -> bool:
+        T = transform_from_rt(R, [target.center[0], target.center[1], target.ground_z + h])
+        return arm.solve(T, q_seed) is not None
+
+    if ok(lo_m):
+        return lo_m
+    top = None
+    for h in np.linspace(lo_m, hi_m, 5)[1:]:
+        if ok(float(h)):
+            top = float(h)
+            break
+    if top is None:
+        return None
+    bottom = top - (hi_m - lo_m) / 4
+    while top - bottom > tol_m:
+        mid = 0.5 * (top + bottom)
+        if ok(mid):
+            top = mid
+        else:
+            bottom = mid
+    return top
 
 
 def choose_orientation(

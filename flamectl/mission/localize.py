@@ -135,3 +135,36 @@ def nearest_plant(scene: SceneLocation, xy: Array) -> PlantLocation | None:
         return None
     p = np.asarray(xy, dtype=np.float64)[:2]
     return min(scene.plants, key=lambda pl: float(np.linalg.norm(pl.center_odom[:2] - p)))
+
+
+def in_rows(
+    plants: list[PlantLocation], *, tol_m: float = 0.06, min_members: int = 3, spacing_m: tuple[float, float] = (0.2, 1.0)
+) -> set[int]:
+    """Indices of plants that stand in a row (crops are sown in rows, weeds are scattered).
+
+    A row: at least ``min_members`` plants within ``tol_m`` of one line, with every gap between
+    neighbours along it in ``spacing_m`` and the gaps regular (each within 35 % of their median).
+    """
+    xy = np.array([p.center_odom[:2] for p in plants], dtype=np.float64).reshape(-1, 2)
+    n = len(plants)
+    out: set[int] = set()
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = xy[j] - xy[i]
+            L = float(np.linalg.norm(d))
+            if L < 1e-6:
+                continue
+            u = d / L
+            nrm = np.array([-u[1], u[0]])
+            off = np.abs((xy - xy[i]) @ nrm)
+            members = np.flatnonzero(off <= tol_m)
+            if members.size < min_members:
+                continue
+            t = np.sort((xy[members] - xy[i]) @ u)
+            gaps = np.diff(t)
+            if gaps.size == 0 or np.any(gaps < spacing_m[0]) or np.any(gaps > spacing_m[1]):
+                continue
+            med = float(np.median(gaps))
+            if np.all(np.abs(gaps - med) <= 0.35 * med):
+                out.update(int(k) for k in members)
+    return out

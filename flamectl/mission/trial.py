@@ -58,7 +58,7 @@ from flamectl.mission.aim import (
 from flamectl.mission.chain import Chain, chain_of
 from flamectl.mission.detect import Detector, make_detector
 from flamectl.mission.estimate import FlameEstimate, ThermalPair, fit_pairs
-from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene, nearest_plant
+from flamectl.mission.localize import PlantLocation, SceneLocation, in_rows, locate_scene, nearest_plant
 from flamectl.mission.plan_base import BodyShape, Plant, PlanningError, plan_base, sweet_spot, weed_in_arm
 from flamectl.mission.reach import IkHelper
 from flamectl.mission.trialdir import TrialDir
@@ -83,7 +83,7 @@ class RunCache:
     ik_table: tuple[Array, Array, Array] | None = None
     camera_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
     nozzle_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
-    tilts: list[float] = field(default_factory=lambda: [0.0, 10.0, 20.0, 30.0])
+    tilts: list[float] = field(default_factory=lambda: [0.0, 10.0, 20.0, 30.0, 40.0, 50.0])
 
     @staticmethod
     def prefer(order: list[float], value: float) -> None:
@@ -185,12 +185,13 @@ class Mission:
         return None
 
     # -- 1. detect ---------------------------------------------------------------------------
-    def survey(self) -> SceneLocation:
-        """Look ahead (then to the sides) from a raised arm until plants are in view."""
+    def survey(self) -> tuple[SceneLocation, PlantLocation]:
+        """Look ahead (then to the sides) from a raised arm until a flaming target is in view."""
         self.stage("detect", "survey")
         ch = self.chain()
         arm_p = ch.T_odom_arm[:3, 3]
         yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
+        seen = 0
         for turn_deg in (0.0, 35.0, -35.0, 65.0, -65.0):
             a = yaw + np.radians(turn_deg)
             d = np.array([np.cos(a), np.sin(a), 0.0])
@@ -204,14 +205,28 @@ class Mission:
             scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, self.detector)
             if scene.ground_z is not None:
                 self.ground_z = scene.ground_z
+            seen += len(scene.plants)
             if scene.plants:
-                return scene
-        msg = "detect: no weed in any survey view"
+                try:
+                    return scene, self.pick_target(scene)
+                except StageError:
+                    continue
+        msg = f"detect: no weed to flame in any survey view ({seen} plants seen: crop rows or too tall)"
         raise StageError(msg)
 
     def pick_target(self, scene: SceneLocation) -> PlantLocation:
+        """The nearest plant that is a flaming target: not in a crop row, not taller than
+        ``max_target_height_m`` (flaming works on young weeds; tall plants are crops or too big)."""
         body = self.robot.base.T_odom_body()[:2, 3]
-        return min(scene.plants, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
+        rows = in_rows(scene.plants)
+        ok = [
+            p for k, p in enumerate(scene.plants)
+            if k not in rows and float(p.center_odom[2] - self.ground_z) <= self.m.max_target_height_m
+        ]
+        if not ok:
+            msg = f"detect: {len(scene.plants)} plants in view, none a flaming target (crop rows or too tall)"
+            raise StageError(msg)
+        return min(ok, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
 
     # -- 2. base -----------------------------------------------------------------------------
     def burn(self, seconds: float, on_frames: Callable[[dict[str, ThermalFrame]], None]) -> Any:
@@ -387,34 +402,54 @@ class Mission:
         )
 
     def aim_target(self) -> AimTarget:
-        assert self.weed is not None
+        """The weed as the aim planner sees it: centre, extent, its box on the target plane."""
+        assert self.weed is not None and self.closeup_frame is not None and self.closeup_T_odom_rgbd is not None
         z = float(self.weed.center_odom[2]) if self.m.aim_plane == "plant" else self.ground_z
         nbs = tuple(Neighbour((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m) for p in self.neighbours)
+        region = box_on_plane(self.weed.detection.bbox, self.closeup_frame.intrinsics, self.closeup_T_odom_rgbd, z)
         return AimTarget(
-            (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z), self.weed.radius_m, self.ground_z, nbs
+            (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z), self.weed.radius_m, self.ground_z, nbs,
+            region=region, margin_m=self.m.footprint_margin_m,
         )
 
-    def park_pose(self, R: Array, tube: Tube, arm: ArmModel, q_near: Array | None = None) -> tuple[Array, Array] | None:
-        """A safe pose of orientation ``R`` where both thermal cameras see the whole flame side-on
-        (its middle on the body camera's optical axis) and the flame touches nothing."""
+    def park_pose(
+        self, R: Array, tube: Tube, arm: ArmModel, q_near: Array | None = None
+    ) -> tuple[Array, Array] | None:
+        """A safe pose of orientation ``R`` where the body camera sees the whole flame side-on.
+
+        The nominal flame's middle is put on the body camera's optical axis, as near as the flame
+        (with its tip bent up to ``bend`` either way) still fits in the image with a margin; the
+        flame, stretched by 30 %, must stay clear of the ground and of every known plant."""
         ch = self.chain()
         cam = "cam0" if "cam0" in self.robot.thermal else next(iter(self.robot.thermal))
         T_oc = ch.T_odom_cam(cam)
         intr = self.thermal_cams[cam]
-        mid_h = tube.center[len(tube.center) // 2]
-        tops = [float(p.center_odom[2]) for p in [*( [self.weed] if self.weed else []), *self.neighbours]]
-        floor = max([self.ground_z, *tops]) + 0.06
-        for dist in (0.45, 0.4, 0.5, 0.35, 0.55, 0.6, 0.3, 0.7):
+        n = len(tube.center)
+        mid_h = tube.center[n // 2]
+        length = float(np.sum(np.linalg.norm(np.diff(tube.center, axis=0), axis=1)))
+        bend = 0.2 * length
+        tip = tube.center[-1]
+        probes_h = [tube.center, tip + [[bend, 0, 0], [-bend, 0, 0], [0, bend, 0], [0, -bend, 0]]]
+        probes = np.concatenate(probes_h)
+        long_h = tube.center * 1.1
+        plants = [p for p in [*([self.weed] if self.weed else []), *self.neighbours]]
+        for dist in np.arange(0.40, 0.95, 0.025):
             m = T_oc[:3, 3] + dist * T_oc[:3, 2]
-            p = m - R @ mid_h
             T = np.eye(4)
             T[:3, :3] = R
-            T[:3, 3] = p
-            pts = transform_points(T, tube.center)
-            if float(np.min(pts[:, 2] - tube.radius)) < floor:
+            T[:3, 3] = m - R @ mid_h
+            uv = intr.project(transform_points(invert(T_oc), transform_points(T, probes)))
+            if not np.all(intr.in_image(uv, margin_px=3)):
                 continue
-            uv = intr.project(transform_points(invert(T_oc), pts))
-            if not np.all(intr.in_image(uv, margin_px=6)):
+            if not intr.in_image(uv[:1], margin_px=10)[0]:  # the nozzle well inside (burner masking)
+                continue
+            low = transform_points(T, long_h)
+            floor = self.ground_z + 0.03
+            for p in plants:
+                near = np.min(np.linalg.norm(low[:, :2] - p.center_odom[:2], axis=1))
+                if near < p.radius_m + 0.1:
+                    floor = max(floor, float(p.center_odom[2]) + 0.06)
+            if float(np.min(low[:, 2])) - float(np.max(tube.radius)) < floor:
                 continue
             sol = arm.solve(T, q_near if q_near is not None else self.q_seed)
             if sol is None:
@@ -515,7 +550,8 @@ class Mission:
         try:
             plan = plan_aim(
                 tube, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed,
+                max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=10,
+                model=self.m.aim_footprint, extension=self.m.flame_extension,
             )
         except AimError as err:
             raise StageError(str(err)) from err
@@ -626,8 +662,7 @@ class Mission:
         t0 = self.robot.clock.now()
         self.robot.base.stand()
         self.ground_z = float(self.robot.base.T_odom_body()[2, 3]) - 0.5  # refined from depth
-        scene = self.survey()
-        target = self.pick_target(scene)
+        scene, target = self.survey()
         self.ev.emit(
             "detected", n=len(scene.plants), detector=self.detector.name if self.detector else None,
             target=target.to_record(), plants=[p.to_record() for p in scene.plants],
@@ -640,6 +675,21 @@ class Mission:
         self.stow()
         out["sim_time_s"] = round(self.robot.clock.now() - t0, 3)
         return out
+
+
+def box_on_plane(
+    bbox: tuple[float, float, float, float], camera: PinholeCamera, T_odom_cam: Array, z: float
+) -> tuple[tuple[float, float], ...] | None:
+    """The image box's corners carried onto the horizontal plane at height ``z`` (odom x, y)."""
+    x0, y0, x1, y1 = bbox
+    corners = np.array([[x0 - 0.5, y0 - 0.5], [x1 - 0.5, y0 - 0.5], [x1 - 0.5, y1 - 0.5], [x0 - 0.5, y1 - 0.5]])
+    o = T_odom_cam[:3, 3]
+    rays = camera.backproject(corners) @ T_odom_cam[:3, :3].T
+    if np.any(rays[:, 2] > -1e-6):
+        return None
+    s = (z - o[2]) / rays[:, 2]
+    pts = o + s[:, None] * rays
+    return tuple((float(p[0]), float(p[1])) for p in pts)
 
 
 ABORT_ERRORS = (FlamectlError, FitError, HardwareError, SafetyError, PlanningError, AimError)

@@ -27,7 +27,9 @@ Usage (the mission)::
 API
 ---
 ``TorchController(robot, safety, events, *, torch_id="torch", state_dir=None, torch_has_watchdog=None,
-heartbeat_period_s=0.1)``
+heartbeat_period_s=0.1, watchdog_timeout_s=None)``
+    ``watchdog_timeout_s``: wall seconds the loop may stall (default ``safety.watchdog_timeout_s``;
+    with a simulated clock at least :data:`SIM_WATCHDOG_TIMEOUT_S`, as rendering takes wall time).
     ``robot``: :class:`flamectl.hardware.interfaces.Robot` (clock, base, arm, torch, thermal,
     extrinsics); ``safety``: :class:`SafetyConfig`; ``events``: the trial's :class:`EventLog`.
 ``from_config(robot, config, events)``: the same, with the lockout file keyed by the torch backend/port.
@@ -97,6 +99,9 @@ log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 Frames = dict[str, ThermalFrame]
+
+SIM_WATCHDOG_TIMEOUT_S = 5.0
+"""With a simulated clock the software watchdog only catches a hung loop (wall seconds)."""
 
 FFC_RIDE_S = 1.5
 """A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
@@ -205,6 +210,7 @@ class TorchController:
         state_dir: Path | None = None,
         torch_has_watchdog: bool | None = None,
         heartbeat_period_s: float = 0.1,
+        watchdog_timeout_s: float | None = None,
     ) -> None:
         self.robot = robot
         self.safety = safety
@@ -239,14 +245,21 @@ class TorchController:
                 hw = False
         self.hardware_watchdog = hw
         self.heartbeat_period_s = float(heartbeat_period_s)
+        from flamectl.hardware.clock import WallClock
+
+        self.watchdog_timeout_s = float(watchdog_timeout_s or safety.watchdog_timeout_s)
+        if watchdog_timeout_s is None and not isinstance(self.clock, WallClock):
+            # a simulated clock: a tick's wall time is rendering time, not the loop's health
+            self.watchdog_timeout_s = max(self.watchdog_timeout_s, SIM_WATCHDOG_TIMEOUT_S)
         self.watchdog = self._new_watchdog()
         self._entered = False
         self._prev_tick_t: float | None = None
         self._last_hb = 0.0
+        self._prev_pose: tuple[float, Array] | None = None
 
     def _new_watchdog(self) -> Watchdog:
         return Watchdog(
-            self.safety.watchdog_timeout_s,
+            self.watchdog_timeout_s,
             min(self.safety.watchdog_period_s, self.safety.watchdog_timeout_s / 2),
             on_trip=self._watchdog_trip,
             on_beat=self._watchdog_beat if self.hardware_watchdog else None,
@@ -365,8 +378,9 @@ class TorchController:
                 rec["confirmed"] = False
                 rec["errors"] = errors
             self.events.emit("gas_closed", **rec)
-        for e in errors:
-            log.error("closing the gas: %s", e)
+        if was_open:
+            for e in errors:
+                log.warning("closing the gas: %s", e)
 
     def close_gas_now(self, reason: str) -> None:
         """Close the gas at once, from any thread (watchdog, signal path). Then the state follows."""
@@ -392,7 +406,7 @@ class TorchController:
         try:
             still_open = bool(self.torch.gas_is_open())
         except Exception as err:
-            log.warning("gas read-back failed after closing (%s)", err)
+            log.debug("gas read-back failed after closing (%s)", err)
             still_open = False
         if still_open:
             self._lockout(f"the gas valve did not close ({reason})")
@@ -440,8 +454,9 @@ class TorchController:
         # the gas first, then everything else
         try:
             self.torch.close_gas()
-        except Exception:
-            log.exception("closing the gas on exit failed")
+        except Exception as err:
+            if self._gas_open:
+                log.warning("closing the gas on exit failed: %s", err)
         reason = "controller closed" if exc is None else f"{type(exc).__name__}: {exc}".rstrip(": ")
         try:
             self.shutdown(reason)
@@ -496,6 +511,24 @@ class TorchController:
             return trip
         return il.check_keep_out(self.model, T_arm_ee_measured, self.safety)
 
+    def _check_arm_motion(self, T_meas: Array) -> Trip | None:
+        """The held flange must not move (a sagging arm leaves its tolerance within a few ticks)."""
+        now = self.clock.now()
+        prev, self._prev_pose = (
+            self._prev_pose,
+            (now, np.asarray(T_meas, dtype=np.float64)[:3, 3].copy()),
+        )
+        if prev is None or now - prev[0] <= 1e-6:
+            return None
+        speed = float(np.linalg.norm(self._prev_pose[1] - prev[1])) / (now - prev[0])
+        if speed > self.safety.arm_max_speed_mps:
+            return Trip(
+                "arm_moving",
+                f"the flange moves at {speed * 100:.1f} cm/s while it should hold still "
+                f"(limit {self.safety.arm_max_speed_mps * 100:g} cm/s)",
+            )
+        return None
+
     def _check_interlocks(self, frames: Frames) -> Trip | None:
         try:
             health = self.robot.base.health()
@@ -509,7 +542,7 @@ class TorchController:
             T_odom_body = self.robot.base.T_odom_body()
         except HardwareError as err:
             return Trip("arm_pose", f"cannot read the arm/base pose: {err}")
-        trip = self._check_pose_interlocks(T_meas, T_odom_body)
+        trip = self._check_pose_interlocks(T_meas, T_odom_body) or self._check_arm_motion(T_meas)
         if trip:
             return trip
         for name, f in frames.items():
@@ -603,6 +636,7 @@ class TorchController:
         self._ensure_watchdog()
         self._run_hooks()
         self._commanded = T
+        self._prev_pose = None
         self._masks, self._heads = {}, {}
         for n in self.cameras:
             cam, T_cn = self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T)

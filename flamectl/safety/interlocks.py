@@ -15,7 +15,9 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   shows at least ``person_area_m2`` of a person. The warm fringe of hotter objects (the flame's
   halo, burnt ground) is cut away (``person_hot_margin_px``, then an opening of
   ``person_min_width_px``), so a person next to the flame in the image is still seen; blobs less
-  than ``person_min_contrast_K`` warmer (on average) than the background are sun-warmed ground.
+  than ``person_min_contrast_K`` warmer (on average) than the background are sun-warmed ground, and
+  blobs without a sharp outline (``person_edge_K``: the step from the blob's rim to just outside it)
+  are warm gas — the flame's plume — or ground gradients, not a solid body.
   (A thermal camera cannot see a person against ground as warm as the person: on such days the
   person interlock is blind, which the operator must know.)
 
@@ -259,6 +261,19 @@ class WarmBlob:
     background_K: float = 0.0
 
 
+def _edge_step(img: NDArray[np.float32], blob: NDArray[np.bool_], hot: NDArray[np.bool_]) -> float:
+    """How sharply a blob stands out: its inner rim's median minus the lower quartile of the
+    ring just outside it (hot pixels left out). A solid body has a sharp outline; warm gas and
+    sun-warmed ground fade out smoothly."""
+    k = np.ones((3, 3), np.uint8)
+    b8 = blob.astype(np.uint8)
+    rim = blob & ~cv2.erode(b8, k).astype(bool)
+    outer = cv2.dilate(b8, k, iterations=3).astype(bool) & ~cv2.dilate(b8, k).astype(bool) & ~hot
+    if not rim.any() or not outer.any():
+        return 0.0
+    return float(np.median(img[rim]) - np.percentile(img[outer], 25))
+
+
 def warm_blobs(
     temp_K: NDArray[np.floating],
     camera: PinholeCamera,
@@ -288,23 +303,30 @@ def warm_blobs(
     w = safety.person_min_width_px
     u8 = warm.astype(np.uint8)
     if w > 1:
-        u8 = cv2.morphologyEx(u8, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (w, w)))
+        u8 = cv2.morphologyEx(
+            u8, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (w, w))
+        )
     if not u8.any():
         return []
     n, labels, stats, cents = cv2.connectedComponentsWithStats(u8, connectivity=8)
     if cool.sum() >= 0.05 * img.size:
         background = float(np.median(img[cool]))
     else:
-        background = float(safety.person_temp_min_K)  # hardly any background: assume the band's edge
+        background = float(
+            safety.person_temp_min_K
+        )  # hardly any background: assume the band's edge
     f = float(np.sqrt(camera.fx * camera.fy))
     out: list[WarmBlob] = []
     for i in range(1, n):
         area = int(stats[i, cv2.CC_STAT_AREA])
         if area < safety.person_min_blob_px:
             continue
-        mean = float(img[labels == i].mean())
+        blob = labels == i
+        mean = float(img[blob].mean())
         if mean - background < safety.person_min_contrast_K:
             continue  # sun-warmed ground, not a warm body standing out of it
+        if safety.person_edge_K > 0 and _edge_step(img, blob, hot) < safety.person_edge_K:
+            continue  # no sharp outline: warm gas (the flame's plume) or a ground gradient
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))
         out.append(WarmBlob(area, (float(cents[i, 0]), float(cents[i, 1])), rng, mean, background))

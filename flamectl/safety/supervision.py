@@ -8,11 +8,13 @@ Flame evidence, per tick (one frame per thermal camera):
   ``flame_probe_end_m`` ahead of the tip (radius ``flame_probe_radius_m`` widening by
   ``flame_probe_cone_deg``, so a wind-bent root still counts) is projected into each view (forward
   kinematics + calibration), minus the silhouette of the burner head (``nozzle_head_radius_m`` ×
-  ``nozzle_head_length_m`` behind the tip); a view *sees the flame* when at least
-  ``flame_min_hot_px`` of those pixels exceed ``flame_threshold_K``. ``flame_views`` says whether
-  ``any`` or ``all`` (default: fail-safe) of the views that have the probe in their image must see
-  it. Excluding the head and starting ahead of the tip keep hot metal after a long burn from
-  passing for a flame.
+  ``nozzle_head_length_m`` behind the tip, grown by ``nozzle_head_margin_px``); a view *sees the
+  flame* when at least ``flame_min_hot_px`` of those pixels exceed ``flame_threshold_K``.
+  ``flame_views`` says whether ``any`` (default) or ``all`` of the views with the probe in their
+  image must see it. ``any`` because a crosswind blows the flame out of the end-effector camera's
+  view for seconds while the side view (cam0) keeps it; what makes ``any`` safe is that hot metal
+  cannot pass for a flame: the head is masked with a margin and the probe starts 4 cm ahead of the
+  tip (tested: flame-out detected with the head 300 K above ambient, which a 1-px margin misses).
 
 Supervision is lost (a :class:`Trip`) when a camera's last valid frame is older than
 ``frame_loss_timeout_s`` (``thermal_frames_lost``), when a camera reports a flat-field correction in
@@ -67,12 +69,14 @@ def solid_mask(
 def head_mask(
     camera: PinholeCamera, T_cam_nozzle: Array, safety: SafetyConfig
 ) -> NDArray[np.bool_]:
-    """Pixels of the burner head (a cylinder behind the tip, hot metal after a burn), dilated 1 px."""
+    """Pixels of the burner head (a cylinder behind the tip, hot metal after a burn), dilated by
+    ``nozzle_head_margin_px`` (calibration error, blur)."""
     if safety.nozzle_head_radius_m <= 0 or safety.nozzle_head_length_m <= 0:
         return np.zeros(camera.shape, dtype=bool)
     z = np.linspace(-safety.nozzle_head_length_m, 0.005, 8)
     m = solid_mask(camera, T_cam_nozzle, z, np.full(z.shape, safety.nozzle_head_radius_m))
-    return cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    k = 2 * safety.nozzle_head_margin_px + 1
+    return cv2.dilate(m.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
 
 
 def probe_mask(

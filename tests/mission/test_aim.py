@@ -71,7 +71,7 @@ def test_plan_centres_the_footprint_on_the_weed() -> None:
     R = nozzle_rotation(0.0, np.radians(20))
     target = AimTarget((0.55, 0.05, 0.02), 0.05, 0.0)
     arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
-    plan = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.12)
+    plan = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.12, model="section")
     np.testing.assert_allclose(plan.footprint_center, target.center[:2], atol=1e-9)
     # the prediction holds: recompute the footprint at the planned pose independently
     T = plan.T_odom_nozzle
@@ -89,10 +89,10 @@ def test_min_height_is_respected_even_if_lower_were_better() -> None:
     R = nozzle_rotation(0.0, 0.0)
     target = AimTarget((0.5, 0.0, 0.0), 0.2, 0.0)  # a big weed: the wide part near the nozzle would cover best
     arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
-    plan = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.2)
+    plan = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.2, model="section")
     assert plan.height_m >= 0.2 - 1e-9
     with pytest.raises(AimError, match="does not reach"):
-        plan_aim(tube, R, target, arm, min_nozzle_height_m=0.35, max_nozzle_height_m=0.5)
+        plan_aim(tube, R, target, arm, min_nozzle_height_m=0.35, max_nozzle_height_m=0.5, model="section")
 
 
 def test_neighbour_pushes_the_footprint_smaller() -> None:

@@ -344,7 +344,7 @@ def test_context_exit_closes_the_gas(
 
 def test_watchdog_closes_the_gas_when_the_loop_stalls(robot: FakeRobot, events: EventLog) -> None:
     safety = SafetyConfig(watchdog_timeout_s=0.2, watchdog_period_s=0.02)
-    with TorchController(robot, safety, events) as c:
+    with TorchController(robot, safety, events, watchdog_timeout_s=0.2) as c:
         _burning(c, robot)
         t0 = time.monotonic()
         while robot.ftorch.gas and time.monotonic() - t0 < 2.0:
@@ -360,7 +360,7 @@ def test_watchdog_closes_the_gas_when_the_loop_stalls(robot: FakeRobot, events: 
 
 def test_watchdog_heartbeats_a_hardware_unit(robot: FakeRobot, events: EventLog) -> None:
     safety = SafetyConfig(watchdog_timeout_s=0.5, watchdog_period_s=0.02)
-    with TorchController(robot, safety, events) as c:
+    with TorchController(robot, safety, events, watchdog_timeout_s=0.5) as c:
         _burning(c, robot)
         n = robot.ftorch.heartbeats
         t0 = time.monotonic()

@@ -36,3 +36,48 @@ def gravity_nozzle(extrinsics: dict[str, Array], q: ArrayLike, T_odom_body: Arra
     R = (np.asarray(T_odom_body, dtype=np.float64) @ T_body_nozzle(extrinsics, q))[:3, :3]
     g = R.T @ GRAVITY_ODOM
     return np.asarray(g / np.linalg.norm(g))
+
+
+def ik_nozzle(
+    extrinsics: dict[str, Array],
+    nozzle_in_body: ArrayLike,
+    direction_in_body: ArrayLike,
+    q_seed: ArrayLike | None = None,
+    *,
+    roll_steps: int = 12,
+) -> Array | None:
+    """Joint angles putting the nozzle tip at ``nozzle_in_body`` (3,) pointing along
+    ``direction_in_body`` (3,), both in {B}, with the roll about the nozzle axis free.
+
+    Tries ``roll_steps`` rolls; of the reachable ones returns the one with the largest joint-limit
+    margin (or, with ``q_seed``, the one closest to it). None if no roll is reachable.
+    """
+    d = np.asarray(direction_in_body, dtype=np.float64).reshape(3)
+    d = d / np.linalg.norm(d)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.95 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(ref, d)
+    x /= np.linalg.norm(x)
+    R0 = np.column_stack([x, np.cross(d, x), d])
+    T_arm_body = invert(extrinsics["T_body_arm"])
+    T_nozzle_ee = invert(extrinsics["T_ee_nozzle"])
+    best: tuple[float, Array] | None = None
+    last: Array | None = None  # continuation: the previous roll's solution seeds the next
+    for roll in np.linspace(-np.pi, np.pi, roll_steps, endpoint=False):
+        c, s = np.cos(roll), np.sin(roll)
+        T = np.eye(4)
+        T[:3, :3] = R0 @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        T[:3, 3] = np.asarray(nozzle_in_body, dtype=np.float64).reshape(3)
+        target = compose(T_arm_body, T, T_nozzle_ee)
+        q = z1.inverse_kinematics(target, last, seeds=()) if last is not None else None
+        if q is None:
+            q = z1.inverse_kinematics(target, q_seed, max_solutions=1)
+        last = q
+        if q is None:
+            continue
+        if q_seed is not None:
+            score = -float(np.linalg.norm(q - np.asarray(q_seed, dtype=np.float64)))
+        else:
+            score = float(np.min(np.minimum(q - z1.JOINT_LOWER_RAD, z1.JOINT_UPPER_RAD - q)))
+        if best is None or score > best[0]:
+            best = (score, q)
+    return None if best is None else best[1]

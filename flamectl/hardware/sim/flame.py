@@ -134,29 +134,69 @@ class FlameState:
     def temperature_at(self, points_world: ArrayLike) -> Array:
         return self.ambient_K + self.excess_at(points_world)
 
-    def truth(self, threshold_K: float = DEFAULT_THRESHOLD_K) -> FlameTruth:
-        """The flame in the (true) nozzle frame, as ground truth for scoring fits."""
+    def truth(self, threshold_K: float = DEFAULT_THRESHOLD_K, background_K: float | None = None) -> FlameTruth:
+        """The flame in the (true) nozzle frame, as ground truth for scoring fits.
+
+        The flame is the volume a thermal camera sees above ``threshold_K`` (the paper's Def. 1
+        thresholds *measured* temperature): at each cross-section, the offset from the centre line at
+        which a side-on line of sight through the section reads ``threshold_K`` (the renderer's
+        two-layer radiative transfer in front of a ``background_K`` scene, default ambient + 4 K),
+        along both axes of the elliptic section. Where even the axis reads below the threshold the
+        flame has ended."""
+        from flamectl.hardware.sim.render import LAYERS, band_radiance
+
         T_nozzle_world = invert(self.T_world_nozzle)
-        thr = threshold_K - self.ambient_K
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(self.excess_K > thr, self.excess_K / max(thr, 1e-6), 1.0)
-        radius = np.sqrt(self.sigma_a * self.sigma_b) * np.sqrt(2.0 * np.log(np.maximum(ratio, 1.0)))
-        # the flame as a tube: from the nozzle to the last blob hotter than the threshold
-        hot = np.flatnonzero(radius > 1e-4)
-        last = int(hot[-1]) + 1 if hot.size else 1
-        centers_h = transform_points(T_nozzle_world, self.centers[: last + 1])
-        r = radius[: last + 1].copy()
-        r[-1] = 0.0
-        return FlameTruth(centers_h, r, self.s[: last + 1].copy(), float(threshold_K), self)
+        bg = band_radiance(np.array(self.ambient_K + 4.0 if background_K is None else background_K))
+        thr = band_radiance(np.array(threshold_K))
+        rho = np.linspace(0.0, 1.0, 201)  # offsets in units of 4σ of the section's axis
+        radii = []
+        for along, across in ((self.sigma_a, self.sigma_b), (self.sigma_b, self.sigma_a)):
+            # a line of sight across the section (direction of `across`) at offset ρ along `along`
+            off = rho[None, :] * 4.0 * along[:, None]  # (N, R)
+            tau = np.zeros_like(off)
+            lum = np.zeros_like(off)
+            for scale, frac, share in LAYERS:
+                t = (share * self.absorption_per_m / scale * np.sqrt(2 * np.pi) * across)[:, None] * np.exp(
+                    -0.5 * (off / (scale * along[:, None])) ** 2
+                )
+                tau += t
+                lum += t * band_radiance(self.ambient_K + frac * self.excess_K)[:, None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                L = bg * np.exp(-tau) + np.where(tau > 1e-12, lum / tau, 0.0) * -np.expm1(-tau)
+            above = L > thr
+            # outermost offset still above the threshold (the section is monotonic in the offset)
+            n_above = np.sum(np.cumprod(above, axis=1), axis=1)
+            r = (np.maximum(n_above - 1, 0) + 0.5) / (rho.size - 1) * 4.0 * along
+            radii.append(np.where(n_above > 0, r, 0.0))
+        ra, rb = radii
+        hot = np.flatnonzero((ra > 1e-4) & (rb > 1e-4))
+        last = min(int(hot[-1]) + 1 if hot.size else 1, self.n - 1)
+        sl = slice(0, last + 1)
+        R = T_nozzle_world[:3, :3]
+        ra, rb = ra[sl].copy(), rb[sl].copy()
+        ra[-1] = rb[-1] = 0.0
+        return FlameTruth(
+            center=transform_points(T_nozzle_world, self.centers[sl]),
+            radius=np.sqrt(ra * rb),
+            s=self.s[sl].copy(),
+            threshold_K=float(threshold_K),
+            state=self,
+            radius_a=ra,
+            radius_b=rb,
+            axis_a=self.axis_a[sl] @ R.T,
+            axis_b=self.axis_b[sl] @ R.T,
+        )
 
 
 @dataclass(frozen=True, eq=False)
 class FlameTruth:
     """The true flame in the true nozzle frame {H}.
 
-    ``center`` (N, 3): centre polyline from the nozzle (m, {H}); ``radius`` (N,): radius of the
-    threshold isotherm (equivalent circle of the elliptic section) at each centre point; ``s`` (N,):
-    path length. :meth:`inside` is the exact occupancy ``T(X) > threshold_K``.
+    ``center`` (N, 3): centre polyline from the nozzle (m, {H}); ``radius_a``, ``radius_b`` (N,):
+    semi-axes of the elliptic section (along ``axis_a``, ``axis_b`` (N, 3), unit, {H}) of the
+    volume seen above ``threshold_K``; ``radius`` (N,): the equivalent circle ``sqrt(ra·rb)``;
+    ``s`` (N,): path length. :meth:`inside` tests points against the elliptic tube;
+    :meth:`temperature` is the gas temperature field.
     """
 
     center: Array
@@ -164,27 +204,63 @@ class FlameTruth:
     s: Array
     threshold_K: float
     state: FlameState = field(repr=False)
+    radius_a: Array | None = None
+    radius_b: Array | None = None
+    axis_a: Array | None = None
+    axis_b: Array | None = None
 
     @property
     def length_m(self) -> float:
-        """Path length of the centre line to the end of the threshold isotherm."""
-        return float(self.s[-1])
+        """Length of the centre polyline."""
+        return float(np.sum(np.linalg.norm(np.diff(self.center, axis=0), axis=1)))
 
     @property
     def tip(self) -> Array:
         return np.asarray(self.center[-1])
 
     def temperature(self, points_in_nozzle: ArrayLike) -> Array:
+        """Gas temperature (K) at points (P, 3) in {H}."""
         P = transform_points(self.state.T_world_nozzle, np.asarray(points_in_nozzle, dtype=np.float64))
         return self.state.temperature_at(P.reshape(-1, 3))
 
     def inside(self, points_in_nozzle: ArrayLike) -> NDArray[np.bool_]:
-        """Whether each point (P, 3) in {H} is inside the threshold isotherm (and ahead of the nozzle)."""
+        """Whether each point (P, 3) in {H} lies in the flame (the elliptic tube, ahead of the nozzle)."""
         P = np.asarray(points_in_nozzle, dtype=np.float64).reshape(-1, 3)
-        return (self.temperature(P) > self.threshold_K) & (P[:, 2] >= 0.0)
+        if self.radius_a is None or self.axis_a is None or self.radius_b is None or self.axis_b is None:
+            return tube_inside(P, self.center, self.radius)
+        C = self.center
+        out = np.zeros(P.shape[0], dtype=bool)
+        n_seg = C.shape[0] - 1
+        for i in range(n_seg):
+            a, b = C[i], C[i + 1]
+            ab = b - a
+            L2 = float(ab @ ab)
+            rmax = max(self.radius_a[i], self.radius_b[i], self.radius_a[i + 1], self.radius_b[i + 1])
+            if L2 < 1e-16 or rmax <= 0:
+                continue
+            lo, hi = np.minimum(a, b) - rmax, np.maximum(a, b) + rmax
+            idx = np.flatnonzero(np.all((P >= lo) & (P <= hi), axis=1) & ~out)
+            if idx.size == 0:
+                continue
+            D = P[idx] - a
+            t = D @ ab / L2
+            # the segment's slab; the joints between segments are covered by both neighbours
+            ok = (t >= (0.0 if i == 0 else -0.25)) & (t <= (1.0 if i == n_seg - 1 else 1.25))
+            tc = np.clip(t, 0.0, 1.0)
+            perp = D - tc[:, None] * ab
+            ea = (1 - tc)[:, None] * self.axis_a[i] + tc[:, None] * self.axis_a[i + 1]
+            eb = (1 - tc)[:, None] * self.axis_b[i] + tc[:, None] * self.axis_b[i + 1]
+            ra = (1 - tc) * self.radius_a[i] + tc * self.radius_a[i + 1]
+            rb = (1 - tc) * self.radius_b[i] + tc * self.radius_b[i + 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                q = (np.sum(perp * ea, axis=1) / ra) ** 2 + (np.sum(perp * eb, axis=1) / rb) ** 2
+            hit = ok & (ra > 0) & (rb > 0) & (q <= 1.0)
+            out[idx[hit]] = True
+        return out & (P[:, 2] >= 0.0)
 
     def bounds(self, margin_m: float = 0.03) -> tuple[Array, Array]:
-        r = float(np.max(self.radius)) if self.radius.size else 0.0
+        rr = self.radius_a if self.radius_a is not None else self.radius
+        r = float(np.max(rr)) if rr.size else 0.0
         return self.center.min(axis=0) - r - margin_m, self.center.max(axis=0) + r + margin_m
 
 
@@ -222,10 +298,16 @@ def tube_inside(points: ArrayLike, center: ArrayLike, radius: ArrayLike) -> NDAr
         a, b = C[i], C[i + 1]
         if float(np.linalg.norm(b - a)) < 1e-12:
             continue
-        ins = _round_cone_sdf(P, a, b, float(R[i]), float(R[i + 1])) <= 0.0
+        r = max(float(R[i]), float(R[i + 1]))
+        lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
+        idx = np.flatnonzero(np.all((P >= lo) & (P <= hi), axis=1) & ~inside)
+        if idx.size == 0:
+            continue
+        Q = P[idx]
+        ins = _round_cone_sdf(Q, a, b, float(R[i]), float(R[i + 1])) <= 0.0
         if i == 0:
-            ins &= (P - a) @ (b - a) >= 0.0
-        inside |= ins
+            ins &= (Q - a) @ (b - a) >= 0.0
+        inside[idx[ins]] = True
     return inside
 
 
@@ -282,10 +364,8 @@ def compare_fit(
         axes = [np.arange(lo[i], hi[i] + voxel_m * f, voxel_m * f) for i in range(3)]
     X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     # cheap pre-filter: only points near either centre line can be inside either volume
-    true_in = np.zeros(X.shape[0], dtype=bool)
     fit_in = tube_inside(X, C, R)
-    cand = _near_polyline(X, truth.center, float(np.max(truth.radius)) * 1.6 + 0.02)
-    true_in[cand] = truth.inside(X[cand])
+    true_in = truth.inside(X)
     inter = np.count_nonzero(true_in & fit_in)
     union = np.count_nonzero(true_in | fit_in)
     dists = _dist_to_polyline(truth.center, C)
@@ -320,10 +400,6 @@ def _dist_to_polyline(P: Array, C: Array) -> Array:
         d = np.linalg.norm(P - (a + t[:, None] * ab), axis=1)
         best = np.minimum(best, d)
     return best
-
-
-def _near_polyline(P: Array, C: Array, r: float) -> NDArray[np.bool_]:
-    return _dist_to_polyline(P, C) <= r
 
 
 class FlameModel:

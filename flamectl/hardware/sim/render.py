@@ -227,7 +227,8 @@ def _opaque(
     return t, temp, (None if col is None else np.asarray(col, dtype=np.float32))
 
 
-_LAYERS = ((0.55, 1.0, 0.6), (1.0, 0.42, 0.4))  # (σ scale, excess fraction, share of absorption)
+LAYERS = ((0.55, 1.0, 0.6), (1.0, 0.42, 0.4))
+"""The flame's two layers: (σ scale, fraction of the excess temperature, share of the absorption)."""
 
 
 def flame_optics(
@@ -277,7 +278,7 @@ def flame_optics(
         tb = t_bg if idx is None else t_bg[idx]
         acc_tau = None
         acc_l = None
-        for scale, frac, share in _LAYERS:
+        for scale, frac, share in LAYERS:
             s2 = np.float32(1.0 / (scale * scale))
             av = at + ax * s2
             bv = bt + bx * s2
