@@ -9,6 +9,6 @@ extrinsics:
   - [0.0, 1.0, 0.0, 0.0]
   - [-0.9063077870366499, 0.0, -0.42261826174069944, -0.04]
   - [0.0, 0.0, 0.0, 1.0]
-provenance: {date: '2026-12-14T01:11:48+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
+provenance: {date: '2026-12-14T01:38:51+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
   note: the simulator's nominal mounting; regenerate with `python -m flamectl.hardware.sim.mounts
     calib/sim`; replace by running `flamectl calibrate`}

@@ -13,6 +13,6 @@ extrinsics:
   - [-0.28924798867973384, -0.4193504632362748, 0.8605119348552059, -0.14]
   - [0.0, -0.8989377492095435, -0.4380763895099573, 0.02]
   - [0.0, 0.0, 0.0, 1.0]
-provenance: {date: '2026-12-14T01:11:48+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
+provenance: {date: '2026-12-14T01:38:51+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
   note: the simulator's nominal mounting; regenerate with `python -m flamectl.hardware.sim.mounts
     calib/sim`; replace by running `flamectl calibrate`}

@@ -13,6 +13,6 @@ extrinsics:
   - [0.999939561044316, -0.010536461397589838, 0.0031396241363721507, 0.0004237300346879949]
   - [0.010994282991654862, 0.9583002905113059, -0.2855515346613394, -0.03853861367847421]
   - [0.0, 0.0, 0.0, 1.0]
-provenance: {date: '2026-12-14T01:11:48+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
+provenance: {date: '2026-12-14T01:38:51+00:00', method: simulator design values (flamectl.hardware.sim.mounts),
   note: the simulator's nominal mounting; regenerate with `python -m flamectl.hardware.sim.mounts
     calib/sim`; replace by running `flamectl calibrate`}

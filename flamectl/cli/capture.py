@@ -47,7 +47,12 @@ class _Recorder:
     """Turns thermal frame pairs into session frames."""
 
     def __init__(
-        self, robot: Robot, writer: SessionWriter, config: Config, limit: int | None, threshold_K: float
+        self,
+        robot: Robot,
+        writer: SessionWriter,
+        config: Config,
+        limit: int | None,
+        threshold_K: float,
     ) -> None:
         self.robot = robot
         self.writer = writer
@@ -107,7 +112,8 @@ class _Recorder:
 
 def _read_pair(robot: Robot, config: Config) -> dict[str, ThermalFrame]:
     return {
-        n: robot.thermal[n].read(getattr(config.cameras, n).frame_timeout_s) for n in ("cam0", "cam1")
+        n: robot.thermal[n].read(getattr(config.cameras, n).frame_timeout_s)
+        for n in ("cam0", "cam1")
     }
 
 
@@ -120,7 +126,12 @@ def _capture_cold(robot: Robot, config: Config, rec: _Recorder, seconds: float |
 
 
 def _capture_burning(
-    robot: Robot, config: Config, rec: _Recorder, seconds: float | None, session: Path, q: np.ndarray
+    robot: Robot,
+    config: Config,
+    rec: _Recorder,
+    seconds: float | None,
+    session: Path,
+    q: np.ndarray,
 ) -> None:
     from flamectl.io.events import EventLog
     from flamectl.safety.controller import TorchController, install_signal_handlers
@@ -156,19 +167,30 @@ def _capture_burning(
 
 def capture(
     frames: Annotated[
-        int | None, typer.Option("--frames", "-n", min=1, help=f"Number of frame pairs (default {DEFAULT_FRAMES}).")
+        int | None,
+        typer.Option(
+            "--frames", "-n", min=1, help=f"Number of frame pairs (default {DEFAULT_FRAMES})."
+        ),
     ] = None,
     seconds: Annotated[
-        float | None, typer.Option("--seconds", "-s", min=0.1, help="Record for this many seconds instead.")
+        float | None,
+        typer.Option("--seconds", "-s", min=0.1, help="Record for this many seconds instead."),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Session folder (default: capture-YYYYmmdd-HHMMSS).")
+        Path | None,
+        typer.Option("--out", "-o", help="Session folder (default: capture-YYYYmmdd-HHMMSS)."),
     ] = None,
     torch: Annotated[
-        bool, typer.Option("--torch/--no-torch", help="Light the torch (safety-controlled) while capturing.")
+        bool,
+        typer.Option(
+            "--torch/--no-torch", help="Light the torch (safety-controlled) while capturing."
+        ),
     ] = False,
     stay: Annotated[
-        bool, typer.Option("--stay", help="Capture at the arm's current pose (do not move to the capture pose).")
+        bool,
+        typer.Option(
+            "--stay", help="Capture at the arm's current pose (do not move to the capture pose)."
+        ),
     ] = False,
     config: ConfigOpt = None,
     seed: SeedOpt = None,
@@ -208,7 +230,12 @@ def capture(
         threshold = cfg.flame_fit.threshold_K or DEFAULT_THRESHOLD_K
         writer = SessionWriter(session, cams, threshold, extra_meta=meta)
         rec = _Recorder(robot, writer, cfg, limit, threshold)
-        columns = [TextColumn("[bold]capture"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+        columns = [
+            TextColumn("[bold]capture"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+        ]
         total = limit if limit is not None else None
         with Progress(*columns, console=err_console, disable=quiet(), transient=False) as progress:
             task = progress.add_task("capture", total=total)

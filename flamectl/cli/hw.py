@@ -45,8 +45,12 @@ def _describe(kind: str, dev: Any, section: Any) -> str:
         return ", ".join(bits)
     if kind == "arm":
         q = dev.joint_positions()
-        inside = bool(np.all(q >= dev.joint_lower_rad - 1e-6) and np.all(q <= dev.joint_upper_rad + 1e-6))
-        return f"q = {np.round(np.degrees(q), 1).tolist()}°" + ("" if inside else " (OUTSIDE LIMITS)")
+        inside = bool(
+            np.all(q >= dev.joint_lower_rad - 1e-6) and np.all(q <= dev.joint_upper_rad + 1e-6)
+        )
+        return f"q = {np.round(np.degrees(q), 1).tolist()}°" + (
+            "" if inside else " (OUTSIDE LIMITS)"
+        )
     if kind == "torch":
         dev.close_gas()
         state = "open" if dev.gas_is_open() else "closed"
@@ -64,7 +68,7 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
     rows: list[Probe] = []
     try:
         world = make_world(config, seed)
-    except Exception as err:  # noqa: BLE001 - reported as a row, never a traceback
+    except Exception as err:
         world = None
         rows.append(Probe("simulator", "sim", "sim", False, f"{type(err).__name__}: {err}"))
     if world is not None:
@@ -73,7 +77,10 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
         from flamectl.hardware.clock import WallClock
 
         clock = WallClock()
-    devices: list[tuple[str, str, Any]] = [("torch", "torch", config.torch), ("base", "base", config.base)]
+    devices: list[tuple[str, str, Any]] = [
+        ("torch", "torch", config.torch),
+        ("base", "base", config.base),
+    ]
     devices += [("arm", "arm", config.arm)]
     devices += [(n, "thermal", getattr(config.cameras, n)) for n in ("cam0", "cam1")]
     if config.cameras.rgbd is not None:
@@ -84,16 +91,18 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
             factory = resolve(kind, section.backend)
             dev = factory(section, BackendContext(config, clock, world, name))
             rows.append(Probe(name, kind, section.backend, True, _describe(kind, dev, section)))
-        except Exception as err:  # noqa: BLE001 - one line per device
+        except Exception as err:
             msg = str(err) if isinstance(err, FlamectlError) else f"{type(err).__name__}: {err}"
-            rows.append(Probe(name, kind, section.backend, False, msg.splitlines()[0] if msg else "failed"))
+            rows.append(
+                Probe(name, kind, section.backend, False, msg.splitlines()[0] if msg else "failed")
+            )
         finally:
             if dev is not None:
                 try:
                     if kind == "torch":
                         dev.close_gas()
                     dev.close()
-                except Exception:  # noqa: BLE001, S110 - already reported
+                except Exception:
                     pass
     try:
         ext = believed_extrinsics(config)

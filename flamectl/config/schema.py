@@ -374,18 +374,24 @@ class MissionConfig(Section):
     onnx_class_ids: tuple[int, ...] | None = None
     exg_min: float = Field(default=0.12, ge=0, le=2)
     min_weed_area_px: int = Field(default=30, ge=1)
+    min_target_radius_m: float = Field(default=0.025, gt=0, description="smaller detections are not flamed")
+    min_fit_iou: float = Field(default=0.45, ge=0, le=1, description="flame fits reproducing the views worse are not used")
     max_target_height_m: float = Field(
         default=0.15, gt=0, description="taller plants are not flamed (crops; flaming works on young weeds)"
     )
     nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
     fit_frames: int = Field(default=5, ge=1, le=50)
-    update_frames: int = Field(default=3, ge=0, le=50)
+    update_frames: int = Field(default=2, ge=0, le=50)
+    refit_before_aim: bool = Field(default=True, description="estimate the flame again at the flaming position")
     neighbour_margin_m: float = Field(default=0.03, ge=0)
     aim_footprint: Literal["heat", "section"] = Field(
         default="heat", description="heat: the flame the ground stops spreads over it; section: the flame's cross-section"
     )
     flame_extension: float = Field(
         default=0.25, ge=0, le=2, description="hot gas reaches this fraction of the fitted flame's length beyond its tip"
+    )
+    min_penetration_m: float = Field(
+        default=0.05, ge=0, le=0.5, description="the estimated flame must reach this far past the weed (a short estimate still heats it)"
     )
     footprint_margin_m: float = Field(
         default=0.015, ge=0, le=0.2, description="keep the predicted footprint this far inside the weed's box"

@@ -149,6 +149,15 @@ def extend_tube(tube: Tube, fraction: float, n: int = 6) -> Tube:
     return Tube(np.concatenate([C, Cx]), R)
 
 
+def penetration(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float) -> float:
+    """Length (m) of the flame's centre line below the plane ``z = plane_dz_m`` (nozzle at the
+    origin): how far the flame would reach past the target — a margin against a short estimate."""
+    C = tube.center @ np.asarray(R_odom_nozzle, dtype=np.float64).T
+    seg = np.linalg.norm(np.diff(C, axis=0), axis=1)
+    below = (C[:-1, 2] + C[1:, 2]) / 2 < plane_dz_m
+    return float(np.sum(seg[below]))
+
+
 def heat_footprint(
     tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003, extension: float = 0.0
 ) -> Footprint:
@@ -317,10 +326,14 @@ class ArmModel:
     T_odom_arm: Array
     T_ee_nozzle: Array
     min_margin_rad: float = float(np.radians(3.0))
+    check: Callable[[Array], bool] | None = None
+    """``check(T_arm_ee)``: extra acceptance of a flange pose (e.g. the torch interlocks)."""
 
     def solve(self, T_odom_nozzle: Array, q_seed: Array | None) -> tuple[Array, Array, float] | None:
         """(q, T_arm_ee, margin) reaching the nozzle pose with a joint margin, or None."""
         T_arm_ee = compose(invert(self.T_odom_arm), T_odom_nozzle, invert(self.T_ee_nozzle))
+        if self.check is not None and not self.check(T_arm_ee):
+            return None
         q = self.ik(T_arm_ee, q_seed)
         if q is None:
             return None
@@ -346,6 +359,7 @@ def plan_aim(
     spill_weight: float = 4.0,
     model: str = "heat",
     extension: float = 0.0,
+    min_penetration_m: float = 0.0,
 ) -> AimPlan:
     """The best IK-feasible nozzle position for the flame ``tube`` at orientation ``R_odom_nozzle``.
 
@@ -364,6 +378,9 @@ def plan_aim(
     h = h_lo
     while h <= max_nozzle_height_m + 1e-9:
         nozzle_z = target.ground_z + h
+        if min_penetration_m > 0 and penetration(tube, R, cz - nozzle_z) < min_penetration_m:
+            h += height_step_m
+            continue
         if model == "heat":
             fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
         else:

@@ -66,6 +66,7 @@ class SceneLocation:
     plants: list[PlantLocation]
     ground_z: float | None
     T_odom_rgbd: Array
+    shape: tuple[int, int] | None = None
 
 
 def _plant_pixels(det: Detection, shape: tuple[int, int]) -> Mask:
@@ -126,7 +127,7 @@ def locate_scene(
             plants.append(loc)
     ground = valid & ~veg
     ground_z = float(np.median(P_odom[ground][:, 2])) if np.count_nonzero(ground) > 50 else None
-    return SceneLocation(plants, ground_z, T_odom_rgbd)
+    return SceneLocation(plants, ground_z, T_odom_rgbd, camera.shape)
 
 
 def nearest_plant(scene: SceneLocation, xy: Array) -> PlantLocation | None:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +51,8 @@ from flamectl.mission.aim import (
     AimTarget,
     ArmModel,
     Neighbour,
+    heat_footprint,
+    mean_tube,
     nominal_tube,
     nozzle_rotation,
     plan_aim,
@@ -74,12 +76,17 @@ class StageError(MissionAborted):
     """A stage could not complete (nothing detected, unreachable, no flame fit...)."""
 
 
+class NotATarget(StageError):
+    """The close-up shows that the chosen plant is not a weed to flame (another is tried)."""
+
+
 @dataclass
 class RunCache:
     """What trials of one run share: the flaming sweet spot per body height, the IK seed table,
     and which camera/nozzle rolls the arm could reach last (tried first next time)."""
 
     reach_m: dict[float, float] = field(default_factory=dict)
+    reach_h: dict[float, float] = field(default_factory=dict)
     ik_table: tuple[Array, Array, Array] | None = None
     camera_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
     nozzle_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
@@ -115,6 +122,12 @@ class Mission:
     closeup_frame: RgbdFrame | None = None
     closeup_T_odom_rgbd: Array | None = None
     neighbours: list[PlantLocation] = field(default_factory=list)
+    flame_rel: tuple[Array, Array] | None = None
+    good_fits: list[tuple[Array, Array]] = field(default_factory=list)
+    excluded: list[Array] = field(default_factory=list)
+    all_plants: list[PlantLocation] = field(default_factory=list)
+    _views: Iterator[SceneLocation] | None = None
+    world_arm: Chain | None = None
 
     def __post_init__(self) -> None:
         self.m = self.config.mission
@@ -146,6 +159,7 @@ class Mission:
             np.asarray(arm.joint_upper_rad),
             compose(T_ob, self.robot.extrinsics["T_body_arm"]),
             np.asarray(self.robot.extrinsics["T_ee_nozzle"]),
+            check=lambda T_arm_ee: self.interlocks_ok(T_arm_ee, T_ob),
         )
 
     def move_q(self, q: Array) -> None:
@@ -166,6 +180,10 @@ class Mission:
         T = ch.T_odom_rgbd
         self.td.add_rgbd(frame.color_bgr, frame.depth_m, frame.intrinsics, frame.t, stage, T, ch.T_body_rgbd)
         return frame, T
+
+    def look_at_ground_from(self, ch: Chain, target: Array, eyes: list[Array]) -> Array | None:
+        """:meth:`look_at_ground` for the base where ``ch`` was taken (the base has not moved)."""
+        return self.look_at_ground(target, eyes)
 
     def look_at_ground(self, target: Array, eyes: list[Array], accept: Callable[[Array], bool] | None = None) -> Array | None:
         """Joint angles putting the RGB-D camera at one of ``eyes`` looking at ``target`` (odom).
@@ -188,23 +206,10 @@ class Mission:
     def survey(self) -> tuple[SceneLocation, PlantLocation]:
         """Look ahead (then to the sides) from a raised arm until a flaming target is in view."""
         self.stage("detect", "survey")
-        ch = self.chain()
-        arm_p = ch.T_odom_arm[:3, 3]
-        yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
+        if self._views is None:
+            self._views = iter(self.survey_views())
         seen = 0
-        for turn_deg in (0.0, 35.0, -35.0, 65.0, -65.0):
-            a = yaw + np.radians(turn_deg)
-            d = np.array([np.cos(a), np.sin(a), 0.0])
-            ground = np.array([arm_p[0], arm_p[1], self.ground_z]) + self.m.survey_range_m * d
-            eyes = [arm_p + fwd * d + np.array([0.0, 0.0, up]) for fwd, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))]
-            q = self.look_at_ground(ground, eyes)
-            if q is None:
-                continue
-            self.move_q(q)
-            frame, T = self.read_rgbd("survey")
-            scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, self.detector)
-            if scene.ground_z is not None:
-                self.ground_z = scene.ground_z
+        for scene in self._views:
             seen += len(scene.plants)
             if scene.plants:
                 try:
@@ -214,19 +219,51 @@ class Mission:
         msg = f"detect: no weed to flame in any survey view ({seen} plants seen: crop rows or too tall)"
         raise StageError(msg)
 
+    def survey_views(self) -> Iterator[SceneLocation]:
+        """The survey views, taken lazily, from where the robot stood when it started."""
+        ch = self.chain()
+        arm_p = ch.T_odom_arm[:3, 3]
+        yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
+        for turn_deg in (0.0, 35.0, -35.0, 65.0, -65.0):
+            a = yaw + np.radians(turn_deg)
+            d = np.array([np.cos(a), np.sin(a), 0.0])
+            ground = np.array([arm_p[0], arm_p[1], self.ground_z]) + self.m.survey_range_m * d
+            eyes = [arm_p + fwd * d + np.array([0.0, 0.0, up]) for fwd, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))]
+            self.world_arm = ch
+            q = self.look_at_ground_from(ch, ground, eyes)
+            if q is None:
+                continue
+            self.move_q(q)
+            frame, T = self.read_rgbd("survey")
+            scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, self.detector)
+            if scene.ground_z is not None:
+                self.ground_z = scene.ground_z
+            self.all_plants.extend(scene.plants)
+            yield scene
+
     def pick_target(self, scene: SceneLocation) -> PlantLocation:
-        """The nearest plant that is a flaming target: not in a crop row, not taller than
-        ``max_target_height_m`` (flaming works on young weeds; tall plants are crops or too big)."""
+        """The nearest flaming target (see :meth:`targets`)."""
+        return self.targets(scene)[0]
+
+    def targets(self, scene: SceneLocation) -> list[PlantLocation]:
+        """Plants that are flaming targets, nearest first: not in a crop row, not taller than
+        ``max_target_height_m`` (flaming works on young weeds; tall plants are crops or too big),
+        not smaller than ``min_target_radius_m``, wholly in view, not excluded already."""
         body = self.robot.base.T_odom_body()[:2, 3]
         rows = in_rows(scene.plants)
+        shape = scene.shape
         ok = [
             p for k, p in enumerate(scene.plants)
-            if k not in rows and float(p.center_odom[2] - self.ground_z) <= self.m.max_target_height_m
+            if k not in rows
+            and float(p.center_odom[2] - self.ground_z) <= self.m.max_target_height_m
+            and p.radius_m >= self.m.min_target_radius_m
+            and not touches_border(p.detection.bbox, shape)
+            and not any(np.linalg.norm(p.center_odom[:2] - x) < 0.05 for x in self.excluded)
         ]
         if not ok:
             msg = f"detect: {len(scene.plants)} plants in view, none a flaming target (crop rows or too tall)"
             raise StageError(msg)
-        return min(ok, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
+        return sorted(ok, key=lambda p: float(np.linalg.norm(p.center_odom[:2] - body)))
 
     # -- 2. base -----------------------------------------------------------------------------
     def burn(self, seconds: float, on_frames: Callable[[dict[str, ThermalFrame]], None]) -> Any:
@@ -257,63 +294,76 @@ class Mission:
         RunCache.prefer(self.cache.tilts, tilt)
         RunCache.prefer(self.cache.nozzle_rolls, roll)
 
-    def reach(self) -> float:
-        """The sweet spot distance (arm frame, straight ahead) for the current body height: the
-        middle of the distances at which the nominal flame can be aimed at a weed."""
+    def vertical(self, roll_deg: float) -> Array:
+        """The nozzle pointing straight down (the flaming orientation), rolled about its axis."""
+        return nozzle_rotation(0.0, 0.0, np.radians(roll_deg))
+
+    def nozzle_reach(self) -> tuple[float, float]:
+        """(distance ahead of the arm base, height above the ground) of the flaming sweet spot for
+        the nozzle: straight ahead, pointing down, the middle of the distances the arm reaches
+        at a typical flaming height (just above the lowest it can get there)."""
         T_ob = np.asarray(self.robot.base.T_odom_body())
         h = round(float(T_ob[2, 3] - self.ground_z), 2)
         if h in self.cache.reach_m:
-            return self.cache.reach_m[h]
+            return self.cache.reach_m[h], self.cache.reach_h[h]
         self.stage("base", "finding the flaming workspace")
-        T0 = np.eye(4)  # a body standing at the origin facing +x at this height
+        T0 = np.eye(4)
         T0[2, 3] = self.ground_z + h
         arm = self.arm_model(T0)
-        tube = nominal_tube(self.m.nominal_flame_length_m)
-        ax = arm.T_odom_arm[:2, 3]
+        ax = arm.T_odom_arm[:3, 3]
 
-        def target(r: float) -> AimTarget:
-            return AimTarget((float(ax[0] + r), float(ax[1]), self.ground_z + 0.05), 0.06, self.ground_z)
+        def ok(r: float, hz: float) -> bool:
+            for roll in list(self.cache.nozzle_rolls):
+                T = np.eye(4)
+                T[:3, :3] = self.vertical(roll)
+                T[:3, 3] = [ax[0] + r, ax[1], self.ground_z + hz]
+                if arm.solve(T, None) is not None:
+                    RunCache.prefer(self.cache.nozzle_rolls, roll)
+                    return True
+            return False
 
-        def ok(R: Array, r: float) -> bool:
-            try:
-                plan = plan_aim(tube, R, target(r), arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                                max_nozzle_height_m=self.m.max_nozzle_height_m, max_ik=3)
-            except AimError:
-                return False
-            return self.interlocks_ok(plan.T_arm_ee, T0)
-
-        mid = 0.5
-        found: tuple[float, float, Array] | None = None
-        for r0 in (mid, mid - 0.1, mid + 0.1):
-            for tilt, roll, R in self.orientations(0.0):
-                if ok(R, r0):
-                    found = (tilt, roll, R)
-                    break
-            if found:
+        # the lowest height reachable half a metre ahead, then the distances at 3 cm above it
+        hz = None
+        for cand in np.arange(max(self.m.min_nozzle_height_m, 0.15), self.m.max_nozzle_height_m, 0.02):
+            if ok(0.5, float(cand)):
+                hz = float(cand)
                 break
-        if found is None:
-            msg = "base planning: the arm cannot aim the nominal flame at the ground anywhere ahead"
+        if hz is None:
+            msg = "base planning: the arm cannot point the nozzle down anywhere half a metre ahead"
             raise StageError(msg)
-        self.remember(found[0], found[1])
-        R = found[2]
-        r = sweet_spot(lambda d: ok(R, d), lo_m=0.3, hi_m=0.8, step_m=0.05)
+        hz += 0.03
+        r = sweet_spot(lambda d: ok(d, hz), lo_m=0.3, hi_m=0.75, step_m=0.025)
         self.cache.reach_m[h] = r
-        self.ev.emit("workspace", reach_m=r, tilt_deg=found[0], roll_deg=found[1], body_height_m=h)
-        return r
+        self.cache.reach_h[h] = hz
+        self.ev.emit("workspace", reach_m=r, nozzle_height_m=round(hz, 3), body_height_m=h)
+        return r, hz
 
-    def plan_and_walk(self, target_xy: Array, plants: list[PlantLocation], radius_m: float) -> None:
+    def nozzle_target(self, weed_xy: Array, weed_top_z: float) -> Array:
+        """Where the nozzle must be (odom x, y) for the estimated flame's heat to land on the weed."""
+        if self.flame_rel is None:
+            return np.asarray(weed_xy, dtype=np.float64)[:2]
+        _, hz = self.nozzle_reach()
+        fp = heat_footprint(
+            Tube(self.flame_rel[0], self.flame_rel[1]), np.eye(3), weed_top_z - (self.ground_z + hz), 0.004,
+            self.m.flame_extension,
+        )
+        if fp.empty:
+            return np.asarray(weed_xy, dtype=np.float64)[:2]
+        return np.asarray(weed_xy, dtype=np.float64)[:2] - fp.centroid
+
+    def plan_and_walk(self, aim_xy: Array, plants: list[PlantLocation]) -> None:
+        """Walk so that ``aim_xy`` (where the nozzle must be) lies at the arm's flaming sweet spot."""
         self.stage("base", "planning")
-        reach = self.reach()
+        reach, _ = self.nozzle_reach()
         others = [
             Plant((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m, float(p.center_odom[2] - self.ground_z))
             for p in plants
         ]
         cur = self.robot.base.pose()
         goal = plan_base(
-            target_xy, cur, others, arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3], reach_m=reach,
-            body=BodyShape(), weed_radius_m=radius_m,
+            aim_xy, cur, others, arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3], reach_m=reach, body=BodyShape(),
         )
-        self.ev.emit("base_goal", reach_m=round(reach, 3), **goal.to_record())
+        self.ev.emit("base_goal", reach_m=round(reach, 3), aim_xy=[round(float(v), 4) for v in aim_xy[:2]], **goal.to_record())
         self.stage("base", f"walking {np.hypot(goal.pose.x - cur.x, goal.pose.y - cur.y):.2f} m")
         self.stow()
         self.robot.base.walk_to(goal.pose, timeout_s=self.config.base.walk_timeout_s)
@@ -356,6 +406,10 @@ class Mission:
         if weed is None or np.linalg.norm(weed.center_odom[:2] - expect_xy[:2]) > 0.25:
             msg = "locate: the weed is not in the close-up view"
             raise StageError(msg)
+        height = float(weed.center_odom[2] - self.ground_z)
+        if height > self.m.max_target_height_m:
+            msg = f"locate: the plant is {height:.2f} m tall in the close-up: not a weed to flame (crop?)"
+            raise NotATarget(msg)
         self.weed = weed
         self.neighbours = [p for p in scene.plants if p is not weed]
         self.closeup_q = np.asarray(self.robot.arm.joint_positions(), dtype=np.float64)
@@ -365,19 +419,25 @@ class Mission:
         return weed
 
     def locate(self, scene: SceneLocation, target: PlantLocation) -> PlantLocation:
+        """Walk to the weed, take the close-up; walk again if the nozzle target is off the sweet spot."""
         others = [p for p in scene.plants if p is not target]
-        self.plan_and_walk(target.center_odom[:2], others, target.radius_m)
+        aim_xy = self.nozzle_target(target.center_odom[:2], float(target.center_odom[2]))
+        self.plan_and_walk(aim_xy, [*others, target])
         expect = target.center_odom[:2]
+        arm_xy = self.robot.extrinsics["T_body_arm"][:2, 3]
         for attempt in range(self.m.max_base_corrections + 1):
             weed = self.closeup(expect)
-            arm_xy = self.robot.extrinsics["T_body_arm"][:2, 3]
+            aim_xy = self.nozzle_target(weed.center_odom[:2], float(weed.center_odom[2]))
             wx, wy = weed_in_arm(self.robot.base.pose(), weed.center_odom, arm_xy)
-            off = float(np.hypot(wx - self.reach(), wy))
+            nx, ny = weed_in_arm(self.robot.base.pose(), aim_xy, arm_xy)
+            reach, _ = self.nozzle_reach()
+            off = float(np.hypot(nx - reach, ny))
             self.ev.emit(
                 "weed_located",
                 attempt=attempt,
                 ground_z=round(self.ground_z, 4),
                 weed_in_arm=[round(wx, 4), round(wy, 4)],
+                nozzle_in_arm=[round(nx, 4), round(ny, 4)],
                 off_sweet_spot_m=round(off, 4),
                 neighbours=[p.to_record() for p in self.neighbours],
                 **weed.to_record(),
@@ -385,7 +445,7 @@ class Mission:
             if off <= self.m.reach_tolerance_m or attempt == self.m.max_base_corrections:
                 return weed
             expect = weed.center_odom[:2]
-            self.plan_and_walk(expect, self.neighbours, weed.radius_m)
+            self.plan_and_walk(aim_xy, [*self.neighbours, weed])
         return weed  # pragma: no cover
 
     # -- 4./5. flame, aim --------------------------------------------------------------------
@@ -498,64 +558,80 @@ class Mission:
 
         return fit_pairs(pairs, self.thermal_cams, self.threshold_K, self.flame_model, self.fit_params, on_record)
 
-    def estimate_flame(self) -> tuple[Array, Tube, AimPlan]:
-        """Choose the orientation, light the torch at the parking pose, fit the flame."""
-        self.stage("flame_fit", "choosing the nozzle orientation")
+    def estimate_flame(self, stage: str) -> FlameEstimate:
+        """Light the torch at a safe parking pose (nozzle pointing down, where the body camera
+        sees the flame), record thermal pairs, close the gas, fit them. The flame is kept in odom
+        axes relative to the nozzle (``flame_rel``): wind and buoyancy act in the world, so for a
+        nozzle pointing straight down it holds for any position and roll."""
+        self.stage("flame_fit", "parking pose")
         arm = self.arm_model()
-        target = self.aim_target()
         nominal = nominal_tube(self.m.nominal_flame_length_m)
-        c = self.chain()
-        fwd = np.asarray(target.center[:2]) - c.T_odom_arm[:2, 3]
-        az = float(np.arctan2(fwd[1], fwd[0]))
-        chosen: tuple[float, float, Array, tuple[Array, Array]] | None = None
-        for tilt, roll, R in self.orientations(az):
-            try:
-                plan = plan_aim(
-                    nominal, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                    max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=2,
-                )
-            except AimError:
-                continue
-            if not self.interlocks_ok(plan.T_arm_ee):
-                continue
-            park = self.park_pose(R, nominal, arm, plan.q)
-            if park is None:
-                continue
-            chosen = (tilt, roll, R, park)
-            break
+        chosen = None
+        for roll in list(self.cache.nozzle_rolls):
+            R = self.vertical(roll)
+            park = self.park_pose(R, nominal, arm)
+            if park is not None:
+                chosen = (roll, R, park)
+                RunCache.prefer(self.cache.nozzle_rolls, roll)
+                break
         if chosen is None:
-            msg = "aim: no nozzle orientation both reaches the weed and has a parking pose in view of the cameras"
+            msg = "flame_fit: no safe parking pose where the thermal cameras see the flame"
             raise StageError(msg)
-        tilt, roll, R, (q_park, T_park_arm_ee) = chosen
-        self.remember(tilt, roll)
-        self.stage("flame_fit", f"parking pose (tilt {tilt:g}°)")
+        roll, R, (q_park, _) = chosen
         self.move_q(q_park)
         T_park = self.chain().T_odom_nozzle
         self.ev.emit(
-            "park", q=[round(float(v), 5) for v in q_park], tilt_deg=tilt, roll_deg=roll,
+            "park", stage=stage, q=[round(float(v), 5) for v in q_park], roll_deg=roll,
             nozzle_odom=[round(float(v), 4) for v in T_park[:3, 3]],
             nozzle_dir_odom=[round(float(v), 4) for v in T_park[:3, 2]],
         )
         pairs: list[ThermalPair] = []
         self.stage("flame_fit", "burning")
         seconds = min(max(self.m.fit_frames / 8.0 + 0.25, 0.5), self.config.safety.max_burn_s)
-        self.burn(seconds, self.record_pairs("flame_fit", pairs))
-        self.stage("flame_fit", f"fitting {len(pairs)} pairs")
-        est = self.fit(pairs[-self.m.fit_frames :], "flame_fit")
+        self.burn(seconds, self.record_pairs(stage, pairs))
+        self.stage("flame_fit", f"fitting {min(len(pairs), self.m.fit_frames)} pairs")
+        est = self.fit(pairs[-self.m.fit_frames :], stage)
         if not est.ok:
             msg = f"flame_fit: {len(est.errors)} pairs, none fitted ({est.errors[:1]})"
             raise StageError(msg)
-        self.ev.emit("flame_fit_summary", stage="flame_fit", tilt_deg=tilt, roll_deg=roll, **est.summary())
-        tube = est.tube()
-        try:
-            plan = plan_aim(
-                tube, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=10,
-                model=self.m.aim_footprint, extension=self.m.flame_extension,
-            )
-        except AimError as err:
-            raise StageError(str(err)) from err
-        return R, tube, plan
+        Rp = T_park[:3, :3]
+        good = [
+            (t.center @ Rp.T, t.radius)
+            for t, rec in zip(est.tubes, [r for r in est.records if "error" not in r], strict=True)
+            if fit_iou(rec) >= self.m.min_fit_iou
+        ]
+        self.ev.emit("flame_fit_summary", stage=stage, roll_deg=roll, n_good=len(good), **est.summary())
+        self.good_fits.extend(good)
+        if not self.good_fits:
+            msg = f"flame_fit: no fit reproduces the thermal views (IoU >= {self.m.min_fit_iou:g})"
+            raise StageError(msg)
+        med = mean_tube([Tube(c, r) for c, r in self.good_fits[-2 * self.m.fit_frames :]])
+        self.flame_rel = (med.center, med.radius)
+        return est
+
+    def plan_flaming(self) -> tuple[Array, Tube, AimPlan]:
+        """The flaming pose for the estimated flame (nozzle down; the roll the arm reaches)."""
+        assert self.flame_rel is not None
+        self.stage("aim", "planning")
+        arm = self.arm_model()
+        target = self.aim_target()
+        last: AimError | None = None
+        for roll in list(self.cache.nozzle_rolls):
+            R = self.vertical(roll)
+            tube = Tube(self.flame_rel[0] @ R, self.flame_rel[1])  # odom axes → this {H}
+            try:
+                plan = plan_aim(
+                    tube, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
+                    max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=6,
+                    model=self.m.aim_footprint, extension=self.m.flame_extension,
+                    min_penetration_m=self.m.min_penetration_m,
+                )
+            except AimError as err:
+                last = err
+                continue
+            RunCache.prefer(self.cache.nozzle_rolls, roll)
+            return R, tube, plan
+        raise StageError(str(last) if last else "aim: no flaming pose")
 
     def aim_and_flame(self, R: Array, tube: Tube, plan: AimPlan) -> None:
         self.stage("aim", "moving to the flaming pose")
@@ -661,20 +737,56 @@ class Mission:
     def run(self) -> dict[str, Any]:
         t0 = self.robot.clock.now()
         self.robot.base.stand()
-        self.ground_z = float(self.robot.base.T_odom_body()[2, 3]) - 0.5  # refined from depth
+        self.ground_z = 0.0  # odom z = 0 at the ground where the base started; refined from depth
         scene, target = self.survey()
         self.ev.emit(
             "detected", n=len(scene.plants), detector=self.detector.name if self.detector else None,
             target=target.to_record(), plants=[p.to_record() for p in scene.plants],
         )
-        weed = self.locate(scene, target)
-        R, tube, plan = self.estimate_flame()
-        del weed
+        self.estimate_flame("flame_fit")  # the flame for this wind, before choosing where to stand
+        for attempt in range(3):
+            try:
+                self.locate(scene, target)
+                break
+            except NotATarget as err:
+                self.ev.emit("target_rejected", reason=str(err), center_odom=[round(float(v), 4) for v in target.center_odom])
+                self.excluded.append(target.center_odom[:2].copy())
+                if self.weed is not None:
+                    self.excluded.append(self.weed.center_odom[:2].copy())
+                self.weed = None
+                if attempt == 2:
+                    raise
+                pool = SceneLocation(self.all_plants, self.ground_z, scene.T_odom_rgbd, None)
+                try:
+                    target = self.pick_target(pool)
+                    scene = pool
+                except StageError:
+                    self._views = None  # survey again from where the robot stands now
+                    scene, target = self.survey()
+        if self.m.refit_before_aim:
+            self.estimate_flame("flame_update")  # again, here and now
+        R, tube, plan = self.plan_flaming()
         self.aim_and_flame(R, tube, plan)
         out = self.verify()
         self.stow()
         out["sim_time_s"] = round(self.robot.clock.now() - t0, 3)
         return out
+
+
+def fit_iou(rec: dict[str, Any]) -> float:
+    """Mean reprojection IoU of a fit record over its views (0 if none)."""
+    sc = rec.get("score") or {}
+    v = [float(x.get("iou", 0.0)) for x in sc.values()]
+    return float(np.mean(v)) if v else 0.0
+
+
+def touches_border(bbox: tuple[float, float, float, float], shape: tuple[int, int] | None, margin_px: float = 3.0) -> bool:
+    """Whether a box reaches the image border (the plant is only partly in view)."""
+    if shape is None:
+        return False
+    h, w = shape
+    x0, y0, x1, y1 = bbox
+    return x0 <= margin_px or y0 <= margin_px or x1 >= w - margin_px or y1 >= h - margin_px
 
 
 def box_on_plane(

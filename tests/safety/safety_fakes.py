@@ -282,3 +282,30 @@ class FakeRobot(Robot):
             w.flame = False
         elif not w.flame and t.igniter and w.ignites and w.gas_opened_t is not None:
             w.flame = w.clock.now() - w.gas_opened_t >= w.ignition_delay_s
+
+
+# -- simulator configs ------------------------------------------------------------------------------
+
+
+def sim_config_file(folder, **sections):
+    """A config file in ``folder`` for the built-in simulator whose calibration files are the
+    simulator's design values (written by ``flamectl.hardware.sim.mounts``), with ``sections``
+    merged in (e.g. ``torch={"backend": "tcu", "port": ...}``). Returns its path."""
+    from pathlib import Path
+
+    import yaml
+
+    from flamectl.config import DEFAULT_CONFIG
+    from flamectl.hardware.sim import mounts
+
+    folder = Path(folder)
+    mounts.write_calibration_files(folder / "calib")
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    for cam in ("cam0", "cam1", "rgbd"):
+        data["cameras"][cam]["calibration"] = str(folder / "calib" / f"{cam}.yaml")
+    data["arm"]["calibration"] = str(folder / "calib" / "arm.yaml")
+    for key, val in sections.items():
+        data.setdefault(key, {}).update(val)
+    path = folder / "config.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path

@@ -171,8 +171,15 @@ def inverse_kinematics(
     for q0 in starts:
         x0 = np.clip(q0, lo + eps, hi - eps)
         res = least_squares(
-            _residual, x0, bounds=(lo, hi), args=(T, 0.2), method="trf", xtol=1e-12, ftol=1e-12,
-            gtol=1e-12, max_nfev=200,
+            _residual,
+            x0,
+            bounds=(lo, hi),
+            args=(T, 0.2),
+            method="trf",
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
+            max_nfev=200,
         )
         q = clip_to_limits(res.x)
         dp, dr = pose_error(forward_kinematics(q), T)

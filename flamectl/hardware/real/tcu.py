@@ -137,11 +137,72 @@ class TcuTorch:
                 self._ser.close()
 
 
+class SimCoupledTcuTorch(TcuTorch):
+    """A real (or emulated) unit driving the *simulated* torch: hardware in the loop.
+
+    When the rest of the robot is simulated, the valve and igniter commands the unit acknowledged
+    are mirrored onto the simulator world's relay channels, so the simulated flame lights and goes
+    out with them. (If the unit closes the gas by itself, the host learns it at the next heartbeat
+    and the controller closes — and mirrors — too.)"""
+
+    def __init__(
+        self,
+        port: str,
+        serial_port: Any,
+        world: Any,
+        gas_channel: int,
+        igniter_channel: int,
+        **kw: Any,
+    ) -> None:
+        self._world = world
+        self._gas_ch = gas_channel
+        self._ign_ch = igniter_channel
+        super().__init__(port, serial_port, **kw)
+
+    def _mirror(self, channel: int, on: bool) -> None:
+        try:
+            self._world.set_channel(channel, on)
+        except Exception:
+            log.debug("mirroring channel %d to the simulator failed", channel, exc_info=True)
+
+    def open_gas(self) -> None:
+        super().open_gas()
+        self._mirror(self._gas_ch, True)
+
+    def close_gas(self) -> None:
+        try:
+            super().close_gas()
+        finally:
+            self._mirror(self._gas_ch, False)
+
+    def set_igniter(self, on: bool) -> None:
+        super().set_igniter(on)
+        self._mirror(self._ign_ch, on)
+
+    def heartbeat(self) -> None:
+        try:
+            super().heartbeat()
+        except HardwareError:
+            self._mirror(self._gas_ch, False)
+            raise
+
+
 def open_torch(section: Any, ctx: Any) -> TcuTorch:
-    """Factory for ``torch.backend: tcu`` (``section``: :class:`TorchConfig`)."""
+    """Factory for ``torch.backend: tcu`` (``section``: :class:`TorchConfig`). With the rest of the
+    robot simulated (``ctx.world`` set) the unit drives the simulated torch (:class:`SimCoupledTcuTorch`)."""
     port = str(section.port)
     ser = open_serial_port(port, int(section.baud), timeout_s=ANSWER_TIMEOUT_S, device=DEVICE)
+    world = getattr(ctx, "world", None)
     try:
+        if world is not None and hasattr(world, "set_channel"):
+            return SimCoupledTcuTorch(
+                port,
+                ser,
+                world,
+                int(section.gas_channel),
+                int(section.igniter_channel),
+                unit_timeout_s=float(section.unit_timeout_s),
+            )
         return TcuTorch(port, ser, unit_timeout_s=float(section.unit_timeout_s))
     except BaseException:
         ser.close()

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import HardwareError
 from flamectl.geometry.camera import PinholeCamera
-from flamectl.geometry.transforms import compose, invert, se2_matrix
+from flamectl.geometry.transforms import compose, se2_matrix
 from flamectl.hardware.interfaces import BaseHealth, Pose2D, RgbdFrame, ThermalFrame
 from flamectl.hardware.kinematics import z1
 from flamectl.hardware.sim.world import THERMAL_CAMERAS, SimWorld
@@ -54,7 +54,9 @@ class _Device:
 class SimThermalCamera(_Device):
     """A simulated Lepton 3.5 (frames at ``sim.thermal_fps``, automatic FFC every ``ffc_period_s``)."""
 
-    def __init__(self, world: SimWorld, name: str, intrinsics: PinholeCamera, phase_s: float) -> None:
+    def __init__(
+        self, world: SimWorld, name: str, intrinsics: PinholeCamera, phase_s: float
+    ) -> None:
         super().__init__(world, name)
         self._intrinsics = intrinsics
         self.period_s = 1.0 / world.sim.thermal_fps
@@ -268,7 +270,9 @@ class SimArm(_Device):
         q = self.inverse_kinematics(T_arm_ee)
         if q is None:
             p = np.round(np.asarray(T_arm_ee)[:3, 3], 3).tolist()
-            msg = f"arm: pose unreachable within the joint limits (flange at {p} m in the arm frame)"
+            msg = (
+                f"arm: pose unreachable within the joint limits (flange at {p} m in the arm frame)"
+            )
             raise HardwareError(msg)
         self.move_joints(q, timeout_s)
 
@@ -323,7 +327,10 @@ class SimTorch(_Device):
         self.relay.set(self.igniter_channel, on)
 
     def gas_is_open(self) -> bool:
-        return bool(self.world.get_channel(self.gas_channel)) and not self.world.torch["watchdog_tripped"]
+        return (
+            bool(self.world.get_channel(self.gas_channel))
+            and not self.world.torch["watchdog_tripped"]
+        )
 
     def heartbeat(self) -> None:
         self.world.heartbeat()
@@ -388,4 +395,3 @@ def open_arm(section: Any, ctx: Any) -> SimArm:
 def open_torch(section: Any, ctx: Any) -> SimTorch:
     world = _world(ctx, ctx.name)
     return SimTorch(world, ctx.name, section.gas_channel, section.igniter_channel)
-

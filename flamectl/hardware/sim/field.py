@@ -26,7 +26,13 @@ Array = NDArray[np.float64]
 WEED_SPECIES = ("sunflower", "ragweed", "melon", "grass")
 CROP_SPECIES = ("cotton",)
 
-_LEAVES = {"sunflower": (5, 0.45), "ragweed": (6, 0.30), "melon": (4, 0.75), "grass": (9, 0.10), "cotton": (5, 0.6)}
+_LEAVES = {
+    "sunflower": (5, 0.45),
+    "ragweed": (6, 0.30),
+    "melon": (4, 0.75),
+    "grass": (9, 0.10),
+    "cotton": (5, 0.6),
+}
 _GREEN = {
     "sunflower": (40, 140, 60),
     "ragweed": (50, 125, 45),
@@ -72,7 +78,12 @@ class Plant:
     def bbox(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the canopy, world metres."""
         p = self.polygon()
-        return float(p[:, 0].min()), float(p[:, 1].min()), float(p[:, 0].max()), float(p[:, 1].max())
+        return (
+            float(p[:, 0].min()),
+            float(p[:, 1].min()),
+            float(p[:, 0].max()),
+            float(p[:, 1].max()),
+        )
 
 
 @dataclass
@@ -130,7 +141,10 @@ class Field:
         H = round(size_m[1] / res_m)
         origin = np.array(origin_m, dtype=np.float64) + 0.5 * res_m
         # soil temperature: sun-warmed with low-frequency patches (moisture, shade)
-        noise = _smooth_noise(rng, (H, W), scale_px=40) * 1.0 + _smooth_noise(rng, (H, W), scale_px=6) * 0.3
+        noise = (
+            _smooth_noise(rng, (H, W), scale_px=40) * 1.0
+            + _smooth_noise(rng, (H, W), scale_px=6) * 0.3
+        )
         soil = (ambient_K + soil_excess_K + noise).astype(np.float32)
         # plants
         plants: list[Plant] = []
@@ -141,8 +155,15 @@ class Field:
                     continue  # a gap in the row
                 plants.append(
                     Plant(
-                        f"crop-{i}-{j}", "crop", "cotton", float(x + rng.normal(0, 0.03)), float(y + rng.normal(0, 0.02)),
-                        float(rng.uniform(0.08, 0.13)), float(rng.uniform(0.15, 0.28)), float(rng.uniform(0, 2 * np.pi)), 5,
+                        f"crop-{i}-{j}",
+                        "crop",
+                        "cotton",
+                        float(x + rng.normal(0, 0.03)),
+                        float(y + rng.normal(0, 0.02)),
+                        float(rng.uniform(0.08, 0.13)),
+                        float(rng.uniform(0.15, 0.28)),
+                        float(rng.uniform(0, 2 * np.pi)),
+                        5,
                     )
                 )
         xmin, ymin, xmax, ymax = weeds_region
@@ -156,14 +177,27 @@ class Field:
             if any(np.hypot(p.x - x, p.y - y) < p.radius_m + r + 0.05 for p in plants):
                 continue
             leaves = _LEAVES[species][0] + int(rng.integers(-1, 2))
-            plants.append(Plant(f"weed-{k}", "weed", species, float(x), float(y), r, float(rng.uniform(0.03, 0.15)),
-                                float(rng.uniform(0, 2 * np.pi)), max(3, leaves)))
+            plants.append(
+                Plant(
+                    f"weed-{k}",
+                    "weed",
+                    species,
+                    float(x),
+                    float(y),
+                    r,
+                    float(rng.uniform(0.03, 0.15)),
+                    float(rng.uniform(0, 2 * np.pi)),
+                    max(3, leaves),
+                )
+            )
             k += 1
         # rasterise plants: ids, heights, albedo (soil texture first)
         Ht, Wt = round(size_m[1] / tex_res_m), round(size_m[0] / tex_res_m)
         base = np.array([55, 82, 112], dtype=np.float32)  # BGR dry brown soil
-        tex = base[None, None, :] * (1.0 + 0.22 * _smooth_noise(rng, (Ht, Wt), scale_px=30)[..., None])
-        tex *= (1.0 + 0.12 * rng.standard_normal((Ht, Wt, 1), dtype=np.float32))
+        tex = base[None, None, :] * (
+            1.0 + 0.22 * _smooth_noise(rng, (Ht, Wt), scale_px=30)[..., None]
+        )
+        tex *= 1.0 + 0.12 * rng.standard_normal((Ht, Wt, 1), dtype=np.float32)
         albedo = np.clip(tex, 0, 255).astype(np.uint8)
         pid = np.full((H, W), -1, np.int16)
         height = np.zeros((H, W), np.float32)
@@ -185,25 +219,39 @@ class Field:
             col = np.array(_GREEN[p.species], dtype=np.float64) * rng.uniform(0.85, 1.15)
             cv2.fillPoly(albedo, [tpoly], tuple(float(c) for c in col), cv2.LINE_AA, shift=4)
             # veins / leaf shading: a darker core
-            core = np.round(((p.polygon() - [p.x, p.y]) * 0.35 + [p.x, p.y] - tex_origin) / tex_res_m * 16).astype(np.int32)
+            core = np.round(
+                ((p.polygon() - [p.x, p.y]) * 0.35 + [p.x, p.y] - tex_origin) / tex_res_m * 16
+            ).astype(np.int32)
             cv2.fillPoly(albedo, [core], tuple(float(c) * 0.8 for c in col), cv2.LINE_AA, shift=4)
         # leaves transpire: a little cooler than the soil
         soil = np.where(pid >= 0, soil - 3.0 + 0.5 * noise, soil).astype(np.float32)
         return cls(
-            origin=origin, res_m=res_m, soil_K=soil, heat_K=np.zeros((H, W), np.float32), height_m=height,
-            plant_id=pid, albedo_bgr=albedo, tex_res_m=tex_res_m, plants=plants, ambient_K=ambient_K,
+            origin=origin,
+            res_m=res_m,
+            soil_K=soil,
+            heat_K=np.zeros((H, W), np.float32),
+            height_m=height,
+            plant_id=pid,
+            albedo_bgr=albedo,
+            tex_res_m=tex_res_m,
+            plants=plants,
+            ambient_K=ambient_K,
         )
 
     # ------------------------------------------------------------------ queries
     def cell_of(self, x: Array, y: Array) -> tuple[Array, Array]:
         """Fractional (col, row) grid coordinates of world points."""
-        return (np.asarray(x) - self.origin[0]) / self.res_m, (np.asarray(y) - self.origin[1]) / self.res_m
+        return (np.asarray(x) - self.origin[0]) / self.res_m, (
+            np.asarray(y) - self.origin[1]
+        ) / self.res_m
 
     def temperature_map(self) -> NDArray[np.float32]:
         """Ground surface temperature (soil + flaming heat), Kelvin, shape (H, W)."""
         return self.soil_K + self.heat_K
 
-    def sample(self, grid: NDArray[np.float32], x: Array, y: Array, outside: float) -> NDArray[np.float32]:
+    def sample(
+        self, grid: NDArray[np.float32], x: Array, y: Array, outside: float
+    ) -> NDArray[np.float32]:
         """Bilinear lookup of a grid at world (x, y) (any shape), ``outside`` off the map."""
         cx, cy = self.cell_of(x, y)
         return remap_points(grid, cx, cy, outside)
@@ -276,15 +324,23 @@ def remap_points(grid: NDArray[Any], cx: Any, cy: Any, outside: Any) -> NDArray[
     fy = np.full(rows * w, -1e6, np.float32)
     fx[:n] = mx.ravel()
     fy[:n] = my.ravel()
-    out = cv2.remap(grid, fx.reshape(rows, w), fy.reshape(rows, w), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=outside)
+    out = cv2.remap(
+        grid,
+        fx.reshape(rows, w),
+        fy.reshape(rows, w),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=outside,
+    )
     out = np.asarray(out)
     if out.ndim == 3:
         return out.reshape(rows * w, -1)[:n].reshape(*shp, out.shape[-1])
     return out.reshape(-1)[:n].reshape(shp)
 
 
-def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> NDArray[np.float32]:
+def _smooth_noise(
+    rng: np.random.Generator, shape: tuple[int, int], scale_px: float
+) -> NDArray[np.float32]:
     """Zero-mean, unit-ish std smooth noise."""
     H, W = shape
     h, w = max(2, int(H / scale_px) + 2), max(2, int(W / scale_px) + 2)

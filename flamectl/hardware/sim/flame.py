@@ -28,6 +28,7 @@ test ``inside(points_in_nozzle)`` = ``T(X) > threshold_K``. :func:`compare_fit` 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,13 +49,14 @@ class FlameSpec:
 
     length_m: float = 0.40
     """Visible length at full gas in still air (where the axis temperature falls to ~420 K)."""
-    exit_speed_mps: float = 14.0
+    exit_speed_mps: float = 18.0
     virtual_origin_m: float = 0.03
     core_excess_K: float = 1150.0
     sigma0_m: float = 0.0065
     spread: float = 0.075
-    buoyancy: float = 0.42
-    wind_pickup_m: float = 0.10
+    buoyancy: float = 0.38
+    wind_pickup_m: float = 0.22
+    wind_coupling: float = 0.8
     turbulence_m: float = 0.010
     flicker: float = 0.06
     absorption_per_m: float = 3.2
@@ -122,11 +124,20 @@ class FlameState:
         for i0 in range(0, P.shape[0], chunk):
             X = P[i0 : i0 + chunk]
             lo, hi = X.min(axis=0), X.max(axis=0)
-            near = np.all((self.centers + reach[:, None] >= lo) & (self.centers - reach[:, None] <= hi), axis=1)
+            near = np.all(
+                (self.centers + reach[:, None] >= lo) & (self.centers - reach[:, None] <= hi),
+                axis=1,
+            )
             acc = np.zeros(X.shape[0])
             for k in np.flatnonzero(near):
-                pr = (X - self.centers[k]) @ np.column_stack([self.axis_t[k], self.axis_a[k], self.axis_b[k]])
-                q = (pr[:, 0] / self.sigma_t[k]) ** 2 + (pr[:, 1] / self.sigma_a[k]) ** 2 + (pr[:, 2] / self.sigma_b[k]) ** 2
+                pr = (X - self.centers[k]) @ np.column_stack(
+                    [self.axis_t[k], self.axis_a[k], self.axis_b[k]]
+                )
+                q = (
+                    (pr[:, 0] / self.sigma_t[k]) ** 2
+                    + (pr[:, 1] / self.sigma_a[k]) ** 2
+                    + (pr[:, 2] / self.sigma_b[k]) ** 2
+                )
                 acc += amp[k] * np.exp(-0.5 * np.minimum(q, 60.0))
             out[i0 : i0 + chunk] = acc
         return out
@@ -134,7 +145,9 @@ class FlameState:
     def temperature_at(self, points_world: ArrayLike) -> Array:
         return self.ambient_K + self.excess_at(points_world)
 
-    def truth(self, threshold_K: float = DEFAULT_THRESHOLD_K, background_K: float | None = None) -> FlameTruth:
+    def truth(
+        self, threshold_K: float = DEFAULT_THRESHOLD_K, background_K: float | None = None
+    ) -> FlameTruth:
         """The flame in the (true) nozzle frame, as ground truth for scoring fits.
 
         The flame is the volume a thermal camera sees above ``threshold_K`` (the paper's Def. 1
@@ -156,14 +169,14 @@ class FlameState:
             tau = np.zeros_like(off)
             lum = np.zeros_like(off)
             for scale, frac, share in LAYERS:
-                t = (share * self.absorption_per_m / scale * np.sqrt(2 * np.pi) * across)[:, None] * np.exp(
-                    -0.5 * (off / (scale * along[:, None])) ** 2
-                )
+                t = (share * self.absorption_per_m / scale * np.sqrt(2 * np.pi) * across)[
+                    :, None
+                ] * np.exp(-0.5 * (off / (scale * along[:, None])) ** 2)
                 tau += t
                 lum += t * band_radiance(self.ambient_K + frac * self.excess_K)[:, None]
             with np.errstate(divide="ignore", invalid="ignore"):
                 L = bg * np.exp(-tau) + np.where(tau > 1e-12, lum / tau, 0.0) * -np.expm1(-tau)
-            above = L > thr
+            above = thr < L
             # outermost offset still above the threshold (the section is monotonic in the offset)
             n_above = np.sum(np.cumprod(above, axis=1), axis=1)
             r = (np.maximum(n_above - 1, 0) + 0.5) / (rho.size - 1) * 4.0 * along
@@ -220,13 +233,20 @@ class FlameTruth:
 
     def temperature(self, points_in_nozzle: ArrayLike) -> Array:
         """Gas temperature (K) at points (P, 3) in {H}."""
-        P = transform_points(self.state.T_world_nozzle, np.asarray(points_in_nozzle, dtype=np.float64))
+        P = transform_points(
+            self.state.T_world_nozzle, np.asarray(points_in_nozzle, dtype=np.float64)
+        )
         return self.state.temperature_at(P.reshape(-1, 3))
 
     def inside(self, points_in_nozzle: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point (P, 3) in {H} lies in the flame (the elliptic tube, ahead of the nozzle)."""
         P = np.asarray(points_in_nozzle, dtype=np.float64).reshape(-1, 3)
-        if self.radius_a is None or self.axis_a is None or self.radius_b is None or self.axis_b is None:
+        if (
+            self.radius_a is None
+            or self.axis_a is None
+            or self.radius_b is None
+            or self.axis_b is None
+        ):
             return tube_inside(P, self.center, self.radius)
         C = self.center
         out = np.zeros(P.shape[0], dtype=bool)
@@ -235,11 +255,13 @@ class FlameTruth:
             a, b = C[i], C[i + 1]
             ab = b - a
             L2 = float(ab @ ab)
-            rmax = max(self.radius_a[i], self.radius_b[i], self.radius_a[i + 1], self.radius_b[i + 1])
+            rmax = max(
+                self.radius_a[i], self.radius_b[i], self.radius_a[i + 1], self.radius_b[i + 1]
+            )
             if L2 < 1e-16 or rmax <= 0:
                 continue
             lo, hi = np.minimum(a, b) - rmax, np.maximum(a, b) + rmax
-            idx = np.flatnonzero(np.all((P >= lo) & (P <= hi), axis=1) & ~out)
+            idx = np.flatnonzero(np.all((lo <= P) & (hi >= P), axis=1) & ~out)
             if idx.size == 0:
                 continue
             D = P[idx] - a
@@ -300,7 +322,7 @@ def tube_inside(points: ArrayLike, center: ArrayLike, radius: ArrayLike) -> NDAr
             continue
         r = max(float(R[i]), float(R[i + 1]))
         lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
-        idx = np.flatnonzero(np.all((P >= lo) & (P <= hi), axis=1) & ~inside)
+        idx = np.flatnonzero(np.all((lo <= P) & (hi >= P), axis=1) & ~inside)
         if idx.size == 0:
             continue
         Q = P[idx]
@@ -322,7 +344,9 @@ class TubeTruth:
 
     @classmethod
     def from_record(cls, rec: dict[str, Any]) -> TubeTruth:
-        return cls(np.asarray(rec["center"], dtype=np.float64), np.asarray(rec["radius"], dtype=np.float64))
+        return cls(
+            np.asarray(rec["center"], dtype=np.float64), np.asarray(rec["radius"], dtype=np.float64)
+        )
 
     def inside(self, points_in_nozzle: ArrayLike) -> NDArray[np.bool_]:
         return tube_inside(points_in_nozzle, self.center, self.radius)
@@ -393,7 +417,7 @@ def _point_at_fraction(C: Array, f: float) -> Array:
 
 def _dist_to_polyline(P: Array, C: Array) -> Array:
     best = np.full(P.shape[0], np.inf)
-    for a, b in zip(C[:-1], C[1:], strict=True):
+    for a, b in itertools.pairwise(C):
         ab = b - a
         L2 = float(ab @ ab)
         t = np.clip(((P - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(P.shape[0])
@@ -457,16 +481,17 @@ class FlameModel:
         d0 = T[:3, 2] / np.linalg.norm(T[:3, 2])
         up = np.array([0.0, 0.0, 1.0])
 
-        excess_axis = sp.core_excess_K * (0.5 + 0.5 * _smoothstep(u / 0.3)) * np.exp(
-            -((np.maximum(u - 0.3, 0.0) / 0.52) ** 2.3)
+        excess_axis = (
+            sp.core_excess_K
+            * (0.5 + 0.5 * _smoothstep(u / 0.3))
+            * np.exp(-((np.maximum(u - 0.3, 0.0) / 0.52) ** 2.3))
         )
         # velocities along the path (evaluated mid-segment)
         sm = s[:-1] + 0.5 * ds
-        um = sm / L
         U = sp.exit_speed_mps * sp.virtual_origin_m / (sp.virtual_origin_m + sm)
         ex_m = np.interp(sm, s, excess_axis)
         vb = sp.buoyancy * np.sqrt(G * sm * np.clip(ex_m / ambient_K, 0.2, 4.0))
-        vw = w[None, :] * (1.0 - np.exp(-sm / sp.wind_pickup_m))[:, None]
+        vw = sp.wind_coupling * w[None, :] * (1.0 - np.exp(-sm / sp.wind_pickup_m))[:, None]
         vel = U[:, None] * d0[None, :] + vb[:, None] * up[None, :] + vw
         tang = _unit(vel)
         pts = np.empty((N, 3))
@@ -510,14 +535,25 @@ class FlameModel:
         ca, sa = np.cos(twist)[:, None], np.sin(twist)[:, None]
         axis_a = ca * base_a + sa * base_b
         axis_b = _unit(np.cross(axis_t, axis_a))
-        ecc = 0.10 + (0.12 + 0.30 * min(wspeed / 3.0, 1.0)) * np.minimum(u, 1.2) + 0.5 * np.minimum(impact, 1.0)
+        ecc = (
+            0.10
+            + (0.12 + 0.30 * min(wspeed / 3.0, 1.0)) * np.minimum(u, 1.2)
+            + 0.5 * np.minimum(impact, 1.0)
+        )
         sigma_a = sigma * (1.0 + ecc)
         sigma_b = sigma / (1.0 + 0.6 * ecc)
         sigma_t = np.maximum(1.05 * ds, 0.5 * sigma)
         weight = ds / (np.sqrt(2 * np.pi) * sigma_t)
         # downstream puffs: the tip breaks up into hotter and cooler parcels
-        pphase = self._pk[None, :] * s[:, None] - self._pk[None, :] * self._pc[None, :] * t + self._pph
-        puff = np.exp((0.25 + 0.08 * wspeed) * np.minimum(u, 1.5) ** 1.5 * np.sum(np.sin(pphase), axis=1) / 2.0)
+        pphase = (
+            self._pk[None, :] * s[:, None] - self._pk[None, :] * self._pc[None, :] * t + self._pph
+        )
+        puff = np.exp(
+            (0.25 + 0.08 * wspeed)
+            * np.minimum(u, 1.5) ** 1.5
+            * np.sum(np.sin(pphase), axis=1)
+            / 2.0
+        )
         excess = excess_axis * puff * inten
         excess *= 1.0 / (1.0 + 0.4 * np.minimum(impact, 1.0))
         absorption = sp.absorption_per_m * np.sqrt(np.clip(excess / sp.core_excess_K, 0.0, 2.0))

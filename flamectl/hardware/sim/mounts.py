@@ -46,7 +46,9 @@ def _t_ee_nozzle() -> Array:
     b = np.radians(TORCH_BEND_DEG)
     z = np.array([np.cos(b), 0.0, -np.sin(b)])
     y = np.array([0.0, 1.0, 0.0])
-    return transform_from_rt(np.column_stack([np.cross(y, z), y, z]), [TORCH_WAND_M, 0.0, -TORCH_DROP_M])
+    return transform_from_rt(
+        np.column_stack([np.cross(y, z), y, z]), [TORCH_WAND_M, 0.0, -TORCH_DROP_M]
+    )
 
 
 T_EE_NOZZLE: Array = _t_ee_nozzle()
@@ -81,7 +83,9 @@ def capture_pose_q() -> Array:
 
 
 # --- cameras -----------------------------------------------------------------------------------
-def _lepton(fx: float, fy: float, cx: float, cy: float, dist: list[float], name: str) -> PinholeCamera:
+def _lepton(
+    fx: float, fy: float, cx: float, cy: float, dist: list[float], name: str
+) -> PinholeCamera:
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     return PinholeCamera(K, np.array(dist), 160, 120, name)
 
@@ -90,7 +94,11 @@ def _lepton(fx: float, fy: float, cx: float, cy: float, dist: list[float], name:
 CAM0_INTRINSICS = _lepton(146.9, 147.2, 80.4, 60.7, [-0.075, 0.018, 0.0, 0.0, 0.0], "cam0")
 CAM1_INTRINSICS = _lepton(148.0, 148.3, 79.1, 59.3, [-0.105, 0.028, 0.0, 0.0, 0.0], "cam1")
 RGBD_INTRINSICS = PinholeCamera(
-    np.array([[615.0, 0.0, 319.5], [0.0, 615.0, 239.5], [0.0, 0.0, 1.0]]), np.zeros(5), 640, 480, "rgbd"
+    np.array([[615.0, 0.0, 319.5], [0.0, 615.0, 239.5], [0.0, 0.0, 1.0]]),
+    np.zeros(5),
+    640,
+    480,
+    "rgbd",
 )
 
 CAM0_POSITION_IN_BODY = np.array([0.47, -0.14, 0.02])
@@ -109,15 +117,17 @@ def _up_in_ee_at_capture() -> Array:
 
 
 def _t_ee_cam1() -> Array:
-    # 6.6 cm from the nozzle tip, above and beside it, looking along the flame; the image is upright
-    # in the capture pose.
+    # beside the burner head: 5 cm off the nozzle axis (sideways, a little up), 4 cm behind the tip
+    # (6.5 cm from it), turned ~25° inward to look along the flame; the burner head shows at the
+    # image's side. Upright in the capture pose.
     R_h_ee = invert(T_EE_NOZZLE)[:3, :3]
     up_h = R_h_ee @ _up_in_ee_at_capture()
     up_h = up_h - up_h[2] * np.array([0.0, 0.0, 1.0])
     up_h /= np.linalg.norm(up_h)
     side_h = np.cross([0.0, 0.0, 1.0], up_h)
-    eye_h = 0.026 * up_h + 0.020 * side_h + np.array([0.0, 0.0, -0.058])
-    T_nozzle_cam = look_at(eye_h, [0.0, 0.0, 0.20], up=up_h)
+    eye_h = 0.048 * side_h + 0.016 * up_h + np.array([0.0, 0.0, -0.040])
+    target_h = np.array([0.0, 0.0, 0.065]) + 0.012 * up_h
+    T_nozzle_cam = look_at(eye_h, target_h, up=up_h)
     return compose(T_EE_NOZZLE, T_nozzle_cam)
 
 
@@ -167,7 +177,9 @@ def write_calibration_files(folder: Path | str) -> list[Path]:
         "cam0.yaml": CalibrationFile(CAM0_INTRINSICS, 0.0, {"T_body_cam": T_BODY_CAM0}, prov),
         "cam1.yaml": CalibrationFile(CAM1_INTRINSICS, 0.0, {"T_ee_cam": T_EE_CAM1}, prov),
         "rgbd.yaml": CalibrationFile(RGBD_INTRINSICS, 0.0, {"T_ee_cam": T_EE_RGBD}, prov),
-        "arm.yaml": CalibrationFile(None, None, {"T_body_arm": T_BODY_ARM, "T_ee_nozzle": T_EE_NOZZLE}, prov),
+        "arm.yaml": CalibrationFile(
+            None, None, {"T_body_arm": T_BODY_ARM, "T_ee_nozzle": T_EE_NOZZLE}, prov
+        ),
     }
     out = []
     for name, calib in files.items():

@@ -85,7 +85,9 @@ class SceneView:
     burner_excess_K: float
     burner_heated_m: float = 0.12
     persons: list[Person] = field(default_factory=list)
-    boards: list[tuple[BoardPlacement, Array]] = field(default_factory=list)  # (placement, T_world_board)
+    boards: list[tuple[BoardPlacement, Array]] = field(
+        default_factory=list
+    )  # (placement, T_world_board)
 
 
 def _cylinder_hits(o: Array, d: Array, r: float, z0: float, z1: float) -> tuple[Array, Array]:
@@ -120,7 +122,9 @@ class _Rays:
         return T_world_cam[:3, 3].copy(), self.rays @ R.T
 
 
-def _board_reflectance(board: Any, camera: PinholeCamera, T_cam_board: Array) -> tuple[Array, Array]:
+def _board_reflectance(
+    board: Any, camera: PinholeCamera, T_cam_board: Array
+) -> tuple[Array, Array]:
     fn = getattr(board, "render_reflectance", None)
     if callable(fn):
         refl, cover = fn(camera, T_cam_board)
@@ -194,7 +198,9 @@ def _opaque(
     tb = np.where(neck, tn, tb)
     hit = tb < t
     if np.any(hit):
-        ex = scene.burner_excess_K * np.exp(np.where(neck, zn, zb) / max(scene.burner_heated_m, 1e-3))
+        ex = scene.burner_excess_K * np.exp(
+            np.where(neck, zn, zb) / max(scene.burner_heated_m, 1e-3)
+        )
         tk = scene.ambient_K + 2.0 + ex
         t = np.where(hit, tb, t)
         temp = np.where(hit, tk, temp)
@@ -285,7 +291,9 @@ def flame_optics(
             e = np.float32(ct + cx * s2) - bv * bv / av
             if float(np.min(e)) > 60.0:
                 continue
-            g = np.sqrt(np.float32(2 * np.pi) / av) * np.exp(np.float32(-0.5) * np.maximum(e, np.float32(0.0)))
+            g = np.sqrt(np.float32(2 * np.pi) / av) * np.exp(
+                np.float32(-0.5) * np.maximum(e, np.float32(0.0))
+            )
             g *= np.float32(share * flame.absorption_per_m[k] * flame.weight[k] * s2)
             # occlusion by opaque surfaces nearer than the blob
             tstar = -bv / av
@@ -335,8 +343,10 @@ class ThermalRenderer:
         # ray pyramid for the flame: full, half and quarter resolution (pixel centres consistent
         # with cv2.resize's linear upsampling)
         self._levels = [self._rays] + [_Rays(camera.scaled(0.5**k)) for k in (1, 2)]
-        self._grids = [np.arange(r.camera.width * r.camera.height).reshape(r.camera.height, r.camera.width)
-                       for r in self._levels]
+        self._grids = [
+            np.arange(r.camera.width * r.camera.height).reshape(r.camera.height, r.camera.width)
+            for r in self._levels
+        ]
 
     def _flame(self, T_world_cam: Array, flame: FlameState, t_bg: Array) -> tuple[Array, Array]:
         cam = self.camera
@@ -363,8 +373,12 @@ class ThermalRenderer:
             else:
                 Hl, Wl = rays.camera.height, rays.camera.width
                 size = (cam.width, cam.height)
-                tau += cv2.resize(t_l.reshape(Hl, Wl).astype(np.float32), size, interpolation=cv2.INTER_LINEAR).ravel()
-                lsum += cv2.resize(l_l.reshape(Hl, Wl).astype(np.float32), size, interpolation=cv2.INTER_LINEAR).ravel()
+                tau += cv2.resize(
+                    t_l.reshape(Hl, Wl).astype(np.float32), size, interpolation=cv2.INTER_LINEAR
+                ).ravel()
+                lsum += cv2.resize(
+                    l_l.reshape(Hl, Wl).astype(np.float32), size, interpolation=cv2.INTER_LINEAR
+                ).ravel()
         return tau, lsum
 
     def _flame_boxes(
@@ -406,7 +420,9 @@ class ThermalRenderer:
             boxes.append(empty if (u1 < u0 or v1 < v0) else grid[v0 : v1 + 1, u0 : u1 + 1].ravel())
         return boxes, levels
 
-    def render(self, T_world_cam: Array, scene: SceneView, drift_K: float = 0.0) -> NDArray[np.float32]:
+    def render(
+        self, T_world_cam: Array, scene: SceneView, drift_K: float = 0.0
+    ) -> NDArray[np.float32]:
         cam = self.camera
         t_bg, temp_bg, _ = _opaque(self._rays, T_world_cam, scene, color=False)
         L = band_radiance(temp_bg)
@@ -449,14 +465,20 @@ class RgbdRenderer:
         self.max_depth_m = max_depth_m
         self.dropout = dropout
 
-    def render(self, T_world_cam: Array, scene: SceneView) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+    def render(
+        self, T_world_cam: Array, scene: SceneView
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
         cam = self.camera
         t, _, col = _opaque(self._rays, T_world_cam, scene, color=True)
         assert col is not None
         z = t * self._rays.depth_per_t
         # stereo depth noise grows with the square of the distance
         z = z + self.rng.standard_normal(z.shape) * (self.depth_noise_m * (1.0 + z * z))
-        bad = (z < self.min_depth_m) | (z > self.max_depth_m) | (self.rng.random(z.shape) < self.dropout)
+        bad = (
+            (z < self.min_depth_m)
+            | (z > self.max_depth_m)
+            | (self.rng.random(z.shape) < self.dropout)
+        )
         depth = np.where(bad, 0.0, z).reshape(cam.height, cam.width).astype(np.float32)
         img = col.reshape(cam.height, cam.width, 3)
         if self.color_noise > 0:

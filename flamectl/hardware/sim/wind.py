@@ -41,9 +41,17 @@ class Wind:
         self.kind = kind
         lo, hi = LIGHT_SPEED_MPS if kind == "light" else STRONG_SPEED_MPS
         self.speed_mps = float(speed_mps) if speed_mps is not None else float(rng.uniform(lo, hi))
-        self.direction_rad = float(np.radians(direction_deg)) if direction_deg is not None else float(rng.uniform(0, 2 * np.pi))
+        self.direction_rad = (
+            float(np.radians(direction_deg))
+            if direction_deg is not None
+            else float(rng.uniform(0, 2 * np.pi))
+        )
         self.turbulence = turbulence
-        self.gust_rate_per_s = (gust_rate_per_min if gust_rate_per_min is not None else (2.0 if kind == "light" else 6.0)) / 60.0
+        self.gust_rate_per_s = (
+            gust_rate_per_min
+            if gust_rate_per_min is not None
+            else (2.0 if kind == "light" else 6.0)
+        ) / 60.0
         self.gust_strength = gust_strength
         self.tau_s = tau_s
         self._rng = rng

@@ -53,7 +53,13 @@ from flamectl.hardware.kinematics import z1
 from flamectl.hardware.sim import mounts
 from flamectl.hardware.sim.clock import SimClock
 from flamectl.hardware.sim.field import Field, Plant
-from flamectl.hardware.sim.flame import DEFAULT_THRESHOLD_K, FlameModel, FlameSpec, FlameState, FlameTruth
+from flamectl.hardware.sim.flame import (
+    DEFAULT_THRESHOLD_K,
+    FlameModel,
+    FlameSpec,
+    FlameState,
+    FlameTruth,
+)
 from flamectl.hardware.sim.render import (
     BoardPlacement,
     Person,
@@ -92,7 +98,9 @@ def _perturb_pose(T: Array, rng: np.random.Generator, rot_deg: float, trans_m: f
     return compose(T, E)
 
 
-def _perturb_camera(cam: PinholeCamera, rng: np.random.Generator, focal_frac: float, pp_px: float) -> PinholeCamera:
+def _perturb_camera(
+    cam: PinholeCamera, rng: np.random.Generator, focal_frac: float, pp_px: float
+) -> PinholeCamera:
     K = cam.K.copy()
     s = 1.0 + focal_frac * float(rng.choice([-1.0, 1.0]))
     K[0, 0] *= s
@@ -197,7 +205,9 @@ class SimTruth:
     def ground_temperature(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float32]:
         f = self._w.field
         f.cool(self._w.t)
-        return f.ground_temperature(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        return f.ground_temperature(
+            np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        )
 
 
 class SimWorld:
@@ -224,7 +234,9 @@ class SimWorld:
         self.design_extrinsics = design
         true = dict(design)
         for key in ("T_body_cam0", "T_ee_cam1", "T_ee_rgbd"):
-            true[key] = _perturb_pose(design[key], r_calib, sc.calib_error_rot_deg, sc.calib_error_trans_m)
+            true[key] = _perturb_pose(
+                design[key], r_calib, sc.calib_error_rot_deg, sc.calib_error_trans_m
+            )
         self.true_extrinsics = true
         self.true_intrinsics = {
             n: _perturb_camera(c, r_calib, sc.calib_error_focal_frac, sc.calib_error_pp_px)
@@ -243,26 +255,50 @@ class SimWorld:
             crop_rows_y_m=sc.crop_rows_y_m,
         )
         self.wind = Wind(
-            r_wind, sc.wind, sc.wind_speed_mps, sc.wind_direction_deg, sc.wind_turbulence,
-            sc.gust_rate_per_min, sc.gust_strength,
+            r_wind,
+            sc.wind,
+            sc.wind_speed_mps,
+            sc.wind_direction_deg,
+            sc.wind_turbulence,
+            sc.gust_rate_per_min,
+            sc.gust_strength,
         )
         self.flame_model = FlameModel(
-            FlameSpec(length_m=sc.flame_length_m, core_excess_K=sc.flame_core_K - sc.ambient_K), r_flame
+            FlameSpec(length_m=sc.flame_length_m, core_excess_K=sc.flame_core_K - sc.ambient_K),
+            r_flame,
         )
         self._fuel = 1.0
         # renderers
         self.thermal_renderers = {
-            "cam0": ThermalRenderer(self.true_intrinsics["cam0"], r_cam0, noise_K=sc.thermal_noise_K,
-                                    fpn_K=sc.thermal_fpn_K, offset_K=float(r_cam0.normal(0, 0.4))),
-            "cam1": ThermalRenderer(self.true_intrinsics["cam1"], r_cam1, noise_K=sc.thermal_noise_K,
-                                    fpn_K=sc.thermal_fpn_K, offset_K=float(r_cam1.normal(0, 0.4))),
+            "cam0": ThermalRenderer(
+                self.true_intrinsics["cam0"],
+                r_cam0,
+                noise_K=sc.thermal_noise_K,
+                fpn_K=sc.thermal_fpn_K,
+                offset_K=float(r_cam0.normal(0, 0.4)),
+            ),
+            "cam1": ThermalRenderer(
+                self.true_intrinsics["cam1"],
+                r_cam1,
+                noise_K=sc.thermal_noise_K,
+                fpn_K=sc.thermal_fpn_K,
+                offset_K=float(r_cam1.normal(0, 0.4)),
+            ),
         }
-        self.rgbd_renderer = RgbdRenderer(self.true_intrinsics["rgbd"], r_rgbd, depth_noise_m=sc.depth_noise_m)
+        self.rgbd_renderer = RgbdRenderer(
+            self.true_intrinsics["rgbd"], r_rgbd, depth_noise_m=sc.depth_noise_m
+        )
         # base: true pose in world, estimate in odom
         self.base: dict[str, Any] = {
-            "x": 0.0, "y": 0.0, "yaw": 0.0,
-            "ox": 0.0, "oy": 0.0, "oyaw": 0.0,
-            "vx": 0.0, "vy": 0.0, "wz": 0.0,
+            "x": 0.0,
+            "y": 0.0,
+            "yaw": 0.0,
+            "ox": 0.0,
+            "oy": 0.0,
+            "oyaw": 0.0,
+            "vx": 0.0,
+            "vy": 0.0,
+            "wz": 0.0,
             "height": mounts.BODY_HEIGHT_M if sc.start_standing else mounts.SIT_HEIGHT_M,
             "standing": bool(sc.start_standing),
             "goal": None,
@@ -323,7 +359,11 @@ class SimWorld:
         return se2_matrix(b["ox"], b["oy"], b["oyaw"], b["height"])
 
     def T_world_ee(self) -> Array:
-        return compose(self.T_world_body(), self.true_extrinsics["T_body_arm"], z1.forward_kinematics(self.arm["q"]))
+        return compose(
+            self.T_world_body(),
+            self.true_extrinsics["T_body_arm"],
+            z1.forward_kinematics(self.arm["q"]),
+        )
 
     def T_world_nozzle(self) -> Array:
         return compose(self.T_world_ee(), self.true_extrinsics["T_ee_nozzle"])
@@ -402,12 +442,14 @@ class SimWorld:
         T_wb = self.T_world_body()
         side = float(self._rng_person.choice([-1.0, 1.0]))
         start_b = np.array([1.6, side * 3.0, 0.0])
-        goal_b = np.array([1.35, 0.45 + 0.25 * side, 0.0])
+        goal_b = np.array([1.2, 0.8, 0.0])  # in front of cam0 (front-left), ~1.2 m away
         start = (T_wb[:3, :3] @ start_b + T_wb[:3, 3])[:2]
         goal = (T_wb[:3, :3] @ goal_b + T_wb[:3, 3])[:2]
         self.persons.append(Person(start, goal))
 
-    def add_person(self, position_xy: ArrayLike, goal_xy: ArrayLike | None = None, temp_K: float = 309.0) -> Person:
+    def add_person(
+        self, position_xy: ArrayLike, goal_xy: ArrayLike | None = None, temp_K: float = 309.0
+    ) -> Person:
         """Put a person at a world (x, y) (walking to ``goal_xy`` if given)."""
         p = np.asarray(position_xy, dtype=np.float64).reshape(2)
         g = p if goal_xy is None else np.asarray(goal_xy, dtype=np.float64).reshape(2)
@@ -430,7 +472,13 @@ class SimWorld:
         bid = self._next_board
         self._next_board += 1
         self.boards[bid] = BoardPlacement(
-            board, np.asarray(T_parent_board, dtype=np.float64).copy(), parent, heated, printed, hot_K, bid
+            board,
+            np.asarray(T_parent_board, dtype=np.float64).copy(),
+            parent,
+            heated,
+            printed,
+            hot_K,
+            bid,
         )
         return bid
 
@@ -444,7 +492,9 @@ class SimWorld:
     # ------------------------------------------------------------------ torch
     def gas_valve_open(self) -> bool:
         tr = self.torch
-        return bool(tr["connected"] and tr["channels"][tr["gas_ch"] - 1] and not tr["watchdog_tripped"])
+        return bool(
+            tr["connected"] and tr["channels"][tr["gas_ch"] - 1] and not tr["watchdog_tripped"]
+        )
 
     def igniter_on(self) -> bool:
         tr = self.torch
@@ -551,14 +601,21 @@ class SimWorld:
         tr = self.torch
         if tr["intensity"] > 1e-3:
             st = self.flame_model.state(
-                self.T_world_nozzle(), self.wind.at(self.t), self.t, self.ambient_K,
-                intensity=tr["intensity"], fuel=self._fuel,
+                self.T_world_nozzle(),
+                self.wind.at(self.t),
+                self.t,
+                self.ambient_K,
+                intensity=tr["intensity"],
+                fuel=self._fuel,
             )
         self._flame_cache = (self.t, st)
         return st
 
     def scene(self, with_flame: bool = True) -> SceneView:
-        boards = [(b, compose(self._T_world_parent(b.parent), b.T_parent_board)) for b in self.boards.values()]
+        boards = [
+            (b, compose(self._T_world_parent(b.parent), b.T_parent_board))
+            for b in self.boards.values()
+        ]
         self.field.cool(self.t)
         return SceneView(
             field=self.field,
@@ -641,7 +698,12 @@ class SimWorld:
         b["oyaw"] = _wrap(b["oyaw"] + wz * h)
         speed = float(np.hypot(vx, vy))
         k = 1.0 + b["scale_err"]
-        n = self._rng_base.standard_normal(3) * np.array([0.002, 0.002, 0.002]) * np.sqrt(h) * (speed + abs(wz))
+        n = (
+            self._rng_base.standard_normal(3)
+            * np.array([0.002, 0.002, 0.002])
+            * np.sqrt(h)
+            * (speed + abs(wz))
+        )
         c, s = np.cos(b["yaw"]), np.sin(b["yaw"])
         b["x"] += (c * vx - s * vy) * k * h + n[0]
         b["y"] += (s * vx + c * vy) * k * h + n[1]
@@ -698,7 +760,9 @@ class SimWorld:
         tau = 0.3 if target > tr["burner_K"] else 40.0
         tr["burner_K"] += (target - tr["burner_K"]) * (1.0 - np.exp(-h / tau))
         len_target = 0.12 if tr["lit"] else 0.2
-        tr["burner_len_m"] += (len_target - tr["burner_len_m"]) * (1.0 - np.exp(-h / (6.0 if tr["lit"] else 60.0)))
+        tr["burner_len_m"] += (len_target - tr["burner_len_m"]) * (
+            1.0 - np.exp(-h / (6.0 if tr["lit"] else 60.0))
+        )
         # heat deposition where the flame touches the ground and the plants (every 0.1 s)
         if tr["intensity"] > 1e-3:
             self._deposit_dt += h

@@ -21,7 +21,11 @@ def test_calibration_files_are_the_design(tmp_path: Path) -> None:
     arm = load_calibration(CALIB / "arm.yaml")
     np.testing.assert_allclose(arm.transform("T_body_arm"), ext["T_body_arm"], atol=1e-12)
     np.testing.assert_allclose(arm.transform("T_ee_nozzle"), ext["T_ee_nozzle"], atol=1e-12)
-    for name, key, ekey in (("cam0", "T_body_cam", "T_body_cam0"), ("cam1", "T_ee_cam", "T_ee_cam1"), ("rgbd", "T_ee_cam", "T_ee_rgbd")):
+    for name, key, ekey in (
+        ("cam0", "T_body_cam", "T_body_cam0"),
+        ("cam1", "T_ee_cam", "T_ee_cam1"),
+        ("rgbd", "T_ee_cam", "T_ee_rgbd"),
+    ):
         cal = load_calibration(CALIB / f"{name}.yaml", name)
         np.testing.assert_allclose(cal.transform(key), ext[ekey], atol=1e-12)
         assert cal.camera is not None
@@ -63,6 +67,8 @@ def test_cameras_see_the_nozzle_as_designed() -> None:
     view = d0 / np.linalg.norm(d0)
     assert abs(float(axis_in_cam0 @ view)) < 0.6  # > 53° between the flame and the line of sight
     # the colour camera sees the ground ahead
-    T_body_rgbd = compose(ext["T_body_arm"], z1.forward_kinematics(mounts.capture_pose_q()), ext["T_ee_rgbd"])
+    T_body_rgbd = compose(
+        ext["T_body_arm"], z1.forward_kinematics(mounts.capture_pose_q()), ext["T_ee_rgbd"]
+    )
     assert T_body_rgbd[2, 2] < -0.3
     assert np.allclose(invert(invert(T_body_rgbd)), T_body_rgbd)

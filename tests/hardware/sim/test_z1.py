@@ -20,7 +20,9 @@ def test_fk_zero_pose_matches_the_urdf_offsets() -> None:
 def test_fk_shoulder_up_and_elbow_forward() -> None:
     # joint2 = 90°: the upper arm points straight up; joint3 = -90°: the forearm horizontal forward
     T = z1.forward_kinematics([0.0, np.pi / 2, -np.pi / 2, 0.0, 0.0, 0.0])
-    np.testing.assert_allclose(T[:3, 3], [0.218 + 0.07 + 0.0492, 0.0, 0.1035 + 0.35 + 0.057], atol=1e-12)
+    np.testing.assert_allclose(
+        T[:3, 3], [0.218 + 0.07 + 0.0492, 0.0, 0.1035 + 0.35 + 0.057], atol=1e-12
+    )
 
 
 def test_base_yaw_rotates_the_whole_arm() -> None:

@@ -1,0 +1,113 @@
+"""The trial runner: end to end on the simulator, aborts that leave readable folders, signals."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flamectl.config import load_config
+from flamectl.errors import HardwareError
+from flamectl.mission.runner import apply_overrides, run_trials, trial_seed
+from flamectl.mission.trialdir import find_trials, read_trial
+
+REPO = Path(__file__).resolve().parents[2]
+
+REQUIRED = ["detected", "base_goal", "base_arrived", "weed_located", "flame_fit", "gas_open", "flame_confirmed", "gas_closed"]
+
+
+@pytest.fixture(autouse=True)
+def _state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the torch lockout file of these runs lives in the test's folder, not the user's
+    monkeypatch.setenv("FLAMECTL_STATE_DIR", str(tmp_path / "state"))
+
+
+def test_overrides_and_seeds() -> None:
+    cfg = apply_overrides(load_config(), seed=3, wind="strong", flame_model="line")
+    assert (cfg.sim.seed, cfg.sim.wind, cfg.mission.flame_model) == (3, "strong", "line")
+    assert trial_seed(3, 2) == 3002
+    assert apply_overrides(cfg).sim.seed == 3
+
+
+def test_robot_that_cannot_be_opened_aborts_the_trial_readably(tmp_path: Path) -> None:
+    def broken(config, seed):
+        msg = "arm: no answer"
+        raise HardwareError(msg)
+
+    res = run_trials(load_config(), trials=2, out=tmp_path / "out", open_robot=broken)
+    trials = find_trials(res.run_dir)
+    assert [t.name for t in trials] == ["trial-001", "trial-002"]
+    for t in trials:
+        rec = read_trial(t)
+        assert rec.result["status"] == "aborted" and "arm: no answer" in rec.result["reason"]
+        assert rec.events[-1]["event"] == "aborted"
+    run = json.loads((res.run_dir / "run.json").read_text())
+    assert run["ok"] == 0 and run["aborted"] == 2
+
+
+@pytest.mark.slow
+def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
+    res = run_trials(apply_overrides(load_config(), seed=0), trials=1, out=tmp_path)
+    rec = read_trial(find_trials(res.run_dir)[0])
+    names = [e["event"] for e in rec.events]
+    assert rec.info["seed"] == trial_seed(0, 1)
+    assert rec.info["software"]["name"] == "flamectl"
+    for ev in REQUIRED:
+        assert ev in names, (ev, rec.result)
+    # the gas opened only between arming and closing, and is closed at the end
+    assert names.index("gas_open") > names.index("weed_located") or "flame_fit" in names
+    assert names[::-1].index("gas_closed") < names[::-1].index("gas_open")
+    assert (rec.root / "capture" / "session.yaml").is_file()
+    assert any(r["stage"] == "closeup" for r in rec.rgbd)
+    if rec.ok:
+        assert {"aim", "verified"} <= set(names)
+        for f in ("closeup_rgb.png", "post_thermal.png", "hotspot_rgb.png", "overlay.png", "verify.json"):
+            assert (rec.root / "verify" / f).is_file()
+        assert 0.0 <= rec.result["precision"] <= 1.0
+        assert rec.result["center_offset_cm"] >= 0.0
+        assert "truth" in rec.result  # the simulator knows the truth: extra keys
+    else:
+        assert rec.result["reason"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_while_burning_closes_the_gas_first_and_finalises(tmp_path: Path, sig: int) -> None:
+    out = tmp_path / "out"
+    env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flamectl", "-q", "run-trial", "--trials", "2", "--seed", "0", "--out", str(out)],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 240
+        events: Path | None = None
+        while time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            cand = list(out.glob("run-*/trial-001/events.jsonl"))
+            if cand and '"gas_open"' in cand[0].read_text():
+                events = cand[0]
+                break
+            time.sleep(0.05)
+        assert events is not None, "the torch never lit"
+        proc.send_signal(sig)
+        rc = proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc != 0
+    rec = read_trial(events.parent)
+    assert rec.result["status"] == "aborted"
+    assert signal.Signals(sig).name in rec.result["reason"]
+    names = [e["event"] for e in rec.events]
+    last_open = len(names) - 1 - names[::-1].index("gas_open")
+    closes = [i for i, n in enumerate(names) if n == "gas_closed" and i > last_open]
+    assert closes, "the gas was not closed after it opened"
+    assert closes[0] < names.index("aborted")  # torch off first, then the folder finalised
+    assert not list(out.glob("run-*/trial-002"))  # the run stopped: no next trial

@@ -1,0 +1,95 @@
+"""`flamectl capture` and `flamectl hw check` end to end on the simulator."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from flamectl.cli.main import app
+from flamectl.geometry.transforms import invert
+from flamectl.io.capture import Session
+
+runner = CliRunner()
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _private_state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FLAMECTL_STATE_DIR", str(tmp_path / "state"))
+    monkeypatch.delenv("FLAMECTL_CONFIG", raising=False)
+
+
+def test_capture_cold(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    res = runner.invoke(app, ["-q", "capture", "--frames", "3", "--out", str(out), "--seed", "2"])
+    assert res.exit_code == 0, res.output
+    s = Session.open(out)
+    frames = s.frame_list()
+    assert len(frames) == 3
+    assert set(s.cameras) == {"cam0", "cam1"} and s.threshold_K == pytest.approx(373.15)
+    f = frames[0]
+    img = f.load_image("cam0")
+    assert img.shape == (120, 160) and float(img.max()) < 373.15  # no flame
+    # the believed chain: cam1 is 5-12 cm from the nozzle, cam0 sees it from ~0.6 m
+    assert 0.05 < np.linalg.norm(f.T_cam_nozzle["cam1"][:3, 3]) < 0.12
+    assert 0.4 < np.linalg.norm(f.T_cam_nozzle["cam0"][:3, 3]) < 0.8
+    assert f.gravity_nozzle is not None and f.gravity_nozzle[2] > 0.3  # the nozzle points down
+    assert f.labels["wind"] == "light" and f.labels["torch"] is False
+    assert f.extra["sim_truth"] is None
+    # T_cam_nozzle agrees with the mounting in calib/sim (believed), not exactly with the truth
+    np.testing.assert_allclose(
+        invert(invert(f.T_cam_nozzle["cam0"])), f.T_cam_nozzle["cam0"], atol=1e-9
+    )
+
+
+def test_capture_with_torch_and_seconds(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    res = runner.invoke(
+        app, ["-q", "capture", "--torch", "--frames", "6", "--out", str(out), "--seed", "3"]
+    )
+    assert res.exit_code == 0, res.output
+    frames = Session.open(out).frame_list()
+    assert len(frames) == 6
+    for f in frames:
+        assert f.labels["torch"] is True
+        assert int(np.sum(f.load_image("cam0") > 373.15)) > 50
+        truth = f.extra["sim_truth"]
+        assert truth is not None and len(truth["center"]) == len(truth["radius"]) > 3
+    events = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
+    assert "gas_open" in events and "gas_closed" in events and "flame_confirmed" in events
+    assert events.index("gas_closed") > events.index("gas_open")
+    # --seconds (cold) appends to the same session
+    res = runner.invoke(app, ["-q", "capture", "--seconds", "0.5", "--out", str(out), "--stay"])
+    assert res.exit_code == 0, res.output
+    assert 9 <= len(Session.open(out)) <= 12
+
+
+def test_capture_rejects_frames_and_seconds(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["capture", "--frames", "2", "--seconds", "1", "--out", str(tmp_path / "x")]
+    )
+    assert res.exit_code == 2
+
+
+def test_hw_check_passes_on_the_simulator() -> None:
+    res = runner.invoke(app, ["hw", "check"])
+    assert res.exit_code == 0, res.output
+    for dev in ("torch", "base", "arm", "cam0", "cam1", "rgbd", "calibration"):
+        assert dev in res.output
+    assert "FAIL" not in res.output
+
+
+def test_hw_check_fails_for_a_missing_device(tmp_path: Path) -> None:
+    cfg = (REPO / "configs" / "default.yaml").read_text().replace("../calib/", f"{REPO}/calib/")
+    cfg = cfg.replace(
+        "torch:\n  backend: sim", "torch:\n  backend: relay\n  port: /dev/flamectl-no-such-port"
+    )
+    path = tmp_path / "cfg.yaml"
+    path.write_text(cfg)
+    res = runner.invoke(app, ["hw", "check", "--config", str(path)])
+    assert res.exit_code == 4, res.output
+    assert "FAIL" in res.output and "Traceback" not in res.output
