@@ -93,3 +93,22 @@ def test_hw_check_fails_for_a_missing_device(tmp_path: Path) -> None:
     res = runner.invoke(app, ["hw", "check", "--config", str(path)])
     assert res.exit_code == 4, res.output
     assert "FAIL" in res.output and "Traceback" not in res.output
+
+
+def test_ctrl_c_leaves_a_readable_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import flamectl.cli.capture as cap
+
+    real = cap._Recorder.record
+
+    def record(self: cap._Recorder, frames: dict, torch_on: bool) -> None:
+        if self.count == 2:
+            raise KeyboardInterrupt
+        real(self, frames, torch_on)
+
+    monkeypatch.setattr(cap._Recorder, "record", record)
+    out = tmp_path / "c"
+    res = runner.invoke(app, ["-q", "capture", "--torch", "--frames", "10", "--out", str(out)])
+    assert res.exit_code == 130
+    assert len(Session.open(out).frame_list()) == 2
+    events = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
+    assert events.count("gas_open") == 1 and "gas_closed" in events

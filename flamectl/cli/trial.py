@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,12 +19,12 @@ from flamectl.mission.runner import RunInterrupted, RunResult, apply_overrides, 
 from flamectl.mission.trial import STAGES
 
 
-class Wind(str, Enum):
+class Wind(StrEnum):
     light = "light"
     strong = "strong"
 
 
-class FlameModelName(str, Enum):
+class FlameModelName(StrEnum):
     arc = "arc"
     line = "line"
 
@@ -49,7 +49,9 @@ def results_table(res: RunResult, title: str = "Raised-bed plot experiment resul
     mp, mo = res.means()
     t.add_section()
     t.add_row(
-        "Avg.", f"{100 * mp:.1f}%" if mp is not None else "—", f"{mo:.2f}" if mo is not None else "—",
+        "Avg.",
+        f"{100 * mp:.1f}%" if mp is not None else "—",
+        f"{mo:.2f}" if mo is not None else "—",
         f"{len(res.ok)}/{len(res.results)} ok",
     )
     return t
@@ -80,8 +82,12 @@ class _Display:
             bar = "█" * k + "·" * (len(STAGES) - k)
             p, o = r.get("precision"), r.get("offset")
             t.add_row(
-                str(i), r.get("stage_text", ""), bar, r.get("event", ""),
-                f"{100 * p:.1f}%" if p is not None else "", f"{o:.2f}" if o is not None else "",
+                str(i),
+                r.get("stage_text", ""),
+                bar,
+                r.get("event", ""),
+                f"{100 * p:.1f}%" if p is not None else "",
+                f"{o:.2f}" if o is not None else "",
             )
         head = Text(f"flamectl run-trial — {time.perf_counter() - self.t0:5.1f} s", style="bold")
         return Group(head, t)
@@ -103,25 +109,38 @@ class _Display:
         row = self.rows.setdefault(i, {})
         ok = result.get("status") == "ok"
         row["stage"] = "verify" if ok else row.get("stage")
-        row["stage_text"] = "[green]done[/green]" if ok else f"[red]aborted[/red] {result.get('reason') or ''}"[:90]
+        row["stage_text"] = (
+            "[green]done[/green]" if ok else f"[red]aborted[/red] {result.get('reason') or ''}"[:90]
+        )
         row["precision"], row["offset"] = result.get("precision"), result.get("center_offset_cm")
 
 
 def run_trial(
-    trials: Annotated[int, typer.Option("--trials", "-n", min=1, max=1000, help="Number of trials.")] = 5,
+    trials: Annotated[
+        int, typer.Option("--trials", "-n", min=1, max=1000, help="Number of trials.")
+    ] = 5,
     seed: SeedOpt = None,
-    wind: Annotated[Wind | None, typer.Option("--wind", help="Simulator wind (overrides sim.wind).")] = None,
+    wind: Annotated[
+        Wind | None, typer.Option("--wind", help="Simulator wind (overrides sim.wind).")
+    ] = None,
     out: Annotated[
-        Path, typer.Option("--out", "-o", help="Parent folder of the run folder (never overwritten).")
+        Path,
+        typer.Option("--out", "-o", help="Parent folder of the run folder (never overwritten)."),
     ] = Path("trials"),
     config: ConfigOpt = None,
     flame_model: Annotated[
         FlameModelName | None,
-        typer.Option("--flame-model", help="Flame model used for aiming: the paper's arc or the straight line."),
+        typer.Option(
+            "--flame-model",
+            help="Flame model used for aiming: the paper's arc or the straight line.",
+        ),
     ] = None,
     inject: Annotated[
         list[str] | None,
-        typer.Option("--inject", help="Inject a fault: FAULT\\[@SECONDS] (simulator; repeatable; see flamectl/safety/faults.py)."),
+        typer.Option(
+            "--inject",
+            help="Inject a fault: FAULT\\[@SECONDS] (simulator; repeatable; see flamectl/safety/faults.py).",
+        ),
     ] = None,
 ) -> None:
     """Run the weed-flaming mission: detect, approach, locate, estimate the flame, aim, flame, verify.
@@ -144,7 +163,9 @@ def run_trial(
     disp = _Display(trials)
     res: RunResult | None = None
     interrupted: RunInterrupted | None = None
-    live = Live(disp.render(), console=console, refresh_per_second=4, transient=False, redirect_stderr=False)
+    live = Live(
+        disp.render(), console=console, refresh_per_second=4, transient=False, redirect_stderr=False
+    )
     if quiet():
         live = None  # type: ignore[assignment]
     try:
@@ -156,7 +177,10 @@ def run_trial(
                 trials=trials,
                 out=out,
                 inject=inject or (),
-                on_trial_start=lambda i, td: (disp.on_start(i, td), live and live.update(disp.render())),
+                on_trial_start=lambda i, td: (
+                    disp.on_start(i, td),
+                    live and live.update(disp.render()),
+                ),
                 on_stage=lambda i, n, d: live and live.update(disp.render()),
                 on_trial_end=lambda i, r: (disp.on_end(i, r), live and live.update(disp.render())),
             )
@@ -169,7 +193,12 @@ def run_trial(
     if res is None:
         raise interrupted or MissionAborted("run-trial ended without results")
     wind_s = cfg.sim.wind if cfg.uses_simulator() else "field"
-    console.print(results_table(res, f"Raised-bed plot experiment results ({wind_s} wind, {cfg.mission.flame_model} model)"))
+    console.print(
+        results_table(
+            res,
+            f"Raised-bed plot experiment results ({wind_s} wind, {cfg.mission.flame_model} model)",
+        )
+    )
     console.print(f"trial folders: {res.run_dir}", highlight=False)
     if res.interrupted:
         raise RunInterrupted(res.interrupted)

@@ -401,6 +401,8 @@ class MissionConfig(Section):
     )
     hotspot_delta_K: float = Field(default=15.0, gt=0)
     survey_range_m: float = Field(default=1.2, gt=0.2, le=5.0)
+    max_explore_steps: int = Field(default=3, ge=0, le=20, description="walks ahead when no weed is in view")
+    explore_step_m: float = Field(default=1.0, gt=0.1, le=5.0)
     closeup_height_m: float = Field(default=0.38, gt=0.1, le=1.0)
     max_base_corrections: int = Field(default=2, ge=0, le=5)
     reach_tolerance_m: float = Field(default=0.06, gt=0)

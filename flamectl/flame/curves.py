@@ -209,6 +209,27 @@ class ArcFamily:
         ex, ey = (tx / rho, ty / rho) if rho > 1e-15 else (1.0, 0.0)
         return np.array([h * ex, h * ey, z])
 
+    def points_from_tip(self, tip: ArrayLike, u: Array) -> tuple[Array, float]:
+        """Points (M, 3) at arc-length fractions ``u`` (M,) of the arc that ends at ``tip``, and
+        its length (the search's fast path: no curve object)."""
+        tx, ty, tz = float(tip[0]), float(tip[1]), max(float(tip[2]), _MIN_NORM)  # type: ignore[index]
+        rho = math.hypot(tx, ty)
+        n = math.sqrt(rho * rho + tz * tz)
+        ha = math.asin(min(rho / n, 1.0))  # α/2
+        length = n / _sinc1(ha)
+        out = np.empty((u.size, 3))
+        if ha > 1e-9:
+            R = 0.5 * length / ha  # the arc's radius
+            sh = np.sin(ha * u)
+            h = (2.0 * R) * sh * sh
+            out[:, 0] = h * (tx / rho)
+            out[:, 1] = h * (ty / rho)
+            out[:, 2] = R * np.sin((2.0 * ha) * u)
+        else:
+            out[:, :2] = 0.0
+            out[:, 2] = length * u
+        return out, length
+
 
 class LineFamily:
     """The straight-line baseline, parametrised by its midpoint ``X_M``."""
@@ -228,6 +249,11 @@ class LineFamily:
 
     def params_from_tip(self, tip: ArrayLike) -> Array:
         return self.from_params(_as_point(tip, "line tip") / 2.0).X_M
+
+    def points_from_tip(self, tip: ArrayLike, u: Array) -> tuple[Array, float]:
+        """Points (M, 3) at fractions ``u`` of the segment from the nozzle to ``tip``, and its length."""
+        T = self.params_from_tip(tip) * 2.0
+        return u[:, None] * T, float(np.sqrt(T @ T))
 
 
 CURVES: dict[str, CurveFamily] = {"arc": ArcFamily(), "line": LineFamily()}

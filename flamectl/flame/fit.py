@@ -35,7 +35,7 @@ from flamectl.flame.objective import Objective, make_objective, precision_iou
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
-from flamectl.flame.tube import ViewSet, render_views, view_raster
+from flamectl.flame.tube import ViewSet, render_views, tube_runs, view_raster
 from flamectl.flame.width import (
     GPWidth,
     ThinPlateGP,
@@ -188,8 +188,8 @@ _SEARCH = simplex_search
 
 
 class _Problem:
-    """The search. Variables: the tip's pixel (u, v) in the side view, its depth λ (m) along that
-    pixel's ray, and log knot widths. The side view (the camera farthest from the nozzle) sees the
+    """The search. Variables: the tip's ideal (undistorted) pixel (u, v) in the side view, its
+    depth λ (m) along that pixel's ray, and log knot widths. The side view (the camera farthest from the nozzle) sees the
     whole flame, so (u, v) are well determined by it and λ mostly by the other view: the compass
     search is well conditioned in these coordinates. The tip maps to the family's parameters."""
 
@@ -228,17 +228,23 @@ class _Problem:
         )
 
     def tip(self, x: Array) -> Array:
-        d = self.side.camera.backproject(x[None, :2])[0] @ self._R_H_side.T
-        return np.asarray(self._o_side + x[2] * d, dtype=np.float64)
+        cam = self.side.camera
+        d = np.array([(x[0] - cam.cx) / cam.fx, (x[1] - cam.cy) / cam.fy, 1.0])
+        d = self._R_H_side @ d
+        d *= x[2] / np.sqrt(d @ d)
+        d += self._o_side
+        return d
 
     def x_from_tip(self, tip: Array, logw: Array) -> Array | None:
-        T = self.side.T_cam_nozzle
-        px = self.side.camera.project_from(T, tip[None])[0]
-        if not np.all(np.isfinite(px)):
+        """Search variables of a tip (3,) in {H}: its *ideal* (undistorted) pixel in the side
+        view, its distance from the side camera, then ``logw``."""
+        cam = self.side.camera
+        rel = tip - self._o_side
+        p = self._R_H_side.T @ rel
+        if not p[2] > 1e-9:
             return None
-        o, d = self.side.camera.rays_in(T, px[None])
-        lam = float((tip - o) @ d[0])
-        return np.concatenate([px, [lam], logw])
+        px = [cam.fx * p[0] / p[2] + cam.cx, cam.fy * p[1] / p[2] + cam.cy]
+        return np.concatenate([px, [float(np.sqrt(rel @ rel))], logw])
 
     def curve(self, x: Array) -> CenterCurve:
         return self.family.from_params(self.family.params_from_tip(self.tip(x)))
@@ -255,11 +261,16 @@ class _Problem:
     def tube(self, x: Array) -> tuple[Array, Array] | None:
         if x[2] <= 0.01:
             return None
-        c = self.curve(x)
-        L = c.length
+        fast = getattr(self.family, "points_from_tip", None)
+        if fast is not None:
+            pts, L = fast(self.tip(x), self.u)
+        else:
+            c = self.curve(x)
+            L = c.length
+            pts = c.points(self.u * L)
         if not self.params.min_length_m <= L <= self.params.max_length_m:
             return None
-        return c.points(self.u * L), self.radii(x[3:], self.A)
+        return pts, self.radii(x[3:], self.A)
 
     def __call__(self, x: Array) -> float:
         self.n_evals += 1
@@ -269,10 +280,10 @@ class _Problem:
             return -1.0
         if t is None:
             return -1.0
-        fast = getattr(self.objective, "score_rasters", None)
+        fast = getattr(self.objective, "score_events", None)
         if fast is not None:
-            render_views(t[0], t[1], self.viewset, read=False)
-            return float(fast(self.viewset))
+            pos, sign = tube_runs(t[0], t[1], self.viewset)
+            return float(fast(self.viewset, pos, sign))
         return self.objective(render_views(t[0], t[1], self.viewset))
 
 
@@ -432,7 +443,7 @@ def fit_views(
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
     if params.polish_evals > 0:
-        prob.set_fidelity(params.n_polish_samples, 1)
+        prob.set_fidelity(params.n_polish_samples, 2)
         best_f = prob(best_x)
         best_x, best_f, _ = compass_search(
             prob, best_x, best_f, steps2 / 2, mins2, params.polish_evals
@@ -447,9 +458,8 @@ def fit_views(
         prob.curve(best_x), width, params.n_samples, model, params.min_radius_m
     )
     score: dict[str, dict[str, float]] = {}
-    for n in names:
-        v = views[n]
-        sil = fm.silhouette(v.camera, v.T_cam_nozzle)
+    out_views = ViewSet([view_raster(v.camera, 2) for v in vlist], [v.T_cam_nozzle for v in vlist])
+    for n, v, sil in zip(names, vlist, render_views(fm.center, fm.radius, out_views), strict=True):
         p, i = precision_iou(v.raw, sil)
         score[n] = {"precision": p, "iou": i}
     ms = (time.perf_counter() - t0) * 1e3

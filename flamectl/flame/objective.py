@@ -32,7 +32,7 @@ class SumIoU:
         self.obs = [np.asarray(v.flame & v.valid, dtype=np.bool_) for v in views]
         self.valid = [v.valid for v in views]
         self.n_obs = [int(np.count_nonzero(o)) for o in self.obs]
-        self._weights: dict[tuple[int, int], tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+        self._tables: dict[int, tuple[ViewSet, NDArray[np.float64], NDArray[np.float64]]] = {}
 
     def per_view(self, rendered: Sequence[Mask]) -> list[float]:
         out = []
@@ -46,19 +46,21 @@ class SumIoU:
     def __call__(self, rendered: Sequence[Mask]) -> float:
         return float(sum(self.per_view(rendered)))
 
-    def score_rasters(self, views: ViewSet) -> float:
-        """The same sum computed in raster space (dot products with per-raster-pixel counts)."""
+    def score_events(
+        self, views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64]
+    ) -> float:
+        """The same sum from the renderer's coverage events (:func:`flamectl.flame.tube.tube_runs`),
+        against prefix sums of the observations on the views' rasters (no image is drawn)."""
+        key = id(views)
+        hit = self._tables.get(key)
+        if hit is None or hit[0] is not views:
+            hit = (views, views.table(self.obs), views.table(self.valid))
+            self._tables[key] = hit
+        inter, rend = views.union_sums(pos, sign, hit[1:])
         total = 0.0
-        for i, ras in enumerate(views.rasters):
-            key = (i, id(ras))
-            w = self._weights.get(key)
-            if w is None:
-                w = (ras.weights(self.obs[i]), ras.weights(self.valid[i]))
-                self._weights[key] = w
-            b = ras.buffer.ravel()
-            inter = float(b @ w[0])
-            union = self.n_obs[i] + float(b @ w[1]) - inter
-            total += inter / union if union > 0 else 0.0
+        for i, n in enumerate(self.n_obs):
+            union = n + rend[i] - inter[i]
+            total += inter[i] / union if union > 0 else 0.0
         return total
 
 

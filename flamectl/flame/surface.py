@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 
 from flamectl.flame.curves import CenterCurve
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.geometry.lines import closest_points_lines
 
 Array = NDArray[np.float64]
 
@@ -60,18 +59,27 @@ class Polyline:
         ab = self.points[1:] - a
         seg_len = np.maximum(np.linalg.norm(ab, axis=1), 1e-300)
         u = ab / seg_len[:, None]
-        X1, X2, lam, t = closest_points_lines(o, dirs[:, None, :], a[None], u[None])
+        o = np.asarray(o, dtype=np.float64).reshape(3)
+        # closest points of ray m and segment line k in closed form on (M, S) arrays
+        w0 = o - a  # (S, 3)
+        cb = dirs @ u.T  # (M, S)
+        dd = (dirs @ o)[:, None] - dirs @ a.T  # dirs·(o − a_k)
+        ee = np.einsum("sk,sk->s", u, w0)  # u_k·(o − a_k)
+        denom = 1.0 - cb * cb
+        parallel = denom <= 1e-12
+        inv = 1.0 / np.where(parallel, 1.0, denom)
+        t = np.where(parallel, ee[None, :], (ee[None, :] - cb * dd) * inv)
         t = np.clip(t, 0.0, seg_len[None])
-        lam = np.maximum(lam, 0.0)
-        X2 = a[None] + t[..., None] * u[None]
-        # re-project the clamped curve point onto the ray
-        lam = np.maximum(np.sum((X2 - o) * dirs[:, None, :], axis=2), 0.0)
-        X1 = o + lam[..., None] * dirs[:, None, :]
-        d = np.linalg.norm(X1 - X2, axis=2)
-        k = np.argmin(d, axis=1)
+        # re-project the clamped curve point onto the ray (λ ≥ 0)
+        lam = np.maximum(t * cb - dd, 0.0)
+        d2 = np.einsum("sk,sk->s", w0, w0)[None, :] + lam * lam + t * t
+        d2 += 2.0 * (lam * dd - t * ee[None, :] - lam * t * cb)
+        k = np.argmin(d2, axis=1)
         idx = np.arange(dirs.shape[0])
+        lk = lam[idx, k]
+        X = o + lk[:, None] * dirs
         s = self.s[k] + t[idx, k]
-        return X1[idx, k], s, d[idx, k], u[k]
+        return X, s, np.sqrt(np.maximum(d2[idx, k], 0.0)), u[k]
 
 
 def boundary_rays(view: ViewObservation) -> tuple[Array, Array]:
@@ -87,10 +95,23 @@ def two_view_points(
     o1, d1 = boundary_rays(v1)
     if d0.shape[0] == 0 or d1.shape[0] == 0:
         return np.zeros((0, 3))
-    X0, X1, s0, s1 = closest_points_lines(o0, d0[:, None, :], o1, d1[None, :, :])
-    gap = np.linalg.norm(X0 - X1, axis=2)
-    cos = np.abs(d0 @ d1.T)
-    ok = (gap < d_m) & (cos < np.cos(theta_rad)) & (s0 > 0) & (s1 > 0)
+    # closest points of every pair of unit rays o0 + s·d0[j], o1 + t·d1[k], in closed form on
+    # (J, K) arrays (no (J, K, 3) intermediates)
+    w0 = o0 - o1
+    cb = d0 @ d1.T  # cos of the angle between the rays
+    dd = d0 @ w0
+    ee = d1 @ w0
+    denom = 1.0 - cb * cb
+    parallel = denom <= 1e-12
+    inv = 1.0 / np.where(parallel, 1.0, denom)
+    s0 = np.where(parallel, 0.0, (cb * ee[None, :] - dd[:, None]) * inv)
+    s1 = np.where(parallel, ee[None, :], (ee[None, :] - cb * dd[:, None]) * inv)
+    # |X0 − X1|² = |w0 + s0 d0 − s1 d1|²
+    gap2 = (
+        (w0 @ w0) + s0 * s0 + s1 * s1 + 2.0 * (s0 * dd[:, None] - s1 * ee[None, :] - s0 * s1 * cb)
+    )
+    cos = np.abs(cb)
+    ok = (gap2 < d_m * d_m) & (cos < np.cos(theta_rad)) & (s0 > 0) & (s1 > 0)
     # epipolar distance of view-1 ray k from view-0 ray j: the distance between the two lines
     # measured in view 1's image is monotone in the gap at fixed depth; order pairs by the angle
     # between ray k and the epipolar plane of ray j.
@@ -102,7 +123,9 @@ def two_view_points(
     k = np.argmin(epi, axis=1)
     j = np.nonzero(np.isfinite(epi[np.arange(d0.shape[0]), k]))[0]
     k = k[j]
-    return np.asarray((X0[j, k] + X1[j, k]) / 2.0, dtype=np.float64)
+    X0 = o0 + s0[j, k][:, None] * d0[j]
+    X1 = o1 + s1[j, k][:, None] * d1[k]
+    return np.asarray((X0 + X1) / 2.0, dtype=np.float64)
 
 
 def single_view_points(

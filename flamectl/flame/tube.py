@@ -8,13 +8,16 @@ it, the tip end round.
 Rendering uses that each piece is convex: a pixel is in the silhouette iff its ray meets the tube,
 iff the pixel's *undistorted* position lies in the perspective projection of some piece, which is
 the convex hull of the projected outlines of its two balls (or of the cut disk). The hulls are
-filled with ``cv2.fillConvexPoly`` (sub-pixel coordinates) on an ideal-pinhole raster; each real
-pixel then reads the raster at its undistorted position (a precomputed index), so lens distortion
-is exact and costs one gather.
+scan-converted exactly (pixel centres, half-open edges: :func:`scan_events`) into runs on an
+ideal-pinhole raster; each real pixel reads the raster at its undistorted position (a precomputed
+index), so lens distortion is exact to the raster's resolution and costs one gather. Objectives
+score the runs directly against prefix sums of the observations (:meth:`ViewSet.union_sums`), so
+the search never materialises an image.
 """
 
 from __future__ import annotations
 
+import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,11 +32,12 @@ from flamectl.geometry.camera import PinholeCamera
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
-_SHIFT = 4  # fillConvexPoly fractional bits: 1/16 raster pixel
 _OUTLINE_PTS = 12
 # polygon of the same area as its circle
 _AREA_SCALE = float(np.sqrt(2 * np.pi / (_OUTLINE_PTS * np.sin(2 * np.pi / _OUTLINE_PTS))))
 _NEAR_M = 1e-3
+_MIN_RAY_Z = 1e-3  # outline rays nearly parallel to the image plane are clamped (far off-image)
+_CLIP = 1e6  # raster coordinates are clipped to ±this (finite polygons for huge outlines)
 
 
 def _unit(v: Array) -> Array:
@@ -50,26 +54,138 @@ def _cross(a: Array, b: Array) -> Array:
     return out
 
 
-def _perp_basis(axis: Array) -> tuple[Array, Array]:
-    """Two unit vectors (N, 3) perpendicular to each unit ``axis`` (N, 3) and to each other."""
-    ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
-    use_x = np.abs(ax) < 0.9
-    e1 = np.empty_like(axis)
-    # cross(axis, ex) = (0, az, -ay); cross(axis, ey) = (-az, 0, ax)
-    e1[:, 0] = np.where(use_x, 0.0, -az)
-    e1[:, 1] = np.where(use_x, az, 0.0)
-    e1[:, 2] = np.where(use_x, -ay, ax)
-    e1 /= np.sqrt(np.sum(e1 * e1, axis=1))[:, None]
-    return e1, _cross(axis, e1)
-
-
 _PHI = np.linspace(0.0, 2 * np.pi, _OUTLINE_PTS, endpoint=False)
 _COS = np.cos(_PHI)
 _SIN = np.sin(_PHI)
+# outline ray k = [1, s·cos φ_k, s·sin φ_k] @ [cos θ·a; sin θ·e1; sin θ·e2] (s: equal-area 12-gon)
+_PHI_MAT = np.column_stack([np.ones(_OUTLINE_PTS), _AREA_SCALE * _COS, _AREA_SCALE * _SIN])
+_EX = np.array([1.0, 0.0, 0.0])
+_EY = np.array([0.0, 1.0, 0.0])
+
+
+# --- exact convex-polygon scan conversion ------------------------------------------------------
+#
+# Pixel centres sit at integer raster coordinates. A pixel is in a polygon iff its centre is, with
+# the half-open (top-left) rule for centres exactly on an edge: row y is covered iff
+# y_min <= y < y_max, and on that row column x iff x_left <= x < x_right. So a 10 × 10 square with
+# corners (0, 0) and (10, 10) covers exactly 100 pixels and polygons that tile the plane cover
+# every pixel once. (cv2.fillConvexPoly also sets every pixel its edges touch: ~½ px too much.)
+# Polygons become *runs* [start, stop) of a flat row-major index; unions and weighted sums of
+# runs need no raster at all.
+
+
+def scan_events(
+    vertices: Array,
+    counts: NDArray[np.int64],
+    height: Array,
+    width: Array,
+    base: NDArray[np.int64],
+    stride: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Scan-convert convex polygons into coverage events of a flat row-major index.
+
+    Parameters
+    ----------
+    vertices : ndarray (M, 2)
+        The polygons' vertices (x = column, y = row, raster coordinates), concatenated, each
+        polygon's in clockwise order as seen in the image (y down), as ``cv2.convexHull`` gives.
+    counts : ndarray (P,)
+        Vertices per polygon (sum M).
+    height, width : ndarray (P,) float
+        Size of each polygon's raster (rows and columns are clipped to it).
+    base : ndarray (P,) int
+        Flat index of each polygon's raster pixel (0, 0).
+    stride : int
+        Flat index step per row (> every width).
+
+    Returns
+    -------
+    pos, sign : ndarray (K,)
+        For every (polygon, covered row): +1 at the run's first column, −1 just past its last
+        (possibly the same place); the cumulative sum of the signs in index order is the coverage.
+    """
+    M = vertices.shape[0]
+    ends = np.cumsum(counts)
+    nxt = np.arange(1, M + 1)
+    nxt[ends - 1] = ends - counts
+    v = vertices.reshape(M, 2).astype(np.float64)
+    x0 = v[:, 0]
+    y0 = v[:, 1]
+    x1 = x0[nxt]
+    dy = y0[nxt] - y0
+    pid = np.repeat(np.arange(counts.size), counts)
+    hp = height[pid]
+    ya = np.ceil(y0)
+    yb = np.ceil(y0 + dy)
+    np.maximum(ya, 0.0, out=ya)
+    np.minimum(ya, hp, out=ya)
+    np.maximum(yb, 0.0, out=yb)
+    np.minimum(yb, hp, out=yb)
+    c = (yb - ya).astype(np.int64)
+    sgn = np.where(c > 0, -1, 1)  # rows y0 <= y < y1: the right boundary (clockwise polygon)
+    np.abs(c, out=c)
+    r0 = np.minimum(ya, yb)
+    off = np.cumsum(c)
+    total = int(off[-1]) if M else 0
+    if total == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z
+    off -= c
+    e = np.repeat(np.arange(M), c)
+    row = np.arange(total, dtype=np.float64)
+    row -= off[e]
+    row += r0[e]
+    slope = (x1 - x0) / (dy + (dy == 0.0))
+    x = row - y0[e]
+    x *= slope[e]
+    x += x0[e]
+    np.ceil(x, out=x)
+    np.maximum(x, 0.0, out=x)
+    pe = pid[e]
+    np.minimum(x, width[pe], out=x)
+    pos = (row * stride + x).astype(np.int64)
+    pos += base[pe]
+    sign = sgn[e]
+    return pos, sign
+
+
+def _oriented(p: Array) -> Array:
+    """``p`` (k, 2) in clockwise image order (reversed if counter-clockwise)."""
+    area = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    return p[::-1] if area < 0 else p
+
+
+def fill_polygons(mask: NDArray[np.bool_], polygons: Sequence[ArrayLike]) -> NDArray[np.bool_]:
+    """Set (in place, and return) the pixels of ``mask`` (H, W) whose centres are in any of the
+    convex ``polygons`` ((k, 2) vertices in pixel coordinates, boundary order, either
+    orientation). Pixel centres on an edge follow the half-open rule (see above)."""
+    polys = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polygons]
+    polys = [_oriented(p) for p in polys if p.shape[0] > 0]
+    if not polys:
+        return mask
+    h, w = mask.shape
+    P = len(polys)
+    pos, sign = scan_events(
+        np.concatenate(polys),
+        np.array([p.shape[0] for p in polys], dtype=np.int64),
+        np.full(P, float(h)),
+        np.full(P, float(w)),
+        np.zeros(P, dtype=np.int64),
+        w + 1,
+    )
+    flat = mask.reshape(-1)
+    if pos.size:
+        cov = np.cumsum(np.bincount(pos, weights=sign, minlength=h * (w + 1) + 1))
+        flat |= (cov[: h * (w + 1)].reshape(h, w + 1)[:, :w] > 0.5).reshape(-1)
+    return mask
 
 
 class ViewRaster:
-    """Per-camera precomputation for :func:`render_silhouette` (cached per camera object).
+    """Per-camera precomputation for the renderer (cached per camera object and scale).
+
+    The silhouette is scan-converted on an ideal-pinhole raster of ``scale`` raster pixels per
+    pixel; each real pixel then reads the raster pixel nearest its *undistorted* position (a
+    precomputed index), so lens distortion costs one gather.
 
     Attributes
     ----------
@@ -78,6 +194,7 @@ class ViewRaster:
         Raster pixels per ideal pixel.
     origin : ndarray (2,)
         Ideal-pixel coordinates of raster pixel (0, 0).
+    size : (rows, cols)
     index : ndarray (height*width,), int
         Flat raster index read by each real pixel.
     """
@@ -98,34 +215,34 @@ class ViewRaster:
         )  # rows, cols
         rc = np.rint((ideal - lo) * scale).astype(np.int64)
         self.index = rc[:, 1] * self.size[1] + rc[:, 0]
-        self.buffer = np.zeros(self.size, dtype=np.float32)  # float32: IoU by BLAS dot products
-        f = np.array([camera.fx, camera.fy]) * scale
-        c = (np.array([camera.cx, camera.cy]) - lo) * scale
-        self._f = f * (1 << _SHIFT)
-        # fillConvexPoly also sets pixels its edges touch: pull outlines in by half a raster pixel
-        self.shrink_per_z = 0.5 / float(np.mean(f))
-        self._c = c * (1 << _SHIFT)
+        # ideal pinhole → raster coordinates: x_r = f · x/z + c (pixel centres at integers)
+        self.f = np.array([camera.fx, camera.fy]) * scale
+        self.c = (np.array([camera.cx, camera.cy]) - lo) * scale
 
-    def to_fixed(self, points_in_cam: Array) -> NDArray[np.int32]:
-        """Camera-frame points (..., 3), z clamped to the near plane → fixed-point raster coords."""
+    def to_raster(self, points_in_cam: Array) -> Array:
+        """Camera-frame points (..., 3), z clamped to the near plane → raster coordinates (..., 2)."""
         z = np.maximum(points_in_cam[..., 2], _NEAR_M)
-        xy = points_in_cam[..., :2] / z[..., None]
-        out = xy * self._f + self._c
-        np.clip(out, -(2**26), 2**26, out=out)
-        return np.asarray(out.astype(np.int32), dtype=np.int32)
+        out = points_in_cam[..., :2] / z[..., None] * self.f + self.c
+        return np.asarray(np.clip(out, -_CLIP, _CLIP), dtype=np.float64)
 
-    def read(self) -> Mask:
-        """The real image's mask from the raster buffer."""
-        return np.asarray(self.buffer.ravel()[self.index] > 0, dtype=np.bool_).reshape(
-            self.camera.shape
-        )
+    def read(self, raster: NDArray[np.bool_]) -> Mask:
+        """The real image's mask from a raster mask (rows, cols)."""
+        return np.asarray(raster.reshape(-1)[self.index], dtype=np.bool_).reshape(self.camera.shape)
 
-    def weights(self, mask: Mask) -> NDArray[np.float32]:
-        """Per raster pixel, how many pixels of ``mask`` (H, W) read it (for raster-space sums)."""
+    def weights(self, mask: Mask) -> Array:
+        """Per raster pixel (rows, cols), how many pixels of ``mask`` (H, W) read it."""
         w = np.bincount(
-            self.index, weights=mask.ravel().astype(np.float64), minlength=self.buffer.size
+            self.index,
+            weights=mask.ravel().astype(np.float64),
+            minlength=self.size[0] * self.size[1],
         )
-        return np.asarray(w, dtype=np.float32)
+        return np.asarray(w, dtype=np.float64).reshape(self.size)
+
+    def render(self, polygons: Sequence[ArrayLike]) -> Mask:
+        """Real-image mask of the union of convex polygons given in raster coordinates."""
+        ras = np.zeros(self.size, dtype=np.bool_)
+        fill_polygons(ras, polygons)
+        return self.read(ras)
 
 
 _RASTERS: weakref.WeakKeyDictionary[PinholeCamera, dict[int, ViewRaster]] = (
@@ -139,43 +256,6 @@ def view_raster(camera: PinholeCamera, scale: int = 2) -> ViewRaster:
     if scale not in per:
         per[scale] = ViewRaster(camera, scale)
     return per[scale]
-
-
-def sphere_outlines(centers_in_cam: Array, radii: Array, shrink_per_z: float = 0.0) -> Array:
-    """Points (N, m, 3) on each ball's contour generator (the circle where view rays graze it).
-
-    ``shrink_per_z`` pulls the outline in by that many metres per metre of depth (the renderer's
-    half-raster-pixel correction). Balls that contain the camera centre get a huge outline.
-    """
-    C = centers_in_cam
-    d2 = np.sum(C * C, axis=1)
-    r = radii
-    inside = d2 <= r * r * (1 + 1e-9)
-    d2s = np.where(inside, (r * r) * 4.0, d2)
-    axis = _unit(C)
-    center = C * (1.0 - r * r / d2s)[:, None]
-    rho = r * np.sqrt(np.maximum(d2s - r * r, 0.0) / d2s)
-    rho = np.maximum(rho - shrink_per_z * np.maximum(C[:, 2], _NEAR_M), 0.0) * _AREA_SCALE
-    rho = np.where(inside, 1e3, rho)
-    e1, e2 = _perp_basis(axis)
-    ring = _COS[None, :, None] * e1[:, None, :] + _SIN[None, :, None] * e2[:, None, :]
-    return np.asarray(center[:, None, :] + rho[:, None, None] * ring, dtype=np.float64)
-
-
-def disk_rim(
-    center_in_cam: Array, normal_in_cam: Array, radius: float, shrink_per_z: float = 0.0
-) -> Array:
-    """Points (m, 3) on the rim of a disk (pulled in by ``shrink_per_z`` × depth)."""
-    a = normal_in_cam / max(float(np.sqrt(normal_in_cam @ normal_in_cam)), 1e-300)
-    h = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.array([a[1] * h[2] - a[2] * h[1], a[2] * h[0] - a[0] * h[2], a[0] * h[1] - a[1] * h[0]])
-    e1 /= np.sqrt(e1 @ e1)
-    e2 = np.array(
-        [a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2], a[0] * e1[1] - a[1] * e1[0]]
-    )
-    ring = _COS[:, None] * e1 + _SIN[:, None] * e2
-    rr = max(radius - shrink_per_z * max(float(center_in_cam[2]), _NEAR_M), 0.0)
-    return np.asarray(center_in_cam + rr * _AREA_SCALE * ring, dtype=np.float64)
 
 
 def _cut_radius(r0: float, r1: float, seg_len: float) -> tuple[float, bool]:
@@ -193,6 +273,237 @@ def _cut_radius(r0: float, r1: float, seg_len: float) -> tuple[float, bool]:
     return r0, False
 
 
+class ViewSet:
+    """Several views (rasters + poses) stacked for :func:`tube_runs`.
+
+    The views' rasters are laid out one below the other in one flat row-major index of
+    ``stride`` columns (every raster's width + 1): a run of any view is a range of that index, and
+    per-view sums of per-pixel weights are differences of one prefix-sum table (:meth:`table`).
+    """
+
+    def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
+        self.rasters = list(rasters)
+        self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
+        self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
+        self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
+        self.f = np.stack([ras.f for ras in self.rasters])  # (V, 2)
+        self.c = np.stack([ras.c for ras in self.rasters])
+        K = np.zeros((len(self.rasters), 3, 3))
+        K[:, 0, 0] = self.f[:, 0]
+        K[:, 1, 1] = self.f[:, 1]
+        K[:, 0, 2] = self.c[:, 0]
+        K[:, 1, 2] = self.c[:, 1]
+        K[:, 2, 2] = 1.0
+        self.KT = np.ascontiguousarray(K.transpose(0, 2, 1))  # raster K, transposed (V, 3, 3)
+        self.RKT = self.RsT @ self.KT  # {H} → homogeneous raster coordinates: X @ RKT + tKT
+        self.tKT = np.einsum("vk,vkj->vj", self.ts, self.KT)
+        self.heights = np.array([ras.size[0] for ras in self.rasters], dtype=np.int64)
+        self.widths = np.array([ras.size[1] for ras in self.rasters], dtype=np.int64)
+        self.stride = int(self.widths.max()) + 1
+        self.row_base = np.concatenate([[0], np.cumsum(self.heights)]).astype(np.int64)
+        self.flat_base = self.row_base * self.stride  # (V + 1,)
+        self.size = int(self.flat_base[-1])
+        self.heights_f = self.heights.astype(np.float64)
+        self._pixel_index: list[NDArray[np.int64]] | None = None
+        self.widths_f = self.widths.astype(np.float64)
+
+    def table(self, masks: Sequence[Mask]) -> Array:
+        """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
+        per view): the count of mask pixels reading the flat range [a, b) is ``T[b] − T[a]``."""
+        if self._pixel_index is None:
+            self._pixel_index = [
+                self.flat_base[i]
+                + (ras.index // ras.size[1]) * self.stride
+                + (ras.index % ras.size[1])
+                for i, ras in enumerate(self.rasters)
+            ]
+        idx = np.concatenate(
+            [
+                ix[np.asarray(m, dtype=np.bool_).reshape(-1)]
+                for ix, m in zip(self._pixel_index, masks, strict=True)
+            ]
+        )
+        out = np.zeros(self.size + 1)
+        np.cumsum(np.bincount(idx, minlength=self.size), out=out[1:])
+        return out
+
+    def union_sums(
+        self, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Sequence[Array]
+    ) -> list[list[float]]:
+        """Per table (each a prefix-sum array of :meth:`table`) and view, the sum over the
+        union of the events' runs: ``out[t][v]``."""
+        nv = len(self.rasters)
+        if pos.size == 0:
+            return [[0.0] * nv for _ in tables]
+        order = np.argsort(pos)
+        p = pos[order]
+        pc = np.empty(p.size + 1, dtype=np.bool_)
+        pc[0] = False
+        np.greater(np.cumsum(sign[order]), 0, out=pc[1:])
+        # the coverage turns positive (a union run starts) and back (it ends), alternately
+        tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
+        starts = tr[0::2]
+        split = [0, *np.searchsorted(starts, self.flat_base[1:-1]).tolist(), starts.size]
+        out = []
+        for T in tables:
+            run = T[tr[1::2]] - T[starts]
+            out.append([float(run[split[i] : split[i + 1]].sum()) for i in range(nv)])
+        return out
+
+    def masks(self, pos: NDArray[np.int64], sign: NDArray[np.int64]) -> list[Mask]:
+        """The real-image masks of the events' union, one per view."""
+        if pos.size:
+            cov = np.cumsum(np.bincount(pos, weights=sign, minlength=self.size + 1))
+            flat = cov[: self.size] > 0.5
+        else:
+            flat = np.zeros(self.size, dtype=np.bool_)
+        grid = flat.reshape(-1, self.stride)
+        out = []
+        for i, ras in enumerate(self.rasters):
+            h, w = ras.size
+            r0 = int(self.row_base[i])
+            out.append(ras.read(np.ascontiguousarray(grid[r0 : r0 + h, :w])))
+        return out
+
+
+def _cross3(a: Array, b: Array) -> Array:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Array], list[int]]:
+    """The tube's convex pieces projected into every view: hull polygons (k, 1, 2) in raster
+    coordinates (float32, clockwise as seen in the image) and each one's view index.
+
+    A pixel's ray meets a convex piece iff its undistorted position is in the perspective image of
+    the piece, the convex hull of the images of its balls' outlines (and of the cut disk's rim).
+    A ball's image is outlined by the rays that graze it: ``cos θ · a + sin θ · (cos φ e1 + sin φ
+    e2)`` with ``a`` its centre's direction, ``sin θ = r / d`` (a 12-gon of the outline's area).
+    """
+    nv = len(views.rasters)
+    n = center.shape[0]
+    r = np.asarray(radius, dtype=np.float64)
+    C = center @ views.RsT
+    C += views.ts[:, None, :]  # (V, N, 3)
+    d2 = np.einsum("vnk,vnk->vn", C, C)
+    inv = 1.0 / np.sqrt(d2)
+    st = r * inv  # sin θ
+    inside = st >= 1.0 - 1e-9  # the camera is in the ball: it sees nothing but flame
+    any_inside = bool(inside.any())
+    if any_inside:
+        st[inside] = 0.0
+    a = C * inv[..., None]
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    # M rows: cos θ · a, sin θ · e1, sin θ · e2 with e1 = a × x̂ / |…| (e1x = 0), e2 = a × e1
+    M = np.empty(C.shape[:2] + (3, 3))
+    np.multiply(a, np.sqrt(1.0 - st * st)[..., None], out=M[..., 0, :])
+    ne = st / np.sqrt(ay * ay + az * az + 1e-300)
+    e1y = az * ne
+    e1z = ay * -ne
+    M[..., 1, 0] = 0.0
+    M[..., 1, 1] = e1y
+    M[..., 1, 2] = e1z
+    M[..., 2, 0] = ay * e1z - az * e1y
+    M[..., 2, 1] = ax * -e1z
+    M[..., 2, 2] = ax * e1y
+    Q = _PHI_MAT @ (M @ views.KT[:, None])  # (V, N, m, 3): homogeneous raster coordinates
+    out = (Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)).astype(np.float32)  # (V, N, m, 2)
+    polys: list[Array] = []
+    pview: list[int] = []
+    hull = cv2.convexHull
+    if n == 1:
+        for v in range(nv):
+            polys.append(hull(out[v, 0]))
+            pview.append(v)
+    else:
+        pairs = np.concatenate((out[:, 1:-1], out[:, 2:]), axis=2)  # segments 1 … n−2
+        # the first segment: cut flat by the plane through center[0] perpendicular to it
+        a0 = center[1] - center[0]
+        seg0 = math.sqrt(float(a0 @ a0))
+        if seg0 > 1e-12:
+            rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0)
+            a0 = a0 / seg0
+            h = _EX if abs(a0[0]) < 0.9 else _EY
+            u1 = _cross3(a0, h)
+            u1 /= math.sqrt(float(u1 @ u1))
+            u2 = _cross3(a0, u1)
+            rim_H = center[0] + (rc * _AREA_SCALE) * (_COS[:, None] * u1 + _SIN[:, None] * u2)
+            rim = rim_H @ views.RKT + views.tKT[:, None, :]  # (V, m, 3)
+            rim_px = rim[..., :2] / np.maximum(rim[..., 2:], _NEAR_M)
+            rim_px = np.clip(rim_px, -_CLIP, _CLIP).astype(np.float32)
+            if not cone:
+                # ball 0's outline points in front of the cut: (P − C0) ∝ cos θ·ring − sin θ·a
+                a0c = views.Rs @ a0  # (V, 3)
+                s0 = st[:, 0]
+                ring = (
+                    (_PHI_MAT[:, 1:] / _AREA_SCALE)
+                    @ M[:, 0, 1:]
+                    / np.where(s0 > 0, s0, 1.0)[:, None, None]
+                )  # (V, m, 3) unit ring
+                ct0 = np.sqrt(1.0 - s0 * s0)
+                front = (ring @ a0c[..., None])[..., 0] * ct0[:, None] >= (
+                    s0 * np.einsum("vk,vk->v", a[:, 0], a0c)
+                )[:, None]
+            for v in range(nv):
+                pts = [rim_px[v], out[v, 1]]
+                if not cone and front[v].any():
+                    pts.append(out[v, 0][front[v]])
+                polys.append(hull(np.concatenate(pts)))
+                pview.append(v)
+                for i in range(n - 2):
+                    polys.append(hull(pairs[v, i]))
+                pview.extend([v] * (n - 2))
+        else:
+            for v in range(nv):
+                for i in range(n - 2):
+                    polys.append(hull(pairs[v, i]))
+                pview.extend([v] * (n - 2))
+    if any_inside:
+        for v in np.nonzero(inside.any(axis=1))[0]:
+            hgt, wd = views.rasters[v].size
+            rect = [[-1, -1], [wd + 1, -1], [wd + 1, hgt + 1], [-1, hgt + 1]]
+            polys.append(np.array(rect, np.float32).reshape(4, 1, 2))
+            pview.append(int(v))
+    return polys, pview
+
+
+def tube_runs(
+    center: Array, radius: Array, views: ViewSet
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The tube's silhouette in every view as coverage events (pos, sign) of the ViewSet's flat
+    index (:func:`scan_events`; the silhouette is where the coverage is positive). This is the
+    search's hot loop."""
+    polys, pview = tube_polygons(center, radius, views)
+    return polys_to_runs(polys, pview, views)
+
+
+def polys_to_runs(
+    polys: Sequence[Array], pview: Sequence[int], views: ViewSet
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Coverage events (:func:`scan_events`) in the ViewSet's flat index of clockwise convex
+    polygons (raster coordinates), each in view ``pview[i]``."""
+    if not polys:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z
+    counts = np.array([p.shape[0] for p in polys], dtype=np.int64)
+    pv = np.asarray(pview, dtype=np.int64)
+    return scan_events(
+        np.concatenate(polys),
+        counts,
+        views.heights_f[pv],
+        views.widths_f[pv],
+        views.flat_base[pv],
+        views.stride,
+    )
+
+
+def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True) -> list[Mask]:
+    """Silhouettes (real-image masks) of one tube in several views at once."""
+    pos, sign = tube_runs(center, radius, views)
+    return views.masks(pos, sign) if read else []
+
+
 def render_silhouette(
     center: Array,
     radius: Array,
@@ -202,111 +513,13 @@ def render_silhouette(
 ) -> Mask:
     """Silhouette (height, width) bool of the tube (``center`` (N, 3) in {H}, ``radius`` (N,)).
 
-    A pixel is set iff its back-projected ray meets the tube (the paper's re-projected silhouette).
+    A pixel is set iff its back-projected ray meets the tube (the paper's re-projected silhouette),
+    judged at the pixel centre's undistorted position rounded to the raster (1/``scale`` px).
     """
     vs = ViewSet([view_raster(camera, scale)], [T_cam_nozzle])
-    return render_views(center, radius, vs)[0].copy()
-
-
-class ViewSet:
-    """Several views (rasters + poses) stacked for :func:`render_views`."""
-
-    def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
-        self.rasters = list(rasters)
-        self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
-        self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
-        self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
-        self.shrink = np.array([ras.shrink_per_z for ras in self.rasters])
-        self.fx = np.array([ras._f[0] for ras in self.rasters])
-        self.fy = np.array([ras._f[1] for ras in self.rasters])
-        self.cx = np.array([ras._c[0] for ras in self.rasters])
-        self.cy = np.array([ras._c[1] for ras in self.rasters])
-
-
-def _cross3(a: Array, b: Array) -> Array:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True) -> list[Mask]:
-    """Silhouettes of one tube in several views at once (the search's hot loop).
-
-    With ``read=False`` only the rasters (``views.rasters[i].buffer``) are filled and an empty
-    list is returned (for objectives that score in raster space).
-    """
-    rasters = views.rasters
-    nv = len(rasters)
-    n = center.shape[0]
-    r = np.asarray(radius, dtype=np.float64)
-    Rs = views.Rs
-    C = center @ views.RsT + views.ts[:, None, :]  # (V, N, 3)
-    shrink = views.shrink
-    # contour generators of all balls in all views, straight to fixed-point raster coordinates
-    cx, cy, cz = C[..., 0], C[..., 1], C[..., 2]
-    d2 = cx * cx + cy * cy + cz * cz
-    r2 = r * r
-    inside = d2 <= r2 * (1 + 1e-9)
-    any_inside = bool(inside.any())
-    if any_inside:
-        d2 = np.where(inside, 4.0 * r2, d2)
-    k = 1.0 - r2 / d2
-    inv = 1.0 / np.sqrt(d2)
-    ax, ay, az = cx * inv, cy * inv, cz * inv
-    rho = r * np.sqrt(np.maximum(k, 0.0)) - shrink[:, None] * np.maximum(cz, _NEAR_M)
-    rho = np.maximum(rho, 0.0) * _AREA_SCALE
-    if any_inside:
-        rho = np.where(inside, 1e3, rho)
-    ne = 1.0 / np.sqrt(np.maximum(ay * ay + az * az, 1e-300))
-    e1y, e1z = az * ne, -ay * ne  # e1 = axis × x̂ (normalised); e1x = 0
-    e2x, e2y, e2z = ay * e1z - az * e1y, -ax * e1z, ax * e1y  # e2 = axis × e1
-    rr = rho[..., None]
-    Px = (cx * k)[..., None] + rr * (_SIN * e2x[..., None])
-    Py = (cy * k)[..., None] + rr * (_COS * e1y[..., None] + _SIN * e2y[..., None])
-    Pz = (cz * k)[..., None] + rr * (_COS * e1z[..., None] + _SIN * e2z[..., None])
-    iz = 1.0 / np.maximum(Pz, _NEAR_M)
-    U = Px * iz * views.fx[:, None, None] + views.cx[:, None, None]
-    W = Py * iz * views.fy[:, None, None] + views.cy[:, None, None]
-    fixed_all = np.empty(U.shape + (2,), dtype=np.int32)
-    np.clip(U, -(2.0**26), 2.0**26, out=U)
-    np.clip(W, -(2.0**26), 2.0**26, out=W)
-    fixed_all[..., 0] = U
-    fixed_all[..., 1] = W
-    # the two balls of every segment, contiguous per segment for convexHull
-    pairs = np.concatenate((fixed_all[:, :-1], fixed_all[:, 1:]), axis=2)
-    # the cut disk at center[0] (in {H}, then per view)
-    axis0 = center[1] - center[0]
-    seg0 = float(np.sqrt(axis0 @ axis0))
-    rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0) if seg0 > 1e-12 else (0.0, True)
-    a0 = axis0 / max(seg0, 1e-300)
-    h = np.array([1.0, 0.0, 0.0]) if abs(a0[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u1 = _cross3(a0, h)
-    u1 /= np.sqrt(u1 @ u1)
-    u2 = _cross3(a0, u1)
-    ring_H = _COS[:, None] * u1 + _SIN[:, None] * u2  # (m, 3)
-    out: list[Mask] = []
-    for v in range(nv):
-        ras = rasters[v]
-        buf = ras.buffer
-        buf.fill(0.0)
-        fixed = fixed_all[v]
-        if seg0 > 1e-12 and n >= 2:
-            rr = max(rc - shrink[v] * max(float(C[v, 0, 2]), _NEAR_M), 0.0) * _AREA_SCALE
-            rim = C[v, 0] + rr * (ring_H @ Rs[v].T)
-            pts = [ras.to_fixed(rim), fixed[1]]
-            if not cone:
-                ring0 = np.stack([Px[v, 0], Py[v, 0], Pz[v, 0]], axis=1)
-                front = (ring0 - C[v, 0]) @ (Rs[v] @ a0) >= 0
-                if np.any(front):
-                    pts.append(fixed[0][front])
-            cv2.fillConvexPoly(buf, cv2.convexHull(np.concatenate(pts)), 1, cv2.LINE_8, _SHIFT)
-        for i in range(1, n - 1):
-            cv2.fillConvexPoly(buf, cv2.convexHull(pairs[v, i]), 1, cv2.LINE_8, _SHIFT)
-        if n == 1:
-            cv2.fillConvexPoly(buf, cv2.convexHull(fixed[0]), 1, cv2.LINE_8, _SHIFT)
-        if read:
-            out.append(ras.read())
-    return out
+    return render_views(
+        np.asarray(center, dtype=np.float64), np.asarray(radius, dtype=np.float64), vs
+    )[0]
 
 
 def render_cylinder(
@@ -319,7 +532,6 @@ def render_cylinder(
 ) -> Mask:
     """Silhouette of the solid cylinder ``x²+y² ≤ r², z0 ≤ z ≤ z1`` in {H}, clipped at the near plane."""
     ras = view_raster(camera, scale)
-    ras.buffer[:] = 0
     phi = np.linspace(0, 2 * np.pi, 32, endpoint=False)
     ring = np.column_stack([radius_m * np.cos(phi), radius_m * np.sin(phi), np.zeros_like(phi)])
     a = ring + [0.0, 0.0, z0_m]
@@ -338,9 +550,8 @@ def render_cylinder(
     pts = np.concatenate([A[keep_a], B[keep_b], Xc[cross]])
     if pts.shape[0] < 3:
         return np.zeros(camera.shape, dtype=bool)
-    hull = cv2.convexHull(ras.to_fixed(pts))
-    cv2.fillConvexPoly(ras.buffer, hull, 1, cv2.LINE_8, _SHIFT)
-    return ras.read()
+    hull = cv2.convexHull(ras.to_raster(pts).astype(np.float32))
+    return ras.render([hull.reshape(-1, 2)])
 
 
 def _round_cone_sdf(P: Array, a: Array, b: Array, r1: float, r2: float) -> Array:

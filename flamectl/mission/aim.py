@@ -4,19 +4,19 @@ The flame is a tube (``center`` (N, 3), ``radius`` (N,) in {H}: the fits.jsonl p
 works) estimated at a known nozzle orientation ``R_odom_nozzle``. Wind and buoyancy act in the
 world frame, so the estimate holds for that orientation: the planner keeps it and searches the
 nozzle *position* only (the paper's "combined position of the centre of the weed and the flame
-surface"). The footprint is the tube's cross-section with the horizontal target plane (the
-plant's top, or the ground); for each candidate nozzle height it is computed once with the
-nozzle at the origin, and the nozzle is then placed so that the footprint's centroid lands on the
-weed centre. Two footprint models: ``section`` (the tube's cross-section with the plane) and
-``heat`` (default, :func:`heat_footprint`: the part of the flame the ground stops spreads over it). Heights are scored by
+surface"). For each candidate nozzle height the footprint on the horizontal target plane (the
+plant's top, or the ground) is computed once with the nozzle at the origin, and the nozzle is then
+placed so that the footprint's centroid lands on the weed centre. Two footprint models:
+``section`` (the tube's cross-section with the plane; :func:`footprint`, the same as
+:func:`flamectl.flame.footprint.footprint_on_plane`) and ``heat`` (default, :func:`heat_footprint`:
+the part of the flame that the ground stops is spread over it). Heights are scored by
 
     coverage (share of the weed disk inside the footprint)
-    − spill_weight · spill (share of the footprint outside the weed disk)
+    − spill_weight · spill (share of the footprint outside the weed's box, less a margin)
     − neighbour_weight · share of the footprint on neighbouring plants (with a margin),
 
-and the best one that is IK-feasible (within joint limits, with a margin) and keeps the nozzle at
-least ``min_nozzle_height_m`` above the ground wins. Orientations are chosen before the flame is
-lit, with a nominal flame (:func:`nominal_tube`), by :func:`choose_orientation`.
+and the best one that is IK-feasible (within joint limits, with a margin, passing the torch
+interlocks) and keeps the nozzle at least ``min_nozzle_height_m`` above the ground wins.
 """
 
 from __future__ import annotations
@@ -105,7 +105,9 @@ class Footprint:
         return np.asarray(self.points.mean(axis=0), dtype=np.float64)
 
 
-def footprint(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003) -> Footprint:
+def footprint(
+    tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003
+) -> Footprint:
     """Cross-section of the tube (nozzle at the origin, rotated by ``R_odom_nozzle``) with the plane
     ``z = plane_dz_m`` (negative: below the nozzle), sampled on a ``cell_m`` grid."""
     R = np.asarray(R_odom_nozzle, dtype=np.float64)
@@ -159,7 +161,11 @@ def penetration(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float) -> float:
 
 
 def heat_footprint(
-    tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003, extension: float = 0.0
+    tube: Tube,
+    R_odom_nozzle: Array,
+    plane_dz_m: float,
+    cell_m: float = 0.003,
+    extension: float = 0.0,
 ) -> Footprint:
     """Where the flame heats a horizontal plane ``z = plane_dz_m`` (nozzle at the origin).
 
@@ -269,7 +275,9 @@ def score_footprint(
 def polygon_depth(points: Array, polygon: Array) -> Array:
     """Signed distance (m) of points (N, 2) inside a convex polygon (K, 2): > 0 inside."""
     poly = np.asarray(polygon, dtype=np.float64)
-    area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
+    area2 = float(
+        np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    )
     if area2 < 0:
         poly = poly[::-1]
     P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -329,7 +337,9 @@ class ArmModel:
     check: Callable[[Array], bool] | None = None
     """``check(T_arm_ee)``: extra acceptance of a flange pose (e.g. the torch interlocks)."""
 
-    def solve(self, T_odom_nozzle: Array, q_seed: Array | None) -> tuple[Array, Array, float] | None:
+    def solve(
+        self, T_odom_nozzle: Array, q_seed: Array | None
+    ) -> tuple[Array, Array, float] | None:
         """(q, T_arm_ee, margin) reaching the nozzle pose with a joint margin, or None."""
         T_arm_ee = compose(invert(self.T_odom_arm), T_odom_nozzle, invert(self.T_ee_nozzle))
         if self.check is not None and not self.check(T_arm_ee):
@@ -415,7 +425,13 @@ def plan_aim(
 
 
 def lowest_reachable_height(
-    R: Array, target: AimTarget, arm: ArmModel, lo_m: float, hi_m: float, q_seed: Array | None, tol_m: float = 0.01
+    R: Array,
+    target: AimTarget,
+    arm: ArmModel,
+    lo_m: float,
+    hi_m: float,
+    q_seed: Array | None,
+    tol_m: float = 0.01,
 ) -> float | None:
     """The lowest nozzle height above the ground (at the weed's x, y, orientation ``R``) that the
     arm reaches, to ``tol_m`` (bisection; feasibility taken as monotone in height there)."""
@@ -467,7 +483,13 @@ def choose_orientation(
             R = nozzle_rotation(azimuth_rad, np.radians(tilt), np.radians(roll))
             try:
                 plan = plan_aim(
-                    tube, R, target, arm, min_nozzle_height_m=min_nozzle_height_m, q_seed=q_seed, max_ik=2
+                    tube,
+                    R,
+                    target,
+                    arm,
+                    min_nozzle_height_m=min_nozzle_height_m,
+                    q_seed=q_seed,
+                    max_ik=2,
                 )
             except AimError as err:
                 last = err

@@ -85,4 +85,6 @@ def chain_of(robot: object, q: Array | None = None) -> Chain:
     base = robot.base  # type: ignore[attr-defined]
     arm = robot.arm  # type: ignore[attr-defined]
     T_arm_ee = arm.forward_kinematics(q)
-    return Chain(np.asarray(base.T_odom_body(), dtype=np.float64), np.asarray(T_arm_ee), robot.extrinsics)  # type: ignore[attr-defined]
+    return Chain(
+        np.asarray(base.T_odom_body(), dtype=np.float64), np.asarray(T_arm_ee), robot.extrinsics
+    )  # type: ignore[attr-defined]

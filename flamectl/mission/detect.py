@@ -94,9 +94,7 @@ class Detection:
         }
 
 
-def box_pixels(
-    bbox: Sequence[float], shape: tuple[int, int]
-) -> tuple[int, int, int, int]:
+def box_pixels(bbox: Sequence[float], shape: tuple[int, int]) -> tuple[int, int, int, int]:
     """Integer pixel ranges ``(x0, y0, x1, y1)`` of a box, clipped to an image of ``shape``.
 
     A pixel belongs to a float box when its centre lies inside it.
@@ -190,7 +188,9 @@ class ExgDetector:
             w, h = int(stats[i, cv2.CC_STAT_WIDTH]), int(stats[i, cv2.CC_STAT_HEIGHT])
             m = labels == i
             score = float(np.clip(np.mean(exg[m]), 0.0, 1.0))
-            out.append(Detection((float(x), float(y), float(x + w), float(y + h)), score, "weed", m))
+            out.append(
+                Detection((float(x), float(y), float(x + w), float(y + h)), score, "weed", m)
+            )
         out.sort(key=lambda d: d.area_px, reverse=True)
         return out
 
@@ -246,7 +246,13 @@ class OnnxDetector:
         px, py = (iw - nw) / 2, (ih - nh) / 2
         top, left = int(np.floor(py)), int(np.floor(px))
         canvas = cv2.copyMakeBorder(
-            resized, top, ih - nh - top, left, iw - nw - left, cv2.BORDER_CONSTANT, value=(114, 114, 114)
+            resized,
+            top,
+            ih - nh - top,
+            left,
+            iw - nw - left,
+            cv2.BORDER_CONSTANT,
+            value=(114, 114, 114),
         )
         return canvas, scale, float(left), float(top)
 
@@ -281,7 +287,9 @@ class OnnxDetector:
             if self.class_ids is not None and c not in self.class_ids:
                 continue
             cx, cy, bw, bh = (float(v) for v in row[:4])
-            boxes_xywh.append([(cx - bw / 2 - left) / scale, (cy - bh / 2 - top) / scale, bw / scale, bh / scale])
+            boxes_xywh.append(
+                [(cx - bw / 2 - left) / scale, (cy - bh / 2 - top) / scale, bw / scale, bh / scale]
+            )
             scores.append(conf)
             classes.append(c)
         if not boxes_xywh:

@@ -58,11 +58,17 @@ class FlameEstimate:
         return mean_tube(self.tubes)
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"model": self.model, "n_ok": len(self.tubes), "n_failed": len(self.errors)}
+        out: dict[str, Any] = {
+            "model": self.model,
+            "n_ok": len(self.tubes),
+            "n_failed": len(self.errors),
+        }
         if self.tubes:
             t = self.tube()
             out["tip_nozzle"] = [round(float(v), 4) for v in t.center[-1]]
-            out["length_m"] = round(float(np.sum(np.linalg.norm(np.diff(t.center, axis=0), axis=1))), 4)
+            out["length_m"] = round(
+                float(np.sum(np.linalg.norm(np.diff(t.center, axis=0), axis=1))), 4
+            )
             out["max_radius_m"] = round(float(np.max(t.radius)), 4)
             ious = [
                 float(np.mean([s["iou"] for s in r.get("score", {}).values()]))

@@ -5,7 +5,7 @@ detectors) are taken from the depth image into the odom frame through the calibr
 (``T_odom_rgbd``). The plant's top height is their median z; the weed centre is where the ray
 through the box centre meets the horizontal plane at that height (a tilted camera's z-depth is
 not a horizontal plane, so the ray is intersected rather than scaled by a depth). The extent is
-the box's half-diagonal-free size: half the larger side, at the plant's range. The ground height
+half the box's larger side, at the plant's range. The ground height
 is the median z of the valid non-vegetation points (None if too few).
 """
 
@@ -103,7 +103,9 @@ def locate_plant(
         center = P.mean(axis=0)
     radius = 0.5 * max(det.width_px, det.height_px) * d / camera.fx
     step = max(1, P.shape[0] // 400)
-    return PlantLocation(det, np.asarray(center, dtype=np.float64), float(radius), d, P[::step, :2].copy())
+    return PlantLocation(
+        det, np.asarray(center, dtype=np.float64), float(radius), d, P[::step, :2].copy()
+    )
 
 
 def locate_scene(
@@ -139,33 +141,66 @@ def nearest_plant(scene: SceneLocation, xy: Array) -> PlantLocation | None:
 
 
 def in_rows(
-    plants: list[PlantLocation], *, tol_m: float = 0.06, min_members: int = 3, spacing_m: tuple[float, float] = (0.2, 1.0)
+    plants: list[PlantLocation],
+    *,
+    tol_m: float = 0.07,
+    min_members: int = 3,
+    spacing_m: tuple[float, float] = (0.2, 1.0),
+    merge_m: float = 0.15,
 ) -> set[int]:
     """Indices of plants that stand in a row (crops are sown in rows, weeds are scattered).
 
-    A row: at least ``min_members`` plants within ``tol_m`` of one line, with every gap between
-    neighbours along it in ``spacing_m`` and the gaps regular (each within 35 % of their median).
+    Detections closer than ``merge_m`` are one plant (a plant seen in pieces). A row: at least
+    ``min_members`` plants within ``tol_m`` of one line, spaced regularly: every gap along the line
+    a whole multiple (a missing plant) of the smallest one, which lies in ``spacing_m``.
     """
     xy = np.array([p.center_odom[:2] for p in plants], dtype=np.float64).reshape(-1, 2)
     n = len(plants)
-    out: set[int] = set()
+    # merge pieces: union-find over close detections
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
     for i in range(n):
         for j in range(i + 1, n):
-            d = xy[j] - xy[i]
+            if np.linalg.norm(xy[i] - xy[j]) < merge_m:
+                parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(i)
+    members_of = list(groups.values())
+    c = np.array([xy[g].mean(axis=0) for g in members_of]).reshape(-1, 2)
+    m = len(members_of)
+    out: set[int] = set()
+    for i in range(m):
+        for j in range(i + 1, m):
+            d = c[j] - c[i]
             L = float(np.linalg.norm(d))
             if L < 1e-6:
                 continue
             u = d / L
             nrm = np.array([-u[1], u[0]])
-            off = np.abs((xy - xy[i]) @ nrm)
-            members = np.flatnonzero(off <= tol_m)
-            if members.size < min_members:
+            on = np.flatnonzero(np.abs((c - c[i]) @ nrm) <= tol_m)
+            if on.size < min_members:
                 continue
-            t = np.sort((xy[members] - xy[i]) @ u)
+            t = np.sort((c[on] - c[i]) @ u)
             gaps = np.diff(t)
-            if gaps.size == 0 or np.any(gaps < spacing_m[0]) or np.any(gaps > spacing_m[1]):
+            base = float(np.min(gaps))
+            if not spacing_m[0] <= base <= spacing_m[1]:
                 continue
-            med = float(np.median(gaps))
-            if np.all(np.abs(gaps - med) <= 0.35 * med):
-                out.update(int(k) for k in members)
+            ratio = gaps / base
+            k = np.round(ratio)
+            regular = np.all(np.abs(ratio - k) <= 0.2) and np.all(k <= 3)
+            # at most one missing plant: every other gap is the base spacing
+            if (
+                regular
+                and np.count_nonzero(k > 1) <= max(1, (on.size - 1) // 3)
+                and np.count_nonzero(k == 1) >= 2
+            ):
+                for k in on:
+                    out.update(members_of[int(k)])
     return out

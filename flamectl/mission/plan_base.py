@@ -43,7 +43,12 @@ class BodyShape:
     front_m: float = 0.55
     back_m: float = 0.55
     half_width_m: float = 0.25
-    feet: tuple[tuple[float, float], ...] = ((0.32, 0.17), (0.32, -0.17), (-0.32, 0.17), (-0.32, -0.17))
+    feet: tuple[tuple[float, float], ...] = (
+        (0.32, 0.17),
+        (0.32, -0.17),
+        (-0.32, 0.17),
+        (-0.32, -0.17),
+    )
     foot_radius_m: float = 0.08
     belly_m: float = 0.30
     clearance_m: float = 0.08
@@ -58,7 +63,9 @@ class BodyShape:
             if np.hypot(lx - fx, ly - fy) <= self.foot_radius_m + m:
                 return True
         if height_m > self.belly_m:
-            return bool(-self.back_m - m <= lx <= self.front_m + m and abs(ly) <= self.half_width_m + m)
+            return bool(
+                -self.back_m - m <= lx <= self.front_m + m and abs(ly) <= self.half_width_m + m
+            )
         return False
 
 
@@ -82,14 +89,20 @@ class BaseGoal:
 
     def to_record(self) -> dict[str, object]:
         return {
-            "goal": {"x": round(self.pose.x, 4), "y": round(self.pose.y, 4), "yaw": round(self.pose.yaw, 4)},
+            "goal": {
+                "x": round(self.pose.x, 4),
+                "y": round(self.pose.y, 4),
+                "yaw": round(self.pose.yaw, 4),
+            },
             "weed_in_arm": [round(v, 4) for v in self.weed_in_arm],
             "bearing_offset_deg": self.bearing_offset_deg,
             "rejected": self.rejected,
         }
 
 
-def goal_for_bearing(weed_xy: Array, yaw: float, arm_xy: Array, reach_m: float, lateral_m: float = 0.0) -> Pose2D:
+def goal_for_bearing(
+    weed_xy: Array, yaw: float, arm_xy: Array, reach_m: float, lateral_m: float = 0.0
+) -> Pose2D:
     """The body pose facing ``yaw`` that puts the weed at (reach, lateral) ahead of the arm base."""
     c, s = np.cos(yaw), np.sin(yaw)
     off = np.asarray(arm_xy, dtype=np.float64) + [reach_m, lateral_m]
@@ -147,9 +160,12 @@ def plan_base(
         )
         if not blocked and corridor_m > 0:
             c, s = np.cos(yaw), np.sin(yaw)
-            arm_odom = np.array([pose.x + c * arm[0] - s * arm[1], pose.y + s * arm[0] + c * arm[1]])
+            arm_odom = np.array(
+                [pose.x + c * arm[0] - s * arm[1], pose.y + s * arm[0] + c * arm[1]]
+            )
             blocked = any(
-                _segment_distance(np.asarray(p.xy), arm_odom, w) < corridor_m + p.radius_m for p in others
+                _segment_distance(np.asarray(p.xy), arm_odom, w) < corridor_m + p.radius_m
+                for p in others
             )
         if blocked:
             rejected += 1

@@ -77,14 +77,23 @@ class IkHelper:
 
     def _residual(self, q: Array, T: Array) -> Array:
         F = np.asarray(self.arm.forward_kinematics(q), dtype=np.float64)
-        return np.concatenate([F[:3, 3] - T[:3, 3], _ROT_WEIGHT_M * (F[:3, :3] - T[:3, :3]).ravel()])
+        return np.concatenate(
+            [F[:3, 3] - T[:3, 3], _ROT_WEIGHT_M * (F[:3, :3] - T[:3, :3]).ravel()]
+        )
 
     def _local(self, T: Array, q0: Array) -> Array | None:
         eps = 1e-7
         x0 = np.clip(q0, self.lo + eps, self.hi - eps)
         res = least_squares(
-            self._residual, x0, bounds=(self.lo, self.hi), args=(T,), method="trf",
-            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=25,
+            self._residual,
+            x0,
+            bounds=(self.lo, self.hi),
+            args=(T,),
+            method="trf",
+            xtol=1e-10,
+            ftol=1e-10,
+            gtol=1e-10,
+            max_nfev=25,
         )
         q = np.clip(res.x, self.lo, self.hi)
         F = np.asarray(self.arm.forward_kinematics(q), dtype=np.float64)
@@ -92,7 +101,9 @@ class IkHelper:
         dr = float(np.linalg.norm(F[:3, :3] - T[:3, :3]))
         return q if dp <= self.pos_tol_m and dr <= self.rot_tol else None
 
-    def solve(self, T_arm_ee: Array, q_seed: Array | None = None, extra_seeds: Sequence[Array] = ()) -> Array | None:
+    def solve(
+        self, T_arm_ee: Array, q_seed: Array | None = None, extra_seeds: Sequence[Array] = ()
+    ) -> Array | None:
         """Joint angles reaching ``T_arm_ee`` within the limits, or None."""
         self.calls += 1
         T = np.asarray(T_arm_ee, dtype=np.float64)

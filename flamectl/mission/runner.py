@@ -40,7 +40,9 @@ class RunInterrupted(MissionAborted):
     def __init__(self, signum: int) -> None:
         self.signum = signum
         name = signal.Signals(signum).name
-        super().__init__(f"interrupted by {name}: the torch was shut off, the trial folder finalised as aborted")
+        super().__init__(
+            f"interrupted by {name}: the torch was shut off, the trial folder finalised as aborted"
+        )
         self.exit_code = 128 + signum
 
 
@@ -75,10 +77,16 @@ class RunResult:
 
 
 def apply_overrides(
-    config: Config, *, seed: int | None = None, wind: str | None = None, flame_model: str | None = None
+    config: Config,
+    *,
+    seed: int | None = None,
+    wind: str | None = None,
+    flame_model: str | None = None,
 ) -> Config:
     """The config with the command's flags applied (flags win over the file)."""
-    sim = config.sim.model_copy(update={k: v for k, v in (("seed", seed), ("wind", wind)) if v is not None})
+    sim = config.sim.model_copy(
+        update={k: v for k, v in (("seed", seed), ("wind", wind)) if v is not None}
+    )
     mission = config.mission
     if flame_model is not None:
         mission = mission.model_copy(update={"flame_model": flame_model})
@@ -126,7 +134,13 @@ def _faults(config: Config, robot: Any, controller: Any, events: Any, specs: Seq
         return None
     from flamectl.safety.faults import FaultInjector, parse_faults
 
-    inj = FaultInjector(parse_faults(specs), events, robot.clock, world=robot.sim, torch_backend=config.torch.backend)
+    inj = FaultInjector(
+        parse_faults(specs),
+        events,
+        robot.clock,
+        world=robot.sim,
+        torch_backend=config.torch.backend,
+    )
     inj.start()
     inj.attach(controller)
     return inj
@@ -150,11 +164,20 @@ def run_one(
     sig: int | None = None
     mission: Mission | None = None
     try:
-        with TorchController.from_config(robot, config, td.events) as torch, install_signal_handlers(torch):
+        with (
+            TorchController.from_config(robot, config, td.events) as torch,
+            install_signal_handlers(torch),
+        ):
             injector = _faults(config, robot, torch, td.events, inject)
             mission = Mission(
-                robot, config, td, torch, flame_model=config.mission.flame_model, cache=cache,
-                on_stage=on_stage, fit_params=fit_params_for(config),
+                robot,
+                config,
+                td,
+                torch,
+                flame_model=config.mission.flame_model,
+                cache=cache,
+                on_stage=on_stage,
+                fit_params=fit_params_for(config),
                 poll=injector.poll if injector is not None else None,
             )
             fields = mission.run()
@@ -167,7 +190,7 @@ def run_one(
         reason = "interrupted by SIGINT"
     except FlamectlError as err:
         reason = f"{type(err).__name__}: {err}"
-    except Exception as err:  # noqa: BLE001 - a bug must still leave a readable, aborted folder
+    except Exception as err:
         log.exception("trial %d failed", td.trial)
         reason = f"internal error: {type(err).__name__}: {err}"
     finally:
@@ -175,7 +198,7 @@ def run_one(
         for fn in (robot.arm.stop, robot.base.stop):
             try:
                 fn()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.warning("stopping a device failed", exc_info=True)
     if status != "ok":
         partial = dict(mission_partial(mission))
@@ -210,7 +233,7 @@ def fit_params_for(config: Config) -> FitParams:
                 return out
         except FlamectlError:
             raise
-        except Exception:  # noqa: BLE001 - an older/newer schema: defaults
+        except Exception:
             log.debug("flame_fit.fit_params() failed; using defaults", exc_info=True)
     return FitParams()
 
@@ -236,9 +259,11 @@ def run_trials(
     with _RunSignals():
         for i in range(1, trials + 1):
             seed = trial_seed(config.sim.seed, i)
+            clock_ref: list[Any] = [None]  # the robot's clock once it is open (events use it)
             td = TrialDir(
                 run_dir / f"trial-{i:03d}",
                 i,
+                now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
                 config_snapshot=snapshot,
                 meta={
                     "seed": seed,
@@ -255,7 +280,9 @@ def run_trials(
                 robot = open_robot(config, seed)
             except TerminatedBySignal as err:
                 td.events.emit("aborted", reason="interrupted")
-                res.results.append(td.finalise("aborted", f"interrupted by {signal.Signals(err.signum).name}"))
+                res.results.append(
+                    td.finalise("aborted", f"interrupted by {signal.Signals(err.signum).name}")
+                )
                 res.interrupted = err.signum
                 break
             except FlamectlError as err:
@@ -264,10 +291,11 @@ def run_trials(
                 if on_trial_end:
                     on_trial_end(i, res.results[-1])
                 continue
-            clock = robot.clock
-            td.events._now = clock.now  # the trial's events are on the robot clock from here on
+            clock_ref[0] = robot.clock  # the trial's events are on the robot clock from here on
             try:
-                stage_cb = (lambda name, detail, i=i: on_stage(i, name, detail)) if on_stage else None
+                stage_cb = (
+                    (lambda name, detail, i=i: on_stage(i, name, detail)) if on_stage else None
+                )
                 result = run_one(config, robot, td, cache=cache, on_stage=stage_cb, inject=inject)
             except RunInterrupted as err:
                 res.results.append(td.result)
@@ -280,10 +308,9 @@ def run_trials(
 
                     truth = score_truth(robot, td)
                     if truth:
-                        td.result["truth"] = truth
-                        td._write_result()  # noqa: SLF001 - extra keys after the mission's own
+                        td.update_result(truth=truth)  # extra keys after the mission's own
                         result = td.result
-            except Exception:  # noqa: BLE001 - truth scoring never fails a trial
+            except Exception:
                 log.warning("ground-truth scoring failed", exc_info=True)
             finally:
                 _close(robot)
@@ -298,7 +325,7 @@ def run_trials(
 def _close(robot: Any) -> None:
     try:
         robot.close()
-    except Exception:  # noqa: BLE001
+    except Exception:
         log.warning("closing the robot failed", exc_info=True)
 
 

@@ -3,34 +3,38 @@
 Stages (each emits events into the trial folder, see :mod:`flamectl.mission.trialdir`):
 
 1. ``detect`` — survey views from the end-effector RGB-D camera; every plant is detected
-   (:mod:`.detect`) and located in odom (:mod:`.localize`); the target is the plant nearest the
-   robot. Event ``detected``.
-2. ``base`` — the stand-off pose (:mod:`.plan_base`) from the arm's flaming sweet spot; the base
-   walks there. Events ``base_goal``, ``base_arrived``.
-3. ``locate`` — a close-up RGB-D view of the weed: centre, extent, neighbours, ground height
-   (re-planning the base if the weed is off the sweet spot). Event ``weed_located``.
-4. ``flame_fit`` — the nozzle orientation is chosen for the weed (:func:`.aim.choose_orientation`),
-   the torch lit at a safe parking pose with that orientation where the body camera sees the
-   flame side-on, thermal pairs recorded, the gas closed, the pairs fitted (:mod:`.estimate`).
-   Events ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the safety controller),
-   ``flame_fit``.
-5. ``aim`` — the nozzle position whose predicted footprint is centred on the weed
-   (:func:`.aim.plan_aim`); the arm moves there, the torch burns for ``dwell_s`` (the pairs of the
-   dwell are recorded and fitted afterwards: the estimate updated at the aiming pose), the arm
-   retreats. Events ``aim``, ``burn_end``.
+   (:mod:`.detect`) and located in odom (:mod:`.localize`); the target is the nearest plant that is
+   a weed to flame (not in a crop row, not too tall, not too small, wholly in view). ``detected``.
+2. ``flame_fit`` — the torch is lit at a safe parking pose (nozzle pointing down, where the body
+   camera sees the flame side-on; gas only through the safety controller), thermal pairs are
+   recorded, the gas closed, the pairs fitted (:mod:`.estimate`). Wind and buoyancy act in the
+   world, so the flame is kept in odom axes relative to the nozzle: it tells where the heat of a
+   downward nozzle lands for the current wind. ``park``, ``gas_open``, ``flame_confirmed``,
+   ``gas_closed`` (from the controller), ``flame_fit`` (one per pair), ``flame_fit_summary``.
+3. ``base`` — the stand-off pose (:mod:`.plan_base`) that puts the nozzle position the flame needs
+   at the arm's flaming sweet spot; the base walks there. ``workspace``, ``base_goal``,
+   ``base_arrived``.
+4. ``locate`` — a close-up RGB-D view of the weed: centre, extent, neighbours, ground height
+   (walking again if the nozzle target is off the sweet spot; another plant is tried if this one
+   turns out to be a crop). ``weed_located`` (``target_rejected``).
+5. ``flame_fit`` again at the flaming position (``flame_update``): the estimate updated here and
+   now; then ``aim`` — the nozzle position whose predicted heat footprint is centred on the weed
+   and stays inside its box (:func:`.aim.plan_aim`); the arm moves there, the torch burns for
+   ``dwell_s`` (its pairs are recorded and fitted afterwards, ``aim_fit``), the arm retreats.
+   ``aim``, ``burn_end``.
 6. ``verify`` — post-flame thermal image from the close-up pose, hot spot, reprojection into the
-   RGB close-up, precision and centre offset (:mod:`.verify`). Event ``verified``.
+   RGB close-up, precision and centre offset (:mod:`.verify`). ``verified``.
 
 The torch is only ever driven through :class:`flamectl.safety.TorchController` (arm / burn /
-shutdown), whose context closes the gas on any exit. Ground truth (``robot.sim``) is never read
-here; :func:`flamectl.mission.truth.score_truth` adds it to result.json afterwards.
+shutdown), whose context closes the gas on any exit; the arm never moves while the gas is open.
+Ground truth (``robot.sim``) is never read here; :func:`flamectl.mission.truth.score_truth` adds it
+to result.json afterwards.
 """
 
 from __future__ import annotations
 
 import logging
 import sys
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,7 +43,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.config.schema import Config
-from flamectl.errors import FitError, FlamectlError, HardwareError, LockoutError, MissionAborted, SafetyError
+from flamectl.errors import (
+    LockoutError,
+    MissionAborted,
+    SafetyError,
+)
 from flamectl.flame.params import FitParams
 from flamectl.flame.tube import Tube, render_cylinder
 from flamectl.geometry.camera import PinholeCamera
@@ -60,8 +68,20 @@ from flamectl.mission.aim import (
 from flamectl.mission.chain import Chain, chain_of
 from flamectl.mission.detect import Detector, make_detector
 from flamectl.mission.estimate import FlameEstimate, ThermalPair, fit_pairs
-from flamectl.mission.localize import PlantLocation, SceneLocation, in_rows, locate_scene, nearest_plant
-from flamectl.mission.plan_base import BodyShape, Plant, PlanningError, plan_base, sweet_spot, weed_in_arm
+from flamectl.mission.localize import (
+    PlantLocation,
+    SceneLocation,
+    in_rows,
+    locate_scene,
+    nearest_plant,
+)
+from flamectl.mission.plan_base import (
+    BodyShape,
+    Plant,
+    plan_base,
+    sweet_spot,
+    weed_in_arm,
+)
 from flamectl.mission.reach import IkHelper
 from flamectl.mission.trialdir import TrialDir
 from flamectl.mission.verify import evaluate, hotspot_mask, overlay, reproject_mask
@@ -127,14 +147,15 @@ class Mission:
     excluded: list[Array] = field(default_factory=list)
     all_plants: list[PlantLocation] = field(default_factory=list)
     _views: Iterator[SceneLocation] | None = None
-    world_arm: Chain | None = None
 
     def __post_init__(self) -> None:
         self.m = self.config.mission
         self.detector = self.detector or make_detector(self.m)
         self.fit_params = self.fit_params or FitParams()
         self.ev = self.td.events
-        self.threshold_K = float(self.config.flame_fit.threshold_K or self.config.safety.flame_threshold_K)
+        self.threshold_K = float(
+            self.config.flame_fit.threshold_K or self.config.safety.flame_threshold_K
+        )
         self.thermal_cams = {n: c.intrinsics for n, c in self.robot.thermal.items()}
         self.ik = IkHelper(self.robot.arm, table=self.cache.ik_table)
         self.cache.ik_table = self.ik.table()
@@ -163,7 +184,9 @@ class Mission:
         )
 
     def move_q(self, q: Array) -> None:
-        self.robot.arm.move_joints(np.asarray(q, dtype=np.float64), timeout_s=self.config.arm.move_timeout_s)
+        self.robot.arm.move_joints(
+            np.asarray(q, dtype=np.float64), timeout_s=self.config.arm.move_timeout_s
+        )
         self.q_seed = np.asarray(q, dtype=np.float64)
 
     def ik_for_camera(self, T_odom_cam: Array, key: str = "T_ee_rgbd") -> Array | None:
@@ -178,14 +201,14 @@ class Mission:
         frame = self.robot.rgbd.read(timeout_s=2.0)
         ch = self.chain()
         T = ch.T_odom_rgbd
-        self.td.add_rgbd(frame.color_bgr, frame.depth_m, frame.intrinsics, frame.t, stage, T, ch.T_body_rgbd)
+        self.td.add_rgbd(
+            frame.color_bgr, frame.depth_m, frame.intrinsics, frame.t, stage, T, ch.T_body_rgbd
+        )
         return frame, T
 
-    def look_at_ground_from(self, ch: Chain, target: Array, eyes: list[Array]) -> Array | None:
-        """:meth:`look_at_ground` for the base where ``ch`` was taken (the base has not moved)."""
-        return self.look_at_ground(target, eyes)
-
-    def look_at_ground(self, target: Array, eyes: list[Array], accept: Callable[[Array], bool] | None = None) -> Array | None:
+    def look_at_ground(
+        self, target: Array, eyes: list[Array], accept: Callable[[Array], bool] | None = None
+    ) -> Array | None:
         """Joint angles putting the RGB-D camera at one of ``eyes`` looking at ``target`` (odom).
 
         The camera's roll about its axis is free (detection does not care which way is up): the
@@ -219,6 +242,41 @@ class Mission:
         msg = f"detect: no weed to flame in any survey view ({seen} plants seen: crop rows or too tall)"
         raise StageError(msg)
 
+    def explore(self) -> tuple[SceneLocation, PlantLocation]:
+        """Survey; if no weed is in view, walk ahead (feet clear of every plant seen) and again."""
+        for step in range(self.m.max_explore_steps + 1):
+            try:
+                return self.survey()
+            except StageError:
+                if step == self.m.max_explore_steps:
+                    raise
+            self.stage("detect", "walking on to look further")
+            cur = self.robot.base.pose()
+            body = BodyShape()
+            goal = None
+            for ahead in (
+                self.m.explore_step_m,
+                0.7 * self.m.explore_step_m,
+                1.3 * self.m.explore_step_m,
+            ):
+                c, s_ = np.cos(cur.yaw), np.sin(cur.yaw)
+                g = Pose2D(cur.x + ahead * c, cur.y + ahead * s_, cur.yaw, "odom")
+                if not any(
+                    body.covers(
+                        g, p.center_odom[:2], p.radius_m, float(p.center_odom[2] - self.ground_z)
+                    )
+                    for p in self.all_plants
+                ):
+                    goal = g
+                    break
+            if goal is None:
+                break
+            self.stow()
+            self.robot.base.walk_to(goal, timeout_s=self.config.base.walk_timeout_s)
+            self._views = None
+        msg = "detect: no weed to flame found while exploring"
+        raise StageError(msg)
+
     def survey_views(self) -> Iterator[SceneLocation]:
         """The survey views, taken lazily, from where the robot stood when it started."""
         ch = self.chain()
@@ -228,9 +286,11 @@ class Mission:
             a = yaw + np.radians(turn_deg)
             d = np.array([np.cos(a), np.sin(a), 0.0])
             ground = np.array([arm_p[0], arm_p[1], self.ground_z]) + self.m.survey_range_m * d
-            eyes = [arm_p + fwd * d + np.array([0.0, 0.0, up]) for fwd, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))]
-            self.world_arm = ch
-            q = self.look_at_ground_from(ch, ground, eyes)
+            eyes = [
+                arm_p + fwd * d + np.array([0.0, 0.0, up])
+                for fwd, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))
+            ]
+            q = self.look_at_ground(ground, eyes)
             if q is None:
                 continue
             self.move_q(q)
@@ -253,7 +313,8 @@ class Mission:
         rows = in_rows(scene.plants)
         shape = scene.shape
         ok = [
-            p for k, p in enumerate(scene.plants)
+            p
+            for k, p in enumerate(scene.plants)
             if k not in rows
             and float(p.center_odom[2] - self.ground_z) <= self.m.max_target_height_m
             and p.radius_m >= self.m.min_target_radius_m
@@ -276,9 +337,15 @@ class Mission:
                 return self.torch.burn(seconds, on_frames=on_frames)
             except SafetyError:
                 failed_ignition = len(self.ev.of("ignition_failed")) > n_failed
-                if not failed_ignition or attempt == 1 or isinstance(sys.exc_info()[1], LockoutError):
+                if (
+                    not failed_ignition
+                    or attempt == 1
+                    or isinstance(sys.exc_info()[1], LockoutError)
+                ):
                     raise
-                self.stage(self.ev.of("stage")[-1].get("name", "flame_fit"), "ignition failed: retrying")
+                self.stage(
+                    self.ev.of("stage")[-1].get("name", "flame_fit"), "ignition failed: retrying"
+                )
         msg = "unreachable"  # pragma: no cover
         raise AssertionError(msg)
 
@@ -324,7 +391,9 @@ class Mission:
 
         # the lowest height reachable half a metre ahead, then the distances at 3 cm above it
         hz = None
-        for cand in np.arange(max(self.m.min_nozzle_height_m, 0.15), self.m.max_nozzle_height_m, 0.02):
+        for cand in np.arange(
+            max(self.m.min_nozzle_height_m, 0.15), self.m.max_nozzle_height_m, 0.02
+        ):
             if ok(0.5, float(cand)):
                 hz = float(cand)
                 break
@@ -344,7 +413,10 @@ class Mission:
             return np.asarray(weed_xy, dtype=np.float64)[:2]
         _, hz = self.nozzle_reach()
         fp = heat_footprint(
-            Tube(self.flame_rel[0], self.flame_rel[1]), np.eye(3), weed_top_z - (self.ground_z + hz), 0.004,
+            Tube(self.flame_rel[0], self.flame_rel[1]),
+            np.eye(3),
+            weed_top_z - (self.ground_z + hz),
+            0.004,
             self.m.flame_extension,
         )
         if fp.empty:
@@ -356,14 +428,28 @@ class Mission:
         self.stage("base", "planning")
         reach, _ = self.nozzle_reach()
         others = [
-            Plant((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m, float(p.center_odom[2] - self.ground_z))
+            Plant(
+                (float(p.center_odom[0]), float(p.center_odom[1])),
+                p.radius_m,
+                float(p.center_odom[2] - self.ground_z),
+            )
             for p in plants
         ]
         cur = self.robot.base.pose()
         goal = plan_base(
-            aim_xy, cur, others, arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3], reach_m=reach, body=BodyShape(),
+            aim_xy,
+            cur,
+            others,
+            arm_xy=self.robot.extrinsics["T_body_arm"][:2, 3],
+            reach_m=reach,
+            body=BodyShape(),
         )
-        self.ev.emit("base_goal", reach_m=round(reach, 3), aim_xy=[round(float(v), 4) for v in aim_xy[:2]], **goal.to_record())
+        self.ev.emit(
+            "base_goal",
+            reach_m=round(reach, 3),
+            aim_xy=[round(float(v), 4) for v in aim_xy[:2]],
+            **goal.to_record(),
+        )
         self.stage("base", f"walking {np.hypot(goal.pose.x - cur.x, goal.pose.y - cur.y):.2f} m")
         self.stow()
         self.robot.base.walk_to(goal.pose, timeout_s=self.config.base.walk_timeout_s)
@@ -377,7 +463,10 @@ class Mission:
     def stow(self) -> None:
         """Arm folded over the body for walking (the first survey seed pose kept as IK seed)."""
         q = np.asarray(self.robot.arm.joint_positions(), dtype=np.float64)
-        lo, hi = np.asarray(self.robot.arm.joint_lower_rad), np.asarray(self.robot.arm.joint_upper_rad)
+        lo, hi = (
+            np.asarray(self.robot.arm.joint_lower_rad),
+            np.asarray(self.robot.arm.joint_upper_rad),
+        )
         home = np.clip(np.zeros_like(q), lo + 1e-3, hi - 1e-3)
         if np.max(np.abs(q - home)) > 1e-2:
             self.robot.arm.move_joints(home, timeout_s=self.config.arm.move_timeout_s)
@@ -392,10 +481,16 @@ class Mission:
         d[2] = 0.0
         d /= max(float(np.linalg.norm(d)), 1e-9)
         hgt = self.m.closeup_height_m
-        eyes = [tgt - back * d + np.array([0.0, 0.0, h]) for h in (hgt, hgt - 0.08, hgt + 0.08) for back in (0.2, 0.3, 0.1)]
+        eyes = [
+            tgt - back * d + np.array([0.0, 0.0, h])
+            for h in (hgt, hgt - 0.08, hgt + 0.08)
+            for back in (0.2, 0.3, 0.1)
+        ]
         q = self.look_at_ground(tgt, eyes)
         if q is None:
-            msg = f"locate: no arm pose gives a close-up of the weed at ({tgt[0]:.2f}, {tgt[1]:.2f})"
+            msg = (
+                f"locate: no arm pose gives a close-up of the weed at ({tgt[0]:.2f}, {tgt[1]:.2f})"
+            )
             raise StageError(msg)
         self.move_q(q)
         frame, T = self.read_rgbd("closeup")
@@ -463,13 +558,26 @@ class Mission:
 
     def aim_target(self) -> AimTarget:
         """The weed as the aim planner sees it: centre, extent, its box on the target plane."""
-        assert self.weed is not None and self.closeup_frame is not None and self.closeup_T_odom_rgbd is not None
+        assert (
+            self.weed is not None
+            and self.closeup_frame is not None
+            and self.closeup_T_odom_rgbd is not None
+        )
         z = float(self.weed.center_odom[2]) if self.m.aim_plane == "plant" else self.ground_z
-        nbs = tuple(Neighbour((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m) for p in self.neighbours)
-        region = box_on_plane(self.weed.detection.bbox, self.closeup_frame.intrinsics, self.closeup_T_odom_rgbd, z)
+        nbs = tuple(
+            Neighbour((float(p.center_odom[0]), float(p.center_odom[1])), p.radius_m)
+            for p in self.neighbours
+        )
+        region = box_on_plane(
+            self.weed.detection.bbox, self.closeup_frame.intrinsics, self.closeup_T_odom_rgbd, z
+        )
         return AimTarget(
-            (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z), self.weed.radius_m, self.ground_z, nbs,
-            region=region, margin_m=self.m.footprint_margin_m,
+            (float(self.weed.center_odom[0]), float(self.weed.center_odom[1]), z),
+            self.weed.radius_m,
+            self.ground_z,
+            nbs,
+            region=region,
+            margin_m=self.m.footprint_margin_m,
         )
 
     def park_pose(
@@ -492,7 +600,7 @@ class Mission:
         probes_h = [tube.center, tip + [[bend, 0, 0], [-bend, 0, 0], [0, bend, 0], [0, -bend, 0]]]
         probes = np.concatenate(probes_h)
         long_h = tube.center * 1.1
-        plants = [p for p in [*([self.weed] if self.weed else []), *self.neighbours]]
+        plants = [*([self.weed] if self.weed else []), *self.neighbours]
         for dist in np.arange(0.40, 0.95, 0.025):
             m = T_oc[:3, 3] + dist * T_oc[:3, 2]
             T = np.eye(4)
@@ -501,7 +609,9 @@ class Mission:
             uv = intr.project(transform_points(invert(T_oc), transform_points(T, probes)))
             if not np.all(intr.in_image(uv, margin_px=3)):
                 continue
-            if not intr.in_image(uv[:1], margin_px=10)[0]:  # the nozzle well inside (burner masking)
+            if not intr.in_image(uv[:1], margin_px=10)[
+                0
+            ]:  # the nozzle well inside (burner masking)
                 continue
             low = transform_points(T, long_h)
             floor = self.ground_z + 0.03
@@ -520,7 +630,9 @@ class Mission:
             return q, T_arm_ee
         return None
 
-    def record_pairs(self, stage: str, sink: list[ThermalPair]) -> Callable[[dict[str, ThermalFrame]], None]:
+    def record_pairs(
+        self, stage: str, sink: list[ThermalPair]
+    ) -> Callable[[dict[str, ThermalFrame]], None]:
         """An ``on_frames`` callback: store each complete pair (capture session + memory)."""
         ses = self.td.session(self.thermal_cams, self.threshold_K)
         wind = self.config.sim.wind if self.robot.sim is not None else None
@@ -552,11 +664,18 @@ class Mission:
             else:
                 score = rec.get("score", {})
                 self.ev.emit(
-                    "flame_fit", id=rec["id"], stage=stage, model=rec.get("model"), ms=rec.get("ms"),
-                    tip=rec["center"][-1], iou={c: s.get("iou") for c, s in score.items()},
+                    "flame_fit",
+                    id=rec["id"],
+                    stage=stage,
+                    model=rec.get("model"),
+                    ms=rec.get("ms"),
+                    tip=rec["center"][-1],
+                    iou={c: s.get("iou") for c, s in score.items()},
                 )
 
-        return fit_pairs(pairs, self.thermal_cams, self.threshold_K, self.flame_model, self.fit_params, on_record)
+        return fit_pairs(
+            pairs, self.thermal_cams, self.threshold_K, self.flame_model, self.fit_params, on_record
+        )
 
     def estimate_flame(self, stage: str) -> FlameEstimate:
         """Light the torch at a safe parking pose (nozzle pointing down, where the body camera
@@ -581,7 +700,10 @@ class Mission:
         self.move_q(q_park)
         T_park = self.chain().T_odom_nozzle
         self.ev.emit(
-            "park", stage=stage, q=[round(float(v), 5) for v in q_park], roll_deg=roll,
+            "park",
+            stage=stage,
+            q=[round(float(v), 5) for v in q_park],
+            roll_deg=roll,
             nozzle_odom=[round(float(v), 4) for v in T_park[:3, 3]],
             nozzle_dir_odom=[round(float(v), 4) for v in T_park[:3, 2]],
         )
@@ -600,7 +722,9 @@ class Mission:
             for t, rec in zip(est.tubes, [r for r in est.records if "error" not in r], strict=True)
             if fit_iou(rec) >= self.m.min_fit_iou
         ]
-        self.ev.emit("flame_fit_summary", stage=stage, roll_deg=roll, n_good=len(good), **est.summary())
+        self.ev.emit(
+            "flame_fit_summary", stage=stage, roll_deg=roll, n_good=len(good), **est.summary()
+        )
         self.good_fits.extend(good)
         if not self.good_fits:
             msg = f"flame_fit: no fit reproduces the thermal views (IoU >= {self.m.min_fit_iou:g})"
@@ -621,9 +745,16 @@ class Mission:
             tube = Tube(self.flame_rel[0] @ R, self.flame_rel[1])  # odom axes → this {H}
             try:
                 plan = plan_aim(
-                    tube, R, target, arm, min_nozzle_height_m=self.m.min_nozzle_height_m,
-                    max_nozzle_height_m=self.m.max_nozzle_height_m, q_seed=self.q_seed, max_ik=6,
-                    model=self.m.aim_footprint, extension=self.m.flame_extension,
+                    tube,
+                    R,
+                    target,
+                    arm,
+                    min_nozzle_height_m=self.m.min_nozzle_height_m,
+                    max_nozzle_height_m=self.m.max_nozzle_height_m,
+                    q_seed=self.q_seed,
+                    max_ik=6,
+                    model=self.m.aim_footprint,
+                    extension=self.m.flame_extension,
                     min_penetration_m=self.m.min_penetration_m,
                 )
             except AimError as err:
@@ -648,7 +779,9 @@ class Mission:
         burned = 0.0
         for _ in range(3):
             self.stage("aim", f"flaming {remaining:.1f} s")
-            res = self.burn(min(remaining, self.config.safety.max_burn_s), self.record_pairs("aim_fit", pairs))
+            res = self.burn(
+                min(remaining, self.config.safety.max_burn_s), self.record_pairs("aim_fit", pairs)
+            )
             burned += res.burn_s
             remaining = self.m.dwell_s - burned
             if res.completed or remaining < 0.2:
@@ -668,7 +801,9 @@ class Mission:
     # -- 6. verify ---------------------------------------------------------------------------
     def verify(self) -> dict[str, Any]:
         self.stage("verify", "post-flame images")
-        assert self.closeup_q is not None and self.closeup_frame is not None and self.weed is not None
+        assert (
+            self.closeup_q is not None and self.closeup_frame is not None and self.weed is not None
+        )
         assert self.closeup_T_odom_rgbd is not None
         self.move_q(self.closeup_q)
         cam = "cam1" if "cam1" in self.robot.thermal else next(iter(self.robot.thermal))
@@ -677,7 +812,7 @@ class Mission:
             if not tf.ffc_in_progress:
                 break
             tf = self.robot.thermal[cam].read(timeout_s=2.0)
-        post, T_post = self.read_rgbd("post_flame")
+        _, T_post = self.read_rgbd("post_flame")
         ch = self.chain()
         T_odom_th = ch.T_odom_cam(cam)
         intr = self.thermal_cams[cam]
@@ -687,9 +822,23 @@ class Mission:
         T_th_rgbd = compose(invert(T_odom_th), self.closeup_T_odom_rgbd)
         hot_rgb = reproject_mask(hot_th, intr, pre.depth_m, pre.intrinsics, T_th_rgbd)
         bbox = self.weed.detection.bbox
-        vr = evaluate(hot_rgb, bbox, pre.depth_m, pre.intrinsics, self.closeup_T_odom_rgbd, self.weed.center_odom, thr)
+        vr = evaluate(
+            hot_rgb,
+            bbox,
+            pre.depth_m,
+            pre.intrinsics,
+            self.closeup_T_odom_rgbd,
+            self.weed.center_odom,
+            thr,
+        )
         ses = self.td.session(self.thermal_cams, self.threshold_K)
-        ses.add({cam: tf.temp_K}, {cam: ch.T_cam_nozzle(cam)}, tf.t, ch.gravity_nozzle(), {"stage": "post_flame"})
+        ses.add(
+            {cam: tf.temp_K},
+            {cam: ch.T_cam_nozzle(cam)},
+            tf.t,
+            ch.gravity_nozzle(),
+            {"stage": "post_flame"},
+        )
         self.td.write_thermal("verify/post_thermal.png", tf.temp_K)
         self.td.write_image("verify/hotspot_thermal.png", (hot_th * 255).astype(np.uint8))
         self.td.write_image("verify/hotspot_rgb.png", (hot_rgb * 255).astype(np.uint8))
@@ -708,8 +857,11 @@ class Mission:
         }
         self.td.write_json("verify/verify.json", details)
         self.ev.emit(
-            "verified", precision=vr.precision, center_offset_cm=vr.center_offset_cm,
-            hot_px=vr.hot_px, threshold_K=round(thr, 2),
+            "verified",
+            precision=vr.precision,
+            center_offset_cm=vr.center_offset_cm,
+            hot_px=vr.hot_px,
+            threshold_K=round(thr, 2),
         )
         if vr.precision is None:
             msg = "verify: no hot spot in the post-flame thermal image"
@@ -718,16 +870,22 @@ class Mission:
             "precision": vr.precision,
             "center_offset_cm": vr.center_offset_cm,
             "weed_bbox": [round(float(v), 2) for v in bbox],
-            "hotspot_center": [round(v, 2) for v in vr.hotspot_center] if vr.hotspot_center else None,
+            "hotspot_center": [round(v, 2) for v in vr.hotspot_center]
+            if vr.hotspot_center
+            else None,
             "weed_center_odom": [round(float(v), 5) for v in self.weed.center_odom],
-            "hotspot_center_odom": [round(v, 5) for v in vr.hotspot_center_odom] if vr.hotspot_center_odom else None,
+            "hotspot_center_odom": [round(v, 5) for v in vr.hotspot_center_odom]
+            if vr.hotspot_center_odom
+            else None,
         }
 
     def burner_mask(self, cam: str, ch: Chain) -> NDArray[np.bool_]:
         p = self.fit_params
         assert p is not None
         intr = self.thermal_cams[cam]
-        m = render_cylinder(p.burner_radius_m * 1.3, -p.burner_length_m * 1.2, 0.005, intr, ch.T_cam_nozzle(cam))
+        m = render_cylinder(
+            p.burner_radius_m * 1.3, -p.burner_length_m * 1.2, 0.005, intr, ch.T_cam_nozzle(cam)
+        )
         import cv2
 
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
@@ -738,10 +896,13 @@ class Mission:
         t0 = self.robot.clock.now()
         self.robot.base.stand()
         self.ground_z = 0.0  # odom z = 0 at the ground where the base started; refined from depth
-        scene, target = self.survey()
+        scene, target = self.explore()
         self.ev.emit(
-            "detected", n=len(scene.plants), detector=self.detector.name if self.detector else None,
-            target=target.to_record(), plants=[p.to_record() for p in scene.plants],
+            "detected",
+            n=len(scene.plants),
+            detector=self.detector.name if self.detector else None,
+            target=target.to_record(),
+            plants=[p.to_record() for p in scene.plants],
         )
         self.estimate_flame("flame_fit")  # the flame for this wind, before choosing where to stand
         for attempt in range(3):
@@ -749,7 +910,11 @@ class Mission:
                 self.locate(scene, target)
                 break
             except NotATarget as err:
-                self.ev.emit("target_rejected", reason=str(err), center_odom=[round(float(v), 4) for v in target.center_odom])
+                self.ev.emit(
+                    "target_rejected",
+                    reason=str(err),
+                    center_odom=[round(float(v), 4) for v in target.center_odom],
+                )
                 self.excluded.append(target.center_odom[:2].copy())
                 if self.weed is not None:
                     self.excluded.append(self.weed.center_odom[:2].copy())
@@ -780,7 +945,9 @@ def fit_iou(rec: dict[str, Any]) -> float:
     return float(np.mean(v)) if v else 0.0
 
 
-def touches_border(bbox: tuple[float, float, float, float], shape: tuple[int, int] | None, margin_px: float = 3.0) -> bool:
+def touches_border(
+    bbox: tuple[float, float, float, float], shape: tuple[int, int] | None, margin_px: float = 3.0
+) -> bool:
     """Whether a box reaches the image border (the plant is only partly in view)."""
     if shape is None:
         return False
@@ -794,7 +961,9 @@ def box_on_plane(
 ) -> tuple[tuple[float, float], ...] | None:
     """The image box's corners carried onto the horizontal plane at height ``z`` (odom x, y)."""
     x0, y0, x1, y1 = bbox
-    corners = np.array([[x0 - 0.5, y0 - 0.5], [x1 - 0.5, y0 - 0.5], [x1 - 0.5, y1 - 0.5], [x0 - 0.5, y1 - 0.5]])
+    corners = np.array(
+        [[x0 - 0.5, y0 - 0.5], [x1 - 0.5, y0 - 0.5], [x1 - 0.5, y1 - 0.5], [x0 - 0.5, y1 - 0.5]]
+    )
     o = T_odom_cam[:3, 3]
     rays = camera.backproject(corners) @ T_odom_cam[:3, :3].T
     if np.any(rays[:, 2] > -1e-6):
@@ -802,23 +971,3 @@ def box_on_plane(
     s = (z - o[2]) / rays[:, 2]
     pts = o + s[:, None] * rays
     return tuple((float(p[0]), float(p[1])) for p in pts)
-
-
-ABORT_ERRORS = (FlamectlError, FitError, HardwareError, SafetyError, PlanningError, AimError)
-
-
-def trial_outcome_reason(err: BaseException) -> str:
-    """A one-line reason for result.json."""
-    return f"{type(err).__name__}: {err}".rstrip(": ")
-
-
-def wall() -> float:
-    return time.perf_counter()
-
-
-def camera_of(robot: Robot, name: str) -> PinholeCamera:
-    return robot.thermal[name].intrinsics
-
-
-def trial_pose(robot: Robot) -> Pose2D:
-    return robot.base.pose()

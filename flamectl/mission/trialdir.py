@@ -10,15 +10,17 @@ Layout (``flamectl run-trial`` makes one *run* folder per invocation, never reus
           trial.yaml                  config snapshot (secrets redacted), trial index, seed, software version,
                                       wind, flame model, start time (wall, ISO 8601)
           events.jsonl                one fsync'd line per event: {"t": s (robot clock), "event": name,
-                                      "wall": unix s, ...}; names: trial_start, stage, detected, base_goal,
-                                      base_arrived, weed_located, ignite, gas_open, flame_confirmed,
-                                      flame_fit, aim, burn_start, burn_end, gas_closed, verified, aborted,
-                                      trial_end
+                                      "wall": unix s, ...}; names: trial_start, stage, detected, park,
+                                      gas_open, flame_confirmed, gas_closed (and the controller's
+                                      torch_state, interlock, ignition_*), flame_fit, flame_fit_summary,
+                                      workspace, base_goal, base_arrived, weed_located, target_rejected,
+                                      aim, burn_end, verified, aborted, trial_end
           result.json                 atomic; see below
           capture/                    flamectl-capture/1 session (shared/spec/capture-format.md) of every
-                                      thermal pair used; labels.stage = "flame_fit" | "aim_fit" | "post_flame"
+                                      thermal pair used; labels.stage = "flame_fit" | "flame_update" | "aim_fit"
+                                      | "post_flame" (the post-flame frame has cam1 only)
           fits.jsonl                  flame-fit records (same format as `flamectl flame-fit`), id = capture
-                                      frame id; plus "stage" and "used" keys
+                                      frame id; plus a "stage" key
           rgbd/
             frames.jsonl              {"id", "t", "stage": "survey"|"closeup"|"post_flame", "color": rel path,
                                        "depth": rel path, "depth_scale_m": 0.001, "camera": camera block,
@@ -67,7 +69,13 @@ from numpy.typing import NDArray
 from flamectl import __version__
 from flamectl.errors import FormatError
 from flamectl.geometry.camera import PinholeCamera
-from flamectl.io.atomic import JsonlAppender, atomic_write_bytes, atomic_write_text, read_jsonl, to_jsonable
+from flamectl.io.atomic import (
+    JsonlAppender,
+    atomic_write_bytes,
+    atomic_write_text,
+    read_jsonl,
+    to_jsonable,
+)
 from flamectl.io.calibfile import camera_block
 from flamectl.io.capture import SessionWriter
 from flamectl.io.events import EventLog, read_events
@@ -81,7 +89,10 @@ _SECRET = re.compile(r"(password|passwd|secret|token|api[_-]?key|credential)", r
 def redact(obj: Any) -> Any:
     """A copy of a config mapping with the values of secret-looking keys replaced."""
     if isinstance(obj, dict):
-        return {k: ("<redacted>" if _SECRET.search(str(k)) and v is not None else redact(v)) for k, v in obj.items()}
+        return {
+            k: ("<redacted>" if _SECRET.search(str(k)) and v is not None else redact(v))
+            for k, v in obj.items()
+        }
     if isinstance(obj, list):
         return [redact(v) for v in obj]
     return obj
@@ -141,7 +152,9 @@ class TrialDir:
         }
         info.update(meta or {})
         info["config"] = redact(to_jsonable(config_snapshot or {}))
-        atomic_write_text(self.root / "trial.yaml", yaml.safe_dump(to_jsonable(info), sort_keys=False))
+        atomic_write_text(
+            self.root / "trial.yaml", yaml.safe_dump(to_jsonable(info), sort_keys=False)
+        )
         self.result: dict[str, Any] = {
             "trial": self.trial,
             "status": "aborted",
@@ -232,7 +245,9 @@ class TrialDir:
         self._write_result()
 
     def _write_result(self) -> None:
-        atomic_write_text(self.root / "result.json", json.dumps(to_jsonable(self.result), indent=2) + "\n")
+        atomic_write_text(
+            self.root / "result.json", json.dumps(to_jsonable(self.result), indent=2) + "\n"
+        )
 
     # -- the end ---------------------------------------------------------------------------
     def finalise(self, status: str, reason: str | None = None, **fields: Any) -> dict[str, Any]:

@@ -46,7 +46,9 @@ def score_truth(robot: Any, td: TrialDir, excess_K: float = 15.0) -> dict[str, A
         "weed_kind": weed.kind,
         "weed_species": weed.species,
         "weed_radius_m": round(weed.radius_m, 4),
-        "localisation_error_cm": round(float(np.hypot(weed.x - w_world[0], weed.y - w_world[1])) * 100, 2),
+        "localisation_error_cm": round(
+            float(np.hypot(weed.x - w_world[0], weed.y - w_world[1])) * 100, 2
+        ),
     }
     heat, origin, cell = truth.heat_map()
     hot = heat > excess_K
@@ -61,7 +63,7 @@ def score_truth(robot: Any, td: TrialDir, excess_K: float = 15.0) -> dict[str, A
     out["hot_center_world"] = [round(cx, 4), round(cy, 4)]
     out["center_offset_cm"] = round(float(np.hypot(cx - weed.x, cy - weed.y)) * 100, 2)
     x0, y0, x1, y1 = weed.bbox()
-    in_box = (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1)
+    in_box = (x0 <= X) & (x1 >= X) & (y0 <= Y) & (y1 >= Y)
     out["precision_bbox"] = round(float(in_box.mean()), 4)
     # canopy outline rasterised on the heat grid
     canopy = _polygon_mask(weed.polygon(), origin, cell, heat.shape)
@@ -75,7 +77,9 @@ def score_truth(robot: Any, td: TrialDir, excess_K: float = 15.0) -> dict[str, A
     return out
 
 
-def _polygon_mask(poly_xy: np.ndarray, origin: np.ndarray, cell: float, shape: tuple[int, ...]) -> np.ndarray:
+def _polygon_mask(
+    poly_xy: np.ndarray, origin: np.ndarray, cell: float, shape: tuple[int, ...]
+) -> np.ndarray:
     pts = np.round((np.asarray(poly_xy) - origin) / cell).astype(np.int32)
     m = np.zeros(shape[:2], dtype=np.uint8)
     cv2.fillPoly(m, [pts], 1)

@@ -124,14 +124,18 @@ class VerifyResult:
             "precision": self.precision,
             "center_offset_cm": self.center_offset_cm,
             "hotspot_center": list(self.hotspot_center) if self.hotspot_center else None,
-            "hotspot_center_odom": list(self.hotspot_center_odom) if self.hotspot_center_odom else None,
+            "hotspot_center_odom": list(self.hotspot_center_odom)
+            if self.hotspot_center_odom
+            else None,
             "hot_px": self.hot_px,
             "hot_in_box_px": self.hot_in_box_px,
             "threshold_K": self.threshold_K,
         }
 
 
-def precision_in_box(hot_rgb: Mask, bbox: tuple[float, float, float, float]) -> tuple[float | None, int, int]:
+def precision_in_box(
+    hot_rgb: Mask, bbox: tuple[float, float, float, float]
+) -> tuple[float | None, int, int]:
     """|hot ∩ box| / |hot| (None if nothing is hot), with both counts."""
     n_hot = int(np.count_nonzero(hot_rgb))
     x0, y0, x1, y1 = box_pixels(bbox, hot_rgb.shape)
@@ -162,7 +166,13 @@ def evaluate(
     w = np.asarray(weed_center_odom, dtype=np.float64)
     offset_cm = float(np.linalg.norm(c_odom[:2] - w[:2]) * 100.0)
     return VerifyResult(
-        prec, offset_cm, center_px, (float(c_odom[0]), float(c_odom[1]), float(c_odom[2])), n_hot, n_in, threshold_K
+        prec,
+        offset_cm,
+        center_px,
+        (float(c_odom[0]), float(c_odom[1]), float(c_odom[2])),
+        n_hot,
+        n_in,
+        threshold_K,
     )
 
 

@@ -44,7 +44,7 @@ FAULTS: dict[str, str] = {
     "estop": "the E-stop is pressed",
     "lease-loss": "the Spot lease is lost",
     "gust": "a sudden strong wind gust",
-    "person": "a warm, person-shaped object walks into view",
+    "person": "a warm, person-shaped object walks into view (ahead of the nozzle, from the side)",
     "host-kill": "the mission process is SIGKILLed (the heartbeat unit must close the gas)",
 }
 """Every fault and what it does."""
@@ -173,12 +173,40 @@ class FaultInjector:
             self.kill(os.getpid(), signal.SIGKILL)
             return
         try:
+            if f.name == "person" and _walk_person_into_view(self.world):
+                return
             self.world.inject(f.name)
         except FlamectlError:
             raise
         except Exception as err:
             msg = f"injecting {f.name} failed: {err}"
             raise FaultError(msg) from err
+
+
+PERSON_AHEAD_M = 0.8
+PERSON_SIDE_M = 0.3
+PERSON_WALK_M = 0.7
+
+
+def _walk_person_into_view(world: Any) -> bool:
+    """``person`` in the simulator: a person walks :data:`PERSON_WALK_M` sideways to a spot
+    :data:`PERSON_AHEAD_M` ahead of the nozzle along the flame and :data:`PERSON_SIDE_M` beside it,
+    i.e. into both thermal views within a few frames, so the fault still strikes during the burn.
+    False if the world cannot place people (then ``world.inject("person")`` is used)."""
+    if not (hasattr(world, "add_person") and hasattr(world, "T_world_nozzle")):
+        return False
+    import numpy as np
+
+    T = np.asarray(world.T_world_nozzle(), dtype=np.float64)
+    d = T[:3, 2].copy()
+    d[2] = 0.0
+    n = float(np.linalg.norm(d))
+    d = d / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+    side = np.array([-d[1], d[0], 0.0])
+    goal = T[:3, 3] + PERSON_AHEAD_M * d + PERSON_SIDE_M * side
+    start = goal + PERSON_WALK_M * side
+    world.add_person(start[:2], goal[:2])
+    return True
 
 
 # --------------------------------------------------------------------------------------------
@@ -197,6 +225,13 @@ def read_jsonl_file(path: Path) -> list[dict[str, Any]]:
         if isinstance(rec, dict):
             out.append(rec)
     return out
+
+
+def _closed_after_open(records: list[dict[str, Any]]) -> bool:
+    opened = [r["mono"] for r in records if r["event"] == "gas_open"]
+    if not opened:
+        return True  # never opened: nothing to wait for
+    return any(r["event"] == "gas_closed" and r["mono"] >= opened[-1] for r in records)
 
 
 @dataclass
@@ -271,7 +306,13 @@ class HostKillRun:
         except subprocess.TimeoutExpired:
             host.kill()
             out, err = host.communicate()
-        time.sleep(self.timeout_ms / 1000 + 0.2)  # let the unit's timer run out
+        # let the unit's timer run out: wait for it to record the gas closed (or give up)
+        give_up = time.monotonic() + max(2.0, 4 * self.timeout_ms / 1000)
+        recs = self.records()
+        while time.monotonic() < give_up and not _closed_after_open(recs):
+            time.sleep(0.02)
+            recs = self.records()
+        time.sleep(0.05)
         return HostKillResult(host.returncode, self.records(), killed, out, err)
 
     def close(self) -> None:

@@ -23,12 +23,23 @@ def field_image(
         for k in range(5):  # five leaves around the centre
             a = 2 * np.pi * k / 5 + 0.3
             cu, cv_ = int(u + 0.5 * r * np.cos(a)), int(v + 0.5 * r * np.sin(a))
-            cv2.ellipse(img, (cu, cv_), (max(r // 2, 2), max(r // 3, 1)), np.degrees(a), 0, 360, (45, 150, 60), -1)
+            cv2.ellipse(
+                img,
+                (cu, cv_),
+                (max(r // 2, 2), max(r // 3, 1)),
+                np.degrees(a),
+                0,
+                360,
+                (45, 150, 60),
+                -1,
+            )
         cv2.circle(img, (u, v), max(r // 4, 1), (40, 140, 55), -1)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def build_tiny_yolo(path: Path, boxes: list[list[float]], gated: list[bool], layout: str = "rows") -> Path:
+def build_tiny_yolo(
+    path: Path, boxes: list[list[float]], gated: list[bool], layout: str = "rows"
+) -> Path:
     """A tiny ONNX 'detector' built with onnx.helper (no download). Input 1×3×64×64.
 
     Each row is a fixed box ``[cx, cy, w, h, score]`` (network input pixels); for ``gated`` rows

@@ -47,7 +47,9 @@ def test_nozzle_rotation_points_down_and_forward() -> None:
     R = nozzle_rotation(np.pi / 2, np.radians(30))
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
-    np.testing.assert_allclose(R[:, 2], [0, np.sin(np.radians(30)), -np.cos(np.radians(30))], atol=1e-12)
+    np.testing.assert_allclose(
+        R[:, 2], [0, np.sin(np.radians(30)), -np.cos(np.radians(30))], atol=1e-12
+    )
     assert abs(R[2, 1]) < 1e-12  # +Y_H horizontal
 
 
@@ -75,7 +77,9 @@ def test_plan_centres_the_footprint_on_the_weed() -> None:
     np.testing.assert_allclose(plan.footprint_center, target.center[:2], atol=1e-9)
     # the prediction holds: recompute the footprint at the planned pose independently
     T = plan.T_odom_nozzle
-    lib = footprint_on_plane(tube, invert(T)[:3, :3] @ ([0, 0, 0.02] - T[:3, 3]), T[:3, :3].T @ [0, 0, 1.0], cell_m=0.002)
+    lib = footprint_on_plane(
+        tube, invert(T)[:3, :3] @ ([0, 0, 0.02] - T[:3, 3]), T[:3, :3].T @ [0, 0, 1.0], cell_m=0.002
+    )
     c = (T @ np.append(lib.centroid, 1.0))[:3]
     np.testing.assert_allclose(c[:2], target.center[:2], atol=0.003)
     assert plan.height_m >= 0.12
@@ -87,12 +91,16 @@ def test_plan_centres_the_footprint_on_the_weed() -> None:
 def test_min_height_is_respected_even_if_lower_were_better() -> None:
     tube = bent_tube(0.3, 0.0)
     R = nozzle_rotation(0.0, 0.0)
-    target = AimTarget((0.5, 0.0, 0.0), 0.2, 0.0)  # a big weed: the wide part near the nozzle would cover best
+    target = AimTarget(
+        (0.5, 0.0, 0.0), 0.2, 0.0
+    )  # a big weed: the wide part near the nozzle would cover best
     arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
     plan = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.2, model="section")
     assert plan.height_m >= 0.2 - 1e-9
     with pytest.raises(AimError, match="does not reach"):
-        plan_aim(tube, R, target, arm, min_nozzle_height_m=0.35, max_nozzle_height_m=0.5, model="section")
+        plan_aim(
+            tube, R, target, arm, min_nozzle_height_m=0.35, max_nozzle_height_m=0.5, model="section"
+        )
 
 
 def test_neighbour_pushes_the_footprint_smaller() -> None:
@@ -101,7 +109,10 @@ def test_neighbour_pushes_the_footprint_smaller() -> None:
     arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
     alone = plan_aim(tube, R, AimTarget((0.5, 0.0, 0.0), 0.06, 0.0), arm, min_nozzle_height_m=0.05)
     crowded = plan_aim(
-        tube, R, AimTarget((0.5, 0.0, 0.0), 0.06, 0.0, (Neighbour((0.5, 0.075), 0.02),)), arm,
+        tube,
+        R,
+        AimTarget((0.5, 0.0, 0.0), 0.06, 0.0, (Neighbour((0.5, 0.075), 0.02),)),
+        arm,
         min_nozzle_height_m=0.05,
     )
     assert crowded.score.neighbour == 0.0
@@ -111,7 +122,13 @@ def test_neighbour_pushes_the_footprint_smaller() -> None:
 def test_unreachable_raises() -> None:
     arm = ArmModel(reach_ik(0.3), LO, HI, np.eye(4), np.eye(4))
     with pytest.raises(AimError, match="reachable"):
-        plan_aim(bent_tube(), nozzle_rotation(0, 0.3), AimTarget((0.6, 0.0, 0.0), 0.05, 0.0), arm, min_nozzle_height_m=0.12)
+        plan_aim(
+            bent_tube(),
+            nozzle_rotation(0, 0.3),
+            AimTarget((0.6, 0.0, 0.0), 0.05, 0.0),
+            arm,
+            min_nozzle_height_m=0.12,
+        )
 
 
 def test_with_the_z1_kinematics_and_joint_limits() -> None:
@@ -119,10 +136,16 @@ def test_with_the_z1_kinematics_and_joint_limits() -> None:
     # a nozzle 12 cm out along the flange's tool axis, pointing along it
     T_ee_nozzle = np.array([[0, 0, 1, 0.12], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1.0]])
     arm = ArmModel(
-        lambda T, q: z1.inverse_kinematics(T, q), z1.JOINT_LOWER_RAD, z1.JOINT_UPPER_RAD, T_odom_arm, T_ee_nozzle
+        lambda T, q: z1.inverse_kinematics(T, q),
+        z1.JOINT_LOWER_RAD,
+        z1.JOINT_UPPER_RAD,
+        T_odom_arm,
+        T_ee_nozzle,
     )
     target = AimTarget((0.55, 0.0, 0.0), 0.05, 0.0)
-    R, plan = choose_orientation(nominal_tube(0.3), target, arm, azimuth_rad=0.0, min_nozzle_height_m=0.12)
+    R, plan = choose_orientation(
+        nominal_tube(0.3), target, arm, azimuth_rad=0.0, min_nozzle_height_m=0.12
+    )
     assert z1.within_limits(plan.q)
     assert plan.margin_rad >= np.radians(3.0)
     T_fk = compose(T_odom_arm, z1.forward_kinematics(plan.q), T_ee_nozzle)

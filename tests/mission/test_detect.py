@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from flamectl.errors import ConfigError
-from flamectl.mission.detect import Detection, ExgDetector, OnnxDetector, box_pixels, excess_green, make_detector
+from flamectl.mission.detect import (
+    Detection,
+    ExgDetector,
+    OnnxDetector,
+    box_pixels,
+    excess_green,
+    make_detector,
+)
 
 
 def test_excess_green_values() -> None:
@@ -97,7 +104,12 @@ def test_onnx_detector_runs_the_graph_on_the_image(tiny_rows) -> None:
 
 
 def test_onnx_channels_first_layout(tmp_path, make_tiny_yolo) -> None:
-    path = make_tiny_yolo(tmp_path / "v8.onnx", [[20, 40, 10, 10, 0.9], [50, 10, 6, 6, 0.1]], [False, False], "channels")
+    path = make_tiny_yolo(
+        tmp_path / "v8.onnx",
+        [[20, 40, 10, 10, 0.9], [50, 10, 6, 6, 0.1]],
+        [False, False],
+        "channels",
+    )
     dets = OnnxDetector(path).detect(np.zeros((64, 64, 3), np.uint8))
     assert len(dets) == 1
     assert dets[0].bbox == pytest.approx((15.0, 35.0, 25.0, 45.0))

@@ -12,10 +12,16 @@ from flamectl.mission.chain import Chain
 from flamectl.mission.detect import ExgDetector
 from flamectl.mission.localize import locate_scene, nearest_plant
 
-RGB = PinholeCamera(np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]]), np.zeros(5), 320, 240, "rgbd")
+RGB = PinholeCamera(
+    np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]]), np.zeros(5), 320, 240, "rgbd"
+)
 T_EE_RGBD = np.array(
-    [[0.0, -0.43474906583117584, 0.9005516363645784, 0.02], [-1.0, 0.0, 0.0, 0.0],
-     [0.0, -0.9005516363645784, -0.43474906583117584, 0.08], [0.0, 0.0, 0.0, 1.0]]
+    [
+        [0.0, -0.43474906583117584, 0.9005516363645784, 0.02],
+        [-1.0, 0.0, 0.0, 0.0],
+        [0.0, -0.9005516363645784, -0.43474906583117584, 0.08],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 )
 EXTRINSICS = {
     "T_body_arm": compose(se2_matrix(0.15, 0.0, 0.0, 0.09)),
@@ -26,7 +32,9 @@ EXTRINSICS = {
 }
 
 
-def render(T_odom_rgbd: np.ndarray, plants: list[tuple[float, float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
+def render(
+    T_odom_rgbd: np.ndarray, plants: list[tuple[float, float, float, float]]
+) -> tuple[np.ndarray, np.ndarray]:
     """Colour + z-depth of soil (z = 0) with flat green discs (x, y, radius, height) above it."""
     rays_c = RGB.pixel_rays
     rays = rays_c @ T_odom_rgbd[:3, :3].T
@@ -82,7 +90,33 @@ def test_chain_composes_in_matrix_order() -> None:
     chain = Chain(T_odom_body, z1.forward_kinematics(q), ex)
     expect = T_odom_body @ ex["T_body_arm"] @ z1.forward_kinematics(q) @ ex["T_ee_nozzle"]
     np.testing.assert_allclose(chain.T_odom_nozzle, expect)
-    np.testing.assert_allclose(chain.T_cam_nozzle("cam0"), np.linalg.inv(T_odom_body @ ex["T_body_cam0"]) @ expect, atol=1e-12)
-    np.testing.assert_allclose(chain.T_cam_nozzle("cam1"), ex["T_ee_nozzle"], atol=1e-12)  # T_ee_cam1 = I
+    np.testing.assert_allclose(
+        chain.T_cam_nozzle("cam0"),
+        np.linalg.inv(T_odom_body @ ex["T_body_cam0"]) @ expect,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        chain.T_cam_nozzle("cam1"), ex["T_ee_nozzle"], atol=1e-12
+    )  # T_ee_cam1 = I
     g = chain.gravity_nozzle()
     np.testing.assert_allclose(expect[:3, :3] @ g, [0, 0, -1], atol=1e-12)
+
+
+def _plant(x: float, y: float) -> object:
+    from flamectl.mission.detect import Detection
+    from flamectl.mission.localize import PlantLocation
+
+    return PlantLocation(Detection((0, 0, 1, 1), 1.0), np.array([x, y, 0.05]), 0.05, 1.0, np.zeros((1, 2)))
+
+
+def test_crop_rows_are_found_weeds_are_not() -> None:
+    from flamectl.mission.localize import in_rows
+
+    rng = np.random.default_rng(3)
+    row = [_plant(0.3 + 0.45 * k + rng.normal(0, 0.02), 0.75 + rng.normal(0, 0.015)) for k in (0, 1, 3, 4)]  # a gap
+    pieces = [_plant(0.3 + 0.45 + 0.05, 0.78)]  # the second crop seen in two pieces
+    weeds = [_plant(1.0, 0.1), _plant(1.7, -0.3), _plant(2.1, 0.2)]
+    plants = row + pieces + weeds
+    rows = in_rows(plants)
+    assert rows == set(range(len(row) + len(pieces)))
+    assert in_rows(weeds) == set()

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from flamectl.hardware.interfaces import Pose2D
-from flamectl.mission.plan_base import BodyShape, Plant, PlanningError, goal_for_bearing, plan_base, sweet_spot, weed_in_arm
+from flamectl.mission.plan_base import (
+    BodyShape,
+    PlanningError,
+    Plant,
+    goal_for_bearing,
+    plan_base,
+    sweet_spot,
+    weed_in_arm,
+)
 
 ARM = np.array([0.15, 0.0])
 
@@ -29,7 +37,9 @@ def test_plant_under_a_foot_turns_the_approach() -> None:
     weed = np.array([2.0, 0.0])
     start = Pose2D(0.0, 0.0, 0.0)
     direct = goal_for_bearing(weed, 0.0, ARM, 0.5)
-    blocker = Plant((direct.x + 0.32, direct.y + 0.17), 0.05)  # where the front-left foot would stand
+    blocker = Plant(
+        (direct.x + 0.32, direct.y + 0.17), 0.05
+    )  # where the front-left foot would stand
     g = plan_base(weed, start, [blocker], arm_xy=ARM, reach_m=0.5)
     assert g.bearing_offset_deg != 0.0
     assert not BodyShape().covers(g.pose, np.asarray(blocker.xy), blocker.radius_m)
@@ -39,13 +49,23 @@ def test_plant_under_a_foot_turns_the_approach() -> None:
 
 def test_the_weed_itself_is_not_a_blocker_and_body_keeps_clear_of_it() -> None:
     weed = np.array([1.0, 1.0])
-    g = plan_base(weed, Pose2D(0, 0, 0), [Plant((1.0, 1.0), 0.05)], arm_xy=ARM, reach_m=0.5, weed_radius_m=0.05)
+    g = plan_base(
+        weed,
+        Pose2D(0, 0, 0),
+        [Plant((1.0, 1.0), 0.05)],
+        arm_xy=ARM,
+        reach_m=0.5,
+        weed_radius_m=0.05,
+    )
     assert g.bearing_offset_deg == 0.0
 
 
 def test_surrounded_weed_fails() -> None:
     weed = np.array([0.0, 0.0])
-    ring = [Plant((0.95 * np.cos(a), 0.95 * np.sin(a)), 0.1, 0.5) for a in np.linspace(0, 2 * np.pi, 24, endpoint=False)]
+    ring = [
+        Plant((0.95 * np.cos(a), 0.95 * np.sin(a)), 0.1, 0.5)
+        for a in np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ]
     with pytest.raises(PlanningError, match="blocked"):
         plan_base(weed, Pose2D(3, 0, 0), ring, arm_xy=ARM, reach_m=0.5, step_deg=10)
 

@@ -19,7 +19,16 @@ from flamectl.mission.trialdir import find_trials, read_trial
 
 REPO = Path(__file__).resolve().parents[2]
 
-REQUIRED = ["detected", "base_goal", "base_arrived", "weed_located", "flame_fit", "gas_open", "flame_confirmed", "gas_closed"]
+REQUIRED = [
+    "detected",
+    "base_goal",
+    "base_arrived",
+    "weed_located",
+    "flame_fit",
+    "gas_open",
+    "flame_confirmed",
+    "gas_closed",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -67,7 +76,13 @@ def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
     assert any(r["stage"] == "closeup" for r in rec.rgbd)
     if rec.ok:
         assert {"aim", "verified"} <= set(names)
-        for f in ("closeup_rgb.png", "post_thermal.png", "hotspot_rgb.png", "overlay.png", "verify.json"):
+        for f in (
+            "closeup_rgb.png",
+            "post_thermal.png",
+            "hotspot_rgb.png",
+            "overlay.png",
+            "verify.json",
+        ):
             assert (rec.root / "verify" / f).is_file()
         assert 0.0 <= rec.result["precision"] <= 1.0
         assert rec.result["center_offset_cm"] >= 0.0
@@ -82,8 +97,23 @@ def test_signal_while_burning_closes_the_gas_first_and_finalises(tmp_path: Path,
     out = tmp_path / "out"
     env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state")}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "flamectl", "-q", "run-trial", "--trials", "2", "--seed", "0", "--out", str(out)],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        [
+            sys.executable,
+            "-m",
+            "flamectl",
+            "-q",
+            "run-trial",
+            "--trials",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     try:
         deadline = time.monotonic() + 240

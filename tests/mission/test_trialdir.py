@@ -19,13 +19,27 @@ import yaml
 from flamectl.errors import FormatError
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.io.capture import Session
-from flamectl.mission.trialdir import INCOMPLETE, TrialDir, find_trials, new_run_dir, read_trial, redact
+from flamectl.mission.trialdir import (
+    INCOMPLETE,
+    TrialDir,
+    find_trials,
+    new_run_dir,
+    read_trial,
+    redact,
+)
 
-CAM = PinholeCamera(np.array([[100.0, 0, 19.5], [0, 100.0, 14.5], [0, 0, 1]]), np.zeros(5), 40, 30, "cam0")
+CAM = PinholeCamera(
+    np.array([[100.0, 0, 19.5], [0, 100.0, 14.5], [0, 0, 1]]), np.zeros(5), 40, 30, "cam0"
+)
 
 
 def test_new_trial_reads_as_incomplete_until_finalised(tmp_path: Path) -> None:
-    td = TrialDir(tmp_path / "trial-001", 1, config_snapshot={"base": {"password": "x", "hostname": "h"}}, meta={"seed": 7})
+    td = TrialDir(
+        tmp_path / "trial-001",
+        1,
+        config_snapshot={"base": {"password": "x", "hostname": "h"}},
+        meta={"seed": 7},
+    )
     rec = read_trial(td.root)
     assert rec.result["status"] == "aborted" and rec.result["reason"] == INCOMPLETE
     assert rec.info["seed"] == 7 and rec.info["software"]["name"] == "flamectl"
@@ -47,7 +61,12 @@ def test_records_every_kind(tmp_path: Path) -> None:
     td = TrialDir(tmp_path / "t", 3)
     ses = td.session({"cam0": CAM, "cam1": CAM}, 373.15)
     img = np.full((30, 40), 300.0, np.float32)
-    fid = ses.add({"cam0": img, "cam1": img + 100}, {"cam0": np.eye(4), "cam1": np.eye(4)}, 1.5, labels={"stage": "flame_fit"})
+    fid = ses.add(
+        {"cam0": img, "cam1": img + 100},
+        {"cam0": np.eye(4), "cam1": np.eye(4)},
+        1.5,
+        labels={"stage": "flame_fit"},
+    )
     td.add_fit({"id": fid, "error": "no flame", "stage": "flame_fit"})
     color = np.zeros((30, 40, 3), np.uint8)
     color[..., 1] = 200

@@ -7,11 +7,19 @@ import pytest
 
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import compose, invert, look_at, transform_points
-from flamectl.mission.verify import evaluate, hotspot_mask, overlay, precision_in_box, reproject_mask
+from flamectl.mission.verify import (
+    evaluate,
+    hotspot_mask,
+    overlay,
+    precision_in_box,
+    reproject_mask,
+)
 
 
 def _cam(w: int = 80, h: int = 60, f: float = 60.0, name: str = "cam") -> PinholeCamera:
-    return PinholeCamera(np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]]), np.zeros(5), w, h, name)
+    return PinholeCamera(
+        np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]]), np.zeros(5), w, h, name
+    )
 
 
 def test_precision_hand_computed() -> None:
@@ -61,7 +69,9 @@ def test_evaluate_offset_and_centre_on_a_flat_ground() -> None:
 
 def test_evaluate_without_hot_spot() -> None:
     cam = _cam()
-    r = evaluate(np.zeros(cam.shape, bool), (0, 0, 5, 5), np.ones(cam.shape), cam, np.eye(4), np.zeros(3))
+    r = evaluate(
+        np.zeros(cam.shape, bool), (0, 0, 5, 5), np.ones(cam.shape), cam, np.eye(4), np.zeros(3)
+    )
     assert r.precision is None and r.center_offset_cm is None and r.hot_px == 0
 
 

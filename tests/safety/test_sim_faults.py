@@ -99,7 +99,7 @@ def test_fault_while_burning_closes_the_gas_in_time(
 
 
 def test_fault_at_seconds_strikes_then(sim_cfg_path: Path) -> None:
-    robot, events, err, _, _ = _burn_with(sim_cfg_path, "estop@3.9")
+    _, events, err, _, _ = _burn_with(sim_cfg_path, "estop@3.9")
     fi = events.of("fault_injected")[0]
     assert fi["at_s"] == pytest.approx(3.9)
     t0 = events.records[0]["t"]  # the injector started with the controller
@@ -125,11 +125,16 @@ def test_person_walking_into_view_closes_the_gas(sim_cfg_path: Path) -> None:
     assert "person" in str(err)
     lat, closed = _latency(events)
     assert closed["trip"] == "person"
-    # the simulated person walks ~3 m at 1.1 m/s: closed within 0.5 s of arriving, at the latest
-    p = robot.sim.persons[0]
-    walk_s = 3.6 / p.speed_mps
-    assert lat <= walk_s + LIMIT_S
+    # the person walks in from the edge of the views (faults._walk_person_into_view)
+    assert lat <= LIMIT_S
+    assert robot.sim.persons
     assert not robot.sim.truth.gas_open
+
+
+def _hot_ticks(c: TorchController, robot: object, n: int) -> None:
+    for _ in range(n):
+        c.tick()
+        robot.sim.torch["burner_K"] = 300.0  # type: ignore[attr-defined]
 
 
 def test_flame_out_with_a_hot_burner_head(sim_cfg_path: Path) -> None:
@@ -148,9 +153,7 @@ def test_flame_out_with_a_hot_burner_head(sim_cfg_path: Path) -> None:
         events.emit("fault_injected", fault="flame-out")
         robot.sim.inject("flame-out")
         with pytest.raises(SafetyError, match="flame_lost"):
-            for _ in range(10):
-                c.tick()
-                robot.sim.torch["burner_K"] = 300.0
+            _hot_ticks(c, robot, 10)
     assert _latency(events)[0] <= LIMIT_S
 
 

@@ -5,6 +5,7 @@ stimulus (the controller on fakes), and random sequences (hypothesis). The gas i
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import Callable
 
@@ -177,10 +178,8 @@ def _into(w: Watched, state: TorchState) -> None:
 
 
 def _apply(w: Watched, name: str) -> None:
-    try:
+    with contextlib.suppress(FlamectlError, RuntimeError):
         STIMULI[name](w)
-    except (FlamectlError, RuntimeError):
-        pass
     w.check(f"after stimulus {name}")
 
 

@@ -96,7 +96,8 @@ class Field:
     heat_K: NDArray[np.float32]  # (H, W) excess left by flaming
     height_m: NDArray[np.float32]  # (H, W) plant height
     plant_id: NDArray[np.int16]  # (H, W) index into plants, -1 for soil
-    albedo_bgr: NDArray[np.uint8]  # (Ht, Wt, 3) at tex_res_m
+    albedo_bgr: NDArray[np.uint8]  # (Ht, Wt, 3) at tex_res_m, plants drawn in
+    soil_bgr: NDArray[np.uint8]  # (Ht, Wt, 3) the bare soil (what shows under a canopy's edge)
     tex_res_m: float
     plants: list[Plant]
     ambient_K: float
@@ -199,6 +200,7 @@ class Field:
         )
         tex *= 1.0 + 0.12 * rng.standard_normal((Ht, Wt, 1), dtype=np.float32)
         albedo = np.clip(tex, 0, 255).astype(np.uint8)
+        soil_tex = albedo.copy()
         pid = np.full((H, W), -1, np.int16)
         height = np.zeros((H, W), np.float32)
         tex_origin = np.array(origin_m, dtype=np.float64)
@@ -233,6 +235,7 @@ class Field:
             height_m=height,
             plant_id=pid,
             albedo_bgr=albedo,
+            soil_bgr=soil_tex,
             tex_res_m=tex_res_m,
             plants=plants,
             ambient_K=ambient_K,

@@ -115,6 +115,7 @@ class _Rays:
     def __init__(self, camera: PinholeCamera) -> None:
         self.camera = camera
         self.rays = np.asarray(camera.pixel_rays.reshape(-1, 3), dtype=np.float64)
+        self.grid = np.arange(camera.width * camera.height).reshape(camera.height, camera.width)
         self.depth_per_t = self.rays[:, 2].copy()  # z of a unit ray: depth = t * z
 
     def world(self, T_world_cam: Array) -> tuple[Array, Array]:
@@ -133,6 +134,84 @@ def _board_reflectance(
 
         refl, cover = render_reflectance(board, camera, T_cam_board)
     return np.asarray(refl, dtype=np.float64).ravel(), np.asarray(cover, dtype=np.float64).ravel()
+
+
+def _burner(
+    scene: SceneView,
+    T_h_w: Array,
+    oh: Array,
+    d_all: Array,
+    cand: NDArray[np.intp],
+    t: Array,
+    temp: Array,
+    col: NDArray[np.float32] | None,
+) -> tuple[Array, Array, NDArray[np.float32] | None]:
+    """Ray hits with the burner head (a hot steel cylinder), its face and its neck, for rays ``cand``."""
+    if cand.size == 0:
+        return t, temp, col
+    dh = d_all[cand] @ T_h_w[:3, :3].T
+    tb, zb = _cylinder_hits(oh, dh, BURNER_RADIUS_M, -BURNER_LENGTH_M, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tf = np.where(np.abs(dh[:, 2]) > 1e-9, -oh[2] / dh[:, 2], np.inf)
+    fx, fy = oh[0] + tf * dh[:, 0], oh[1] + tf * dh[:, 1]
+    face = (tf > 1e-4) & (fx * fx + fy * fy <= BURNER_RADIUS_M**2) & (tf < tb)
+    tb = np.where(face, tf, tb)
+    zb = np.where(face, 0.0, zb)
+    tn, zn = _cylinder_hits(oh, dh, 0.009, -BURNER_LENGTH_M - 0.08, -BURNER_LENGTH_M)
+    neck = tn < tb
+    tb = np.where(neck, tn, tb)
+    hit = tb < t[cand]
+    if np.any(hit):
+        idx = cand[hit]
+        z = np.where(neck, zn, zb)[hit]
+        t[idx] = tb[hit]
+        temp[idx] = (
+            scene.ambient_K
+            + 2.0
+            + scene.burner_excess_K * np.exp(z / max(scene.burner_heated_m, 1e-3))
+        )
+        if col is not None:
+            col[idx] = np.array([150.0, 150.0, 155.0], dtype=np.float32)
+    return t, temp, col
+
+
+def _plant_rays(rays: _Rays, T_world_cam: Array, fld: Field) -> list[tuple[int, NDArray[np.intp]]]:
+    """For each plant in view: the rays (indices) inside its projected bounding box."""
+    cam = rays.camera
+    T_cw = invert(T_world_cam)
+    out: list[tuple[int, NDArray[np.intp]]] = []
+    grid = rays.grid
+    for k, pl in enumerate(fld.plants):
+        r = pl.radius_m
+        corners = np.array(
+            [
+                [pl.x + sx * r, pl.y + sy * r, z]
+                for sx in (-1, 1)
+                for sy in (-1, 1)
+                for z in (0.0, pl.height_m)
+            ]
+        )
+        pc = corners @ T_cw[:3, :3].T + T_cw[:3, 3]
+        if np.all(pc[:, 2] < 0.05):
+            continue
+        if np.any(pc[:, 2] < 0.05):
+            out.append((k, grid.ravel()))
+            continue
+        u = cam.fx * pc[:, 0] / pc[:, 2] + cam.cx
+        v = cam.fy * pc[:, 1] / pc[:, 2] + cam.cy
+        pad = 3.0 + 0.1 * cam.width
+        u0, u1 = (
+            int(max(np.floor(u.min() - pad), 0)),
+            int(min(np.ceil(u.max() + pad), cam.width - 1)),
+        )
+        v0, v1 = (
+            int(max(np.floor(v.min() - pad), 0)),
+            int(min(np.ceil(v.max() + pad), cam.height - 1)),
+        )
+        if u1 < u0 or v1 < v0:
+            continue
+        out.append((k, grid[v0 : v1 + 1, u0 : u1 + 1].ravel()))
+    return out
 
 
 def _opaque(
@@ -161,14 +240,40 @@ def _opaque(
         temp[idx] = gt
         t[idx] = tg[idx]
         if color and col is not None:
-            h = fld.plant_height(gx[idx], gy[idx]).astype(np.float64)
-            t2 = (h - o[2]) / d[idx, 2]
-            x2, y2 = o[0] + t2 * d[idx, 0], o[1] + t2 * d[idx, 1]
-            t[idx] = np.minimum(t2, tg[idx])
+            # the canopies stand above the ground (flat, at the plant's height): a ray that meets a
+            # canopy's plane inside its footprint stops there
+            t_hit = tg[idx].copy()
+            pos = np.full(P, -1, np.intp)
+            pos[idx] = np.arange(idx.size)
+            for k, rr in _plant_rays(rays, T_world_cam, fld):
+                rr = rr[pos[rr] >= 0]
+                if rr.size == 0:
+                    continue
+                pl = fld.plants[k]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    tp = (pl.height_m - o[2]) / d[rr, 2]
+                px_, py_ = o[0] + tp * d[rr, 0], o[1] + tp * d[rr, 1]
+                cx_, cy_ = fld.cell_of(px_, py_)
+                ci = np.clip(np.rint(cx_).astype(np.intp), 0, fld.shape[1] - 1)
+                ri = np.clip(np.rint(cy_).astype(np.intp), 0, fld.shape[0] - 1)
+                j = pos[rr]
+                hit_p = (tp > 0) & (tp < t_hit[j]) & (fld.plant_id[ri, ci] == k)
+                t_hit[j[hit_p]] = tp[hit_p]
+            x2, y2 = o[0] + t_hit * d[idx, 0], o[1] + t_hit * d[idx, 1]
+            t[idx] = t_hit
             tx = ((x2 - fld.origin[0] + 0.5 * fld.res_m) / fld.tex_res_m - 0.5).astype(np.float32)
             ty = ((y2 - fld.origin[1] + 0.5 * fld.res_m) / fld.tex_res_m - 0.5).astype(np.float32)
-            c = remap_points(fld.albedo_bgr, tx, ty, (70, 95, 120))
-            col[idx] = c.reshape(-1, 3).astype(np.float32)
+            canopy = t_hit < tg[idx] - 1e-9
+            c = np.empty((idx.size, 3), np.float32)
+            if np.any(canopy):
+                c[canopy] = remap_points(
+                    fld.albedo_bgr, tx[canopy], ty[canopy], (70, 95, 120)
+                ).reshape(-1, 3)
+            if np.any(~canopy):
+                c[~canopy] = remap_points(
+                    fld.soil_bgr, tx[~canopy], ty[~canopy], (70, 95, 120)
+                ).reshape(-1, 3)
+            col[idx] = c
     # people
     for person in scene.persons:
         oc = o - np.array([person.position[0], person.position[1], 0.0])
@@ -181,31 +286,20 @@ def _opaque(
             temp = np.where(hit, tk, temp)
             if color and col is not None:
                 col[hit] = np.array([90.0, 60.0, 40.0], dtype=np.float32)
-    # burner head and its neck (frame {H}: the head along -Z ending at the nozzle tip)
+    # burner head and its neck (frame {H}: the head along -Z ending at the nozzle tip); only rays
+    # within the angular radius of its bounding sphere are tested
     T_h_w = invert(scene.T_world_nozzle)
     oh = T_h_w[:3, :3] @ o + T_h_w[:3, 3]
-    dh = d @ T_h_w[:3, :3].T
-    tb, zb = _cylinder_hits(oh, dh, BURNER_RADIUS_M, -BURNER_LENGTH_M, 0.0)
-    # the nozzle face (a disc at z = 0, facing +Z)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tf = np.where(np.abs(dh[:, 2]) > 1e-9, -oh[2] / dh[:, 2], np.inf)
-    fx, fy = oh[0] + tf * dh[:, 0], oh[1] + tf * dh[:, 1]
-    face = (tf > 1e-4) & (fx * fx + fy * fy <= BURNER_RADIUS_M**2) & (tf < tb)
-    tb = np.where(face, tf, tb)
-    zb = np.where(face, 0.0, zb)
-    tn, zn = _cylinder_hits(oh, dh, 0.009, -BURNER_LENGTH_M - 0.08, -BURNER_LENGTH_M)
-    neck = tn < tb
-    tb = np.where(neck, tn, tb)
-    hit = tb < t
-    if np.any(hit):
-        ex = scene.burner_excess_K * np.exp(
-            np.where(neck, zn, zb) / max(scene.burner_heated_m, 1e-3)
-        )
-        tk = scene.ambient_K + 2.0 + ex
-        t = np.where(hit, tb, t)
-        temp = np.where(hit, tk, temp)
-        if color and col is not None:
-            col[hit] = np.array([150.0, 150.0, 155.0], dtype=np.float32)
+    c_h = np.array([0.0, 0.0, -0.5 * (BURNER_LENGTH_M + 0.08)])
+    r_b = float(np.hypot(0.5 * (BURNER_LENGTH_M + 0.08), BURNER_RADIUS_M)) + 1e-3
+    to_c = scene.T_world_nozzle[:3, :3] @ c_h + scene.T_world_nozzle[:3, 3] - o
+    dist_c = float(np.linalg.norm(to_c))
+    if dist_c > r_b:
+        cos_max = np.sqrt(max(1.0 - (r_b / dist_c) ** 2, 0.0))
+        cand = np.flatnonzero(d @ (to_c / dist_c) >= cos_max - 1e-6)
+    else:
+        cand = np.arange(P)
+    t, temp, col = _burner(scene, T_h_w, oh, d, cand, t, temp, col)
     # boards
     for placement, T_world_board in scene.boards:
         T_board_w = invert(T_world_board)
