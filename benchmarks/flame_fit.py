@@ -35,6 +35,9 @@ def main() -> int:
     ap.add_argument("--model", default="arc")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--max-evals", type=int, default=None, help="override FitParams.max_evals")
+    ap.add_argument(
+        "--polish-evals", type=int, default=None, help="override FitParams.polish_evals"
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if hasattr(os, "sched_setaffinity"):
@@ -42,16 +45,20 @@ def main() -> int:
     s = Session.open(args.session)
     frames = s.frame_list()
     data = [({c: f.load_image(c) for c in ("cam0", "cam1")}, f.T_cam_nozzle) for f in frames]
-    params = FitParams() if args.max_evals is None else FitParams(max_evals=args.max_evals)
+    over = {"max_evals": args.max_evals, "polish_evals": args.polish_evals}
+    params = FitParams().with_overrides(**{k: v for k, v in over.items() if v is not None})
     fit_frame(data[0][0], s.cameras, data[0][1], s.threshold_K, params, args.model)  # warm caches
     wall: list[float] = []
     cpu: list[float] = []
     errors = 0
+    evals: list[int] = []
     for _ in range(args.repeat):
         for images, T in data:
             w0, c0 = time.perf_counter(), time.process_time()
             try:
-                fit_frame(images, s.cameras, T, s.threshold_K, params, args.model)
+                evals.append(
+                    fit_frame(images, s.cameras, T, s.threshold_K, params, args.model).n_evals
+                )
             except Exception:
                 errors += 1
             wall.append((time.perf_counter() - w0) * 1e3)
@@ -63,6 +70,8 @@ def main() -> int:
             f"p50 {p50:6.1f}  p90 {p90:6.1f}  p99 {p99:6.1f}  max {v.max():6.1f} ms  "
             f"(n={v.size}, errors={errors})"
         )
+    if evals:
+        print(f"objective evaluations per frame: mean {np.mean(evals):.1f}, max {max(evals)}")
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     return 0
 

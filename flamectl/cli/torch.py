@@ -21,7 +21,10 @@ def _store(config: ConfigOpt) -> tuple[LockoutStore, str, bool]:
     cfg = get_config(config, check_files=False)
     backend = cfg.torch.backend
     store = LockoutStore(torch_id(backend, cfg.torch.port))
-    return store, backend, backend in ("tcu", "sim")
+    hw = backend == "tcu" or (
+        backend == "sim" and bool(getattr(cfg.sim, "torch_hardware_watchdog", False))
+    )
+    return store, backend, hw
 
 
 @app.command("status")
@@ -54,9 +57,9 @@ def status(
         console.print(
             f"[green]ready[/green] {store.torch} (failed ignitions in a row: {st.failed_ignitions})"
         )
-    console.print(f"state file: {store.path}", highlight=False)
-    if backend == "relay":
-        console.print(f"[yellow]warning:[/yellow] {NO_WATCHDOG_WARNING}")
+    console.print(f"state file: {store.path}", highlight=False, soft_wrap=True)
+    if not hw_watchdog:
+        console.print(f"[yellow]warning:[/yellow] {NO_WATCHDOG_WARNING}", soft_wrap=True)
 
 
 @app.command("reset")

@@ -15,6 +15,10 @@
    size and a hard evaluation cap;
 7. the model is sampled at ``n_samples`` points and scored against the raw silhouettes.
 
+Every candidate is scored without drawing an image: the tube's convex pieces are scan-converted
+into coverage events (:func:`.tube.tube_runs`) and the objective sums prefix tables of the
+observations over their union (:meth:`.objective.SumIoU.score_events`).
+
 The curve family, the width model and the objective are pluggable (:data:`.curves.CURVES`,
 :class:`.width.WidthModel`, :data:`.objective.OBJECTIVES`).
 """
@@ -203,6 +207,7 @@ class _Problem:
         self.family = family
         self.views = views
         self.objective = objective
+        self._score_events = getattr(objective, "score_events", None)  # the fast path, if any
         self.params = params
         self.n_evals = 0
         dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
@@ -280,10 +285,9 @@ class _Problem:
             return -1.0
         if t is None:
             return -1.0
-        fast = getattr(self.objective, "score_events", None)
-        if fast is not None:
+        if self._score_events is not None:
             pos, sign = tube_runs(t[0], t[1], self.viewset)
-            return float(fast(self.viewset, pos, sign))
+            return float(self._score_events(self.viewset, pos, sign))
         return self.objective(render_views(t[0], t[1], self.viewset))
 
 
@@ -443,7 +447,7 @@ def fit_views(
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
     if params.polish_evals > 0:
-        prob.set_fidelity(params.n_polish_samples, 2)
+        prob.set_fidelity(params.n_polish_samples, 1)
         best_f = prob(best_x)
         best_x, best_f, _ = compass_search(
             prob, best_x, best_f, steps2 / 2, mins2, params.polish_evals

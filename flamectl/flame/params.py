@@ -105,7 +105,7 @@ class FitParams:
     max_length_m: float = 1.5
     max_evals: int = 80
     tol_m: float = 0.002
-    n_depth_starts: int = 10
+    n_depth_starts: int = 5
     n_alternations: int = 1
     polish_evals: int = 20
     n_polish_samples: int = 14

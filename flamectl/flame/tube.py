@@ -40,27 +40,11 @@ _MIN_RAY_Z = 1e-3  # outline rays nearly parallel to the image plane are clamped
 _CLIP = 1e6  # raster coordinates are clipped to ±this (finite polygons for huge outlines)
 
 
-def _unit(v: Array) -> Array:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.asarray(v / np.maximum(n, 1e-300), dtype=np.float64)
-
-
-def _cross(a: Array, b: Array) -> Array:
-    """Row-wise cross product of (N, 3) arrays (np.cross is slow for small inputs)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
 _PHI = np.linspace(0.0, 2 * np.pi, _OUTLINE_PTS, endpoint=False)
 _COS = np.cos(_PHI)
 _SIN = np.sin(_PHI)
 # outline ray k = [1, s·cos φ_k, s·sin φ_k] @ [cos θ·a; sin θ·e1; sin θ·e2] (s: equal-area 12-gon)
 _PHI_MAT = np.column_stack([np.ones(_OUTLINE_PTS), _AREA_SCALE * _COS, _AREA_SCALE * _SIN])
-_EX = np.array([1.0, 0.0, 0.0])
-_EY = np.array([0.0, 1.0, 0.0])
 
 
 # --- exact convex-polygon scan conversion ------------------------------------------------------
@@ -77,8 +61,8 @@ _EY = np.array([0.0, 1.0, 0.0])
 def scan_events(
     vertices: Array,
     counts: NDArray[np.int64],
-    height: Array,
-    width: Array,
+    height: float,
+    width: float,
     base: NDArray[np.int64],
     stride: int,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -91,12 +75,12 @@ def scan_events(
         polygon's in clockwise order as seen in the image (y down), as ``cv2.convexHull`` gives.
     counts : ndarray (P,)
         Vertices per polygon (sum M).
-    height, width : ndarray (P,) float
-        Size of each polygon's raster (rows and columns are clipped to it).
+    height, width : float
+        Raster size (rows and columns are clipped to it).
     base : ndarray (P,) int
         Flat index of each polygon's raster pixel (0, 0).
     stride : int
-        Flat index step per row (> every width).
+        Flat index step per row (> width).
 
     Returns
     -------
@@ -105,48 +89,43 @@ def scan_events(
         (possibly the same place); the cumulative sum of the signs in index order is the coverage.
     """
     M = vertices.shape[0]
+    if M == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z
     ends = np.cumsum(counts)
     nxt = np.arange(1, M + 1)
     nxt[ends - 1] = ends - counts
     v = vertices.reshape(M, 2).astype(np.float64)
     x0 = v[:, 0]
     y0 = v[:, 1]
-    x1 = x0[nxt]
     dy = y0[nxt] - y0
-    pid = np.repeat(np.arange(counts.size), counts)
-    hp = height[pid]
+    # rows y with y0 <= y < y1 (down: the right boundary of a clockwise polygon) or y1 <= y < y0
     ya = np.ceil(y0)
-    yb = np.ceil(y0 + dy)
     np.maximum(ya, 0.0, out=ya)
-    np.minimum(ya, hp, out=ya)
-    np.maximum(yb, 0.0, out=yb)
-    np.minimum(yb, hp, out=yb)
+    np.minimum(ya, height, out=ya)
+    yb = ya[nxt]
     c = (yb - ya).astype(np.int64)
-    sgn = np.where(c > 0, -1, 1)  # rows y0 <= y < y1: the right boundary (clockwise polygon)
+    sgn = np.where(c > 0, -1, 1)
     np.abs(c, out=c)
-    r0 = np.minimum(ya, yb)
     off = np.cumsum(c)
-    total = int(off[-1]) if M else 0
+    total = int(off[-1])
     if total == 0:
         z = np.zeros(0, dtype=np.int64)
         return z, z
     off -= c
+    slope = (x0[nxt] - x0) / (dy + (dy == 0.0))
+    icpt = x0 - slope * y0  # x on the edge's line at row y: slope·y + icpt
     e = np.repeat(np.arange(M), c)
     row = np.arange(total, dtype=np.float64)
-    row -= off[e]
-    row += r0[e]
-    slope = (x1 - x0) / (dy + (dy == 0.0))
-    x = row - y0[e]
-    x *= slope[e]
-    x += x0[e]
+    row += (np.minimum(ya, yb) - off)[e]
+    x = slope[e] * row
+    x += icpt[e]
     np.ceil(x, out=x)
     np.maximum(x, 0.0, out=x)
-    pe = pid[e]
-    np.minimum(x, width[pe], out=x)
-    pos = (row * stride + x).astype(np.int64)
-    pos += base[pe]
-    sign = sgn[e]
-    return pos, sign
+    np.minimum(x, width, out=x)
+    x += row * stride
+    x += np.repeat(base.astype(np.float64), counts)[e]
+    return x.astype(np.int64), sgn[e]
 
 
 def _oriented(p: Array) -> Array:
@@ -168,8 +147,8 @@ def fill_polygons(mask: NDArray[np.bool_], polygons: Sequence[ArrayLike]) -> NDA
     pos, sign = scan_events(
         np.concatenate(polys),
         np.array([p.shape[0] for p in polys], dtype=np.int64),
-        np.full(P, float(h)),
-        np.full(P, float(w)),
+        float(h),
+        float(w),
         np.zeros(P, dtype=np.int64),
         w + 1,
     )
@@ -299,13 +278,14 @@ class ViewSet:
         self.tKT = np.einsum("vk,vkj->vj", self.ts, self.KT)
         self.heights = np.array([ras.size[0] for ras in self.rasters], dtype=np.int64)
         self.widths = np.array([ras.size[1] for ras in self.rasters], dtype=np.int64)
+        # every view gets a block of the same size (padding has no pixels): scalar clipping
+        self.block_rows = float(self.heights.max())
+        self.block_cols = float(self.widths.max())
         self.stride = int(self.widths.max()) + 1
-        self.row_base = np.concatenate([[0], np.cumsum(self.heights)]).astype(np.int64)
+        self.row_base = np.arange(len(self.rasters) + 1, dtype=np.int64) * int(self.heights.max())
         self.flat_base = self.row_base * self.stride  # (V + 1,)
         self.size = int(self.flat_base[-1])
-        self.heights_f = self.heights.astype(np.float64)
         self._pixel_index: list[NDArray[np.int64]] | None = None
-        self.widths_f = self.widths.astype(np.float64)
 
     def table(self, masks: Sequence[Mask]) -> Array:
         """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
@@ -335,11 +315,11 @@ class ViewSet:
         nv = len(self.rasters)
         if pos.size == 0:
             return [[0.0] * nv for _ in tables]
-        order = np.argsort(pos)
-        p = pos[order]
+        key = np.sort(pos * 2 + (sign > 0))  # by position; a −1 before a +1 at the same one
+        p = key >> 1
         pc = np.empty(p.size + 1, dtype=np.bool_)
         pc[0] = False
-        np.greater(np.cumsum(sign[order]), 0, out=pc[1:])
+        np.greater(np.cumsum((key & 1) * 2 - 1), 0, out=pc[1:])
         # the coverage turns positive (a union run starts) and back (it ends), alternately
         tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
         starts = tr[0::2]
@@ -364,12 +344,6 @@ class ViewSet:
             r0 = int(self.row_base[i])
             out.append(ras.read(np.ascontiguousarray(grid[r0 : r0 + h, :w])))
         return out
-
-
-def _cross3(a: Array, b: Array) -> Array:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
 
 
 def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Array], list[int]]:
@@ -424,10 +398,16 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
         if seg0 > 1e-12:
             rc, cone = _cut_radius(float(r[0]), float(r[1]), seg0)
             a0 = a0 / seg0
-            h = _EX if abs(a0[0]) < 0.9 else _EY
-            u1 = _cross3(a0, h)
-            u1 /= math.sqrt(float(u1 @ u1))
-            u2 = _cross3(a0, u1)
+            ax0, ay0, az0 = float(a0[0]), float(a0[1]), float(a0[2])
+            if abs(ax0) < 0.9:  # u1 = a0 × x̂
+                u1x, u1y, u1z = 0.0, az0, -ay0
+            else:  # u1 = a0 × ŷ
+                u1x, u1y, u1z = -az0, 0.0, ax0
+            nu = 1.0 / math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+            u1 = np.array([u1x * nu, u1y * nu, u1z * nu])
+            u2 = np.array(
+                [ay0 * u1[2] - az0 * u1[1], az0 * u1[0] - ax0 * u1[2], ax0 * u1[1] - ay0 * u1[0]]
+            )
             rim_H = center[0] + (rc * _AREA_SCALE) * (_COS[:, None] * u1 + _SIN[:, None] * u2)
             rim = rim_H @ views.RKT + views.tKT[:, None, :]  # (V, m, 3)
             rim_px = rim[..., :2] / np.maximum(rim[..., 2:], _NEAR_M)
@@ -491,8 +471,8 @@ def polys_to_runs(
     return scan_events(
         np.concatenate(polys),
         counts,
-        views.heights_f[pv],
-        views.widths_f[pv],
+        views.block_rows,
+        views.block_cols,
         views.flat_base[pv],
         views.stride,
     )

@@ -866,6 +866,9 @@ class Mission:
         if vr.precision is None:
             msg = "verify: no hot spot in the post-flame thermal image"
             raise StageError(msg)
+        if vr.hot_in_box_px == 0:
+            msg = "verify: the only hot spot in view is off the weed (the flame missed it)"
+            raise StageError(msg)
         return {
             "precision": vr.precision,
             "center_offset_cm": vr.center_offset_cm,
@@ -880,15 +883,18 @@ class Mission:
         }
 
     def burner_mask(self, cam: str, ch: Chain) -> NDArray[np.bool_]:
-        p = self.fit_params
-        assert p is not None
-        intr = self.thermal_cams[cam]
-        m = render_cylinder(
-            p.burner_radius_m * 1.3, -p.burner_length_m * 1.2, 0.005, intr, ch.T_cam_nozzle(cam)
-        )
+        """The torch head in a thermal view (hot metal after a burn, not flamed ground): the
+        larger of the safety config's and the flame fit's head cylinders, dilated."""
         import cv2
 
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+        p = self.fit_params
+        assert p is not None
+        sc = self.config.safety
+        radius = max(getattr(sc, "nozzle_head_radius_m", 0.0), p.burner_radius_m) * 1.3
+        length = max(getattr(sc, "nozzle_head_length_m", 0.0), p.burner_length_m) * 1.1
+        intr = self.thermal_cams[cam]
+        m = render_cylinder(radius, -length, 0.01, intr, ch.T_cam_nozzle(cam))
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
         return cv2.dilate(m.astype(np.uint8), k).astype(bool)
 
     # -- all ---------------------------------------------------------------------------------

@@ -106,14 +106,19 @@ def _plant(x: float, y: float) -> object:
     from flamectl.mission.detect import Detection
     from flamectl.mission.localize import PlantLocation
 
-    return PlantLocation(Detection((0, 0, 1, 1), 1.0), np.array([x, y, 0.05]), 0.05, 1.0, np.zeros((1, 2)))
+    return PlantLocation(
+        Detection((0, 0, 1, 1), 1.0), np.array([x, y, 0.05]), 0.05, 1.0, np.zeros((1, 2))
+    )
 
 
 def test_crop_rows_are_found_weeds_are_not() -> None:
     from flamectl.mission.localize import in_rows
 
     rng = np.random.default_rng(3)
-    row = [_plant(0.3 + 0.45 * k + rng.normal(0, 0.02), 0.75 + rng.normal(0, 0.015)) for k in (0, 1, 3, 4)]  # a gap
+    row = [
+        _plant(0.3 + 0.45 * k + rng.normal(0, 0.02), 0.75 + rng.normal(0, 0.015))
+        for k in (0, 1, 3, 4)
+    ]  # a gap
     pieces = [_plant(0.3 + 0.45 + 0.05, 0.78)]  # the second crop seen in two pieces
     weeds = [_plant(1.0, 0.1), _plant(1.7, -0.3), _plant(2.1, 0.2)]
     plants = row + pieces + weeds

@@ -13,7 +13,7 @@ from flamectl.safety.controller import TorchController
 
 
 @pytest.fixture(autouse=True)
-def _state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+def state_dir_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     d = tmp_path / "state"
     monkeypatch.setenv("FLAMECTL_STATE_DIR", str(d))
     return d

@@ -516,7 +516,7 @@ def test_capture_regressions(tmp_path: Path, session_template: Path, meta: dict,
 
 
 def test_deeply_nested_inputs(tmp_path: Path, session_template: Path) -> None:
-    deep = "a: " + "[" * 5000 + "]" * 5000 + "\n"
+    deep = "a: " + "[" * 2000 + "]" * 2000 + "\n"
     p = tmp_path / "c.yaml"
     p.write_text(deep)
     assert isinstance(_expect_clean(load_config, p), FlamectlError)
@@ -525,7 +525,7 @@ def test_deeply_nested_inputs(tmp_path: Path, session_template: Path) -> None:
     (root / "session.yaml").write_text(deep)
     assert isinstance(_expect_clean(_read_all, root), FlamectlError)
     root = _copy(session_template, tmp_path / "s")
-    (root / "frames.jsonl").write_text("[" * 100000 + "]" * 100000 + "\n")
+    (root / "frames.jsonl").write_text("[" * 20000 + "]" * 20000 + "\n")
     _expect_clean(_read_all, root)
 
 

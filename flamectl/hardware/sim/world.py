@@ -756,10 +756,10 @@ class SimWorld:
         # the burner head: the nozzle face heats within a fraction of a second of ignition, and the
         # heat creeps back along the head (heated length growing to ~12 cm over ~6 s); it cools
         # slowly once out
-        target = 110.0 * tr["intensity"]
+        target = 85.0 * tr["intensity"]
         tau = 0.3 if target > tr["burner_K"] else 40.0
         tr["burner_K"] += (target - tr["burner_K"]) * (1.0 - np.exp(-h / tau))
-        len_target = 0.12 if tr["lit"] else 0.2
+        len_target = 0.07 if tr["lit"] else 0.12
         tr["burner_len_m"] += (len_target - tr["burner_len_m"]) * (
             1.0 - np.exp(-h / (6.0 if tr["lit"] else 60.0))
         )

@@ -1,0 +1,184 @@
+"""Interlock and supervision building blocks on synthetic data: keep-out cones, the horizon, person
+detection, the flame probe."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flamectl.config.schema import SafetyConfig
+from flamectl.geometry.camera import camera_from_hfov
+from flamectl.geometry.transforms import compose, invert, transform_from_rt
+from flamectl.hardware.interfaces import BaseHealth
+from flamectl.hardware.kinematics import z1
+from flamectl.hardware.sim import mounts
+from flamectl.safety import interlocks as il
+from flamectl.safety.supervision import head_mask, probe_mask
+
+S = SafetyConfig()
+CAM = camera_from_hfov(57.0, 160, 120)
+
+
+def _model() -> il.RobotModel:
+    intr = mounts.nominal_intrinsics()
+    return il.RobotModel(mounts.nominal_extrinsics(), {n: intr[n] for n in ("cam0", "cam1")}, S)
+
+
+def _T_arm_ee_for_nozzle(position_body, direction_body) -> np.ndarray:
+    d = np.asarray(direction_body, float)
+    d /= np.linalg.norm(d)
+    x = np.cross([0, 0, 1.0], d) if abs(d[2]) < 0.99 else np.array([1.0, 0, 0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(d, x), d])
+    T_body_nozzle = transform_from_rt(R, position_body)
+    return compose(invert(mounts.T_BODY_ARM), T_body_nozzle, invert(mounts.T_EE_NOZZLE))
+
+
+def test_capture_pose_is_clear() -> None:
+    m = _model()
+    T = z1.forward_kinematics(mounts.capture_pose_q())
+    assert il.check_keep_out(m, T, S) is None
+    assert il.check_nozzle_horizon(np.eye(4), m.T_body_nozzle(T), S) is None
+
+
+@pytest.mark.parametrize(
+    ("pos", "direction", "hit"),
+    [
+        ((0.1, 0.0, 0.35), (0, 0, -1), "body"),  # above the body, straight down
+        ((0.0, 0.45, -0.1), (0.0, -1.0, -0.3), "body"),  # beside it, pointing at it
+        ((0.1, 0.0, 0.45), (-1.0, 0.0, -0.5), "gas_tank"),  # backwards at the tank
+        ((0.75, -0.14, -0.1), (-0.28, 0.0, 0.12), "camera_cam0"),  # back at the body camera
+    ],
+)
+def test_keep_out_hits(pos, direction, hit: str) -> None:
+    m = _model()
+    T = _T_arm_ee_for_nozzle(pos, direction)
+    trip = il.check_keep_out(m, T, S)
+    assert trip is not None
+    assert hit in trip.detail
+
+
+def test_keep_out_clear_ahead_and_down() -> None:
+    m = _model()
+    for x in (0.6, 0.7, 0.8):
+        for down in (30, 60, 90):
+            a = np.radians(down)
+            T = _T_arm_ee_for_nozzle((x, 0.0, -0.2), (np.cos(a), 0.0, -np.sin(a)))
+            assert il.check_keep_out(m, T, S) is None, (x, down)
+
+
+def test_cone_hits_capsule_geometry() -> None:
+    cap = il.Capsule("c", np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.1)
+    o = np.zeros(3)
+    assert il.cone_hits_capsule(o, np.array([1.0, 0, 0]), 0.0, 5.0, cap)
+    assert not il.cone_hits_capsule(o, np.array([0, 1.0, 0]), np.radians(10), 5.0, cap)
+    assert not il.cone_hits_capsule(o, np.array([1.0, 0, 0]), 0.0, 0.5, cap)  # out of reach
+    inside = il.Capsule("c", np.zeros(3), np.zeros(3), 0.1)
+    assert il.cone_hits_capsule(o, np.array([0, 0, 1.0]), 0.0, 5.0, inside)
+
+
+def test_horizon_follows_the_body_pitch() -> None:
+    T_body_nozzle = transform_from_rt(
+        np.eye(3)[:, [1, 2, 0]], [0.6, 0, -0.2]
+    )  # nozzle +Z = body +X
+    T_body_nozzle[:3, :3] = np.array(
+        [[0, 0, np.cos(0.3)], [1, 0, 0], [0, 1, -np.sin(0.3)]]
+    )  # 17° down
+    assert il.check_nozzle_horizon(np.eye(4), T_body_nozzle, S) is None
+    pitch_up = transform_from_rt(
+        np.array([[np.cos(0.3), 0, np.sin(0.3)], [0, 1, 0], [-np.sin(0.3), 0, np.cos(0.3)]]).T,
+        [0, 0, 0.5],
+    )
+    assert il.check_nozzle_horizon(pitch_up, T_body_nozzle, S) is not None
+
+
+def test_base_checks() -> None:
+    assert il.check_base(BaseHealth(False, 0.1, True, False), S) is None
+    assert il.check_base(BaseHealth(True, 0.1, True, False), S).name == "estop"
+    assert il.check_base(BaseHealth(False, float("nan"), True, False), S).name == "estop_keepalive"
+    assert il.check_base(BaseHealth(False, 0.1, False, False), S).name == "lease"
+    assert il.check_base(BaseHealth(False, 0.1, True, True), S).name == "base_moving"
+
+
+def test_arm_pose_check() -> None:
+    T = np.eye(4)
+    assert il.check_arm_pose(T, T, S) is None
+    T2 = T.copy()
+    T2[0, 3] = 0.02
+    assert il.check_arm_pose(T2, T, S).name == "arm_pose"
+    assert il.check_arm_pose(np.full((4, 4), np.nan), T, S).name == "arm_pose"
+
+
+# -- person detection ---------------------------------------------------------------------------
+
+
+def _scene(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return (298.0 + rng.normal(0, 0.3, (120, 160))).astype(np.float32)
+
+
+def _person(img: np.ndarray, u0: int = 60, v0: int = 20, w: int = 30, h: int = 60) -> np.ndarray:
+    img = img.copy()
+    img[v0 : v0 + h, u0 : u0 + w] = 306.5
+    img[v0 : v0 + 10, u0 + 8 : u0 + w - 8] = 310.5  # head
+    return img
+
+
+def test_person_is_detected() -> None:
+    trip = il.check_person("cam0", _person(_scene()), CAM, S)
+    assert trip is not None
+    assert trip.name == "person"
+
+
+def test_person_next_to_the_flame_is_detected() -> None:
+    img = _person(_scene(), u0=60)
+    img[10:110, 92:130] = 900.0  # the flame right beside the person in the image
+    img[10:110, 90:92] = 340.0
+    assert il.check_person("cam1", img, CAM, S) is not None
+
+
+def test_far_or_small_warm_things_are_not_people() -> None:
+    img = _person(_scene(), w=8, h=16)
+    assert il.check_person("cam0", img, CAM, S) is None
+
+
+def test_warm_plume_and_sunny_ground_are_not_people() -> None:
+    img = _scene()
+    # the flame's plume: warm gas fading smoothly out of a hot core
+    yy, xx = np.mgrid[0:120, 0:160]
+    r = np.hypot(xx - 80, yy - 60)
+    img = np.maximum(img, (700 - 9.0 * r).astype(np.float32))
+    assert il.check_person("cam1", img, CAM, S) is None
+    # sun-warmed ground: a broad, smooth patch just inside the band
+    img = _scene() + (6.5 * np.exp(-((xx - 40) ** 2 + (yy - 80) ** 2) / 900)).astype(np.float32)
+    assert il.check_person("cam0", img, CAM, S) is None
+
+
+def test_ignored_pixels_are_the_robots_own() -> None:
+    img = _person(_scene())
+    ignore = np.zeros(img.shape, bool)
+    ignore[10:90, 50:100] = True
+    assert il.check_person("cam1", img, CAM, S, ignore) is None
+    assert il.check_person("cam1", img, CAM, S.model_copy(update={"person_check": False})) is None
+
+
+# -- the flame probe --------------------------------------------------------------------------------
+
+
+def test_probe_in_front_and_head_excluded() -> None:
+    intr = mounts.nominal_intrinsics()["cam1"]
+    T = invert(mounts.T_EE_CAM1) @ mounts.T_EE_NOZZLE
+    probe = probe_mask(intr, T, S)
+    head = head_mask(intr, T, S)
+    assert probe is not None
+    assert probe.sum() > 100
+    assert head.sum() > 100
+    assert not (probe & head).any()
+
+
+def test_probe_none_when_behind_the_camera() -> None:
+    T = transform_from_rt(
+        np.eye(3), [0.0, 0.0, -1.0]
+    )  # the nozzle 1 m behind the camera, looking on
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # pointing away, backwards
+    assert probe_mask(CAM, T, S) is None
