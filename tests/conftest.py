@@ -42,3 +42,10 @@ def flame_sample_gt() -> Path:
 @pytest.fixture
 def chessboard() -> Path:
     return need_shared(CHESSBOARD)
+
+
+@pytest.fixture(autouse=True)
+def _isolated_state_dir(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No test reads or writes the user's torch lockout state (~/.local/state/flamectl)."""
+    if "FLAMECTL_STATE_DIR" not in os.environ:
+        monkeypatch.setenv("FLAMECTL_STATE_DIR", str(tmp_path_factory.mktemp("state")))

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config
@@ -125,7 +126,7 @@ def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
         table.add_column(col, overflow="fold")
     for r in rows:
         status = "[green]ok[/green]" if r.ok else "[bold red]FAIL[/bold red]"
-        table.add_row(r.device, r.kind, r.backend, status, r.detail)
+        table.add_row(r.device, r.kind, r.backend, status, escape(r.detail))
     console.print(table)
     failed = [r for r in rows if not r.ok]
     if failed:

@@ -9,7 +9,7 @@ crash leaves a readable session whose every listed frame has its images). Unknow
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -217,21 +217,37 @@ class Session:
         frames_file = root / str(meta.get("frames", "frames.jsonl"))
         return cls(root, cameras, float(thr), float(scale), frames_file, meta)
 
-    def frames(self) -> Iterator[Frame]:
-        """Iterate over the frames in file order. Raises FormatError on a malformed (not truncated) line."""
+    def frames(
+        self,
+        on_error: Callable[[str], None] | None = None,
+        warn: Callable[[str], None] | None = None,
+    ) -> Iterator[Frame]:
+        """Iterate over the frames in file order.
+
+        A malformed (not merely truncated) frame line raises FormatError, unless ``on_error`` is
+        given: then it is called with the message and the line is skipped (lenient readers such
+        as the report). ``warn`` receives the skipped-truncated-line warnings (default: logged).
+        """
         if not self.frames_file.is_file():
             msg = f"{self.frames_file}: not found"
             raise FormatError(msg)
         shapes = {n: c.shape for n, c in self.cameras.items()}
-        records = read_jsonl(self.frames_file, warn=log.warning)
+        records = read_jsonl(self.frames_file, warn=warn or log.warning)
         for i, rec in enumerate(records):
-            yield _parse_frame(
-                rec,
-                self.root,
-                f"{self.frames_file}: frame {rec.get('id', i)}",
-                self.thermal_scale_K,
-                shapes,
-            )
+            try:
+                frame = _parse_frame(
+                    rec,
+                    self.root,
+                    f"{self.frames_file}: frame {rec.get('id', i + 1)}",
+                    self.thermal_scale_K,
+                    shapes,
+                )
+            except FormatError as err:
+                if on_error is None:
+                    raise
+                on_error(str(err))
+                continue
+            yield frame
 
     def frame_list(self) -> list[Frame]:
         return list(self.frames())

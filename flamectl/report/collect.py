@@ -28,7 +28,7 @@ import yaml
 
 from flamectl.errors import FlamectlError
 from flamectl.io.atomic import read_jsonl
-from flamectl.io.capture import Frame, Session, _parse_frame
+from flamectl.io.capture import Frame, Session
 
 REPORT_MARKER = "flamectl-report/1"
 _MAX_DEPTH = 4
@@ -183,22 +183,15 @@ def _read_frames(session: Session, inputs: Inputs) -> list[Frame]:
     if not path.is_file():
         inputs.skip(path, "frames file not found")
         return []
-    warnings: list[str] = []
-    records = read_jsonl(path, warn=warnings.append)
-    for w in warnings:
-        inputs.skip(path, w.removeprefix(f"{path}:").strip() if w.startswith(str(path)) else w)
-    shapes = {n: c.shape for n, c in session.cameras.items()}
+
+    def skip(message: str) -> None:
+        inputs.skip(path, message.removeprefix(f"{path}:").strip())
+
     frames: list[Frame] = []
     seen: set[str] = set()
-    for i, rec in enumerate(records):
-        where = f"frame {rec.get('id', i + 1)}"
-        try:
-            f = _parse_frame(rec, session.root, where, session.thermal_scale_K, shapes)
-        except FlamectlError as err:
-            inputs.skip(path, str(err))
-            continue
+    for f in session.frames(on_error=skip, warn=skip):
         if f.id in seen:
-            inputs.skip(path, f"{where}: duplicate frame id, the later line ignored")
+            skip(f"frame {f.id}: duplicate frame id, the later line ignored")
             continue
         seen.add(f.id)
         frames.append(f)
