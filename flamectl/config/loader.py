@@ -35,11 +35,17 @@ def find_config(path: Path | str | None = None) -> Path:
     return DEFAULT_CONFIG
 
 
+def _loc_part(part: object) -> str:
+    """One element of an error location: as is, or quoted if it would break the one-line message."""
+    s = str(part)
+    return s if s.isprintable() and s.strip() == s and s else repr(s)
+
+
 def _format_error(path: Path, err: ValidationError) -> str:
     errors = err.errors(include_url=False)
     # A typo'd key shows up as "unknown key" plus "required key missing": the typo is the news.
     e = next((x for x in errors if x["type"] == "extra_forbidden"), errors[0])
-    loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+    loc = ".".join(_loc_part(p) for p in e["loc"]) or "(top level)"
     kind = e["type"]
     if kind == "extra_forbidden":
         what = "unknown key"
@@ -54,7 +60,7 @@ def _format_error(path: Path, err: ValidationError) -> str:
     elif kind == "missing":
         what = "required key missing"
     else:
-        what = e["msg"]
+        what = " ".join(str(e["msg"]).split())
         if what.startswith("Value error, "):
             what = what[len("Value error, ") :]
         if (

@@ -370,36 +370,44 @@ def plan_aim(
     model: str = "heat",
     extension: float = 0.0,
     min_penetration_m: float = 0.0,
+    max_tip_reach_m: float | None = None,
 ) -> AimPlan:
     """The best IK-feasible nozzle position for the flame ``tube`` at orientation ``R_odom_nozzle``.
 
     The lowest reachable nozzle height above the weed (for this orientation) is found first by
     bisection on IK feasibility, so that the scored heights are all reachable; then the best
-    ``max_ik`` candidates are solved in score order. Raises :class:`AimError` if no reachable height
+    ``max_ik`` candidates are solved in score order.
+
+    ``max_tip_reach_m`` (the paper's "approach the weed centre with the flame tip"): only heights
+    where the flame — continued by ``extension`` as its hot gas is — ends at the target plane are
+    scored, reaching at least ``min_penetration_m`` and at most ``max_tip_reach_m`` past it. A flame
+    pushed deeper into the ground spreads over it far beyond its cross-section (a wall jet), which
+    no footprint model predicts well. If no reachable height satisfies the band, every height is
+    scored (a short flame from the highest reachable pose is better than none). Raises :class:`AimError` if no reachable height
     gives a footprint, or none of the candidates is reachable.
     """
     R = np.asarray(R_odom_nozzle, dtype=np.float64)
     cz = float(target.center[2])
     h_lo = lowest_reachable_height(R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed)
     if h_lo is None:
+        # the nozzle is not above the weed but where the flame's tip is carried off (wind)
+        C = extend_tube(tube, extension).center @ R.T
+        tip_xy = C[int(np.argmin(C[:, 2])), :2]
+        h_lo = lowest_reachable_height(
+            R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed, offset_xy=-tip_xy
+        )
+    if h_lo is None:
         msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
         raise AimError(msg)
-    cands: list[tuple[float, float, Array, Footprint, AimScore]] = []
-    h = h_lo
-    while h <= max_nozzle_height_m + 1e-9:
-        nozzle_z = target.ground_z + h
-        if min_penetration_m > 0 and penetration(tube, R, cz - nozzle_z) < min_penetration_m:
-            h += height_step_m
-            continue
-        if model == "heat":
-            fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
-        else:
-            fp = footprint(tube, R, cz - nozzle_z, cell_m)
-        if not fp.empty:
-            xy = np.asarray(target.center[:2]) - fp.centroid
-            sc = score_footprint(fp, xy, target, spill_weight=spill_weight)
-            cands.append((sc.score, h, xy, fp, sc))
-        h += height_step_m
+    cands = _score_heights(
+        tube, R, target, h_lo, max_nozzle_height_m, height_step_m, cell_m, spill_weight, model,
+        extension, min_penetration_m, max_tip_reach_m,
+    )
+    if not cands and max_tip_reach_m is not None:
+        cands = _score_heights(
+            tube, R, target, h_lo, max_nozzle_height_m, height_step_m, cell_m, spill_weight,
+            model, extension, 0.0, None,
+        )
     if not cands:
         msg = (
             f"aim: the flame does not reach the target plane from any nozzle height in "
@@ -424,6 +432,49 @@ def plan_aim(
     raise AimError(msg)
 
 
+def _score_heights(
+    tube: Tube,
+    R: Array,
+    target: AimTarget,
+    h_lo: float,
+    h_hi: float,
+    step: float,
+    cell_m: float,
+    spill_weight: float,
+    model: str,
+    extension: float,
+    min_penetration_m: float,
+    max_tip_reach_m: float | None,
+) -> list[tuple[float, float, Array, Footprint, AimScore]]:
+    """(score, height, nozzle xy, footprint, AimScore) for the nozzle heights ``h_lo..h_hi``."""
+    cz = float(target.center[2])
+    reach_tube = extend_tube(tube, extension) if max_tip_reach_m is not None else tube
+    cands: list[tuple[float, float, Array, Footprint, AimScore]] = []
+    h = h_lo
+    while h <= h_hi + 1e-9:
+        nozzle_z = target.ground_z + h
+        if min_penetration_m > 0 or max_tip_reach_m is not None:
+            pen = penetration(reach_tube, R, cz - nozzle_z)
+            if pen < min_penetration_m or (max_tip_reach_m is not None and pen > max_tip_reach_m):
+                h += step
+                continue
+            if max_tip_reach_m is not None and pen <= 0.0 and min_penetration_m <= 0.0:
+                low_z = float(np.min((reach_tube.center @ R.T)[:, 2]))
+                if low_z > cz - nozzle_z + 0.01:  # the flame ends more than 1 cm above the plane
+                    h += step
+                    continue
+        if model == "heat":
+            fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
+        else:
+            fp = footprint(tube, R, cz - nozzle_z, cell_m)
+        if not fp.empty:
+            xy = np.asarray(target.center[:2]) - fp.centroid
+            sc = score_footprint(fp, xy, target, spill_weight=spill_weight)
+            cands.append((sc.score, h, xy, fp, sc))
+        h += step
+    return cands
+
+
 def lowest_reachable_height(
     R: Array,
     target: AimTarget,
@@ -432,12 +483,16 @@ def lowest_reachable_height(
     hi_m: float,
     q_seed: Array | None,
     tol_m: float = 0.01,
+    offset_xy: Array | None = None,
 ) -> float | None:
     """The lowest nozzle height above the ground (at the weed's x, y, orientation ``R``) that the
-    arm reaches, to ``tol_m`` (bisection; feasibility taken as monotone in height there)."""
+    arm reaches, to ``tol_m`` (bisection; feasibility taken as monotone in height there).
+    ``offset_xy``: test there instead, this far from the weed's (x, y)."""
+    off = np.zeros(2) if offset_xy is None else np.asarray(offset_xy, dtype=np.float64)[:2]
 
     def ok(h: float) -> bool:
-        T = transform_from_rt(R, [target.center[0], target.center[1], target.ground_z + h])
+        x, y = target.center[0] + off[0], target.center[1] + off[1]
+        T = transform_from_rt(R, [x, y, target.ground_z + h])
         return arm.solve(T, q_seed) is not None
 
     if ok(lo_m):

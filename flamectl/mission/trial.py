@@ -105,8 +105,8 @@ class RunCache:
     """What trials of one run share: the flaming sweet spot per body height, the IK seed table,
     and which camera/nozzle rolls the arm could reach last (tried first next time)."""
 
-    reach_m: dict[float, float] = field(default_factory=dict)
-    reach_h: dict[float, float] = field(default_factory=dict)
+    reach_m: dict[tuple[float, float | None], float] = field(default_factory=dict)
+    reach_h: dict[tuple[float, float | None], float] = field(default_factory=dict)
     ik_table: tuple[Array, Array, Array] | None = None
     camera_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
     nozzle_rolls: list[float] = field(default_factory=lambda: [0.0, 180.0, 90.0, -90.0])
@@ -143,6 +143,7 @@ class Mission:
     closeup_T_odom_rgbd: Array | None = None
     neighbours: list[PlantLocation] = field(default_factory=list)
     flame_rel: tuple[Array, Array] | None = None
+    flaming_h: float | None = None
     good_fits: list[tuple[Array, Array]] = field(default_factory=list)
     excluded: list[Array] = field(default_factory=list)
     all_plants: list[PlantLocation] = field(default_factory=list)
@@ -365,14 +366,17 @@ class Mission:
         """The nozzle pointing straight down (the flaming orientation), rolled about its axis."""
         return nozzle_rotation(0.0, 0.0, np.radians(roll_deg))
 
-    def nozzle_reach(self) -> tuple[float, float]:
+    def nozzle_reach(self, flaming_h: float | None = None) -> tuple[float, float]:
         """(distance ahead of the arm base, height above the ground) of the flaming sweet spot for
         the nozzle: straight ahead, pointing down, the middle of the distances the arm reaches
-        at a typical flaming height (just above the lowest it can get there)."""
+        at the flaming height ``flaming_h`` (None or lower than the arm gets: just above the lowest
+        it can get there)."""
         T_ob = np.asarray(self.robot.base.T_odom_body())
         h = round(float(T_ob[2, 3] - self.ground_z), 2)
-        if h in self.cache.reach_m:
-            return self.cache.reach_m[h], self.cache.reach_h[h]
+        want = None if flaming_h is None else round(float(flaming_h) / 0.02) * 0.02
+        key = (h, want)
+        if key in self.cache.reach_m:
+            return self.cache.reach_m[key], self.cache.reach_h[key]
         self.stage("base", "finding the flaming workspace")
         T0 = np.eye(4)
         T0[2, 3] = self.ground_z + h
@@ -390,6 +394,7 @@ class Mission:
             return False
 
         # the lowest height reachable half a metre ahead, then the distances at 3 cm above it
+        # (or at the flaming height asked for, if higher)
         hz = None
         for cand in np.arange(
             max(self.m.min_nozzle_height_m, 0.15), self.m.max_nozzle_height_m, 0.02
@@ -400,18 +405,31 @@ class Mission:
         if hz is None:
             msg = "base planning: the arm cannot point the nozzle down anywhere half a metre ahead"
             raise StageError(msg)
-        hz += 0.03
+        hz = max(hz + 0.03, min(want, self.m.max_nozzle_height_m) if want is not None else 0.0)
         r = sweet_spot(lambda d: ok(d, hz), lo_m=0.3, hi_m=0.75, step_m=0.025)
-        self.cache.reach_m[h] = r
-        self.cache.reach_h[h] = hz
+        self.cache.reach_m[key] = r
+        self.cache.reach_h[key] = hz
         self.ev.emit("workspace", reach_m=r, nozzle_height_m=round(hz, 3), body_height_m=h)
         return r, hz
+
+    def flaming_height(self, weed_top_z: float) -> float | None:
+        """The nozzle height above the ground at which the estimated flame's tip (continued by
+        ``flame_extension``) just reaches the weed's top (the paper's flame-tip approach), or None
+        (no estimate yet, or tip-aiming off)."""
+        if self.flame_rel is None or self.m.max_tip_reach_m is None:
+            return None
+        from flamectl.mission.aim import extend_tube
+
+        t = extend_tube(Tube(self.flame_rel[0], self.flame_rel[1]), self.m.flame_extension)
+        drop = -float(np.min(t.center[:, 2]))
+        return weed_top_z - self.ground_z + drop - 0.5 * self.m.max_tip_reach_m
 
     def nozzle_target(self, weed_xy: Array, weed_top_z: float) -> Array:
         """Where the nozzle must be (odom x, y) for the estimated flame's heat to land on the weed."""
         if self.flame_rel is None:
             return np.asarray(weed_xy, dtype=np.float64)[:2]
-        _, hz = self.nozzle_reach()
+        self.flaming_h = self.flaming_height(weed_top_z)
+        _, hz = self.nozzle_reach(self.flaming_h)
         fp = heat_footprint(
             Tube(self.flame_rel[0], self.flame_rel[1]),
             np.eye(3),
@@ -426,7 +444,7 @@ class Mission:
     def plan_and_walk(self, aim_xy: Array, plants: list[PlantLocation]) -> None:
         """Walk so that ``aim_xy`` (where the nozzle must be) lies at the arm's flaming sweet spot."""
         self.stage("base", "planning")
-        reach, _ = self.nozzle_reach()
+        reach, _ = self.nozzle_reach(self.flaming_h)
         others = [
             Plant(
                 (float(p.center_odom[0]), float(p.center_odom[1])),
@@ -525,7 +543,7 @@ class Mission:
             aim_xy = self.nozzle_target(weed.center_odom[:2], float(weed.center_odom[2]))
             wx, wy = weed_in_arm(self.robot.base.pose(), weed.center_odom, arm_xy)
             nx, ny = weed_in_arm(self.robot.base.pose(), aim_xy, arm_xy)
-            reach, _ = self.nozzle_reach()
+            reach, _ = self.nozzle_reach(self.flaming_h)
             off = float(np.hypot(nx - reach, ny))
             self.ev.emit(
                 "weed_located",
@@ -756,6 +774,7 @@ class Mission:
                     model=self.m.aim_footprint,
                     extension=self.m.flame_extension,
                     min_penetration_m=self.m.min_penetration_m,
+                    max_tip_reach_m=self.m.max_tip_reach_m,
                 )
             except AimError as err:
                 last = err
@@ -935,7 +954,13 @@ class Mission:
                     self._views = None  # survey again from where the robot stands now
                     scene, target = self.survey()
         if self.m.refit_before_aim:
-            self.estimate_flame("flame_update")  # again, here and now
+            try:
+                self.estimate_flame("flame_update")  # again, here and now
+            except StageError as err:
+                if self.flame_rel is None:
+                    raise
+                # no safe parking pose here (the weed under it) or no fit: keep the first estimate
+                self.ev.emit("flame_update_skipped", reason=str(err))
         R, tube, plan = self.plan_flaming()
         self.aim_and_flame(R, tube, plan)
         out = self.verify()

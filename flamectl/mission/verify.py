@@ -86,19 +86,30 @@ def reproject_mask(
     depth_m: NDArray[np.floating],
     rgb: PinholeCamera,
     T_thermal_rgbd: Array,
+    occlusion_tol_m: float | None = 0.02,
 ) -> Mask:
-    """The thermal mask seen in the RGB view: RGB pixels whose 3-D point projects onto a set pixel."""
+    """The thermal mask seen in the RGB view: RGB pixels whose 3-D point projects onto a set pixel
+    and is the surface the thermal camera sees there (not hidden behind a nearer one, e.g. soil
+    behind a leaf: a z-buffer of the RGB-D points in the thermal view, ``occlusion_tol_m`` plus 3 %
+    of the depth deep; None: no occlusion test)."""
     P, valid = rgbd_points(depth_m, rgb)
     out = np.zeros(rgb.shape, dtype=bool)
     if not np.any(valid) or not np.any(mask_thermal):
         return out
     pts = P[valid]
-    uv = thermal.project(transform_points(T_thermal_rgbd, pts))
-    inside = thermal.in_image(uv)
+    Pt = transform_points(T_thermal_rgbd, pts)
+    uv = thermal.project(Pt)
+    inside = thermal.in_image(uv) & (Pt[:, 2] > 1e-3)
     hit = np.zeros(pts.shape[0], dtype=bool)
     ui = np.rint(uv[inside, 0]).astype(int).clip(0, thermal.width - 1)
     vi = np.rint(uv[inside, 1]).astype(int).clip(0, thermal.height - 1)
-    hit[inside] = mask_thermal[vi, ui]
+    h = mask_thermal[vi, ui]
+    if occlusion_tol_m is not None:
+        z = Pt[inside, 2]
+        zbuf = np.full(mask_thermal.shape, np.inf)
+        np.minimum.at(zbuf, (vi, ui), z)
+        h &= z <= zbuf[vi, ui] + occlusion_tol_m + 0.03 * z
+    hit[inside] = h
     out[valid] = hit
     return out
 

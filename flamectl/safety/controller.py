@@ -28,11 +28,13 @@ API
 ---
 ``TorchController(robot, safety, events, *, torch_id="torch", state_dir=None, torch_has_watchdog=None,
 heartbeat_period_s=0.1, watchdog_timeout_s=None)``
-    ``watchdog_timeout_s``: wall seconds the loop may stall (default ``safety.watchdog_timeout_s``;
-    with a simulated clock at least :data:`SIM_WATCHDOG_TIMEOUT_S`, as rendering takes wall time).
     ``robot``: :class:`flamectl.hardware.interfaces.Robot` (clock, base, arm, torch, thermal,
     extrinsics); ``safety``: :class:`SafetyConfig`; ``events``: the trial's :class:`EventLog`.
-``from_config(robot, config, events)``: the same, with the lockout file keyed by the torch backend/port.
+    ``torch_id`` keys the persisted lockout (``state_dir``: see :mod:`.lockout`);
+    ``watchdog_timeout_s``: wall seconds the loop may stall (default ``safety.watchdog_timeout_s``;
+    with a simulated clock at least :data:`SIM_WATCHDOG_TIMEOUT_S`, as rendering takes wall time).
+``from_config(robot, config, events)``: the same, keyed by the torch backend/port, heartbeat from
+    ``config.torch.heartbeat_period_s`` — what the mission should use.
 ``arm(commanded_T_arm_ee)``
     idle → armed after checking every interlock (E-stop/keep-alive/lease, base stationary, flange at
     ``commanded_T_arm_ee`` within tolerance, nozzle below the horizon and clear of the keep-out
@@ -56,6 +58,7 @@ heartbeat_period_s=0.1, watchdog_timeout_s=None)``
     closes the gas if a tick takes longer than ``watchdog_timeout_s`` wall time).
 ``shutdown(reason)``: gas closed (if open), read back, → idle (from armed: disarm). Idempotent.
 ``close_gas_now(reason)``: close the gas immediately from any thread (no state lock needed).
+``reset(by)``: clear a lockout (what ``flamectl torch reset`` does to the state file).
 ``state``, ``gas_open``, ``burning_since``, ``status()``; ``add_tick_hook(fn)``: ``fn(controller)`` at the start of
 every tick (fault injection).
 
@@ -64,7 +67,13 @@ Events (``events.emit``; ``t`` is the robot clock): ``torch_state`` {from, to, r
 ``flame_confirmed`` {after_s, source, hot_px}, ``ignition_failed`` {attempt, of},
 ``gas_closed`` {reason, trip, open_s, latency_s: robot-clock seconds since the last tick at which
 everything was fine — an upper bound on the time from the fault's onset to closing},
-``lockout`` {reason}, ``watchdog_trip`` {age_s}, ``ffc`` {cam, action}, ``torch_warning`` {message}.
+``lockout`` {reason}, ``watchdog_trip`` {age_s}, ``ffc`` {cam, action}, ``torch_controller``
+{state, hardware_watchdog, torch} and ``torch_warning`` {message} (at every trial start: a torch
+without a hardware watchdog). Trip names (``interlock.name``, ``gas_closed.trip``): ``estop``,
+``estop_keepalive``, ``lease``, ``base_moving``, ``base_unreachable``, ``arm_pose``, ``arm_moving``,
+``nozzle_horizon``, ``keep_out``, ``person``, ``thermal_frames_lost``, ``ffc_stall``,
+``flame_unsupervisable``, ``flame_lost``, ``ignition_failed``, ``max_burn_time``,
+``torch_unreachable``, ``device_error``, ``watchdog``, ``signal``, ``exception: ...``.
 """
 
 from __future__ import annotations
@@ -570,7 +579,10 @@ class TorchController:
     def _kick(self) -> None:
         """The loop is alive: kick the software watchdog and refresh the torch's dead-man timer."""
         self.watchdog.kick()
-        self.torch.heartbeat()
+        try:
+            self.torch.heartbeat()
+        except HardwareError as err:
+            raise _TripSignal(Trip("torch_unreachable", str(err))) from err
         self._last_hb = time.monotonic()
 
     def _watchdog_beat(self) -> None:
@@ -744,7 +756,10 @@ class TorchController:
             trip = self.supervisor.frames_trip(frames, now) or self._check_interlocks(frames)
             if trip:
                 raise _TripSignal(trip)
-            sensor = self.torch.flame_sensor()
+            try:
+                sensor = self.torch.flame_sensor()
+            except HardwareError as err:
+                raise _TripSignal(Trip("torch_unreachable", str(err))) from err
             ev = self.supervisor.evidence(frames, self._masks, sensor)
             if ev.trip:
                 raise _TripSignal(ev.trip)

@@ -146,7 +146,7 @@ def test_announced_ffc_during_a_long_burn_ends_it_early(
         (lambda r: setattr(r.arm, "fault", True), "arm_pose"),
         (lambda r: r.world.person.__setitem__("cam0", True), "person"),
         (lambda r: r.world.person.__setitem__("cam1", True), "person"),
-        (lambda r: r.ftorch.unplug(), "device_error"),
+        (lambda r: r.ftorch.unplug(), "torch_unreachable"),
     ],
 )
 def test_interlock_trips_while_burning(
@@ -158,7 +158,7 @@ def test_interlock_trips_while_burning(
     fault(robot)
     with pytest.raises(SafetyError, match=name):
         _ticks(controller, 10)
-    if name != "device_error":
+    if name != "torch_unreachable":
         assert not robot.ftorch.gas
     assert robot.ftorch.calls[-2:] in (
         ["close_gas", "igniter_off"],

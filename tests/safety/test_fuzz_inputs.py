@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -27,8 +28,11 @@ from flamectl.io.calibfile import CalibrationFile, load_calibration, save_calibr
 from flamectl.io.capture import Session, SessionWriter
 from flamectl.io.thermal import encode_thermal_png, read_thermal_png
 
+# more examples: FLAMECTL_FUZZ_EXAMPLES=1000 pytest tests/safety/test_fuzz_inputs.py
 FUZZ = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=int(os.environ.get("FLAMECTL_FUZZ_EXAMPLES", "60")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 
 # -- value strategies ----------------------------------------------------------------------------
@@ -546,3 +550,19 @@ def test_config_regressions(tmp_path: Path, section: str, key: str, value: Any) 
     err = _expect_clean(load_config, p)
     assert isinstance(err, FlamectlError)
     assert len(str(err)) < 300
+
+
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d.update({"\n": None}),
+        lambda d: d["base"].update({"bad\nkey": 1}),
+        lambda d: d["arm"].update(calibration="/no/such\nfile.yaml"),
+    ],
+)
+def test_config_errors_stay_on_one_line(tmp_path: Path, mutate: Any) -> None:
+    data = _default_data()
+    mutate(data)
+    p = tmp_path / "c.yaml"
+    p.write_text(_dump(data))
+    assert isinstance(_expect_clean(load_config, p), FlamectlError)

@@ -214,3 +214,23 @@ def test_random_sequences_never_leave_the_gas_open(seq: list[str]) -> None:
     finally:
         w.close()
     assert not w.violations, (seq, w.violations)
+
+
+def test_only_the_controller_opens_the_gas() -> None:
+    """No module but the controller (and torch backends delegating to their base) calls open_gas."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "flamectl"
+    calls = []
+    for path in root.rglob("*.py"):
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            code = line.split("#", 1)[0]
+            if (
+                re.search(r"\.open_gas\(\)", code)
+                and "super().open_gas()" not in code
+                and "``" not in code
+            ):
+                calls.append(f"{path.relative_to(root)}:{n}")
+    assert len(calls) == 1, calls
+    assert calls[0].startswith("safety/controller.py:"), calls
