@@ -40,6 +40,11 @@ def setup_logging(verbosity: int) -> None:
         handlers=[RichHandler(console=err_console, show_path=False, show_time=False)],
         force=True,
     )
+    # Secrets (Spot password, secret-looking environment values) never reach a log line.
+    from flamectl.safety.credentials import install_log_redaction, register_environment_secrets
+
+    register_environment_secrets()
+    install_log_redaction()
 
 
 def quiet() -> bool:

@@ -128,6 +128,12 @@ def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
         status = "[green]ok[/green]" if r.ok else "[bold red]FAIL[/bold red]"
         table.add_row(r.device, r.kind, r.backend, status, escape(r.detail))
     console.print(table)
+    if cfg.torch.backend == "relay" or any(
+        r.kind == "torch" and "no hardware watchdog" in r.detail for r in rows
+    ):
+        from flamectl.safety.controller import NO_WATCHDOG_WARNING
+
+        console.print(f"[yellow]warning:[/yellow] {escape(NO_WATCHDOG_WARNING)}", soft_wrap=True)
     failed = [r for r in rows if not r.ok]
     if failed:
         raise typer.Exit(HardwareError.exit_code)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shared_data import FLAME_SAMPLE, FLAME_SAMPLE_GT, need_shared
 
 from flamectl.flame import FitParams, evaluate_3d, fit_frame
 from flamectl.io.capture import Session
@@ -15,8 +16,6 @@ from flamectl.io.gt import read_truth, read_truth_index
 
 @pytest.fixture(scope="module")
 def sample_fits(request: pytest.FixtureRequest) -> dict[str, list[dict[str, Any]]]:
-    from conftest import FLAME_SAMPLE, FLAME_SAMPLE_GT, need_shared
-
     root: Path = need_shared(FLAME_SAMPLE)
     gt_dir: Path = need_shared(FLAME_SAMPLE_GT)
     s = Session.open(root)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import stat
 import threading
 import time
 from dataclasses import dataclass, field
@@ -78,52 +77,20 @@ class Credentials:
 def load_credentials(
     credentials_file: Path | None = None, environ: dict[str, str] | None = None
 ) -> Credentials:
-    """Credentials from the environment, else from an owner-only file; HardwareError otherwise."""
-    env = os.environ if environ is None else environ
-    user, password = env.get(ENV_USERNAME), env.get(ENV_PASSWORD)
-    if user and password:
-        return Credentials(user, password, "environment")
-    if credentials_file is not None:
-        return _read_credentials_file(Path(credentials_file))
-    msg = (
-        f"Spot credentials missing: set {ENV_USERNAME} and {ENV_PASSWORD}, or point "
-        "base.credentials_file at a file only you can read (chmod 600)"
-    )
-    raise HardwareError(msg)
+    """Credentials from the environment, else from an owner-only file; HardwareError otherwise.
 
+    The reading and permission checks are :mod:`flamectl.safety.credentials`' (one implementation);
+    the password is registered there so the log filter and trial snapshots redact it.
+    """
+    from flamectl.safety.credentials import CredentialsError, load_spot_credentials, register_secret
 
-def _read_credentials_file(path: Path) -> Credentials:
     try:
-        st = path.stat()
-    except OSError as err:
-        msg = f"Spot credentials file {path} cannot be read: {err.strerror}"
-        raise HardwareError(msg) from err
-    if not stat.S_ISREG(st.st_mode):
-        msg = f"Spot credentials file {path} is not a regular file"
-        raise HardwareError(msg)
-    if st.st_mode & 0o077:
-        msg = (
-            f"Spot credentials file {path} is accessible by group/others "
-            f"(mode {stat.S_IMODE(st.st_mode):o}); refusing it: chmod 600 {path}"
-        )
-        raise HardwareError(msg)
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        msg = f"Spot credentials file {path} is not owned by you; refusing it"
-        raise HardwareError(msg)
-    values: dict[str, str] = {}
-    for raw in path.read_text(encoding="utf-8").splitlines():
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        sep = ":" if ":" in line and ("=" not in line or line.index(":") < line.index("=")) else "="
-        key, _, value = line.partition(sep)
-        values[key.strip().lower()] = value.strip().strip("'\"")
-    user = values.get("username") or values.get(ENV_USERNAME.lower())
-    password = values.get("password") or values.get(ENV_PASSWORD.lower())
-    if not user or not password:
-        msg = f"Spot credentials file {path} needs 'username: ...' and 'password: ...' lines"
-        raise HardwareError(msg)
-    return Credentials(user, password, str(path))
+        creds = load_spot_credentials(credentials_file, environ)
+    except CredentialsError as err:
+        raise HardwareError(str(err)) from err
+    password = creds.password.reveal()
+    register_secret(password)
+    return Credentials(creds.username, password, creds.source)
 
 
 # -- pure command building / feedback interpretation --------------------------------------------
