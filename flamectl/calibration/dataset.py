@@ -34,6 +34,7 @@ from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import JsonlAppender, atomic_write_bytes, atomic_write_text, read_jsonl
 from flamectl.io.calibfile import camera_block, parse_camera_block
 from flamectl.io.thermal import DEFAULT_SCALE_K, encode_thermal_png
+from flamectl.io.yamlfile import read_yaml_mapping
 
 FORMAT = "flamectl-handeye/1"
 Array = NDArray[np.float64]
@@ -69,12 +70,8 @@ class HandEyeDataset:
         if not hdr_path.is_file():
             msg = f"{root}: not a hand-eye dataset (no dataset.yaml; create one with calibrate collect)"
             raise CalibrationError(msg)
-        try:
-            hdr = yaml.safe_load(hdr_path.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError) as err:
-            msg = f"{hdr_path}: not valid YAML ({str(err).splitlines()[0]})"
-            raise CalibrationError(msg) from err
-        if not isinstance(hdr, dict) or hdr.get("format") != FORMAT:
+        hdr = read_yaml_mapping(hdr_path, CalibrationError)
+        if hdr.get("format") != FORMAT:
             msg = f"{hdr_path}: expected format: {FORMAT}"
             raise CalibrationError(msg)
         mode = str(hdr.get("mode", "eye-in-hand"))

@@ -391,10 +391,10 @@ class MissionConfig(Section):
         default=0.25, ge=0, le=2, description="hot gas reaches this fraction of the fitted flame's length beyond its tip"
     )
     min_penetration_m: float = Field(
-        default=0.0, ge=0, le=0.5, description="the estimated flame (with its extension when tip-aiming) must reach this far past the weed"
+        default=0.03, ge=0, le=0.5, description="the estimated flame (with its extension when tip-aiming) must reach this far past the weed"
     )
     max_tip_reach_m: float | None = Field(
-        default=0.04, ge=0, le=0.5, description="aim the flame tip at the weed (the paper): the extended flame may reach at most this far past it; None: any height"
+        default=0.09, ge=0, le=0.5, description="aim the flame tip at the weed (the paper): the extended flame may reach at most this far past it; None: any height"
     )
     footprint_margin_m: float = Field(
         default=0.015, ge=0, le=0.2, description="keep the predicted footprint this far inside the weed's box"

@@ -20,6 +20,7 @@ from flamectl.errors import CalibrationError, GeometryError
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import atomic_write_text, to_jsonable
+from flamectl.io.yamlfile import read_yaml_mapping
 
 SUPPORTED_MODELS = ("pinhole",)
 
@@ -108,21 +109,7 @@ class CalibrationFile:
 def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
     """Read and validate a calibration file. Every problem is one :class:`CalibrationError` line."""
     path = Path(path)
-    if not path.is_file():
-        msg = f"{path}: calibration file not found"
-        raise CalibrationError(msg)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
-        first = str(err).splitlines()[0] if str(err) else type(err).__name__
-        msg = f"{path}: not valid YAML ({first})"
-        raise CalibrationError(msg) from err
-    except OSError as err:
-        msg = f"{path}: cannot be read ({err.strerror or err})"
-        raise CalibrationError(msg) from err
-    if not isinstance(data, dict):
-        msg = f"{path}: expected a mapping at the top level"
-        raise CalibrationError(msg)
+    data = read_yaml_mapping(path, CalibrationError, "calibration file not found")
     camera = None
     if "K" in data or "width" in data:
         camera = parse_camera_block(data, str(path), name or path.stem)

@@ -24,6 +24,7 @@ from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import JsonlAppender, atomic_write_text, read_jsonl
 from flamectl.io.calibfile import camera_block, parse_camera_block
 from flamectl.io.thermal import DEFAULT_SCALE_K, read_thermal_png, write_thermal_png
+from flamectl.io.yamlfile import read_yaml_mapping
 
 log = logging.getLogger(__name__)
 
@@ -173,21 +174,9 @@ class Session:
     def open(cls, root: Path | str) -> Session:
         root = Path(root)
         meta_path = root / "session.yaml"
-        if not meta_path.is_file():
-            msg = f"{meta_path}: not found (is {root} a capture session folder?)"
-            raise FormatError(msg)
-        try:
-            meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
-            first = str(err).splitlines()[0] if str(err) else type(err).__name__
-            msg = f"{meta_path}: not valid YAML ({first})"
-            raise FormatError(msg) from err
-        except OSError as err:
-            msg = f"{meta_path}: cannot be read ({err.strerror or err})"
-            raise FormatError(msg) from err
-        if not isinstance(meta, dict):
-            msg = f"{meta_path}: expected a mapping"
-            raise FormatError(msg)
+        meta = read_yaml_mapping(
+            meta_path, FormatError, f"not found (is {root} a capture session folder?)"
+        )
         fmt = meta.get("format")
         if fmt != FORMAT:
             msg = f"{meta_path}: format: expected {FORMAT!r}, got {fmt!r}"

@@ -422,7 +422,7 @@ class Mission:
 
         t = extend_tube(Tube(self.flame_rel[0], self.flame_rel[1]), self.m.flame_extension)
         drop = -float(np.min(t.center[:, 2]))
-        return weed_top_z - self.ground_z + drop - 0.5 * self.m.max_tip_reach_m
+        return weed_top_z - self.ground_z + drop - 0.5 * (self.m.min_penetration_m + self.m.max_tip_reach_m)
 
     def nozzle_target(self, weed_xy: Array, weed_top_z: float) -> Array:
         """Where the nozzle must be (odom x, y) for the estimated flame's heat to land on the weed."""
