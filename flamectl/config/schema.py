@@ -54,7 +54,9 @@ CalibFile = Annotated[Path, AfterValidator(_existing_file)]
 class Section(BaseModel):
     """Base of every config section: unknown keys are errors, values are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
+    )
 
 
 class ThermalCameraConfig(Section):
@@ -104,10 +106,14 @@ class BaseConfig(Section):
     max_speed_mps: float = Field(default=0.5, gt=0, le=1.6)
     estop_timeout_s: float = Field(default=2.0, gt=0)
     # spot backend (flamectl/hardware/real/spot.py)
-    connect_timeout_s: float = Field(default=4.0, gt=0, le=60, description="reach / login / time sync")
+    connect_timeout_s: float = Field(
+        default=4.0, gt=0, le=60, description="reach / login / time sync"
+    )
     rpc_timeout_s: float = Field(default=2.0, gt=0, le=30)
     max_yaw_rate_rad_s: float = Field(default=1.0, gt=0, le=2.0)
-    take_lease: bool = Field(default=False, description="take the lease from another holder (tablet)")
+    take_lease: bool = Field(
+        default=False, description="take the lease from another holder (tablet)"
+    )
     lease_interval_s: float = Field(default=1.0, gt=0, le=10)
     power_off_on_close: bool = Field(default=True, description="sit and cut motor power on close")
 
@@ -168,7 +174,10 @@ class TorchConfig(Section):
         if self.gas_channel == self.igniter_channel:
             msg = "gas_channel and igniter_channel must differ"
             raise ValueError(msg)
-        if self.backend == "relay" and max(self.gas_channel, self.igniter_channel) > self.relay_channels:
+        if (
+            self.backend == "relay"
+            and max(self.gas_channel, self.igniter_channel) > self.relay_channels
+        ):
             msg = f"gas_channel and igniter_channel must be within relay_channels ({self.relay_channels})"
             raise ValueError(msg)
         if self.heartbeat_period_s >= self.unit_timeout_s:
@@ -248,12 +257,19 @@ def _spot_keep_out() -> tuple[KeepOutZone, ...]:
     """Spot's own body, legs and the propane tank (body frame {B}, metres; nominal CAD sizes)."""
     legs = [
         KeepOutZone(name=f"leg_{n}", a_m=(x, y, 0.0), b_m=(x, 1.4 * y, -0.52), radius_m=0.08)
-        for n, x, y in (("fl", 0.30, 0.11), ("fr", 0.30, -0.11), ("hl", -0.30, 0.11), ("hr", -0.30, -0.11))
+        for n, x, y in (
+            ("fl", 0.30, 0.11),
+            ("fr", 0.30, -0.11),
+            ("hl", -0.30, 0.11),
+            ("hr", -0.30, -0.11),
+        )
     ]
     return (
         KeepOutZone(name="body", a_m=(-0.42, 0.0, 0.0), b_m=(0.42, 0.0, 0.0), radius_m=0.17),
         *legs,
-        KeepOutZone(name="gas_tank", a_m=(-0.28, -0.13, 0.17), b_m=(-0.28, 0.13, 0.17), radius_m=0.12),
+        KeepOutZone(
+            name="gas_tank", a_m=(-0.28, -0.13, 0.17), b_m=(-0.28, 0.13, 0.17), radius_m=0.12
+        ),
     )
 
 
@@ -272,17 +288,27 @@ class SafetyConfig(Section):
 
     # ignition and supervision
     ignition_safety_time_s: float = Field(default=3.0, gt=0, le=5.0)
-    max_failed_ignitions: int = Field(default=2, ge=1, le=3, description="consecutive, then lockout")
-    purge_s: float = Field(default=2.0, ge=0, le=60, description="wait after a failed ignition trial")
+    max_failed_ignitions: int = Field(
+        default=2, ge=1, le=3, description="consecutive, then lockout"
+    )
+    purge_s: float = Field(
+        default=2.0, ge=0, le=60, description="wait after a failed ignition trial"
+    )
     flame_loss_timeout_s: float = Field(default=0.5, gt=0, le=0.5)
-    flame_loss_frames: int = Field(default=2, ge=1, le=4, description="consecutive frames without flame")
+    flame_loss_frames: int = Field(
+        default=2, ge=1, le=4, description="consecutive frames without flame"
+    )
     frame_loss_timeout_s: float = Field(default=0.35, gt=0, le=0.5)
     max_burn_s: float = Field(default=10.0, gt=0, le=60)
     flame_threshold_K: float = Field(default=373.15, gt=273.15, lt=2000)
     flame_probe_start_m: float = Field(default=0.04, ge=0, le=0.5)
     flame_probe_end_m: float = Field(default=0.20, gt=0, le=1.0)
-    flame_probe_radius_m: float = Field(default=0.01, gt=0, le=0.2, description="probe radius at the tip")
-    flame_probe_cone_deg: float = Field(default=30.0, ge=0, le=60, description="probe widening (wind)")
+    flame_probe_radius_m: float = Field(
+        default=0.01, gt=0, le=0.2, description="probe radius at the tip"
+    )
+    flame_probe_cone_deg: float = Field(
+        default=30.0, ge=0, le=60, description="probe widening (wind)"
+    )
     nozzle_head_radius_m: float = Field(
         default=0.022, ge=0, le=0.2, description="burner head (hot metal): excluded from the probe"
     )
@@ -294,12 +320,16 @@ class SafetyConfig(Section):
         description="views (with the probe in the image) that must see the flame; 'all' is stricter "
         "but trips when a crosswind blows the flame out of the end-effector camera's view",
     )
-    prefer_flame_sensor: bool = Field(default=True, description="use the TCU's flame sensor if present")
+    prefer_flame_sensor: bool = Field(
+        default=True, description="use the TCU's flame sensor if present"
+    )
     # heartbeat and watchdog
     watchdog_timeout_s: float = Field(default=0.5, gt=0, le=2.0)
     watchdog_period_s: float = Field(default=0.05, gt=0, le=0.5)
     # FFC (Lepton flat-field correction: ~1 s frozen stream, announced ~2 s ahead)
-    ffc_at_arm: bool = Field(default=False, description="trigger an FFC on both cameras at every arm")
+    ffc_at_arm: bool = Field(
+        default=False, description="trigger an FFC on both cameras at every arm"
+    )
     ffc_wait_s: float = Field(default=3.0, gt=0, le=10)
     # interlocks
     estop_keepalive_max_age_s: float = Field(default=1.0, gt=0, le=5.0)
@@ -319,7 +349,9 @@ class SafetyConfig(Section):
     person_temp_min_K: float = Field(default=303.15, gt=0)
     person_temp_max_K: float = Field(default=313.15, gt=0)
     person_min_blob_px: int = Field(default=30, ge=1)
-    person_hot_margin_px: int = Field(default=4, ge=0, le=20, description="cut around hotter pixels")
+    person_hot_margin_px: int = Field(
+        default=4, ge=0, le=20, description="cut around hotter pixels"
+    )
     person_min_width_px: int = Field(default=5, ge=1, le=31, description="thinner is not a person")
     person_min_contrast_K: float = Field(
         default=3.0, ge=0, le=30, description="a person is this much warmer than the background"
@@ -374,37 +406,66 @@ class MissionConfig(Section):
     onnx_class_ids: tuple[int, ...] | None = None
     exg_min: float = Field(default=0.12, ge=0, le=2)
     min_weed_area_px: int = Field(default=30, ge=1)
-    min_target_radius_m: float = Field(default=0.025, gt=0, description="smaller detections are not flamed")
-    min_fit_iou: float = Field(default=0.45, ge=0, le=1, description="flame fits reproducing the views worse are not used")
+    min_target_radius_m: float = Field(
+        default=0.025, gt=0, description="smaller detections are not flamed"
+    )
+    min_fit_iou: float = Field(
+        default=0.45, ge=0, le=1, description="flame fits reproducing the views worse are not used"
+    )
     max_target_height_m: float = Field(
-        default=0.15, gt=0, description="taller plants are not flamed (crops; flaming works on young weeds)"
+        default=0.15,
+        gt=0,
+        description="taller plants are not flamed (crops; flaming works on young weeds)",
     )
     nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
     fit_frames: int = Field(default=5, ge=1, le=50)
     update_frames: int = Field(default=2, ge=0, le=50)
-    refit_before_aim: bool = Field(default=True, description="estimate the flame again at the flaming position")
+    max_flame_length_m: float = Field(
+        default=0.5,
+        gt=0.05,
+        le=3.0,
+        description="longer flame fits are implausible for the torch (~0.4 m at full gas) and not used",
+    )
+    refit_before_aim: bool = Field(
+        default=True, description="estimate the flame again at the flaming position"
+    )
     neighbour_margin_m: float = Field(default=0.03, ge=0)
     aim_footprint: Literal["heat", "section"] = Field(
-        default="heat", description="heat: the flame the ground stops spreads over it; section: the flame's cross-section"
+        default="heat",
+        description="heat: the flame the ground stops spreads over it; section: the flame's cross-section",
     )
     flame_extension: float = Field(
-        default=0.25, ge=0, le=2, description="hot gas reaches this fraction of the fitted flame's length beyond its tip"
+        default=0.25,
+        ge=0,
+        le=2,
+        description="hot gas reaches this fraction of the fitted flame's length beyond its tip",
     )
     min_penetration_m: float = Field(
-        default=0.03, ge=0, le=0.5, description="the estimated flame (with its extension when tip-aiming) must reach this far past the weed"
+        default=0.03,
+        ge=0,
+        le=0.5,
+        description="the estimated flame (with its extension when tip-aiming) must reach this far past the weed",
     )
     max_tip_reach_m: float | None = Field(
-        default=0.09, ge=0, le=0.5, description="aim the flame tip at the weed (the paper): the extended flame may reach at most this far past it; None: any height"
+        default=0.09,
+        ge=0,
+        le=0.5,
+        description="aim the flame tip at the weed (the paper): the extended flame may reach at most this far past it; None: any height",
     )
     footprint_margin_m: float = Field(
-        default=0.015, ge=0, le=0.2, description="keep the predicted footprint this far inside the weed's box"
+        default=0.015,
+        ge=0,
+        le=0.2,
+        description="keep the predicted footprint this far inside the weed's box",
     )
     aim_plane: Literal["plant", "ground"] = Field(
         default="plant", description="footprint plane: the weed's top (from depth) or the ground"
     )
     hotspot_delta_K: float = Field(default=15.0, gt=0)
     survey_range_m: float = Field(default=1.2, gt=0.2, le=5.0)
-    max_explore_steps: int = Field(default=3, ge=0, le=20, description="walks ahead when no weed is in view")
+    max_explore_steps: int = Field(
+        default=3, ge=0, le=20, description="walks ahead when no weed is in view"
+    )
     explore_step_m: float = Field(default=1.0, gt=0.1, le=5.0)
     closeup_height_m: float = Field(default=0.38, gt=0.1, le=1.0)
     max_base_corrections: int = Field(default=2, ge=0, le=5)
@@ -443,13 +504,23 @@ class SimConfig(Section):
     realtime: bool = Field(default=False, description="sleep in real time instead of simulated")
     # weather
     wind: Literal["light", "strong"] = "light"
-    wind_speed_mps: float | None = Field(default=None, ge=0, le=20, description="None: drawn (light 0.3-1, strong 2.5-4.5)")
-    wind_direction_deg: float | None = Field(default=None, description="direction the wind blows toward, world frame; None: drawn")
-    wind_turbulence: float = Field(default=0.3, ge=0, le=2, description="relative std of wind fluctuations")
-    gust_rate_per_min: float | None = Field(default=None, ge=0, description="None: 2 (light), 6 (strong)")
+    wind_speed_mps: float | None = Field(
+        default=None, ge=0, le=20, description="None: drawn (light 0.3-1, strong 2.5-4.5)"
+    )
+    wind_direction_deg: float | None = Field(
+        default=None, description="direction the wind blows toward, world frame; None: drawn"
+    )
+    wind_turbulence: float = Field(
+        default=0.3, ge=0, le=2, description="relative std of wind fluctuations"
+    )
+    gust_rate_per_min: float | None = Field(
+        default=None, ge=0, description="None: 2 (light), 6 (strong)"
+    )
     gust_strength: float = Field(default=0.8, ge=0, le=5)
     ambient_K: float = Field(default=295.15, gt=200, lt=340)
-    soil_excess_K: float = Field(default=4.0, ge=-10, le=40, description="sun-warmed soil above ambient")
+    soil_excess_K: float = Field(
+        default=4.0, ge=-10, le=40, description="sun-warmed soil above ambient"
+    )
     sky_K: float = Field(default=262.0, gt=150, lt=330)
     # field
     field_size_m: tuple[float, float] = (8.0, 6.0)
@@ -459,7 +530,9 @@ class SimConfig(Section):
     # flame
     flame_length_m: float = Field(default=0.40, gt=0.05, le=1.5)
     flame_core_K: float = Field(default=1450.0, gt=500, le=2300, description="peak gas temperature")
-    ignition_success: float = Field(default=0.95, ge=0, le=1, description="chance an ignition attempt lights")
+    ignition_success: float = Field(
+        default=0.95, ge=0, le=1, description="chance an ignition attempt lights"
+    )
     # sensors
     thermal_noise_K: float = Field(default=0.05, ge=0, description="Lepton temporal noise (NETD)")
     thermal_fpn_K: float = Field(default=0.12, ge=0, description="fixed-pattern noise")
@@ -477,7 +550,9 @@ class SimConfig(Section):
     start_standing: bool = True
     # torch unit
     torch_flame_sensor: bool = Field(default=False, description="simulate a dedicated flame sensor")
-    torch_hardware_watchdog: bool = Field(default=False, description="simulate a tcu-style dead-man timer")
+    torch_hardware_watchdog: bool = Field(
+        default=False, description="simulate a tcu-style dead-man timer"
+    )
 
 
 class Config(Section):

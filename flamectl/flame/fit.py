@@ -97,7 +97,8 @@ def simplex_search(
     budget: int,
 ) -> tuple[Array, float, int]:
     """Maximise ``f`` by Nelder–Mead from the simplex ``x0 + steps·e_i``; stops when the simplex is
-    smaller than ``min_steps`` in every coordinate or after ``budget`` evaluations."""
+    smaller than ``min_steps`` in every coordinate or after ``budget`` evaluations. ``f0`` must be
+    ``f(x0)`` (it is not evaluated again)."""
     from scipy.optimize import minimize
 
     n = x0.size
@@ -118,6 +119,8 @@ def simplex_search(
     scaled0 = np.zeros(n)
 
     def gs(z: Array) -> float:
+        if not z.any():  # the simplex's first vertex is the start: f0 is its value already
+            return -f0
         return g(x0 + z * steps)
 
     minimize(
@@ -228,9 +231,10 @@ class _Problem:
         self.A = knot_operator(
             self.u, self.u_knots, self.params.gp_support, self.params.gp_signal_std_m
         )
-        self.viewset = ViewSet(
-            [view_raster(v.camera, scale) for v in self.views], [v.T_cam_nozzle for v in self.views]
-        )
+        rasters = [view_raster(v.camera, scale) for v in self.views]
+        if any(a is not b for a, b in zip(rasters, self.viewset.rasters, strict=True)):
+            # a new raster: a new ViewSet (and prefix tables); same rasters keep the tables
+            self.viewset = ViewSet(rasters, [v.T_cam_nozzle for v in self.views])
 
     def tip(self, x: Array) -> Array:
         cam = self.side.camera

@@ -32,7 +32,7 @@ class SumIoU:
         self.obs = [np.asarray(v.flame & v.valid, dtype=np.bool_) for v in views]
         self.valid = [v.valid for v in views]
         self.n_obs = [int(np.count_nonzero(o)) for o in self.obs]
-        self._tables: dict[int, tuple[ViewSet, NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._tables: dict[int, tuple[ViewSet, NDArray[np.float64]]] = {}
 
     def per_view(self, rendered: Sequence[Mask]) -> list[float]:
         out = []
@@ -54,9 +54,9 @@ class SumIoU:
         key = id(views)
         hit = self._tables.get(key)
         if hit is None or hit[0] is not views:
-            hit = (views, views.table(self.obs), views.table(self.valid))
+            hit = (views, np.stack([views.table(self.obs), views.table(self.valid)]))
             self._tables[key] = hit
-        inter, rend = views.union_sums(pos, sign, hit[1:])
+        inter, rend = views.union_sums(pos, sign, hit[1])
         total = 0.0
         for i, n in enumerate(self.n_obs):
             union = n + rend[i] - inter[i]

@@ -11,6 +11,7 @@ they are true flame boundary.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -57,8 +58,35 @@ class ViewObservation:
         return np.asarray(~self.ignore, dtype=np.bool_)
 
 
+_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask]] = OrderedDict()
+_BURNER_CACHE_SIZE = 8
+
+
 def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
-    """The burner head's silhouette (dilated by ``burner_margin_px``)."""
+    """The burner head's silhouette (dilated by ``burner_margin_px``).
+
+    Cached by camera and pose (a camera rigidly mounted on the torch sees the same mask in every
+    frame); the caller gets a fresh copy."""
+    T = np.ascontiguousarray(T_cam_nozzle, dtype=np.float64)
+    key = (
+        id(camera),
+        T.tobytes(),
+        params.burner_radius_m,
+        params.burner_length_m,
+        params.burner_margin_px,
+    )
+    hit = _BURNER_CACHE.get(key)
+    if hit is not None and hit[0] is camera:
+        _BURNER_CACHE.move_to_end(key)
+        return hit[1].copy()
+    m = _burner_mask(camera, T, params)
+    _BURNER_CACHE[key] = (camera, m.copy())
+    while len(_BURNER_CACHE) > _BURNER_CACHE_SIZE:
+        _BURNER_CACHE.popitem(last=False)
+    return m
+
+
+def _burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
     m = render_cylinder(
         params.burner_radius_m, -params.burner_length_m, 0.0, camera, T_cam_nozzle, scale=1
     )

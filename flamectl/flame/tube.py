@@ -105,7 +105,7 @@ def scan_events(
     np.minimum(ya, height, out=ya)
     yb = ya[nxt]
     c = (yb - ya).astype(np.int64)
-    sgn = np.where(c > 0, -1, 1)
+    sgn = 1 - 2 * (c > 0)
     np.abs(c, out=c)
     off = np.cumsum(c)
     total = int(off[-1])
@@ -308,10 +308,10 @@ class ViewSet:
         return out
 
     def union_sums(
-        self, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Sequence[Array]
+        self, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Sequence[Array] | Array
     ) -> list[list[float]]:
-        """Per table (each a prefix-sum array of :meth:`table`) and view, the sum over the
-        union of the events' runs: ``out[t][v]``."""
+        """Per table (each a prefix-sum array of :meth:`table`; a 2-D array of them stacked is
+        fastest) and view, the sum over the union of the events' runs: ``out[t][v]``."""
         nv = len(self.rasters)
         if pos.size == 0:
             return [[0.0] * nv for _ in tables]
@@ -323,11 +323,17 @@ class ViewSet:
         # the coverage turns positive (a union run starts) and back (it ends), alternately
         tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
         starts = tr[0::2]
-        split = [0, *np.searchsorted(starts, self.flat_base[1:-1]).tolist(), starts.size]
-        out = []
-        for T in tables:
-            run = T[tr[1::2]] - T[starts]
-            out.append([float(run[split[i] : split[i + 1]].sum()) for i in range(nv)])
+        split = np.empty(nv + 1, dtype=np.int64)
+        split[0] = 0
+        split[1:-1] = np.searchsorted(starts, self.flat_base[1:-1])
+        split[-1] = starts.size
+        tabs = tables if isinstance(tables, np.ndarray) else np.stack(tables)
+        run = tabs[:, tr[1::2]]
+        run -= tabs[:, starts]
+        cs = np.zeros((run.shape[0], run.shape[1] + 1))
+        np.cumsum(run, axis=1, out=cs[:, 1:])
+        sums = cs[:, split[1:]] - cs[:, split[:-1]]
+        out: list[list[float]] = sums.tolist()
         return out
 
     def masks(self, pos: NDArray[np.int64], sign: NDArray[np.int64]) -> list[Mask]:
@@ -360,7 +366,7 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
     r = np.asarray(radius, dtype=np.float64)
     C = center @ views.RsT
     C += views.ts[:, None, :]  # (V, N, 3)
-    d2 = np.einsum("vnk,vnk->vn", C, C)
+    d2 = (C * C).sum(axis=-1)
     inv = 1.0 / np.sqrt(d2)
     st = r * inv  # sin θ
     inside = st >= 1.0 - 1e-9  # the camera is in the ball: it sees nothing but flame
@@ -411,7 +417,9 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
             rim_H = center[0] + (rc * _AREA_SCALE) * (_COS[:, None] * u1 + _SIN[:, None] * u2)
             rim = rim_H @ views.RKT + views.tKT[:, None, :]  # (V, m, 3)
             rim_px = rim[..., :2] / np.maximum(rim[..., 2:], _NEAR_M)
-            rim_px = np.clip(rim_px, -_CLIP, _CLIP).astype(np.float32)
+            np.maximum(rim_px, -_CLIP, out=rim_px)
+            np.minimum(rim_px, _CLIP, out=rim_px)
+            rim_px = rim_px.astype(np.float32)
             if not cone:
                 # ball 0's outline points in front of the cut: (P − C0) ∝ cos θ·ring − sin θ·a
                 a0c = views.Rs @ a0  # (V, 3)
@@ -431,8 +439,7 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
                     pts.append(out[v, 0][front[v]])
                 polys.append(hull(np.concatenate(pts)))
                 pview.append(v)
-                for i in range(n - 2):
-                    polys.append(hull(pairs[v, i]))
+                polys.extend([hull(p) for p in pairs[v]])
                 pview.extend([v] * (n - 2))
         else:
             for v in range(nv):

@@ -387,7 +387,6 @@ def plan_aim(
     gives a footprint, or none of the candidates is reachable.
     """
     R = np.asarray(R_odom_nozzle, dtype=np.float64)
-    cz = float(target.center[2])
     h_lo = lowest_reachable_height(R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed)
     if h_lo is None:
         # the nozzle is not above the weed but where the flame's tip is carried off (wind)
@@ -400,13 +399,33 @@ def plan_aim(
         msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
         raise AimError(msg)
     cands = _score_heights(
-        tube, R, target, h_lo, max_nozzle_height_m, height_step_m, cell_m, spill_weight, model,
-        extension, min_penetration_m, max_tip_reach_m,
+        tube,
+        R,
+        target,
+        h_lo,
+        max_nozzle_height_m,
+        height_step_m,
+        cell_m,
+        spill_weight,
+        model,
+        extension,
+        min_penetration_m,
+        max_tip_reach_m,
     )
     if not cands and max_tip_reach_m is not None:
         cands = _score_heights(
-            tube, R, target, h_lo, max_nozzle_height_m, height_step_m, cell_m, spill_weight,
-            model, extension, 0.0, None,
+            tube,
+            R,
+            target,
+            h_lo,
+            max_nozzle_height_m,
+            height_step_m,
+            cell_m,
+            spill_weight,
+            model,
+            extension,
+            0.0,
+            None,
         )
     if not cands:
         msg = (

@@ -19,11 +19,18 @@ Stages (each emits events into the trial folder, see :mod:`flamectl.mission.tria
    turns out to be a crop). ``weed_located`` (``target_rejected``).
 5. ``flame_fit`` again at the flaming position (``flame_update``): the estimate updated here and
    now; then ``aim`` — the nozzle position whose predicted heat footprint is centred on the weed
-   and stays inside its box (:func:`.aim.plan_aim`); the arm moves there, the torch burns for
+   and stays inside its box (:func:`.aim.plan_aim`), from the height where the estimated flame's tip
+   (continued by ``flame_extension``: the hot gas past the visible flame) just reaches the weed
+   (the paper's flame-tip approach, ``min_penetration_m`` .. ``max_tip_reach_m`` past its top; the
+   base stand-off is planned for that height); the arm moves there, the torch burns for
    ``dwell_s`` (its pairs are recorded and fitted afterwards, ``aim_fit``), the arm retreats.
    ``aim``, ``burn_end``.
 6. ``verify`` — post-flame thermal image from the close-up pose, hot spot, reprojection into the
-   RGB close-up, precision and centre offset (:mod:`.verify`). ``verified``.
+   RGB close-up (occlusion-checked), precision (top-down: inside the weed's box carried onto the
+   plane of its top) and centre offset (:mod:`.verify`). ``verified``.
+
+Flame fits longer than ``max_flame_length_m`` are implausible for the torch and not used; if the
+pre-aim refit finds no safe parking pose, the first estimate is kept (``flame_update_skipped``).
 
 The torch is only ever driven through :class:`flamectl.safety.TorchController` (arm / burn /
 shutdown), whose context closes the gas on any exit; the arm never moves while the gas is open.
@@ -422,7 +429,12 @@ class Mission:
 
         t = extend_tube(Tube(self.flame_rel[0], self.flame_rel[1]), self.m.flame_extension)
         drop = -float(np.min(t.center[:, 2]))
-        return weed_top_z - self.ground_z + drop - 0.5 * (self.m.min_penetration_m + self.m.max_tip_reach_m)
+        return (
+            weed_top_z
+            - self.ground_z
+            + drop
+            - 0.5 * (self.m.min_penetration_m + self.m.max_tip_reach_m)
+        )
 
     def nozzle_target(self, weed_xy: Array, weed_top_z: float) -> Array:
         """Where the nozzle must be (odom x, y) for the estimated flame's heat to land on the weed."""
@@ -738,16 +750,21 @@ class Mission:
         good = [
             (t.center @ Rp.T, t.radius)
             for t, rec in zip(est.tubes, [r for r in est.records if "error" not in r], strict=True)
-            if fit_iou(rec) >= self.m.min_fit_iou
+            if fit_iou(rec) >= self.m.min_fit_iou and tube_length(t) <= self.m.max_flame_length_m
         ]
         self.ev.emit(
             "flame_fit_summary", stage=stage, roll_deg=roll, n_good=len(good), **est.summary()
         )
         self.good_fits.extend(good)
         if not self.good_fits:
-            msg = f"flame_fit: no fit reproduces the thermal views (IoU >= {self.m.min_fit_iou:g})"
+            msg = (
+                f"flame_fit: no fit reproduces the thermal views (IoU >= {self.m.min_fit_iou:g}) "
+                f"with a plausible length (<= {self.m.max_flame_length_m:g} m)"
+            )
             raise StageError(msg)
-        med = mean_tube([Tube(c, r) for c, r in self.good_fits[-2 * self.m.fit_frames :]])
+        med = mean_tube(
+            consensus([Tube(c, r) for c, r in self.good_fits[-2 * self.m.fit_frames :]])
+        )
         self.flame_rel = (med.center, med.radius)
         return est
 
@@ -849,6 +866,9 @@ class Mission:
             self.closeup_T_odom_rgbd,
             self.weed.center_odom,
             thr,
+            region_odom=box_on_plane(
+                bbox, pre.intrinsics, self.closeup_T_odom_rgbd, float(self.weed.center_odom[2])
+            ),
         )
         ses = self.td.session(self.thermal_cams, self.threshold_K)
         ses.add(
@@ -885,7 +905,7 @@ class Mission:
         if vr.precision is None:
             msg = "verify: no hot spot in the post-flame thermal image"
             raise StageError(msg)
-        if vr.hot_in_box_px == 0:
+        if vr.precision <= 0.0:
             msg = "verify: the only hot spot in view is off the weed (the flame missed it)"
             raise StageError(msg)
         return {
@@ -967,6 +987,23 @@ class Mission:
         self.stow()
         out["sim_time_s"] = round(self.robot.clock.now() - t0, 3)
         return out
+
+
+def consensus(tubes: list[Tube], min_tol_m: float = 0.04) -> list[Tube]:
+    """The fits that agree: tips within ``max(min_tol_m, 2 × median deviation)`` of the median tip
+    (a fit caught on a flicker or a partial view is dropped before the point-wise median)."""
+    if len(tubes) < 3:
+        return tubes
+    tips = np.array([t.center[-1] for t in tubes])
+    dev = np.linalg.norm(tips - np.median(tips, axis=0), axis=1)
+    tol = max(min_tol_m, 2.0 * float(np.median(dev)))
+    keep = [t for t, d in zip(tubes, dev, strict=True) if d <= tol]
+    return keep or tubes
+
+
+def tube_length(t: Tube) -> float:
+    """Length (m) of a tube's centre line."""
+    return float(np.sum(np.linalg.norm(np.diff(np.asarray(t.center), axis=0), axis=1)))
 
 
 def fit_iou(rec: dict[str, Any]) -> float:

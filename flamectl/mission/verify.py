@@ -7,8 +7,12 @@ the depth: every RGB pixel with depth is back-projected to 3-D, mapped into the 
 
 Metrics (Table II):
 
-- ``precision`` = |hot ∩ box| / |hot| over RGB pixels: the share of the flamed area inside the
-  detected weed bounding box (0..1).
+- ``precision`` = |hot ∩ box| / |hot|: the share of the flamed area inside the detected weed
+  bounding box (0..1). With ``region_odom`` (the box carried onto the plane of the weed's top, as
+  the aim planner uses it) it is measured on the ground, top-down: the hot RGB pixels' 3-D points,
+  each weighted by its footprint (depth²), inside the region in (x, y). Without it, over RGB
+  pixels (``precision_image``, always reported too): that one is biased by the close-up's slant —
+  hot ground between the leaves of a tall weed appears beside the canopy's image box.
 - ``center_offset_cm``: the horizontal distance (in the odom frame's ground plane) between the weed
   centre (from localisation) and the hot spot's centre (the mean 3-D point of the hot RGB pixels).
 """
@@ -129,6 +133,7 @@ class VerifyResult:
     hot_px: int
     hot_in_box_px: int
     threshold_K: float
+    precision_image: float | None = None
 
     def to_record(self) -> dict[str, object]:
         return {
@@ -141,6 +146,7 @@ class VerifyResult:
             "hot_px": self.hot_px,
             "hot_in_box_px": self.hot_in_box_px,
             "threshold_K": self.threshold_K,
+            "precision_image": self.precision_image,
         }
 
 
@@ -162,9 +168,10 @@ def evaluate(
     T_odom_rgbd: Array,
     weed_center_odom: Array,
     threshold_K: float = float("nan"),
+    region_odom: Array | None = None,
 ) -> VerifyResult:
     """The paper's two metrics for a hot-spot mask in the RGB view (see the module docstring)."""
-    prec, n_hot, n_in = precision_in_box(hot_rgb, bbox)
+    prec_img, n_hot, n_in = precision_in_box(hot_rgb, bbox)
     if n_hot == 0:
         return VerifyResult(None, None, None, None, 0, 0, threshold_K)
     v, u = np.nonzero(hot_rgb)
@@ -172,10 +179,18 @@ def evaluate(
     P, valid = rgbd_points(depth_m, rgb)
     sel = hot_rgb & valid
     if not np.any(sel):
-        return VerifyResult(prec, None, center_px, None, n_hot, n_in, threshold_K)
-    c_odom = transform_points(T_odom_rgbd, P[sel]).mean(axis=0)
+        return VerifyResult(prec_img, None, center_px, None, n_hot, n_in, threshold_K, prec_img)
+    X = transform_points(T_odom_rgbd, P[sel])
+    wgt = np.asarray(depth_m, dtype=np.float64)[sel] ** 2  # a pixel's footprint on the surface
+    c_odom = (X * wgt[:, None]).sum(axis=0) / wgt.sum()
     w = np.asarray(weed_center_odom, dtype=np.float64)
     offset_cm = float(np.linalg.norm(c_odom[:2] - w[:2]) * 100.0)
+    prec = prec_img
+    if region_odom is not None:
+        from flamectl.mission.aim import polygon_depth
+
+        inside = polygon_depth(X[:, :2], np.asarray(region_odom, dtype=np.float64)) >= 0.0
+        prec = float(wgt[inside].sum() / wgt.sum())
     return VerifyResult(
         prec,
         offset_cm,
@@ -184,6 +199,7 @@ def evaluate(
         n_hot,
         n_in,
         threshold_K,
+        prec_img,
     )
 
 

@@ -157,3 +157,49 @@ def test_mean_tube_is_pointwise_median() -> None:
     a, b, c = bent_tube(0.3, 0.1), bent_tube(0.3, 0.2), bent_tube(0.3, 0.9)
     m = mean_tube([a, b, c])
     np.testing.assert_allclose(m.center, b.center)
+
+
+def test_tip_aim_puts_the_flame_tip_at_the_weed() -> None:
+    """With ``max_tip_reach_m`` the (extended) flame ends just past the target plane: the nozzle is
+    higher than the coverage-greedy choice, which pushes the flame into the ground."""
+    tube = bent_tube(0.3, 0.0)  # straight down, 30 cm
+    R = nozzle_rotation(0.0, 0.0)
+    target = AimTarget((0.5, 0.0, 0.05), 0.08, 0.0)
+    arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
+    greedy = plan_aim(tube, R, target, arm, min_nozzle_height_m=0.12, extension=0.25)
+    tip = plan_aim(
+        tube,
+        R,
+        target,
+        arm,
+        min_nozzle_height_m=0.12,
+        extension=0.25,
+        min_penetration_m=0.02,
+        max_tip_reach_m=0.06,
+    )
+    reach = 0.3 * 1.25  # the extended flame's length
+    depth_past = reach - (tip.height_m - target.center[2])
+    assert 0.02 - 0.006 <= depth_past <= 0.06 + 0.006
+    assert tip.height_m > greedy.height_m + 0.05
+    assert tip.footprint_area_m2 <= greedy.footprint_area_m2 + 1e-12
+    np.testing.assert_allclose(tip.footprint_center, target.center[:2], atol=1e-9)
+
+
+def test_tip_aim_falls_back_when_the_band_is_out_of_reach() -> None:
+    """A flame too short for any height in the band: every height is scored instead."""
+    tube = bent_tube(0.3, 0.0)
+    R = nozzle_rotation(0.0, 0.0)
+    target = AimTarget((0.5, 0.0, 0.0), 0.08, 0.0)
+    arm = ArmModel(reach_ik(), LO, HI, np.eye(4), np.eye(4))
+    plan = plan_aim(
+        tube,
+        R,
+        target,
+        arm,
+        min_nozzle_height_m=0.34,
+        max_nozzle_height_m=0.6,
+        extension=0.25,
+        min_penetration_m=0.05,
+        max_tip_reach_m=0.06,
+    )
+    assert 0.34 - 1e-9 <= plan.height_m < 0.375

@@ -141,3 +141,20 @@ def test_signal_while_burning_closes_the_gas_first_and_finalises(tmp_path: Path,
     assert closes, "the gas was not closed after it opened"
     assert closes[0] < names.index("aborted")  # torch off first, then the folder finalised
     assert not list(out.glob("run-*/trial-002"))  # the run stopped: no next trial
+
+
+def test_consensus_drops_a_stray_fit_and_length_helper() -> None:
+    import numpy as np
+
+    from flamectl.flame.tube import Tube
+    from flamectl.mission.trial import consensus, tube_length
+
+    def straight(tip_x: float, length: float = 0.3) -> Tube:
+        s = np.linspace(0, 1, 8)[:, None]
+        return Tube(s * np.array([[tip_x, 0.0, length]]), np.full(8, 0.02))
+
+    tubes = [straight(0.01), straight(0.0), straight(-0.01), straight(0.25, 0.6)]
+    kept = consensus(tubes)
+    assert len(kept) == 3 and all(float(t.center[-1, 0]) < 0.1 for t in kept)
+    assert consensus(tubes[:2]) == tubes[:2]
+    assert abs(tube_length(straight(0.0)) - 0.3) < 1e-9

@@ -108,3 +108,30 @@ def test_overlay_draws_box_and_red() -> None:
     out = overlay(img, hot, (2.0, 2.0, 18.0, 18.0))
     assert out[10, 10, 2] > 100 and out[10, 10, 1] == 0
     assert tuple(out[2, 10]) == (0, 255, 0)
+
+
+def test_reprojection_skips_ground_hidden_behind_a_leaf() -> None:
+    """Soil that the thermal camera cannot see (behind a raised leaf) does not take the leaf's heat."""
+    rgb = _cam(160, 120, 120.0, "rgb")
+    th = _cam(80, 60, 60.0, "th")
+    T_odom_rgbd = look_at([0.0, 0.0, 0.8], [0.0, 0.0, 0.0], up=(1.0, 0.0, 0.0))
+    T_odom_th = look_at([0.3, 0.0, 0.6], [0.0, 0.0, 0.0], up=(1.0, 0.0, 0.0))  # oblique view
+    rays = rgb.pixel_rays @ T_odom_rgbd[:3, :3].T
+    # ground z = 0, with a 10 cm high leaf (disc of radius 5 cm at the origin)
+    s_g = -T_odom_rgbd[2, 3] / rays[..., 2]
+    s_l = (0.10 - T_odom_rgbd[2, 3]) / rays[..., 2]
+    pl = T_odom_rgbd[:3, 3] + s_l[..., None] * rays
+    on_leaf = np.hypot(pl[..., 0], pl[..., 1]) < 0.05
+    s = np.where(on_leaf, s_l, s_g)
+    depth = (s * rgb.pixel_rays[..., 2]).astype(np.float32)
+    # the thermal camera sees the hot leaf (and nothing else hot)
+    ray_th = th.pixel_rays @ T_odom_th[:3, :3].T
+    s_th = (0.10 - T_odom_th[2, 3]) / ray_th[..., 2]
+    p_th = T_odom_th[:3, 3] + s_th[..., None] * ray_th
+    hot_th = np.hypot(p_th[..., 0], p_th[..., 1]) < 0.05
+    T_th_rgbd = compose(invert(T_odom_th), T_odom_rgbd)
+    naive = reproject_mask(hot_th, th, depth, rgb, T_th_rgbd, occlusion_tol_m=None)
+    hot = reproject_mask(hot_th, th, depth, rgb, T_th_rgbd)
+    assert np.count_nonzero(naive & ~on_leaf) > 20  # the leaf's shadow on the soil
+    assert np.count_nonzero(hot & ~on_leaf) < 0.2 * np.count_nonzero(naive & ~on_leaf)
+    assert np.count_nonzero(hot & on_leaf) > 0.8 * np.count_nonzero(on_leaf)
