@@ -212,7 +212,8 @@ class ArcFamily:
     def points_from_tip(self, tip: ArrayLike, u: Array) -> tuple[Array, float]:
         """Points (M, 3) at arc-length fractions ``u`` (M,) of the arc that ends at ``tip``, and
         its length (the search's fast path: no curve object)."""
-        tx, ty, tz = float(tip[0]), float(tip[1]), max(float(tip[2]), _MIN_NORM)  # type: ignore[index]
+        t = np.asarray(tip, dtype=np.float64)
+        tx, ty, tz = float(t[0]), float(t[1]), max(float(t[2]), _MIN_NORM)
         rho = math.hypot(tx, ty)
         n = math.sqrt(rho * rho + tz * tz)
         ha = math.asin(min(rho / n, 1.0))  # α/2

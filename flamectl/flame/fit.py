@@ -242,7 +242,8 @@ class _Problem:
         d = self._R_H_side @ d
         d *= x[2] / np.sqrt(d @ d)
         d += self._o_side
-        return d
+        out: Array = d
+        return out
 
     def x_from_tip(self, tip: Array, logw: Array) -> Array | None:
         """Search variables of a tip (3,) in {H}: its *ideal* (undistorted) pixel in the side

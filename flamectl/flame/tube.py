@@ -21,6 +21,7 @@ import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -352,7 +353,9 @@ class ViewSet:
         return out
 
 
-def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Array], list[int]]:
+def tube_polygons(
+    center: Array, radius: Array, views: ViewSet
+) -> tuple[list[NDArray[Any]], list[int]]:
     """The tube's convex pieces projected into every view: hull polygons (k, 1, 2) in raster
     coordinates (float32, clockwise as seen in the image) and each one's view index.
 
@@ -389,7 +392,8 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
     M[..., 2, 2] = ax * e1y
     Q = _PHI_MAT @ (M @ views.KT[:, None])  # (V, N, m, 3): homogeneous raster coordinates
     out = (Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)).astype(np.float32)  # (V, N, m, 2)
-    polys: list[Array] = []
+    # hull polygons are float32 (what cv2.convexHull returns for float32 points)
+    polys: list[NDArray[Any]] = []
     pview: list[int] = []
     hull = cv2.convexHull
     if n == 1:
@@ -447,7 +451,8 @@ def tube_polygons(center: Array, radius: Array, views: ViewSet) -> tuple[list[Ar
                     polys.append(hull(pairs[v, i]))
                 pview.extend([v] * (n - 2))
     if any_inside:
-        for v in np.nonzero(inside.any(axis=1))[0]:
+        for vi in np.nonzero(inside.any(axis=1))[0]:
+            v = int(vi)
             hgt, wd = views.rasters[v].size
             rect = [[-1, -1], [wd + 1, -1], [wd + 1, hgt + 1], [-1, hgt + 1]]
             polys.append(np.array(rect, np.float32).reshape(4, 1, 2))
