@@ -380,7 +380,8 @@ def plan_aim(
 
     ``max_tip_reach_m`` (the paper's "approach the weed centre with the flame tip"): only heights
     where the flame — continued by ``extension`` as its hot gas is — ends at the target plane are
-    scored, reaching at least ``min_penetration_m`` and at most ``max_tip_reach_m`` past it. A flame
+    scored: its lowest point at least ``min_penetration_m`` and at most ``max_tip_reach_m`` below it
+    (a depth, not a path length, so that a wind-bent flame is not left grazing the weed). A flame
     pushed deeper into the ground spreads over it far beyond its cross-section (a wall jet), which
     no footprint model predicts well. If no reachable height satisfies the band, every height is
     scored (a short flame from the highest reachable pose is better than none). Raises :class:`AimError` if no reachable height
@@ -472,16 +473,15 @@ def _score_heights(
     h = h_lo
     while h <= h_hi + 1e-9:
         nozzle_z = target.ground_z + h
-        if min_penetration_m > 0 or max_tip_reach_m is not None:
-            pen = penetration(reach_tube, R, cz - nozzle_z)
-            if pen < min_penetration_m or (max_tip_reach_m is not None and pen > max_tip_reach_m):
+        if max_tip_reach_m is not None:
+            # tip-aiming: how deep the (extended) flame's lowest point gets below the target plane
+            depth = (cz - nozzle_z) - float(np.min((reach_tube.center @ R.T)[:, 2]))
+            if depth < min_penetration_m or depth > max_tip_reach_m:
                 h += step
                 continue
-            if max_tip_reach_m is not None and pen <= 0.0 and min_penetration_m <= 0.0:
-                low_z = float(np.min((reach_tube.center @ R.T)[:, 2]))
-                if low_z > cz - nozzle_z + 0.01:  # the flame ends more than 1 cm above the plane
-                    h += step
-                    continue
+        elif min_penetration_m > 0 and penetration(tube, R, cz - nozzle_z) < min_penetration_m:
+            h += step
+            continue
         if model == "heat":
             fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
         else:

@@ -853,7 +853,10 @@ class Mission:
         T_odom_th = ch.T_odom_cam(cam)
         intr = self.thermal_cams[cam]
         burner = self.burner_mask(cam, ch)
-        hot_th, thr = hotspot_mask(tf.temp_K, self.m.hotspot_delta_K, exclude=burner)
+        # every hot region counts (heat blown off the weed in a second patch is flamed area too)
+        hot_th, thr = hotspot_mask(
+            tf.temp_K, self.m.hotspot_delta_K, exclude=burner, keep="all", min_area_px=3
+        )
         pre = self.closeup_frame
         T_th_rgbd = compose(invert(T_odom_th), self.closeup_T_odom_rgbd)
         hot_rgb = reproject_mask(hot_th, intr, pre.depth_m, pre.intrinsics, T_th_rgbd)

@@ -161,6 +161,10 @@ def read_fits_lenient(path: Path, inputs: Inputs) -> dict[str, list[dict[str, An
     for w in warnings:
         inputs.skip(path, w.removeprefix(f"{path}:").strip() if w.startswith(str(path)) else w)
     default = _model_from_name(path)
+    if default is None:
+        # error records need not name their model: take the file's one model if it has one
+        named = {str(r["model"]) for r in records if r.get("model") and "error" not in r}
+        default = named.pop() if len(named) == 1 else None
     by_model: dict[str, list[dict[str, Any]]] = {}
     for n, rec in enumerate(records, start=1):
         if "id" not in rec:

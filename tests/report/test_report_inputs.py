@@ -129,3 +129,17 @@ def test_error_records_count_as_failed_fits(tmp_path: Path) -> None:
     assert (c.n, c.n_failed, c.precision) == (0, 2, None)
     assert rep.table1.cell("arc", "overall").n_failed == 2
     assert rep.table1.cell("arc", "light").n == 1
+
+
+def test_error_records_without_a_model_join_their_files_model(tmp_path: Path) -> None:
+    """The spec's error record is just {id, error}: it counts against the file's one model."""
+    import json
+
+    from flamectl.report.collect import Inputs, read_fits_lenient
+
+    ok = {"id": "1", "model": "arc", "center": [[0, 0, 0], [0, 0, 0.1]], "radius": [0.01, 0.02]}
+    p = tmp_path / "fits.jsonl"
+    p.write_text(json.dumps(ok) + "\n" + json.dumps({"id": "2", "error": "no flame"}) + "\n")
+    by_model = read_fits_lenient(p, Inputs())
+    assert list(by_model) == ["arc"]
+    assert [r["id"] for r in by_model["arc"]] == ["1", "2"]
