@@ -116,8 +116,8 @@ FFC_RIDE_S = 1.5
 """A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
 
 NO_WATCHDOG_WARNING = (
-    "the torch has no hardware watchdog (plain relay board): the software watchdog thread is the "
-    "only guard, and a crashed or killed host leaves the gas as it was"
+    "the torch has no hardware watchdog (a plain relay board, or the simulated one): the software "
+    "watchdog thread is the only guard, and a crashed or killed host leaves the gas as it was"
 )
 
 
