@@ -96,7 +96,7 @@ def fit_pairs(
         try:
             res = fit_frame(images, cameras, pair.T_cam_nozzle, threshold_K, params, model)
         except (FitError, GeometryError, ValueError) as err:
-            rec: dict[str, Any] = {"id": pair.frame_id, "error": str(err)}
+            rec: dict[str, Any] = {"id": pair.frame_id, "model": model, "error": str(err)}
             est.errors.append(str(err))
         else:
             rec = res.record(pair.frame_id)
