@@ -231,6 +231,29 @@ class ArcFamily:
             out[:, 2] = length * u
         return out, length
 
+    def points_from_tips(self, tips: Array, u: Array) -> tuple[Array, Array]:
+        """:meth:`points_from_tip` of tips (K, 3): points (K, M, 3) and lengths (K,)."""
+        t = np.asarray(tips, dtype=np.float64)
+        tx, ty = t[:, 0], t[:, 1]
+        tz = np.maximum(t[:, 2], _MIN_NORM)
+        rho = np.hypot(tx, ty)
+        n = np.sqrt(rho * rho + tz * tz)
+        ha = np.arcsin(np.minimum(rho / n, 1.0))
+        bent = ha > 1e-9
+        has = np.where(bent, ha, 1.0)
+        length = np.where(bent, n * has / np.sin(has), n)
+        R = 0.5 * length / has
+        sh = np.sin(has[:, None] * u)
+        h = (2.0 * R)[:, None] * sh * sh
+        rs = np.where(bent, rho, 1.0)
+        out = np.empty((t.shape[0], u.size, 3))
+        out[..., 0] = np.where(bent[:, None], h * (tx / rs)[:, None], 0.0)
+        out[..., 1] = np.where(bent[:, None], h * (ty / rs)[:, None], 0.0)
+        out[..., 2] = np.where(
+            bent[:, None], R[:, None] * np.sin((2.0 * has)[:, None] * u), length[:, None] * u
+        )
+        return out, length
+
 
 class LineFamily:
     """The straight-line baseline, parametrised by its midpoint ``X_M``."""

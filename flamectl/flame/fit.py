@@ -17,7 +17,9 @@
 
 Every candidate is scored without drawing an image: the tube's convex pieces are scan-converted
 into coverage events (:func:`.tube.tube_runs`) and the objective sums prefix tables of the
-observations over their union (:meth:`.objective.SumIoU.score_events`).
+observations over their union (:meth:`.objective.SumIoU.score_events`). Moves that are known in
+advance (the starts, initial simplices, shrinks, every coordinate move of a pattern-search round)
+are scored as one batch (:meth:`_Problem.batch`, :func:`.tube.tube_runs_batch`).
 
 The curve family, the width model and the objective are pluggable (:data:`.curves.CURVES`,
 :class:`.width.WidthModel`, :data:`.objective.OBJECTIVES`).
@@ -39,7 +41,7 @@ from flamectl.flame.objective import Objective, make_objective, precision_iou
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
-from flamectl.flame.tube import ViewSet, render_views, tube_runs, view_raster
+from flamectl.flame.tube import ViewSet, render_views, tube_runs, tube_runs_batch, view_raster
 from flamectl.flame.width import (
     GPWidth,
     ThinPlateGP,
@@ -191,7 +193,144 @@ def compass_search(
     return x, fx, used
 
 
-_SEARCH = simplex_search
+def batched_simplex_search(
+    f: Callable[[Array], float],
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+    fb: Callable[[Array], Array] | None = None,
+) -> tuple[Array, float, int]:
+    """:func:`simplex_search` (scipy's Nelder–Mead, adaptive for n > 4) with the initial simplex
+    and shrink steps scored as one batch by ``fb`` (K, n) → (K,); single moves use ``f``."""
+    n = x0.size
+    if fb is None:
+        return simplex_search(f, x0, f0, steps, min_steps, budget)
+    if n > 4:
+        chi, psi, sigma = 1 + 2 / n, 0.75 - 1 / (2 * n), 1 - 1 / n
+    else:
+        chi, psi, sigma = 2.0, 0.5, 0.5
+    tol = min_steps / np.maximum(steps, 1e-300)
+    xatol = float(np.min(tol))
+    sim = np.vstack([np.zeros(n), np.eye(n)])  # scaled coordinates
+    used = n  # the first vertex's value is given; scipy counts it too
+    fs = np.empty(n + 1)
+    fs[0] = -f0
+    fs[1:] = -fb(x0 + sim[1:] * steps)
+
+    def g(z: Array) -> float:
+        nonlocal used
+        used += 1
+        return -f(x0 + z * steps)
+
+    while used + 1 < budget:
+        order = np.argsort(fs, kind="stable")
+        sim, fs = sim[order], fs[order]
+        if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fs[0] - fs[1:])) <= 1e-4:
+            break
+        xbar = sim[:-1].mean(axis=0)
+        xr = 2 * xbar - sim[-1]
+        fr = g(xr)
+        shrink = False
+        if fr < fs[0]:
+            xe = (1 + chi) * xbar - chi * sim[-1]
+            fe = g(xe)
+            if fe < fr:
+                sim[-1], fs[-1] = xe, fe
+            else:
+                sim[-1], fs[-1] = xr, fr
+        elif fr < fs[-2]:
+            sim[-1], fs[-1] = xr, fr
+        elif fr < fs[-1]:
+            xc = (1 + psi) * xbar - psi * sim[-1]
+            fc = g(xc)
+            if fc <= fr:
+                sim[-1], fs[-1] = xc, fc
+            else:
+                shrink = True
+        else:
+            xcc = (1 - psi) * xbar + psi * sim[-1]
+            fcc = g(xcc)
+            if fcc < fs[-1]:
+                sim[-1], fs[-1] = xcc, fcc
+            else:
+                shrink = True
+        if shrink:
+            sim[1:] = sim[0] + sigma * (sim[1:] - sim[0])
+            fs[1:] = -fb(x0 + sim[1:] * steps)
+            used += n
+    k = int(np.argmin(fs))
+    if -fs[k] > f0:
+        return x0 + sim[k] * steps, float(-fs[k]), used
+    return x0.copy(), f0, used
+
+
+def batched_compass_search(
+    fb: Callable[[Array], Array],
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+) -> tuple[Array, float, int]:
+    """Maximise by batched pattern search: each round scores, as one batch, every ±step move on
+    the coordinates whose step is still above ``min_steps`` and the pattern move (the last
+    round's displacement repeated, which follows valleys diagonal to the axes); the best gain is
+    taken, then the sum of all gaining coordinate moves is tried. A round without gain halves the
+    steps. Stops when every step is below ``min_steps`` or after ``budget`` evaluations."""
+    x, fx = x0.copy(), f0
+    st = steps.astype(np.float64).copy()
+    used = 0
+    n = x.size
+    disp = np.zeros(n)
+    while used < budget and np.any(st >= min_steps):
+        act = np.flatnonzero(st >= min_steps)
+        m = act.size
+        pattern = bool(disp.any())
+        Y = np.repeat(x[None], 2 * m + pattern, axis=0)
+        Y[np.arange(m), act] += st[act]
+        Y[m + np.arange(m), act] -= st[act]
+        if pattern:
+            Y[-1] += disp
+        fy = fb(Y)
+        used += Y.shape[0]
+        k = int(np.argmax(fy))
+        if fy[k] <= fx + 1e-12:
+            st *= 0.5
+            disp[:] = 0.0
+            continue
+        up, dn = fy[:m], fy[m : 2 * m]
+        better = np.maximum(up, dn) > fx + 1e-12
+        gain = np.zeros(n)
+        gain[act[better]] = np.where(up >= dn, st[act], -st[act])[better]
+        base = x
+        x, fx = Y[k].copy(), float(fy[k])
+        if k < 2 * m and np.count_nonzero(better) > 1 and used < budget:
+            xg = base + gain
+            fg = float(fb(xg[None])[0])
+            used += 1
+            if fg > fx:
+                x, fx = xg, fg
+        disp = x - base
+    return x, fx, used
+
+
+def _compass_fb(
+    f: Callable[[Array], float],
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+    fb: Callable[[Array], Array] | None = None,
+) -> tuple[Array, float, int]:
+    if fb is None:
+        return simplex_search(f, x0, f0, steps, min_steps, budget)
+    return batched_compass_search(fb, x0, f0, steps, min_steps, budget)
+
+
+_SEARCH = _compass_fb
 
 
 class _Problem:
@@ -211,6 +350,7 @@ class _Problem:
         self.views = views
         self.objective = objective
         self._score_events = getattr(objective, "score_events", None)  # the fast path, if any
+        self._score_batch = getattr(objective, "score_events_batch", None)
         self.params = params
         self.n_evals = 0
         dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
@@ -294,6 +434,68 @@ class _Problem:
             pos, sign = tube_runs(t[0], t[1], self.viewset)
             return float(self._score_events(self.viewset, pos, sign))
         return self.objective(render_views(t[0], t[1], self.viewset))
+
+    def batch(self, X: Array) -> Array:
+        """Scores (K,) of the candidates ``X`` (K, D), in one pass where the objective allows."""
+        X = np.atleast_2d(X)
+        K = X.shape[0]
+        if self._score_batch is None or self.u.size < 2:
+            return np.array([self(x) for x in X])
+        self.n_evals += K
+        out = np.full(K, -1.0)
+        tubes: list[tuple[Array, Array]] = []
+        idx: list[int] = []
+        fast = getattr(self.family, "points_from_tips", None)
+        if fast is not None and self.u.size >= 2:
+            good = X[:, 2] > 0.01
+            cam = self.side.camera
+            d = (
+                np.column_stack(
+                    [(X[:, 0] - cam.cx) / cam.fx, (X[:, 1] - cam.cy) / cam.fy, np.ones(K)]
+                )
+                @ self._R_H_side.T
+            )
+            d *= (X[:, 2] / np.sqrt((d * d).sum(axis=1)))[:, None]
+            d += self._o_side
+            pts, lengths = fast(d, self.u)
+            good &= (lengths >= self.params.min_length_m) & (lengths <= self.params.max_length_m)
+            good &= np.all(np.isfinite(pts), axis=(1, 2))
+            w = np.exp(X[:, 3:])
+            m = w.mean(axis=1, keepdims=True)
+            r = (w - m) @ self.A.T + m
+            np.clip(r, self.params.min_radius_m, self.params.max_radius_m, out=r)
+            sel = np.flatnonzero(good)
+            if sel.size == 0:
+                return out
+            return self._batch_score(out, sel, pts[sel], r[sel])
+        for k in range(K):
+            try:
+                t = self.tube(X[k])
+            except GeometryError:
+                continue
+            if t is not None:
+                tubes.append(t)
+                idx.append(k)
+        if not tubes:
+            return out
+        return self._batch_score(
+            out,
+            np.asarray(idx),
+            np.stack([t[0] for t in tubes]),
+            np.stack([t[1] for t in tubes]),
+        )
+
+    def _batch_score(
+        self, out: Array, idx: NDArray[np.int64], centers: Array, radii: Array
+    ) -> Array:
+        assert self._score_batch is not None and self._score_events is not None
+        pos, sign, ok = tube_runs_batch(centers, radii, self.viewset)
+        vals = self._score_batch(self.viewset, pos, sign, centers.shape[0])
+        for j in np.flatnonzero(~ok):
+            p2, s2 = tube_runs(centers[j], radii[j], self.viewset)
+            vals[j] = float(self._score_events(self.viewset, p2, s2))
+        out[idx] = vals
+        return out
 
 
 def _width_from_surface(
@@ -388,10 +590,10 @@ def fit_views(
 
     # starts, scored with a typical constant width
     cands: list[tuple[float, Array]] = []
-    for tip in _start_tips(family, vlist, prob.side, params):
-        x = prob.x_from_tip(tip, logw0)
-        if x is not None:
-            cands.append((prob(x), x))
+    xs = [prob.x_from_tip(tip, logw0) for tip in _start_tips(family, vlist, prob.side, params)]
+    xs_ok = [x for x in xs if x is not None]
+    if xs_ok:
+        cands = [(float(fv), x) for fv, x in zip(prob.batch(np.stack(xs_ok)), xs_ok, strict=True)]
     if not cands:
         msg = "no start for the search (no flame pixel with a usable ray)"
         raise FitError(msg)
@@ -408,8 +610,12 @@ def fit_views(
         def f1(y: Array, base: Array = x0) -> float:
             return prob(np.concatenate([y[:3], base[3:] + y[3] + y[4] * slope]))
 
-        y, fy, _ = _SEARCH(
-            f1, np.concatenate([x0[:3], [0.0, 0.0]]), f0, steps1, mins1, budget1 // 2
+        def fb1(Y: Array, base: Array = x0) -> Array:
+            W = base[3:] + Y[:, 3:4] + Y[:, 4:5] * slope
+            return prob.batch(np.hstack([Y[:, :3], W]))
+
+        y, fy, _ = batched_simplex_search(
+            f1, np.concatenate([x0[:3], [0.0, 0.0]]), f0, steps1, mins1, budget1 // 2, fb1
         )
         if fy > best_f:
             best_f, best_x = fy, np.concatenate([y[:3], x0[3:] + y[3] + y[4] * slope])
@@ -433,6 +639,9 @@ def fit_views(
         def f2(y: Array, base: Array = base) -> float:
             return prob(np.concatenate([y[:3], base[3:] + y[3]]))
 
+        def fb2(Y: Array, base: Array = base) -> Array:
+            return prob.batch(np.hstack([Y[:, :3], base[3:] + Y[:, 3:4]]))
+
         y, fy, _ = _SEARCH(
             f2,
             np.concatenate([base[:3], [0.0]]),
@@ -440,6 +649,7 @@ def fit_views(
             np.array([1.5, 1.5, 0.03, 0.1]),
             np.array([0.4, 0.4, params.tol_m, 0.03]),
             params.max_evals // (3 * params.n_alternations),
+            fb2,
         )
         if fy > best_f:
             best_f, best_x = fy, np.concatenate([y[:3], base[3:] + y[3]])
@@ -448,14 +658,20 @@ def fit_views(
     steps2 = np.array([1.0, 1.0, 4 * params.tol_m] + [0.15] * K)
     mins2 = np.array([0.25, 0.25, params.tol_m] + [0.04] * K)
     budget2 = max(params.max_evals - prob.n_evals, 0)
-    best_x, best_f, _ = _SEARCH(prob, best_x, best_f, steps2, mins2, budget2)
+    best_x, best_f, used2 = batched_compass_search(
+        prob.batch, best_x, best_f, steps2, mins2, budget2
+    )
+    if budget2 - used2 > 2 * best_x.size:  # budget left (converged early): Nelder–Mead from there
+        best_x, best_f, _ = batched_simplex_search(
+            prob, best_x, best_f, steps2 / 2, mins2 / 2, budget2 - used2, prob.batch
+        )
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
     if params.polish_evals > 0:
         prob.set_fidelity(params.n_polish_samples, 1)
         best_f = prob(best_x)
-        best_x, best_f, _ = compass_search(
-            prob, best_x, best_f, steps2 / 2, mins2, params.polish_evals
+        best_x, best_f, _ = batched_compass_search(
+            prob.batch, best_x, best_f, steps2 / 2, mins2, params.polish_evals
         )
 
     # the model: GP interpolant through the refined knots, variance from the data GP

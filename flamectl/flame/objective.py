@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import ConfigError
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.flame.tube import Mask, ViewSet
+from flamectl.flame.tube import Mask, ViewSet, union_sums_batch
 
 
 class Objective(Protocol):
@@ -51,17 +51,32 @@ class SumIoU:
     ) -> float:
         """The same sum from the renderer's coverage events (:func:`flamectl.flame.tube.tube_runs`),
         against prefix sums of the observations on the views' rasters (no image is drawn)."""
-        key = id(views)
-        hit = self._tables.get(key)
-        if hit is None or hit[0] is not views:
-            hit = (views, np.stack([views.table(self.obs), views.table(self.valid)]))
-            self._tables[key] = hit
-        inter, rend = views.union_sums(pos, sign, hit[1])
+        inter, rend = views.union_sums(pos, sign, self._table(views))
         total = 0.0
         for i, n in enumerate(self.n_obs):
             union = n + rend[i] - inter[i]
             total += inter[i] / union if union > 0 else 0.0
         return total
+
+    def _table(self, views: ViewSet) -> NDArray[np.float64]:
+        key = id(views)
+        hit = self._tables.get(key)
+        if hit is None or hit[0] is not views:
+            hit = (views, np.stack([views.table(self.obs), views.table(self.valid)]))
+            self._tables[key] = hit
+        return hit[1]
+
+    def score_events_batch(
+        self, views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64], k: int
+    ) -> NDArray[np.float64]:
+        """:meth:`score_events` of ``k`` candidates at once (events offset by candidate, as
+        :func:`flamectl.flame.tube.tube_runs_batch` gives): the scores (k,)."""
+        inter, rend = union_sums_batch(views, pos, sign, self._table(views), k)
+        n = np.asarray(self.n_obs, dtype=np.float64)
+        union = n + rend - inter
+        iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+        out: NDArray[np.float64] = iou.sum(axis=1)
+        return out
 
 
 ObjectiveFactory = Callable[[Sequence[ViewObservation]], Objective]

@@ -644,3 +644,158 @@ class Tube:
         inside = self.contains(P).reshape(X.shape)
         out[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]] = inside
         return out
+
+
+# --- batched scoring: many candidate tubes per numpy pass ---------------------------------------
+#
+# The search scores candidates in batches. Each piece's convex hull is approximated from inside by
+# its support points in ``_HULL_DIRS`` fixed directions (the point set's extreme point along each
+# direction, in angular order: a convex polygon whose vertices are hull vertices, clockwise in the
+# image since y points down); scan conversion and the union sums are exact w.r.t. that polygon.
+
+_HULL_DIRS = 32
+_HULL_THETA = np.linspace(0.0, 2 * np.pi, _HULL_DIRS, endpoint=False)
+_HULL_DT = np.column_stack([np.cos(_HULL_THETA), np.sin(_HULL_THETA)])  # (J, 2)
+
+
+def _support_polygons(pts: Array) -> Array:
+    """Support-point polygons (..., J, 2) of point sets (..., m, 2)."""
+    dots = _HULL_DT @ np.swapaxes(pts, -1, -2)  # (..., J, m)
+    idx = dots.argmax(axis=-1)  # (..., J)
+    m = pts.shape[-2]
+    flat = pts.reshape(-1, 2)
+    idx += (np.arange(flat.shape[0] // m, dtype=np.intp) * m).reshape(idx.shape[:-1] + (1,))
+    out: Array = flat[idx]
+    return out
+
+
+def tube_runs_batch(
+    centers: Array, radii: Array, views: ViewSet
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Coverage events of ``K`` tubes (``centers`` (K, N, 3), ``radii`` (K, N), N >= 2) in every
+    view; candidate k's events are offset by ``k · views.size``. ``ok`` (K,) is False for the
+    candidates this path does not handle (a camera inside a ball, a degenerate first segment):
+    their events are empty and they must be scored by :func:`tube_runs`."""
+    n = centers.shape[1]
+    nv = len(views.rasters)
+    r = np.asarray(radii, dtype=np.float64)
+    C = np.einsum("knj,vij->kvni", centers, views.Rs)
+    C += views.ts[None, :, None, :]  # (K, V, N, 3)
+    inv = 1.0 / np.sqrt((C * C).sum(axis=-1))
+    st = r[:, None, :] * inv  # (K, V, N)
+    inside = st >= 1.0 - 1e-9
+    a0 = centers[:, 1] - centers[:, 0]  # (K, 3)
+    seg0 = np.sqrt((a0 * a0).sum(axis=-1))
+    ok = ~inside.any(axis=(1, 2)) & (seg0 > 1e-12)
+    st[inside] = 0.0
+    a = C * inv[..., None]
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    M = np.empty(C.shape[:3] + (3, 3))
+    np.multiply(a, np.sqrt(1.0 - st * st)[..., None], out=M[..., 0, :])
+    ne = st / np.sqrt(ay * ay + az * az + 1e-300)
+    e1y = az * ne
+    e1z = ay * -ne
+    M[..., 1, 0] = 0.0
+    M[..., 1, 1] = e1y
+    M[..., 1, 2] = e1z
+    M[..., 2, 0] = ay * e1z - az * e1y
+    M[..., 2, 1] = ax * -e1z
+    M[..., 2, 2] = ax * e1y
+    Q = _PHI_MAT @ (M @ views.KT[None, :, None])  # (K, V, N, m, 3)
+    out = Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)  # (K, V, N, m, 2)
+    # the first segment: cut disk rim, ball 1's outline, ball 0's outline in front of the cut
+    r0, r1 = r[:, 0], r[:, 1]
+    seg0s = np.where(seg0 > 1e-12, seg0, 1.0)
+    sin_phi = (r0 - r1) / seg0s
+    cone = (seg0 > np.abs(r0 - r1)) & (sin_phi <= 0)
+    rc = np.where(cone, r0 / np.sqrt(np.maximum(1 - sin_phi * sin_phi, 1e-300)), r0)
+    a0 = a0 / seg0s[:, None]
+    ax0, ay0, az0 = a0[:, 0], a0[:, 1], a0[:, 2]
+    use_x = np.abs(ax0) < 0.9
+    zero = np.zeros_like(ax0)
+    u1 = np.where(
+        use_x[:, None],
+        np.column_stack([zero, az0, -ay0]),
+        np.column_stack([-az0, zero, ax0]),
+    )
+    u1 /= np.sqrt((u1 * u1).sum(axis=-1))[:, None]
+    u2 = np.column_stack(
+        [
+            ay0 * u1[:, 2] - az0 * u1[:, 1],
+            az0 * u1[:, 0] - ax0 * u1[:, 2],
+            ax0 * u1[:, 1] - ay0 * u1[:, 0],
+        ]
+    )
+    rim_H = centers[:, 0, None, :] + (rc * _AREA_SCALE)[:, None, None] * (
+        _COS[None, :, None] * u1[:, None, :] + _SIN[None, :, None] * u2[:, None, :]
+    )  # (K, m, 3)
+    rim = np.einsum("kmj,vji->kvmi", rim_H, views.RKT) + views.tKT[None, :, None, :]
+    rim_px = rim[..., :2] / np.maximum(rim[..., 2:], _NEAR_M)
+    np.clip(rim_px, -_CLIP, _CLIP, out=rim_px)
+    a0c = np.einsum("vij,kj->kvi", views.Rs, a0)  # (K, V, 3)
+    s0 = st[:, :, 0]
+    ring = (
+        (_PHI_MAT[:, 1:] / _AREA_SCALE)
+        @ M[:, :, 0, 1:]
+        / np.where(s0 > 0, s0, 1.0)[..., None, None]
+    )  # (K, V, m, 3)
+    ct0 = np.sqrt(1.0 - s0 * s0)
+    front = (ring @ a0c[..., None])[..., 0] * ct0[..., None] >= (
+        s0 * np.einsum("kvi,kvi->kv", a[:, :, 0], a0c)
+    )[..., None]
+    front &= ~cone[:, None, None]
+    ball0 = np.where(front[..., None], out[:, :, 0], out[:, :, 1, :1])
+    first = np.concatenate((rim_px, out[:, :, 1], ball0), axis=2)  # (K, V, 3m, 2)
+    polys0 = _support_polygons(first)[:, :, None]  # (K, V, 1, J, 2)
+    if n > 2:
+        pairs = np.concatenate((out[:, :, 1:-1], out[:, :, 2:]), axis=3)  # (K, V, n-2, 2m, 2)
+        polys = np.concatenate((polys0, _support_polygons(pairs)), axis=2)
+    else:
+        polys = polys0
+    polys = polys[ok]  # (K', V, S, J, 2)
+    S = polys.shape[2]
+    kk = np.flatnonzero(ok)
+    base = (kk[:, None, None] * views.size + views.flat_base[None, :nv, None]) + np.zeros(
+        (1, 1, S), dtype=np.int64
+    )
+    P = base.size
+    pos, sign = scan_events(
+        polys.reshape(-1, 2),
+        np.full(P, _HULL_DIRS, dtype=np.int64),
+        views.block_rows,
+        views.block_cols,
+        base.reshape(-1),
+        views.stride,
+    )
+    return pos, sign, ok
+
+
+def union_sums_batch(
+    views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Array, K: int
+) -> Array:
+    """Per table, candidate and view (``out[t, k, v]``), the sum over the union of candidate k's
+    events (offset by ``k · views.size``, as :func:`tube_runs_batch` gives)."""
+    nv = len(views.rasters)
+    T = tables.shape[0]
+    if pos.size == 0:
+        return np.zeros((T, K, nv))
+    key = np.sort(pos * 2 + (sign > 0))
+    p = key >> 1
+    pc = np.empty(p.size + 1, dtype=np.bool_)
+    pc[0] = False
+    np.greater(np.cumsum((key & 1) * 2 - 1), 0, out=pc[1:])
+    tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
+    starts = tr[0::2]
+    bounds = (
+        np.arange(K, dtype=np.int64)[:, None] * views.size + views.flat_base[None, :nv]
+    ).ravel()
+    split = np.empty(K * nv + 1, dtype=np.int64)
+    split[:-1] = np.searchsorted(starts, bounds)
+    split[-1] = starts.size
+    loc = tr % views.size
+    run = tables[:, loc[1::2]]
+    run -= tables[:, loc[0::2]]
+    cs = np.zeros((T, run.shape[1] + 1))
+    np.cumsum(run, axis=1, out=cs[:, 1:])
+    sums = cs[:, split[1:]] - cs[:, split[:-1]]
+    return sums.reshape(T, K, nv)

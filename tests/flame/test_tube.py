@@ -127,3 +127,28 @@ def test_voxel_iou_self_and_shifted() -> None:
     # a tube leaving the grid is charged for the voxels outside it
     long = Tube(np.vstack([m.center, m.center[-1] + [0, 0, 0.5]]), np.append(m.radius, 0.02))
     assert voxel_iou(long, occ, o, 0.005)[0] < 0.6
+
+
+def test_batched_runs_match_single_tube() -> None:
+    """tube_runs_batch: each candidate's coverage is its tube's silhouette up to the support-point
+    hull (inscribed in the exact hull), and candidates do not leak into each other."""
+    from flamectl.flame.tube import ViewSet, tube_runs, tube_runs_batch, view_raster
+
+    cams, T = cameras(), poses()
+    vs = ViewSet([view_raster(cams[c], 1) for c in cams], [T[c] for c in cams])
+    rng = np.random.default_rng(1)
+    fam = ArcFamily()
+    centers, radii = [], []
+    for _ in range(4):
+        c = fam.from_params([rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), 0.15])
+        centers.append(c.points(np.linspace(0, 1, 6) * c.length))
+        radii.append(rng.uniform(0.005, 0.025, 6))
+    pos, sign, ok = tube_runs_batch(np.stack(centers), np.stack(radii), vs)
+    assert ok.all()
+    cov = np.cumsum(np.bincount(pos, weights=sign, minlength=4 * vs.size + 1))[: 4 * vs.size]
+    batch = cov.reshape(4, vs.size) > 0.5
+    for k in range(4):
+        p1, s1 = tube_runs(centers[k], radii[k], vs)
+        single = np.cumsum(np.bincount(p1, weights=s1, minlength=vs.size + 1))[: vs.size] > 0.5
+        assert not np.any(batch[k] & ~single)  # inscribed: never more than the exact hull
+        assert np.count_nonzero(batch[k]) >= 0.97 * np.count_nonzero(single)
