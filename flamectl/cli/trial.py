@@ -203,5 +203,9 @@ def run_trial(
     if res.interrupted:
         raise RunInterrupted(res.interrupted)
     if len(res.ok) < len(res.results):
-        msg = f"{len(res.results) - len(res.ok)} of {len(res.results)} trials aborted (see their result.json)"
+        aborted = [r for r in res.results if r.get("status") != "ok"]
+        first = aborted[0]
+        why = f"trial {first.get('trial')}: {first.get('reason') or 'no reason recorded'}"
+        more = f" (and {len(aborted) - 1} more, see their result.json)" if len(aborted) > 1 else ""
+        msg = f"{len(aborted)} of {len(res.results)} trials aborted — {why}{more}"
         raise MissionAborted(msg)
