@@ -14,14 +14,14 @@ Run one by hand (for ``flamectl hw check`` demos)::
 
 from __future__ import annotations
 
-import contextlib
 import os
 import select
 import threading
 import time
-import tty
 from pathlib import Path
 from typing import Literal
+
+from flamectl.hardware.emulators.pty import PtyPort
 
 LCUS_HEADER = 0xA0
 
@@ -40,15 +40,9 @@ class RelayBoardEmulator:
         self._tx = bytearray()
         self._cond = threading.Condition()
         self._stop = threading.Event()
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.pts = os.ttyname(self._slave)
-        self.link = Path(link) if link is not None else None
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
-            self.link.symlink_to(self.pts)
-        self.port = str(self.link) if self.link is not None else self.pts
+        self._pty = PtyPort(link)
+        self._master, self._slave = self._pty.master, self._pty.slave
+        self.pts, self.link, self.port = self._pty.pts, self._pty.link, self._pty.port
         self.vanished = False
         self._thread = threading.Thread(
             target=self._run, name=f"{self.protocol}-emulator", daemon=True
@@ -106,12 +100,7 @@ class RelayBoardEmulator:
             return
         self._stop.set()
         self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
+        self._pty.close()
 
     def __enter__(self) -> RelayBoardEmulator:
         return self

@@ -31,10 +31,10 @@ import signal
 import sys
 import threading
 import time
-import tty
 from pathlib import Path
 from typing import IO, Any
 
+from flamectl.hardware.emulators.pty import PtyPort
 from flamectl.safety.tcu import DEFAULT_TIMEOUT_MS, SENSORS, TcuUnit, UnitEvent
 
 
@@ -64,15 +64,9 @@ class TcuEmulator:
             flame=lambda: self.flame,
             on_event=self._unit_event,
         )
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.pts = os.ttyname(self._slave)
-        self.link = Path(link) if link is not None else None
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
-            self.link.symlink_to(self.pts)
-        self.port = str(self.link) if self.link is not None else self.pts
+        self._pty = PtyPort(link)
+        self._master, self._slave = self._pty.master, self._pty.slave
+        self.pts, self.link, self.port = self._pty.pts, self._pty.link, self._pty.port
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="tcu-emulator", daemon=True)
         self._thread.start()
@@ -157,12 +151,7 @@ class TcuEmulator:
             return
         self._stop.set()
         self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
+        self._pty.close()
         if self._rec_fh is not None:
             self._rec_fh.close()
 
