@@ -353,6 +353,25 @@ class ViewSet:
         return out
 
 
+def _outline_basis(a: Array, st: Array) -> Array:
+    """Per ball, the rows ``cos θ · a``, ``sin θ · e1``, ``sin θ · e2`` (shape ``a.shape + (3,)``)
+    that map the unit circle's ``(1, cos φ, sin φ)`` to the rays grazing the ball: ``a`` is the
+    centre's unit direction, ``sin θ = r / d``, ``e1 = a × x̂ / |…|`` (e1x = 0), ``e2 = a × e1``."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    M = np.empty(a.shape + (3,))
+    np.multiply(a, np.sqrt(1.0 - st * st)[..., None], out=M[..., 0, :])
+    ne = st / np.sqrt(ay * ay + az * az + 1e-300)
+    e1y = az * ne
+    e1z = ay * -ne
+    M[..., 1, 0] = 0.0
+    M[..., 1, 1] = e1y
+    M[..., 1, 2] = e1z
+    M[..., 2, 0] = ay * e1z - az * e1y
+    M[..., 2, 1] = ax * -e1z
+    M[..., 2, 2] = ax * e1y
+    return M
+
+
 def tube_polygons(
     center: Array, radius: Array, views: ViewSet
 ) -> tuple[list[NDArray[Any]], list[int]]:
@@ -377,19 +396,7 @@ def tube_polygons(
     if any_inside:
         st[inside] = 0.0
     a = C * inv[..., None]
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    # M rows: cos θ · a, sin θ · e1, sin θ · e2 with e1 = a × x̂ / |…| (e1x = 0), e2 = a × e1
-    M = np.empty(C.shape[:2] + (3, 3))
-    np.multiply(a, np.sqrt(1.0 - st * st)[..., None], out=M[..., 0, :])
-    ne = st / np.sqrt(ay * ay + az * az + 1e-300)
-    e1y = az * ne
-    e1z = ay * -ne
-    M[..., 1, 0] = 0.0
-    M[..., 1, 1] = e1y
-    M[..., 1, 2] = e1z
-    M[..., 2, 0] = ay * e1z - az * e1y
-    M[..., 2, 1] = ax * -e1z
-    M[..., 2, 2] = ax * e1y
+    M = _outline_basis(a, st)
     Q = _PHI_MAT @ (M @ views.KT[:, None])  # (V, N, m, 3): homogeneous raster coordinates
     out = (Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)).astype(np.float32)  # (V, N, m, 2)
     # hull polygons are float32 (what cv2.convexHull returns for float32 points)
@@ -689,18 +696,7 @@ def tube_runs_batch(
     ok = ~inside.any(axis=(1, 2)) & (seg0 > 1e-12)
     st[inside] = 0.0
     a = C * inv[..., None]
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    M = np.empty(C.shape[:3] + (3, 3))
-    np.multiply(a, np.sqrt(1.0 - st * st)[..., None], out=M[..., 0, :])
-    ne = st / np.sqrt(ay * ay + az * az + 1e-300)
-    e1y = az * ne
-    e1z = ay * -ne
-    M[..., 1, 0] = 0.0
-    M[..., 1, 1] = e1y
-    M[..., 1, 2] = e1z
-    M[..., 2, 0] = ay * e1z - az * e1y
-    M[..., 2, 1] = ax * -e1z
-    M[..., 2, 2] = ax * e1y
+    M = _outline_basis(a, st)
     Q = _PHI_MAT @ (M @ views.KT[None, :, None])  # (K, V, N, m, 3)
     out = Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)  # (K, V, N, m, 2)
     # the first segment: cut disk rim, ball 1's outline, ball 0's outline in front of the cut

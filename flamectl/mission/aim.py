@@ -399,22 +399,11 @@ def plan_aim(
     if h_lo is None:
         msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
         raise AimError(msg)
-    cands = _score_heights(
-        tube,
-        R,
-        target,
-        h_lo,
-        max_nozzle_height_m,
-        height_step_m,
-        cell_m,
-        spill_weight,
-        model,
-        extension,
-        min_penetration_m,
-        max_tip_reach_m,
-    )
-    if not cands and max_tip_reach_m is not None:
-        cands = _score_heights(
+
+    def score(
+        penetration_m: float, tip_reach_m: float | None
+    ) -> list[tuple[float, float, Array, Footprint, AimScore]]:
+        return _score_heights(
             tube,
             R,
             target,
@@ -425,9 +414,13 @@ def plan_aim(
             spill_weight,
             model,
             extension,
-            0.0,
-            None,
+            penetration_m,
+            tip_reach_m,
         )
+
+    cands = score(min_penetration_m, max_tip_reach_m)
+    if not cands and max_tip_reach_m is not None:
+        cands = score(0.0, None)  # no height puts the tip in the band: the old search
     if not cands:
         msg = (
             f"aim: the flame does not reach the target plane from any nozzle height in "
