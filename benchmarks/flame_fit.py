@@ -38,6 +38,7 @@ def main() -> int:
     ap.add_argument(
         "--polish-evals", type=int, default=None, help="override FitParams.polish_evals"
     )
+    ap.add_argument("--set", action="append", default=[], help="override FitParams: NAME=VALUE")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if hasattr(os, "sched_setaffinity"):
@@ -45,24 +46,32 @@ def main() -> int:
     s = Session.open(args.session)
     frames = s.frame_list()
     data = [({c: f.load_image(c) for c in ("cam0", "cam1")}, f.T_cam_nozzle) for f in frames]
-    over = {"max_evals": args.max_evals, "polish_evals": args.polish_evals}
+    over: dict[str, object] = {"max_evals": args.max_evals, "polish_evals": args.polish_evals}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        over[name] = type(getattr(FitParams(), name, ""))(value)
     params = FitParams().with_overrides(**{k: v for k, v in over.items() if v is not None})
     fit_frame(data[0][0], s.cameras, data[0][1], s.threshold_K, params, args.model)  # warm caches
     wall: list[float] = []
     cpu: list[float] = []
     errors = 0
     evals: list[int] = []
+    stages: dict[str, list[float]] = {}
+    per_frame: dict[str, list[float]] = {}
     for _ in range(args.repeat):
-        for images, T in data:
+        for f, (images, T) in zip(frames, data, strict=True):
             w0, c0 = time.perf_counter(), time.process_time()
             try:
-                evals.append(
-                    fit_frame(images, s.cameras, T, s.threshold_K, params, args.model).n_evals
-                )
+                res = fit_frame(images, s.cameras, T, s.threshold_K, params, args.model)
             except Exception:
                 errors += 1
+            else:
+                evals.append(res.n_evals)
+                for k, v in res.stage_ms.items():
+                    stages.setdefault(k, []).append(v)
             wall.append((time.perf_counter() - w0) * 1e3)
             cpu.append((time.process_time() - c0) * 1e3)
+            per_frame.setdefault(f.id, []).append(wall[-1])
     for name, v in (("wall", np.array(wall)), ("cpu", np.array(cpu))):
         p50, p90, p99 = np.percentile(v, [50, 90, 99])
         print(
@@ -72,6 +81,10 @@ def main() -> int:
         )
     if evals:
         print(f"objective evaluations per frame: mean {np.mean(evals):.1f}, max {max(evals)}")
+    if stages:
+        print("mean ms per stage: " + ", ".join(f"{k} {np.mean(v):.1f}" for k, v in stages.items()))
+    slow = sorted(per_frame.items(), key=lambda kv: -max(kv[1]))[:3]
+    print("slowest frames (max ms): " + ", ".join(f"{k} {max(v):.1f}" for k, v in slow))
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     return 0
 

@@ -218,7 +218,7 @@ class FlameFitConfig(Section):
     max_length_m: float = Field(default=1.5, gt=0)
     max_evals: int = Field(default=80, ge=0, description="refinement evaluation cap")
     tol_m: float = Field(default=0.002, gt=0)
-    n_depth_starts: int = Field(default=5, ge=1)
+    n_depth_starts: int = Field(default=24, ge=1)
     polish_evals: int = Field(default=20, ge=0)
     n_polish_samples: int = Field(default=14, ge=2)
     n_alternations: int = Field(default=1, ge=0)
@@ -468,6 +468,15 @@ class MissionConfig(Section):
     )
     explore_step_m: float = Field(default=1.0, gt=0.1, le=5.0)
     closeup_height_m: float = Field(default=0.38, gt=0.1, le=1.0)
+    clear_closeup: bool = Field(
+        default=True,
+        description="a close-up with the weed wholly in view and clear of the torch (in the lower middle of the image)",
+    )
+    verify_view: Literal["closeup", "thermal"] = Field(
+        default="thermal",
+        description="post-flame thermal image from the close-up pose, or from a pose where the "
+        "end-effector thermal camera sees the weed and its surroundings clear of the burner head",
+    )
     max_base_corrections: int = Field(default=2, ge=0, le=5)
     reach_tolerance_m: float = Field(default=0.06, gt=0)
 

@@ -279,6 +279,13 @@ class LineFamily:
         T = self.params_from_tip(tip) * 2.0
         return u[:, None] * T, float(np.sqrt(T @ T))
 
+    def points_from_tips(self, tips: Array, u: Array) -> tuple[Array, Array]:
+        """:meth:`points_from_tip` of tips (K, 3): points (K, M, 3) and lengths (K,)."""
+        T = np.asarray(tips, dtype=np.float64)
+        n = np.sqrt((T * T).sum(axis=1))
+        T = np.where((n < 2 * _MIN_NORM)[:, None], [0.0, 0.0, 2 * _MIN_NORM], T)
+        return u[None, :, None] * T[:, None, :], np.sqrt((T * T).sum(axis=1))
+
 
 CURVES: dict[str, CurveFamily] = {"arc": ArcFamily(), "line": LineFamily()}
 

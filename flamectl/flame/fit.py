@@ -41,7 +41,7 @@ from flamectl.flame.objective import Objective, make_objective, precision_iou
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
-from flamectl.flame.tube import ViewSet, render_views, tube_runs, tube_runs_batch, view_raster
+from flamectl.flame.tube import ViewSet, render_views, view_raster
 from flamectl.flame.width import (
     GPWidth,
     ThinPlateGP,
@@ -72,6 +72,9 @@ class FitResult:
     views : dict[str, ViewObservation]
     objective : float
         The final objective value (search resolution).
+    stage_ms : dict[str, float]
+        Wall time (ms) per pipeline stage (``observe``, ``starts``, ``stage1``, ``widths``,
+        ``stage2``, ``polish``, ``score``), for profiling.
     """
 
     model: FlameModel
@@ -80,6 +83,7 @@ class FitResult:
     n_evals: int
     views: dict[str, ViewObservation] = field(default_factory=dict)
     objective: float = 0.0
+    stage_ms: dict[str, float] = field(default_factory=dict)
 
     def record(self, frame_id: str) -> dict[str, object]:
         """The spec's fits.jsonl record."""
@@ -349,8 +353,7 @@ class _Problem:
         self.family = family
         self.views = views
         self.objective = objective
-        self._score_events = getattr(objective, "score_events", None)  # the fast path, if any
-        self._score_batch = getattr(objective, "score_events_batch", None)
+        self._score_tubes = getattr(objective, "score_tubes", None)  # the fast path, if any
         self.params = params
         self.n_evals = 0
         dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
@@ -423,6 +426,8 @@ class _Problem:
         return pts, self.radii(x[3:], self.A)
 
     def __call__(self, x: Array) -> float:
+        if self._score_tubes is not None and hasattr(self.family, "points_from_tips"):
+            return float(self.batch(x[None])[0])
         self.n_evals += 1
         try:
             t = self.tube(x)
@@ -430,72 +435,51 @@ class _Problem:
             return -1.0
         if t is None:
             return -1.0
-        if self._score_events is not None:
-            pos, sign = tube_runs(t[0], t[1], self.viewset)
-            return float(self._score_events(self.viewset, pos, sign))
         return self.objective(render_views(t[0], t[1], self.viewset))
 
     def batch(self, X: Array) -> Array:
-        """Scores (K,) of the candidates ``X`` (K, D), in one pass where the objective allows."""
+        """Scores (K,) of the candidates ``X`` (K, D), in one pass where the objective allows
+        (an infeasible candidate — too short or long, behind the side camera — scores −1)."""
         X = np.atleast_2d(X)
         K = X.shape[0]
-        if self._score_batch is None or self.u.size < 2:
+        fast = getattr(self.family, "points_from_tips", None)
+        if self._score_tubes is None or fast is None:
             return np.array([self(x) for x in X])
         self.n_evals += K
         out = np.full(K, -1.0)
-        tubes: list[tuple[Array, Array]] = []
-        idx: list[int] = []
-        fast = getattr(self.family, "points_from_tips", None)
-        if fast is not None and self.u.size >= 2:
-            good = X[:, 2] > 0.01
-            cam = self.side.camera
-            d = (
-                np.column_stack(
-                    [(X[:, 0] - cam.cx) / cam.fx, (X[:, 1] - cam.cy) / cam.fy, np.ones(K)]
-                )
-                @ self._R_H_side.T
-            )
-            d *= (X[:, 2] / np.sqrt((d * d).sum(axis=1)))[:, None]
-            d += self._o_side
-            pts, lengths = fast(d, self.u)
-            good &= (lengths >= self.params.min_length_m) & (lengths <= self.params.max_length_m)
-            good &= np.all(np.isfinite(pts), axis=(1, 2))
-            w = np.exp(X[:, 3:])
-            m = w.mean(axis=1, keepdims=True)
-            r = (w - m) @ self.A.T + m
-            np.clip(r, self.params.min_radius_m, self.params.max_radius_m, out=r)
-            sel = np.flatnonzero(good)
-            if sel.size == 0:
-                return out
-            return self._batch_score(out, sel, pts[sel], r[sel])
-        for k in range(K):
-            try:
-                t = self.tube(X[k])
-            except GeometryError:
-                continue
-            if t is not None:
-                tubes.append(t)
-                idx.append(k)
-        if not tubes:
-            return out
-        return self._batch_score(
-            out,
-            np.asarray(idx),
-            np.stack([t[0] for t in tubes]),
-            np.stack([t[1] for t in tubes]),
+        good = X[:, 2] > 0.01
+        cam = self.side.camera
+        d = (
+            np.column_stack([(X[:, 0] - cam.cx) / cam.fx, (X[:, 1] - cam.cy) / cam.fy, np.ones(K)])
+            @ self._R_H_side.T
         )
-
-    def _batch_score(
-        self, out: Array, idx: NDArray[np.int64], centers: Array, radii: Array
-    ) -> Array:
-        assert self._score_batch is not None and self._score_events is not None
-        pos, sign, ok = tube_runs_batch(centers, radii, self.viewset)
-        vals = self._score_batch(self.viewset, pos, sign, centers.shape[0])
-        for j in np.flatnonzero(~ok):
-            p2, s2 = tube_runs(centers[j], radii[j], self.viewset)
-            vals[j] = float(self._score_events(self.viewset, p2, s2))
-        out[idx] = vals
+        d *= (X[:, 2] / np.sqrt((d * d).sum(axis=1)))[:, None]
+        d += self._o_side
+        pts, lengths = fast(d, self.u)
+        good &= (lengths >= self.params.min_length_m) & (lengths <= self.params.max_length_m)
+        good &= np.all(np.isfinite(pts), axis=(1, 2)) & np.all(np.isfinite(X[:, 3:]), axis=1)
+        sel = np.flatnonzero(good)
+        if sel.size == 0:
+            return out
+        w = np.exp(X[sel, 3:])
+        m = w.mean(axis=1, keepdims=True)
+        r = (w - m) @ self.A.T + m
+        np.clip(r, self.params.min_radius_m, self.params.max_radius_m, out=r)
+        out[sel] = self._score_tubes(self.viewset, pts[sel], r)
         return out
+
+
+def _scores(
+    fm: FlameModel, names: Sequence[str], views: Sequence[ViewObservation]
+) -> dict[str, dict[str, float]]:
+    """Per view, the spec's ``precision`` and ``iou`` of the model's silhouette (on a 2× raster)
+    against the raw thresholded image."""
+    out_views = ViewSet([view_raster(v.camera, 2) for v in views], [v.T_cam_nozzle for v in views])
+    score: dict[str, dict[str, float]] = {}
+    for n, v, sil in zip(names, views, render_views(fm.center, fm.radius, out_views), strict=True):
+        p, i = precision_iou(v.raw, sil)
+        score[n] = {"precision": p, "iou": i}
+    return score
 
 
 def _width_from_surface(
@@ -572,6 +556,14 @@ def fit_views(
 ) -> FitResult:
     """Fit one frame from prepared observations (see :func:`fit_frame`)."""
     t0 = time.perf_counter()
+    stage_ms: dict[str, float] = {}
+    mark = [t0]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        stage_ms[name] = (now - mark[0]) * 1e3
+        mark[0] = now
+
     params = params or FitParams()
     family = curve_family(model)
     names = list(views)
@@ -598,9 +590,11 @@ def fit_views(
         msg = "no start for the search (no flame pixel with a usable ray)"
         raise FitError(msg)
     cands.sort(key=lambda c: -c[0])
+    n_start = prob.n_evals  # the starts are not part of the refinement budget
+    lap("starts")
 
     # stage 1: tip (u, v, λ) + a log-linear width profile (level, slope), from the best starts
-    budget1 = int(params.max_evals * 0.4) - prob.n_evals
+    budget1 = int(params.max_evals * 0.4)
     steps1 = np.array([3.0, 3.0, 0.08, 0.3, 0.5])
     mins1 = np.array([0.4, 0.4, params.tol_m, 0.05, 0.1])
     slope = prob.u_knots - 0.5
@@ -619,6 +613,8 @@ def fit_views(
         )
         if fy > best_f:
             best_f, best_x = fy, np.concatenate([y[:3], x0[3:] + y[3] + y[4] * slope])
+
+    lap("stage1")
 
     # alternate: GP widths from surface points on the current curve, then the tip (+ a global
     # width scale) with that profile; the widths are measured, not searched
@@ -654,10 +650,12 @@ def fit_views(
         if fy > best_f:
             best_f, best_x = fy, np.concatenate([y[:3], base[3:] + y[3]])
 
+    lap("widths")
+
     # stage 2: joint refinement of the tip and the knot widths
     steps2 = np.array([1.0, 1.0, 4 * params.tol_m] + [0.15] * K)
     mins2 = np.array([0.25, 0.25, params.tol_m] + [0.04] * K)
-    budget2 = max(params.max_evals - prob.n_evals, 0)
+    budget2 = max(params.max_evals + n_start - prob.n_evals, 0)
     best_x, best_f, used2 = batched_compass_search(
         prob.batch, best_x, best_f, steps2, mins2, budget2
     )
@@ -665,6 +663,8 @@ def fit_views(
         best_x, best_f, _ = batched_simplex_search(
             prob, best_x, best_f, steps2 / 2, mins2 / 2, budget2 - used2, prob.batch
         )
+
+    lap("stage2")
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
     if params.polish_evals > 0:
@@ -674,6 +674,8 @@ def fit_views(
             prob.batch, best_x, best_f, steps2 / 2, mins2, params.polish_evals
         )
 
+    lap("polish")
+
     # the model: GP interpolant through the refined knots, variance from the data GP
     w_fin = np.clip(np.exp(best_x[3:]), params.min_radius_m, params.max_radius_m)
     width = interpolant(
@@ -682,13 +684,10 @@ def fit_views(
     fm = FlameModel.from_curve(
         prob.curve(best_x), width, params.n_samples, model, params.min_radius_m
     )
-    score: dict[str, dict[str, float]] = {}
-    out_views = ViewSet([view_raster(v.camera, 2) for v in vlist], [v.T_cam_nozzle for v in vlist])
-    for n, v, sil in zip(names, vlist, render_views(fm.center, fm.radius, out_views), strict=True):
-        p, i = precision_iou(v.raw, sil)
-        score[n] = {"precision": p, "iou": i}
+    score = _scores(fm, names, vlist)
+    lap("score")
     ms = (time.perf_counter() - t0) * 1e3
-    return FitResult(fm, score, ms, prob.n_evals, dict(views), best_f)
+    return FitResult(fm, score, ms, prob.n_evals, dict(views), best_f, stage_ms)
 
 
 def fit_frame(
@@ -730,6 +729,15 @@ def fit_frame(
         n: observe(images_K[n], cameras[n], np.asarray(T_cam_nozzle[n]), threshold_K, params)
         for n in names[:2]
     }
+    t_obs = (time.perf_counter() - t0) * 1e3
     res = fit_views(views, params, model, width_model)
     ms = (time.perf_counter() - t0) * 1e3
-    return FitResult(res.model, res.score, ms, res.n_evals, res.views, res.objective)
+    return FitResult(
+        res.model,
+        res.score,
+        ms,
+        res.n_evals,
+        res.views,
+        res.objective,
+        {"observe": t_obs, **res.stage_ms},
+    )

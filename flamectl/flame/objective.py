@@ -15,8 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.errors import ConfigError
+from flamectl.flame import tube_jit
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.flame.tube import Mask, ViewSet, union_sums_batch
+from flamectl.flame.tube import Mask, ViewSet, tube_runs, tube_runs_batch, union_sums_batch
 
 
 class Objective(Protocol):
@@ -32,6 +33,7 @@ class SumIoU:
         self.obs = [np.asarray(v.flame & v.valid, dtype=np.bool_) for v in views]
         self.valid = [v.valid for v in views]
         self.n_obs = [int(np.count_nonzero(o)) for o in self.obs]
+        self._n_obs = np.asarray(self.n_obs, dtype=np.float64)
         self._tables: dict[int, tuple[ViewSet, NDArray[np.float64]]] = {}
 
     def per_view(self, rendered: Sequence[Mask]) -> list[float]:
@@ -72,11 +74,24 @@ class SumIoU:
         """:meth:`score_events` of ``k`` candidates at once (events offset by candidate, as
         :func:`flamectl.flame.tube.tube_runs_batch` gives): the scores (k,)."""
         inter, rend = union_sums_batch(views, pos, sign, self._table(views), k)
-        n = np.asarray(self.n_obs, dtype=np.float64)
-        union = n + rend - inter
+        union = self._n_obs + rend - inter
         iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
         out: NDArray[np.float64] = iou.sum(axis=1)
         return out
+
+    def score_tubes(
+        self, views: ViewSet, centers: NDArray[np.float64], radii: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The scores (K,) of K tubes (``centers`` (K, N, 3) in {H}, ``radii`` (K, N), m; N >= 2,
+        finite): the compiled scorer (:mod:`.tube_jit`) if available, else the numpy batch path
+        (support-point hulls; the candidates it does not handle go through :func:`tube_runs`)."""
+        if tube_jit.available():
+            return tube_jit.score(centers, radii, views, self._table(views), self._n_obs)
+        pos, sign, ok = tube_runs_batch(centers, radii, views)
+        vals = self.score_events_batch(views, pos, sign, centers.shape[0])
+        for j in np.flatnonzero(~ok):
+            vals[j] = self.score_events(views, *tube_runs(centers[j], radii[j], views))
+        return vals
 
 
 ObjectiveFactory = Callable[[Sequence[ViewObservation]], Objective]

@@ -113,8 +113,8 @@ def select_flame(
     if np.all(np.isfinite(nozzle_px)):
         # distance of every pixel to the nozzle point, clipped to the image
         target = np.zeros((h, w), np.uint8)
-        uu = int(np.clip(round(float(nozzle_px[0])), 0, w - 1))
-        vv = int(np.clip(round(float(nozzle_px[1])), 0, h - 1))
+        uu = min(max(round(float(nozzle_px[0])), 0), w - 1)
+        vv = min(max(round(float(nozzle_px[1])), 0), h - 1)
         target[vv, uu] = 1
         if ignore is not None:
             target[ignore] = 1  # the burner hides the nozzle: its mask is "at the nozzle"

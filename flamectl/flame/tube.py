@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flamectl.errors import GeometryError
+from flamectl.flame import tube_jit
 from flamectl.geometry.camera import PinholeCamera
 
 Array = NDArray[np.float64]
@@ -344,6 +345,10 @@ class ViewSet:
             flat = cov[: self.size] > 0.5
         else:
             flat = np.zeros(self.size, dtype=np.bool_)
+        return self.read(flat)
+
+    def read(self, flat: Mask) -> list[Mask]:
+        """The real-image masks (one per view) of a flat raster mask (size,)."""
         grid = flat.reshape(-1, self.stride)
         out = []
         for i, ras in enumerate(self.rasters):
@@ -498,7 +503,12 @@ def polys_to_runs(
 
 
 def render_views(center: Array, radius: Array, views: ViewSet, read: bool = True) -> list[Mask]:
-    """Silhouettes (real-image masks) of one tube in several views at once."""
+    """Silhouettes (real-image masks) of one tube in several views at once (compiled when
+    :mod:`.tube_jit` is available; N >= 2 balls)."""
+    c = np.asarray(center, dtype=np.float64)
+    if tube_jit.available() and c.ndim == 2 and c.shape[0] >= 2:
+        flat = tube_jit.raster(c, np.asarray(radius, dtype=np.float64).reshape(-1), views)
+        return views.read(flat) if read else []
     pos, sign = tube_runs(center, radius, views)
     return views.masks(pos, sign) if read else []
 

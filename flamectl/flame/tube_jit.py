@@ -1,0 +1,528 @@
+"""The search's hot loop compiled: score many candidate tubes against the views in one call.
+
+:func:`score` does, per candidate, exactly what :func:`.tube.tube_runs` followed by
+:meth:`.objective.SumIoU.score_events` does — project every ball's outline (the equal-area 12-gon
+of grazing rays) and the first segment's cut disk into each view's ideal-pinhole raster, take the
+convex hull of each piece, scan-convert it with the half-open pixel-centre rule, form the union
+per raster row and sum the observation's prefix tables over it — but without numpy's per-call
+overhead (the search scores ~120 candidates per frame, a few at a time). Hulls here are exact
+(Andrew's monotone chain on float64 vertices); the numpy batch path's are support-point
+approximations, so the two agree to within a few boundary pixels.
+
+The kernels are compiled by numba on first use and cached on disk (``cache=True``); if numba is
+not installed (or ``FLAMECTL_NO_JIT=1``), :func:`available` is False and the search uses the
+numpy path in :mod:`.tube`.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+F = TypeVar("F", bound=Callable[..., Any])
+
+_KERNELS: dict[str, Callable[..., Any]] = {}  # name → Python function, compiled by _compile()
+_COMPILED = False
+_HAVE_NUMBA = importlib.util.find_spec("numba") is not None and os.environ.get(
+    "FLAMECTL_NO_JIT", ""
+) in ("", "0")
+
+
+def _jit(fn: F) -> F:
+    """Register ``fn`` as a kernel. numba is imported (~0.5 s) and the kernels compiled only on
+    first use (:func:`_compile`), so importing flamectl stays fast for commands that never fit."""
+    _KERNELS[fn.__name__] = fn
+    return fn
+
+
+def _compile() -> None:
+    """Replace the module's kernels by numba dispatchers (kernels calling kernels find the
+    dispatchers through the module globals when they are compiled)."""
+    global _COMPILED
+    if _COMPILED:
+        return
+    import numba
+
+    g = globals()
+    for name, fn in _KERNELS.items():
+        g[name] = numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    _COMPILED = True
+
+
+# the constants of .tube (duplicated as literals: compiled code reads globals at compile time)
+_M = 12  # outline points per ball
+_AREA = math.sqrt(2 * math.pi / (_M * math.sin(2 * math.pi / _M)))
+_MIN_RAY_Z = 1e-3
+_NEAR_M = 1e-3
+_CLIP = 1e6
+_PHI = np.linspace(0.0, 2 * np.pi, _M, endpoint=False)
+_COS = np.cos(_PHI)
+_SIN = np.sin(_PHI)
+
+
+def available() -> bool:
+    """Whether the compiled scorer is in use."""
+    return _HAVE_NUMBA
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's on-disk cache) every kernel now; returns the seconds taken.
+
+    The first call otherwise pays it (~4 s compiling, ~0.3 s from the cache) while holding the
+    GIL: a mission calls this before the torch is lit, so no fit stalls the safety heartbeat."""
+    import time
+
+    t0 = time.perf_counter()
+    if _HAVE_NUMBA:
+        _compile()
+        c = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]])
+        r = np.array([[0.01, 0.01]])
+        Rs = np.eye(3)[None]
+        ts = np.array([[0.0, 0.0, 0.5]])
+        f2 = np.array([[100.0, 100.0]])
+        one = np.array([10], dtype=np.int64)
+        base = np.array([0, 110], dtype=np.int64)
+        tab = np.zeros((2, 111))
+        sums = tube_sums(
+            c,
+            r,
+            Rs,
+            ts,
+            f2,
+            f2 / 20,
+            one,
+            one,
+            base,
+            11,
+            tab[0],
+            tab[1],
+            _COS,
+            _SIN,
+            np.zeros(110, dtype=np.uint8),
+        )
+        _sum_iou(sums, np.ones(1))
+    return time.perf_counter() - t0
+
+
+@_jit
+def _hull(px: Array, py: Array, n: int, hx: Array, hy: Array, idx: NDArray[np.int64]) -> int:
+    """Convex hull of the first ``n`` points (Andrew's monotone chain), written to ``hx, hy`` in
+    positive-area order (clockwise as seen in an image, y down); returns the vertex count."""
+    for i in range(n):  # insertion sort by (x, y)
+        idx[i] = i
+    for i in range(1, n):
+        j = i
+        k = idx[i]
+        while j > 0 and (
+            px[idx[j - 1]] > px[k] or (px[idx[j - 1]] == px[k] and py[idx[j - 1]] > py[k])
+        ):
+            idx[j] = idx[j - 1]
+            j -= 1
+        idx[j] = k
+    m = 0
+    for t in range(n):  # lower chain
+        i = idx[t]
+        while m >= 2 and (
+            (hx[m - 1] - hx[m - 2]) * (py[i] - hy[m - 2])
+            - (hy[m - 1] - hy[m - 2]) * (px[i] - hx[m - 2])
+            <= 0.0
+        ):
+            m -= 1
+        hx[m] = px[i]
+        hy[m] = py[i]
+        m += 1
+    lo = m + 1
+    for t in range(n - 2, -1, -1):  # upper chain
+        i = idx[t]
+        while m >= lo and (
+            (hx[m - 1] - hx[m - 2]) * (py[i] - hy[m - 2])
+            - (hy[m - 1] - hy[m - 2]) * (px[i] - hx[m - 2])
+            <= 0.0
+        ):
+            m -= 1
+        hx[m] = px[i]
+        hy[m] = py[i]
+        m += 1
+    return m - 1 if m > 1 else m
+
+
+@_jit
+def _scan(
+    hx: Array,
+    hy: Array,
+    m: int,
+    height: int,
+    width: int,
+    row_lo: NDArray[np.int64],
+    row_hi: NDArray[np.int64],
+    cnt: NDArray[np.int64],
+    span_s: NDArray[np.int64],
+    span_e: NDArray[np.int64],
+    rng: NDArray[np.int64],
+) -> None:
+    """Add the runs of a convex polygon (``m`` vertices, positive-area order) to the per-row span
+    lists: row y is covered iff y_min <= y < y_max, column x iff x_left <= x < x_right (the rule
+    of :func:`.tube.scan_events`). ``rng`` (2,) is widened to the rows touched."""
+    if m < 3:
+        return
+    fh = float(height)
+    fw = float(width)
+    top = fh
+    bot = 0.0
+    for i in range(m):
+        y = min(max(np.ceil(hy[i]), 0.0), fh)
+        top = min(top, y)
+        bot = max(bot, y)
+    r_top = int(top)
+    r_bot = int(bot)
+    if r_bot <= r_top:
+        return
+    for r in range(r_top, r_bot):
+        row_lo[r] = width
+        row_hi[r] = 0
+    for i in range(m):
+        j = i + 1 if i + 1 < m else 0
+        x0, y0, x1, y1 = hx[i], hy[i], hx[j], hy[j]
+        ya = min(max(np.ceil(y0), 0.0), fh)
+        yb = min(max(np.ceil(y1), 0.0), fh)
+        if ya == yb:
+            continue
+        slope = (x1 - x0) / (y1 - y0)
+        icpt = x0 - slope * y0
+        down = yb > ya  # the right boundary (runs end) of a positive-area polygon, y down
+        for r in range(int(min(ya, yb)), int(max(ya, yb))):
+            x = int(min(max(np.ceil(slope * r + icpt), 0.0), fw))
+            if down:
+                row_hi[r] = x
+            else:
+                row_lo[r] = x
+    for r in range(r_top, r_bot):
+        if row_hi[r] > row_lo[r]:
+            c = cnt[r]
+            span_s[r, c] = row_lo[r]
+            span_e[r, c] = row_hi[r]
+            cnt[r] = c + 1
+    if r_top < rng[0]:
+        rng[0] = r_top
+    if r_bot > rng[1]:
+        rng[1] = r_bot
+
+
+@_jit
+def _union_sum(
+    cnt: NDArray[np.int64],
+    span_s: NDArray[np.int64],
+    span_e: NDArray[np.int64],
+    r0: int,
+    r1: int,
+    base: int,
+    stride: int,
+    t_obs: Array,
+    t_val: Array,
+    fill: NDArray[np.uint8],
+) -> tuple[float, float]:
+    """Sums of the two prefix tables over the union of the rows' spans (rows r0..r1-1), and the
+    union set to 1 in ``fill`` unless it is empty; resets the rows' span counts."""
+    do_fill = fill.size > 0
+    inter = 0.0
+    rend = 0.0
+    for r in range(r0, r1):
+        c = cnt[r]
+        if c == 0:
+            continue
+        for i in range(1, c):  # insertion sort by start
+            s = span_s[r, i]
+            e = span_e[r, i]
+            j = i
+            while j > 0 and span_s[r, j - 1] > s:
+                span_s[r, j] = span_s[r, j - 1]
+                span_e[r, j] = span_e[r, j - 1]
+                j -= 1
+            span_s[r, j] = s
+            span_e[r, j] = e
+        off = base + r * stride
+        a = span_s[r, 0]
+        b = span_e[r, 0]
+        for i in range(1, c + 1):
+            if i < c and span_s[r, i] <= b:
+                if span_e[r, i] > b:
+                    b = span_e[r, i]
+                continue
+            inter += t_obs[off + b] - t_obs[off + a]
+            rend += t_val[off + b] - t_val[off + a]
+            if do_fill:
+                fill[off + a : off + b] = 1
+            if i < c:
+                a = span_s[r, i]
+                b = span_e[r, i]
+        cnt[r] = 0
+    return inter, rend
+
+
+@_jit
+def tube_sums(
+    centers: Array,
+    radii: Array,
+    Rs: Array,
+    ts: Array,
+    f: Array,
+    c: Array,
+    heights: NDArray[np.int64],
+    widths: NDArray[np.int64],
+    flat_base: NDArray[np.int64],
+    stride: int,
+    t_obs: Array,
+    t_val: Array,
+    cos_phi: Array,
+    sin_phi: Array,
+    fill: NDArray[np.uint8],
+) -> Array:
+    """Sums (K, V, 2) of the prefix tables ``t_obs`` and ``t_val`` (in the ViewSet's flat raster
+    index) over each candidate tube's silhouette in each view (``centers`` (K, N, 3) in {H}, m;
+    ``radii`` (K, N), m; N >= 2). Views: rotations ``Rs`` (V, 3, 3) and translations ``ts`` (V, 3)
+    of T_cam_nozzle, raster focal lengths ``f`` (V, 2) and principal points ``c`` (V, 2), raster
+    sizes, ``flat_base`` (V + 1,), ``stride``. A candidate with non-finite input gets −1 sums.
+    Unless ``fill`` is empty, the silhouettes are also set to 1 in it (the flat raster (size,);
+    meant for K = 1)."""
+    K = centers.shape[0]
+    N = centers.shape[1]
+    V = Rs.shape[0]
+    out = np.empty((K, V, 2))
+    hmax = 0
+    for v in range(V):
+        hmax = max(hmax, heights[v])
+    n_piece = N  # pieces per view (N - 1 segments) + spare
+    cnt = np.zeros(hmax, dtype=np.int64)
+    span_s = np.empty((hmax, n_piece), dtype=np.int64)
+    span_e = np.empty((hmax, n_piece), dtype=np.int64)
+    row_lo = np.zeros(hmax, dtype=np.int64)
+    row_hi = np.zeros(hmax, dtype=np.int64)
+    rng = np.zeros(2, dtype=np.int64)
+    ox = np.empty((N, _M))  # ball outlines in raster coordinates
+    oy = np.empty((N, _M))
+    px = np.empty(3 * _M)
+    py = np.empty(3 * _M)
+    hx = np.empty(3 * _M + 1)
+    hy = np.empty(3 * _M + 1)
+    idx = np.empty(3 * _M, dtype=np.int64)
+    for k in range(K):
+        finite = True
+        for i in range(N):
+            if not (math.isfinite(radii[k, i]) and radii[k, i] >= 0.0):
+                finite = False
+            for j in range(3):
+                if not math.isfinite(centers[k, i, j]):
+                    finite = False
+        if not finite:
+            out[k] = -1.0
+            continue
+        # the first segment's axis and cut (shared by the views)
+        a0x = centers[k, 1, 0] - centers[k, 0, 0]
+        a0y = centers[k, 1, 1] - centers[k, 0, 1]
+        a0z = centers[k, 1, 2] - centers[k, 0, 2]
+        seg0 = math.sqrt(a0x * a0x + a0y * a0y + a0z * a0z)
+        r0 = radii[k, 0]
+        r1 = radii[k, 1]
+        cone = False
+        rc = r0
+        if seg0 > 1e-12:
+            a0x /= seg0
+            a0y /= seg0
+            a0z /= seg0
+            if seg0 > abs(r0 - r1):
+                sphi = (r0 - r1) / seg0
+                if sphi <= 0:
+                    rc = r0 / math.sqrt(1.0 - sphi * sphi)
+                    cone = True
+            if abs(a0x) < 0.9:  # u1 = a0 × x̂
+                u1x, u1y, u1z = 0.0, a0z, -a0y
+            else:  # u1 = a0 × ŷ
+                u1x, u1y, u1z = -a0z, 0.0, a0x
+            nu = 1.0 / math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+            u1x *= nu
+            u1y *= nu
+            u1z *= nu
+            u2x = a0y * u1z - a0z * u1y
+            u2y = a0z * u1x - a0x * u1z
+            u2z = a0x * u1y - a0y * u1x
+        for v in range(V):
+            fx, fy, cx, cy = f[v, 0], f[v, 1], c[v, 0], c[v, 1]
+            H = heights[v]
+            W = widths[v]
+            base = flat_base[v]
+            inside = False
+            s_0 = 0.0
+            ct_0 = 1.0
+            ax_0 = 0.0
+            ay_0 = 0.0
+            az_0 = 0.0
+            e1y_0 = 0.0
+            e1z_0 = 0.0
+            e2x_0 = 0.0
+            e2y_0 = 0.0
+            e2z_0 = 0.0
+            for i in range(N):
+                X = centers[k, i, 0]
+                Y = centers[k, i, 1]
+                Z = centers[k, i, 2]
+                Cx = Rs[v, 0, 0] * X + Rs[v, 0, 1] * Y + Rs[v, 0, 2] * Z + ts[v, 0]
+                Cy = Rs[v, 1, 0] * X + Rs[v, 1, 1] * Y + Rs[v, 1, 2] * Z + ts[v, 1]
+                Cz = Rs[v, 2, 0] * X + Rs[v, 2, 1] * Y + Rs[v, 2, 2] * Z + ts[v, 2]
+                d = math.sqrt(Cx * Cx + Cy * Cy + Cz * Cz)
+                st = radii[k, i] / d
+                if st >= 1.0 - 1e-9:
+                    inside = True
+                    break
+                ax, ay, az = Cx / d, Cy / d, Cz / d
+                ct = math.sqrt(1.0 - st * st)
+                ne = st / math.sqrt(ay * ay + az * az + 1e-300)
+                e1y = az * ne
+                e1z = -ay * ne
+                e2x = ay * e1z - az * e1y
+                e2y = -ax * e1z
+                e2z = ax * e1y
+                if i == 0:
+                    s_0, ct_0, ax_0, ay_0, az_0 = st, ct, ax, ay, az
+                    e1y_0, e1z_0, e2x_0, e2y_0, e2z_0 = e1y, e1z, e2x, e2y, e2z
+                for q in range(_M):
+                    cq = _AREA * cos_phi[q]
+                    sq = _AREA * sin_phi[q]
+                    rx = ct * ax + sq * e2x
+                    ry = ct * ay + cq * e1y + sq * e2y
+                    rz = ct * az + cq * e1z + sq * e2z
+                    z = max(rz, _MIN_RAY_Z)
+                    ox[i, q] = (fx * rx + cx * rz) / z
+                    oy[i, q] = (fy * ry + cy * rz) / z
+            if inside:  # the camera is in the flame: it sees nothing else
+                hi = flat_base[v + 1]
+                inter = t_obs[hi] - t_obs[base]
+                rend = t_val[hi] - t_val[base]
+                if fill.size > 0:
+                    fill[base:hi] = 1
+            else:
+                rng[0] = H
+                rng[1] = 0
+                if seg0 > 1e-12:  # first piece: cut-disk rim, ball 1, ball 0 in front of the cut
+                    n = 0
+                    c0x, c0y, c0z = centers[k, 0, 0], centers[k, 0, 1], centers[k, 0, 2]
+                    rr = rc * _AREA
+                    for q in range(_M):
+                        X = c0x + rr * (cos_phi[q] * u1x + sin_phi[q] * u2x)
+                        Y = c0y + rr * (cos_phi[q] * u1y + sin_phi[q] * u2y)
+                        Z = c0z + rr * (cos_phi[q] * u1z + sin_phi[q] * u2z)
+                        Cx = Rs[v, 0, 0] * X + Rs[v, 0, 1] * Y + Rs[v, 0, 2] * Z + ts[v, 0]
+                        Cy = Rs[v, 1, 0] * X + Rs[v, 1, 1] * Y + Rs[v, 1, 2] * Z + ts[v, 1]
+                        Cz = Rs[v, 2, 0] * X + Rs[v, 2, 1] * Y + Rs[v, 2, 2] * Z + ts[v, 2]
+                        z = max(Cz, _NEAR_M)
+                        px[n] = min(max((fx * Cx + cx * Cz) / z, -_CLIP), _CLIP)
+                        py[n] = min(max((fy * Cy + cy * Cz) / z, -_CLIP), _CLIP)
+                        n += 1
+                    for q in range(_M):
+                        px[n] = ox[1, q]
+                        py[n] = oy[1, q]
+                        n += 1
+                    if not cone:
+                        b0x = Rs[v, 0, 0] * a0x + Rs[v, 0, 1] * a0y + Rs[v, 0, 2] * a0z
+                        b0y = Rs[v, 1, 0] * a0x + Rs[v, 1, 1] * a0y + Rs[v, 1, 2] * a0z
+                        b0z = Rs[v, 2, 0] * a0x + Rs[v, 2, 1] * a0y + Rs[v, 2, 2] * a0z
+                        sdiv = s_0 if s_0 > 0 else 1.0
+                        lim = s_0 * (ax_0 * b0x + ay_0 * b0y + az_0 * b0z)
+                        for q in range(_M):
+                            gx = (sin_phi[q] * e2x_0) / sdiv
+                            gy = (cos_phi[q] * e1y_0 + sin_phi[q] * e2y_0) / sdiv
+                            gz = (cos_phi[q] * e1z_0 + sin_phi[q] * e2z_0) / sdiv
+                            if (gx * b0x + gy * b0y + gz * b0z) * ct_0 >= lim:
+                                px[n] = ox[0, q]
+                                py[n] = oy[0, q]
+                                n += 1
+                    m = _hull(px, py, n, hx, hy, idx)
+                    _scan(hx, hy, m, H, W, row_lo, row_hi, cnt, span_s, span_e, rng)
+                for i in range(1, N - 1):
+                    for q in range(_M):
+                        px[q] = ox[i, q]
+                        py[q] = oy[i, q]
+                        px[_M + q] = ox[i + 1, q]
+                        py[_M + q] = oy[i + 1, q]
+                    m = _hull(px, py, 2 * _M, hx, hy, idx)
+                    _scan(hx, hy, m, H, W, row_lo, row_hi, cnt, span_s, span_e, rng)
+                inter, rend = _union_sum(
+                    cnt, span_s, span_e, rng[0], rng[1], base, stride, t_obs, t_val, fill
+                )
+            out[k, v, 0] = inter
+            out[k, v, 1] = rend
+    return out
+
+
+@_jit
+def _sum_iou(sums: Array, n_obs: Array) -> Array:
+    """Σ_views IoU from :func:`tube_sums` of (flame, valid) tables; −1 for rejected candidates."""
+    K = sums.shape[0]
+    out = np.empty(K)
+    for k in range(K):
+        if sums[k, 0, 1] < 0:
+            out[k] = -1.0
+            continue
+        total = 0.0
+        for v in range(sums.shape[1]):
+            inter = sums[k, v, 0]
+            union = n_obs[v] + sums[k, v, 1] - inter
+            if union > 0:
+                total += inter / union
+        out[k] = total
+    return out
+
+
+_NO_FILL = np.zeros(0, dtype=np.uint8)
+
+
+def sums(centers: Array, radii: Array, views: Any, tables: Array) -> Array:
+    """:func:`tube_sums` for a :class:`.tube.ViewSet` and two stacked prefix tables (2, size + 1)
+    of :meth:`.tube.ViewSet.table`: ``out[k, v, t]`` is table t summed over tube k's silhouette
+    in view v."""
+    return _call(centers, radii, views, tables, _NO_FILL)
+
+
+def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
+    """The silhouette of one tube (``center`` (N, 3) in {H}, ``radius`` (N,), m) in every view of
+    a :class:`.tube.ViewSet`, as its flat raster (size,) of bools."""
+    fill = np.zeros(int(views.size), dtype=np.uint8)
+    zeros = np.zeros((2, int(views.size) + 1))
+    c = np.asarray(center, dtype=np.float64)[None]
+    _call(c, np.asarray(radius, dtype=np.float64)[None], views, zeros, fill)
+    return fill.view(np.bool_)
+
+
+def _call(
+    centers: Array, radii: Array, views: Any, tables: Array, fill: NDArray[np.uint8]
+) -> Array:
+    return tube_sums(
+        np.ascontiguousarray(centers, dtype=np.float64),
+        np.ascontiguousarray(radii, dtype=np.float64),
+        views.Rs,
+        views.ts,
+        np.ascontiguousarray(views.f, dtype=np.float64),
+        np.ascontiguousarray(views.c, dtype=np.float64),
+        views.heights,
+        views.widths,
+        views.flat_base,
+        int(views.stride),
+        tables[0],
+        tables[1],
+        _COS,
+        _SIN,
+        fill,
+    )
+
+
+def score(centers: Array, radii: Array, views: Any, tables: Array, n_obs: Array) -> Array:
+    """Σ_views IoU (K,) of K tubes against the observations (``tables[0]`` flame pixels,
+    ``tables[1]`` valid pixels, ``n_obs`` (V,) flame pixel counts); −1 for non-finite input."""
+    s = sums(centers, radii, views, tables)
+    return _sum_iou(s, n_obs)
