@@ -502,6 +502,7 @@ def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
 def _call(
     centers: Array, radii: Array, views: Any, tables: Array, fill: NDArray[np.uint8]
 ) -> Array:
+    _compile()
     return tube_sums(
         np.ascontiguousarray(centers, dtype=np.float64),
         np.ascontiguousarray(radii, dtype=np.float64),

@@ -250,6 +250,9 @@ def run_trials(
     open_robot: Callable[[Config, int], Any] = _open_robot,
 ) -> RunResult:
     """Run ``trials`` trials into a new run folder under ``out`` (see the module docstring)."""
+    from flamectl.flame.tube_jit import warm_up
+
+    warm_up()  # compile the flame fit's kernels now, not in the first fit with the gas open
     run_dir = new_run_dir(out)
     res = RunResult(run_dir)
     cache = RunCache()

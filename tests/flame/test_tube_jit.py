@@ -90,6 +90,15 @@ def test_edge_cases_match_reference() -> None:
         assert got == pytest.approx(_reference(vs, obj, c, r), abs=5e-3), name
 
 
+def test_scoring_runs_compiled_code() -> None:
+    vs, obj = _setup()
+    C, R = _random_tubes(np.random.default_rng(4), 2, 6)
+    tube_jit.score(C, R, vs, obj._table(vs), obj._n_obs)
+    assert all(
+        type(getattr(tube_jit, name)).__module__.startswith("numba") for name in tube_jit._KERNELS
+    )
+
+
 def test_non_finite_candidate_scores_minus_one() -> None:
     vs, obj = _setup()
     C, R = _random_tubes(np.random.default_rng(3), 3, 6)
