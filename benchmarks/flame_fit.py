@@ -5,7 +5,8 @@ Usage: ``python benchmarks/flame_fit.py [SESSION] [--model arc] [--repeat 3]``
 Loads every frame of SESSION (default ../shared/data/flame-sample) into memory first (decoding
 PNGs is not part of the pipeline), pins BLAS to one thread, then times ``fit_frame`` per frame:
 prints frames per second and latency percentiles, both wall-clock and process CPU time (on a
-machine shared with other jobs, CPU time is the fairer figure; wall time is what the robot sees).
+machine shared with other jobs, CPU time is the fairer figure; wall time is what the robot sees),
+a per-stage breakdown, the slowest frames, and the machine's own jitter on a constant workload.
 """
 
 from __future__ import annotations
@@ -27,6 +28,20 @@ from flamectl.flame import FitParams, fit_frame
 from flamectl.io.capture import Session
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _jitter(n: int = 200) -> tuple[float, float]:
+    """p50 and p99 (ms) of a fixed ~3 ms pure-Python workload: how much this machine alone
+    stretches a constant job (shared or virtualised cores make the fit's p99 look worse)."""
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        acc = 0
+        for i in range(60_000):
+            acc += i * i
+        ts.append((time.perf_counter() - t0) * 1e3)
+    p50, p99 = np.percentile(ts, [50, 99])
+    return float(p50), float(p99)
 
 
 def main() -> int:
@@ -85,7 +100,11 @@ def main() -> int:
         print("mean ms per stage: " + ", ".join(f"{k} {np.mean(v):.1f}" for k, v in stages.items()))
     slow = sorted(per_frame.items(), key=lambda kv: -max(kv[1]))[:3]
     print("slowest frames (max ms): " + ", ".join(f"{k} {max(v):.1f}" for k, v in slow))
-    print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    j50, j99 = _jitter()
+    print(
+        f"machine jitter (constant workload): p50 {j50:.2f} ms, p99 {j99:.2f} ms "
+        f"(p99/p50 = {j99 / j50:.2f}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
     return 0
 
 

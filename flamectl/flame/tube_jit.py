@@ -112,6 +112,19 @@ def warm_up() -> float:
 
 
 @_jit
+def _push(hx: Array, hy: Array, m: int, lo: int, x: float, y: float) -> int:
+    """Append (x, y) to the chain ``hx[:m], hy[:m]``, first dropping the vertices (down to ``lo``
+    kept) that would not make a strict left turn; returns the new length."""
+    while m >= lo and (
+        (hx[m - 1] - hx[m - 2]) * (y - hy[m - 2]) - (hy[m - 1] - hy[m - 2]) * (x - hx[m - 2]) <= 0.0
+    ):
+        m -= 1
+    hx[m] = x
+    hy[m] = y
+    return m + 1
+
+
+@_jit
 def _hull(px: Array, py: Array, n: int, hx: Array, hy: Array, idx: NDArray[np.int64]) -> int:
     """Convex hull of the first ``n`` points (Andrew's monotone chain), written to ``hx, hy`` in
     positive-area order (clockwise as seen in an image, y down); returns the vertex count."""
@@ -128,28 +141,10 @@ def _hull(px: Array, py: Array, n: int, hx: Array, hy: Array, idx: NDArray[np.in
         idx[j] = k
     m = 0
     for t in range(n):  # lower chain
-        i = idx[t]
-        while m >= 2 and (
-            (hx[m - 1] - hx[m - 2]) * (py[i] - hy[m - 2])
-            - (hy[m - 1] - hy[m - 2]) * (px[i] - hx[m - 2])
-            <= 0.0
-        ):
-            m -= 1
-        hx[m] = px[i]
-        hy[m] = py[i]
-        m += 1
+        m = _push(hx, hy, m, 2, px[idx[t]], py[idx[t]])
     lo = m + 1
     for t in range(n - 2, -1, -1):  # upper chain
-        i = idx[t]
-        while m >= lo and (
-            (hx[m - 1] - hx[m - 2]) * (py[i] - hy[m - 2])
-            - (hy[m - 1] - hy[m - 2]) * (px[i] - hx[m - 2])
-            <= 0.0
-        ):
-            m -= 1
-        hx[m] = px[i]
-        hy[m] = py[i]
-        m += 1
+        m = _push(hx, hy, m, lo, px[idx[t]], py[idx[t]])
     return m - 1 if m > 1 else m
 
 

@@ -352,6 +352,10 @@ def test_watchdog_closes_the_gas_when_the_loop_stalls(robot: FakeRobot, events: 
         stalled = time.monotonic() - t0
         assert not robot.ftorch.gas
         assert stalled <= 0.2 + 0.1
+        # the watchdog thread closes the gas first, then logs: give the log line a moment
+        t1 = time.monotonic()
+        while not events.of("watchdog_trip") and time.monotonic() - t1 < 1.0:
+            time.sleep(0.01)
         assert events.of("watchdog_trip")
         with pytest.raises(SafetyError, match="watchdog"):
             c.tick()
