@@ -1,6 +1,6 @@
 """Benchmark of the full arc pipeline (steps 1–6 of issue #3) on one core.
 
-Usage: ``python benchmarks/flame_fit.py [SESSION] [--model arc] [--repeat 3]``
+Usage: ``python benchmarks/flame_fit.py [SESSION] [--model arc] [--repeat 10]``
 
 Loads every frame of SESSION (default ../shared/data/flame-sample) into memory first (decoding
 PNGs is not part of the pipeline), pins BLAS to one thread, then times ``fit_frame`` per frame:
@@ -48,7 +48,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("session", nargs="?", default=str(REPO.parent / "shared/data/flame-sample"))
     ap.add_argument("--model", default="arc")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--max-evals", type=int, default=None, help="override FitParams.max_evals")
     ap.add_argument(
         "--polish-evals", type=int, default=None, help="override FitParams.polish_evals"
