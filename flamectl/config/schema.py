@@ -218,7 +218,7 @@ class FlameFitConfig(Section):
     max_length_m: float = Field(default=1.5, gt=0)
     max_evals: int = Field(default=80, ge=0, description="refinement evaluation cap")
     tol_m: float = Field(default=0.002, gt=0)
-    n_depth_starts: int = Field(default=24, ge=1)
+    n_depth_starts: int = Field(default=5, ge=1)
     polish_evals: int = Field(default=20, ge=0)
     n_polish_samples: int = Field(default=14, ge=2)
     n_alternations: int = Field(default=1, ge=0)
@@ -389,7 +389,11 @@ class MissionConfig(Section):
     model's input is dynamic; ``onnx_class_ids`` the classes that are weeds, all if unset).
     Flame: ``flame_model`` used for aiming (``arc`` the paper's, ``line`` the baseline);
     ``nominal_flame_length_m`` plans the base stand-off before the torch is lit; ``fit_frames``
-    thermal pairs are fitted at the parking pose, ``update_frames`` more at the pre-aim pose.
+    thermal pairs are fitted at the parking pose (~2 s of flame at 8.7 Hz: longer than the wind's
+    ~1.5 s fluctuations, so the median flame is the mean wind's, which the dwell integrates over),
+    ``update_frames`` more at the pre-aim pose. ``sighting_s``: a short burn at the flaming pose
+    whose hot spot, measured as the verification does, corrects the flame estimate before the dwell
+    (shifts beyond ``max_sighting_shift_m`` are not trusted).
     Aim: the nozzle stays ``min_nozzle_height_m`` .. ``max_nozzle_height_m`` above the ground and the
     flame ``neighbour_margin_m`` off other plants; it dwells ``dwell_s`` on the weed.
     Verification: hot = ``hotspot_delta_K`` above the post-flame image's median.
@@ -418,7 +422,7 @@ class MissionConfig(Section):
         description="taller plants are not flamed (crops; flaming works on young weeds)",
     )
     nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
-    fit_frames: int = Field(default=5, ge=1, le=50)
+    fit_frames: int = Field(default=16, ge=1, le=50)
     update_frames: int = Field(default=2, ge=0, le=50)
     max_flame_length_m: float = Field(
         default=0.5,
@@ -468,6 +472,19 @@ class MissionConfig(Section):
     )
     explore_step_m: float = Field(default=1.0, gt=0.1, le=5.0)
     closeup_height_m: float = Field(default=0.38, gt=0.1, le=1.0)
+    sighting_s: float = Field(
+        default=1.0,
+        ge=0,
+        le=10,
+        description="a sighting burn of this length at the flaming pose before the dwell; the flame "
+        "estimate is corrected by where its heat landed (0: none)",
+    )
+    max_sighting_shift_m: float = Field(
+        default=0.08,
+        gt=0,
+        le=0.5,
+        description="a sighting miss larger than this is not trusted (no correction)",
+    )
     clear_closeup: bool = Field(
         default=True,
         description="a close-up with the weed wholly in view and clear of the torch (in the lower middle of the image)",

@@ -71,8 +71,10 @@ class FitParams:
         The search stops when its step on the curve parameters is below this.
     n_depth_starts : int
         Starts along the side view's tip ray (the multi-start of the staged search), scored in
-        one batch; they are not counted in ``max_evals``. 24 spread over the allowed lengths
-        puts a start within ~2–4 cm of any tip depth, inside the first stage's reach.
+        one batch; they are not counted in ``max_evals``. More starts find noiseless synthetic
+        optima more often (24: every synthetic case of the tests within 6 mm at the default
+        budget) but, on the simulator's flames, more often an over-long flame whose extra depth
+        along the side camera's line of sight costs almost no pixels; 5 is the default.
     polish_evals : int
         Final compass-search evaluations on a finer tube (``n_polish_samples`` balls).
     n_polish_samples : int
@@ -107,7 +109,7 @@ class FitParams:
     max_length_m: float = 1.5
     max_evals: int = 80
     tol_m: float = 0.002
-    n_depth_starts: int = 24
+    n_depth_starts: int = 5
     n_alternations: int = 1
     polish_evals: int = 20
     n_polish_samples: int = 14

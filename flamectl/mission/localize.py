@@ -2,8 +2,12 @@
 
 For each detection the plant's 3-D points (its mask pixels, or the central half of its box for box
 detectors) are taken from the depth image into the odom frame through the calibration chain
-(``T_odom_rgbd``). The plant's top height is their median z; the weed centre is where the ray
-through the box centre meets the horizontal plane at that height (a tilted camera's z-depth is
+(``T_odom_rgbd``). The plant's top height is their median z. With a pixel mask (the ``exg``
+detector) the weed centre is the centroid of the plant's points seen from above: each point
+weighted by the ground area its pixel covers (a rosette's area centroid is its stem; the box
+centre is not — the box of an obliquely seen plant is not centred on it, and its lower leaf tips
+would be carried to the wrong place on any one plane). For a box detector it is where the ray
+through the box centre meets the horizontal plane at the top height (a tilted camera's z-depth is
 not a horizontal plane, so the ray is intersected rather than scaled by a depth). The extent is
 half the box's larger side, at the plant's range. The ground height
 is the median z of the valid non-vegetation points (None if too few).
@@ -20,7 +24,7 @@ from numpy.typing import NDArray
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import transform_points
 from flamectl.mission.detect import Detection, Detector, box_pixels
-from flamectl.mission.verify import rgbd_points
+from flamectl.mission.verify import rgbd_points, top_down_area
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -93,10 +97,15 @@ def locate_plant(
         return None
     P = points_odom[pix]
     top_z = float(np.median(P[:, 2]))
-    d = float(np.median(np.asarray(depth_m)[pix]))
+    depth = np.asarray(depth_m, dtype=np.float64)
+    d = float(np.median(depth[pix]))
     origin = T_odom_rgbd[:3, 3]
     ray = T_odom_rgbd[:3, :3] @ camera.backproject(np.array([det.center_px]))[0]
-    if abs(ray[2]) > 1e-6:
+    if det.mask is not None:
+        w = top_down_area(depth[pix], camera.pixel_rays[pix], T_odom_rgbd)
+        xy = (P[:, :2] * w[:, None]).sum(axis=0) / w.sum()
+        center = np.array([xy[0], xy[1], top_z])
+    elif abs(ray[2]) > 1e-6:
         s = (top_z - origin[2]) / ray[2]
         center = origin + s * ray if s > 0 else P.mean(axis=0)
     else:

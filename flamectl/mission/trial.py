@@ -92,6 +92,7 @@ from flamectl.mission.plan_base import (
 from flamectl.mission.reach import IkHelper
 from flamectl.mission.trialdir import TrialDir
 from flamectl.mission.verify import evaluate, hotspot_mask, overlay, reproject_mask
+from flamectl.mission.views import aim_camera, disk_points, free_pixel, region_clear
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +155,7 @@ class Mission:
     good_fits: list[tuple[Array, Array]] = field(default_factory=list)
     excluded: list[Array] = field(default_factory=list)
     all_plants: list[PlantLocation] = field(default_factory=list)
+    rgbd_intrinsics: PinholeCamera | None = None
     _views: Iterator[SceneLocation] | None = None
 
     def __post_init__(self) -> None:
@@ -207,6 +209,7 @@ class Mission:
             msg = "the mission needs the end-effector RGB-D camera (cameras.rgbd)"
             raise StageError(msg)
         frame = self.robot.rgbd.read(timeout_s=2.0)
+        self.rgbd_intrinsics = frame.intrinsics
         ch = self.chain()
         T = ch.T_odom_rgbd
         self.td.add_rgbd(
@@ -231,6 +234,50 @@ class Mission:
                 if q is not None and (accept is None or accept(q)):
                     RunCache.prefer(self.cache.camera_rolls, roll)
                     return q
+        return None
+
+    def torch_mask(
+        self, key: str, camera: PinholeCamera, head_only: bool = False
+    ) -> NDArray[np.bool_]:
+        """The torch (burner head and its neck) in an end-effector camera's image (``key``: its
+        ``T_ee_*`` extrinsic), dilated: both are mounted on the flange, so it never moves there."""
+        import cv2
+
+        p = self.fit_params
+        assert p is not None
+        sc = self.config.safety
+        radius = max(getattr(sc, "nozzle_head_radius_m", 0.0), p.burner_radius_m) * 1.3
+        length = max(getattr(sc, "nozzle_head_length_m", 0.0), p.burner_length_m)
+        if head_only:
+            length = max(getattr(sc, "nozzle_head_length_m", 0.0) / 2, p.burner_length_m)
+        ext = self.robot.extrinsics
+        T_cam_nozzle = compose(invert(ext[key]), ext["T_ee_nozzle"])
+        m = render_cylinder(radius, -1.1 * length, 0.01, camera, T_cam_nozzle)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+        return cv2.dilate(m.astype(np.uint8), k).astype(bool)
+
+    def clear_view(
+        self,
+        target: Array,
+        eyes: list[Array],
+        key: str,
+        camera: PinholeCamera,
+        region: Array,
+        blocked: NDArray[np.bool_] | None,
+    ) -> Array | None:
+        """Joint angles putting the camera ``key`` at one of ``eyes``, seeing ``target`` where the
+        torch leaves the most room (and at the image centre if that fails), with every ``region``
+        point (odom) in view and off the torch; None if no candidate passes."""
+        pixels = [free_pixel(blocked, camera), None]
+        for pixel in pixels:
+            for eye in eyes:
+                for roll in (0.0, 180.0, 90.0, -90.0):
+                    T = aim_camera(eye, target, camera, pixel, np.radians(roll))
+                    if not region_clear(region, camera, T, blocked):
+                        continue
+                    q = self.ik_for_camera(T, key)
+                    if q is not None:
+                        return q
         return None
 
     # -- 1. detect ---------------------------------------------------------------------------
@@ -502,7 +549,10 @@ class Mission:
             self.robot.arm.move_joints(home, timeout_s=self.config.arm.move_timeout_s)
 
     # -- 3. locate ---------------------------------------------------------------------------
-    def closeup(self, expect_xy: Array) -> PlantLocation:
+    def closeup(self, expect_xy: Array, radius_m: float | None = None) -> PlantLocation:
+        """The close-up RGB-D view of the weed expected at ``expect_xy`` (of about ``radius_m``):
+        the weed wholly in view and clear of the torch (which hangs in the lower middle of the
+        image), so that neither its box nor the hot spot later is cut by it."""
         self.stage("locate", "close-up")
         ch = self.chain()
         arm_xy = ch.T_odom_arm[:3, 3]
@@ -516,7 +566,17 @@ class Mission:
             for h in (hgt, hgt - 0.08, hgt + 0.08)
             for back in (0.2, 0.3, 0.1)
         ]
-        q = self.look_at_ground(tgt, eyes)
+        q = None
+        if self.m.clear_closeup and self.rgbd_intrinsics is not None and radius_m is not None:
+            cam = self.rgbd_intrinsics
+            blocked = self.torch_mask("T_ee_rgbd", cam)
+            for grow in (1.3, 1.1):
+                region = disk_points(tgt, grow * radius_m + 0.02, self.ground_z)
+                q = self.clear_view(tgt, eyes, "T_ee_rgbd", cam, region, blocked)
+                if q is not None:
+                    break
+        if q is None:
+            q = self.look_at_ground(tgt, eyes)
         if q is None:
             msg = (
                 f"locate: no arm pose gives a close-up of the weed at ({tgt[0]:.2f}, {tgt[1]:.2f})"
@@ -550,8 +610,10 @@ class Mission:
         self.plan_and_walk(aim_xy, [*others, target])
         expect = target.center_odom[:2]
         arm_xy = self.robot.extrinsics["T_body_arm"][:2, 3]
+        radius = target.radius_m
         for attempt in range(self.m.max_base_corrections + 1):
-            weed = self.closeup(expect)
+            weed = self.closeup(expect, radius)
+            radius = weed.radius_m
             aim_xy = self.nozzle_target(weed.center_odom[:2], float(weed.center_odom[2]))
             wx, wy = weed_in_arm(self.robot.base.pose(), weed.center_odom, arm_xy)
             nx, ny = weed_in_arm(self.robot.base.pose(), aim_xy, arm_xy)
@@ -803,13 +865,7 @@ class Mission:
     def aim_and_flame(self, R: Array, tube: Tube, plan: AimPlan) -> None:
         self.stage("aim", "moving to the flaming pose")
         self.ev.emit("aim", model=self.flame_model, **plan.to_record())
-        approach = plan.T_odom_nozzle.copy()
-        approach[2, 3] += 0.08
-        arm = self.arm_model()
-        sol = arm.solve(approach, plan.q)
-        if sol is not None:
-            self.move_q(sol[0])
-        self.move_q(plan.q)
+        self.move_to_plan(plan)
         pairs: list[ThermalPair] = []
         remaining = self.m.dwell_s
         burned = 0.0
@@ -824,31 +880,90 @@ class Mission:
                 break
         self.ev.emit("burn_end", burn_s=round(burned, 3), dwell_s=self.m.dwell_s)
         self.stage("aim", "retreat")
-        up = plan.T_odom_nozzle.copy()
-        up[2, 3] += 0.12
-        sol = arm.solve(up, plan.q)
-        if sol is not None:
-            self.move_q(sol[0])
+        self.retreat(plan)
         if pairs and self.m.update_frames > 0:
             est = self.fit(pairs[-self.m.update_frames :], "aim_fit")
             if est.ok:
                 self.ev.emit("flame_fit_summary", stage="aim_fit", **est.summary())
 
+    def sight(self, R: Array, tube: Tube, plan: AimPlan) -> tuple[Array, Tube, AimPlan]:
+        """A short sighting burn at the flaming pose, then the hot spot it left measured as the
+        verification does; the flame estimate is corrected by where that heat landed relative to
+        the weed centre and the flaming pose planned again. Whatever the fit got wrong steadily
+        (model error, the side camera's depth, calibration) shows up there; the wind's changes
+        from second to second do not, which is why the shift is capped."""
+        assert self.weed is not None and self.flame_rel is not None
+        self.stage("aim", "sighting burn")
+        self.ev.emit("aim", model=self.flame_model, sighting=True, **plan.to_record())
+        self.move_to_plan(plan)
+        pairs: list[ThermalPair] = []
+        self.burn(
+            min(self.m.sighting_s, self.config.safety.max_burn_s),
+            self.record_pairs("sighting", pairs),
+        )
+        self.retreat(plan)
+        vr, _ = self.measure_hotspot("sighting")
+        if vr.hotspot_center_odom is None:
+            self.ev.emit("sighting", corrected=False, reason="no hot spot")
+            return R, tube, plan
+        miss = np.asarray(vr.hotspot_center_odom[:2]) - self.weed.center_odom[:2]
+        n = float(np.linalg.norm(miss))
+        if n > self.m.max_sighting_shift_m:
+            self.ev.emit(
+                "sighting",
+                corrected=False,
+                miss_m=[round(float(v), 4) for v in miss],
+                reason=f"miss {n:.3f} m > max_sighting_shift_m",
+            )
+            return R, tube, plan
+        plane_depth = float(plan.T_odom_nozzle[2, 3]) - float(self.aim_target().center[2])
+        self.flame_rel = (shear_flame(self.flame_rel[0], miss, plane_depth), self.flame_rel[1])
+        R2, tube2, plan2 = self.plan_flaming()
+        self.ev.emit(
+            "sighting",
+            corrected=True,
+            miss_m=[round(float(v), 4) for v in miss],
+            nozzle_shift_m=[
+                round(float(v), 4) for v in plan2.T_odom_nozzle[:2, 3] - plan.T_odom_nozzle[:2, 3]
+            ],
+        )
+        return R2, tube2, plan2
+
+    def above_plan(self, plan: AimPlan, dz_m: float) -> None:
+        """To the flaming pose's nozzle raised by ``dz_m`` (same orientation), if reachable."""
+        T = plan.T_odom_nozzle.copy()
+        T[2, 3] += dz_m
+        sol = self.arm_model().solve(T, plan.q)
+        if sol is not None:
+            self.move_q(sol[0])
+
+    def move_to_plan(self, plan: AimPlan) -> None:
+        """To the flaming pose, from above (the flame path stays clear of the weed on the way)."""
+        self.above_plan(plan, 0.08)
+        self.move_q(plan.q)
+
+    def retreat(self, plan: AimPlan) -> None:
+        self.above_plan(plan, 0.12)
+
     # -- 6. verify ---------------------------------------------------------------------------
-    def verify(self) -> dict[str, Any]:
-        self.stage("verify", "post-flame images")
+    def measure_hotspot(self, label: str) -> tuple[Any, dict[str, Any]]:
+        """The hot spot on the weed now, measured as the paper does (post-flame thermal image,
+        thresholded, reprojected into the RGB close-up; :func:`flamectl.mission.verify.evaluate`):
+        the result and its details; images are written under ``verify/<label>_*``."""
         assert (
             self.closeup_q is not None and self.closeup_frame is not None and self.weed is not None
         )
         assert self.closeup_T_odom_rgbd is not None
-        self.move_q(self.closeup_q)
         cam = "cam1" if "cam1" in self.robot.thermal else next(iter(self.robot.thermal))
+        q_post = self.verify_q(cam) if self.m.verify_view == "thermal" else None
+        self.move_q(self.closeup_q if q_post is None else q_post)
+        self.ev.emit("verify_pose", closeup=q_post is None)
         tf = self.robot.thermal[cam].read(timeout_s=2.0)
         for _ in range(10):
             if not tf.ffc_in_progress:
                 break
             tf = self.robot.thermal[cam].read(timeout_s=2.0)
-        _, T_post = self.read_rgbd("post_flame")
+        _, T_post = self.read_rgbd(label)
         ch = self.chain()
         T_odom_th = ch.T_odom_cam(cam)
         intr = self.thermal_cams[cam]
@@ -860,6 +975,9 @@ class Mission:
         pre = self.closeup_frame
         T_th_rgbd = compose(invert(T_odom_th), self.closeup_T_odom_rgbd)
         hot_rgb = reproject_mask(hot_th, intr, pre.depth_m, pre.intrinsics, T_th_rgbd)
+        # the torch in the close-up is no flamed surface (it is elsewhere when the thermal image is
+        # taken, and could borrow the hot spot behind it)
+        hot_rgb &= ~self.torch_mask("T_ee_rgbd", pre.intrinsics)
         bbox = self.weed.detection.bbox
         vr = evaluate(
             hot_rgb,
@@ -879,12 +997,13 @@ class Mission:
             {cam: ch.T_cam_nozzle(cam)},
             tf.t,
             ch.gravity_nozzle(),
-            {"stage": "post_flame"},
+            {"stage": label},
         )
-        self.td.write_thermal("verify/post_thermal.png", tf.temp_K)
-        self.td.write_image("verify/hotspot_thermal.png", (hot_th * 255).astype(np.uint8))
-        self.td.write_image("verify/hotspot_rgb.png", (hot_rgb * 255).astype(np.uint8))
-        self.td.write_image("verify/overlay.png", overlay(pre.color_bgr, hot_rgb, bbox))
+        pfx = "verify/" if label == "post_flame" else f"verify/{label}_"
+        self.td.write_thermal(f"{pfx}post_thermal.png", tf.temp_K)
+        self.td.write_image(f"{pfx}hotspot_thermal.png", (hot_th * 255).astype(np.uint8))
+        self.td.write_image(f"{pfx}hotspot_rgb.png", (hot_rgb * 255).astype(np.uint8))
+        self.td.write_image(f"{pfx}overlay.png", overlay(pre.color_bgr, hot_rgb, bbox))
         details = {
             **vr.to_record(),
             "camera": cam,
@@ -897,7 +1016,15 @@ class Mission:
             "T_odom_rgbd_closeup": self.closeup_T_odom_rgbd.tolist(),
             "T_odom_rgbd_post": T_post.tolist(),
         }
-        self.td.write_json("verify/verify.json", details)
+        self.td.write_json(f"{pfx}verify.json", details)
+        return vr, details
+
+    def verify(self) -> dict[str, Any]:
+        self.stage("verify", "post-flame images")
+        assert self.weed is not None
+        vr, _ = self.measure_hotspot("post_flame")
+        bbox = self.weed.detection.bbox
+        thr = vr.threshold_K
         self.ev.emit(
             "verified",
             precision=vr.precision,
@@ -923,6 +1050,45 @@ class Mission:
             if vr.hotspot_center_odom
             else None,
         }
+
+    def verify_q(self, cam: str) -> Array | None:
+        """A post-flame pose for the end-effector thermal camera: the weed (its box on the plane
+        of its top, with a margin for heat blown past it) wholly in view, clear of the burner head,
+        from above; None if the camera is not on the end effector or no such pose is reachable."""
+        key = f"T_ee_{cam}"
+        if key not in self.robot.extrinsics or self.weed is None or self.closeup_frame is None:
+            return None
+        assert self.closeup_T_odom_rgbd is not None
+        intr = self.thermal_cams[cam]
+        blocked = self.torch_mask(key, intr, head_only=True)
+        w = self.weed.center_odom
+        corners = box_on_plane(
+            self.weed.detection.bbox,
+            self.closeup_frame.intrinsics,
+            self.closeup_T_odom_rgbd,
+            float(w[2]),
+        )
+        r = self.weed.radius_m
+        if corners is not None:
+            r = max(float(np.max(np.linalg.norm(np.asarray(corners) - w[:2], axis=1))), r)
+        # from where the close-up was taken (along its line of sight to the weed, farther if the
+        # weed does not fit in the free part of the image): the thermal view and the close-up depth
+        # then see the same surfaces (little parallax for the reprojection)
+        eye0 = self.closeup_T_odom_rgbd[:3, 3]
+        tgt = np.array([w[0], w[1], float(w[2])])
+        los = eye0 - tgt
+        d0 = float(np.linalg.norm(los))
+        los /= max(d0, 1e-9)
+        up = np.array([0.0, 0.0, 1.0])
+        dirs = [los, up, (los + up) / np.linalg.norm(los + up)]
+        for margin in (0.05, 0.03, 0.0):
+            region = disk_points(tgt, r + margin, float(w[2]))
+            for dirn in dirs:
+                eyes = [tgt + dist * dirn for dist in (d0, d0 + 0.1, d0 + 0.2, d0 + 0.3, d0 + 0.4)]
+                q = self.clear_view(tgt, eyes, key, intr, region, blocked)
+                if q is not None:
+                    return q
+        return None
 
     def burner_mask(self, cam: str, ch: Chain) -> NDArray[np.bool_]:
         """The torch head in a thermal view (hot metal after a burn, not flamed ground): the
@@ -985,11 +1151,24 @@ class Mission:
                 # no safe parking pose here (the weed under it) or no fit: keep the first estimate
                 self.ev.emit("flame_update_skipped", reason=str(err))
         R, tube, plan = self.plan_flaming()
+        if self.m.sighting_s > 0:
+            R, tube, plan = self.sight(R, tube, plan)
         self.aim_and_flame(R, tube, plan)
         out = self.verify()
         self.stow()
         out["sim_time_s"] = round(self.robot.clock.now() - t0, 3)
         return out
+
+
+def shear_flame(center: Array, shift_xy: Array, plane_depth_m: float) -> Array:
+    """The flame (centre points (N, 3) relative to a nozzle pointing down, odom axes) moved so
+    that it lands ``shift_xy`` (m) further where it crosses the plane ``plane_depth_m`` below the
+    nozzle: each point shifted in proportion to its depth (the nozzle stays put)."""
+    c = np.asarray(center, dtype=np.float64)
+    depth = np.clip(-c[:, 2], 0.0, None) / max(plane_depth_m, 1e-3)
+    out = c.copy()
+    out[:, :2] += depth[:, None] * np.asarray(shift_xy, dtype=np.float64)[None, :2]
+    return out
 
 
 def consensus(tubes: list[Tube], min_tol_m: float = 0.04) -> list[Tube]:

@@ -10,11 +10,13 @@ Metrics (Table II):
 - ``precision`` = |hot ∩ box| / |hot|: the share of the flamed area inside the detected weed
   bounding box (0..1). With ``region_odom`` (the box carried onto the plane of the weed's top, as
   the aim planner uses it) it is measured on the ground, top-down: the hot RGB pixels' 3-D points,
-  each weighted by its footprint (depth²), inside the region in (x, y). Without it, over RGB
+  each weighted by its footprint on a horizontal surface (depth² over the cosine of the view's
+  slant), inside the region in (x, y). Without it, over RGB
   pixels (``precision_image``, always reported too): that one is biased by the close-up's slant —
   hot ground between the leaves of a tall weed appears beside the canopy's image box.
 - ``center_offset_cm``: the horizontal distance (in the odom frame's ground plane) between the weed
-  centre (from localisation) and the hot spot's centre (the mean 3-D point of the hot RGB pixels).
+  centre (from localisation) and the hot spot's centre (the footprint-weighted mean 3-D point of the
+  hot RGB pixels: an oblique view has more pixels per cm² on the near side).
 """
 
 from __future__ import annotations
@@ -82,6 +84,19 @@ def rgbd_points(depth_m: NDArray[np.floating], camera: PinholeCamera) -> tuple[A
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(valid, d / rays[..., 2], 0.0)
     return rays * scale[..., None], valid
+
+
+def top_down_area(
+    depth_m: NDArray[np.floating], rays_cam: Array, T_odom_cam: Array, min_cos: float = 0.2
+) -> Array:
+    """Relative ground area (seen from above) each pixel covers, for pixels of z-depth ``depth_m``
+    (N,) and unit rays (N, 3) in the camera frame, taking the surface as horizontal: the pixel's
+    solid angle (∝ cos³ of its off-axis angle) times its range squared, over the cosine between
+    the ray and the vertical (at least ``min_cos``)."""
+    r = np.asarray(rays_cam, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(depth_m, dtype=np.float64).reshape(-1)
+    vz = np.abs(r @ np.asarray(T_odom_cam, dtype=np.float64)[2, :3])
+    return d * d * r[:, 2] / np.maximum(vz, min_cos)
 
 
 def reproject_mask(
@@ -181,7 +196,10 @@ def evaluate(
     if not np.any(sel):
         return VerifyResult(prec_img, None, center_px, None, n_hot, n_in, threshold_K, prec_img)
     X = transform_points(T_odom_rgbd, P[sel])
-    wgt = np.asarray(depth_m, dtype=np.float64)[sel] ** 2  # a pixel's footprint on the surface
+    # a pixel's footprint on the (horizontal) surface: depth², and more for a slanting view
+    wgt = top_down_area(
+        np.asarray(depth_m, dtype=np.float64)[sel], rgb.pixel_rays[sel], T_odom_rgbd
+    )
     c_odom = (X * wgt[:, None]).sum(axis=0) / wgt.sum()
     w = np.asarray(weed_center_odom, dtype=np.float64)
     offset_cm = float(np.linalg.norm(c_odom[:2] - w[:2]) * 100.0)

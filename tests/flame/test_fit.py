@@ -11,8 +11,11 @@ from flamectl.flame import FitParams, fit_frame
 from flamectl.flame.curves import ArcCurve
 
 WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
-# the acceptance runs with a larger evaluation budget than the real-time default
-ACCURATE = FitParams(max_evals=400, polish_evals=150, n_polish_samples=24, tol_m=0.0005)
+# the acceptance runs with a larger search budget than the real-time default: more depth starts
+# (the default's 5 miss the basin of two of these arcs) and more evaluations
+ACCURATE = FitParams(
+    max_evals=400, polish_evals=150, n_polish_samples=24, tol_m=0.0005, n_depth_starts=24
+)
 
 
 def _errors(X_M: list[float], params: FitParams, model: str = "arc") -> tuple[float, float, float]:

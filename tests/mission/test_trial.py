@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flamectl.config import load_config
@@ -87,8 +88,45 @@ def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
         assert 0.0 <= rec.result["precision"] <= 1.0
         assert rec.result["center_offset_cm"] >= 0.0
         assert "truth" in rec.result  # the simulator knows the truth: extra keys
+        # the sighting burn: measured like the verification, then the nozzle moved against the miss
+        sights = [e for e in rec.events if e["event"] == "sighting"]
+        assert len(sights) == 1 and (rec.root / "verify" / "sighting_overlay.png").is_file()
+        if sights[0]["corrected"]:
+            miss, shift = np.array(sights[0]["miss_m"]), np.array(sights[0]["nozzle_shift_m"])
+            assert (
+                float(miss @ shift) < 0 and 0.5 < np.linalg.norm(shift) / np.linalg.norm(miss) < 2
+            )
+        aims = [e for e in rec.events if e["event"] == "aim"]
+        assert aims[0].get("sighting") and not aims[-1].get("sighting")
+        # three separate burns near the weed at most: sighting, dwell (gas never open while moving)
+        assert names.count("gas_open") >= 3
     else:
         assert rec.result["reason"]
+
+
+def test_shear_flame_moves_the_landing_point_not_the_nozzle() -> None:
+    from flamectl.mission.trial import shear_flame
+
+    z = np.linspace(0.0, -0.4, 9)
+    c = np.column_stack([0.05 * z**2, np.zeros(9), z])  # bent a little, nozzle down
+    out = shear_flame(c, np.array([0.02, -0.01]), plane_depth_m=0.3)
+    np.testing.assert_allclose(out[0], c[0])  # the nozzle stays put
+    at_plane = (
+        np.interp(-0.3, z[::-1], (out - c)[::-1, 0]),
+        np.interp(-0.3, z[::-1], (out - c)[::-1, 1]),
+    )
+    np.testing.assert_allclose(at_plane, [0.02, -0.01], atol=1e-12)
+    np.testing.assert_allclose(out[:, 2], c[:, 2])
+    np.testing.assert_allclose(out[-1, :2] - c[-1, :2], np.array([0.02, -0.01]) * 0.4 / 0.3)
+
+
+def test_sighting_can_be_switched_off(tmp_path: Path) -> None:
+    cfg = apply_overrides(load_config(), seed=0)
+    cfg = cfg.model_copy(update={"mission": cfg.mission.model_copy(update={"sighting_s": 0.0})})
+    res = run_trials(cfg, trials=1, out=tmp_path)
+    rec = read_trial(find_trials(res.run_dir)[0])
+    names = [e["event"] for e in rec.events]
+    assert "sighting" not in names and not (rec.root / "verify" / "sighting_overlay.png").exists()
 
 
 @pytest.mark.slow

@@ -229,38 +229,36 @@ def _opaque(
     if color:
         sky = np.array([235.0, 206.0, 150.0], dtype=np.float32)
         col = np.tile(sky, (P, 1))
-    # ground (flat z = 0; for the colour camera the plants' height is honoured by one refinement)
+    # ground (flat z = 0), the plants standing on it as flat canopies at their height (one
+    # refinement: a ray that meets a canopy's plane inside its footprint stops there). Both cameras
+    # see the canopies where they are: the thermal camera the heat left on a leaf at the leaf, as
+    # the colour and depth cameras see the leaf.
     down = d[:, 2] < -1e-6
     with np.errstate(divide="ignore", invalid="ignore"):
         tg = np.where(down, -o[2] / d[:, 2], _FAR)
-    gx, gy = o[0] + tg * d[:, 0], o[1] + tg * d[:, 1]
     idx = np.flatnonzero(down & (tg < 60.0))
     if idx.size:
-        gt = fld.ground_temperature(gx[idx], gy[idx]).astype(np.float64)
-        temp[idx] = gt
-        t[idx] = tg[idx]
+        t_hit = tg[idx].copy()
+        pos = np.full(P, -1, np.intp)
+        pos[idx] = np.arange(idx.size)
+        for k, rr in _plant_rays(rays, T_world_cam, fld):
+            rr = rr[pos[rr] >= 0]
+            if rr.size == 0:
+                continue
+            pl = fld.plants[k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tp = (pl.height_m - o[2]) / d[rr, 2]
+            px_, py_ = o[0] + tp * d[rr, 0], o[1] + tp * d[rr, 1]
+            cx_, cy_ = fld.cell_of(px_, py_)
+            ci = np.clip(np.rint(cx_).astype(np.intp), 0, fld.shape[1] - 1)
+            ri = np.clip(np.rint(cy_).astype(np.intp), 0, fld.shape[0] - 1)
+            j = pos[rr]
+            hit_p = (tp > 0) & (tp < t_hit[j]) & (fld.plant_id[ri, ci] == k)
+            t_hit[j[hit_p]] = tp[hit_p]
+        x2, y2 = o[0] + t_hit * d[idx, 0], o[1] + t_hit * d[idx, 1]
+        t[idx] = t_hit
+        temp[idx] = fld.ground_temperature(x2, y2).astype(np.float64)
         if color and col is not None:
-            # the canopies stand above the ground (flat, at the plant's height): a ray that meets a
-            # canopy's plane inside its footprint stops there
-            t_hit = tg[idx].copy()
-            pos = np.full(P, -1, np.intp)
-            pos[idx] = np.arange(idx.size)
-            for k, rr in _plant_rays(rays, T_world_cam, fld):
-                rr = rr[pos[rr] >= 0]
-                if rr.size == 0:
-                    continue
-                pl = fld.plants[k]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    tp = (pl.height_m - o[2]) / d[rr, 2]
-                px_, py_ = o[0] + tp * d[rr, 0], o[1] + tp * d[rr, 1]
-                cx_, cy_ = fld.cell_of(px_, py_)
-                ci = np.clip(np.rint(cx_).astype(np.intp), 0, fld.shape[1] - 1)
-                ri = np.clip(np.rint(cy_).astype(np.intp), 0, fld.shape[0] - 1)
-                j = pos[rr]
-                hit_p = (tp > 0) & (tp < t_hit[j]) & (fld.plant_id[ri, ci] == k)
-                t_hit[j[hit_p]] = tp[hit_p]
-            x2, y2 = o[0] + t_hit * d[idx, 0], o[1] + t_hit * d[idx, 1]
-            t[idx] = t_hit
             tx = ((x2 - fld.origin[0] + 0.5 * fld.res_m) / fld.tex_res_m - 0.5).astype(np.float32)
             ty = ((y2 - fld.origin[1] + 0.5 * fld.res_m) / fld.tex_res_m - 0.5).astype(np.float32)
             canopy = t_hit < tg[idx] - 1e-9
