@@ -485,6 +485,12 @@ class MissionConfig(Section):
         le=0.5,
         description="a sighting miss larger than this is not trusted (no correction)",
     )
+    max_sighting_hidden: float = Field(
+        default=0.25,
+        ge=0,
+        le=1,
+        description="no sighting correction when the torch hides more of the weed's close-up box",
+    )
     clear_closeup: bool = Field(
         default=True,
         description="a close-up with the weed wholly in view and clear of the torch (in the lower middle of the image)",

@@ -124,8 +124,14 @@ class FitParams:
         if not 0 <= self.theta_deg < 90 or not 0 <= self.gamma_deg < 90:
             msg = "flame_fit.theta_deg and gamma_deg must be in [0, 90)"
             raise ConfigError(msg)
-        if self.n_samples < 2 or self.n_search_samples < 2 or self.n_width_knots < 2:
-            msg = "flame_fit: n_samples, n_search_samples and n_width_knots must be >= 2"
+        if (
+            min(self.n_samples, self.n_search_samples, self.n_width_knots, self.n_polish_samples)
+            < 2
+        ):
+            msg = (
+                "flame_fit: n_samples, n_search_samples, n_polish_samples and n_width_knots "
+                "must be >= 2"
+            )
             raise ConfigError(msg)
         if self.gp_support < 1:
             msg = f"flame_fit.gp_support: must be >= 1, got {self.gp_support}"

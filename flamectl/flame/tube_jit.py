@@ -42,18 +42,38 @@ def _jit(fn: F) -> F:
     return fn
 
 
-def _compile() -> None:
+def _compile() -> bool:
     """Replace the module's kernels by numba dispatchers (kernels calling kernels find the
-    dispatchers through the module globals when they are compiled)."""
-    global _COMPILED
-    if _COMPILED:
-        return
-    import numba
+    dispatchers through the module globals when they are compiled); False, and the numpy path
+    from then on, if numba cannot be imported or set up (a warning says why)."""
+    global _COMPILED, _HAVE_NUMBA
+    if _COMPILED or not _HAVE_NUMBA:
+        return _COMPILED
+    try:
+        import numba
 
-    g = globals()
-    for name, fn in _KERNELS.items():
-        g[name] = numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+        jitted = {}
+        for cache in (True, False):  # no writable cache folder: compile in memory
+            try:
+                jitted = {
+                    name: numba.njit(cache=cache, nogil=True, error_model="numpy")(fn)
+                    for name, fn in _KERNELS.items()
+                }
+                break
+            except RuntimeError:
+                if not cache:
+                    raise
+    except Exception as err:  # a broken numba install must not stop flame fitting
+        import warnings
+
+        warnings.warn(
+            f"flamectl: numba unusable ({err}); the flame fit uses its numpy path", stacklevel=2
+        )
+        _HAVE_NUMBA = False
+        return False
+    globals().update(jitted)
     _COMPILED = True
+    return True
 
 
 # the constants of .tube (duplicated as literals: compiled code reads globals at compile time)
@@ -68,8 +88,8 @@ _SIN = np.sin(_PHI)
 
 
 def available() -> bool:
-    """Whether the compiled scorer is in use."""
-    return _HAVE_NUMBA
+    """Whether the compiled scorer is in use (the first call imports numba and sets it up)."""
+    return _HAVE_NUMBA and _compile()
 
 
 def warm_up() -> float:
@@ -80,8 +100,7 @@ def warm_up() -> float:
     import time
 
     t0 = time.perf_counter()
-    if _HAVE_NUMBA:
-        _compile()
+    if available():
         c = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]])
         r = np.array([[0.01, 0.01]])
         Rs = np.eye(3)[None]
@@ -304,8 +323,8 @@ def tube_sums(
     oy = np.empty((N, _M))
     px = np.empty(3 * _M)
     py = np.empty(3 * _M)
-    hx = np.empty(3 * _M + 1)
-    hy = np.empty(3 * _M + 1)
+    hx = np.empty(6 * _M + 2)  # a monotone chain holds < 2n points even for degenerate input
+    hy = np.empty(6 * _M + 2)
     idx = np.empty(3 * _M, dtype=np.int64)
     for k in range(K):
         finite = True
@@ -353,6 +372,7 @@ def tube_sums(
             W = widths[v]
             base = flat_base[v]
             inside = False
+            bad = False
             s_0 = 0.0
             ct_0 = 1.0
             ax_0 = 0.0
@@ -371,6 +391,9 @@ def tube_sums(
                 Cy = Rs[v, 1, 0] * X + Rs[v, 1, 1] * Y + Rs[v, 1, 2] * Z + ts[v, 1]
                 Cz = Rs[v, 2, 0] * X + Rs[v, 2, 1] * Y + Rs[v, 2, 2] * Z + ts[v, 2]
                 d = math.sqrt(Cx * Cx + Cy * Cy + Cz * Cz)
+                if not (d > 0.0 and math.isfinite(d)):
+                    bad = True
+                    break
                 st = radii[k, i] / d
                 if st >= 1.0 - 1e-9:
                     inside = True
@@ -393,8 +416,11 @@ def tube_sums(
                     ry = ct * ay + cq * e1y + sq * e2y
                     rz = ct * az + cq * e1z + sq * e2z
                     z = max(rz, _MIN_RAY_Z)
-                    ox[i, q] = (fx * rx + cx * rz) / z
-                    oy[i, q] = (fy * ry + cy * rz) / z
+                    ox[i, q] = min(max((fx * rx + cx * rz) / z, -_CLIP), _CLIP)
+                    oy[i, q] = min(max((fy * ry + cy * rz) / z, -_CLIP), _CLIP)
+            if bad:  # a centre at a camera centre, or non-finite poses
+                out[k, :, :] = -1.0
+                break
             if inside:  # the camera is in the flame: it sees nothing else
                 hi = flat_base[v + 1]
                 inter = t_obs[hi] - t_obs[base]
@@ -497,20 +523,28 @@ def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
 def _call(
     centers: Array, radii: Array, views: Any, tables: Array, fill: NDArray[np.uint8]
 ) -> Array:
-    _compile()
+    if not _compile():
+        msg = "tube_jit: numba is not available (check tube_jit.available() first)"
+        raise RuntimeError(msg)
+    c = np.ascontiguousarray(centers, dtype=np.float64)
+    if c.ndim != 3 or c.shape[1] < 2 or c.shape[2] != 3 or len(views.rasters) < 1:
+        msg = f"tube_jit: need centers (K, N >= 2, 3) and a view, got {c.shape}"
+        raise ValueError(msg)
+    f64 = np.float64
+    i64 = np.int64
     return tube_sums(
-        np.ascontiguousarray(centers, dtype=np.float64),
-        np.ascontiguousarray(radii, dtype=np.float64),
-        views.Rs,
-        views.ts,
-        np.ascontiguousarray(views.f, dtype=np.float64),
-        np.ascontiguousarray(views.c, dtype=np.float64),
-        views.heights,
-        views.widths,
-        views.flat_base,
+        c,
+        np.ascontiguousarray(radii, dtype=f64),
+        np.ascontiguousarray(views.Rs, dtype=f64),
+        np.ascontiguousarray(views.ts, dtype=f64),
+        np.ascontiguousarray(views.f, dtype=f64),
+        np.ascontiguousarray(views.c, dtype=f64),
+        np.ascontiguousarray(views.heights, dtype=i64),
+        np.ascontiguousarray(views.widths, dtype=i64),
+        np.ascontiguousarray(views.flat_base, dtype=i64),
         int(views.stride),
-        tables[0],
-        tables[1],
+        np.ascontiguousarray(tables[0], dtype=f64),
+        np.ascontiguousarray(tables[1], dtype=f64),
         _COS,
         _SIN,
         fill,
@@ -521,4 +555,4 @@ def score(centers: Array, radii: Array, views: Any, tables: Array, n_obs: Array)
     """Σ_views IoU (K,) of K tubes against the observations (``tables[0]`` flame pixels,
     ``tables[1]`` valid pixels, ``n_obs`` (V,) flame pixel counts); −1 for non-finite input."""
     s = sums(centers, radii, views, tables)
-    return _sum_iou(s, n_obs)
+    return _sum_iou(s, np.ascontiguousarray(n_obs, dtype=np.float64))

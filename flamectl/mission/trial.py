@@ -51,6 +51,7 @@ from numpy.typing import NDArray
 
 from flamectl.config.schema import Config
 from flamectl.errors import (
+    GeometryError,
     LockoutError,
     MissionAborted,
     SafetyError,
@@ -73,7 +74,7 @@ from flamectl.mission.aim import (
     plan_aim,
 )
 from flamectl.mission.chain import Chain, chain_of
-from flamectl.mission.detect import Detector, make_detector
+from flamectl.mission.detect import Detector, box_pixels, make_detector
 from flamectl.mission.estimate import FlameEstimate, ThermalPair, fit_pairs
 from flamectl.mission.localize import (
     PlantLocation,
@@ -147,6 +148,7 @@ class Mission:
     ground_z: float = 0.0
     weed: PlantLocation | None = None
     closeup_q: Array | None = None
+    closeup_clear: bool = False  # the close-up shows the weed wholly and off the torch
     closeup_frame: RgbdFrame | None = None
     closeup_T_odom_rgbd: Array | None = None
     neighbours: list[PlantLocation] = field(default_factory=list)
@@ -575,6 +577,7 @@ class Mission:
                 q = self.clear_view(tgt, eyes, "T_ee_rgbd", cam, region, blocked)
                 if q is not None:
                     break
+        self.closeup_clear = q is not None
         if q is None:
             q = self.look_at_ground(tgt, eyes)
         if q is None:
@@ -889,7 +892,8 @@ class Mission:
     def sight(self, R: Array, tube: Tube, plan: AimPlan) -> tuple[Array, Tube, AimPlan]:
         """A short sighting burn at the flaming pose, then the hot spot it left measured as the
         verification does; the flame estimate is corrected by where that heat landed relative to
-        the weed centre and the flaming pose planned again. Whatever the fit got wrong steadily
+        where the planner meant it to land and the flaming pose planned again (if that fails, or the
+        measurement is not to be trusted, the first plan stands). Whatever the fit got wrong steadily
         (model error, the side camera's depth, calibration) shows up there; the wind's changes
         from second to second do not, which is why the shift is capped."""
         assert self.weed is not None and self.flame_rel is not None
@@ -897,37 +901,63 @@ class Mission:
         self.ev.emit("aim", model=self.flame_model, sighting=True, **plan.to_record())
         self.move_to_plan(plan)
         pairs: list[ThermalPair] = []
-        self.burn(
+        res = self.burn(
             min(self.m.sighting_s, self.config.safety.max_burn_s),
             self.record_pairs("sighting", pairs),
         )
         self.retreat(plan)
-        vr, _ = self.measure_hotspot("sighting")
-        if vr.hotspot_center_odom is None:
-            self.ev.emit("sighting", corrected=False, reason="no hot spot")
+
+        def keep(reason: str, **kw: Any) -> tuple[Array, Tube, AimPlan]:
+            self.ev.emit("sighting", corrected=False, reason=reason, **kw)
             return R, tube, plan
-        miss = np.asarray(vr.hotspot_center_odom[:2]) - self.weed.center_odom[:2]
+
+        if not res.completed or res.burn_s < 0.5 * self.m.sighting_s:
+            return keep(f"the sighting burn ended early ({res.burn_s:.2f} s)")
+        hidden = self.weed_hidden_by_torch()
+        if hidden > self.m.max_sighting_hidden:
+            # the measured hot spot would lose the part behind the torch: a false miss
+            return keep(f"{100 * hidden:.0f} % of the weed's close-up box is behind the torch")
+        try:
+            vr, _ = self.measure_hotspot("sighting")
+        except (StageError, GeometryError) as err:
+            return keep(f"no measurement: {err}")
+        if vr.hotspot_center_odom is None:
+            return keep("no hot spot")
+        # against where the planner meant the heat to land (it may keep off a neighbour on purpose)
+        miss = np.asarray(vr.hotspot_center_odom[:2]) - np.asarray(plan.footprint_center[:2])
+        miss_r = [round(float(v), 4) for v in miss]
         n = float(np.linalg.norm(miss))
         if n > self.m.max_sighting_shift_m:
-            self.ev.emit(
-                "sighting",
-                corrected=False,
-                miss_m=[round(float(v), 4) for v in miss],
-                reason=f"miss {n:.3f} m > max_sighting_shift_m",
-            )
-            return R, tube, plan
+            return keep(f"miss {n:.3f} m > max_sighting_shift_m", miss_m=miss_r)
         plane_depth = float(plan.T_odom_nozzle[2, 3]) - float(self.aim_target().center[2])
-        self.flame_rel = (shear_flame(self.flame_rel[0], miss, plane_depth), self.flame_rel[1])
-        R2, tube2, plan2 = self.plan_flaming()
+        if plane_depth < 0.05:
+            return keep(f"the nozzle is only {plane_depth:.3f} m above the weed", miss_m=miss_r)
+        before = self.flame_rel
+        self.flame_rel = (shear_flame(before[0], miss, plane_depth), before[1])
+        try:
+            R2, tube2, plan2 = self.plan_flaming()
+        except StageError as err:
+            self.flame_rel = before
+            return keep(f"no flaming pose for the corrected flame: {err}", miss_m=miss_r)
         self.ev.emit(
             "sighting",
             corrected=True,
-            miss_m=[round(float(v), 4) for v in miss],
+            miss_m=miss_r,
             nozzle_shift_m=[
                 round(float(v), 4) for v in plan2.T_odom_nozzle[:2, 3] - plan.T_odom_nozzle[:2, 3]
             ],
         )
         return R2, tube2, plan2
+
+    def weed_hidden_by_torch(self) -> float:
+        """Share (0..1) of the weed's box in the close-up that the torch covers."""
+        assert self.weed is not None and self.closeup_frame is not None
+        if self.closeup_clear:
+            return 0.0
+        blocked = self.torch_mask("T_ee_rgbd", self.closeup_frame.intrinsics)
+        x0, y0, x1, y1 = box_pixels(self.weed.detection.bbox, blocked.shape)
+        box = blocked[y0:y1, x0:x1]
+        return float(box.mean()) if box.size else 1.0
 
     def above_plan(self, plan: AimPlan, dz_m: float) -> None:
         """To the flaming pose's nozzle raised by ``dz_m`` (same orientation), if reachable."""

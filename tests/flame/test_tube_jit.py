@@ -106,6 +106,17 @@ def test_non_finite_candidate_scores_minus_one() -> None:
     R[2, 0] = np.inf
     got = tube_jit.score(C, R, vs, obj._table(vs), obj._n_obs)
     assert got[0] >= 0 and got[1] == -1.0 and got[2] == -1.0
+    # a ball of radius 0 at a camera centre is finite; a non-finite pose is rejected
+    Ts = poses()
+    c = C[0].copy()
+    c[3] = np.linalg.inv(Ts["cam0"])[:3, 3]
+    r = R[0].copy()
+    r[3] = 0.0
+    assert np.isfinite(tube_jit.score(c[None], r[None], vs, obj._table(vs), obj._n_obs)[0])
+    bad = ViewSet(vs.rasters, [np.full((4, 4), np.nan), Ts["cam1"]])
+    assert tube_jit.score(C[:1], R[:1], bad, obj._table(vs), obj._n_obs)[0] == -1.0
+    with pytest.raises(ValueError, match="N >= 2"):
+        tube_jit.score(C[:, :1], R[:, :1], vs, obj._table(vs), obj._n_obs)
 
 
 @pytest.mark.parametrize("scale", [1, 2])

@@ -90,8 +90,9 @@ def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
         assert "truth" in rec.result  # the simulator knows the truth: extra keys
         # the sighting burn: measured like the verification, then the nozzle moved against the miss
         sights = [e for e in rec.events if e["event"] == "sighting"]
-        assert len(sights) == 1 and (rec.root / "verify" / "sighting_overlay.png").is_file()
+        assert len(sights) == 1
         if sights[0]["corrected"]:
+            assert (rec.root / "verify" / "sighting_overlay.png").is_file()
             miss, shift = np.array(sights[0]["miss_m"]), np.array(sights[0]["nozzle_shift_m"])
             assert (
                 float(miss @ shift) < 0 and 0.5 < np.linalg.norm(shift) / np.linalg.norm(miss) < 2
