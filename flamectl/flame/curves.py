@@ -240,6 +240,16 @@ class ArcFamily:
         n = np.sqrt(rho * rho + tz * tz)
         ha = np.arcsin(np.minimum(rho / n, 1.0))
         bent = ha > 1e-9
+        if bent.all():  # the usual case: the same arithmetic without the straight-limit selects
+            length = n * ha / np.sin(ha)
+            R = 0.5 * length / ha
+            sh = np.sin(ha[:, None] * u)
+            h = (2.0 * R)[:, None] * sh * sh
+            out = np.empty((t.shape[0], u.size, 3))
+            out[..., 0] = h * (tx / rho)[:, None]
+            out[..., 1] = h * (ty / rho)[:, None]
+            out[..., 2] = R[:, None] * np.sin((2.0 * ha)[:, None] * u)
+            return out, length
         has = np.where(bent, ha, 1.0)
         length = np.where(bent, n * has / np.sin(has), n)
         R = 0.5 * length / has

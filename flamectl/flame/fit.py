@@ -354,6 +354,7 @@ class _Problem:
         self.views = views
         self.objective = objective
         self._score_tubes = getattr(objective, "score_tubes", None)  # the fast path, if any
+        self._points_from_tips = getattr(family, "points_from_tips", None)
         self.params = params
         self.n_evals = 0
         dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
@@ -361,6 +362,8 @@ class _Problem:
         T_H_side = invert(self.side.T_cam_nozzle)
         self._R_H_side = T_H_side[:3, :3]
         self._o_side = T_H_side[:3, 3]
+        c = self.side.camera
+        self._side_k = (c.cx, c.fx, c.cy, c.fy)
         self.u = np.linspace(0.0, 1.0, params.n_search_samples)
         self.u_knots = np.linspace(0.0, 1.0, params.n_width_knots)
         self.A = knot_operator(self.u, self.u_knots, params.gp_support, params.gp_signal_std_m)
@@ -426,7 +429,7 @@ class _Problem:
         return pts, self.radii(x[3:], self.A)
 
     def __call__(self, x: Array) -> float:
-        if self._score_tubes is not None and hasattr(self.family, "points_from_tips"):
+        if self._score_tubes is not None and self._points_from_tips is not None:
             return float(self.batch(x[None])[0])
         self.n_evals += 1
         try:
@@ -442,15 +445,15 @@ class _Problem:
         (an infeasible candidate — too short or long, behind the side camera — scores −1)."""
         X = np.atleast_2d(X)
         K = X.shape[0]
-        fast = getattr(self.family, "points_from_tips", None)
+        fast = self._points_from_tips
         if self._score_tubes is None or fast is None:
             return np.array([self(x) for x in X])
         self.n_evals += K
         out = np.full(K, -1.0)
         good = X[:, 2] > 0.01
-        cam = self.side.camera
+        cx, fx, cy, fy = self._side_k
         d = (
-            np.column_stack([(X[:, 0] - cam.cx) / cam.fx, (X[:, 1] - cam.cy) / cam.fy, np.ones(K)])
+            np.column_stack([(X[:, 0] - cx) / fx, (X[:, 1] - cy) / fy, np.ones(K)])
             @ self._R_H_side.T
         )
         d *= (X[:, 2] / np.sqrt((d * d).sum(axis=1)))[:, None]

@@ -288,6 +288,7 @@ class ViewSet:
         self.flat_base = self.row_base * self.stride  # (V + 1,)
         self.size = int(self.flat_base[-1])
         self._pixel_index: list[NDArray[np.int64]] | None = None
+        self._jit_args: tuple[Any, ...] | None = None  # tube_jit's packed copy of the arrays
 
     def table(self, masks: Sequence[Mask]) -> Array:
         """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one

@@ -530,24 +530,29 @@ def _call(
     if c.ndim != 3 or c.shape[1] < 2 or c.shape[2] != 3 or len(views.rasters) < 1:
         msg = f"tube_jit: need centers (K, N >= 2, 3) and a view, got {c.shape}"
         raise ValueError(msg)
-    f64 = np.float64
-    i64 = np.int64
+    packed = views._jit_args
+    if packed is None:  # the views' arrays in the kernel's dtypes, once per ViewSet
+        f64, i64 = np.float64, np.int64
+        packed = (
+            np.ascontiguousarray(views.Rs, dtype=f64),
+            np.ascontiguousarray(views.ts, dtype=f64),
+            np.ascontiguousarray(views.f, dtype=f64),
+            np.ascontiguousarray(views.c, dtype=f64),
+            np.ascontiguousarray(views.heights, dtype=i64),
+            np.ascontiguousarray(views.widths, dtype=i64),
+            np.ascontiguousarray(views.flat_base, dtype=i64),
+            int(views.stride),
+        )
+        views._jit_args = packed
+    t0, t1 = tables[0], tables[1]
+    if t0.dtype != np.float64 or not t0.flags.c_contiguous:
+        t0 = np.ascontiguousarray(t0, dtype=np.float64)
+    if t1.dtype != np.float64 or not t1.flags.c_contiguous:
+        t1 = np.ascontiguousarray(t1, dtype=np.float64)
+    Rs, ts, f, cc, heights, widths, flat_base, stride = packed
+    r = np.ascontiguousarray(radii, dtype=np.float64)
     return tube_sums(
-        c,
-        np.ascontiguousarray(radii, dtype=f64),
-        np.ascontiguousarray(views.Rs, dtype=f64),
-        np.ascontiguousarray(views.ts, dtype=f64),
-        np.ascontiguousarray(views.f, dtype=f64),
-        np.ascontiguousarray(views.c, dtype=f64),
-        np.ascontiguousarray(views.heights, dtype=i64),
-        np.ascontiguousarray(views.widths, dtype=i64),
-        np.ascontiguousarray(views.flat_base, dtype=i64),
-        int(views.stride),
-        np.ascontiguousarray(tables[0], dtype=f64),
-        np.ascontiguousarray(tables[1], dtype=f64),
-        _COS,
-        _SIN,
-        fill,
+        c, r, Rs, ts, f, cc, heights, widths, flat_base, stride, t0, t1, _COS, _SIN, fill
     )
 
 
