@@ -121,6 +121,18 @@ def test_shear_flame_moves_the_landing_point_not_the_nozzle() -> None:
     np.testing.assert_allclose(out[-1, :2] - c[-1, :2], np.array([0.02, -0.01]) * 0.4 / 0.3)
 
 
+def test_untrusted_sighting_keeps_the_first_plan(tmp_path: Path) -> None:
+    cfg = apply_overrides(load_config(), seed=0)
+    m = cfg.mission.model_copy(update={"max_sighting_shift_m": 1e-4})
+    res = run_trials(cfg.model_copy(update={"mission": m}), trials=1, out=tmp_path)
+    rec = read_trial(find_trials(res.run_dir)[0])
+    (s,) = [e for e in rec.events if e["event"] == "sighting"]
+    assert s["corrected"] is False and "max_sighting_shift_m" in s["reason"]
+    aims = [e for e in rec.events if e["event"] == "aim"]
+    assert aims[0]["sighting"] and aims[-1]["nozzle_odom"] == aims[0]["nozzle_odom"]
+    assert rec.result["status"] == "ok"
+
+
 def test_sighting_can_be_switched_off(tmp_path: Path) -> None:
     cfg = apply_overrides(load_config(), seed=0)
     cfg = cfg.model_copy(update={"mission": cfg.mission.model_copy(update={"sighting_s": 0.0})})
