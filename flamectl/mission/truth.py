@@ -13,7 +13,10 @@ decisions: its output goes into result.json under ``"truth"`` (extra keys):
 - ``precision_bbox``: share of the heated area inside the true weed's axis-aligned bounding box
   (world x, y), ``precision_canopy``: inside its canopy outline;
 - ``coverage``: share of the canopy that got heated; ``neighbour_hot_cm2``: heated area on other
-  plants.
+  plants;
+- ``dwell_*``: the same figures for the heat added from the flaming dwell's gas opening on
+  (:meth:`~flamectl.hardware.sim.world.SimTruth.heat_since`), without the parking and sighting burns'
+  heat, which the keys above include.
 """
 
 from __future__ import annotations
@@ -51,6 +54,35 @@ def score_truth(robot: Any, td: TrialDir, excess_K: float = 15.0) -> dict[str, A
         ),
     }
     heat, origin, cell = truth.heat_map()
+    out.update(_score_heat(heat, origin, cell, weed, plants, excess_K))
+    t_dwell = _dwell_start(td)
+    if t_dwell is not None and hasattr(truth, "heat_since"):
+        dwell = _score_heat(truth.heat_since(t_dwell), origin, cell, weed, plants, excess_K)
+        out.update({f"dwell_{k}": v for k, v in dwell.items()})
+    return out
+
+
+def _dwell_start(td: TrialDir) -> float | None:
+    """Time (s) the gas opened for the flaming dwell: the first ``gas_open`` after the last
+    ``aim`` event that is not a sighting (None if the trial did not get there)."""
+    evs = list(getattr(td.events, "records", []))
+    last_aim = None
+    for i, e in enumerate(evs):
+        if e.get("event") == "aim" and not e.get("sighting"):
+            last_aim = i
+    if last_aim is None:
+        return None
+    for e in evs[last_aim:]:
+        if e.get("event") == "gas_open":
+            return float(e["t"])
+    return None
+
+
+def _score_heat(
+    heat: np.ndarray, origin: np.ndarray, cell: float, weed: Any, plants: list[Any], excess_K: float
+) -> dict[str, Any]:
+    """Hot area, centroid and its offset from the weed, precision and coverage of a heat map."""
+    out: dict[str, Any] = {}
     hot = heat > excess_K
     n_hot = int(hot.sum())
     out["hot_area_cm2"] = round(n_hot * cell * cell * 1e4, 1)

@@ -88,6 +88,10 @@ def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
         assert 0.0 <= rec.result["precision"] <= 1.0
         assert rec.result["center_offset_cm"] >= 0.0
         assert "truth" in rec.result  # the simulator knows the truth: extra keys
+        tr = rec.result["truth"]
+        # the dwell's own heat: part of all the heat (parking and sighting burns left some too)
+        assert 0 < tr["dwell_hot_area_cm2"] <= tr["hot_area_cm2"]
+        assert tr["dwell_coverage"] <= tr["coverage"] + 1e-9
         # the sighting burn: measured like the verification, then the nozzle moved against the miss
         sights = [e for e in rec.events if e["event"] == "sighting"]
         assert len(sights) == 1

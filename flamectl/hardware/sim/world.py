@@ -196,6 +196,19 @@ class SimTruth:
         f.cool(self._w.t)
         return f.heat_K.copy(), f.origin.copy(), f.res_m
 
+    def heat_since(self, t: float) -> NDArray[np.float32]:
+        """The heat excess (K, grid of :meth:`heat_map`) added by the burns that began at or after
+        time ``t`` (s): now minus what was there when the first of them opened the gas, cooled
+        since then as the field cools (the heat cap makes it a slight underestimate)."""
+        f = self._w.field
+        f.cool(self._w.t)
+        marks = [m for m in self._w.heat_marks if m[0] >= t - 1e-6]
+        if not marks:
+            return np.zeros_like(f.heat_K)
+        _, t_valid, before = marks[0]
+        decay = np.float32(np.exp(-(self._w.t - t_valid) / f.cool_tau_s))
+        return np.maximum(f.heat_K - before * decay, np.float32(0.0))
+
     def hot_mask(self, excess_K: float = 15.0) -> NDArray[np.bool_]:
         """Ground cells heated by flaming more than ``excess_K`` (same grid as :meth:`heat_map`)."""
         f = self._w.field
@@ -337,6 +350,9 @@ class SimWorld:
         self._flame_cache: tuple[float, FlameState | None] | None = None
         self._last_cool = 0.0
         self._deposit_dt = 0.0
+        # (gas-open time, time the heat is cooled up to, heat excess) whenever the gas opens: the
+        # truth can tell one burn's heat from another's
+        self.heat_marks: list[tuple[float, float, NDArray[np.float32]]] = []
 
     @classmethod
     def from_config(cls, config: Config, seed: int | None = None) -> SimWorld:
@@ -511,6 +527,9 @@ class SimWorld:
         was = tr["channels"][channel - 1]
         tr["channels"][channel - 1] = bool(on)
         if channel == tr["gas_ch"] and on and not was:
+            # as the field stands (cooled up to its own last update: no extra cooling step here,
+            # which would change the simulation's rounding)
+            self.heat_marks.append((self.t, self.field._last_cool_t, self.field.heat_K.copy()))
             tr["watchdog_tripped"] = False
             tr["heartbeat_t"] = self.t
         if channel == tr["ign_ch"] and on and not was:
