@@ -16,10 +16,10 @@
 7. the model is sampled at ``n_samples`` points and scored against the raw silhouettes.
 
 Every candidate is scored without drawing an image: the tube's convex pieces are scan-converted
-into coverage events (:func:`.tube.tube_runs`) and the objective sums prefix tables of the
-observations over their union (:meth:`.objective.SumIoU.score_events`). Moves that are known in
-advance (the starts, initial simplices, shrinks, every coordinate move of a pattern-search round)
-are scored as one batch (:meth:`_Problem.batch`, :func:`.tube.tube_runs_batch`).
+into runs and the objective sums prefix tables of the observations over their union
+(:meth:`.objective.SumIoU.score_tubes`: the compiled :mod:`.tube_jit`, or the numpy path of
+:mod:`.tube`). Moves that are known in advance (the starts, initial simplices, shrinks, every
+coordinate move of a pattern-search round) are scored as one batch (:meth:`_Problem.batch`).
 
 The curve family, the width model and the objective are pluggable (:data:`.curves.CURVES`,
 :class:`.width.WidthModel`, :data:`.objective.OBJECTIVES`).
@@ -94,109 +94,6 @@ class FitResult:
         return rec
 
 
-def simplex_search(
-    f: Callable[[Array], float],
-    x0: Array,
-    f0: float,
-    steps: Array,
-    min_steps: Array,
-    budget: int,
-) -> tuple[Array, float, int]:
-    """Maximise ``f`` by Nelder–Mead from the simplex ``x0 + steps·e_i``; stops when the simplex is
-    smaller than ``min_steps`` in every coordinate or after ``budget`` evaluations. ``f0`` must be
-    ``f(x0)`` (it is not evaluated again)."""
-    from scipy.optimize import minimize
-
-    n = x0.size
-    sim = np.vstack([x0, x0 + np.diag(steps)])
-    best_x = x0.copy()
-    best_f = f0
-    count = 0
-
-    def g(y: Array) -> float:
-        nonlocal best_x, best_f, count
-        count += 1
-        fy = f(y)
-        if fy > best_f:
-            best_x, best_f = y.copy(), fy
-        return -fy
-
-    tol = float(np.min(min_steps / np.maximum(steps, 1e-300)))
-    scaled0 = np.zeros(n)
-
-    def gs(z: Array) -> float:
-        if not z.any():  # the simplex's first vertex is the start: f0 is its value already
-            return -f0
-        return g(x0 + z * steps)
-
-    minimize(
-        gs,
-        scaled0,
-        method="Nelder-Mead",
-        options={
-            "initial_simplex": (sim - x0) / steps,
-            "maxfev": budget,
-            "xatol": tol,
-            "fatol": 1e-4,
-            "adaptive": n > 4,
-        },
-    )
-    return best_x, float(best_f), count
-
-
-def compass_search(
-    f: Callable[[Array], float],
-    x0: Array,
-    f0: float,
-    steps: Array,
-    min_steps: Array,
-    budget: int,
-) -> tuple[Array, float, int]:
-    """Maximise ``f`` by Hooke–Jeeves pattern search: an exploratory sweep tries ±step on each
-    coordinate (keeping gains); a successful sweep is followed by a pattern move along the
-    sweep's total displacement (which follows valleys that are diagonal to the axes); a sweep
-    without gain halves the steps. Stops when every step is below ``min_steps`` or after
-    ``budget`` evaluations. Returns (x, f(x), evaluations used)."""
-    used = 0
-
-    def explore(base: Array, fb: float, st: Array) -> tuple[Array, float]:
-        nonlocal used
-        x, fx = base.copy(), fb
-        for i in range(x.size):
-            if st[i] < min_steps[i] or used >= budget:
-                continue
-            for sign in (1.0, -1.0):
-                y = x.copy()
-                y[i] += sign * st[i]
-                fy = f(y)
-                used += 1
-                if fy > fx + 1e-12:
-                    x, fx = y, fy
-                    break
-                if used >= budget:
-                    break
-        return x, fx
-
-    x, fx = x0.copy(), f0
-    st = steps.astype(np.float64).copy()
-    while used < budget and np.any(st >= min_steps):
-        xn, fn = explore(x, fx, st)
-        if fn <= fx + 1e-12:
-            st *= 0.5
-            continue
-        while used < budget:  # pattern moves while they pay
-            xp = xn + (xn - x)
-            x, fx = xn, fn
-            fp = f(xp)
-            used += 1
-            xq, fq = explore(xp, fp, st)
-            if fq > fx + 1e-12:
-                xn, fn = xq, fq
-            else:
-                break
-    return x, fx, used
-
-
 def batched_simplex_search(
     f: Callable[[Array], float],
     x0: Array,
@@ -204,13 +101,13 @@ def batched_simplex_search(
     steps: Array,
     min_steps: Array,
     budget: int,
-    fb: Callable[[Array], Array] | None = None,
+    fb: Callable[[Array], Array],
 ) -> tuple[Array, float, int]:
-    """:func:`simplex_search` (scipy's Nelder–Mead, adaptive for n > 4) with the initial simplex
-    and shrink steps scored as one batch by ``fb`` (K, n) → (K,); single moves use ``f``."""
+    """Maximise ``f`` by Nelder–Mead (scipy's coefficients, adaptive for n > 4) from the simplex
+    ``x0 + steps·e_i``, stopping when the simplex is smaller than ``min_steps`` in every
+    coordinate or after ``budget`` evaluations; ``f0`` must be ``f(x0)``. The initial simplex and
+    shrink steps are scored as one batch by ``fb`` (K, n) → (K,); single moves use ``f``."""
     n = x0.size
-    if fb is None:
-        return simplex_search(f, x0, f0, steps, min_steps, budget)
     if n > 4:
         chi, psi, sigma = 1 + 2 / n, 0.75 - 1 / (2 * n), 1 - 1 / n
     else:
@@ -318,23 +215,6 @@ def batched_compass_search(
                 x, fx = xg, fg
         disp = x - base
     return x, fx, used
-
-
-def _compass_fb(
-    f: Callable[[Array], float],
-    x0: Array,
-    f0: float,
-    steps: Array,
-    min_steps: Array,
-    budget: int,
-    fb: Callable[[Array], Array] | None = None,
-) -> tuple[Array, float, int]:
-    if fb is None:
-        return simplex_search(f, x0, f0, steps, min_steps, budget)
-    return batched_compass_search(fb, x0, f0, steps, min_steps, budget)
-
-
-_SEARCH = _compass_fb
 
 
 class _Problem:
@@ -635,20 +515,16 @@ def fit_views(
         best_f, best_x = f_gp, x_gp
         base = best_x.copy()
 
-        def f2(y: Array, base: Array = base) -> float:
-            return prob(np.concatenate([y[:3], base[3:] + y[3]]))
-
         def fb2(Y: Array, base: Array = base) -> Array:
             return prob.batch(np.hstack([Y[:, :3], base[3:] + Y[:, 3:4]]))
 
-        y, fy, _ = _SEARCH(
-            f2,
+        y, fy, _ = batched_compass_search(
+            fb2,
             np.concatenate([base[:3], [0.0]]),
             best_f,
             np.array([1.5, 1.5, 0.03, 0.1]),
             np.array([0.4, 0.4, params.tol_m, 0.03]),
             params.max_evals // (3 * params.n_alternations),
-            fb2,
         )
         if fy > best_f:
             best_f, best_x = fy, np.concatenate([y[:3], base[3:] + y[3]])

@@ -243,18 +243,25 @@ class Mission:
     ) -> NDArray[np.bool_]:
         """The torch (burner head and its neck) in an end-effector camera's image (``key``: its
         ``T_ee_*`` extrinsic), dilated: both are mounted on the flange, so it never moves there."""
+        ext = self.robot.extrinsics
+        return self.head_mask(
+            camera, compose(invert(ext[key]), ext["T_ee_nozzle"]), 0.5 if head_only else 1.0
+        )
+
+    def head_mask(
+        self, camera: PinholeCamera, T_cam_nozzle: Array, safety_length_frac: float = 1.0
+    ) -> NDArray[np.bool_]:
+        """The burner head in a camera's image, dilated: the larger of the safety config's head
+        (its length scaled by ``safety_length_frac``) and the flame fit's, with a margin."""
         import cv2
 
         p = self.fit_params
         assert p is not None
         sc = self.config.safety
         radius = max(getattr(sc, "nozzle_head_radius_m", 0.0), p.burner_radius_m) * 1.3
-        length = max(getattr(sc, "nozzle_head_length_m", 0.0), p.burner_length_m)
-        if head_only:
-            length = max(getattr(sc, "nozzle_head_length_m", 0.0) / 2, p.burner_length_m)
-        ext = self.robot.extrinsics
-        T_cam_nozzle = compose(invert(ext[key]), ext["T_ee_nozzle"])
-        m = render_cylinder(radius, -1.1 * length, 0.01, camera, T_cam_nozzle)
+        sc_len = getattr(sc, "nozzle_head_length_m", 0.0) * safety_length_frac
+        length = max(sc_len, p.burner_length_m) * 1.1
+        m = render_cylinder(radius, -length, 0.01, camera, T_cam_nozzle)
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
         return cv2.dilate(m.astype(np.uint8), k).astype(bool)
 
@@ -1121,19 +1128,8 @@ class Mission:
         return None
 
     def burner_mask(self, cam: str, ch: Chain) -> NDArray[np.bool_]:
-        """The torch head in a thermal view (hot metal after a burn, not flamed ground): the
-        larger of the safety config's and the flame fit's head cylinders, dilated."""
-        import cv2
-
-        p = self.fit_params
-        assert p is not None
-        sc = self.config.safety
-        radius = max(getattr(sc, "nozzle_head_radius_m", 0.0), p.burner_radius_m) * 1.3
-        length = max(getattr(sc, "nozzle_head_length_m", 0.0), p.burner_length_m) * 1.1
-        intr = self.thermal_cams[cam]
-        m = render_cylinder(radius, -length, 0.01, intr, ch.T_cam_nozzle(cam))
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
-        return cv2.dilate(m.astype(np.uint8), k).astype(bool)
+        """The torch head in a thermal view (hot metal after a burn, not flamed ground)."""
+        return self.head_mask(self.thermal_cams[cam], ch.T_cam_nozzle(cam))
 
     # -- all ---------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:

@@ -516,7 +516,8 @@ class SimWorld:
         tr = self.torch
         return bool(tr["connected"] and tr["channels"][tr["ign_ch"] - 1])
 
-    def set_channel(self, channel: int, on: bool) -> None:
+    def _relay_channel(self, channel: int) -> dict[str, Any]:
+        """The torch state, after checking the relay board answers and has ``channel``."""
         tr = self.torch
         if not tr["connected"]:
             msg = "torch relay: board disconnected (no answer on its port)"
@@ -524,6 +525,10 @@ class SimWorld:
         if not 1 <= channel <= len(tr["channels"]):
             msg = f"torch relay: no channel {channel} (1..{len(tr['channels'])})"
             raise HardwareError(msg)
+        return tr
+
+    def set_channel(self, channel: int, on: bool) -> None:
+        tr = self._relay_channel(channel)
         was = tr["channels"][channel - 1]
         tr["channels"][channel - 1] = bool(on)
         if channel == tr["gas_ch"] and on and not was:
@@ -538,13 +543,7 @@ class SimWorld:
             tr["ignite_ok"] = bool(self._rng_torch.random() < self.sim.ignition_success)
 
     def get_channel(self, channel: int) -> bool:
-        tr = self.torch
-        if not tr["connected"]:
-            msg = "torch relay: board disconnected (no answer on its port)"
-            raise HardwareError(msg)
-        if not 1 <= channel <= len(tr["channels"]):
-            msg = f"torch relay: no channel {channel} (1..{len(tr['channels'])})"
-            raise HardwareError(msg)
+        tr = self._relay_channel(channel)
         return bool(tr["channels"][channel - 1])
 
     def heartbeat(self) -> None:
