@@ -1,8 +1,8 @@
 """Camera calibration on OpenCV: boards and their detection, intrinsics, nozzle-board extrinsics,
 hand-eye calibration, and hand-eye data collection on the hardware interfaces.
 
-Modules: ``boards`` (specs, board files, detection), ``render`` (board images for tests and the
-simulator), ``pose`` (PnP, robust pose averaging), ``intrinsics``, ``nozzle``, ``handeye``,
+Modules: ``boards`` (specs, board files, detection; their images for tests and the simulator are
+:mod:`flamectl.geometry.board_render`'s), ``pose`` (PnP, robust pose averaging), ``intrinsics``, ``nozzle``, ``handeye``,
 ``dataset`` (``flamectl-handeye/1`` folders), ``collect`` (pose planning and recording),
 ``output`` (merging results into calibration files). Everything raises
 :class:`flamectl.errors.CalibrationError` with one line on bad input.

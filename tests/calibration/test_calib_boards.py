@@ -10,8 +10,8 @@ import pytest
 from calib_scenes import RGBD, THERMAL, random_view
 
 from flamectl.calibration.boards import load_gray, parse_board_spec, to_gray8
-from flamectl.calibration.render import render_gray, render_heated
 from flamectl.errors import CalibrationError
+from flamectl.geometry.board_render import render_gray, render_heated
 from flamectl.geometry.transforms import matrix_from_rotvec
 
 REPO = Path(__file__).resolve().parents[2]

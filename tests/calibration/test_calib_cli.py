@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 
 from flamectl.calibration.boards import parse_board_spec
 from flamectl.calibration.dataset import append_pose, create_dataset
-from flamectl.calibration.render import render_heated
 from flamectl.cli.main import app
 from flamectl.errors import CalibrationError
+from flamectl.geometry.board_render import render_heated
 from flamectl.geometry.transforms import (
     invert,
     matrix_from_rotvec,

@@ -15,7 +15,7 @@ from flamectl.calibration.boards import parse_board_spec
 from flamectl.calibration.collect import collect_dataset, default_board_pose
 from flamectl.calibration.dataset import HandEyeDataset, dataset_samples
 from flamectl.calibration.handeye import calibrate_hand_eye, pose_diversity
-from flamectl.calibration.render import render_heated
+from flamectl.geometry.board_render import render_heated
 from flamectl.geometry.transforms import (
     invert,
     matrix_from_rotvec,

@@ -15,8 +15,8 @@ from flamectl.calibration.intrinsics import (
     intrinsics_from_images,
     save_intrinsics,
 )
-from flamectl.calibration.render import render_heated
 from flamectl.errors import CalibrationError
+from flamectl.geometry.board_render import render_heated
 from flamectl.io.calibfile import load_calibration
 from flamectl.io.thermal import write_thermal_png
 

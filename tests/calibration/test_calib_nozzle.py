@@ -10,8 +10,8 @@ from calib_scenes import RGBD, THERMAL
 
 from flamectl.calibration.boards import parse_board_spec
 from flamectl.calibration.nozzle import nozzle_from_images
-from flamectl.calibration.render import render_gray, render_heated
 from flamectl.errors import CalibrationError
+from flamectl.geometry.board_render import render_gray, render_heated
 from flamectl.geometry.transforms import (
     invert,
     look_at,

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.geometry.board_render import render_reflectance
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import invert
 from flamectl.hardware.sim.field import Field, remap_points
@@ -129,9 +130,7 @@ def _board_reflectance(
     fn = getattr(board, "render_reflectance", None)
     if callable(fn):
         refl, cover = fn(camera, T_cam_board)
-    else:  # a flamectl.calibration.boards.Board
-        from flamectl.calibration.render import render_reflectance
-
+    else:  # a board pattern (e.g. flamectl.calibration.boards.Board)
         refl, cover = render_reflectance(board, camera, T_cam_board)
     return np.asarray(refl, dtype=np.float64).ravel(), np.asarray(cover, dtype=np.float64).ravel()
 

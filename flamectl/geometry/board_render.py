@@ -1,29 +1,62 @@
-"""Images of calibration boards seen by a camera: printed (8-bit grey) and heated (Kelvin).
+"""Images of planar calibration boards seen by a camera: printed (8-bit grey) and heated (Kelvin).
 
-Used by the tests and by ``calibrate collect`` when a simulated camera cannot render a board itself.
-Each output pixel's ray (through OpenCV's distortion, :attr:`PinholeCamera.pixel_rays`) is cut
-with the board plane and looked up in a texture of the board, at ``supersample``× resolution and
-area-averaged down, so corners land where :meth:`PinholeCamera.project` puts them.
+Pure geometry (a board pattern, a camera, a pose → an image), so that both the simulator
+(:mod:`flamectl.hardware.sim.render`) and the calibration tests can use it without the hardware
+layer importing calibration. A board is anything shaped like :class:`BoardPattern`
+(:class:`flamectl.calibration.boards.Board` is). Each output pixel's ray (through OpenCV's
+distortion, :attr:`PinholeCamera.pixel_rays`) is cut with the board plane and looked up in a texture
+of the board, at ``supersample``× resolution and area-averaged down, so corners land where
+:meth:`PinholeCamera.project` puts them.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from flamectl.calibration.boards import Board
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import invert
 
 Array = NDArray[np.float64]
 
+
+class BoardPattern(Protocol):
+    """What the renderer reads of a board (:class:`flamectl.calibration.boards.Board` has it)."""
+
+    @property
+    def kind(self) -> str:
+        """``chessboard``, ``circles`` or ``charuco``."""
+
+    @property
+    def cols(self) -> int: ...
+
+    @property
+    def rows(self) -> int: ...
+
+    @property
+    def size_m(self) -> float:
+        """Square side (chessboard, charuco) or grid unit (circles), metres."""
+
+    @property
+    def extent_m(self) -> tuple[float, float]:
+        """Width and height of the pattern's point set, metres."""
+
+    @property
+    def object_points(self) -> Array:
+        """Board points in the board frame, shape (N, 3), metres."""
+
+    def charuco(self) -> Any:
+        """The OpenCV ``aruco.CharucoBoard`` (charuco boards only)."""
+
+
 _PX_PER_UNIT = 48  # texture pixels per square (chessboard, charuco) or grid unit (circles)
 
 
-def board_texture(board: Board) -> tuple[NDArray[np.float32], float, tuple[float, float]]:
+def board_texture(board: BoardPattern) -> tuple[NDArray[np.float32], float, tuple[float, float]]:
     """The board's pattern: reflectance image (1 = paper, 0 = ink), pixels per metre, and the board-frame
     (x, y) of the texture's pixel (0, 0) centre."""
     s = board.size_m
@@ -67,7 +100,7 @@ def _rays(K: bytes, dist: bytes, width: int, height: int, supersample: int) -> A
 
 
 def render_reflectance(
-    board: Board,
+    board: BoardPattern,
     camera: PinholeCamera,
     T_cam_board: ArrayLike,
     *,
@@ -107,7 +140,7 @@ def render_reflectance(
 
 
 def render_gray(
-    board: Board,
+    board: BoardPattern,
     camera: PinholeCamera,
     T_cam_board: ArrayLike,
     *,
@@ -123,7 +156,7 @@ def render_gray(
 
 
 def render_heated(
-    board: Board,
+    board: BoardPattern,
     camera: PinholeCamera,
     T_cam_board: ArrayLike,
     *,
@@ -137,7 +170,7 @@ def render_heated(
     board a little above ambient, the scene ``ambient_K``; optics blur ``blur_px`` and noise ``noise_K``."""
     refl, cover = render_reflectance(board, camera, T_cam_board)
     board_bg_K = ambient_K + 0.2 * (hot_K - ambient_K)
-    temp = ambient_K + cover * (hot_K + (board_bg_K - hot_K) * refl - ambient_K)
+    temp: NDArray[Any] = ambient_K + cover * (hot_K + (board_bg_K - hot_K) * refl - ambient_K)
     if blur_px > 0:
         temp = cv2.GaussianBlur(temp.astype(np.float32), (0, 0), blur_px)
     if noise_K > 0:
