@@ -1,6 +1,10 @@
 """The simulator's propane-torch flame: physics, its 3-D temperature field, and ground truth.
 
-Model (our own; deliberately *not* the paper's circular arc with circular sections):
+Model (our own; deliberately *not* the paper's circular arc with circular sections). This module is
+kept apart from the fitter's flame model (:mod:`flamectl.flame`: arc/line centre curves, GP radius,
+tube renderer) **on purpose** and shares no code with it: the simulator must not make the
+estimator's assumptions, or a fit would be scored against its own model and look better than it is.
+It imports only geometry and :mod:`~.radiometry` (what a Lepton reads of the flame).
 
 - **Centre line.** A momentum jet leaving the nozzle along {H} +Z at ``exit_speed_mps`` whose speed
   decays as ``U(s) = U0·s0/(s0 + s)`` (round-jet entrainment; ``s`` is the path length). Its local
@@ -36,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flamectl.geometry.transforms import invert, transform_points
+from flamectl.hardware.sim.radiometry import LAYERS, band_radiance
 
 Array = NDArray[np.float64]
 
@@ -156,8 +161,6 @@ class FlameState:
         two-layer radiative transfer in front of a ``background_K`` scene, default ambient + 4 K),
         along both axes of the elliptic section. Where even the axis reads below the threshold the
         flame has ended."""
-        from flamectl.hardware.sim.render import LAYERS, band_radiance
-
         T_nozzle_world = invert(self.T_world_nozzle)
         bg = band_radiance(np.array(self.ambient_K + 4.0 if background_K is None else background_K))
         thr = band_radiance(np.array(threshold_K))

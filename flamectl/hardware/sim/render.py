@@ -6,7 +6,7 @@ the ground (soil temperature + flaming heat, or the albedo texture), the burner 
 people, calibration boards, the sky. The flame is a participating medium in front of them: its
 blobs (:class:`~flamectl.hardware.sim.flame.FlameState`) are integrated along each ray in closed form
 (the line integral of a 3-D Gaussian), as two layers (a hot narrow core and a cooler sheath);
-radiance is mixed in the Lepton's band (Planck at 10 µm),
+radiance is mixed in the Lepton's band (Planck at 10 µm, :mod:`~.radiometry`),
 ``L = L_bg·e^{-τ} + L_flame·(1 - e^{-τ})``, and turned back into a brightness temperature. Then
 optics blur, temporal noise, fixed-pattern noise, 0.01 K quantisation and saturation at 655.35 K.
 """
@@ -26,21 +26,16 @@ from flamectl.geometry.transforms import invert
 from flamectl.hardware.sim.field import Field, remap_points
 from flamectl.hardware.sim.flame import FlameState
 from flamectl.hardware.sim.mounts import BURNER_LENGTH_M, BURNER_RADIUS_M
+from flamectl.hardware.sim.radiometry import (
+    LAYERS,
+    SATURATION_K,
+    band_radiance,
+    brightness_temperature,
+)
 
 Array = NDArray[np.float64]
 
-C2_OVER_LAMBDA_K = 14388.0 / 10.0  # second radiation constant / 10 µm
-SATURATION_K = 655.35
 _FAR = 1e6
-
-
-def band_radiance(T: NDArray[np.floating]) -> NDArray[np.float64]:
-    """Planck radiance at 10 µm, arbitrary units (monotonic in T)."""
-    return 1.0 / np.expm1(C2_OVER_LAMBDA_K / np.maximum(np.asarray(T, dtype=np.float64), 1.0))
-
-
-def brightness_temperature(L: NDArray[np.floating]) -> NDArray[np.float64]:
-    return C2_OVER_LAMBDA_K / np.log1p(1.0 / np.maximum(np.asarray(L, dtype=np.float64), 1e-30))
 
 
 @dataclass
@@ -322,10 +317,6 @@ def _opaque(
             g = (30.0 + 190.0 * refl) if placement.printed else np.full(P, 120.0)
             col = col * (1 - cv[:, None]) + (g[:, None] * cv[:, None]).astype(np.float32)
     return t, temp, (None if col is None else np.asarray(col, dtype=np.float32))
-
-
-LAYERS = ((0.55, 1.0, 0.6), (1.0, 0.42, 0.4))
-"""The flame's two layers: (σ scale, fraction of the excess temperature, share of the absorption)."""
 
 
 def flame_optics(
