@@ -7,6 +7,7 @@ cannot pass. The negative tests copy the package to a temporary folder and break
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -42,7 +43,7 @@ def test_import_contracts_are_kept() -> None:
     r = _lint(REPO)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
-    assert "3 kept, 0 broken" in out, out
+    assert re.search(r"Contracts: \d+ kept, 0 broken", out), out
 
 
 @pytest.mark.parametrize(

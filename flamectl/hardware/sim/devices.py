@@ -19,6 +19,7 @@ from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import compose, se2_matrix
 from flamectl.hardware.interfaces import BaseHealth, Pose2D, RgbdFrame, ThermalFrame
 from flamectl.hardware.kinematics import z1
+from flamectl.hardware.sim import mounts
 from flamectl.hardware.sim.world import THERMAL_CAMERAS, SimWorld
 from flamectl.io.calibfile import load_calibration
 
@@ -155,29 +156,27 @@ class SimBase(_Device):
     def pose(self) -> Pose2D:
         self._check_open()
         b = self.world.base
-        return Pose2D(b["ox"], b["oy"], b["oyaw"], "odom")
+        return Pose2D(b.ox, b.oy, b.oyaw, "odom")
 
     def T_odom_body(self) -> Array:
         self._check_open()
-        return self.world.T_odom_body_measured()
+        return self.world.base.T_odom_body_measured()
 
     def stand(self) -> None:
         self._check_open()
-        self.world.base_stand(True)
+        self.world.base.stand(True)
         self._settle()
 
     def sit(self) -> None:
         self._check_open()
-        self.world.base_stand(False)
+        self.world.base.stand(False)
         self._settle()
 
     def _settle(self) -> None:
-        from flamectl.hardware.sim import mounts
-
         w = self.world
         for _ in range(200):
-            target = mounts.BODY_HEIGHT_M if w.base["standing"] else mounts.SIT_HEIGHT_M
-            if abs(w.base["height"] - target) < 1e-4:
+            target = mounts.BODY_HEIGHT_M if w.base.standing else mounts.SIT_HEIGHT_M
+            if abs(w.base.height - target) < 1e-4:
                 return
             w.clock.sleep(0.05)
 
@@ -193,24 +192,24 @@ class SimBase(_Device):
         else:
             msg = f"base: walk_to goal frame must be 'odom' or 'body', got {goal.frame!r}"
             raise HardwareError(msg)
-        w.base_command_goal(gx, gy, gyaw)
+        w.base.command_goal(gx, gy, gyaw)
         t0 = w.clock.now()
         while True:
             b = w.base
-            w._check_base()
-            if b["goal"] is None:
+            b.check()
+            if b.goal is None:
                 msg = "base: walk interrupted (stopped)"
                 raise HardwareError(msg)
-            err = math.hypot(gx - b["ox"], gy - b["oy"])
-            yerr = abs((gyaw - b["oyaw"] + math.pi) % (2 * math.pi) - math.pi)
-            if err < 0.02 and yerr < math.radians(1.0) and not w.base_moving():
-                w.base_stop()
+            err = math.hypot(gx - b.ox, gy - b.oy)
+            yerr = abs((gyaw - b.oyaw + math.pi) % (2 * math.pi) - math.pi)
+            if err < 0.02 and yerr < math.radians(1.0) and not b.moving():
+                b.stop()
                 return
             if err < 0.02 and yerr < math.radians(1.0):
                 # arrived: let it come to rest
                 pass
             if w.clock.now() - t0 > timeout:
-                w.base_stop()
+                b.stop()
                 msg = f"base: did not reach the goal within {timeout:g} s ({err:.2f} m away)"
                 raise HardwareError(msg)
             w.clock.sleep(0.05)
@@ -222,11 +221,11 @@ class SimBase(_Device):
             estop_engaged=w.has_fault("estop"),
             estop_keepalive_age_s=0.0,
             lease_ok=not w.has_fault("lease-loss"),
-            moving=w.base_moving(),
+            moving=w.base.moving(),
         )
 
     def stop(self) -> None:
-        self.world.base_stop()
+        self.world.base.stop()
 
 
 class SimArm(_Device):
@@ -242,7 +241,7 @@ class SimArm(_Device):
 
     def joint_positions(self) -> Array:
         self._check_open()
-        return np.asarray(self.world.arm["q"], dtype=np.float64).copy()
+        return np.asarray(self.world.arm.q, dtype=np.float64).copy()
 
     def forward_kinematics(self, q: Array | None = None) -> Array:
         return z1.forward_kinematics(self.joint_positions() if q is None else q)
@@ -253,14 +252,14 @@ class SimArm(_Device):
     def move_joints(self, q: Array, timeout_s: float = 10.0) -> None:
         self._check_open()
         w = self.world
-        w.arm_command(q)
+        w.arm.command(q)
         t0 = w.clock.now()
-        while not w.arm_at_target(1e-4):
+        while not w.arm.at_target(1e-4):
             if w.has_fault("arm-fault"):
                 msg = "arm: fault during motion (motors disabled)"
                 raise HardwareError(msg)
             if w.clock.now() - t0 > timeout_s:
-                w.arm_stop()
+                w.arm.stop()
                 msg = f"arm: motion not finished within {timeout_s:g} s"
                 raise HardwareError(msg)
             w.clock.sleep(0.02)
@@ -277,7 +276,7 @@ class SimArm(_Device):
         self.move_joints(q, timeout_s)
 
     def stop(self) -> None:
-        self.world.arm_stop()
+        self.world.arm.stop()
 
 
 class SimRelay(_Device):
@@ -377,7 +376,7 @@ def open_rgbd(section: Any, ctx: Any) -> SimRgbdCamera:
     if cal.camera is None:
         msg = f"{section.calibration}: no camera block for {ctx.name}"
         raise HardwareError(msg)
-    true = world.true_intrinsics["rgbd"]
+    true = world.rig.true_intrinsics["rgbd"]
     if (section.width, section.height) != (true.width, true.height):
         msg = f"{ctx.name}: the simulated D435 streams {true.width}x{true.height}, config asks {section.width}x{section.height}"
         raise HardwareError(msg)

@@ -13,7 +13,6 @@ optics blur, temporal noise, fixed-pattern noise, 0.01 K quantisation and satura
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -32,58 +31,11 @@ from flamectl.hardware.sim.radiometry import (
     band_radiance,
     brightness_temperature,
 )
+from flamectl.hardware.sim.scene import SceneView
 
 Array = NDArray[np.float64]
 
 _FAR = 1e6
-
-
-@dataclass
-class Person:
-    """A warm, person-sized vertical cylinder walking in the world (x, y) toward ``goal``."""
-
-    position: Array
-    goal: Array
-    speed_mps: float = 1.1
-    radius_m: float = 0.22
-    height_m: float = 1.75
-    temp_K: float = 309.0
-
-    def step(self, dt: float) -> None:
-        d = self.goal - self.position
-        n = float(np.linalg.norm(d))
-        if n > 1e-6:
-            self.position = self.position + d * min(1.0, self.speed_mps * dt / n)
-
-
-@dataclass
-class BoardPlacement:
-    """A calibration board placed in the scene (see :meth:`SimWorld.place_board`)."""
-
-    board: Any
-    T_parent_board: Array
-    parent: str
-    heated: bool = True
-    printed: bool = True
-    hot_K: float | None = None
-    id: int = 0
-
-
-@dataclass
-class SceneView:
-    """What the renderers need of the world at one instant (all world frame)."""
-
-    field: Field
-    ambient_K: float
-    sky_K: float
-    flame: FlameState | None
-    T_world_nozzle: Array
-    burner_excess_K: float
-    burner_heated_m: float = 0.12
-    persons: list[Person] = field(default_factory=list)
-    boards: list[tuple[BoardPlacement, Array]] = field(
-        default_factory=list
-    )  # (placement, T_world_board)
 
 
 def _cylinder_hits(o: Array, d: Array, r: float, z0: float, z1: float) -> tuple[Array, Array]:
