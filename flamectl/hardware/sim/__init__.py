@@ -1,10 +1,21 @@
 """The built-in field simulator: the default backend of every device (pure numpy/scipy/OpenCV).
 
-Modules: :mod:`~.world` (``SimWorld``: state, dynamics, fault injection, boards, ground truth),
-:mod:`~.devices` (the Protocol adapters and the registry factories), :mod:`~.flame` (flame physics,
-truth and 3-D scoring), :mod:`~.field` (ground, plants, flaming heat), :mod:`~.render` (thermal and
-RGB-D rendering), :mod:`~.wind`, :mod:`~.clock`, :mod:`~.mounts` (the robot's design = the
-calibration files ``calib/sim/*.yaml``).
+Modules, by concern (each imports only those listed after it; ``pyproject.toml``'s "simulator"
+import contract checks it):
+
+- adapters: :mod:`~.devices` (the Protocol adapters and the registry factories);
+- composition: :mod:`~.world` (``SimWorld``: builds every part from one seed, advances them in a
+  fixed order; the torch's relay channels, valve, igniter and burner head);
+- fault injection and truth: :mod:`~.injection` (what each fault does), :mod:`~.truth` (ground
+  truth for scoring);
+- device models: :mod:`~.rig` (true mounting, frames), :mod:`~.cameras` (sensors), :mod:`~.base`
+  (Spot), :mod:`~.arm` (Z1 joints), :mod:`~.render` (thermal and RGB-D rendering);
+- the world's state: :mod:`~.environment` (time, field, heat map, wind, flame, people, boards),
+  :mod:`~.scene`, :mod:`~.field` (ground, plants, flaming heat), :mod:`~.flame` (flame physics
+  and its truth — the simulator's own, not the fitter's);
+- :mod:`~.faults` (active fault names), :mod:`~.radiometry`, :mod:`~.scoring` (a fit against the
+  true flame in 3-D: ``compare_fit``), :mod:`~.wind`, :mod:`~.clock`, :mod:`~.mounts` (the robot's
+  design = the calibration files ``calib/sim/*.yaml``).
 
 Typical use::
 

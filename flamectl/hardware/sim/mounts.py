@@ -3,7 +3,7 @@
 ``calib/sim/*.yaml`` hold exactly these values (what the software believes before any calibration);
 :func:`write_calibration_files` regenerates them and ``tests/hardware/sim/test_mounts.py`` keeps them
 in sync. The simulator's true mounting is this design perturbed by ``sim.calib_error_*`` (see
-:func:`flamectl.hardware.sim.world.SimWorld.from_config`), so believed and true differ a little, as on
+:class:`flamectl.hardware.sim.rig.Rig`), so believed and true differ a little, as on
 a real robot.
 
 Frames (``T_a_b`` maps b-points into a): body {B} (Spot: x forward, y left, z up, origin at the body

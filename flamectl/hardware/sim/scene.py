@@ -4,7 +4,8 @@ and :class:`SceneView`, the snapshot of the world that the renderers (:mod:`~.re
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -58,7 +59,7 @@ class SceneView:
     T_world_nozzle: Array
     burner_excess_K: float
     burner_heated_m: float = 0.12
-    persons: list[Person] = field(default_factory=list)
-    boards: list[tuple[BoardPlacement, Array]] = field(
-        default_factory=list
-    )  # (placement, T_world_board)
+    # `dataclasses.field`: the attribute `field` above shadows the bare name for type checkers
+    persons: list[Person] = dataclasses.field(default_factory=list)
+    boards: list[tuple[BoardPlacement, Array]] = dataclasses.field(default_factory=list)
+    """(placement, T_world_board) of every board in the scene."""

@@ -1,7 +1,7 @@
 """Ground truth of the simulated world, for scoring and tests — never for mission logic.
 
 :class:`SimTruth` is ``SimWorld.truth``: plants, true poses, the true mounting, the flame in the
-true nozzle frame (score a fit with :func:`flamectl.hardware.sim.flame.compare_fit`), the heat
+true nozzle frame (score a fit with :func:`flamectl.hardware.sim.scoring.compare_fit`), the heat
 flaming left on the ground, the physical gas valve.
 """
 

@@ -19,7 +19,7 @@ The parts (each its own module):
 
 Ground truth for scoring (mission logic must not use it): :attr:`SimWorld.truth`, a
 :class:`~.truth.SimTruth` — ``weeds()``, ``crops()``, ``plants()``, ``flame()`` (the true flame in the
-true nozzle frame; score a fit with :func:`flamectl.hardware.sim.flame.compare_fit`), ``heat_map()`` /
+true nozzle frame; score a fit with :func:`flamectl.hardware.sim.scoring.compare_fit`), ``heat_map()`` /
 ``hot_mask()``, ``T_world_odom()``, ``T_world_body()``, ``T_world_nozzle()``, ``extrinsics()`` /
 ``intrinsics()`` (the true mounting), ``gas_open`` (the physical valve), ``unburnt_gas_s``.
 

@@ -17,7 +17,7 @@ from flamectl.hardware.interfaces import Pose2D, Robot
 from flamectl.hardware.kinematics import chain
 from flamectl.hardware.registry import open_robot
 from flamectl.hardware.sim import mounts
-from flamectl.hardware.sim.flame import compare_fit, tube_inside
+from flamectl.hardware.sim.scoring import compare_fit, tube_inside
 from flamectl.hardware.sim.world import FAULTS, SimWorld
 
 
