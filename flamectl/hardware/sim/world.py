@@ -98,7 +98,7 @@ class SimWorld:
             "burner_K": 0.0,
             "burner_len_m": 0.01,
         }
-        self._deposit_dt = 0.0
+        self._deposit_dt = 0.0  # flame time not yet deposited as heat on the ground, s
         self.injector = FaultInjector(self.faults, self.env, self.base, self.torch, r_person)
         self.clock = SimClock(self.step, lambda: self.env.t, realtime=sc.realtime)
         self.truth = SimTruth(self)
@@ -109,6 +109,7 @@ class SimWorld:
         return cls(config, config.sim.seed if seed is None else seed)
 
     # ------------------------------------------------------------------ state
+    # the torch's relay, valve and burner (below) and the devices read the environment through these
     @property
     def t(self) -> float:
         """Simulated time, s."""
