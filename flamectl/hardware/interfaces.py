@@ -17,6 +17,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.errors import HardwareError
 from flamectl.geometry.camera import PinholeCamera
 
 
@@ -259,26 +260,75 @@ class Robot:
     sim: Any = None
 
     def close(self) -> None:
-        """Close the gas first, then every device; errors in one do not stop the others."""
-        errors: list[BaseException] = []
-        for fn in (self.torch.close_gas, self.arm.stop, self.base.stop):
+        """Close the gas first, then every device; errors in one do not stop the others.
+
+        After a fault some devices are expected to be gone already: every one that could not be
+        closed is collected into one :class:`DeviceCloseError` (a record per device, raised at the
+        end) instead of the first exception, so the caller can report each in one line."""
+        failures: list[CloseFailure] = []
+        try:
+            self.torch.close_gas()
+        except Exception as err:
+            failures.append(CloseFailure("torch", "close_gas", err, _gas_readback(self.torch)))
+        for name, fn in (("arm", self.arm.stop), ("base", self.base.stop)):
             try:
                 fn()
             except Exception as err:
-                errors.append(err)
-        devices: list[Any] = [self.torch, *self.thermal.values(), self.rgbd, self.arm, self.base]
-        for dev in devices:
+                failures.append(CloseFailure(name, "stop", err))
+        devices: list[tuple[str, Any]] = [
+            ("torch", self.torch),
+            *((f"thermal {n}", c) for n, c in self.thermal.items()),
+            ("rgbd", self.rgbd),
+            ("arm", self.arm),
+            ("base", self.base),
+        ]
+        for name, dev in devices:
             if dev is None:
                 continue
             try:
                 dev.close()
             except Exception as err:
-                errors.append(err)
-        if errors:
-            raise errors[0]
+                failures.append(CloseFailure(name, "close", err))
+        if failures:
+            raise DeviceCloseError(tuple(failures))
 
     def __enter__(self) -> Robot:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@dataclass(frozen=True)
+class CloseFailure:
+    """One device that could not be closed: ``device`` (``torch``, ``arm``, ``base``,
+    ``thermal cam0``, ``rgbd``), the ``step`` that failed (``close_gas``, ``stop``, ``close``) and
+    the exception. For a failed ``close_gas``, ``gas_open_readback`` is the torch's own read-back
+    taken right after (None if that failed too: the gas state is not known from the torch)."""
+
+    device: str
+    step: str
+    error: BaseException
+    gas_open_readback: bool | None = None
+
+    @property
+    def reason(self) -> str:
+        """The exception in one line."""
+        text = " ".join(str(self.error).split())
+        return text or type(self.error).__name__
+
+
+class DeviceCloseError(HardwareError):
+    """Closing the robot failed for one or more devices (``failures``; each kept with its cause)."""
+
+    def __init__(self, failures: tuple[CloseFailure, ...]) -> None:
+        self.failures = failures
+        super().__init__("; ".join(f"{f.device} {f.step}: {f.reason}" for f in failures))
+
+
+def _gas_readback(torch: Torch) -> bool | None:
+    """The torch's gas read-back, or None if it cannot be read (the device is gone)."""
+    try:
+        return bool(torch.gas_is_open())
+    except Exception:
+        return None

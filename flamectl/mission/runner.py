@@ -28,6 +28,7 @@ from flamectl.config.schema import Config
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.flame.params import FitParams
 from flamectl.io.atomic import atomic_write_text, to_jsonable
+from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
 from flamectl.mission.trial import Mission, RunCache
 from flamectl.mission.trialdir import TrialDir, new_run_dir
 
@@ -191,15 +192,12 @@ def run_one(
     except FlamectlError as err:
         reason = f"{type(err).__name__}: {err}"
     except Exception as err:
-        log.exception("trial %d failed", td.trial)
         reason = f"internal error: {type(err).__name__}: {err}"
+        report_failure(f"trial {td.trial} failed", err, td.root / DEBUG_LOG)
     finally:
-        # the controller's context has closed the gas; stop the motion too
-        for fn in (robot.arm.stop, robot.base.stop):
-            try:
-                fn()
-            except Exception:
-                log.warning("stopping a device failed", exc_info=True)
+        # the controller's context has closed the gas; stop the motion and close every device
+        # (after a fault some are gone: one line each, and a close_failed event)
+        close_robot(robot, td.events, td.root / DEBUG_LOG)
     if status != "ok":
         partial = dict(mission_partial(mission))
         partial.update(fields)
@@ -303,9 +301,9 @@ def run_trials(
             except RunInterrupted as err:
                 res.results.append(td.result)
                 res.interrupted = err.signum
-                _close(robot)
                 break
             try:
+                # the robot is closed; the simulator's world (its truth) stays readable
                 if robot.sim is not None and result.get("status") == "ok":
                     from flamectl.mission.truth import score_truth
 
@@ -313,23 +311,14 @@ def run_trials(
                     if truth:
                         td.update_result(truth=truth)  # extra keys after the mission's own
                         result = td.result
-            except Exception:
-                log.warning("ground-truth scoring failed", exc_info=True)
-            finally:
-                _close(robot)
+            except Exception as err:
+                report_failure("ground-truth scoring failed", err, td.root / DEBUG_LOG)
             res.results.append(result)
             _write_run(res, config)
             if on_trial_end:
                 on_trial_end(i, result)
     _write_run(res, config)
     return res
-
-
-def _close(robot: Any) -> None:
-    try:
-        robot.close()
-    except Exception:
-        log.warning("closing the robot failed", exc_info=True)
 
 
 def _write_run(res: RunResult, config: Config) -> None:
