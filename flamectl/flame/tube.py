@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from flamectl.errors import GeometryError
 from flamectl.flame import tube_jit
 from flamectl.geometry.camera import PinholeCamera
+from flamectl.geometry.lines import polyline_length
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -611,6 +612,11 @@ class Tube:
             raise GeometryError(msg)
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "radius", r)
+
+    @property
+    def length_m(self) -> float:
+        """Length (m) of the centre line."""
+        return polyline_length(self.center)
 
     def sdf(self, points: ArrayLike) -> Array:
         """Signed distance F(X) (m) of points (N, 3) in {H}: < 0 inside, 0 on the surface.

@@ -59,3 +59,9 @@ def ray_angle_rad(d1: ArrayLike, d2: ArrayLike) -> Array:
     b = np.asarray(d2, dtype=np.float64)
     cos = np.abs(np.sum(a * b, axis=-1)) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
     return np.asarray(np.arccos(np.clip(cos, 0.0, 1.0)), dtype=np.float64)
+
+
+def polyline_length(points: ArrayLike) -> float:
+    """Length (m) of the polyline through ``points`` (N, D), N ≥ 1 (0 for a single point)."""
+    p = np.asarray(points, dtype=np.float64)
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))

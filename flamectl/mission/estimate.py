@@ -38,7 +38,7 @@ class ThermalPair:
 
 
 @dataclass
-class FlameEstimate:
+class PairFits:
     """The fits of one estimation stage and their robust combination."""
 
     model: str
@@ -88,9 +88,9 @@ def fit_pairs(
     params: FitParams | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     order: tuple[str, str] = ("cam0", "cam1"),
-) -> FlameEstimate:
+) -> PairFits:
     """Fit every pair; ``on_record`` gets each fits.jsonl record (errors included) as it is made."""
-    est = FlameEstimate(model)
+    est = PairFits(model)
     for pair in pairs:
         images = {n: pair.images_K[n] for n in order if n in pair.images_K}
         try:

@@ -2,7 +2,7 @@
 
 :func:`run_trials` is what ``flamectl run-trial`` calls. For every trial it opens the robot
 (:func:`flamectl.hardware.registry.open_robot`; in the simulator each trial gets its own seed, so
-a new random initial robot position), creates the trial folder, runs :class:`.trial.Mission`
+a new random initial robot position), creates the trial folder, runs the stages of :func:`.trial.run_trial`
 inside a :class:`flamectl.safety.TorchController` context with its SIGINT/SIGTERM handlers (the
 gas is closed first, by the controller, on any exit), then finalises the folder: ``ok``, or
 ``aborted`` with the reason. A signal stops the whole run after the trial folder is finalised
@@ -29,7 +29,10 @@ from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.flame.params import FitParams
 from flamectl.io.atomic import atomic_write_text, to_jsonable
 from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
-from flamectl.mission.trial import Mission, RunCache
+from flamectl.mission.context import RunCache, StageContext
+from flamectl.mission.detect import make_detector
+from flamectl.mission.localize import PlantLocation
+from flamectl.mission.trial import run_trial
 from flamectl.mission.trialdir import TrialDir, new_run_dir
 
 log = logging.getLogger(__name__)
@@ -163,25 +166,28 @@ def run_one(
     td.events.emit("trial_start", trial=td.trial)
     status, reason, fields = "aborted", None, {}
     sig: int | None = None
-    mission: Mission | None = None
+    weed: list[PlantLocation | None] = [None]  # the weed the trial is on (for an abort's result)
     try:
         with (
             TorchController.from_config(robot, config, td.events) as torch,
             install_signal_handlers(torch),
         ):
             injector = _faults(config, robot, torch, td.events, inject)
-            mission = Mission(
+            ctx = StageContext(
                 robot,
                 config,
                 td,
                 torch,
+                make_detector(config.mission),
+                fit_params_for(config),
+                cache,
                 flame_model=config.mission.flame_model,
-                cache=cache,
                 on_stage=on_stage,
-                fit_params=fit_params_for(config),
                 poll=injector.poll if injector is not None else None,
+                on_weed=lambda plant: weed.__setitem__(0, plant),
             )
-            fields = mission.run()
+            _ = ctx.ik  # the IK table before the robot moves
+            fields = run_trial(ctx)
         status = "ok"
     except TerminatedBySignal as err:
         sig = err.signum
@@ -199,7 +205,7 @@ def run_one(
         # (after a fault some are gone: one line each, and a close_failed event)
         close_robot(robot, td.events, td.root / DEBUG_LOG)
     if status != "ok":
-        partial = dict(mission_partial(mission))
+        partial = dict(mission_partial(weed[0]))
         partial.update(fields)
         fields = partial
         td.events.emit("aborted", reason=reason)
@@ -211,13 +217,13 @@ def run_one(
     return result
 
 
-def mission_partial(mission: Mission | None) -> dict[str, Any]:
-    """What an aborted mission got to (for result.json)."""
-    if mission is None or mission.weed is None:
+def mission_partial(weed: PlantLocation | None) -> dict[str, Any]:
+    """What an aborted mission got to (for result.json): the weed it was on, if any."""
+    if weed is None:
         return {}
     return {
-        "weed_bbox": [round(float(v), 2) for v in mission.weed.detection.bbox],
-        "weed_center_odom": [round(float(v), 5) for v in mission.weed.center_odom],
+        "weed_bbox": [round(float(v), 2) for v in weed.detection.bbox],
+        "weed_center_odom": [round(float(v), 5) for v in weed.center_odom],
     }
 
 

@@ -115,3 +115,20 @@ def free_pixel(blocked: Mask | None, camera: PinholeCamera) -> tuple[float, floa
     score = dist - 0.5 * np.abs(cols - np.float32(camera.cx))[None, :]
     v, u = np.unravel_index(int(np.argmax(score)), score.shape)
     return float(u), float(v)
+
+
+def box_on_plane(
+    bbox: tuple[float, float, float, float], camera: PinholeCamera, T_odom_cam: Array, z: float
+) -> tuple[tuple[float, float], ...] | None:
+    """The image box's corners carried onto the horizontal plane at height ``z`` (odom x, y)."""
+    x0, y0, x1, y1 = bbox
+    corners = np.array(
+        [[x0 - 0.5, y0 - 0.5], [x1 - 0.5, y0 - 0.5], [x1 - 0.5, y1 - 0.5], [x0 - 0.5, y1 - 0.5]]
+    )
+    o = T_odom_cam[:3, 3]
+    rays = camera.backproject(corners) @ T_odom_cam[:3, :3].T
+    if np.any(rays[:, 2] > -1e-6):
+        return None
+    s = (z - o[2]) / rays[:, 2]
+    pts = o + s[:, None] * rays
+    return tuple((float(p[0]), float(p[1])) for p in pts)

@@ -110,7 +110,7 @@ def test_one_simulated_trial_end_to_end(tmp_path: Path) -> None:
 
 
 def test_shear_flame_moves_the_landing_point_not_the_nozzle() -> None:
-    from flamectl.mission.trial import shear_flame
+    from flamectl.mission.sighting import shear_flame
 
     z = np.linspace(0.0, -0.4, 9)
     c = np.column_stack([0.05 * z**2, np.zeros(9), z])  # bent a little, nozzle down
@@ -202,7 +202,7 @@ def test_consensus_drops_a_stray_fit_and_length_helper() -> None:
     import numpy as np
 
     from flamectl.flame.tube import Tube
-    from flamectl.mission.trial import consensus, tube_length
+    from flamectl.mission.flame_estimate import consensus
 
     def straight(tip_x: float, length: float = 0.3) -> Tube:
         s = np.linspace(0, 1, 8)[:, None]
@@ -212,4 +212,4 @@ def test_consensus_drops_a_stray_fit_and_length_helper() -> None:
     kept = consensus(tubes)
     assert len(kept) == 3 and all(float(t.center[-1, 0]) < 0.1 for t in kept)
     assert consensus(tubes[:2]) == tubes[:2]
-    assert abs(tube_length(straight(0.0)) - 0.3) < 1e-9
+    assert abs(straight(0.0).length_m - 0.3) < 1e-9
