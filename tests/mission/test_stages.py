@@ -1,0 +1,296 @@
+"""Each mission stage against a small fake context (no simulated trial): the hand-off records, the
+choices a stage makes from the previous stage's record, and what it emits.
+
+The fake context is a real :class:`StageContext` over a real trial folder and the default config,
+with a stand-in robot (only the attributes a stage reads) and no torch; the stage functions a
+stage calls out to (burning, measuring, planning) are replaced per test where needed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flamectl.config import load_config
+from flamectl.flame.params import FitParams
+from flamectl.flame.tube import Tube
+from flamectl.mission import approach, flaming, sighting, trial, verification
+from flamectl.mission.closeup import Closeup
+from flamectl.mission.context import NotATarget, RunCache, StageContext, StageError
+from flamectl.mission.detect import Detection
+from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.flaming_plan import FlamingPlan
+from flamectl.mission.localize import PlantLocation, SceneLocation
+from flamectl.mission.survey import Survey, Target
+from flamectl.mission.trialdir import TrialDir
+from flamectl.mission.verify import VerifyResult
+
+
+def plant(x: float, y: float, top_m: float = 0.05, r: float = 0.04, bbox=None) -> PlantLocation:
+    det = Detection(bbox or (100.0, 100.0, 140.0, 140.0), 0.9)
+    return PlantLocation(det, np.array([x, y, top_m]), r, 0.5, np.zeros((1, 2)))
+
+
+class FakeBase:
+    def __init__(self) -> None:
+        self.T = np.eye(4)
+        self.T[2, 3] = 0.5
+
+    def T_odom_body(self) -> np.ndarray:
+        return self.T
+
+
+@pytest.fixture
+def ctx(tmp_path: Path) -> StageContext:
+    config = load_config(None)
+    robot: Any = SimpleNamespace(base=FakeBase(), extrinsics={}, thermal={}, sim=None)
+    td = TrialDir(tmp_path / "trial-001", 1)
+    weeds: list[PlantLocation | None] = []
+    c = StageContext(
+        robot,
+        config,
+        td,
+        torch=None,  # type: ignore[arg-type]  # no stage here lights the torch
+        detector=SimpleNamespace(name="fake"),  # type: ignore[arg-type]
+        fit_params=FitParams(),
+        cache=RunCache(),
+        on_weed=weeds.append,
+    )
+    c.__dict__["weeds_told"] = weeds
+    return c
+
+
+def flame(drop_m: float = 0.2) -> FlameEstimate:
+    center = np.linspace([0.0, 0.0, 0.0], [0.02, 0.0, -drop_m], 8)
+    return FlameEstimate(center, np.full(8, 0.01), ((center, np.full(8, 0.01)),), "flame_fit")
+
+
+def closeup(weed: PlantLocation, clear: bool = True) -> Closeup:
+    frame: Any = SimpleNamespace(intrinsics=None)
+    return Closeup(weed, (), 0.0, np.zeros(6), frame, np.eye(4), clear)
+
+
+# -- survey -----------------------------------------------------------------------------------
+def test_survey_picks_the_nearest_weed_not_tall_not_tiny_not_excluded(ctx: StageContext) -> None:
+    s = Survey(ctx)
+    near, far = plant(0.5, 0.0), plant(0.9, 0.0)
+    tall, tiny = plant(0.3, 0.0, top_m=0.5), plant(0.35, 0.0, r=0.001)
+    scene = SceneLocation([far, tall, near, tiny], 0.0, np.eye(4), (480, 640))
+    cam: Any = object()
+    t = s.pick_target(scene, cam)
+    assert t.plant is near and t.scene is scene and t.rgbd_camera is cam and t.ground_z == 0.0
+    # rejected by the close-up: the plant and what the close-up located as it are never picked again
+    s.reject(t, NotATarget("a crop", ground_z=0.01, located=(plant(0.51, 0.0),)))
+    assert ctx.ev.of("target_rejected")[0]["reason"] == "a crop"
+    assert s.ground_z == 0.01
+    s.all_plants = [far, near]
+    t2 = s.next_target(t)
+    assert t2.plant is far and t2.ground_z == 0.01 and t2.rgbd_camera is cam
+
+
+def test_survey_refuses_a_scene_of_crops(ctx: StageContext) -> None:
+    rows = [plant(0.5 + 0.15 * k, 0.0, top_m=0.3) for k in range(4)]
+    with pytest.raises(StageError, match="none a flaming target"):
+        Survey(ctx).targets(SceneLocation(rows, 0.0, np.eye(4), (480, 640)))
+
+
+# -- approach ---------------------------------------------------------------------------------
+def test_nozzle_target_offsets_the_nozzle_by_where_the_heat_lands(ctx: StageContext) -> None:
+    fl = flame()
+    weed = plant(1.0, 0.2)
+    h = approach.flaming_height(ctx, fl, 0.05, 0.0)
+    assert h is not None
+    # the sweet spot at that flaming height is known already (no IK in this test)
+    want = round(h / 0.02) * 0.02
+    ctx.cache.reach_m[(0.5, want)] = 0.55
+    ctx.cache.reach_height_m[(0.5, want)] = 0.3
+    aim_xy, h2 = approach.nozzle_target(ctx, fl, weed, 0.0)
+    assert h2 == h
+    # the flame drifts +x: the nozzle stands back in -x of the weed, not sideways
+    assert aim_xy[0] < 0.99 and abs(aim_xy[1] - 0.2) < 5e-3
+    assert not ctx.ev.of("workspace")  # from the run cache
+
+
+def test_flaming_height_puts_the_tip_past_the_weed_top(ctx: StageContext) -> None:
+    m = ctx.m
+    short, long = (
+        approach.flaming_height(ctx, flame(0.1), 0.05, 0.0),
+        approach.flaming_height(ctx, flame(0.2), 0.05, 0.0),
+    )
+    assert short is not None and long is not None
+    assert long - short == pytest.approx(0.1 * (1 + m.flame_extension), rel=0.05)
+
+
+# -- trial: target replacement, refit ----------------------------------------------------------
+def test_locate_replaces_a_rejected_target_and_gives_up_after_three(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    tried: list[Target] = []
+
+    def fake_approach(ctx: StageContext, target: Target, fl: FlameEstimate) -> Closeup:
+        tried.append(target)
+        if len(tried) < 3:
+            raise NotATarget("a crop", 0.0)
+        return closeup(target.plant)
+
+    class FakeSurvey:
+        def reject(self, target: Target, err: NotATarget) -> None:
+            pass
+
+        def next_target(self, target: Target) -> Target:
+            return Target(plant(len(tried), 0.0), target.scene, 0.0, target.rgbd_camera)
+
+    monkeypatch.setattr(trial, "approach", fake_approach)
+    first = Target(plant(0.5, 0.0), SceneLocation([], 0.0, np.eye(4)), 0.0, object())  # type: ignore[arg-type]
+    cu = trial.locate(ctx, FakeSurvey(), first, flame())  # type: ignore[arg-type]
+    assert cu.weed is tried[2].plant and len({id(t) for t in tried}) == 3
+    assert ctx.__dict__["weeds_told"] == [None, None]  # an abort now reports no weed
+    tried.clear()
+    monkeypatch.setattr(trial, "approach", lambda *a: (_ for _ in ()).throw(NotATarget("x", 0.0)))
+    with pytest.raises(NotATarget):
+        trial.locate(ctx, FakeSurvey(), first, flame())  # type: ignore[arg-type]
+
+
+def test_refit_keeps_the_first_estimate_when_it_fails(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    first = flame()
+
+    def no_park(*a: object, **k: object) -> FlameEstimate:
+        raise StageError("flame_fit: no safe parking pose")
+
+    monkeypatch.setattr(trial, "estimate_flame", no_park)
+    assert trial.refit(ctx, closeup(plant(1.0, 0.0)), first) is first
+    assert ctx.ev.of("flame_update_skipped")[0]["reason"].startswith("flame_fit: no safe")
+
+
+# -- sighting ---------------------------------------------------------------------------------
+def _plan(fl: FlameEstimate, z_nozzle: float = 0.35) -> FlamingPlan:
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 0.0, z_nozzle]
+    aim: Any = SimpleNamespace(
+        T_odom_nozzle=T, footprint_center=np.array([1.0, 0.0]), q=np.zeros(6), to_record=dict
+    )
+    return FlamingPlan(np.eye(3), fl.tube, aim, fl)
+
+
+@pytest.fixture
+def sighting_fakes(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """Burn, moves and measurement replaced; ``state`` says what the burn and measurement give."""
+    state: dict[str, Any] = {"burn": SimpleNamespace(completed=True, burn_s=1.0), "hot": None}
+    replanned: list[FlameEstimate] = []
+    monkeypatch.setattr(sighting, "burn", lambda *a: state["burn"])
+    monkeypatch.setattr(sighting, "move_to_plan", lambda *a: None)
+    monkeypatch.setattr(sighting, "retreat", lambda *a: None)
+    monkeypatch.setattr(sighting, "record_pairs", lambda *a: None)
+    monkeypatch.setattr(
+        sighting,
+        "measure_hotspot",
+        lambda *a: VerifyResult(0.9, 1.0, (1.0, 1.0), state["hot"], 10, 9, 330.0),
+    )
+    monkeypatch.setattr(
+        sighting, "aim_target", lambda ctx, cu: SimpleNamespace(center=(1.0, 0.0, 0.05))
+    )
+
+    def replan(ctx: StageContext, cu: Closeup, fl: FlameEstimate) -> FlamingPlan:
+        replanned.append(fl)
+        return _plan(fl)
+
+    monkeypatch.setattr(sighting, "plan_flaming", replan)
+    state["replanned"] = replanned
+    return state
+
+
+def test_sighting_shifts_the_flame_by_the_measured_miss(
+    ctx: StageContext, sighting_fakes: dict[str, Any]
+) -> None:
+    fl = flame()
+    sighting_fakes["hot"] = (1.02, -0.01, 0.05)  # the heat landed 2 cm +x, 1 cm -y of the plan
+    plan, corrected = sighting.sight(ctx, closeup(plant(1.0, 0.0)), _plan(fl))
+    assert corrected
+    (new,) = sighting_fakes["replanned"]
+    assert plan.flame is new and new.stage == "sighting" and new.good_fits == fl.good_fits
+    # sheared: each point moved in proportion to its depth, by the whole miss at the weed's plane
+    # (0.3 m below the nozzle); the nozzle end stays put
+    share = -fl.center_rel[:, 2] / (0.35 - 0.05)
+    assert new.center_rel[:, :2] - fl.center_rel[:, :2] == pytest.approx(
+        share[:, None] * [0.02, -0.01]
+    )
+    assert np.array_equal(new.center_rel[0], fl.center_rel[0])
+    assert ctx.ev.of("sighting")[0]["miss_m"] == [0.02, -0.01]
+
+
+@pytest.mark.parametrize(
+    ("burn", "hot", "reason"),
+    [
+        (SimpleNamespace(completed=False, burn_s=0.2), None, "ended early"),
+        (SimpleNamespace(completed=True, burn_s=1.0), None, "no hot spot"),
+        (SimpleNamespace(completed=True, burn_s=1.0), (1.5, 0.0, 0.05), "max_sighting_shift_m"),
+    ],
+)
+def test_an_untrusted_sighting_keeps_the_plan(
+    ctx: StageContext, sighting_fakes: dict[str, Any], burn: Any, hot: Any, reason: str
+) -> None:
+    sighting_fakes.update(burn=burn, hot=hot)
+    first = _plan(flame())
+    plan, corrected = sighting.sight(ctx, closeup(plant(1.0, 0.0)), first)
+    assert plan is first and not corrected and not sighting_fakes["replanned"]
+    assert reason in ctx.ev.of("sighting")[0]["reason"]
+
+
+# -- flaming (dwell) ----------------------------------------------------------------------------
+def test_dwell_burns_again_after_an_early_end_up_to_the_dwell_time(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    burns = [
+        SimpleNamespace(completed=False, burn_s=1.0),
+        SimpleNamespace(completed=True, burn_s=9),
+    ]
+    asked: list[float] = []
+    monkeypatch.setattr(flaming, "burn", lambda ctx, s, cb: (asked.append(s), burns.pop(0))[1])
+    monkeypatch.setattr(flaming, "move_to_plan", lambda *a: None)
+    monkeypatch.setattr(flaming, "retreat", lambda *a: None)
+    burned = flaming.dwell(ctx, _plan(flame()))
+    dwell_s, max_s = ctx.m.dwell_s, ctx.config.safety.max_burn_s
+    assert asked == [min(dwell_s, max_s), min(dwell_s - 1.0, max_s)]
+    assert burned == 10.0
+    assert ctx.ev.of("burn_end")[0]["burn_s"] == 10.0
+
+
+# -- verification -----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("precision", "match"), [(None, "no hot spot"), (0.0, "off the weed"), (0.8, None)]
+)
+def test_verify_record_or_a_clear_error(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch, precision: float | None, match: str | None
+) -> None:
+    vr = VerifyResult(precision, 1.234, (10.123, 20.456), (1.0, 2.0, 0.05), 10, 8, 330.0)
+    monkeypatch.setattr(verification, "measure_hotspot", lambda *a: vr)
+    cu = closeup(plant(1.0, 2.0, bbox=(1.111, 2.0, 3.0, 4.0)))
+    if match:
+        with pytest.raises(StageError, match=match):
+            verification.verify(ctx, cu)
+        return
+    rec = verification.verify(ctx, cu).to_record()
+    assert list(rec) == [
+        "precision",
+        "center_offset_cm",
+        "weed_bbox",
+        "hotspot_center",
+        "weed_center_odom",
+        "hotspot_center_odom",
+    ]
+    assert rec["weed_bbox"] == [1.11, 2.0, 3.0, 4.0] and rec["hotspot_center"] == [10.12, 20.46]
+    assert ctx.ev.of("verified")[0]["precision"] == 0.8
+
+
+def test_flame_estimate_record_in_a_rolled_nozzle() -> None:
+    fl = flame()
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    t = fl.in_nozzle(R)
+    assert isinstance(t, Tube) and np.allclose(t.center @ R.T, fl.center_rel)
+    assert fl.tube.length_m == pytest.approx(np.hypot(0.02, 0.2))
