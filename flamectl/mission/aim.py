@@ -7,9 +7,10 @@ nozzle *position* only (the paper's "combined position of the centre of the weed
 surface"). For each candidate nozzle height the footprint on the horizontal target plane (the
 plant's top, or the ground) is computed once with the nozzle at the origin, and the nozzle is then
 placed so that the footprint's centroid lands on the weed centre. Two footprint models:
-``section`` (the tube's cross-section with the plane; :func:`footprint`, the same as
-:func:`flamectl.flame.footprint.footprint_on_plane`) and ``heat`` (default, :func:`heat_footprint`:
-the part of the flame that the ground stops is spread over it). Heights are scored by
+``section`` (the tube's cross-section with the plane,
+:func:`flamectl.flame.footprint.horizontal_section`) and ``heat`` (default,
+:func:`flamectl.flame.footprint.heat_footprint`: the part of the flame that the ground stops is
+spread over it); both live with the flame model in :mod:`flamectl.flame.footprint`. Heights are scored by
 
     coverage (share of the weed disk inside the footprint)
     − spill_weight · spill (share of the footprint outside the weed's box, less a margin)
@@ -28,6 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.errors import FlamectlError
+from flamectl.flame.footprint import (
+    Footprint,
+    extend_tube,
+    heat_footprint,
+    horizontal_section,
+    penetration,
+)
 from flamectl.flame.tube import Tube
 from flamectl.geometry.transforms import compose, invert, transform_from_rt
 
@@ -77,132 +85,6 @@ def mean_tube(tubes: Sequence[Tube]) -> Tube:
     C = np.median(np.stack([t.center for t in same]), axis=0)
     r = np.median(np.stack([t.radius for t in same]), axis=0)
     return Tube(C, r)
-
-
-@dataclass(frozen=True, eq=False)
-class Footprint:
-    """The flame's cross-section with a horizontal plane, relative to the nozzle's (x, y).
-
-    ``points`` (M, 2): the centres of the covered grid cells (odom axes, origin under the nozzle);
-    ``cell_m``: the grid spacing; ``area_m2``; ``centroid`` (2,) (NaN if empty).
-    """
-
-    points: Array
-    cell_m: float
-
-    @property
-    def area_m2(self) -> float:
-        return float(self.points.shape[0] * self.cell_m**2)
-
-    @property
-    def empty(self) -> bool:
-        return self.points.shape[0] == 0
-
-    @property
-    def centroid(self) -> Array:
-        if self.empty:
-            return np.full(2, np.nan)
-        return np.asarray(self.points.mean(axis=0), dtype=np.float64)
-
-
-def footprint(
-    tube: Tube, R_odom_nozzle: Array, plane_dz_m: float, cell_m: float = 0.003
-) -> Footprint:
-    """Cross-section of the tube (nozzle at the origin, rotated by ``R_odom_nozzle``) with the plane
-    ``z = plane_dz_m`` (negative: below the nozzle), sampled on a ``cell_m`` grid."""
-    R = np.asarray(R_odom_nozzle, dtype=np.float64)
-    # densify the centre line to find where it is within reach of the plane
-    C = tube.center @ R.T
-    r = tube.radius
-    k = 6
-    t = np.linspace(0.0, 1.0, k, endpoint=False)
-    Cd = np.concatenate([C[:-1] + tt * (C[1:] - C[:-1]) for tt in t] + [C[-1:]])
-    rd = np.concatenate([r[:-1] + tt * (r[1:] - r[:-1]) for tt in t] + [r[-1:]])
-    near = np.abs(Cd[:, 2] - plane_dz_m) <= rd + cell_m
-    if not np.any(near):
-        return Footprint(np.zeros((0, 2)), cell_m)
-    lo = np.min(Cd[near, :2] - rd[near, None], axis=0) - cell_m
-    hi = np.max(Cd[near, :2] + rd[near, None], axis=0) + cell_m
-    xs = np.arange(lo[0], hi[0] + cell_m, cell_m)
-    ys = np.arange(lo[1], hi[1] + cell_m, cell_m)
-    X, Y = np.meshgrid(xs, ys, indexing="xy")
-    P = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, plane_dz_m)])
-    inside = tube.contains(P @ R)  # odom offsets → {H}: R^T p, row-wise p @ R
-    return Footprint(P[inside, :2].copy(), cell_m)
-
-
-def extend_tube(tube: Tube, fraction: float, n: int = 6) -> Tube:
-    """The tube continued straight along its tip tangent by ``fraction`` of its length (radius kept)."""
-    if fraction <= 0:
-        return tube
-    C, r = tube.center, tube.radius
-    seg = np.linalg.norm(np.diff(C, axis=0), axis=1)
-    length = float(np.sum(seg))
-    k = max(2, len(C) // 6)
-    d = C[-1] - C[-k]
-    nd = float(np.linalg.norm(d))
-    if nd < 1e-9 or length <= 0:
-        return tube
-    d /= nd
-    rr = float(r[-2]) if len(r) > 1 else float(r[-1])
-    s = np.linspace(0.0, fraction * length, n + 1)[1:]
-    Cx = C[-1] + s[:, None] * d
-    R = np.concatenate([r[:-1], [rr], np.full(n - 1, rr), [0.5 * rr]])
-    return Tube(np.concatenate([C, Cx]), R)
-
-
-def penetration(tube: Tube, R_odom_nozzle: Array, plane_dz_m: float) -> float:
-    """Length (m) of the flame's centre line below the plane ``z = plane_dz_m`` (nozzle at the
-    origin): how far the flame would reach past the target — a margin against a short estimate."""
-    C = tube.center @ np.asarray(R_odom_nozzle, dtype=np.float64).T
-    seg = np.linalg.norm(np.diff(C, axis=0), axis=1)
-    below = (C[:-1, 2] + C[1:, 2]) / 2 < plane_dz_m
-    return float(np.sum(seg[below]))
-
-
-def heat_footprint(
-    tube: Tube,
-    R_odom_nozzle: Array,
-    plane_dz_m: float,
-    cell_m: float = 0.003,
-    extension: float = 0.0,
-) -> Footprint:
-    """Where the flame heats a horizontal plane ``z = plane_dz_m`` (nozzle at the origin).
-
-    The flame cannot pass through the ground: the part of it that would lie below the plane is
-    spread over the plane where it would have gone. So the footprint is the vertical shadow of
-    the tube's part at or below the plane (each centre sample a disk of its radius; a sample above
-    the plane by less than its radius contributes its cross-section), after continuing the tube by
-    ``extension`` × its length along the tip tangent (the gas beyond the visible flame still
-    heats)."""
-    t = extend_tube(tube, extension)
-    R = np.asarray(R_odom_nozzle, dtype=np.float64)
-    C = t.center @ R.T
-    r = t.radius
-    k = 6
-    w = np.linspace(0.0, 1.0, k, endpoint=False)
-    Cd = np.concatenate([C[:-1] + tt * (C[1:] - C[:-1]) for tt in w] + [C[-1:]])
-    rd = np.concatenate([r[:-1] + tt * (r[1:] - r[:-1]) for tt in w] + [r[-1:]])
-    dz = Cd[:, 2] - plane_dz_m
-    sel = dz <= rd
-    if not np.any(sel):
-        return Footprint(np.zeros((0, 2)), cell_m)
-    rad = np.where(dz[sel] > 0, np.sqrt(np.maximum(rd[sel] ** 2 - dz[sel] ** 2, 0.0)), rd[sel])
-    xy = Cd[sel, :2]
-    keep = rad > 0.25 * cell_m
-    if not np.any(keep):
-        return Footprint(np.zeros((0, 2)), cell_m)
-    xy, rad = xy[keep], rad[keep]
-    lo = np.min(xy - rad[:, None], axis=0) - cell_m
-    hi = np.max(xy + rad[:, None], axis=0) + cell_m
-    xs = np.arange(lo[0], hi[0] + cell_m, cell_m)
-    ys = np.arange(lo[1], hi[1] + cell_m, cell_m)
-    X, Y = np.meshgrid(xs, ys, indexing="xy")
-    G = np.column_stack([X.ravel(), Y.ravel()])
-    covered = np.zeros(G.shape[0], dtype=bool)
-    for c, rr in zip(xy, rad, strict=True):
-        covered |= np.sum((G - c) ** 2, axis=1) <= rr * rr
-    return Footprint(G[covered].copy(), cell_m)
 
 
 # -- the target ----------------------------------------------------------------------------
@@ -478,7 +360,7 @@ def _score_heights(
         if model == "heat":
             fp = heat_footprint(tube, R, cz - nozzle_z, cell_m, extension)
         else:
-            fp = footprint(tube, R, cz - nozzle_z, cell_m)
+            fp = horizontal_section(tube, R, cz - nozzle_z, cell_m)
         if not fp.empty:
             xy = np.asarray(target.center[:2]) - fp.centroid
             sc = score_footprint(fp, xy, target, spill_weight=spill_weight)

@@ -106,11 +106,11 @@ def test_footprint_of_vertical_cylinder() -> None:
     t = Tube(np.array([[0, 0, 0], [0, 0, 0.3]]), np.array([0.02, 0.02]))
     fp = FlameModel(t).footprint([0, 0, 0.15], [0, 0, 1], cell_m=0.001)
     assert fp.area_m2 == pytest.approx(np.pi * 0.02**2, rel=0.05)
-    np.testing.assert_allclose(fp.centroid, [0, 0, 0.15], atol=1e-3)
+    np.testing.assert_allclose(fp.centroid_3d, [0, 0, 0.15], atol=1e-3)
     assert fp.polygon.shape[1] == 3
     np.testing.assert_allclose(fp.polygon[:, 2], 0.15, atol=1e-12)
     empty = FlameModel(t).footprint([0, 0, 0.5], [0, 0, 1])
-    assert empty.area_m2 == 0 and empty.centroid is None
+    assert empty.area_m2 == 0 and empty.centroid_3d is None and empty.empty
     with pytest.raises(GeometryError):
         FlameModel(t).footprint([0, 0, 0], [0, 0, 0])
 

@@ -15,7 +15,7 @@ from flamectl.mission.aim import (
     ArmModel,
     Neighbour,
     choose_orientation,
-    footprint,
+    horizontal_section,
     mean_tube,
     nominal_tube,
     nozzle_rotation,
@@ -57,15 +57,15 @@ def test_footprint_matches_the_flame_library() -> None:
     tube = bent_tube()
     R = nozzle_rotation(0.3, np.radians(25), np.radians(40))
     dz = -0.22
-    mine = footprint(tube, R, dz, cell_m=0.002)
+    mine = horizontal_section(tube, R, dz, cell_m=0.002)
     # the library's footprint on the same plane, expressed in {H}
     lib = footprint_on_plane(tube, R.T @ [0, 0, dz], R.T @ [0, 0, 1.0], cell_m=0.002)
     assert lib.area_m2 > 0
     assert mine.area_m2 == pytest.approx(lib.area_m2, rel=0.05)
-    lib_centroid_odom = R @ lib.centroid
+    lib_centroid_odom = R @ lib.centroid_3d
     np.testing.assert_allclose(mine.centroid, lib_centroid_odom[:2], atol=0.002)
     assert lib_centroid_odom[2] == pytest.approx(dz, abs=1e-9)
-    assert footprint(tube, R, -2.0).empty  # the flame does not reach
+    assert horizontal_section(tube, R, -2.0).empty  # the flame does not reach
 
 
 def test_plan_centres_the_footprint_on_the_weed() -> None:
@@ -80,7 +80,7 @@ def test_plan_centres_the_footprint_on_the_weed() -> None:
     lib = footprint_on_plane(
         tube, invert(T)[:3, :3] @ ([0, 0, 0.02] - T[:3, 3]), T[:3, :3].T @ [0, 0, 1.0], cell_m=0.002
     )
-    c = (T @ np.append(lib.centroid, 1.0))[:3]
+    c = (T @ np.append(lib.centroid_3d, 1.0))[:3]
     np.testing.assert_allclose(c[:2], target.center[:2], atol=0.003)
     assert plan.height_m >= 0.12
     # a 5 cm weed and a flame up to 3 cm wide: mostly inside the weed
