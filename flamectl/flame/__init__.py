@@ -15,9 +15,10 @@ from flamectl.flame.fit import FitResult, fit_frame, fit_views
 from flamectl.flame.footprint import Footprint, footprint_on_plane
 from flamectl.flame.model import FlameModel, model_from_fit_record
 from flamectl.flame.objective import OBJECTIVES, Objective, precision_iou
+from flamectl.flame.outline import render_silhouette
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
-from flamectl.flame.tube import Tube, render_silhouette
+from flamectl.flame.tube import Tube
 from flamectl.flame.width import GPWidth, ThinPlateGP, WidthFunction, WidthModel
 
 __all__ = [

@@ -38,10 +38,12 @@ from flamectl.errors import FitError, GeometryError
 from flamectl.flame.curves import CenterCurve, CurveFamily, curve_family
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import Objective, make_objective, precision_iou
+from flamectl.flame.outline import render_views
 from flamectl.flame.params import FitParams
+from flamectl.flame.raster import view_raster
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
-from flamectl.flame.tube import ViewSet, render_views, view_raster
+from flamectl.flame.viewset import ViewSet
 from flamectl.flame.width import (
     GPWidth,
     ThinPlateGP,

@@ -60,7 +60,7 @@ class Footprint:
 
     @property
     def empty(self) -> bool:
-        return self.points.shape[0] == 0
+        return bool(self.points.shape[0] == 0)
 
     @property
     def normal(self) -> Array:

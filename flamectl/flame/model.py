@@ -92,7 +92,7 @@ class FlameModel:
     @property
     def length(self) -> float:
         """Length of the centre polyline (m)."""
-        return float(np.sum(np.linalg.norm(np.diff(self.tube.center, axis=0), axis=1)))
+        return self.tube.length_m
 
     def sdf(self, points: ArrayLike) -> Array:
         """Signed distance F(X) (m) of points (N, 3) in {H}; ≤ 0 inside the flame."""

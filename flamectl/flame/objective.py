@@ -16,8 +16,10 @@ from numpy.typing import NDArray
 
 from flamectl.errors import ConfigError
 from flamectl.flame import tube_jit
+from flamectl.flame.outline import tube_runs, tube_runs_batch
+from flamectl.flame.raster import Mask
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.flame.tube import Mask, ViewSet, tube_runs, tube_runs_batch, union_sums_batch
+from flamectl.flame.viewset import ViewSet, union_sums_batch
 
 
 class Objective(Protocol):
@@ -51,7 +53,7 @@ class SumIoU:
     def score_events(
         self, views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64]
     ) -> float:
-        """The same sum from the renderer's coverage events (:func:`flamectl.flame.tube.tube_runs`),
+        """The same sum from the renderer's coverage events (:func:`flamectl.flame.outline.tube_runs`),
         against prefix sums of the observations on the views' rasters (no image is drawn)."""
         inter, rend = views.union_sums(pos, sign, self._table(views))
         total = 0.0
@@ -72,7 +74,7 @@ class SumIoU:
         self, views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64], k: int
     ) -> NDArray[np.float64]:
         """:meth:`score_events` of ``k`` candidates at once (events offset by candidate, as
-        :func:`flamectl.flame.tube.tube_runs_batch` gives): the scores (k,)."""
+        :func:`flamectl.flame.outline.tube_runs_batch` gives): the scores (k,)."""
         inter, rend = union_sums_batch(views, pos, sign, self._table(views), k)
         union = self._n_obs + rend - inter
         iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)

@@ -18,8 +18,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame.outline import render_cylinder
 from flamectl.flame.params import FitParams
-from flamectl.flame.tube import Mask, render_cylinder
+from flamectl.flame.raster import Mask
 from flamectl.geometry.camera import PinholeCamera
 
 Array = NDArray[np.float64]

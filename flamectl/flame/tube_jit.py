@@ -1,6 +1,6 @@
 """The search's hot loop compiled: score many candidate tubes against the views in one call.
 
-:func:`score` does, per candidate, exactly what :func:`.tube.tube_runs` followed by
+:func:`score` does, per candidate, exactly what :func:`.outline.tube_runs` followed by
 :meth:`.objective.SumIoU.score_events` does — project every ball's outline (the equal-area 12-gon
 of grazing rays) and the first segment's cut disk into each view's ideal-pinhole raster, take the
 convex hull of each piece, scan-convert it with the half-open pixel-centre rule, form the union
@@ -183,7 +183,7 @@ def _scan(
 ) -> None:
     """Add the runs of a convex polygon (``m`` vertices, positive-area order) to the per-row span
     lists: row y is covered iff y_min <= y < y_max, column x iff x_left <= x < x_right (the rule
-    of :func:`.tube.scan_events`). ``rng`` (2,) is widened to the rows touched."""
+    of :func:`.raster.scan_events`). ``rng`` (2,) is widened to the rows touched."""
     if m < 3:
         return
     fh = float(height)
@@ -504,15 +504,15 @@ _NO_FILL = np.zeros(0, dtype=np.uint8)
 
 
 def sums(centers: Array, radii: Array, views: Any, tables: Array) -> Array:
-    """:func:`tube_sums` for a :class:`.tube.ViewSet` and two stacked prefix tables (2, size + 1)
-    of :meth:`.tube.ViewSet.table`: ``out[k, v, t]`` is table t summed over tube k's silhouette
+    """:func:`tube_sums` for a :class:`.viewset.ViewSet` and two stacked prefix tables (2, size + 1)
+    of :meth:`.viewset.ViewSet.table`: ``out[k, v, t]`` is table t summed over tube k's silhouette
     in view v."""
     return _call(centers, radii, views, tables, _NO_FILL)
 
 
 def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
     """The silhouette of one tube (``center`` (N, 3) in {H}, ``radius`` (N,), m) in every view of
-    a :class:`.tube.ViewSet`, as its flat raster (size,) of bools."""
+    a :class:`.viewset.ViewSet`, as its flat raster (size,) of bools."""
     fill = np.zeros(int(views.size), dtype=np.uint8)
     zeros = np.zeros((2, int(views.size) + 1))
     c = np.asarray(center, dtype=np.float64)[None]

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame.tube import render_cylinder
+from flamectl.flame.outline import render_cylinder
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import compose, invert, look_at
 from flamectl.mission.context import RunCache, StageContext

@@ -66,9 +66,7 @@ class PairFits:
         if self.tubes:
             t = self.tube()
             out["tip_nozzle"] = [round(float(v), 4) for v in t.center[-1]]
-            out["length_m"] = round(
-                float(np.sum(np.linalg.norm(np.diff(t.center, axis=0), axis=1))), 4
-            )
+            out["length_m"] = round(t.length_m, 4)
             out["max_radius_m"] = round(float(np.max(t.radius)), 4)
             ious = [
                 float(np.mean([s["iou"] for s in r.get("score", {}).values()]))

@@ -9,15 +9,10 @@ from flame_synth import cameras, poses
 
 from flamectl.flame import FitParams
 from flamectl.flame.objective import SumIoU
+from flamectl.flame.outline import render_silhouette, render_views, tube_runs
+from flamectl.flame.raster import fill_polygons, view_raster
 from flamectl.flame.silhouette import observe
-from flamectl.flame.tube import (
-    ViewSet,
-    fill_polygons,
-    render_silhouette,
-    render_views,
-    tube_runs,
-    view_raster,
-)
+from flamectl.flame.viewset import ViewSet
 from flamectl.geometry.camera import PinholeCamera
 
 

@@ -132,7 +132,9 @@ def test_voxel_iou_self_and_shifted() -> None:
 def test_batched_runs_match_single_tube() -> None:
     """tube_runs_batch: each candidate's coverage is its tube's silhouette up to the support-point
     hull (inscribed in the exact hull), and candidates do not leak into each other."""
-    from flamectl.flame.tube import ViewSet, tube_runs, tube_runs_batch, view_raster
+    from flamectl.flame.outline import tube_runs, tube_runs_batch
+    from flamectl.flame.raster import view_raster
+    from flamectl.flame.viewset import ViewSet
 
     cams, T = cameras(), poses()
     vs = ViewSet([view_raster(cams[c], 1) for c in cams], [T[c] for c in cams])

@@ -13,8 +13,10 @@ from flame_synth import cameras, poses
 
 from flamectl.flame import FitParams, tube_jit
 from flamectl.flame.objective import SumIoU
+from flamectl.flame.outline import render_silhouette, tube_runs
+from flamectl.flame.raster import view_raster
 from flamectl.flame.silhouette import observe
-from flamectl.flame.tube import ViewSet, render_silhouette, tube_runs, view_raster
+from flamectl.flame.viewset import ViewSet
 
 pytestmark = pytest.mark.skipif(not tube_jit.available(), reason="numba not installed")
 

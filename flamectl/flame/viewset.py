@@ -1,0 +1,152 @@
+"""View sets: several cameras' rasters and poses stacked into one flat index, so that a tube's
+silhouette in all of them is one set of runs, and per-view sums over it are differences of one
+prefix-sum table (what the fit's objectives score).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.flame.raster import Mask, ViewRaster
+
+Array = NDArray[np.float64]
+
+
+class ViewSet:
+    """Several views (rasters + poses) stacked for :func:`tube_runs`.
+
+    The views' rasters are laid out one below the other in one flat row-major index of
+    ``stride`` columns (every raster's width + 1): a run of any view is a range of that index, and
+    per-view sums of per-pixel weights are differences of one prefix-sum table (:meth:`table`).
+    """
+
+    def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
+        self.rasters = list(rasters)
+        self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
+        self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
+        self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
+        self.f = np.stack([ras.f for ras in self.rasters])  # (V, 2)
+        self.c = np.stack([ras.c for ras in self.rasters])
+        K = np.zeros((len(self.rasters), 3, 3))
+        K[:, 0, 0] = self.f[:, 0]
+        K[:, 1, 1] = self.f[:, 1]
+        K[:, 0, 2] = self.c[:, 0]
+        K[:, 1, 2] = self.c[:, 1]
+        K[:, 2, 2] = 1.0
+        self.KT = np.ascontiguousarray(K.transpose(0, 2, 1))  # raster K, transposed (V, 3, 3)
+        self.RKT = self.RsT @ self.KT  # {H} → homogeneous raster coordinates: X @ RKT + tKT
+        self.tKT = np.einsum("vk,vkj->vj", self.ts, self.KT)
+        self.heights = np.array([ras.size[0] for ras in self.rasters], dtype=np.int64)
+        self.widths = np.array([ras.size[1] for ras in self.rasters], dtype=np.int64)
+        # every view gets a block of the same size (padding has no pixels): scalar clipping
+        self.block_rows = float(self.heights.max())
+        self.block_cols = float(self.widths.max())
+        self.stride = int(self.widths.max()) + 1
+        self.row_base = np.arange(len(self.rasters) + 1, dtype=np.int64) * int(self.heights.max())
+        self.flat_base = self.row_base * self.stride  # (V + 1,)
+        self.size = int(self.flat_base[-1])
+        self._pixel_index: list[NDArray[np.int64]] | None = None
+        self._jit_args: tuple[Any, ...] | None = None  # tube_jit's packed copy of the arrays
+
+    def table(self, masks: Sequence[Mask]) -> Array:
+        """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
+        per view): the count of mask pixels reading the flat range [a, b) is ``T[b] − T[a]``."""
+        if self._pixel_index is None:
+            self._pixel_index = [
+                self.flat_base[i]
+                + (ras.index // ras.size[1]) * self.stride
+                + (ras.index % ras.size[1])
+                for i, ras in enumerate(self.rasters)
+            ]
+        idx = np.concatenate(
+            [
+                ix[np.asarray(m, dtype=np.bool_).reshape(-1)]
+                for ix, m in zip(self._pixel_index, masks, strict=True)
+            ]
+        )
+        out = np.zeros(self.size + 1)
+        np.cumsum(np.bincount(idx, minlength=self.size), out=out[1:])
+        return out
+
+    def union_sums(
+        self, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Sequence[Array] | Array
+    ) -> list[list[float]]:
+        """Per table (each a prefix-sum array of :meth:`table`; a 2-D array of them stacked is
+        fastest) and view, the sum over the union of the events' runs: ``out[t][v]``."""
+        nv = len(self.rasters)
+        if pos.size == 0:
+            return [[0.0] * nv for _ in tables]
+        key = np.sort(pos * 2 + (sign > 0))  # by position; a −1 before a +1 at the same one
+        p = key >> 1
+        pc = np.empty(p.size + 1, dtype=np.bool_)
+        pc[0] = False
+        np.greater(np.cumsum((key & 1) * 2 - 1), 0, out=pc[1:])
+        # the coverage turns positive (a union run starts) and back (it ends), alternately
+        tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
+        starts = tr[0::2]
+        split = np.empty(nv + 1, dtype=np.int64)
+        split[0] = 0
+        split[1:-1] = np.searchsorted(starts, self.flat_base[1:-1])
+        split[-1] = starts.size
+        tabs = tables if isinstance(tables, np.ndarray) else np.stack(tables)
+        run = tabs[:, tr[1::2]]
+        run -= tabs[:, starts]
+        cs = np.zeros((run.shape[0], run.shape[1] + 1))
+        np.cumsum(run, axis=1, out=cs[:, 1:])
+        sums = cs[:, split[1:]] - cs[:, split[:-1]]
+        out: list[list[float]] = sums.tolist()
+        return out
+
+    def masks(self, pos: NDArray[np.int64], sign: NDArray[np.int64]) -> list[Mask]:
+        """The real-image masks of the events' union, one per view."""
+        if pos.size:
+            cov = np.cumsum(np.bincount(pos, weights=sign, minlength=self.size + 1))
+            flat = cov[: self.size] > 0.5
+        else:
+            flat = np.zeros(self.size, dtype=np.bool_)
+        return self.read(flat)
+
+    def read(self, flat: Mask) -> list[Mask]:
+        """The real-image masks (one per view) of a flat raster mask (size,)."""
+        grid = flat.reshape(-1, self.stride)
+        out = []
+        for i, ras in enumerate(self.rasters):
+            h, w = ras.size
+            r0 = int(self.row_base[i])
+            out.append(ras.read(np.ascontiguousarray(grid[r0 : r0 + h, :w])))
+        return out
+
+
+def union_sums_batch(
+    views: ViewSet, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Array, K: int
+) -> Array:
+    """Per table, candidate and view (``out[t, k, v]``), the sum over the union of candidate k's
+    events (offset by ``k · views.size``, as :func:`tube_runs_batch` gives)."""
+    nv = len(views.rasters)
+    T = tables.shape[0]
+    if pos.size == 0:
+        return np.zeros((T, K, nv))
+    key = np.sort(pos * 2 + (sign > 0))
+    p = key >> 1
+    pc = np.empty(p.size + 1, dtype=np.bool_)
+    pc[0] = False
+    np.greater(np.cumsum((key & 1) * 2 - 1), 0, out=pc[1:])
+    tr = p[np.flatnonzero(pc[1:] != pc[:-1])]
+    starts = tr[0::2]
+    bounds = (
+        np.arange(K, dtype=np.int64)[:, None] * views.size + views.flat_base[None, :nv]
+    ).ravel()
+    split = np.empty(K * nv + 1, dtype=np.int64)
+    split[:-1] = np.searchsorted(starts, bounds)
+    split[-1] = starts.size
+    loc = tr % views.size
+    run = tables[:, loc[1::2]]
+    run -= tables[:, loc[0::2]]
+    cs = np.zeros((T, run.shape[1] + 1))
+    np.cumsum(run, axis=1, out=cs[:, 1:])
+    sums = cs[:, split[1:]] - cs[:, split[:-1]]
+    return sums.reshape(T, K, nv)
