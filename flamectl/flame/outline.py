@@ -74,6 +74,28 @@ def _outline_basis(a: Array, st: Array) -> Array:
     return M
 
 
+def _ball_outlines(
+    C: Array, r: Array, KT: Array
+) -> tuple[Array, Array, NDArray[np.bool_], Array, Array]:
+    """The projected outlines of balls: the one outline projection, for one tube or a batch.
+
+    ``C`` (..., N, 3): ball centres in each camera's frame; ``r``: radii broadcastable to
+    ``C[..., 0]``; ``KT``: the raster intrinsics transposed, broadcastable to (..., N, 3, 3).
+    Returns the centres' unit directions ``a``, ``sin θ = r / d`` (``st``, 0 where ``inside``: the
+    camera is in the ball and sees nothing but flame), the outline bases ``M``
+    (:func:`_outline_basis`) and the outlines (..., N, m, 2) in raster coordinates. A ball's image
+    is outlined by the rays that graze it: ``cos θ · a + sin θ · (cos φ e1 + sin φ e2)``."""
+    inv = 1.0 / np.sqrt((C * C).sum(axis=-1))
+    st = r * inv  # sin θ
+    inside = st >= 1.0 - 1e-9
+    st[inside] = 0.0
+    a = C * inv[..., None]
+    M = _outline_basis(a, st)
+    Q = _PHI_MAT @ (M @ KT)  # (..., N, m, 3): homogeneous raster coordinates
+    out = Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)
+    return a, st, inside, M, out
+
+
 def tube_polygons(
     center: Array, radius: Array, views: ViewSet
 ) -> tuple[list[NDArray[Any]], list[int]]:
@@ -90,17 +112,9 @@ def tube_polygons(
     r = np.asarray(radius, dtype=np.float64)
     C = center @ views.RsT
     C += views.ts[:, None, :]  # (V, N, 3)
-    d2 = (C * C).sum(axis=-1)
-    inv = 1.0 / np.sqrt(d2)
-    st = r * inv  # sin θ
-    inside = st >= 1.0 - 1e-9  # the camera is in the ball: it sees nothing but flame
+    a, st, inside, M, out64 = _ball_outlines(C, r, views.KT[:, None])
     any_inside = bool(inside.any())
-    if any_inside:
-        st[inside] = 0.0
-    a = C * inv[..., None]
-    M = _outline_basis(a, st)
-    Q = _PHI_MAT @ (M @ views.KT[:, None])  # (V, N, m, 3): homogeneous raster coordinates
-    out = (Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)).astype(np.float32)  # (V, N, m, 2)
+    out = out64.astype(np.float32)  # (V, N, m, 2)
     # hull polygons are float32 (what cv2.convexHull returns for float32 points)
     polys: list[NDArray[Any]] = []
     pview: list[int] = []
@@ -263,17 +277,10 @@ def tube_runs_batch(
     r = np.asarray(radii, dtype=np.float64)
     C = np.einsum("knj,vij->kvni", centers, views.Rs)
     C += views.ts[None, :, None, :]  # (K, V, N, 3)
-    inv = 1.0 / np.sqrt((C * C).sum(axis=-1))
-    st = r[:, None, :] * inv  # (K, V, N)
-    inside = st >= 1.0 - 1e-9
+    a, st, inside, M, out = _ball_outlines(C, r[:, None, :], views.KT[None, :, None])
     a0 = centers[:, 1] - centers[:, 0]  # (K, 3)
     seg0 = np.sqrt((a0 * a0).sum(axis=-1))
     ok = ~inside.any(axis=(1, 2)) & (seg0 > 1e-12)
-    st[inside] = 0.0
-    a = C * inv[..., None]
-    M = _outline_basis(a, st)
-    Q = _PHI_MAT @ (M @ views.KT[None, :, None])  # (K, V, N, m, 3)
-    out = Q[..., :2] / np.maximum(Q[..., 2:], _MIN_RAY_Z)  # (K, V, N, m, 2)
     # the first segment: cut disk rim, ball 1's outline, ball 0's outline in front of the cut
     r0, r1 = r[:, 0], r[:, 1]
     seg0s = np.where(seg0 > 1e-12, seg0, 1.0)

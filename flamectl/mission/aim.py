@@ -270,17 +270,9 @@ def plan_aim(
     gives a footprint, or none of the candidates is reachable.
     """
     R = np.asarray(R_odom_nozzle, dtype=np.float64)
-    h_lo = lowest_reachable_height(R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed)
-    if h_lo is None:
-        # the nozzle is not above the weed but where the flame's tip is carried off (wind)
-        C = extend_tube(tube, extension).center @ R.T
-        tip_xy = C[int(np.argmin(C[:, 2])), :2]
-        h_lo = lowest_reachable_height(
-            R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed, offset_xy=-tip_xy
-        )
-    if h_lo is None:
-        msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
-        raise AimError(msg)
+    h_lo = _lowest_height(
+        tube, R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed, extension
+    )
 
     def score(
         penetration_m: float, tip_reach_m: float | None
@@ -310,6 +302,44 @@ def plan_aim(
         )
         raise AimError(msg)
     cands.sort(key=lambda c: -c[0])
+    return _first_reachable(cands, R, target, arm, q_seed, max_ik)
+
+
+def _lowest_height(
+    tube: Tube,
+    R: Array,
+    target: AimTarget,
+    arm: ArmModel,
+    min_nozzle_height_m: float,
+    max_nozzle_height_m: float,
+    q_seed: Array | None,
+    extension: float,
+) -> float:
+    """The lowest reachable nozzle height (m above the ground) above the weed, else above where
+    the flame's tip is carried off (wind); AimError if neither is reachable."""
+    h_lo = lowest_reachable_height(R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed)
+    if h_lo is None:
+        # the nozzle is not above the weed but where the flame's tip is carried off (wind)
+        C = extend_tube(tube, extension).center @ R.T
+        tip_xy = C[int(np.argmin(C[:, 2])), :2]
+        h_lo = lowest_reachable_height(
+            R, target, arm, min_nozzle_height_m, max_nozzle_height_m, q_seed, offset_xy=-tip_xy
+        )
+    if h_lo is None:
+        msg = f"aim: no nozzle height in [{min_nozzle_height_m:.2f}, {max_nozzle_height_m:.2f}] m is reachable above the weed"
+        raise AimError(msg)
+    return h_lo
+
+
+def _first_reachable(
+    cands: Sequence[tuple[float, float, Array, Footprint, AimScore]],
+    R: Array,
+    target: AimTarget,
+    arm: ArmModel,
+    q_seed: Array | None,
+    max_ik: int,
+) -> AimPlan:
+    """The first of the ``max_ik`` best-scored candidates (best first) the arm reaches."""
     tried = 0
     for sc_val, h, xy, fp, sc in cands:
         if tried >= max_ik:

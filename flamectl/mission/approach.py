@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.mission.aim import extend_tube, heat_footprint
+from flamectl.flame.footprint import extend_tube, heat_footprint
 from flamectl.mission.closeup import Closeup, take_closeup
 from flamectl.mission.context import NotATarget, RunCache, StageContext, StageError, vertical
 from flamectl.mission.flame_estimate import FlameEstimate

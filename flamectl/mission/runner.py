@@ -267,20 +267,7 @@ def run_trials(
         for i in range(1, trials + 1):
             seed = trial_seed(config.sim.seed, i)
             clock_ref: list[Any] = [None]  # the robot's clock once it is open (events use it)
-            td = TrialDir(
-                run_dir / f"trial-{i:03d}",
-                i,
-                now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
-                config_snapshot=snapshot,
-                meta={
-                    "seed": seed,
-                    "run_seed": config.sim.seed,
-                    "wind": config.sim.wind if config.uses_simulator() else None,
-                    "flame_model": config.mission.flame_model,
-                    "inject": list(inject),
-                    "config_file": str(config.source) if config.source else None,
-                },
-            )
+            td = _trial_dir(run_dir, i, seed, config, snapshot, inject, clock_ref)
             if on_trial_start:
                 on_trial_start(i, td)
             try:
@@ -308,23 +295,55 @@ def run_trials(
                 res.results.append(td.result)
                 res.interrupted = err.signum
                 break
-            try:
-                # the robot is closed; the simulator's world (its truth) stays readable
-                if robot.sim is not None and result.get("status") == "ok":
-                    from flamectl.mission.truth import score_truth
-
-                    truth = score_truth(robot, td)
-                    if truth:
-                        td.update_result(truth=truth)  # extra keys after the mission's own
-                        result = td.result
-            except Exception as err:
-                report_failure("ground-truth scoring failed", err, td.root / DEBUG_LOG)
+            result = _add_truth(robot, td, result)
             res.results.append(result)
             _write_run(res, config)
             if on_trial_end:
                 on_trial_end(i, result)
     _write_run(res, config)
     return res
+
+
+def _trial_dir(
+    run_dir: Path,
+    i: int,
+    seed: int,
+    config: Config,
+    snapshot: Any,
+    inject: Sequence[str],
+    clock_ref: list[Any],
+) -> TrialDir:
+    """Trial ``i``'s folder; its events are on ``clock_ref[0]`` (the robot's clock) once set."""
+    return TrialDir(
+        run_dir / f"trial-{i:03d}",
+        i,
+        now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
+        config_snapshot=snapshot,
+        meta={
+            "seed": seed,
+            "run_seed": config.sim.seed,
+            "wind": config.sim.wind if config.uses_simulator() else None,
+            "flame_model": config.mission.flame_model,
+            "inject": list(inject),
+            "config_file": str(config.source) if config.source else None,
+        },
+    )
+
+
+def _add_truth(robot: Any, td: TrialDir, result: dict[str, Any]) -> dict[str, Any]:
+    """The result with the simulator's ground truth added (an ok simulated trial only)."""
+    try:
+        # the robot is closed; the simulator's world (its truth) stays readable
+        if robot.sim is not None and result.get("status") == "ok":
+            from flamectl.mission.truth import score_truth
+
+            truth = score_truth(robot, td)
+            if truth:
+                td.update_result(truth=truth)  # extra keys after the mission's own
+                return td.result
+    except Exception as err:
+        report_failure("ground-truth scoring failed", err, td.root / DEBUG_LOG)
+    return result
 
 
 def _write_run(res: RunResult, config: Config) -> None:
