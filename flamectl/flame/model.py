@@ -4,6 +4,11 @@
 polyline tube, which is what ``fits.jsonl`` stores and what every evaluation uses) plus, when it
 came from a fit, the curve and the width function it was sampled from. :func:`model_from_fit_record`
 builds one back from a record.
+
+This is the *estimator's* flame model (circular-arc or straight centre curve, circular sections of a
+GP width). The simulator's flame (:mod:`flamectl.hardware.sim.flame`: a buoyant, wind-bent jet of
+Gaussian blobs with elliptical sections) is a separate model on purpose and shares no code with
+this one: a simulator that made the estimator's assumptions would hide their errors.
 """
 
 from __future__ import annotations

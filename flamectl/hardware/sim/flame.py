@@ -1,6 +1,8 @@
 """The simulator's propane-torch flame: physics, its 3-D temperature field, and ground truth.
 
-Model (our own; deliberately *not* the paper's circular arc with circular sections):
+Model (our own; deliberately *not* the paper's circular arc with circular sections, and kept apart
+from the estimator's flame model in :mod:`flamectl.flame` on purpose — no shared code — so that the
+simulator does not share the estimator's assumptions):
 
 - **Centre line.** A momentum jet leaving the nozzle along {H} +Z at ``exit_speed_mps`` whose speed
   decays as ``U(s) = U0·s0/(s0 + s)`` (round-jet entrainment; ``s`` is the path length). Its local
