@@ -31,6 +31,7 @@ from flamectl.mission.localize import PlantLocation
 from flamectl.mission.reach import IkHelper
 from flamectl.mission.trialdir import TrialDir
 from flamectl.safety import TorchController
+from flamectl.safety import interlocks as il
 
 Array = NDArray[np.float64]
 
@@ -148,8 +149,6 @@ class StageContext:
 
     def interlocks_ok(self, T_arm_ee: Array, T_odom_body: Array | None = None) -> bool:
         """Whether the safety controller's pose interlocks would allow a burn at this flange pose."""
-        from flamectl.safety import interlocks as il
-
         model = self.torch.model
         T_ob = np.asarray(self.robot.base.T_odom_body()) if T_odom_body is None else T_odom_body
         T_bn = model.T_body_nozzle(T_arm_ee)

@@ -45,12 +45,17 @@ class FakeBase:
 
 
 @pytest.fixture
-def ctx(tmp_path: Path) -> StageContext:
+def weeds() -> list[PlantLocation | None]:
+    """What the stages told the runner about the weed the trial is on."""
+    return []
+
+
+@pytest.fixture
+def ctx(tmp_path: Path, weeds: list[PlantLocation | None]) -> StageContext:
     config = load_config(None)
     robot: Any = SimpleNamespace(base=FakeBase(), extrinsics={}, thermal={}, sim=None)
     td = TrialDir(tmp_path / "trial-001", 1)
-    weeds: list[PlantLocation | None] = []
-    c = StageContext(
+    return StageContext(
         robot,
         config,
         td,
@@ -60,8 +65,6 @@ def ctx(tmp_path: Path) -> StageContext:
         cache=RunCache(),
         on_weed=weeds.append,
     )
-    c.__dict__["weeds_told"] = weeds
-    return c
 
 
 def flame(drop_m: float = 0.2) -> FlameEstimate:
@@ -127,7 +130,7 @@ def test_flaming_height_puts_the_tip_past_the_weed_top(ctx: StageContext) -> Non
 
 # -- trial: target replacement, refit ----------------------------------------------------------
 def test_locate_replaces_a_rejected_target_and_gives_up_after_three(
-    ctx: StageContext, monkeypatch: pytest.MonkeyPatch
+    ctx: StageContext, weeds: list[PlantLocation | None], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     tried: list[Target] = []
 
@@ -148,7 +151,7 @@ def test_locate_replaces_a_rejected_target_and_gives_up_after_three(
     first = Target(plant(0.5, 0.0), SceneLocation([], 0.0, np.eye(4)), 0.0, object())  # type: ignore[arg-type]
     cu = trial.locate(ctx, FakeSurvey(), first, flame())  # type: ignore[arg-type]
     assert cu.weed is tried[2].plant and len({id(t) for t in tried}) == 3
-    assert ctx.__dict__["weeds_told"] == [None, None]  # an abort now reports no weed
+    assert weeds == [None, None]  # an abort now reports no weed
     tried.clear()
     monkeypatch.setattr(trial, "approach", lambda *a: (_ for _ in ()).throw(NotATarget("x", 0.0)))
     with pytest.raises(NotATarget):
