@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from flamectl.errors import FlamectlError
 from flamectl.hardware.interfaces import Pose2D
@@ -126,11 +126,11 @@ def _segment_distance(p: Array, a: Array, b: Array) -> float:
 
 
 def plan_base(
-    weed_xy: Sequence[float],
+    weed_xy: ArrayLike,
     current: Pose2D,
     plants: Sequence[Plant],
     *,
-    arm_xy: Sequence[float],
+    arm_xy: ArrayLike,
     reach_m: float,
     body: BodyShape | None = None,
     corridor_m: float = 0.0,

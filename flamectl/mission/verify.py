@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import transform_points
@@ -183,7 +183,7 @@ def evaluate(
     T_odom_rgbd: Array,
     weed_center_odom: Array,
     threshold_K: float = float("nan"),
-    region_odom: Array | None = None,
+    region_odom: ArrayLike | None = None,
 ) -> VerifyResult:
     """The paper's two metrics for a hot-spot mask in the RGB view (see the module docstring)."""
     prec_img, n_hot, n_in = precision_in_box(hot_rgb, bbox)
