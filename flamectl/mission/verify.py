@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import transform_points
+from flamectl.mission.aim import polygon_depth
 from flamectl.mission.detect import box_pixels
 
 Mask = NDArray[np.bool_]
@@ -205,8 +206,6 @@ def evaluate(
     offset_cm = float(np.linalg.norm(c_odom[:2] - w[:2]) * 100.0)
     prec = prec_img
     if region_odom is not None:
-        from flamectl.mission.aim import polygon_depth
-
         inside = polygon_depth(X[:, :2], np.asarray(region_odom, dtype=np.float64)) >= 0.0
         prec = float(wgt[inside].sum() / wgt.sum())
     return VerifyResult(

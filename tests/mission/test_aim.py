@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flamectl.flame.footprint import footprint_on_plane
+from flamectl.flame.footprint import footprint_on_plane, horizontal_section
 from flamectl.flame.tube import Tube
 from flamectl.geometry.transforms import compose, invert, se2_matrix
 from flamectl.hardware.kinematics import z1
@@ -15,7 +15,6 @@ from flamectl.mission.aim import (
     ArmModel,
     Neighbour,
     choose_orientation,
-    horizontal_section,
     mean_tube,
     nominal_tube,
     nozzle_rotation,
