@@ -18,6 +18,7 @@ import pytest
 from flamectl.config import load_config
 from flamectl.flame.params import FitParams
 from flamectl.flame.tube import Tube
+from flamectl.hardware.interfaces import Pose2D
 from flamectl.mission import approach, flaming, sighting, trial, verification
 from flamectl.mission.closeup import Closeup
 from flamectl.mission.context import NotATarget, RunCache, StageContext, StageError
@@ -43,6 +44,9 @@ class FakeBase:
     def T_odom_body(self) -> np.ndarray:
         return self.T
 
+    def pose(self) -> Pose2D:
+        return Pose2D(0.0, 0.0, 0.0)
+
 
 @pytest.fixture
 def weeds() -> list[PlantLocation | None]:
@@ -53,7 +57,11 @@ def weeds() -> list[PlantLocation | None]:
 @pytest.fixture
 def ctx(tmp_path: Path, weeds: list[PlantLocation | None]) -> StageContext:
     config = load_config(None)
-    robot: Any = SimpleNamespace(base=FakeBase(), extrinsics={}, thermal={}, sim=None)
+    arm_on_body = np.eye(4)
+    arm_on_body[0, 3] = 0.3
+    robot: Any = SimpleNamespace(
+        base=FakeBase(), extrinsics={"T_body_arm": arm_on_body}, thermal={}, sim=None
+    )
     td = TrialDir(tmp_path / "trial-001", 1)
     return StageContext(
         robot,
@@ -126,6 +134,48 @@ def test_flaming_height_puts_the_tip_past_the_weed_top(ctx: StageContext) -> Non
     )
     assert short is not None and long is not None
     assert long - short == pytest.approx(0.1 * (1 + m.flame_extension), rel=0.05)
+
+
+def test_approach_walks_again_until_the_nozzle_target_is_at_the_sweet_spot(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The close-up's weed is where the next walk aims; the last close-up is the hand-off; a plant
+    rejected on a later close-up carries the weeds located before it (never picked again)."""
+    reach_m = 0.5
+    # the nozzle target is the weed itself: at the sweet spot once it lies reach_m ahead of the arm
+    weeds = [plant(1.0, 0.0), plant(0.8, 0.0), plant(0.8, 0.0)]
+    walks: list[Any] = []
+    seen: list[Any] = []
+
+    def fake_closeup(ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any):
+        seen.append((np.asarray(expect).copy(), ground_z))
+        return Closeup(weeds[len(seen) - 1], (), ground_z + 0.01, np.zeros(6), cam, np.eye(4), True)
+
+    monkeypatch.setattr(approach, "take_closeup", fake_closeup)
+    monkeypatch.setattr(
+        approach, "nozzle_target", lambda ctx, fl, p, gz: (p.center_odom[:2].copy(), 0.3)
+    )
+    monkeypatch.setattr(approach, "nozzle_reach", lambda ctx, gz, h: (reach_m, 0.3))
+    monkeypatch.setattr(approach, "plan_and_walk", lambda ctx, xy, plants, gz, h: walks.append(xy))
+    first = plant(1.05, 0.0)
+    target = Target(first, SceneLocation([first], 0.0, np.eye(4)), 0.0, object())  # type: ignore[arg-type]
+    cu = approach.approach(ctx, target, flame())
+    # 1st close-up: weed 1.0 − 0.3 (arm) = 0.7 ahead, off by 0.2 → walk; 2nd: 0.5 ahead → done
+    assert cu.weed is weeds[1] and len(seen) == 2 and len(walks) == 2
+    assert np.allclose(seen[1][0], [1.0, 0.0]) and seen[1][1] == pytest.approx(0.01)
+    located = ctx.ev.of("weed_located")
+    assert [e["off_sweet_spot_m"] for e in located] == [0.2, 0.0]
+
+    def crop_on_second(ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any):
+        if seen:
+            raise NotATarget("a crop", ground_z=0.02)
+        return fake_closeup(ctx, expect, radius, ground_z, cam)
+
+    seen.clear()
+    monkeypatch.setattr(approach, "take_closeup", crop_on_second)
+    with pytest.raises(NotATarget) as info:
+        approach.approach(ctx, target, flame())
+    assert info.value.located == (weeds[0],) and info.value.ground_z == 0.02
 
 
 # -- trial: target replacement, refit ----------------------------------------------------------
