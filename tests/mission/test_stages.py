@@ -347,3 +347,81 @@ def test_flame_estimate_record_in_a_rolled_nozzle() -> None:
     t = fl.in_nozzle(R)
     assert isinstance(t, Tube) and np.allclose(t.center @ R.T, fl.center_rel)
     assert fl.tube.length_m == pytest.approx(np.hypot(0.02, 0.2))
+
+
+# -- flame estimate -------------------------------------------------------------------------------
+def _fit_tube(length_m: float, tip_x: float = 0.0) -> Tube:
+    s = np.linspace(0.0, 1.0, 8)[:, None]
+    return Tube(s * np.array([[tip_x, 0.0, length_m]]), np.full(8, 0.01))
+
+
+@pytest.fixture
+def parked(ctx: StageContext, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """The parking burn replaced: the nozzle parked pointing down (rolled 90° about odom z); the
+    fits of the burn's pairs are ``state["fits"]`` (tube, mean IoU), in that nozzle's {H}."""
+    from flamectl.mission import flame_estimate
+    from flamectl.mission.chain import Chain
+    from flamectl.mission.estimate import PairFits
+
+    state: dict[str, Any] = {"fits": []}
+    T_arm_ee = np.eye(4)
+    # {H} +Z down (odom −Z), {H} x along odom y: nozzle down, rolled
+    T_arm_ee[:3, :3] = [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+    ext = {"T_body_arm": np.eye(4), "T_ee_nozzle": np.eye(4)}
+    chain = Chain(np.eye(4), T_arm_ee, ext)
+    monkeypatch.setattr(StageContext, "chain", lambda self, q=None: chain)
+    monkeypatch.setattr(StageContext, "arm_model", lambda self, T=None: None)
+    monkeypatch.setattr(StageContext, "move_q", lambda self, q: None)
+    monkeypatch.setattr(flame_estimate, "park_pose", lambda *a: (np.zeros(6), T_arm_ee))
+    monkeypatch.setattr(flame_estimate, "burn", lambda *a: None)
+    monkeypatch.setattr(flame_estimate, "record_pairs", lambda *a: None)
+
+    def fake_fit(ctx: StageContext, pairs: Any, stage: str) -> PairFits:
+        est = PairFits("arc")
+        for k, (t, iou) in enumerate(state["fits"]):
+            est.tubes.append(t)
+            est.records.append(
+                {"id": str(k), "center": t.center.tolist(), "score": {"cam0": {"iou": iou}}}
+            )
+        return est
+
+    monkeypatch.setattr(flame_estimate, "fit", fake_fit)
+    state["R_park"] = T_arm_ee[:3, :3]
+    return state
+
+
+def test_flame_estimate_keeps_plausible_fits_in_odom_axes_and_pools_the_previous(
+    ctx: StageContext, parked: dict[str, Any]
+) -> None:
+    from flamectl.mission.flame_estimate import estimate_flame
+
+    m = ctx.m
+    good = _fit_tube(0.2, tip_x=0.03)
+    parked["fits"] = [
+        (good, m.min_fit_iou + 0.1),
+        (_fit_tube(0.2, tip_x=0.5), m.min_fit_iou - 0.1),  # does not reproduce the views
+        (_fit_tube(m.max_flame_length_m + 0.1), 0.99),  # implausibly long for the torch
+    ]
+    est = estimate_flame(ctx, "flame_fit", 0.0, ())
+    assert len(est.good_fits) == 1 and est.stage == "flame_fit"
+    # {H} → odom axes: the flame hangs down (−z) and its tip drift (+x in {H}) is odom +y
+    assert est.center_rel[-1] == pytest.approx([0.0, 0.03, -0.2])
+    assert ctx.ev.of("flame_fit_summary")[0]["n_good"] == 1
+    # the refit pools with the first estimate's fits (the point-wise median of both)
+    parked["fits"] = [(_fit_tube(0.3, tip_x=0.03), 0.99)]
+    again = estimate_flame(ctx, "flame_update", 0.0, (), est)
+    assert len(again.good_fits) == 2
+    assert again.center_rel[-1] == pytest.approx([0.0, 0.03, -0.25])
+
+
+def test_flame_estimate_without_a_plausible_fit_is_a_stage_error(
+    ctx: StageContext, parked: dict[str, Any]
+) -> None:
+    from flamectl.mission.flame_estimate import estimate_flame
+
+    parked["fits"] = [(_fit_tube(0.2), 0.0)]
+    with pytest.raises(StageError, match="no fit reproduces the thermal views"):
+        estimate_flame(ctx, "flame_fit", 0.0, ())
+    parked["fits"] = []
+    with pytest.raises(StageError, match="none fitted"):
+        estimate_flame(ctx, "flame_fit", 0.0, ())
