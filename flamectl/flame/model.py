@@ -4,6 +4,11 @@
 polyline tube, which is what ``fits.jsonl`` stores and what every evaluation uses) plus, when it
 came from a fit, the curve and the width function it was sampled from. :func:`model_from_fit_record`
 builds one back from a record.
+
+This is the *estimator's* flame model (circular-arc or straight centre curve, circular sections of a
+GP width). The simulator's flame (:mod:`flamectl.hardware.sim.flame`: a buoyant, wind-bent jet of
+Gaussian blobs with elliptical sections) is a separate model on purpose and shares no code with
+this one: a simulator that made the estimator's assumptions would hide their errors.
 """
 
 from __future__ import annotations
@@ -92,7 +97,7 @@ class FlameModel:
     @property
     def length(self) -> float:
         """Length of the centre polyline (m)."""
-        return float(np.sum(np.linalg.norm(np.diff(self.tube.center, axis=0), axis=1)))
+        return self.tube.length_m
 
     def sdf(self, points: ArrayLike) -> Array:
         """Signed distance F(X) (m) of points (N, 3) in {H}; ≤ 0 inside the flame."""

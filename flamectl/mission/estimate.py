@@ -38,7 +38,7 @@ class ThermalPair:
 
 
 @dataclass
-class FlameEstimate:
+class PairFits:
     """The fits of one estimation stage and their robust combination."""
 
     model: str
@@ -66,9 +66,7 @@ class FlameEstimate:
         if self.tubes:
             t = self.tube()
             out["tip_nozzle"] = [round(float(v), 4) for v in t.center[-1]]
-            out["length_m"] = round(
-                float(np.sum(np.linalg.norm(np.diff(t.center, axis=0), axis=1))), 4
-            )
+            out["length_m"] = round(t.length_m, 4)
             out["max_radius_m"] = round(float(np.max(t.radius)), 4)
             ious = [
                 float(np.mean([s["iou"] for s in r.get("score", {}).values()]))
@@ -88,9 +86,9 @@ def fit_pairs(
     params: FitParams | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     order: tuple[str, str] = ("cam0", "cam1"),
-) -> FlameEstimate:
+) -> PairFits:
     """Fit every pair; ``on_record`` gets each fits.jsonl record (errors included) as it is made."""
-    est = FlameEstimate(model)
+    est = PairFits(model)
     for pair in pairs:
         images = {n: pair.images_K[n] for n in order if n in pair.images_K}
         try:

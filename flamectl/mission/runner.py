@@ -2,7 +2,7 @@
 
 :func:`run_trials` is what ``flamectl run-trial`` calls. For every trial it opens the robot
 (:func:`flamectl.hardware.registry.open_robot`; in the simulator each trial gets its own seed, so
-a new random initial robot position), creates the trial folder, runs :class:`.trial.Mission`
+a new random initial robot position), creates the trial folder, runs the stages of :func:`.trial.run_trial`
 inside a :class:`flamectl.safety.TorchController` context with its SIGINT/SIGTERM handlers (the
 gas is closed first, by the controller, on any exit), then finalises the folder: ``ok``, or
 ``aborted`` with the reason. A signal stops the whole run after the trial folder is finalised
@@ -28,7 +28,11 @@ from flamectl.config.schema import Config
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.flame.params import FitParams
 from flamectl.io.atomic import atomic_write_text, to_jsonable
-from flamectl.mission.trial import Mission, RunCache
+from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
+from flamectl.mission.context import RunCache, StageContext
+from flamectl.mission.detect import make_detector
+from flamectl.mission.localize import PlantLocation
+from flamectl.mission.trial import run_trial
 from flamectl.mission.trialdir import TrialDir, new_run_dir
 
 log = logging.getLogger(__name__)
@@ -162,25 +166,28 @@ def run_one(
     td.events.emit("trial_start", trial=td.trial)
     status, reason, fields = "aborted", None, {}
     sig: int | None = None
-    mission: Mission | None = None
+    weed: list[PlantLocation | None] = [None]  # the weed the trial is on (for an abort's result)
     try:
         with (
             TorchController.from_config(robot, config, td.events) as torch,
             install_signal_handlers(torch),
         ):
             injector = _faults(config, robot, torch, td.events, inject)
-            mission = Mission(
+            ctx = StageContext(
                 robot,
                 config,
                 td,
                 torch,
+                make_detector(config.mission),
+                fit_params_for(config),
+                cache,
                 flame_model=config.mission.flame_model,
-                cache=cache,
                 on_stage=on_stage,
-                fit_params=fit_params_for(config),
                 poll=injector.poll if injector is not None else None,
+                on_weed=lambda plant: weed.__setitem__(0, plant),
             )
-            fields = mission.run()
+            _ = ctx.ik  # the IK table before the robot moves
+            fields = run_trial(ctx)
         status = "ok"
     except TerminatedBySignal as err:
         sig = err.signum
@@ -191,17 +198,14 @@ def run_one(
     except FlamectlError as err:
         reason = f"{type(err).__name__}: {err}"
     except Exception as err:
-        log.exception("trial %d failed", td.trial)
         reason = f"internal error: {type(err).__name__}: {err}"
+        report_failure(f"trial {td.trial} failed", err, td.root / DEBUG_LOG)
     finally:
-        # the controller's context has closed the gas; stop the motion too
-        for fn in (robot.arm.stop, robot.base.stop):
-            try:
-                fn()
-            except Exception:
-                log.warning("stopping a device failed", exc_info=True)
+        # the controller's context has closed the gas; stop the motion and close every device
+        # (after a fault some are gone: one line each, and a close_failed event)
+        close_robot(robot, td.events, td.root / DEBUG_LOG)
     if status != "ok":
-        partial = dict(mission_partial(mission))
+        partial = dict(mission_partial(weed[0]))
         partial.update(fields)
         fields = partial
         td.events.emit("aborted", reason=reason)
@@ -213,13 +217,13 @@ def run_one(
     return result
 
 
-def mission_partial(mission: Mission | None) -> dict[str, Any]:
-    """What an aborted mission got to (for result.json)."""
-    if mission is None or mission.weed is None:
+def mission_partial(weed: PlantLocation | None) -> dict[str, Any]:
+    """What an aborted mission got to (for result.json): the weed it was on, if any."""
+    if weed is None:
         return {}
     return {
-        "weed_bbox": [round(float(v), 2) for v in mission.weed.detection.bbox],
-        "weed_center_odom": [round(float(v), 5) for v in mission.weed.center_odom],
+        "weed_bbox": [round(float(v), 2) for v in weed.detection.bbox],
+        "weed_center_odom": [round(float(v), 5) for v in weed.center_odom],
     }
 
 
@@ -263,20 +267,7 @@ def run_trials(
         for i in range(1, trials + 1):
             seed = trial_seed(config.sim.seed, i)
             clock_ref: list[Any] = [None]  # the robot's clock once it is open (events use it)
-            td = TrialDir(
-                run_dir / f"trial-{i:03d}",
-                i,
-                now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
-                config_snapshot=snapshot,
-                meta={
-                    "seed": seed,
-                    "run_seed": config.sim.seed,
-                    "wind": config.sim.wind if config.uses_simulator() else None,
-                    "flame_model": config.mission.flame_model,
-                    "inject": list(inject),
-                    "config_file": str(config.source) if config.source else None,
-                },
-            )
+            td = _trial_dir(run_dir, i, seed, config, snapshot, inject, clock_ref)
             if on_trial_start:
                 on_trial_start(i, td)
             try:
@@ -303,20 +294,8 @@ def run_trials(
             except RunInterrupted as err:
                 res.results.append(td.result)
                 res.interrupted = err.signum
-                _close(robot)
                 break
-            try:
-                if robot.sim is not None and result.get("status") == "ok":
-                    from flamectl.mission.truth import score_truth
-
-                    truth = score_truth(robot, td)
-                    if truth:
-                        td.update_result(truth=truth)  # extra keys after the mission's own
-                        result = td.result
-            except Exception:
-                log.warning("ground-truth scoring failed", exc_info=True)
-            finally:
-                _close(robot)
+            result = _add_truth(robot, td, result)
             res.results.append(result)
             _write_run(res, config)
             if on_trial_end:
@@ -325,11 +304,46 @@ def run_trials(
     return res
 
 
-def _close(robot: Any) -> None:
+def _trial_dir(
+    run_dir: Path,
+    i: int,
+    seed: int,
+    config: Config,
+    snapshot: Any,
+    inject: Sequence[str],
+    clock_ref: list[Any],
+) -> TrialDir:
+    """Trial ``i``'s folder; its events are on ``clock_ref[0]`` (the robot's clock) once set."""
+    return TrialDir(
+        run_dir / f"trial-{i:03d}",
+        i,
+        now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
+        config_snapshot=snapshot,
+        meta={
+            "seed": seed,
+            "run_seed": config.sim.seed,
+            "wind": config.sim.wind if config.uses_simulator() else None,
+            "flame_model": config.mission.flame_model,
+            "inject": list(inject),
+            "config_file": str(config.source) if config.source else None,
+        },
+    )
+
+
+def _add_truth(robot: Any, td: TrialDir, result: dict[str, Any]) -> dict[str, Any]:
+    """The result with the simulator's ground truth added (an ok simulated trial only)."""
     try:
-        robot.close()
-    except Exception:
-        log.warning("closing the robot failed", exc_info=True)
+        # the robot is closed; the simulator's world (its truth) stays readable
+        if robot.sim is not None and result.get("status") == "ok":
+            from flamectl.mission.truth import score_truth
+
+            truth = score_truth(robot, td)
+            if truth:
+                td.update_result(truth=truth)  # extra keys after the mission's own
+                return td.result
+    except Exception as err:
+        report_failure("ground-truth scoring failed", err, td.root / DEBUG_LOG)
+    return result
 
 
 def _write_run(res: RunResult, config: Config) -> None:

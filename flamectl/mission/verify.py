@@ -25,10 +25,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import transform_points
+from flamectl.mission.aim import polygon_depth
 from flamectl.mission.detect import box_pixels
 
 Mask = NDArray[np.bool_]
@@ -183,7 +184,7 @@ def evaluate(
     T_odom_rgbd: Array,
     weed_center_odom: Array,
     threshold_K: float = float("nan"),
-    region_odom: Array | None = None,
+    region_odom: ArrayLike | None = None,
 ) -> VerifyResult:
     """The paper's two metrics for a hot-spot mask in the RGB view (see the module docstring)."""
     prec_img, n_hot, n_in = precision_in_box(hot_rgb, bbox)
@@ -205,8 +206,6 @@ def evaluate(
     offset_cm = float(np.linalg.norm(c_odom[:2] - w[:2]) * 100.0)
     prec = prec_img
     if region_odom is not None:
-        from flamectl.mission.aim import polygon_depth
-
         inside = polygon_depth(X[:, :2], np.asarray(region_odom, dtype=np.float64)) >= 0.0
         prec = float(wgt[inside].sum() / wgt.sum())
     return VerifyResult(
