@@ -34,8 +34,10 @@ BACKENDS: dict[tuple[str, str], str] = {
     ("base", "spot"): "flamectl.hardware.real.spot:open_base",
     ("arm", "sim"): "flamectl.hardware.sim.devices:open_arm",
     ("arm", "z1"): "flamectl.hardware.real.z1:open_arm",
-    ("torch", "sim"): "flamectl.hardware.sim.devices:open_torch",
-    ("torch", "relay"): "flamectl.hardware.real.relay:open_torch",
+    # a relay-switched (or simulated) torch is driven by the torch supervisor process, the only
+    # code that switches its gas; a flamectl-tcu unit has its own dead-man (issue 16)
+    ("torch", "sim"): "flamectl.safety.supervised_torch:open_sim_torch",
+    ("torch", "relay"): "flamectl.safety.supervised_torch:open_relay_torch",
     ("torch", "tcu"): "flamectl.hardware.real.tcu:open_torch",
 }
 

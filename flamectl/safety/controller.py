@@ -78,15 +78,12 @@ without a hardware watchdog). Trip names (``interlock.name``, ``gas_closed.trip`
 
 from __future__ import annotations
 
-import enum
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -95,14 +92,20 @@ from flamectl.config.schema import Config, SafetyConfig
 from flamectl.errors import HardwareError, LockoutError, SafetyError
 from flamectl.hardware.interfaces import Robot, ThermalFrame
 from flamectl.io.events import EventLog
-from flamectl.safety import interlocks as il
+from flamectl.safety.checks import ControllerChecks, TripSignal
 from flamectl.safety.interlocks import RobotModel, Trip
 from flamectl.safety.lockout import LockoutStore, torch_id
+from flamectl.safety.signals import SignalGuard, TerminatedBySignal, install_signal_handlers
+from flamectl.safety.states import (
+    GAS_STATES,
+    TRANSITIONS,
+    BurnResult,
+    TorchInput,
+    TorchState,
+    next_state,
+)
 from flamectl.safety.supervision import Evidence, Supervisor, head_mask, probe_mask
 from flamectl.safety.watchdog import Watchdog
-
-if TYPE_CHECKING:
-    from types import FrameType
 
 log = logging.getLogger(__name__)
 
@@ -116,97 +119,35 @@ FFC_RIDE_S = 1.5
 """A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
 
 NO_WATCHDOG_WARNING = (
-    "the torch has no hardware watchdog (a plain relay board, or the simulated one): the software "
-    "watchdog thread is the only guard, and a crashed or killed host leaves the gas as it was"
+    "the torch has no dead-man timer (no flamectl-tcu unit and no torch supervisor process): the "
+    "software watchdog thread is the only guard, and a frozen, crashed or killed host process "
+    "leaves the gas as it was"
+)
+SUPERVISED_WARNING = (
+    "the torch is a plain relay board (or the simulated one) without a hardware dead-man: the torch "
+    "supervisor process closes the gas within the unit timeout when the mission process freezes, "
+    "crashes or is killed, but it relies on the host computer staying up (a hung kernel or a killed "
+    "supervisor leaves the relay as it was; use a flamectl-tcu unit for a hardware dead-man)"
 )
 
 
-class TorchState(enum.StrEnum):
-    IDLE = "idle"
-    ARMED = "armed"
-    IGNITION_TRIAL = "ignition_trial"
-    BURNING = "burning"
-    SHUTDOWN = "shutdown"
-    LOCKOUT = "lockout"
-
-
-class TorchInput(enum.StrEnum):
-    """Inputs of the state machine."""
-
-    ARM_OK = "arm_ok"
-    DISARM = "disarm"
-    IGNITE = "ignite"
-    FLAME_CONFIRMED = "flame_confirmed"
-    IGNITION_TIMEOUT = "ignition_timeout"
-    TRIP = "trip"
-    MAX_BURN = "max_burn"
-    STOP = "stop"
-    CLOSED = "closed"
-    LOCKOUT = "lockout"
-    RESET = "reset"
-
-
 S, In = TorchState, TorchInput
-GAS_STATES = frozenset({S.IGNITION_TRIAL, S.BURNING})
-"""The only states in which the gas may be open."""
 
-TRANSITIONS: dict[tuple[TorchState, TorchInput], TorchState] = {
-    (S.IDLE, In.ARM_OK): S.ARMED,
-    (S.IDLE, In.DISARM): S.IDLE,
-    (S.IDLE, In.TRIP): S.IDLE,
-    (S.IDLE, In.STOP): S.IDLE,
-    (S.ARMED, In.ARM_OK): S.ARMED,
-    (S.ARMED, In.DISARM): S.IDLE,
-    (S.ARMED, In.TRIP): S.IDLE,
-    (S.ARMED, In.STOP): S.IDLE,
-    (S.ARMED, In.IGNITE): S.IGNITION_TRIAL,
-    (S.IGNITION_TRIAL, In.FLAME_CONFIRMED): S.BURNING,
-    (S.IGNITION_TRIAL, In.IGNITION_TIMEOUT): S.SHUTDOWN,
-    (S.IGNITION_TRIAL, In.TRIP): S.SHUTDOWN,
-    (S.IGNITION_TRIAL, In.STOP): S.SHUTDOWN,
-    (S.BURNING, In.TRIP): S.SHUTDOWN,
-    (S.BURNING, In.MAX_BURN): S.SHUTDOWN,
-    (S.BURNING, In.STOP): S.SHUTDOWN,
-    (S.SHUTDOWN, In.CLOSED): S.IDLE,
-    (S.SHUTDOWN, In.TRIP): S.SHUTDOWN,
-    (S.SHUTDOWN, In.STOP): S.SHUTDOWN,
-    (S.LOCKOUT, In.RESET): S.IDLE,
-    (S.LOCKOUT, In.TRIP): S.LOCKOUT,
-    (S.LOCKOUT, In.STOP): S.LOCKOUT,
-    **{(s, In.LOCKOUT): S.LOCKOUT for s in S},
-}
+__all__ = [
+    "GAS_STATES",
+    "TRANSITIONS",
+    "BurnResult",
+    "SignalGuard",
+    "TerminatedBySignal",
+    "TorchController",
+    "TorchInput",
+    "TorchState",
+    "install_signal_handlers",
+    "next_state",
+]
 
 
-def next_state(state: TorchState, inp: TorchInput) -> TorchState | None:
-    """The state after ``inp`` in ``state``, or None if that input is not allowed there."""
-    return TRANSITIONS.get((state, inp))
-
-
-@dataclass(frozen=True)
-class BurnResult:
-    """How a :meth:`TorchController.burn` ended: seconds of confirmed flame, completed or why not."""
-
-    burn_s: float
-    completed: bool
-    reason: str
-
-
-class TerminatedBySignal(KeyboardInterrupt):
-    """Raised in the main thread by :func:`install_signal_handlers` (after the gas was closed)."""
-
-    def __init__(self, signum: int) -> None:
-        self.signum = signum
-        super().__init__(f"terminated by {signal.Signals(signum).name}")
-
-
-class _TripSignal(Exception):
-    def __init__(self, trip: Trip, inp: TorchInput = TorchInput.TRIP) -> None:
-        super().__init__(str(trip))
-        self.trip = trip
-        self.inp = inp
-
-
-class TorchController:
+class TorchController(ControllerChecks):
     """See the module docstring."""
 
     def __init__(
@@ -253,6 +194,10 @@ class TorchController:
             except Exception:
                 hw = False
         self.hardware_watchdog = hw
+        try:
+            self.supervised = bool(getattr(self.torch, "supervised", False))
+        except Exception:
+            self.supervised = False
         self.heartbeat_period_s = float(heartbeat_period_s)
         from flamectl.hardware.clock import WallClock
 
@@ -271,7 +216,7 @@ class TorchController:
             self.watchdog_timeout_s,
             min(self.safety.watchdog_period_s, self.safety.watchdog_timeout_s / 2),
             on_trip=self._watchdog_trip,
-            on_beat=self._watchdog_beat if self.hardware_watchdog else None,
+            on_beat=self._watchdog_beat if self.hardware_watchdog or self.supervised else None,
             on_emergency=lambda: self.close_gas_now("signal"),
         )
 
@@ -446,15 +391,18 @@ class TorchController:
     def __enter__(self) -> TorchController:
         self._entered = True
         self._ensure_watchdog()
+        self._attach_event_log(self.events.path)
         self.events.emit(
             "torch_controller",
             state=str(self._state),
             hardware_watchdog=self.hardware_watchdog,
+            supervised=self.supervised,
             torch=self.store.torch,
         )
         if not self.hardware_watchdog:
-            log.warning(NO_WATCHDOG_WARNING)
-            self.events.emit("torch_warning", message=NO_WATCHDOG_WARNING)
+            warning = SUPERVISED_WARNING if self.supervised else NO_WATCHDOG_WARNING
+            log.warning(warning)
+            self.events.emit("torch_warning", message=warning)
         return self
 
     def __exit__(
@@ -474,107 +422,20 @@ class TorchController:
         finally:
             self.watchdog.stop()
             self._entered = False
+            self._attach_event_log(None)
+
+    def _attach_event_log(self, path: Path | None) -> None:
+        """Tell a torch supervisor where to record the gas it closes by itself."""
+        attach = getattr(self.torch, "attach_event_log", None)
+        if attach is None:
+            return
+        try:
+            attach(path)
+        except Exception as err:
+            log.warning("torch supervisor: cannot hand over the event log: %s", err)
 
     # ----------------------------------------------------------------------------------------
     # checks
-
-    def _check_lockout(self) -> None:
-        if self._state == S.LOCKOUT or self.store.load().locked:
-            with self._lock:
-                if self._state != S.LOCKOUT:
-                    self._fire(In.LOCKOUT, "lockout state file")
-            reason = self.store.load().reason or "locked out"
-            msg = f"torch locked out ({reason}); clear it with `flamectl torch reset`"
-            raise LockoutError(msg)
-
-    def _read_frames(self, supervised: bool) -> Frames:
-        frames: Frames = {}
-        for name, cam in self.robot.thermal.items():
-            now = self.clock.now()
-            if supervised:
-                timeout = self.supervisor.frame_deadline(name) - now
-                if timeout <= 0:
-                    raise _TripSignal(
-                        Trip("thermal_frames_lost", f"{name} delivered no frame in time")
-                    )
-            else:
-                timeout = 1.0
-            try:
-                f = cam.read(timeout_s=max(1e-3, float(timeout)))
-            except HardwareError as err:
-                raise _TripSignal(Trip("thermal_frames_lost", f"{name}: {err}")) from err
-            if self._last_seq.get(name) == f.seq and not f.ffc_in_progress:
-                continue  # the same frame again: the stream is not advancing
-            self._last_seq[name] = f.seq
-            frames[name] = f
-        return frames
-
-    def _check_pose_interlocks(self, T_arm_ee_measured: Array, T_odom_body: Array) -> Trip | None:
-        assert self._commanded is not None
-        trip = il.check_arm_pose(T_arm_ee_measured, self._commanded, self.safety)
-        if trip:
-            return trip
-        T_body_nozzle = self.model.T_body_nozzle(T_arm_ee_measured)
-        trip = il.check_nozzle_horizon(T_odom_body, T_body_nozzle, self.safety)
-        if trip:
-            return trip
-        return il.check_keep_out(self.model, T_arm_ee_measured, self.safety)
-
-    def _check_arm_motion(self, T_meas: Array) -> Trip | None:
-        """The held flange must not move (a sagging arm leaves its tolerance within a few ticks)."""
-        now = self.clock.now()
-        prev, self._prev_pose = (
-            self._prev_pose,
-            (now, np.asarray(T_meas, dtype=np.float64)[:3, 3].copy()),
-        )
-        if prev is None or now - prev[0] <= 1e-6:
-            return None
-        speed = float(np.linalg.norm(self._prev_pose[1] - prev[1])) / (now - prev[0])
-        if speed > self.safety.arm_max_speed_mps:
-            return Trip(
-                "arm_moving",
-                f"the flange moves at {speed * 100:.1f} cm/s while it should hold still "
-                f"(limit {self.safety.arm_max_speed_mps * 100:g} cm/s)",
-            )
-        return None
-
-    def _check_interlocks(self, frames: Frames) -> Trip | None:
-        try:
-            health = self.robot.base.health()
-        except HardwareError as err:
-            return Trip("base_unreachable", str(err))
-        trip = il.check_base(health, self.safety)
-        if trip:
-            return trip
-        try:
-            T_meas = self.robot.arm.forward_kinematics()
-            T_odom_body = self.robot.base.T_odom_body()
-        except HardwareError as err:
-            return Trip("arm_pose", f"cannot read the arm/base pose: {err}")
-        trip = self._check_pose_interlocks(T_meas, T_odom_body) or self._check_arm_motion(T_meas)
-        if trip:
-            return trip
-        for name, f in frames.items():
-            cam = self.robot.thermal[name].intrinsics
-            trip = il.check_person(name, f.temp_K, cam, self.safety, self._heads.get(name))
-            if trip:
-                return trip
-        return None
-
-    def _precheck(self) -> Trip | None:
-        """Every interlock on fresh frames from every camera (before arming / igniting)."""
-        frames = self._read_frames(supervised=False)
-        missing = [n for n in self.cameras if n not in frames]
-        if missing:
-            return Trip("thermal_frames_lost", f"no new frame from {', '.join(missing)}")
-        for name, f in frames.items():
-            if f.ffc_in_progress:
-                return Trip("ffc_stall", f"{name} is doing a flat-field correction")
-        return self._check_interlocks(frames)
-
-    def _run_hooks(self) -> None:
-        for fn in list(self._hooks):
-            fn(self)
 
     def _kick(self) -> None:
         """The loop is alive: kick the software watchdog and refresh the torch's dead-man timer."""
@@ -582,8 +443,15 @@ class TorchController:
         try:
             self.torch.heartbeat()
         except HardwareError as err:
-            raise _TripSignal(Trip("torch_unreachable", str(err))) from err
+            raise TripSignal(Trip("torch_unreachable", str(err))) from err
         self._last_hb = time.monotonic()
+
+    def _note_evidence(self) -> None:
+        """Supervision passed this tick: tell a dead-man that also watches the evidence stream
+        (the torch supervisor), which closes the gas when it goes stale."""
+        note = getattr(self.torch, "note_evidence", None)
+        if note is not None:
+            note()
 
     def _watchdog_beat(self) -> None:
         # the loop is alive (checked by the watchdog); keep the unit refreshed between ticks
@@ -602,35 +470,6 @@ class TorchController:
         finally:
             self.events.emit("watchdog_trip", age_s=round(age, 3))
             self.close_gas_now("watchdog")
-
-    def _handle_ffc(self) -> None:
-        """Before arming: run an announced (or requested) FFC now and wait until it is over."""
-        frames = self._read_frames(supervised=False)
-        pending = [n for n, f in frames.items() if f.ffc_imminent or f.ffc_in_progress]
-        trigger = (
-            list(self.cameras)
-            if self.safety.ffc_at_arm
-            else [n for n, f in frames.items() if f.ffc_imminent and not f.ffc_in_progress]
-        )
-        for name in trigger:
-            self.events.emit("ffc", cam=name, action="triggered before arming")
-            self.robot.thermal[name].run_ffc()
-        waiting = set(pending) | set(trigger)
-        deadline = self.clock.now() + self.safety.ffc_wait_s
-        while waiting:
-            if self.clock.now() > deadline:
-                detail = f"FFC did not finish within {self.safety.ffc_wait_s:g} s ({', '.join(sorted(waiting))})"
-                raise _TripSignal(Trip("ffc_stall", detail))
-            for name in list(waiting):
-                try:
-                    f = self.robot.thermal[name].read(timeout_s=1.0)
-                except HardwareError as err:
-                    raise _TripSignal(
-                        Trip("thermal_frames_lost", f"{name} lost during FFC: {err}")
-                    ) from err
-                if not (f.ffc_in_progress or f.ffc_imminent):
-                    waiting.discard(name)
-                    self.events.emit("ffc", cam=name, action="done")
 
     # ----------------------------------------------------------------------------------------
     # the API
@@ -657,7 +496,7 @@ class TorchController:
         try:
             self._handle_ffc()
             trip = self._precheck()
-        except _TripSignal as sig:
+        except TripSignal as sig:
             trip = sig.trip
         if trip is None and all(m is None for m in self._masks.values()):
             trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
@@ -702,7 +541,7 @@ class TorchController:
         try:
             self._run_hooks()
             trip = self._precheck()
-        except _TripSignal as sig:
+        except TripSignal as sig:
             trip = sig.trip
         if trip is not None:
             raise self._trip(trip)
@@ -720,8 +559,9 @@ class TorchController:
         )
         try:
             self.watchdog.watch(True)
-            self.torch.set_igniter(True)
+            # gas first: a unit refuses the igniter while the gas is closed (no sparks alone)
             self._open_gas()
+            self.torch.set_igniter(True)
         except BaseException as err:
             self._fail(err)
             raise
@@ -755,25 +595,25 @@ class TorchController:
             self._prev_tick_t = now
             trip = self.supervisor.frames_trip(frames, now) or self._check_interlocks(frames)
             if trip:
-                raise _TripSignal(trip)
+                raise TripSignal(trip)
             try:
                 sensor = self.torch.flame_sensor()
             except HardwareError as err:
-                raise _TripSignal(Trip("torch_unreachable", str(err))) from err
+                raise TripSignal(Trip("torch_unreachable", str(err))) from err
             ev = self.supervisor.evidence(frames, self._masks, sensor)
             if ev.trip:
-                raise _TripSignal(ev.trip)
+                raise TripSignal(ev.trip)
             if self._state != S.IGNITION_TRIAL and self._state != S.BURNING:
-                raise _TripSignal(self._last_trip or Trip("stopped", "the gas was closed"))
+                raise TripSignal(self._last_trip or Trip("stopped", "the gas was closed"))
             if self._state == S.IGNITION_TRIAL:
                 self._ignition_step(ev, now)
             else:
                 trip = self.supervisor.flame_trip(ev, now)
                 if trip:
-                    raise _TripSignal(trip)
+                    raise TripSignal(trip)
                 assert self._burn_start_t is not None
                 if now - self._burn_start_t >= self.safety.max_burn_s:
-                    raise _TripSignal(
+                    raise TripSignal(
                         Trip(
                             "max_burn_time",
                             f"burning for {now - self._burn_start_t:.1f} s "
@@ -782,9 +622,10 @@ class TorchController:
                         In.MAX_BURN,
                     )
             self._last_ok_t = now
+            self._note_evidence()
             self._note_ffc(frames)
             return frames
-        except _TripSignal as sig:
+        except TripSignal as sig:
             raise self._trip(sig.trip, sig.inp) from sig.__cause__
         except SafetyError as err:
             if self._state in GAS_STATES:
@@ -884,50 +725,3 @@ class TorchController:
         with self._lock:
             if self._state == S.LOCKOUT:
                 self._fire(In.RESET, f"manual reset{f' by {by}' if by else ''}")
-
-
-# --------------------------------------------------------------------------------------------
-# signals
-
-
-class SignalGuard:
-    """Installed SIGINT/SIGTERM handlers of one controller; :meth:`restore` puts the old ones back."""
-
-    def __init__(self, controller: TorchController, signals: tuple[int, ...]) -> None:
-        self.controller = controller
-        self.previous: dict[int, Any] = {}
-        if threading.current_thread() is not threading.main_thread():
-            log.warning("signal handlers not installed: not in the main thread")
-            return
-        for s in signals:
-            self.previous[s] = signal.signal(s, self._handler)
-
-    def _handler(self, signum: int, frame: FrameType | None) -> None:
-        # async-signal context: only set events (the watchdog thread closes the gas at once),
-        # then unwind the main thread through `with controller` (which closes it again).
-        self.controller.watchdog.emergency()
-        raise TerminatedBySignal(signum)
-
-    def restore(self) -> None:
-        for s, h in self.previous.items():
-            signal.signal(s, h)
-        self.previous.clear()
-
-    def __enter__(self) -> SignalGuard:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.restore()
-
-
-def install_signal_handlers(
-    controller: TorchController, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
-) -> SignalGuard:
-    """SIGINT/SIGTERM → the gas closed first (by the watchdog thread, at once), then
-    :class:`TerminatedBySignal` (a KeyboardInterrupt, with ``.signum``) raised in the main thread,
-    which unwinds through ``with controller`` (closing the gas again; idempotent).
-
-    Installs at once; use the returned guard as a context manager (or call ``.restore()``) to put
-    the previous handlers back. Outside the main thread it does nothing (with a warning).
-    """
-    return SignalGuard(controller, signals)

@@ -9,14 +9,22 @@ be open. Every ``period_s`` (wall time) the thread checks the age of the last ki
   heartbeat). So the unit is refreshed at its own rate while the loop is alive, even if one tick
   blocks in a camera read for longer than the heartbeat period — and never once the loop is stuck.
 
-:meth:`emergency` (safe from a signal handler: it only sets an event) wakes the thread, which calls
-``on_emergency()`` at once. With a plain relay board (no hardware timer) this thread is the only
-guard against a frozen loop; it cannot help if the whole process dies (the relay stays where it is).
+:meth:`emergency` wakes the thread, which calls ``on_emergency()`` at once. It is safe in a signal
+handler, even re-entered by a second signal: it stores a flag and writes one byte to a non-blocking
+self-pipe the thread waits on with ``select`` — no lock, no ``threading.Event`` (whose ``set()`` takes a
+lock a nested handler would wait on forever: issue 19).
+
+This thread lives in the mission process, so it cannot help if that process freezes (a native call
+holding the GIL) or dies; the torch supervisor process (:mod:`flamectl.safety.torch_supervisor`)
+or a flamectl-tcu unit closes the gas then, when the heartbeats it refreshes stop.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -47,8 +55,11 @@ class Watchdog:
         self._last_kick = time.monotonic()
         self._watching = False
         self._stop = threading.Event()
-        self._wake = threading.Event()
-        self._emergency = threading.Event()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._fds_closed = False
+        self._emergency = False
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.trips = 0
@@ -68,9 +79,20 @@ class Watchdog:
 
     def stop(self) -> None:
         self._stop.set()
-        self._wake.set()
+        self._poke()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=2.0)
+        if not self._thread.is_alive() and not self._fds_closed:
+            self._fds_closed = True  # (signal handlers are restored before the controller stops)
+            for fd in (self._wake_r, self._wake_w):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+
+    def _poke(self) -> None:
+        # async-signal-safe: one write(2) on a non-blocking pipe; a full pipe is awake already
+        if not self._fds_closed:
+            with contextlib.suppress(OSError):
+                os.write(self._wake_w, b"!")
 
     def kick(self) -> None:
         """The loop is alive."""
@@ -91,16 +113,26 @@ class Watchdog:
         return time.monotonic() - self._last_kick
 
     def emergency(self) -> None:
-        """Ask the thread to run ``on_emergency`` now (async-signal-safe: sets two events)."""
-        self._emergency.set()
-        self._wake.set()
+        """Ask the thread to run ``on_emergency`` now (async-signal-safe, re-entrant: no lock)."""
+        self._emergency = True
+        self._poke()
+
+    def _wait(self) -> None:
+        try:
+            ready, _, _ = select.select([self._wake_r], [], [], self.period_s)
+            if ready:
+                while os.read(self._wake_r, 512):
+                    pass
+        except (BlockingIOError, InterruptedError):
+            pass
+        except (OSError, ValueError):
+            time.sleep(self.period_s)  # the pipe is closed: stopping
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._wake.wait(self.period_s)
-            self._wake.clear()
-            if self._emergency.is_set():
-                self._emergency.clear()
+            self._wait()
+            if self._emergency:
+                self._emergency = False
                 self._call(self._on_emergency)
             if self._stop.is_set():
                 break

@@ -16,30 +16,41 @@ from hypothesis import strategies as st
 from flamectl.errors import HardwareError
 from flamectl.hardware.emulators.tcu import TcuEmulator
 from flamectl.hardware.real.tcu import TcuTorch, open_torch
-from flamectl.safety.tcu import ProtocolError, TcuUnit, decode, encode
+from flamectl.io.tcu_protocol import ProtocolError, TcuUnit, crc16, decode, encode
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _ask(unit: TcuUnit, body: str, now: float) -> str:
-    return decode(unit.feed(encode(body), now))
+class _Host:
+    """Numbers the commands like the host backend does."""
+
+    def __init__(self, unit: TcuUnit) -> None:
+        self.unit = unit
+        self.seq = 0
+
+    def __call__(self, body: str, now: float) -> str:
+        if body.startswith("HELLO"):
+            seq = 0
+        else:
+            self.seq += 1
+            seq = self.seq
+        answer = decode(self.unit.feed(encode(f"{seq} {body}"), now))
+        head, _, rest = answer.partition(" ")
+        assert head == str(seq)
+        return rest
 
 
 def test_framing_roundtrip() -> None:
-    assert (
-        encode("HB 42")
-        == b"HB 42*"
-        + f"{ord('H') ^ ord('B') ^ ord(' ') ^ ord('4') ^ ord('2'):02X}".encode()
-        + b"\n"
-    )
+    assert encode("1 HB") == b"1 HB*" + f"{crc16(b'1 HB'):04X}".encode() + b"\n"
+    assert crc16(b"123456789") == 0x29B1  # CRC-16/CCITT-FALSE check value
     assert decode(encode("STATUS")) == "STATUS"
     assert decode(encode("STATUS").replace(b"\n", b"\r\n")) == "STATUS"
     for bad in (
         b"STATUS\n",
-        b"STATUS*00\n",
-        b"STATUS*ZZ\n",
-        b"ST\x01ATUS*" + b"00\n",
-        b"X" * 80 + b"*00\n",
+        b"STATUS*0000\n",
+        b"STATUS*ZZZZ\n",
+        b"ST\x01ATUS*" + b"%04X\n" % crc16(b"ST\x01ATUS"),
+        b"X" * 80 + b"*0000\n",
     ):
         with pytest.raises(ProtocolError):
             decode(bad)
@@ -47,43 +58,47 @@ def test_framing_roundtrip() -> None:
 
 def test_unit_dead_man_timer() -> None:
     u = TcuUnit(timeout_ms=300)
-    assert _ask(u, "HELLO", 0.0) == "OK HELLO flamectl-tcu/1 timeout_ms=300 sensor=none"
-    assert _ask(u, "OPEN", 0.0) == "OK OPEN"
+    _ask = _Host(u)
+    assert _ask("HELLO flamectl-tcu/2", 0.0) == (
+        "OK HELLO flamectl-tcu/2 timeout_ms=300 sensor=none next=1"
+    )
+    assert _ask("OPEN", 0.0) == "OK OPEN"
     assert u.gas
-    for i, t in enumerate((0.1, 0.2, 0.3, 0.4, 0.5)):
-        assert _ask(u, f"HB {i}", t).startswith(f"OK HB {i} gas=1")
+    for t in (0.1, 0.2, 0.3, 0.4, 0.5):
+        assert _ask("HB", t).startswith("OK HB gas=1")
     u.poll(0.79)
     assert u.gas
     u.poll(0.80)
     assert not u.gas
     assert u.events[-1].reason == "timeout"
     # a late heartbeat does not reopen, and tells the host
-    assert "gas=0" in _ask(u, "HB 9", 0.9)
+    assert "gas=0" in _ask("HB", 0.9)
     assert not u.gas
-    assert "trip=timeout" in _ask(u, "STATUS", 1.0)
+    assert "trip=timeout" in _ask("STATUS", 1.0)
 
 
 def test_unit_fails_safe_on_garbage() -> None:
     u = TcuUnit()
-    _ask(u, "OPEN", 0.0)
-    assert decode(u.feed(b"OPEN*00\n", 0.05)).startswith("ERR CHECKSUM")
+    _ask = _Host(u)
+    _ask("OPEN", 0.0)
+    assert decode(u.feed(b"9 OPEN*0000\n", 0.05)).startswith("- ERR CHECKSUM")
     assert not u.gas
     assert u.events[-1].reason == "bad_frame"
-    _ask(u, "OPEN", 0.1)
-    assert _ask(u, "FLY", 0.1).startswith("ERR UNKNOWN")
+    _ask("OPEN", 0.1)
+    assert _ask("FLY", 0.1).startswith("ERR UNKNOWN")
     assert not u.gas
-    _ask(u, "OPEN", 0.2)
-    assert _ask(u, "TIMEOUT 500", 0.2).startswith("ERR BUSY")
+    _ask("OPEN", 0.2)
+    assert _ask("TIMEOUT 500", 0.2).startswith("ERR BUSY")
     assert u.gas
-    _ask(u, "CLOSE", 0.3)
-    assert _ask(u, "TIMEOUT 50", 0.3).startswith("ERR RANGE")
-    assert _ask(u, "TIMEOUT 500", 0.3) == "OK TIMEOUT 500"
+    _ask("CLOSE", 0.3)
+    assert _ask("TIMEOUT 50", 0.3).startswith("ERR RANGE")
+    assert _ask("TIMEOUT 500", 0.3) == "OK TIMEOUT 500"
 
 
 @settings(max_examples=200, deadline=None)
 @given(
     st.lists(
-        st.one_of(st.binary(max_size=40), st.sampled_from([encode("OPEN"), encode("HB 1"), b"\n"])),
+        st.one_of(st.binary(max_size=40), st.sampled_from([encode("1 OPEN"), encode("2 HB"), b"\n"])),
         max_size=20,
     )
 )
@@ -117,8 +132,8 @@ def test_backend_over_the_pty(emu: TcuEmulator) -> None:
     try:
         assert torch.hardware_watchdog
         assert torch.flame_sensor() is None
-        torch.set_igniter(True)
         torch.open_gas()
+        torch.set_igniter(True)
         assert emu.gas
         assert torch.gas_is_open()
         for _ in range(5):

@@ -1,9 +1,9 @@
-"""The flamectl-tcu torch control unit emulated on a pseudo-terminal (see :mod:`flamectl.safety.tcu`).
+"""The flamectl-tcu torch control unit emulated on a pseudo-terminal (see :mod:`flamectl.io.tcu_protocol`).
 
 :class:`TcuEmulator` opens a pty pair (holding the slave open itself, in raw mode, so a host that
 dies is invisible on the line — as with a real serial cable); :attr:`TcuEmulator.port` is the
 slave's path (or a symlink you name) that the ``tcu`` backend opens with pyserial. A thread runs
-:class:`~flamectl.safety.tcu.TcuUnit` on the master side and its dead-man timer in **wall time**
+:class:`~flamectl.io.tcu_protocol.TcuUnit` on the master side and its dead-man timer in **wall time**
 (``select`` wakes exactly at the timer's deadline), recording every received and sent chunk and
 every gas transition with its reason (``host``, ``timeout``, ``bad_frame``), each stamped with
 ``wall`` (``time.time()``) and ``mono`` (``time.monotonic()``, system-wide on Linux).
@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from flamectl.hardware.emulators.pty import PtyPort
-from flamectl.safety.tcu import DEFAULT_TIMEOUT_MS, SENSORS, TcuUnit, UnitEvent
+from flamectl.io.tcu_protocol import DEFAULT_TIMEOUT_MS, SENSORS, TcuUnit, UnitEvent
 
 
 class TcuEmulator:

@@ -1,9 +1,14 @@
-"""The flamectl-tcu torch control unit backend (``torch.backend: tcu``); protocol in
-:mod:`flamectl.safety.tcu`.
+"""The flamectl-tcu torch control unit backend (``torch.backend: tcu``), protocol ``flamectl-tcu/2``
+(:mod:`flamectl.io.tcu_protocol`, ``docs/tcu-protocol.md``).
 
 The unit closes the gas by itself when the heartbeat stops (``hardware_watchdog`` is True), so a
 crashed or killed host cannot leave the gas open. All methods are thread-safe (one lock around each
-command/answer exchange): the controller's watchdog thread heartbeats while the main loop ticks.
+command/answer exchange, and every exchange ends within :data:`ANSWER_TIMEOUT_S`, whatever the line
+carries — so ``close_gas`` from another thread waits at most that long): the controller's watchdog
+thread heartbeats while the main loop ticks.
+
+Every command carries the next sequence number and its answer must echo it: a stale, duplicated
+or reordered answer is a link fault (HardwareError), never taken for the answer it is not.
 """
 
 from __future__ import annotations
@@ -16,7 +21,17 @@ from typing import Any
 
 from flamectl.errors import HardwareError
 from flamectl.hardware.real.serialport import SERIAL_ERRORS, open_serial_port, vanished
-from flamectl.safety.tcu import PROTOCOL, ProtocolError, decode, encode, parse_fields
+from flamectl.io.tcu_protocol import (
+    MAX_LINE,
+    PROTOCOL,
+    PROTOCOL_V1,
+    SEQ_MOD,
+    ProtocolError,
+    decode,
+    decode_v1,
+    encode,
+    parse_fields,
+)
 
 log = logging.getLogger(__name__)
 
@@ -24,23 +39,41 @@ DEVICE = "flamectl-tcu torch control unit"
 ANSWER_TIMEOUT_S = 0.2
 
 
-class TcuTorch:
-    """A :class:`flamectl.hardware.interfaces.Torch` on a flamectl-tcu unit."""
+class _OldPeer(Exception):
+    """The peer answered in flamectl-tcu/1 framing."""
 
-    def __init__(self, port: str, serial_port: Any, unit_timeout_s: float | None = None) -> None:
+    def __init__(self, answer: str) -> None:
+        super().__init__(answer)
+        self.answer = answer
+
+
+class TcuTorch:
+    """A :class:`flamectl.hardware.interfaces.Torch` on a flamectl-tcu/2 unit.
+
+    ``serial_port``: anything with pyserial's ``reset_input_buffer``/``write``/``flush``/
+    ``readline``/``close`` (a pyserial port, or the torch supervisor's socket link).
+    ``evidence_ms``: if set, the unit also closes the gas when the flame-evidence counter carried
+    by the heartbeats (:meth:`note_evidence`) stops advancing for that long.
+    """
+
+    device = DEVICE
+
+    def __init__(
+        self,
+        port: str,
+        serial_port: Any,
+        unit_timeout_s: float | None = None,
+        evidence_ms: int = 0,
+    ) -> None:
         self.port = port
         self._ser = serial_port
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._seq = 0
         self._open = False
         self._flame: bool | None = None
+        self._evidence = 0
         self.sensor = "none"
-        hello = self._command("HELLO")
-        words = hello.split()
-        if len(words) < 2 or words[1] != PROTOCOL:
-            msg = f"{DEVICE} on {port}: expected {PROTOCOL}, got {hello!r}"
-            raise HardwareError(msg)
-        fields = parse_fields(words)
+        fields = self._hello()
         self.sensor = fields.get("sensor", "none")
         self.unit_timeout_ms = int(fields.get("timeout_ms", "0") or 0)
         self.close_gas()
@@ -48,41 +81,88 @@ class TcuTorch:
             want = round(unit_timeout_s * 1000)
             self._command(f"TIMEOUT {want}")
             self.unit_timeout_ms = want
+        if evidence_ms:
+            self._command(f"EVIDENCE {int(evidence_ms)}")
+        self.evidence_ms = int(evidence_ms)
 
     # -- transport ---------------------------------------------------------------------------
-    def _command(self, body: str) -> str:
-        """Send one command, return the answer's body after ``OK``; HardwareError otherwise."""
-        frame = encode(body)
+    def _hello(self) -> dict[str, str]:
+        try:
+            answer = self._exchange(0, f"HELLO {PROTOCOL}")
+        except _OldPeer as err:
+            msg = (
+                f"{self.device} on {self.port} speaks {PROTOCOL_V1} ({err.answer!r}); this flamectl "
+                f"needs {PROTOCOL}: update the unit's firmware (docs/tcu-protocol.md)"
+            )
+            raise HardwareError(msg) from err
+        words = answer.split()
+        if len(words) < 2 or words[1] != PROTOCOL:
+            msg = f"{self.device} on {self.port}: expected {PROTOCOL}, got {answer!r}"
+            raise HardwareError(msg)
+        fields = parse_fields(words)
+        try:
+            self._seq = (int(fields["next"]) - 1) % SEQ_MOD
+        except (KeyError, ValueError) as err:
+            msg = f"{self.device} on {self.port}: HELLO answer without next=<seq>: {answer!r}"
+            raise HardwareError(msg) from err
+        return fields
+
+    def _read_line(self) -> bytes:
+        """One answer line; the deadline holds even for a stream of bytes without a newline."""
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        line = b""
+        while not line.endswith(b"\n"):
+            if time.monotonic() > deadline or len(line) > 2 * MAX_LINE:
+                break
+            line += self._ser.readline()
+        return line
+
+    def _exchange(self, seq: int, body: str) -> str:
+        """Send ``<seq> <body>``, return the answer's text after ``<seq> OK``."""
+        frame = encode(f"{seq} {body}")
+        cmd = body.split()[0]
         with self._lock:
             try:
                 self._ser.reset_input_buffer()
                 self._ser.write(frame)
                 self._ser.flush()
-                deadline = time.monotonic() + ANSWER_TIMEOUT_S
-                line = b""
-                while not line.endswith(b"\n"):
-                    chunk = self._ser.readline()
-                    line += chunk
-                    if not chunk and time.monotonic() > deadline:
-                        break
+                line = self._read_line()
             except SERIAL_ERRORS as err:
-                raise vanished(self.port, DEVICE, err) from err
-        if not line:
-            msg = f"{DEVICE} on {self.port} did not answer {body.split()[0]} within {ANSWER_TIMEOUT_S:g} s"
+                raise vanished(self.port, self.device, err) from err
+        if not line.endswith(b"\n"):
+            what = "did not answer" if not line else "sent an unterminated answer to"
+            msg = f"{self.device} on {self.port} {what} {cmd} within {ANSWER_TIMEOUT_S:g} s"
             raise HardwareError(msg)
         try:
             answer = decode(line)
         except ProtocolError as err:
-            msg = f"{DEVICE} on {self.port}: garbled answer to {body.split()[0]} ({err})"
-            raise HardwareError(msg) from err
-        if answer.startswith("ERR"):
-            msg = f"{DEVICE} on {self.port} refused {body!r}: {answer}"
+            try:
+                old = decode_v1(line)
+            except ProtocolError:
+                msg = f"{self.device} on {self.port}: garbled answer to {cmd} ({err})"
+                raise HardwareError(msg) from err
+            raise _OldPeer(old) from err
+        words = answer.split(maxsplit=2)
+        if len(words) < 2 or words[0] != str(seq):
+            msg = (
+                f"{self.device} on {self.port}: answer {answer!r} does not echo seq {seq} of {cmd} "
+                "(stale or reordered reply: link fault)"
+            )
             raise HardwareError(msg)
-        cmd = body.split()[0]
-        if not answer.startswith(f"OK {cmd}"):
-            msg = f"{DEVICE} on {self.port}: unexpected answer {answer!r} to {cmd}"
+        rest = answer.split(maxsplit=1)[1]
+        if rest.startswith("ERR"):
+            msg = f"{self.device} on {self.port} refused {body!r}: {rest}"
             raise HardwareError(msg)
-        return answer[3:]
+        if not rest.startswith(f"OK {cmd}"):
+            msg = f"{self.device} on {self.port}: unexpected answer {answer!r} to {cmd}"
+            raise HardwareError(msg)
+        return rest[3:]
+
+    def _command(self, body: str) -> str:
+        """Send one command with the next sequence number; the answer's body after ``OK``."""
+        with self._lock:  # one seq per exchange, in order, whichever thread asks
+            self._seq = (self._seq + 1) % SEQ_MOD
+            return self._exchange(self._seq, body)
 
     # -- the Torch protocol ------------------------------------------------------------------
     @property
@@ -108,15 +188,20 @@ class TcuTorch:
         """Refresh the unit's dead-man timer; HardwareError if the unit closed the gas by itself."""
         if not self._open:
             return
-        self._seq = (self._seq + 1) & 0xFFFF
-        fields = parse_fields(self._command(f"HB {self._seq}").split())
+        hb = f"HB ev={self._evidence}" if self.evidence_ms else "HB"
+        fields = parse_fields(self._command(hb).split())
         flame = fields.get("flame", "-")
         self._flame = None if flame == "-" else flame == "1"
         if self._open and fields.get("gas") != "1":
             self._open = False
             trip = parse_fields(self._command("STATUS").split()).get("trip", "?")
-            msg = f"{DEVICE} on {self.port} closed the gas by itself (trip={trip})"
+            msg = f"{self.device} on {self.port} closed the gas by itself (trip={trip})"
             raise HardwareError(msg)
+
+    def note_evidence(self) -> None:
+        """The controller's supervision passed one more tick (fresh frames, flame as required):
+        the next heartbeat carries the advanced counter (with ``evidence_ms`` set)."""
+        self._evidence = (self._evidence + 1) % 1_000_000
 
     def flame_sensor(self) -> bool | None:
         if self.sensor == "none":

@@ -39,7 +39,7 @@ default ambient + 25 K), a printed one in the colour camera. :meth:`remove_board
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,6 +68,9 @@ from flamectl.hardware.sim.render import (
     ThermalRenderer,
 )
 from flamectl.hardware.sim.wind import Wind
+
+if TYPE_CHECKING:
+    from flamectl.io.valve_state import ValveFile
 
 Array = NDArray[np.float64]
 
@@ -506,15 +509,27 @@ class SimWorld:
             self.boards.pop(board_id, None)
 
     # ------------------------------------------------------------------ torch
+    _valve: ValveFile | None = None
+    """The torch supervisor's valve-state file: with one attached, the physical valve and igniter
+    are what the supervisor process switched (the channels are the relay commands' bookkeeping)."""
+
+    def attach_valve(self, valve: ValveFile) -> None:
+        self._valve = valve
+
     def gas_valve_open(self) -> bool:
         tr = self.torch
+        v = self._valve
         return bool(
-            tr["connected"] and tr["channels"][tr["gas_ch"] - 1] and not tr["watchdog_tripped"]
+            tr["connected"]
+            and tr["channels"][tr["gas_ch"] - 1]
+            and not tr["watchdog_tripped"]
+            and (v is None or v.gas)
         )
 
     def igniter_on(self) -> bool:
         tr = self.torch
-        return bool(tr["connected"] and tr["channels"][tr["ign_ch"] - 1])
+        v = self._valve
+        return bool(tr["connected"] and tr["channels"][tr["ign_ch"] - 1] and (v is None or v.igniter))
 
     def _relay_channel(self, channel: int) -> dict[str, Any]:
         """The torch state, after checking the relay board answers and has ``channel``."""
