@@ -225,8 +225,7 @@ class TcuUnit:
             else:
                 self.close(now, "bad_frame")
                 return encode_v1(
-                    f"ERR VERSION this unit speaks {PROTOCOL} (CRC-16 frames with sequence "
-                    "numbers); update flamectl on the host"
+                    f"ERR VERSION unit speaks {PROTOCOL}: update flamectl"
                 )
             self.close(now, "bad_frame")
             code = "CHECKSUM" if "checksum" in str(err) else "SYNTAX"

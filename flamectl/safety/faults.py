@@ -6,7 +6,10 @@ clock) after the trial started; without, it strikes while the torch is burning �
 ``{"event": "fault_injected", "fault": NAME, "t": ...}`` (simulated time), then applied through the
 simulator world's ``world.inject(NAME)`` hook — except ``host-kill``, which SIGKILLs this very
 process (only with ``torch.backend: tcu``: the torch control unit, or its emulator, must then close
-the gas by itself within its unit timeout).
+the gas by itself within its unit timeout), and ``host-freeze``, which freezes this very process
+for :data:`HOST_FREEZE_S` in a native call holding the GIL (with a relay or simulated torch the
+torch supervisor process closes the gas within the unit timeout and logs its ``gas_closed``, with
+``source: supervisor``, to the same ``events.jsonl``).
 
 Wiring (the trial runner)::
 
@@ -45,15 +48,41 @@ FAULTS: dict[str, str] = {
     "lease-loss": "the Spot lease is lost",
     "gust": "a sudden strong wind gust",
     "person": "a warm, person-shaped object walks into view (ahead of the nozzle, from the side)",
-    "host-kill": "the mission process is SIGKILLed (the heartbeat unit must close the gas)",
+    "host-kill": (
+        "the mission process is SIGKILLed (the heartbeat unit or the torch supervisor must close "
+        "the gas)"
+    ),
+    "host-freeze": (
+        "the mission process freezes in a native call that holds the GIL for 5 s (the torch "
+        "supervisor process or the heartbeat unit must close the gas)"
+    ),
 }
 """Every fault and what it does."""
+
+HOST_FAULTS = frozenset({"host-kill", "host-freeze"})
+"""Faults of the mission process itself (no simulator hook; the gas is closed from outside)."""
+
+SUPERVISED_BACKENDS = ("sim", "relay")
+"""Torch backends switched by the torch supervisor process."""
 
 RIDE_OUT = frozenset({"gust"})
 """Faults the controller may ride out (the trial may still succeed); all others must abort."""
 
 BURN_STRIKE_DELAY_S = 0.5
 """Without ``@SECONDS``: strike this long after the flame was confirmed."""
+
+HOST_FREEZE_S = 5
+"""``host-freeze``: seconds the whole mission process stands still (every thread: GIL held)."""
+
+
+def freeze_process(seconds: int = HOST_FREEZE_S) -> None:
+    """Freeze this process the way a blocking vendor binding does (Unitree's
+    ``unitree_arm_interface`` spins in C++ without releasing the GIL): libc ``sleep`` called
+    through :class:`ctypes.PyDLL`, which — unlike ``CDLL`` — keeps the GIL during the call, so no
+    other Python thread (the controller's watchdog, its heartbeats) runs either."""
+    import ctypes
+
+    ctypes.PyDLL(None).sleep(int(seconds))
 
 
 class FaultError(ConfigError):
@@ -112,6 +141,7 @@ class FaultInjector:
     world: Any = None
     torch_backend: str | None = None
     kill: Callable[[int, int], None] = os.kill
+    freeze: Callable[[], None] = freeze_process
     burn_delay_s: float = BURN_STRIKE_DELAY_S
     t0: float | None = None
     injected: list[FaultSpec] = field(default_factory=list)
@@ -119,13 +149,11 @@ class FaultInjector:
 
     def __post_init__(self) -> None:
         for f in self.faults:
-            if f.name == "host-kill":
-                if self.torch_backend is not None and self.torch_backend != "tcu":
-                    msg = (
-                        "--inject host-kill needs torch.backend: tcu (a torch control unit or "
-                        "`python -m flamectl.hardware.emulators.tcu`): with a "
-                        f"{self.torch_backend!r} torch nothing outside the process closes the gas"
-                    )
+            if f.name in HOST_FAULTS:
+                # every torch backend has a dead-man outside this process: the flamectl-tcu unit,
+                # or the torch supervisor process (relay, sim)
+                if self.torch_backend not in (None, *SUPERVISED_BACKENDS, "tcu"):
+                    msg = f"--inject {f}: unknown torch backend {self.torch_backend!r}"
                     raise FaultError(msg)
             elif self.world is None or not hasattr(self.world, "inject"):
                 msg = f"--inject {f}: fault injection needs the simulator (no simulated world here)"
@@ -171,6 +199,9 @@ class FaultInjector:
         )
         if f.name == "host-kill":
             self.kill(os.getpid(), signal.SIGKILL)
+            return
+        if f.name == "host-freeze":
+            self.freeze()
             return
         try:
             if f.name == "person" and _walk_person_into_view(self.world):

@@ -161,20 +161,16 @@ class Supervisor:
         self.events = EventsFile()
         self.stop_reason: str | None = None
         self._control = b""
+        self._pending: list[dict[str, Any]] = []
         unit.on_event = self._unit_event
 
     def _unit_event(self, ev: UnitEvent) -> None:
         if ev.event == "gas_closed" and ev.reason != "host":
-            self.events.emit(
-                "gas_closed",
-                reason=f"torch supervisor: {ev.reason}",
-                trip=f"supervisor_{ev.reason}",
-                source="supervisor",
-                since_refresh_s=round(time.monotonic() - self.unit.last_refresh, 6),
-                pid=os.getpid(),
-            )
+            since = round(ev.t - self.unit.last_refresh, 6)
+            self._pending.append({"reason": ev.reason, "since_refresh_s": since})
 
     def _apply(self) -> None:
+        """Switch the actuator to the unit's state, then record the closes it made by itself."""
         try:
             self.actuator.apply(self.unit.gas, self.unit.igniter)
         except Exception as err:  # the relay failed: the unit's state follows the valve's
@@ -182,6 +178,16 @@ class Supervisor:
             print(f"torch supervisor: switching the valve failed: {err}", file=sys.stderr)
             with contextlib.suppress(Exception):
                 self.actuator.apply(False, False)
+        pending, self._pending = self._pending, []
+        for rec in pending:
+            self.events.emit(
+                "gas_closed",
+                reason=f"torch supervisor: {rec['reason']}",
+                trip=f"supervisor_{rec['reason']}",
+                source="supervisor",
+                since_refresh_s=rec["since_refresh_s"],
+                pid=os.getpid(),
+            )
 
     def host_lost(self, why: str) -> None:
         self.stop_reason = why

@@ -98,7 +98,9 @@ def test_unit_fails_safe_on_garbage() -> None:
 @settings(max_examples=200, deadline=None)
 @given(
     st.lists(
-        st.one_of(st.binary(max_size=40), st.sampled_from([encode("1 OPEN"), encode("2 HB"), b"\n"])),
+        st.one_of(
+            st.binary(max_size=40), st.sampled_from([encode("1 OPEN"), encode("2 HB"), b"\n"])
+        ),
         max_size=20,
     )
 )

@@ -111,11 +111,10 @@ class TcuTorch:
         """One answer line; the deadline holds even for a stream of bytes without a newline."""
         deadline = time.monotonic() + ANSWER_TIMEOUT_S
         line = b""
-        while not line.endswith(b"\n"):
-            if time.monotonic() > deadline or len(line) > 2 * MAX_LINE:
-                break
+        while True:
             line += self._ser.readline()
-        return line
+            if line.endswith(b"\n") or time.monotonic() > deadline or len(line) > 2 * MAX_LINE:
+                return line
 
     def _exchange(self, seq: int, body: str) -> str:
         """Send ``<seq> <body>``, return the answer's text after ``<seq> OK``."""

@@ -529,7 +529,9 @@ class SimWorld:
     def igniter_on(self) -> bool:
         tr = self.torch
         v = self._valve
-        return bool(tr["connected"] and tr["channels"][tr["ign_ch"] - 1] and (v is None or v.igniter))
+        return bool(
+            tr["connected"] and tr["channels"][tr["ign_ch"] - 1] and (v is None or v.igniter)
+        )
 
     def _relay_channel(self, channel: int) -> dict[str, Any]:
         """The torch state, after checking the relay board answers and has ``channel``."""

@@ -1,0 +1,226 @@
+"""The torch supervisor process: a frozen (SIGSTOP, GIL-holding native call), SIGKILLed or
+vanished mission process closes the gas within 0.5 s of wall time, recorded by the supervisor.
+
+Times are wall clock (``wall`` of events.jsonl, ``time.time()`` here); the supervisor's own record
+of the close (``source: supervisor``) lands in the same events.jsonl.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flamectl.config import DEFAULT_CONFIG
+from flamectl.errors import HardwareError
+from flamectl.hardware.real.tcu import TcuTorch
+from flamectl.io.events import read_events
+from flamectl.io.valve_state import ValveFile, create_valve_file
+from flamectl.safety.supervised_torch import SupervisorLink
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+LIMIT_S = 0.5  # issue 16: the supervisor closes the gas within 0.5 s of wall time
+UNIT_TIMEOUT_S = 0.3
+
+
+def _supervised(tmp_path: Path, timeout_ms: int = 300, evidence_ms: int = 0):
+    path = tmp_path / "valve"
+    create_valve_file(path)
+    link = SupervisorLink(
+        ["--backend", "sim", "--valve", str(path), "--timeout-ms", str(timeout_ms)]
+    )
+    torch = TcuTorch("supervisor", link, evidence_ms=evidence_ms)
+    return torch, link, ValveFile(path)
+
+
+def _wait(pred, timeout_s: float, step_s: float = 0.002) -> float | None:
+    """Wall time at which ``pred()`` first held, or None."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return time.time()
+        time.sleep(step_s)
+    return None
+
+
+def test_supervisor_switches_the_valve_and_closes_when_heartbeats_stop(tmp_path: Path) -> None:
+    torch, link, valve = _supervised(tmp_path)
+    try:
+        assert not valve.gas
+        with pytest.raises(HardwareError, match="gas is closed"):
+            torch.set_igniter(True)  # no sparks without gas (issue 19 item 4)
+        torch.open_gas()
+        torch.set_igniter(True)
+        assert valve.gas and valve.igniter  # switched before the OK came back
+        for _ in range(6):
+            time.sleep(0.1)
+            torch.heartbeat()
+        assert valve.gas
+        t_last = time.time()
+        closed = _wait(lambda: not valve.gas, 2.0)
+        assert closed is not None
+        assert UNIT_TIMEOUT_S - 0.01 <= closed - t_last <= UNIT_TIMEOUT_S + 0.15
+        assert not valve.igniter
+        with pytest.raises(HardwareError, match="closed the gas by itself"):
+            torch.heartbeat()
+    finally:
+        torch.close()
+
+
+def test_supervisor_closes_when_the_evidence_goes_stale(tmp_path: Path) -> None:
+    torch, link, valve = _supervised(tmp_path, evidence_ms=400)
+    try:
+        torch.open_gas()
+        t0 = time.time()
+        for _ in range(4):  # fresh evidence with every heartbeat: stays open
+            time.sleep(0.1)
+            torch.note_evidence()
+            torch.heartbeat()
+        assert valve.gas
+        t_ev = time.time()
+        # heartbeats keep coming (the watchdog thread is alive) but the evidence stops
+        closed = _wait(
+            lambda: (torch.heartbeat() if valve.gas else None) or not valve.gas, 2.0, 0.05
+        )
+        assert closed is not None
+        assert closed - t_ev <= 0.4 + 0.15
+        assert closed - t0 > 0.4
+    finally:
+        with pytest.raises(HardwareError):
+            torch.heartbeat()
+        torch.close()
+
+
+def test_supervisor_closes_at_once_when_the_link_goes(tmp_path: Path) -> None:
+    torch, link, valve = _supervised(tmp_path, timeout_ms=1000)
+    torch.open_gas()
+    t0 = time.time()
+    link._sock.close()  # the mission process's end of the link is gone (what a crash does)
+    closed = _wait(lambda: not valve.gas, 2.0)
+    assert closed is not None and closed - t0 <= 0.1
+    assert link.proc.wait(5) == 0
+
+
+def test_supervisor_start_failure_is_one_line(tmp_path: Path) -> None:
+    with pytest.raises(HardwareError, match=r"torch supervisor did not start: .*not found"):
+        SupervisorLink(["--backend", "relay", "--port", str(tmp_path / "ttyNOPE")])
+
+
+def test_supervisor_starts_fast(tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    torch, link, valve = _supervised(tmp_path)
+    started = time.monotonic() - t0
+    torch.close()
+    assert started < 2.0, f"supervisor start took {started:.2f} s"
+
+
+# --------------------------------------------------------------------------------------------
+# the mission process frozen or killed mid-burn (the simulator, the sim torch behind the supervisor)
+
+
+def _host(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
+    events = tmp_path / "events.jsonl"
+    env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state")}
+    cmd = [
+        sys.executable,
+        str(HERE / "host_burn.py"),
+        str(DEFAULT_CONFIG),
+        str(events),
+        "gust@1000",
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO
+    )
+    return proc, events
+
+
+def _events(path: Path) -> list[dict]:
+    return read_events(path) if path.exists() else []
+
+
+def _burning(proc: subprocess.Popen[str], events: Path) -> dict:
+    end = time.monotonic() + 120
+    while time.monotonic() < end and proc.poll() is None:
+        ev = _events(events)
+        if any(r["event"] == "flame_confirmed" for r in ev):
+            return next(r for r in ev if r["event"] == "gas_open")
+        time.sleep(0.02)
+    out, err = proc.communicate(timeout=10)
+    raise AssertionError(f"the host never burned (rc {proc.returncode})\n{err[-2000:]}")
+
+
+def _supervisor_close(events: Path, timeout_s: float = 3.0) -> dict | None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        got = [
+            r
+            for r in _events(events)
+            if r["event"] == "gas_closed" and r.get("source") == "supervisor"
+        ]
+        if got:
+            return got[0]
+        time.sleep(0.01)
+    return None
+
+
+@pytest.mark.parametrize("how", ["SIGSTOP", "SIGKILL"])
+def test_mission_process_stopped_or_killed_mid_burn(tmp_path: Path, how: str) -> None:
+    proc, events = _host(tmp_path)
+    try:
+        _burning(proc, events)
+        time.sleep(0.3)
+        t_sig = time.time()
+        os.kill(proc.pid, getattr(signal, how))
+        closed = _supervisor_close(events)
+        assert closed is not None, "the supervisor recorded no gas_closed"
+        assert closed["wall"] - t_sig <= LIMIT_S, (
+            f"{how}: gas closed {closed['wall'] - t_sig:.3f} s after"
+        )
+        assert closed["reason"] == (
+            "torch supervisor: timeout" if how == "SIGSTOP" else "torch supervisor: host_lost"
+        )
+        # nothing after it reopened the gas
+        assert not any(
+            r["event"] == "gas_open" and r["wall"] > closed["wall"] for r in _events(events)
+        )
+    finally:
+        proc.kill()
+        os.kill(proc.pid, signal.SIGCONT) if proc.poll() is None else None
+        proc.communicate(timeout=30)
+
+
+def test_host_freeze_cli(tmp_path: Path) -> None:
+    """``flamectl run-trial --inject host-freeze``: a native call holding the GIL for 5 s."""
+    out = tmp_path / "out"
+    env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state"), "COLUMNS": "200"}
+    cmd = [sys.executable, "-m", "flamectl", "-q", "run-trial", "-n", "1", "--seed", "3"]
+    cmd += ["-o", str(out), "--inject", "host-freeze", "-c", str(DEFAULT_CONFIG)]
+    p = subprocess.run(
+        cmd, capture_output=True, text=True, env=env, cwd=REPO, timeout=300, check=False
+    )
+    assert p.returncode != 0, p.stdout[-2000:]
+    trial = sorted(out.glob("run-*/trial-001"))[0]
+    ev = read_events(trial / "events.jsonl")
+    fi = [r for r in ev if r["event"] == "fault_injected"]
+    assert len(fi) == 1 and fi[0]["fault"] == "host-freeze"
+    assert any(r["event"] == "flame_confirmed" and r["t"] <= fi[0]["t"] for r in ev)
+    sup = [r for r in ev if r["event"] == "gas_closed" and r.get("source") == "supervisor"]
+    assert len(sup) == 1, "the supervisor did not record closing the gas"
+    latency = sup[0]["wall"] - fi[0]["wall"]
+    assert 0 < latency <= LIMIT_S, f"closed {latency:.3f} s after the freeze began"
+    assert sup[0]["reason"] == "torch supervisor: timeout"
+    # the mission stood still meanwhile: its next event comes after the freeze
+    later = [r for r in ev if r["wall"] > fi[0]["wall"] and r.get("source") != "supervisor"]
+    assert later and later[0]["wall"] - fi[0]["wall"] >= 4.5
+    assert not any(r["event"] == "gas_open" and r["wall"] > fi[0]["wall"] for r in ev)
+    import json
+
+    res = json.loads((trial / "result.json").read_text())
+    assert res["status"] == "aborted"
+    assert "aborted" in p.stdout + p.stderr
