@@ -224,9 +224,7 @@ class TcuUnit:
                 pass
             else:
                 self.close(now, "bad_frame")
-                return encode_v1(
-                    f"ERR VERSION unit speaks {PROTOCOL}: update flamectl"
-                )
+                return encode_v1(f"ERR VERSION unit speaks {PROTOCOL}: update flamectl")
             self.close(now, "bad_frame")
             code = "CHECKSUM" if "checksum" in str(err) else "SYNTAX"
             return encode(f"- ERR {code} {err}")

@@ -50,7 +50,7 @@ def _wait(pred, timeout_s: float, step_s: float = 0.002) -> float | None:
 
 
 def test_supervisor_switches_the_valve_and_closes_when_heartbeats_stop(tmp_path: Path) -> None:
-    torch, link, valve = _supervised(tmp_path)
+    torch, _link, valve = _supervised(tmp_path)
     try:
         assert not valve.gas
         with pytest.raises(HardwareError, match="gas is closed"):
@@ -74,7 +74,7 @@ def test_supervisor_switches_the_valve_and_closes_when_heartbeats_stop(tmp_path:
 
 
 def test_supervisor_closes_when_the_evidence_goes_stale(tmp_path: Path) -> None:
-    torch, link, valve = _supervised(tmp_path, evidence_ms=400)
+    torch, _link, valve = _supervised(tmp_path, evidence_ms=400)
     try:
         torch.open_gas()
         t0 = time.time()
@@ -114,7 +114,7 @@ def test_supervisor_start_failure_is_one_line(tmp_path: Path) -> None:
 
 def test_supervisor_starts_fast(tmp_path: Path) -> None:
     t0 = time.monotonic()
-    torch, link, valve = _supervised(tmp_path)
+    torch, _link, _valve = _supervised(tmp_path)
     started = time.monotonic() - t0
     torch.close()
     assert started < 2.0, f"supervisor start took {started:.2f} s"
@@ -151,7 +151,7 @@ def _burning(proc: subprocess.Popen[str], events: Path) -> dict:
         if any(r["event"] == "flame_confirmed" for r in ev):
             return next(r for r in ev if r["event"] == "gas_open")
         time.sleep(0.02)
-    out, err = proc.communicate(timeout=10)
+    _out, err = proc.communicate(timeout=10)
     raise AssertionError(f"the host never burned (rc {proc.returncode})\n{err[-2000:]}")
 
 

@@ -32,11 +32,10 @@ HOST_RUNS = 1500
 def _script(rng: np.random.Generator) -> list[tuple[float, str, bytes]]:
     """A host session: (time, command, frame) with increasing sequence numbers."""
     out = [(0.0, "HELLO", encode(f"0 HELLO {PROTOCOL}"))]
-    t, seq = 0.0, 0
-    for _ in range(int(rng.integers(10, 40))):
+    t = 0.0
+    for seq in range(1, int(rng.integers(11, 41))):
         t += float(rng.choice([0.02, 0.05, 0.1, 0.1, 0.1, 0.25, 0.45]))
         cmd = str(rng.choice(["OPEN", "HB", "HB", "HB", "HB", "IGN 1", "IGN 0", "CLOSE", "STATUS"]))
-        seq += 1
         out.append((t, cmd, encode(f"{seq} {cmd}")))
     return out
 
