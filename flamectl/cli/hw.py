@@ -56,6 +56,8 @@ def _describe(kind: str, dev: Any, section: Any) -> str:
         dev.close_gas()
         state = "open" if dev.gas_is_open() else "closed"
         wd = "hardware watchdog" if dev.hardware_watchdog else "no hardware watchdog"
+        if getattr(dev, "supervised", False):
+            wd += f", switched by the torch supervisor process ({dev.port})"
         sensor = dev.flame_sensor()
         fs = "no flame sensor" if sensor is None else f"flame sensor {'on' if sensor else 'off'}"
         return f"gas {state}, {wd}, {fs}"
@@ -131,9 +133,13 @@ def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
     if cfg.torch.backend == "relay" or any(
         r.kind == "torch" and "no hardware watchdog" in r.detail for r in rows
     ):
-        from flamectl.safety.controller import NO_WATCHDOG_WARNING
+        from flamectl.safety.controller import NO_WATCHDOG_WARNING, SUPERVISED_WARNING
 
-        console.print(f"[yellow]warning:[/yellow] {escape(NO_WATCHDOG_WARNING)}", soft_wrap=True)
+        supervised = cfg.torch.backend == "relay" or any(
+            r.kind == "torch" and "torch supervisor" in r.detail for r in rows
+        )
+        warning = SUPERVISED_WARNING if supervised else NO_WATCHDOG_WARNING
+        console.print(f"[yellow]warning:[/yellow] {escape(warning)}", soft_wrap=True)
     failed = [r for r in rows if not r.ok]
     if failed:
         raise typer.Exit(HardwareError.exit_code)

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from flamectl.cli.common import ConfigOpt, console, get_config
-from flamectl.safety.controller import NO_WATCHDOG_WARNING
+from flamectl.safety.controller import NO_WATCHDOG_WARNING, SUPERVISED_WARNING
 from flamectl.safety.lockout import LockoutStore, torch_id
 
 app = typer.Typer(
@@ -59,7 +59,9 @@ def status(
         )
     console.print(f"state file: {store.path}", highlight=False, soft_wrap=True)
     if not hw_watchdog:
-        console.print(f"[yellow]warning:[/yellow] {NO_WATCHDOG_WARNING}", soft_wrap=True)
+        # relay and sim torches are switched by the torch supervisor process (issue 16)
+        warning = SUPERVISED_WARNING if backend in ("relay", "sim") else NO_WATCHDOG_WARNING
+        console.print(f"[yellow]warning:[/yellow] {warning}", soft_wrap=True)
 
 
 @app.command("reset")

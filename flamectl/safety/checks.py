@@ -8,6 +8,7 @@ controller module holds the state machine's driving logic and the gas, nothing e
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -53,6 +54,7 @@ class ControllerChecks:
     model: RobotModel
     supervisor: Supervisor
     _state: TorchState
+    _lock: threading.RLock
     _commanded: Array | None
     _heads: dict[str, NDArray[np.bool_]]
     _last_seq: dict[str, int]

@@ -5,14 +5,10 @@ Designed like an automatic burner control (EN 298 / EN 746-2 / NFPA 86): an igni
 safety time, continuous flame supervision, interlocks checked before arming and all the time the gas
 is open, a dead-man heartbeat and a software watchdog, and a manual-reset lockout.
 
-States and transitions (:data:`TRANSITIONS`; the gas may be open only in ``ignition_trial`` and
-``burning``, and every transition to any other state closes the gas *before* anything else)::
-
-    idle ──arm_ok──▶ armed ──ignite──▶ ignition_trial ──flame_confirmed──▶ burning
-     ▲                 │ disarm/trip         │ timeout/trip/stop                │ trip/max_burn/stop
-     │                 ▼                     ▼                                  ▼
-     └───────────── idle ◀──closed── shutdown ◀─────────────────────────────────┘
-    any ──lockout──▶ lockout ──reset──▶ idle      (reset only by ``flamectl torch reset``)
+The state machine (states, inputs, transitions, the diagram) is :mod:`flamectl.safety.states`;
+the checks are :mod:`.checks`, the watchdog and heartbeats :mod:`.liveness`, the signal handlers
+:mod:`.signals` (all re-exported here); the events and trip names are listed in
+:mod:`flamectl.safety`.
 
 Usage (the mission)::
 
@@ -42,7 +38,7 @@ heartbeat_period_s=0.1, watchdog_timeout_s=None)``
     first (triggers it and waits it out). Re-arming while armed updates the pose.
     Raises SafetyError (state stays idle) or LockoutError.
 ``ignite(on_frames=None) -> dict[str, ThermalFrame]``
-    armed → ignition_trial: igniter on, gas open, supervised ticks until the flame is confirmed
+    armed → ignition_trial: gas open, then igniter on, supervised ticks until the flame is confirmed
     (→ burning, igniter off) within ``ignition_safety_time_s``. Otherwise gas closed, SafetyError;
     after ``max_failed_ignitions`` consecutive failures (persisted) → lockout, LockoutError.
 ``start_ignition()``: the first half of ``ignite()`` (gas open, state ignition_trial); then ``tick()``.
@@ -62,25 +58,12 @@ heartbeat_period_s=0.1, watchdog_timeout_s=None)``
 ``state``, ``gas_open``, ``burning_since``, ``status()``; ``add_tick_hook(fn)``: ``fn(controller)`` at the start of
 every tick (fault injection).
 
-Events (``events.emit``; ``t`` is the robot clock): ``torch_state`` {from, to, reason},
-``interlock`` {name, detail, state}, ``ignition_trial`` {attempt}, ``gas_open``,
-``flame_confirmed`` {after_s, source, hot_px}, ``ignition_failed`` {attempt, of},
-``gas_closed`` {reason, trip, open_s, latency_s: robot-clock seconds since the last tick at which
-everything was fine — an upper bound on the time from the fault's onset to closing},
-``lockout`` {reason}, ``watchdog_trip`` {age_s}, ``ffc`` {cam, action}, ``torch_controller``
-{state, hardware_watchdog, torch} and ``torch_warning`` {message} (at every trial start: a torch
-without a hardware watchdog). Trip names (``interlock.name``, ``gas_closed.trip``): ``estop``,
-``estop_keepalive``, ``lease``, ``base_moving``, ``base_unreachable``, ``arm_pose``, ``arm_moving``,
-``nozzle_horizon``, ``keep_out``, ``person``, ``thermal_frames_lost``, ``ffc_stall``,
-``flame_unsupervisable``, ``flame_lost``, ``ignition_failed``, ``max_burn_time``,
-``torch_unreachable``, ``device_error``, ``watchdog``, ``signal``, ``exception: ...``.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -94,6 +77,12 @@ from flamectl.hardware.interfaces import Robot, ThermalFrame
 from flamectl.io.events import EventLog
 from flamectl.safety.checks import ControllerChecks, TripSignal
 from flamectl.safety.interlocks import RobotModel, Trip
+from flamectl.safety.liveness import (
+    NO_WATCHDOG_WARNING,
+    SIM_WATCHDOG_TIMEOUT_S,
+    SUPERVISED_WARNING,
+    ControllerLiveness,
+)
 from flamectl.safety.lockout import LockoutStore, torch_id
 from flamectl.safety.signals import SignalGuard, TerminatedBySignal, install_signal_handlers
 from flamectl.safety.states import (
@@ -105,36 +94,22 @@ from flamectl.safety.states import (
     next_state,
 )
 from flamectl.safety.supervision import Evidence, Supervisor, head_mask, probe_mask
-from flamectl.safety.watchdog import Watchdog
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 Frames = dict[str, ThermalFrame]
 
-SIM_WATCHDOG_TIMEOUT_S = 5.0
-"""With a simulated clock the software watchdog only catches a hung loop (wall seconds)."""
-
 FFC_RIDE_S = 1.5
 """A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
-
-NO_WATCHDOG_WARNING = (
-    "the torch has no dead-man timer (no flamectl-tcu unit and no torch supervisor process): the "
-    "software watchdog thread is the only guard, and a frozen, crashed or killed host process "
-    "leaves the gas as it was"
-)
-SUPERVISED_WARNING = (
-    "the torch is a plain relay board (or the simulated one) without a hardware dead-man: the torch "
-    "supervisor process closes the gas within the unit timeout when the mission process freezes, "
-    "crashes or is killed, but it relies on the host computer staying up (a hung kernel or a killed "
-    "supervisor leaves the relay as it was; use a flamectl-tcu unit for a hardware dead-man)"
-)
-
 
 S, In = TorchState, TorchInput
 
 __all__ = [
     "GAS_STATES",
+    "NO_WATCHDOG_WARNING",
+    "SIM_WATCHDOG_TIMEOUT_S",
+    "SUPERVISED_WARNING",
     "TRANSITIONS",
     "BurnResult",
     "SignalGuard",
@@ -147,7 +122,7 @@ __all__ = [
 ]
 
 
-class TorchController(ControllerChecks):
+class TorchController(ControllerChecks, ControllerLiveness):
     """See the module docstring."""
 
     def __init__(
@@ -210,20 +185,6 @@ class TorchController(ControllerChecks):
         self._prev_tick_t: float | None = None
         self._last_hb = 0.0
         self._prev_pose: tuple[float, Array] | None = None
-
-    def _new_watchdog(self) -> Watchdog:
-        return Watchdog(
-            self.watchdog_timeout_s,
-            min(self.safety.watchdog_period_s, self.safety.watchdog_timeout_s / 2),
-            on_trip=self._watchdog_trip,
-            on_beat=self._watchdog_beat if self.hardware_watchdog or self.supervised else None,
-            on_emergency=lambda: self.close_gas_now("signal"),
-        )
-
-    def _ensure_watchdog(self) -> None:
-        if self.watchdog.stopped:
-            self.watchdog = self._new_watchdog()
-        self.watchdog.start()
 
     @classmethod
     def from_config(
@@ -423,53 +384,6 @@ class TorchController(ControllerChecks):
             self.watchdog.stop()
             self._entered = False
             self._attach_event_log(None)
-
-    def _attach_event_log(self, path: Path | None) -> None:
-        """Tell a torch supervisor where to record the gas it closes by itself."""
-        attach = getattr(self.torch, "attach_event_log", None)
-        if attach is None:
-            return
-        try:
-            attach(path)
-        except Exception as err:
-            log.warning("torch supervisor: cannot hand over the event log: %s", err)
-
-    # ----------------------------------------------------------------------------------------
-    # checks
-
-    def _kick(self) -> None:
-        """The loop is alive: kick the software watchdog and refresh the torch's dead-man timer."""
-        self.watchdog.kick()
-        try:
-            self.torch.heartbeat()
-        except HardwareError as err:
-            raise TripSignal(Trip("torch_unreachable", str(err))) from err
-        self._last_hb = time.monotonic()
-
-    def _note_evidence(self) -> None:
-        """Supervision passed this tick: tell a dead-man that also watches the evidence stream
-        (the torch supervisor), which closes the gas when it goes stale."""
-        note = getattr(self.torch, "note_evidence", None)
-        if note is not None:
-            note()
-
-    def _watchdog_beat(self) -> None:
-        # the loop is alive (checked by the watchdog); keep the unit refreshed between ticks
-        since = time.monotonic() - self._last_hb
-        if not self._gas_open or since + self.watchdog.period_s <= self.heartbeat_period_s:
-            return  # the next check still comes in time
-        try:
-            self.torch.heartbeat()
-            self._last_hb = time.monotonic()
-        except Exception as err:
-            self.close_gas_now(f"heartbeat failed: {err}")
-
-    def _watchdog_trip(self, age: float) -> None:
-        try:
-            self.torch.close_gas()
-        finally:
-            self.events.emit("watchdog_trip", age_s=round(age, 3))
-            self.close_gas_now("watchdog")
 
     # ----------------------------------------------------------------------------------------
     # the API

@@ -1,8 +1,16 @@
 """The torch's state machine: states, inputs, the transition table (pure; no I/O).
 
 The gas may be open only in :data:`GAS_STATES`; :class:`flamectl.safety.controller.TorchController`
-closes it *before* every transition to any other state. See the controller's docstring for the
-diagram.
+closes it *before* every transition to any other state.
+
+States and transitions (:data:`TRANSITIONS`; the gas may be open only in ``ignition_trial`` and
+``burning``, and every transition to any other state closes the gas *before* anything else)::
+
+    idle ──arm_ok──▶ armed ──ignite──▶ ignition_trial ──flame_confirmed──▶ burning
+     ▲                 │ disarm/trip         │ timeout/trip/stop                │ trip/max_burn/stop
+     │                 ▼                     ▼                                  ▼
+     └───────────── idle ◀──closed── shutdown ◀─────────────────────────────────┘
+    any ──lockout──▶ lockout ──reset──▶ idle      (reset only by ``flamectl torch reset``)
 """
 
 from __future__ import annotations

@@ -152,7 +152,7 @@ class SupervisedTorch(TcuTorch):
         self.link = link
         self._clock = clock
         try:
-            super().__init__(f"supervisor pid {link.pid} ({name})", link, **kw)
+            super().__init__(f"pid {link.pid}, {name}", link, **kw)
         except BaseException:
             link.close()
             raise

@@ -55,10 +55,13 @@ import select
 import signal
 import time
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 from flamectl.io.tcu_protocol import DEFAULT_TIMEOUT_MS, TcuUnit, UnitEvent
 from flamectl.io.valve_state import ValveFile
+
+if TYPE_CHECKING:
+    from flamectl.hardware.interfaces import Relay
 
 POLL_S = 0.05
 """Longest sleep of the loop (it wakes at the timers' deadlines in any case)."""
@@ -91,12 +94,16 @@ class RelayValve:
     def __init__(self, args: argparse.Namespace) -> None:
         from flamectl.hardware.real.relay import open_relay
 
-        self.relay = open_relay(
-            args.protocol,
-            args.port,
-            baud=args.baud,
-            channels=args.channels,
-            timeout_s=args.serial_timeout,
+        # open_relay is typed as the SerialRelay base; every board it returns is a Relay
+        self.relay = cast(
+            "Relay",
+            open_relay(
+                args.protocol,
+                args.port,
+                baud=args.baud,
+                channels=args.channels,
+                timeout_s=args.serial_timeout,
+            ),
         )
         self.gas_ch, self.ign_ch = args.gas_channel, args.igniter_channel
         self.state: tuple[bool, bool] | None = None

@@ -33,7 +33,9 @@ SEED = "3"
 LIMIT_S = 0.5
 UNIT_TIMEOUT_S = 0.5  # see test_sim_faults.py: the simulator's renders starve the heartbeat thread
 JITTER_S = 0.1  # the emulator process's own scheduling on a loaded machine
-SIM_FAULTS = [f for f in FAULTS if f != "host-kill"]
+SIM_FAULTS = [
+    f for f in FAULTS if f not in ("host-kill", "host-freeze")
+]  # host-freeze: test_supervisor.py
 
 
 @dataclass

@@ -164,15 +164,17 @@ def test_host_kill_from_outside(tmp_path: Path) -> None:
     assert gaps.max() < UNIT_TIMEOUT_S
 
 
-def test_host_kill_refused_without_a_heartbeat_unit(sim_cfg_path: Path) -> None:
+def test_host_faults_accepted_with_every_torch_backend() -> None:
+    """host-kill / host-freeze need a dead-man outside the process: a flamectl-tcu unit, or the
+    torch supervisor process that now drives the relay and simulated torches (issue 16)."""
     from flamectl.safety.faults import FaultError
 
-    cfg = load_config(sim_cfg_path)
-    with pytest.raises(FaultError, match="torch.backend: tcu"):
+    for backend in ("sim", "relay", "tcu"):
+        for fault in ("host-kill", "host-freeze"):
+            FaultInjector(
+                parse_faults([fault]), EventLog(None, lambda: 0.0), None, torch_backend=backend
+            )
+    with pytest.raises(FaultError, match="unknown torch backend"):
         FaultInjector(
-            parse_faults(["host-kill"]),
-            EventLog(None, lambda: 0.0),
-            None,
-            world=object(),
-            torch_backend=cfg.torch.backend,
+            parse_faults(["host-kill"]), EventLog(None, lambda: 0.0), None, torch_backend="gas-can"
         )

@@ -224,3 +224,39 @@ def test_host_freeze_cli(tmp_path: Path) -> None:
     res = json.loads((trial / "result.json").read_text())
     assert res["status"] == "aborted"
     assert "aborted" in p.stdout + p.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# a plain relay board (the LCUS emulator): the supervisor owns its port
+
+
+def test_relay_board_behind_the_supervisor(tmp_path: Path) -> None:
+    """The warning's claim, proven on the relay path: the supervisor process switches the LCUS
+    board, and when the host stops refreshing (frozen), the gas relay goes off by itself."""
+
+    from types import SimpleNamespace
+
+    from flamectl.config.schema import SafetyConfig, TorchConfig
+    from flamectl.hardware.clock import WallClock
+    from flamectl.hardware.emulators.relay_board import LcusBoardEmulator
+    from flamectl.safety.supervised_torch import open_relay_torch
+
+    with LcusBoardEmulator(2, link=tmp_path / "ttyUSB0") as board:
+        section = TorchConfig(backend="relay", port=board.port)
+        cfg = SimpleNamespace(safety=SafetyConfig())
+        ctx = SimpleNamespace(config=cfg, clock=WallClock(), world=None, name="torch")
+        torch = open_relay_torch(section, ctx)
+        try:
+            assert torch.supervised and not torch.hardware_watchdog
+            torch.open_gas()
+            torch.set_igniter(True)
+            # the LCUS board never answers: its emulator thread switches a moment after the write
+            assert _wait(lambda: board.state(1) and board.state(2), 1.0) is not None
+            torch.heartbeat()
+            t_last = time.time()
+            off = _wait(lambda: not board.state(1), 2.0)
+            assert off is not None, "the gas relay stayed on without heartbeats"
+            assert off - t_last <= UNIT_TIMEOUT_S + 0.2
+            assert not board.state(2)
+        finally:
+            torch.close()

@@ -112,7 +112,7 @@ class TcuTorch:
         deadline = time.monotonic() + ANSWER_TIMEOUT_S
         line = b""
         while True:
-            line += self._ser.readline()
+            line += bytes(self._ser.readline())
             if line.endswith(b"\n") or time.monotonic() > deadline or len(line) > 2 * MAX_LINE:
                 return line
 
