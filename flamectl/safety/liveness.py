@@ -102,8 +102,11 @@ class ControllerLiveness:
         since = time.monotonic() - self._last_hb
         if not self._gas_open or since + self.watchdog.period_s <= self.heartbeat_period_s:
             return  # the next check still comes in time
+        # a torch may offer a thread-safe refresh of its dead-man alone (the supervised sim torch:
+        # the simulator world is the main thread's)
+        beat = getattr(self.torch, "keepalive", None) or self.torch.heartbeat
         try:
-            self.torch.heartbeat()
+            beat()
             self._last_hb = time.monotonic()
         except Exception as err:
             self.close_gas_now(f"heartbeat failed: {err}")

@@ -176,6 +176,11 @@ class SupervisedTorch(TcuTorch):
             self.link.control(t=self._now())
         super().heartbeat()
 
+    def keepalive(self) -> None:
+        """The watchdog thread's refresh between ticks: the supervisor's timer only (never the
+        simulator world, which belongs to the main thread)."""
+        SupervisedTorch.heartbeat(self)
+
     def close(self) -> None:
         try:
             super().close()
