@@ -4,12 +4,12 @@ A spec is ``NAME`` or ``NAME@SECONDS``: with ``@SECONDS`` the fault strikes that
 clock) after the trial started; without, it strikes while the torch is burning — the hardest moment —
 :data:`BURN_STRIKE_DELAY_S` after the flame was confirmed. The injection is logged first, as
 ``{"event": "fault_injected", "fault": NAME, "t": ...}`` (simulated time), then applied through the
-simulator world's ``world.inject(NAME)`` hook — except ``host-kill``, which SIGKILLs this very
-process (only with ``torch.backend: tcu``: the torch control unit, or its emulator, must then close
-the gas by itself within its unit timeout), and ``host-freeze``, which freezes this very process
-for :data:`HOST_FREEZE_S` in a native call holding the GIL (with a relay or simulated torch the
-torch supervisor process closes the gas within the unit timeout and logs its ``gas_closed``, with
-``source: supervisor``, to the same ``events.jsonl``).
+simulator world's ``world.inject(NAME)`` hook — except the faults of this process itself
+(:data:`HOST_FAULTS`): ``host-kill`` SIGKILLs it, ``host-freeze`` freezes it for
+:data:`HOST_FREEZE_S` in a native call holding the GIL. Then the dead-man outside the process must
+close the gas within its unit timeout: a flamectl-tcu unit (``torch.backend: tcu``, or its
+emulator, whose record shows it), or, with a relay or simulated torch, the torch supervisor
+process, which logs its own ``gas_closed`` (``source: supervisor``) to the same ``events.jsonl``.
 
 Wiring (the trial runner)::
 

@@ -174,7 +174,9 @@ def test_relay_torch_status_warns_about_the_missing_watchdog() -> None:
     r = runner.invoke(app, ["torch", "status", "-c", str(cfg)])
     assert r.exit_code == 0, r.output
     out = " ".join(r.output.split())
-    assert "software watchdog thread is the only guard" in out
+    # issue 16: the torch supervisor process guards a relay board; the host must stay up
+    assert "relies on the host computer staying up" in out
+    assert "leaves the gas as it was" not in out
     assert "relay" in out
 
 
