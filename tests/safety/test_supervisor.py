@@ -19,7 +19,7 @@ import pytest
 from flamectl.config import DEFAULT_CONFIG
 from flamectl.errors import HardwareError
 from flamectl.hardware.real.tcu import TcuTorch
-from flamectl.io.events import read_events
+from flamectl.io.events import EventLog, read_events
 from flamectl.io.valve_state import ValveFile, create_valve_file
 from flamectl.safety.supervised_torch import SupervisorLink
 
@@ -179,6 +179,7 @@ def test_mission_process_stopped_or_killed_mid_burn(tmp_path: Path, how: str) ->
         os.kill(proc.pid, getattr(signal, how))
         closed = _supervisor_close(events)
         assert closed is not None, "the supervisor recorded no gas_closed"
+        print(f"{how}: supervisor closed the gas {closed['wall'] - t_sig:.3f} s after the signal")
         assert closed["wall"] - t_sig <= LIMIT_S, (
             f"{how}: gas closed {closed['wall'] - t_sig:.3f} s after"
         )
@@ -213,6 +214,7 @@ def test_host_freeze_cli(tmp_path: Path) -> None:
     sup = [r for r in ev if r["event"] == "gas_closed" and r.get("source") == "supervisor"]
     assert len(sup) == 1, "the supervisor did not record closing the gas"
     latency = sup[0]["wall"] - fi[0]["wall"]
+    print(f"host-freeze: supervisor closed the gas {latency:.3f} s after the freeze began")
     assert 0 < latency <= LIMIT_S, f"closed {latency:.3f} s after the freeze began"
     assert sup[0]["reason"] == "torch supervisor: timeout"
     # the mission stood still meanwhile: its next event comes after the freeze
@@ -260,3 +262,23 @@ def test_relay_board_behind_the_supervisor(tmp_path: Path) -> None:
             assert not board.state(2)
         finally:
             torch.close()
+
+
+def test_trial_start_warning_of_a_supervised_torch() -> None:
+    """The warning no longer says a frozen or killed process leaves the gas open (it is false
+    now, as the tests above show), but still that the host computer must stay up."""
+    from safety_fakes import FakeRobot
+
+    from flamectl.config.schema import SafetyConfig
+    from flamectl.safety.controller import SUPERVISED_WARNING, TorchController
+
+    robot = FakeRobot(hardware_watchdog=False)
+    robot.ftorch.supervised = True  # type: ignore[attr-defined]
+    events = EventLog(None, robot.clock.now)
+    with TorchController(robot, SafetyConfig(watchdog_timeout_s=2.0), events) as c:
+        assert c.supervised
+        assert c.watchdog._on_beat is not None  # heartbeats flow to the supervisor between ticks
+    (warning,) = events.of("torch_warning")
+    assert warning["message"] == SUPERVISED_WARNING
+    assert "relies on the host computer staying up" in warning["message"]
+    assert "leaves the gas as it was" not in warning["message"]

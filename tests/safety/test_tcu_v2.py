@@ -130,6 +130,7 @@ def test_fuzz_gas_opens_only_on_a_fresh_valid_open_and_closes_when_the_link_degr
         unit.poll(t_last + TIMEOUT_S + 1e-6)
         assert not unit.gas, stream
         closes_on_cut += was_open
+    print(f"{STREAMS} streams: {opens} openings, {closes_on_cut} closed by the timer after a cut")
     assert opens > STREAMS // 2  # the fuzz did open the gas, often
     assert closes_on_cut > 50
 
@@ -209,6 +210,7 @@ def test_fuzz_host_never_believes_an_answer_it_did_not_get(monkeypatch: pytest.M
                     assert torch.gas_is_open() == unit.gas
             except HardwareError:
                 errors += 1
+    print(f"{HOST_RUNS} host runs: {errors} mutated answers refused as HardwareError")
     assert errors > HOST_RUNS  # the mutations did reach the host, and were all refused
 
 
