@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from flamectl.config.schema import SafetyConfig
 from flamectl.errors import SafetyError
 from flamectl.geometry.camera import PinholeCamera
-from flamectl.geometry.transforms import invert
+from flamectl.geometry.transforms import invert, rotation_angle_deg, translation_error_m
 from flamectl.hardware.interfaces import BaseHealth
 
 Array = NDArray[np.float64]
@@ -155,22 +155,12 @@ def check_base(health: BaseHealth, safety: SafetyConfig) -> Trip | None:
     return None
 
 
-def pose_error(T_a: Array, T_b: Array) -> tuple[float, float]:
-    """Translation (m) and rotation (deg) between two poses."""
-    A = np.asarray(T_a, dtype=np.float64)
-    B = np.asarray(T_b, dtype=np.float64)
-    dp = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
-    R = A[:3, :3].T @ B[:3, :3]
-    c = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    return dp, float(np.degrees(np.arccos(c)))
-
-
 def check_arm_pose(T_measured: Array, T_commanded: Array, safety: SafetyConfig) -> Trip | None:
     """The flange is at its commanded pose within tolerance."""
     M = np.asarray(T_measured, dtype=np.float64)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
         return Trip("arm_pose", "the arm reported no valid pose")
-    dp, dr = pose_error(M, T_commanded)
+    dp, dr = translation_error_m(M, T_commanded), rotation_angle_deg(M, T_commanded)
     if not (dp <= safety.arm_position_tol_m and dr <= safety.arm_rotation_tol_deg):
         return Trip(
             "arm_pose",

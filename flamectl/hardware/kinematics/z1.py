@@ -21,7 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
+
+from flamectl.geometry.transforms import rotation_angle_deg, translation_error_m
 
 Array = NDArray[np.float64]
 
@@ -49,7 +50,13 @@ JOINT_UPPER_RAD: Array = np.radians([150.0, 170.0, 0.0, 87.0, 77.0, 160.0])
 JOINT_VELOCITY_MAX_RAD_S = 3.1415  # const.xacro velocityMax
 
 HOME_Q: Array = np.array([0.0, 0.0, -0.005, 0.0, 0.0, 0.0])
-"""Folded transport pose (joint3 a hair inside its upper limit)."""
+"""Folded transport pose of the simulator (joint3 a hair inside its upper limit)."""
+
+START_FLAT_Q: Array = np.array([0.0, 0.0, -0.005, -0.074, 0.0, 0.0])
+"""The real controller's home: the ``startFlat`` row of z1_controller's
+``config/savedArmStates.csv`` (https://github.com/unitreerobotics/z1_controller, commit
+4d67d0a97cb1adf88ae560f67aaca7336ec3fe6e), where ``backToStart`` takes the arm. Joint 4 differs
+from :data:`HOME_Q` by 0.074 rad, more than any arrival tolerance."""
 
 # Fixed IK seeds spread over the workspace (elbow up, wrist variants, both base directions).
 _SEEDS: Array = np.array(
@@ -117,15 +124,6 @@ def clip_to_limits(q: ArrayLike) -> Array:
     return np.clip(_check_q(q), JOINT_LOWER_RAD, JOINT_UPPER_RAD)
 
 
-def pose_error(T_a: ArrayLike, T_b: ArrayLike) -> tuple[float, float]:
-    """(translation error m, rotation error rad) between two poses."""
-    A = np.asarray(T_a, dtype=np.float64)
-    B = np.asarray(T_b, dtype=np.float64)
-    dp = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
-    dr = float(Rotation.from_matrix(A[:3, :3].T @ B[:3, :3]).magnitude())
-    return dp, dr
-
-
 def _residual(q: Array, T_target: Array, rot_weight_m: float) -> Array:
     T = forward_kinematics(q)
     dp = T[:3, 3] - T_target[:3, 3]
@@ -182,7 +180,8 @@ def inverse_kinematics(
             max_nfev=200,
         )
         q = clip_to_limits(res.x)
-        dp, dr = pose_error(forward_kinematics(q), T)
+        T_q = forward_kinematics(q)
+        dp, dr = translation_error_m(T_q, T), np.radians(rotation_angle_deg(T_q, T))
         if dp <= pos_tol_m and dr <= rot_tol_rad:
             found.append(q)
             if ref is None or len(found) >= max_solutions or q0 is ref:

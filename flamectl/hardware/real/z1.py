@@ -4,22 +4,34 @@ The binding is not on PyPI: build it for the Python in use (docs/hardware.md) an
 ``.so`` on ``sys.path`` or point ``arm.sdk_lib_dir`` at the SDK's ``lib/`` folder. It talks UDP to
 Unitree's ``z1_ctrl`` controller process, which must be running.
 
+**The binding runs in a worker process** (:mod:`~flamectl.hardware.real.z1_worker`, reached through
+:mod:`~flamectl.hardware.real.z1_link`): it never releases the GIL and its FSM calls spin until
+z1_ctrl answers, so in this process it would freeze every thread, the torch's watchdog included.
+Each call here has a timeout; one that overruns kills the worker and raises :class:`HardwareError`
+(the torch controller closes the gas on any exception), and the arm is unusable from then on.
+
 - :meth:`Z1Arm.move_pose`: ``MoveJ`` (joint-space path, ``max_joint_speed_rad_s``) or ``MoveL``
   (straight line, ``max_linear_speed_mps``) to a flange pose, non-blocking on the SDK side
   (``setWait(False)``) and supervised here with a timeout: done when the controller is back in
   ``JOINTCTRL`` and the measured pose is within tolerance.
-- :meth:`Z1Arm.move_joints`: a speed-limited joint-space ramp streamed in ``JOINTCTRL``.
-- :meth:`Z1Arm.back_to_start`: the controller's ``backToStart`` (home), also on :meth:`close`.
-- State read-back: ``lowstate.getQ()`` / ``getQd()``; FK/IK are the pure Z1 kinematics of
-  :mod:`flamectl.hardware.kinematics.z1` (shared with the simulator).
+- :meth:`Z1Arm.move_joints`: a quintic joint-space profile (zero velocity and acceleration at both
+  ends; peak speed <= ``max_joint_speed_rad_s``, peak acceleration <= :data:`MAX_JOINT_ACCEL_RAD_S2`)
+  streamed by the worker through ``setArmCmd`` in ``JOINTCTRL`` — the only command path that moves
+  the arm in the current SDK (no ``arm.q = ...`` attribute writes).
+- :meth:`Z1Arm.back_to_start`: the controller's ``backToStart``, which ends at its ``startFlat``
+  pose (:data:`~flamectl.hardware.kinematics.z1.START_FLAT_Q`); :meth:`close` homes, then sets
+  ``PASSIVE`` (motors limp, the folded arm resting on its stops), then stops the SDK loop.
+- At connect, flamectl's kinematics are checked against the controller's own
+  ``armModel.forwardKinematics(q, 6)``: beyond :data:`FK_CHECK_POSITION_TOL_M` /
+  :data:`FK_CHECK_ROTATION_TOL_RAD` the arm refuses to run (a wrong model aims the flame wrong).
 
-FSM states are always referred to **by name** (``ArmFSMState.JOINTCTRL``): the binding's stub file
-numbers them differently from the C++ enum it wraps, so numbers are never used.
+FSM states are always referred to **by name** (``JOINTCTRL``): the binding's stub file numbers them
+differently from the C++ enum it wraps, so numbers are never used.
 """
 
 from __future__ import annotations
 
-import importlib
+import importlib.machinery
 import logging
 import sys
 import threading
@@ -33,28 +45,44 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from flamectl.errors import HardwareError
+from flamectl.geometry.transforms import rotation_angle_deg, translation_error_m
 from flamectl.hardware.kinematics import z1 as kin
+from flamectl.hardware.real.z1_link import START_TIMEOUT_S, Z1Link
+from flamectl.hardware.real.z1_worker import BINDING
 
 log = logging.getLogger(__name__)
 
-BINDING = "unitree_arm_interface"
 Array = NDArray[np.float64]
 
+MAX_JOINT_ACCEL_RAD_S2 = 4.0
+"""Peak joint acceleration of :meth:`Z1Arm.move_joints` (``arm.max_joint_accel_rad_s2``)."""
+FK_CHECK_POSITION_TOL_M = 0.002
+FK_CHECK_ROTATION_TOL_RAD = 0.01
+# joint sets for the kinematics cross-check: startFlat and poses spread over the workspace
+FK_CHECK_Q: Array = np.array(
+    [
+        kin.START_FLAT_Q,
+        [0.0, 1.5, -1.0, -0.54, 0.0, 0.0],  # savedArmStates.csv "forward"
+        [0.3, 1.0, -1.2, 0.3, 0.2, 0.1],
+        [-1.0, 0.9, -1.0, -0.3, 0.5, -1.0],
+        [1.2, 2.0, -2.4, 0.8, -0.6, 1.5],
+    ]
+)
 
-def import_binding(sdk_lib_dir: Path | str | None = None) -> Any:
-    """Import ``unitree_arm_interface`` (``sdk_lib_dir`` first on ``sys.path``), or HardwareError."""
-    if sdk_lib_dir is not None and str(sdk_lib_dir) not in sys.path:
-        sys.path.insert(0, str(sdk_lib_dir))
-    try:
-        return importlib.import_module(BINDING)
-    except ImportError as err:
-        msg = (
-            f"the Unitree Z1 Python binding `{BINDING}` is not importable: build it from the "
-            f"z1_sdk (see docs/hardware.md)"
-        )
-        if sdk_lib_dir is not None:
-            msg += f"; looked in arm.sdk_lib_dir={sdk_lib_dir}"
-        raise HardwareError(msg) from err
+
+def binding_present(sdk_lib_dir: Path | str | None = None) -> None:
+    """HardwareError (one line) unless ``unitree_arm_interface`` can be found (not imported: it
+    is imported only in the worker process)."""
+    path = ([str(sdk_lib_dir)] if sdk_lib_dir is not None else []) + sys.path
+    if importlib.machinery.PathFinder.find_spec(BINDING, path) is not None:
+        return
+    msg = (
+        f"the Unitree Z1 Python binding `{BINDING}` is not importable: build it from the "
+        f"z1_sdk (see docs/hardware.md)"
+    )
+    if sdk_lib_dir is not None:
+        msg += f"; looked in arm.sdk_lib_dir={sdk_lib_dir}"
+    raise HardwareError(msg)
 
 
 def posture_from_T(T: Array) -> Array:
@@ -73,48 +101,43 @@ def T_from_posture(posture: Array) -> Array:
     return T
 
 
-def ramp(q0: Array, q1: Array, max_speed_rad_s: float) -> tuple[float, Array]:
-    """Duration (s) and constant joint velocity (rad/s) of a ramp q0 → q1 at ``max_speed_rad_s``."""
-    dq = np.asarray(q1, dtype=np.float64) - np.asarray(q0, dtype=np.float64)
-    duration = float(np.max(np.abs(dq))) / max_speed_rad_s
-    if duration <= 0:
-        return 0.0, np.zeros(6)
-    return duration, dq / duration
+def quintic_duration(
+    q0: Array, q1: Array, max_speed_rad_s: float, max_accel_rad_s2: float
+) -> float:
+    """Shortest duration (s) of the quintic q0 → q1 within both limits.
+
+    s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ peaks at speed 1.875·Δ/T and acceleration (10/√3)·Δ/T²."""
+    d = float(np.max(np.abs(np.asarray(q1, np.float64) - np.asarray(q0, np.float64))))
+    if d <= 0:
+        return 0.0
+    return max(
+        1.875 * d / max_speed_rad_s, float(np.sqrt(10.0 / np.sqrt(3.0) * d / max_accel_rad_s2))
+    )
 
 
-def _guarded(what: str, fn: Callable[..., Any], *args: Any, timeout_s: float) -> Any:
-    """Run a binding call that may block forever (no controller) in a thread, with a timeout."""
-    result: dict[str, Any] = {}
-
-    def run() -> None:
-        try:
-            result["value"] = fn(*args)
-        except BaseException as err:
-            result["error"] = err
-
-    t = threading.Thread(target=run, name=f"z1-{what}", daemon=True)
-    t.start()
-    t.join(timeout_s)
-    if t.is_alive():
-        msg = (
-            f"Z1: {what} did not return within {timeout_s:g} s (is z1_ctrl running and the arm on?)"
-        )
-        raise HardwareError(msg)
-    if "error" in result:
-        err = result["error"]
-        msg = f"Z1: {what} failed: {type(err).__name__}: {err}"
-        raise HardwareError(msg) from err
-    return result.get("value")
+def kinematics_disagreement(
+    model_T: list[Array], qs: Array, T_ee_tcp: Array
+) -> tuple[float, float, Array]:
+    """Worst (position m, rotation rad, q) between the controller's FK and flamectl's."""
+    worst = (0.0, 0.0, qs[0])
+    for q, T_ctrl in zip(qs, model_T, strict=True):
+        T_ours = kin.forward_kinematics(q) @ T_ee_tcp
+        dp = translation_error_m(T_ours, T_ctrl)
+        dr = float(np.radians(rotation_angle_deg(T_ours, T_ctrl)))
+        if dp > worst[0] or dr > worst[1]:
+            worst = (max(dp, worst[0]), max(dr, worst[1]), q)
+    return worst
 
 
 class Z1Arm:
-    """The :class:`~flamectl.hardware.interfaces.Arm` on a real Unitree Z1."""
+    """The :class:`~flamectl.hardware.interfaces.Arm` on a real Unitree Z1 (binding in a worker)."""
 
-    def __init__(self, binding: Any, arm: Any, section: Any) -> None:
-        self.mod = binding
-        self.arm = arm
-        self.S = binding.ArmFSMState
+    def __init__(self, link: Z1Link, section: Any) -> None:
+        self.link = link
         self.max_joint_speed_rad_s = float(section.max_joint_speed_rad_s)
+        self.max_joint_accel_rad_s2 = float(
+            getattr(section, "max_joint_accel_rad_s2", MAX_JOINT_ACCEL_RAD_S2)
+        )
         self.max_linear_speed_mps = float(getattr(section, "max_linear_speed_mps", 0.2))
         self.move_timeout_s = float(section.move_timeout_s)
         self.pose_motion = str(getattr(section, "pose_motion", "movej"))
@@ -123,6 +146,9 @@ class Z1Arm:
         self.pos_tol_m = float(getattr(section, "position_tolerance_m", 0.005))
         self.rot_tol_rad = float(getattr(section, "rotation_tolerance_rad", 0.02))
         self.home_on_close = bool(getattr(section, "home_on_close", True))
+        self.start_q = np.asarray(
+            getattr(section, "start_q_rad", None) or kin.START_FLAT_Q, dtype=np.float64
+        )
         offset = np.eye(4)
         offset[:3, 3] = np.asarray(
             getattr(section, "tcp_offset_m", (0.0, 0.0, 0.0)), dtype=np.float64
@@ -131,21 +157,47 @@ class Z1Arm:
         self.poll_s = 0.02
         self._lower = np.array(kin.JOINT_LOWER_RAD, dtype=np.float64)
         self._upper = np.array(kin.JOINT_UPPER_RAD, dtype=np.float64)
-        self._intersect_controller_limits()
         self._lock = threading.RLock()
         self._closed = False
+        self.dt_s = float(self._call("_ctrlComp.dt", "dt"))
+        self._intersect_controller_limits()
+
+    def _call(self, what: str, op: str, *args: Any, timeout_s: float | None = None) -> Any:
+        t = self.call_timeout_s if timeout_s is None else timeout_s
+        return self.link.call(what, op, *args, timeout_s=t)
 
     def _intersect_controller_limits(self) -> None:
         """Narrow the URDF limits by the controller's model limits where the binding reports them."""
-        try:
-            model = self.arm._ctrlComp.armModel
-            lo = np.asarray(model.getJointQMin(), dtype=np.float64).reshape(-1)[:6]
-            hi = np.asarray(model.getJointQMax(), dtype=np.float64).reshape(-1)[:6]
-        except Exception:
+        limits = self._call("armModel joint limits", "limits")
+        if limits is None:
             return
+        lo, hi = (np.asarray(a, dtype=np.float64) for a in limits)
         if lo.shape == (6,) and hi.shape == (6,) and np.all(lo < hi):
             self._lower = np.maximum(self._lower, lo)
             self._upper = np.minimum(self._upper, hi)
+
+    def check_kinematics(
+        self,
+        pos_tol_m: float = FK_CHECK_POSITION_TOL_M,
+        rot_tol_rad: float = FK_CHECK_ROTATION_TOL_RAD,
+    ) -> None:
+        """Compare flamectl's FK with z1_ctrl's ``armModel.forwardKinematics``; refuse beyond tolerance."""
+        qs = np.vstack([FK_CHECK_Q, self.joint_positions()])
+        model_T = self._call("armModel.forwardKinematics", "model_fk", list(qs))
+        if model_T is None:
+            log.warning(
+                "Z1 binding exposes no armModel: flamectl's kinematics are not cross-checked"
+            )
+            return
+        dp, dr, q = kinematics_disagreement([np.asarray(T) for T in model_T], qs, self.T_ee_tcp)
+        if dp > pos_tol_m or dr > rot_tol_rad:
+            msg = (
+                f"Z1: flamectl's kinematics disagree with z1_ctrl's armModel by {dp * 1000:.1f} mm / "
+                f"{np.degrees(dr):.2f}° at q={np.round(q, 3).tolist()} (tolerance "
+                f"{pos_tol_m * 1000:g} mm / {np.degrees(rot_tol_rad):.2f}°): check arm.tcp_offset_m "
+                "and the controller's model"
+            )
+            raise HardwareError(msg)
 
     # -- state ------------------------------------------------------------------------------
     @property
@@ -156,25 +208,26 @@ class Z1Arm:
     def joint_upper_rad(self) -> Array:
         return self._upper.copy()
 
+    def _state(self) -> tuple[Array, Array, str]:
+        q, qd, name = self._call("reading the joint state", "state")
+        return np.asarray(q, np.float64), np.asarray(qd, np.float64), str(name)
+
     def joint_positions(self) -> Array:
-        try:
-            q = np.asarray(self.arm.lowstate.getQ(), dtype=np.float64).reshape(-1)[:6]
-        except Exception as err:
-            msg = f"Z1: reading the joint state failed: {err}"
-            raise HardwareError(msg) from err
+        q = self._state()[0]
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             msg = f"Z1: bad joint state from the controller: {q!r}"
             raise HardwareError(msg)
         return q
 
     def joint_velocities(self) -> Array:
-        return np.asarray(self.arm.lowstate.getQd(), dtype=np.float64).reshape(-1)[:6]
+        return self._state()[1]
 
-    def fsm_state(self) -> Any:
-        return self.arm.getCurrentState()
+    def fsm_state(self) -> str:
+        """The controller's FSM state by name (``#<n>`` for states the binding does not export)."""
+        return self._state()[2]
 
     def _in_state(self, name: str) -> bool:
-        return bool(self.fsm_state() == getattr(self.S, name))
+        return self.fsm_state() == name
 
     def forward_kinematics(self, q: Array | None = None) -> Array:
         return kin.forward_kinematics(self.joint_positions() if q is None else q)
@@ -187,22 +240,10 @@ class Z1Arm:
 
     # -- motion -----------------------------------------------------------------------------
     def _to_jointctrl(self) -> None:
-        _guarded(
-            "startTrack(JOINTCTRL)",
-            self.arm.startTrack,
-            self.S.JOINTCTRL,
-            timeout_s=self.call_timeout_s,
-        )
-
-    def _command(self, q: Array, qd: Array) -> None:
-        tau = np.zeros(6)
-        if hasattr(self.arm, "setArmCmd"):
-            self.arm.setArmCmd(q, qd, tau)
-        else:  # older bindings: the send/receive thread forwards these attributes
-            self.arm.q, self.arm.qd, self.arm.tau = q, qd, tau
+        self._call("startTrack(JOINTCTRL)", "startTrack", "JOINTCTRL")
 
     def move_joints(self, q: Array, timeout_s: float | None = None) -> None:
-        """Speed-limited ramp to ``q`` in JOINTCTRL; blocks until measured within tolerance."""
+        """Quintic profile to ``q`` in JOINTCTRL; blocks until measured within tolerance."""
         target = np.asarray(q, dtype=np.float64).reshape(-1)
         if target.shape != (6,) or not np.all(np.isfinite(target)):
             msg = f"Z1: joint target must be 6 finite angles, got {q!r}"
@@ -214,19 +255,26 @@ class Z1Arm:
         with self._lock:
             self._check_open()
             q0 = self.joint_positions()
-            duration, qd = ramp(q0, target, self.max_joint_speed_rad_s)
+            duration = quintic_duration(
+                q0, target, self.max_joint_speed_rad_s, self.max_joint_accel_rad_s2
+            )
             if duration > timeout:
-                msg = f"Z1: move needs {duration:.1f} s at {self.max_joint_speed_rad_s:g} rad/s (timeout {timeout:g} s)"
+                msg = (
+                    f"Z1: move needs {duration:.1f} s at {self.max_joint_speed_rad_s:g} rad/s, "
+                    f"{self.max_joint_accel_rad_s2:g} rad/s² (timeout {timeout:g} s)"
+                )
                 raise HardwareError(msg)
-            self._to_jointctrl()
             t0 = time.monotonic()
-            dt = float(getattr(getattr(self.arm, "_ctrlComp", None), "dt", 0.002) or 0.002)
-            while True:
-                s = min(1.0, (time.monotonic() - t0) / duration) if duration > 0 else 1.0
-                self._command(q0 + s * (target - q0), qd if s < 1.0 else np.zeros(6))
-                if s >= 1.0:
-                    break
-                time.sleep(dt)
+            self._to_jointctrl()
+            self._call(
+                "joint profile",
+                "track",
+                q0,
+                target,
+                duration,
+                self.dt_s,
+                timeout_s=duration + self.call_timeout_s,
+            )
             self._wait(
                 "joint move",
                 lambda: (
@@ -243,24 +291,24 @@ class Z1Arm:
             msg = f"Z1: pose at {p} m is unreachable within the joint limits"
             raise HardwareError(msg)
         timeout = self.move_timeout_s if timeout_s is None else float(timeout_s)
-        posture = self._posture(T @ self.T_ee_tcp)
+        posture = posture_from_T(T @ self.T_ee_tcp)
         with self._lock:
             self._check_open()
             t0 = time.monotonic()
-            self.arm.setWait(False)
+            self._call("setWait(False)", "setWait", False)
             if self.pose_motion == "movel":
                 name, speed = "MoveL", self.max_linear_speed_mps
             else:
                 name, speed = "MoveJ", self.max_joint_speed_rad_s
-            ok = _guarded(
-                name, getattr(self.arm, name), posture, speed, timeout_s=self.call_timeout_s
-            )
+            ok = self._call(name, name, posture, speed)
             if ok is False:
                 msg = f"Z1: z1_ctrl refused {name} to {np.round(posture, 3).tolist()} (no IK in its model)"
                 raise HardwareError(msg)
 
             def arrived() -> bool:
-                dp, dr = kin.pose_error(self.forward_kinematics(), T)
+                T_now = self.forward_kinematics()
+                dp = translation_error_m(T_now, T)
+                dr = float(np.radians(rotation_angle_deg(T_now, T)))
                 return (
                     dp <= self.pos_tol_m and dr <= self.rot_tol_rad and self._in_state("JOINTCTRL")
                 )
@@ -268,29 +316,24 @@ class Z1Arm:
             self._wait(name, arrived, t0 + timeout)
 
     def back_to_start(self, timeout_s: float | None = None) -> None:
-        """The controller's home (``backToStart``); blocks until back in JOINTCTRL at home."""
+        """The controller's ``backToStart``: blocks until back in JOINTCTRL at ``startFlat``.
+
+        The binding's ``backToStart`` itself waits for the whole motion (z1_sdk
+        ``src/control/unitreeArm.cpp``), so its call timeout is the move timeout."""
         timeout = self.move_timeout_s if timeout_s is None else float(timeout_s)
         with self._lock:
             self._check_open()
             t0 = time.monotonic()
-            self.arm.setWait(False)
-            _guarded("backToStart", self.arm.backToStart, timeout_s=self.call_timeout_s)
-            home = np.asarray(kin.HOME_Q, dtype=np.float64)
+            self._call("backToStart", "backToStart", timeout_s=timeout)
             self._wait(
                 "backToStart",
                 lambda: (
-                    float(np.max(np.abs(self.joint_positions() - home)))
+                    float(np.max(np.abs(self.joint_positions() - self.start_q)))
                     <= 2 * self.joint_tol_rad + 0.01
                     and self._in_state("JOINTCTRL")
                 ),
                 t0 + timeout,
             )
-
-    def _posture(self, T: Array) -> Array:
-        fn = getattr(self.mod, "homoToPosture", None)
-        return (
-            np.asarray(fn(T), dtype=np.float64).reshape(6) if fn is not None else posture_from_T(T)
-        )
 
     def _wait(self, what: str, done: Callable[[], bool], deadline: float) -> None:
         while not done():
@@ -308,11 +351,11 @@ class Z1Arm:
 
     def stop(self) -> None:
         """Hold the current joint positions (JOINTCTRL, zero velocity)."""
-        if self._closed:
+        if self._closed or not self.link.alive:
             return
         q = self.joint_positions()
         self._to_jointctrl()
-        self._command(q, np.zeros(6))
+        self._call("setArmCmd", "setArmCmd", q, np.zeros(6))
 
     def _hold_quietly(self) -> None:
         try:
@@ -321,52 +364,76 @@ class Z1Arm:
             log.warning("Z1: holding position failed", exc_info=True)
 
     def close(self) -> None:
-        """Home (``arm.home_on_close``), then stop the SDK's send/receive loop."""
+        """Home to ``startFlat`` and go ``PASSIVE`` (``arm.home_on_close``), stop the SDK loop,
+        end the worker. Without homing the arm is left holding where it is (PASSIVE there would
+        drop it)."""
         with self._lock:
             if self._closed:
                 return
             try:
-                if self.home_on_close:
+                if self.home_on_close and self.link.alive:
                     self.back_to_start()
+                    self._call("setFsm(PASSIVE)", "setFsm", "PASSIVE")
             finally:
                 self._closed = True
                 try:
-                    self.arm.loopOff()
-                except Exception:
+                    if self.link.alive:
+                        self._call("loopOff", "loopOff")
+                except HardwareError:
                     log.warning("Z1: loopOff failed", exc_info=True)
+                finally:
+                    self.link.close()
 
 
-def connect(binding: Any, section: Any) -> Any:
-    """Create the ArmInterface, start its loop, and wait until z1_ctrl reports a state."""
+def connect(section: Any, python: str | None = None) -> Z1Link:
+    """Start the worker, import the binding there, create the ArmInterface, start its loop, and
+    wait until z1_ctrl reports a state. Closes the worker again on any failure."""
     timeout = float(getattr(section, "connect_timeout_s", 2.0))
     has_gripper = bool(getattr(section, "has_gripper", False))
-    arm = _guarded("ArmInterface()", binding.ArmInterface, has_gripper, timeout_s=timeout)
-    _guarded("loopOn", arm.loopOn, timeout_s=timeout)
-    invalid = binding.ArmFSMState.INVALID
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            state = arm.getCurrentState()
-        except AttributeError:  # very old binding without getCurrentState: cannot check
-            log.warning("Z1 binding has no getCurrentState(); cannot verify z1_ctrl is answering")
-            return arm
-        if state != invalid:
-            return arm
-        if time.monotonic() >= deadline:
-            try:
-                arm.loopOff()
-            except Exception:
-                log.debug("loopOff failed", exc_info=True)
-            msg = (
-                f"Z1: no answer from z1_ctrl within {timeout:g} s (is the controller running and "
-                "the arm powered? see docs/hardware.md)"
-            )
-            raise HardwareError(msg)
-        time.sleep(0.02)
+    lib = getattr(section, "sdk_lib_dir", None)
+    link = Z1Link(python)
+    try:
+        link.call(
+            f"import {BINDING}",
+            "import",
+            None if lib is None else str(lib),
+            timeout_s=START_TIMEOUT_S + timeout,
+        )
+        link.call("ArmInterface()", "create", has_gripper, timeout_s=timeout)
+        link.call("loopOn", "loopOn", timeout_s=timeout)
+        deadline = time.monotonic() + timeout
+        while link.call("reading the FSM state", "state", timeout_s=timeout)[2] == "INVALID":
+            if time.monotonic() >= deadline:
+                try:
+                    link.call("loopOff", "loopOff", timeout_s=timeout)
+                except HardwareError:
+                    log.debug("loopOff failed", exc_info=True)
+                msg = (
+                    f"Z1: no answer from z1_ctrl within {timeout:g} s (is the controller running "
+                    "and the arm powered? see docs/hardware.md)"
+                )
+                raise HardwareError(msg)
+            time.sleep(0.02)
+    except BaseException:
+        link.close()
+        raise
+    return link
 
 
 def open_arm(section: Any, ctx: Any) -> Z1Arm:
     """Registry factory for ``arm.backend: z1`` (section: :class:`ArmConfig`)."""
-    binding = import_binding(getattr(section, "sdk_lib_dir", None))
-    arm = connect(binding, section)
-    return Z1Arm(binding, arm, section)
+    binding_present(getattr(section, "sdk_lib_dir", None))
+    link = connect(section)
+    try:
+        arm = Z1Arm(link, section)
+        arm.check_kinematics()
+    except BaseException:
+        try:
+            link.call(
+                "loopOff", "loopOff", timeout_s=float(getattr(section, "connect_timeout_s", 2.0))
+            )
+        except HardwareError:
+            log.debug("loopOff failed", exc_info=True)
+        link.close()
+        raise
+    return arm

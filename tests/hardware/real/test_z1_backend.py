@@ -1,243 +1,99 @@
-"""Z1 backend against a fake ``unitree_arm_interface`` module with the real binding's API surface.
+"""Z1 backend against a fake ``unitree_arm_interface`` that behaves like Unitree's binding.
 
-The fake numbers ``ArmFSMState`` like the C++ enum (MOVEJ=4, TOSTATE=8, LOWCMD=16), not like the
-binding's stub file (TOSTATE=9, LOWCMD=12): code that used numbers instead of names would fail here.
+The fake (``fake_z1_sdk/unitree_arm_interface.py``, see its docstring for the vendor files) is a
+module file the backend imports in its worker process through ``arm.sdk_lib_dir``, as it would
+the real ``.so``: it numbers ``ArmFSMState`` like the C++ enum, homes to ``startFlat``, and holds
+the GIL while its FSM calls spin. Knobs are environment variables, inherited by the worker.
 """
 
 from __future__ import annotations
 
-import enum
+import json
 import sys
 import threading
 import time
-import types
+from pathlib import Path
 from types import SimpleNamespace
-from typing import ClassVar
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from flamectl.errors import HardwareError
+from flamectl.geometry.transforms import rotation_angle_deg, translation_error_m
 from flamectl.hardware.interfaces import Arm
 from flamectl.hardware.kinematics import z1 as kin
 from flamectl.hardware.real import z1
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(120)
 
-BACKTOSTART_CPP = 14  # a C++ state the binding's enum does not export
-
-
-class ArmFSMState(enum.IntEnum):
-    INVALID = 0
-    PASSIVE = 1
-    JOINTCTRL = 2
-    CARTESIAN = 3
-    MOVEJ = 4
-    MOVEL = 5
-    MOVEC = 6
-    TRAJECTORY = 7
-    TOSTATE = 8
-    SAVESTATE = 9
-    TEACH = 10
-    TEACHREPEAT = 11
-    LOWCMD = 16
-
-
-class LowlevelState:
-    def __init__(self, ctl: FakeArmInterface) -> None:
-        self._ctl = ctl
-
-    def getQ(self) -> np.ndarray:
-        with self._ctl.lock:
-            return self._ctl.q_meas.copy()
-
-    def getQd(self) -> np.ndarray:
-        return np.zeros(6)
-
-    def getQdd(self) -> np.ndarray:
-        return np.zeros(6)
-
-    def getQTau(self) -> np.ndarray:
-        return np.zeros(6)
-
-
-class FakeArmInterface:
-    """Stands in for ArmInterface + z1_ctrl: a 500 Hz 'controller' thread moves the joints."""
-
-    controller_running = True
-    stuck = False
-    instances: ClassVar[list[FakeArmInterface]] = []
-
-    def __init__(self, hasGripper: bool = True) -> None:
-        self.hasGripper = hasGripper
-        self.lock = threading.Lock()
-        self.q_meas = np.array(kin.HOME_Q, dtype=np.float64)
-        self.q, self.qd, self.tau = self.q_meas.copy(), np.zeros(6), np.zeros(6)
-        self.state: int = ArmFSMState.INVALID
-        self.goal: np.ndarray | None = None
-        self.goal_speed = 1.0
-        self.calls: list[tuple] = []
-        self.cmds: list[tuple[float, np.ndarray, np.ndarray]] = []
-        self.wait = True
-        self.lowstate = LowlevelState(self)
-        model = SimpleNamespace(
-            getJointQMin=lambda: kin.JOINT_LOWER_RAD.copy(),
-            getJointQMax=lambda: kin.JOINT_UPPER_RAD.copy(),
-        )
-        self._ctrlComp = SimpleNamespace(dt=0.002, armModel=model)
-        self._run = False
-        self._thread: threading.Thread | None = None
-        FakeArmInterface.instances.append(self)
-
-    # the controller
-    def _loop(self) -> None:
-        while self._run:
-            with self.lock:
-                if (
-                    self.state in (ArmFSMState.MOVEJ, ArmFSMState.MOVEL, BACKTOSTART_CPP)
-                    and not self.stuck
-                ):
-                    step = self.goal - self.q_meas
-                    lim = self.goal_speed * 0.002
-                    self.q_meas = self.q_meas + np.clip(step, -lim, lim)
-                    if np.max(np.abs(self.goal - self.q_meas)) < 1e-9:
-                        self.state = ArmFSMState.JOINTCTRL
-                        self.q = self.q_meas.copy()
-                elif self.state == ArmFSMState.JOINTCTRL and not self.stuck:
-                    self.q_meas = np.asarray(self.q, dtype=np.float64).copy()
-            time.sleep(0.002)
-
-    # the API surface of the binding
-    def loopOn(self) -> None:
-        self.calls.append(("loopOn",))
-        if self.controller_running:
-            self.state = ArmFSMState.JOINTCTRL
-        self._run = True
-        self._thread = threading.Thread(target=self._loop, daemon=True)
-        self._thread.start()
-
-    def loopOff(self) -> None:
-        self.calls.append(("loopOff",))
-        self._run = False
-        if self._thread is not None:
-            self._thread.join()
-
-    def getCurrentState(self) -> int:
-        return self.state
-
-    def setWait(self, flag: bool) -> None:
-        self.wait = flag
-
-    def setFsm(self, fsm: ArmFSMState) -> bool:
-        self.calls.append(("setFsm", fsm.name))
-        self.state = fsm
-        return True
-
-    def startTrack(self, fsm: ArmFSMState) -> None:
-        self.calls.append(("startTrack", fsm.name))
-        with self.lock:
-            self.state = fsm
-            self.q = self.q_meas.copy()
-
-    def setArmCmd(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> None:
-        with self.lock:
-            self.q, self.qd = np.asarray(q, dtype=np.float64).copy(), np.asarray(qd).copy()
-            self.cmds.append((time.monotonic(), self.q.copy(), self.qd.copy()))
-
-    def _move(self, name: str, state: ArmFSMState, posture: np.ndarray, speed: float) -> bool:
-        self.calls.append((name, np.asarray(posture, dtype=np.float64).copy(), speed))
-        q = kin.inverse_kinematics(postureToHomo(posture), self.q_meas)
-        if q is None:
-            return False
-        with self.lock:
-            self.goal, self.goal_speed, self.state = q, speed if name == "MoveJ" else 3.0, state
-        return True
-
-    def MoveJ(
-        self, posture, *args
-    ) -> bool:  # MoveJ(posture, maxSpeed) | MoveJ(posture, gripperPos, maxSpeed)
-        return self._move("MoveJ", ArmFSMState.MOVEJ, posture, args[-1])
-
-    def MoveL(self, posture, *args) -> bool:
-        return self._move("MoveL", ArmFSMState.MOVEL, posture, args[-1])
-
-    def backToStart(self) -> None:
-        self.calls.append(("backToStart",))
-        with self.lock:
-            self.goal, self.goal_speed, self.state = np.zeros(6), 3.0, BACKTOSTART_CPP
-
-
-def postureToHomo(posture) -> np.ndarray:
-    p = np.asarray(posture, dtype=np.float64)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_euler("xyz", p[:3]).as_matrix()  # robotics::rpyToRotMat
-    T[:3, 3] = p[3:]
-    return T
-
-
-def homoToPosture(T) -> np.ndarray:
-    T = np.asarray(T, dtype=np.float64)
-    return np.concatenate([Rotation.from_matrix(T[:3, :3]).as_euler("xyz"), T[:3, 3]])
-
-
-@pytest.fixture
-def binding(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
-    mod = types.ModuleType("unitree_arm_interface")
-    mod.ArmFSMState = ArmFSMState
-    mod.ArmInterface = FakeArmInterface
-    mod.LowlevelState = LowlevelState
-    mod.postureToHomo = postureToHomo
-    mod.homoToPosture = homoToPosture
-    monkeypatch.setitem(sys.modules, "unitree_arm_interface", mod)
-    monkeypatch.setattr(FakeArmInterface, "controller_running", True)
-    monkeypatch.setattr(FakeArmInterface, "stuck", False)
-    FakeArmInterface.instances.clear()
-    return mod
+FAKE_SDK = Path(__file__).resolve().parent / "fake_z1_sdk"
+Q_WORK = np.array([0.3, 1.0, -1.2, 0.3, 0.2, 0.1])
 
 
 def _section(**kw) -> SimpleNamespace:
     base = {
         "max_joint_speed_rad_s": 3.0,
+        "max_joint_accel_rad_s2": 8.0,
         "move_timeout_s": 5.0,
         "connect_timeout_s": 0.5,
         "pose_motion": "movej",
         "max_linear_speed_mps": 0.25,
         "home_on_close": True,
-        "sdk_lib_dir": None,
+        "sdk_lib_dir": FAKE_SDK,
         "has_gripper": False,
     }
     base.update(kw)
     return SimpleNamespace(**base)
 
 
-Q_WORK = np.array([0.3, 1.0, -1.2, 0.3, 0.2, 0.1])
+@pytest.fixture
+def calls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """The fake's call log (JSON lines), read back as a list of records."""
+    log = tmp_path / "z1-calls.jsonl"
+    monkeypatch.setenv("FAKE_Z1_LOG", str(log))
+    for k in ("FAKE_Z1_CONTROLLER", "FAKE_Z1_DIE", "FAKE_Z1_STUCK", "FAKE_Z1_FK_BIAS_M"):
+        monkeypatch.delenv(k, raising=False)
+
+    def read() -> list[dict]:
+        if not log.exists():
+            return []
+        return [json.loads(line) for line in log.read_text().splitlines()]
+
+    return read
 
 
 @pytest.fixture
-def arm(binding):
+def arm(calls):
     a = z1.open_arm(_section(), None)
     yield a
     a.close()
 
 
-def test_missing_binding_is_one_clear_line(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "unitree_arm_interface", None)
+def _names(records: list[dict]) -> list[str]:
+    return [r["call"] for r in records]
+
+
+def _pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    return translation_error_m(T_a, T_b), float(np.radians(rotation_angle_deg(T_a, T_b)))
+
+
+def test_missing_binding_is_one_clear_line(tmp_path: Path) -> None:
     with pytest.raises(HardwareError) as exc:
-        z1.open_arm(_section(), None)
+        z1.open_arm(_section(sdk_lib_dir=tmp_path), None)
     assert str(exc.value) == (
         "the Unitree Z1 Python binding `unitree_arm_interface` is not importable: build it from the "
-        "z1_sdk (see docs/hardware.md)"
+        f"z1_sdk (see docs/hardware.md); looked in arm.sdk_lib_dir={tmp_path}"
     )
 
 
-def test_controller_not_answering_fails_fast(binding, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(FakeArmInterface, "controller_running", False)
+def test_controller_not_answering_fails_fast(calls, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FAKE_Z1_CONTROLLER", "0")
     t0 = time.monotonic()
-    with pytest.raises(HardwareError, match="no answer from z1_ctrl"):
+    with pytest.raises(HardwareError, match="no answer from z1_ctrl within 0.2 s"):
         z1.open_arm(_section(connect_timeout_s=0.2), None)
-    assert time.monotonic() - t0 < 2.0
-    assert FakeArmInterface.instances[-1].calls[-1] == ("loopOff",)
+    assert time.monotonic() - t0 < 15.0  # worker start-up (an interpreter) + 0.2 s
+    assert _names(calls())[-1] == "loopOff"
 
 
 def test_posture_convention_and_round_trip(rng: np.random.Generator) -> None:
@@ -253,9 +109,25 @@ def test_posture_convention_and_round_trip(rng: np.random.Generator) -> None:
         assert np.allclose(z1.posture_from_T(T), np.concatenate([rpy, xyz]))
 
 
+def test_quintic_duration_respects_both_limits(rng: np.random.Generator) -> None:
+    tau = np.linspace(0.0, 1.0, 2001)
+    for _ in range(20):
+        q0, q1 = rng.uniform(-1, 1, 6), rng.uniform(-1, 1, 6)
+        vmax, amax = rng.uniform(0.3, 3.0), rng.uniform(0.5, 10.0)
+        T = z1.quintic_duration(q0, q1, vmax, amax)
+        d = float(np.max(np.abs(q1 - q0)))
+        v = 30 * tau**2 * (1 - tau) ** 2 * d / T
+        a = 60 * tau * (1 - tau) * (1 - 2 * tau) * d / T**2
+        assert np.max(v) <= vmax * (1 + 1e-9)
+        assert np.max(np.abs(a)) <= amax * (1 + 1e-6)
+        # and it is the shortest such: one of the two limits is reached
+        assert max(np.max(v) / vmax, np.max(np.abs(a)) / amax) > 0.999
+
+
 def test_arm_protocol_state_read_back_and_kinematics(arm: z1.Z1Arm) -> None:
     assert isinstance(arm, Arm)
-    assert np.allclose(arm.joint_positions(), kin.HOME_Q)
+    assert np.allclose(arm.joint_positions(), kin.START_FLAT_Q)
+    assert arm.fsm_state() == "PASSIVE"  # z1_ctrl's state after start-up
     assert np.allclose(arm.joint_lower_rad, kin.JOINT_LOWER_RAD)
     T = arm.forward_kinematics(Q_WORK)
     q = arm.inverse_kinematics(T, Q_WORK + 0.05)
@@ -266,75 +138,199 @@ def test_arm_protocol_state_read_back_and_kinematics(arm: z1.Z1Arm) -> None:
     assert arm.inverse_kinematics(far) is None
 
 
-def test_move_pose_movej_with_speed_limit_and_blocking(arm: z1.Z1Arm) -> None:
-    fake = FakeArmInterface.instances[-1]
-    T = kin.forward_kinematics(Q_WORK)
-    arm.move_pose(T, timeout_s=5.0)
-    _name, posture, speed = next(c for c in fake.calls if c[0] == "MoveJ")
-    assert speed == 3.0  # max_joint_speed_rad_s
-    assert np.allclose(posture, z1.posture_from_T(T))
-    assert not fake.wait  # the SDK call does not block; we supervise with a timeout
-    dp, dr = kin.pose_error(arm.forward_kinematics(), T)
-    assert dp < 0.005 and dr < 0.02
-    assert fake.getCurrentState() == ArmFSMState.JOINTCTRL
-
-
-def test_move_pose_movel(binding) -> None:
-    a = z1.open_arm(_section(pose_motion="movel"), None)
+def test_kinematics_agree_with_the_controller_model_at_connect(calls) -> None:
+    """The fake's armModel is an independent product-of-exponentials FK: flamectl's chain must
+    match it (at startFlat, "forward", spread poses) to well under a millimetre."""
+    a = z1.open_arm(_section(), None)
     try:
-        fake = FakeArmInterface.instances[-1]
-        a.move_pose(kin.forward_kinematics(Q_WORK))
-        (call,) = [c for c in fake.calls if c[0] in ("MoveJ", "MoveL")]
-        assert call[0] == "MoveL"
-        assert call[2] == 0.25
+        qs = z1.FK_CHECK_Q
+        model = a.link.call("fk", "model_fk", list(qs), timeout_s=2.0)
+        dp, dr, _ = z1.kinematics_disagreement(model, qs, np.eye(4))
+        assert dp < 1e-9 and dr < 1e-9
     finally:
         a.close()
 
 
-def test_unreachable_pose_is_refused_before_moving(arm: z1.Z1Arm) -> None:
-    fake = FakeArmInterface.instances[-1]
+def test_kinematics_disagreeing_with_the_controller_refuses_to_run(
+    calls, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("FAKE_Z1_FK_BIAS_M", "0.01")
+    with pytest.raises(HardwareError) as exc:
+        z1.open_arm(_section(), None)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith("Z1: flamectl's kinematics disagree with z1_ctrl's armModel by 10.0 mm")
+    assert _names(calls())[-1] == "loopOff"
+    assert not [c for c in calls() if c["call"] in ("MoveJ", "MoveL", "setArmCmd")]
+
+
+def test_move_pose_movej_with_speed_limit_and_blocking(arm: z1.Z1Arm, calls) -> None:
+    T = kin.forward_kinematics(Q_WORK)
+    arm.move_pose(T, timeout_s=5.0)
+    rec = calls()
+    movej = next(c for c in rec if c["call"] == "MoveJ")
+    posture, speed = movej["args"]
+    assert speed == 3.0  # max_joint_speed_rad_s
+    assert np.allclose(posture, z1.posture_from_T(T))
+    waits = [c["args"][0] for c in rec if c["call"] == "setWait"]
+    assert waits == [False]  # the SDK call does not wait for the motion; we supervise it
+    dp, dr = _pose_error(arm.forward_kinematics(), T)
+    assert dp < 0.005 and dr < 0.02
+    assert arm.fsm_state() == "JOINTCTRL"
+
+
+def test_move_pose_movel(calls) -> None:
+    a = z1.open_arm(_section(pose_motion="movel"), None)
+    try:
+        a.move_pose(kin.forward_kinematics(Q_WORK))
+        (call,) = [c for c in calls() if c["call"] in ("MoveJ", "MoveL")]
+        assert call["call"] == "MoveL"
+        assert call["args"][1] == 0.25
+    finally:
+        a.close()
+
+
+def test_unreachable_pose_is_refused_before_moving(arm: z1.Z1Arm, calls) -> None:
     T = np.eye(4)
     T[:3, 3] = [1.5, 0.0, 0.3]
     with pytest.raises(HardwareError, match="unreachable"):
         arm.move_pose(T)
-    assert not [c for c in fake.calls if c[0] == "MoveJ"]
+    assert "MoveJ" not in _names(calls())
 
 
-def test_move_joints_is_speed_limited_and_reaches_target(arm: z1.Z1Arm) -> None:
-    fake = FakeArmInterface.instances[-1]
+def test_move_joints_is_speed_and_acceleration_limited(arm: z1.Z1Arm, calls) -> None:
     target = np.array([0.4, 0.5, -0.6, 0.2, 0.1, -0.3])
+    start = arm.joint_positions()
     arm.move_joints(target, timeout_s=5.0)
-    assert ("startTrack", "JOINTCTRL") in fake.calls
+    rec = calls()
+    assert any(c["call"] == "startTrack" and c["args"] == ["JOINTCTRL"] for c in rec)
     assert np.max(np.abs(arm.joint_positions() - target)) < 0.01
-    t = np.array([c[0] for c in fake.cmds])
-    q = np.array([c[1] for c in fake.cmds])
-    qd = np.array([c[2] for c in fake.cmds])
+    cmds = [c for c in rec if c["call"] == "setArmCmd"]
+    t = np.array([c["t"] for c in cmds])
+    q = np.array([c["args"][0] for c in cmds])
+    qd = np.array([c["args"][1] for c in cmds])
+    assert len(cmds) > 50  # streamed at the SDK's 500 Hz by the worker, not a jump
     assert np.max(np.abs(qd)) <= 3.0 + 1e-9
-    # the commanded ramp cannot be faster than the limit: it takes at least max|dq| / 3 rad/s
-    assert t[-1] - t[0] >= 0.95 * float(np.max(np.abs(target - kin.HOME_Q))) / 3.0
-    assert np.all(np.abs(np.diff(q, axis=0)) <= np.abs(target - kin.HOME_Q) + 1e-12)
-    assert np.allclose(qd[-1], 0.0)
+    assert np.allclose(qd[0], 0.0) and np.allclose(qd[-1], 0.0)
+    assert np.allclose(q[-1], target)
+    # acceleration of the commanded velocity over ~20 ms windows stays within the limit
+    k = 10
+    acc = np.abs(qd[k:] - qd[:-k]) / (t[k:] - t[:-k])[:, None]
+    assert np.max(acc) <= 8.0 * 1.15
+    assert t[-1] - t[0] >= 0.95 * z1.quintic_duration(start, target, 3.0, 8.0)
     with pytest.raises(HardwareError, match="outside the joint limits"):
         arm.move_joints(np.array([0.0, -0.5, 0.0, 0.0, 0.0, 0.0]))
 
 
-def test_stuck_arm_times_out_and_holds(arm: z1.Z1Arm) -> None:
-    fake = FakeArmInterface.instances[-1]
-    fake.stuck = True
-    with pytest.raises(HardwareError, match="did not finish in time"):
-        arm.move_pose(kin.forward_kinematics(Q_WORK), timeout_s=0.3)
-    assert fake.calls[-1] == ("startTrack", "JOINTCTRL")  # holding where it is
-    fake.stuck = False
+def test_stuck_arm_times_out_and_holds(calls, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FAKE_Z1_STUCK", "1")
+    a = z1.open_arm(_section(home_on_close=False), None)
+    try:
+        with pytest.raises(HardwareError, match="did not finish in time"):
+            a.move_pose(kin.forward_kinematics(Q_WORK), timeout_s=0.3)
+        rec = calls()
+        assert _names(rec)[-2:] == ["startTrack", "setArmCmd"]  # holding where it is
+    finally:
+        a.close()
 
 
-def test_close_goes_back_to_start_then_stops_the_loop(binding) -> None:
+def test_close_homes_to_start_flat_then_passive_then_stops_the_loop(calls) -> None:
     a = z1.open_arm(_section(), None)
-    fake = FakeArmInterface.instances[-1]
     a.move_joints(np.array([0.3, 0.4, -0.5, 0.0, 0.0, 0.0]))
+    t0 = time.monotonic()
     a.close()
+    assert time.monotonic() - t0 < 4.0  # no 15 s wait for a pose the controller never goes to
     a.close()
-    names = [c[0] for c in fake.calls]
-    assert names[-2:] == ["backToStart", "loopOff"]
-    assert np.max(np.abs(fake.q_meas)) < 0.03
+    rec = calls()
+    assert _names(rec)[-3:] == ["backToStart", "setFsm", "loopOff"]
+    assert rec[-2]["args"] == ["PASSIVE"]
+    state, q = rec[-1]["args"]
+    assert state == "PASSIVE"
+    assert np.allclose(q, kin.START_FLAT_Q, atol=1e-9)
+    assert not a.link.alive
     with pytest.raises(HardwareError, match="closed"):
         a.move_joints(np.zeros(6))
+
+
+@pytest.mark.parametrize("call", ["MoveJ", "startTrack"])
+def test_a_binding_call_that_never_returns_ends_in_a_clear_error(
+    calls, monkeypatch: pytest.MonkeyPatch, call: str
+) -> None:
+    """z1_ctrl dies during the call: the fake spins forever holding its process's GIL. Our
+    process keeps running (a ticker thread never stalls), the call ends at its timeout with one
+    clear line, the worker is killed, and the arm refuses further commands."""
+    monkeypatch.setenv("FAKE_Z1_DIE", call)
+    a = z1.open_arm(_section(connect_timeout_s=0.5), None)
+    ticks: list[float] = []
+    stop = threading.Event()
+
+    def ticker() -> None:
+        while not stop.is_set():
+            ticks.append(time.monotonic())
+            time.sleep(0.01)
+
+    th = threading.Thread(target=ticker, daemon=True)
+    th.start()
+    t0 = time.monotonic()
+    try:
+        move = (
+            (lambda: a.move_pose(kin.forward_kinematics(Q_WORK)))
+            if call == "MoveJ"
+            else (lambda: a.move_joints(Q_WORK))
+        )
+        with pytest.raises(HardwareError) as exc:
+            move()
+        elapsed = time.monotonic() - t0
+    finally:
+        stop.set()
+        th.join()
+    msg = str(exc.value)
+    assert msg == (
+        f"Z1: {call}{'(JOINTCTRL)' if call == 'startTrack' else ''} did not return within 0.5 s; "
+        "the binding's worker was killed (is z1_ctrl running and the arm powered?)"
+    )
+    assert 0.5 <= elapsed <= 0.5 + 1.0
+    gaps = np.diff([t for t in ticks if t >= t0])
+    assert len(gaps) > 10 and np.max(gaps) < 0.25  # this process was never frozen
+    assert not a.link.alive
+    with pytest.raises(HardwareError, match="worker was killed"):
+        a.joint_positions()
+    a.close()  # closes without hanging or raising: nothing left to command
+
+
+def test_a_stalled_binding_call_during_a_burn_closes_the_gas(
+    calls, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Through the torch controller (pure fakes of tests/safety, their torch): a Z1 call that
+    never returns mid-burn becomes a HardwareError within its timeout and the gas is closed."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "safety"))
+    from safety_fakes import FakeRobot
+
+    from flamectl.config.schema import SafetyConfig
+    from flamectl.io.events import EventLog
+    from flamectl.safety.controller import TorchController, TorchState
+
+    monkeypatch.setenv("FAKE_Z1_DIE", "MoveJ")
+    z1arm = z1.open_arm(_section(connect_timeout_s=0.5), None)
+    robot = FakeRobot()
+    events = EventLog(None, robot.clock.now)
+    t_call: list[float] = []
+    try:
+        with TorchController(robot, SafetyConfig(watchdog_timeout_s=2.0), events) as c:
+            c.arm(robot.arm.T)
+
+            def on_frames(frames: dict) -> None:
+                if c.state == TorchState.BURNING and not t_call:
+                    assert robot.ftorch.gas
+                    t_call.append(time.monotonic())
+                    z1arm.move_pose(kin.forward_kinematics(Q_WORK))  # z1_ctrl dies in here
+
+            with pytest.raises(HardwareError, match="did not return within 0.5 s"):
+                c.burn(5.0, on_frames=on_frames)
+            elapsed = time.monotonic() - t_call[0]
+            assert not robot.ftorch.gas
+            assert c.state == TorchState.IDLE
+        assert elapsed <= 0.5 + 1.0
+        assert "HardwareError: Z1: MoveJ did not return" in events.of("gas_closed")[-1]["reason"]
+    finally:
+        z1arm.close()

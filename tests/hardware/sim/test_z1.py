@@ -7,7 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from flamectl.geometry.transforms import rotation_angle_deg, translation_error_m
 from flamectl.hardware.kinematics import z1
+
+
+def _pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """(m, rad) through the one pose-error home, flamectl.geometry.transforms."""
+    return translation_error_m(T_a, T_b), float(np.radians(rotation_angle_deg(T_a, T_b)))
 
 
 def test_fk_zero_pose_matches_the_urdf_offsets() -> None:
@@ -56,7 +62,7 @@ def test_ik_round_trip_seeded_loop() -> None:
         sol = z1.inverse_kinematics(T, q + rng.normal(0, 0.15, 6))
         assert sol is not None
         assert z1.within_limits(sol)
-        dp, dr = z1.pose_error(z1.forward_kinematics(sol), T)
+        dp, dr = _pose_error(z1.forward_kinematics(sol), T)
         assert dp < 1e-4 and dr < 1e-3
 
 
@@ -70,7 +76,7 @@ def test_ik_without_seed_finds_reachable_poses(u: list[float]) -> None:
     if sol is None:  # rare folded poses may defeat the fixed seeds; never a wrong answer
         return
     assert z1.within_limits(sol)
-    dp, dr = z1.pose_error(z1.forward_kinematics(sol), T)
+    dp, dr = _pose_error(z1.forward_kinematics(sol), T)
     assert dp < 1e-4 and dr < 1e-3
 
 
@@ -87,7 +93,7 @@ def test_ik_respects_limits_when_the_pose_needs_a_forbidden_joint() -> None:
     sol = z1.inverse_kinematics(T, q)
     if sol is not None:
         assert z1.within_limits(sol)
-        dp, dr = z1.pose_error(z1.forward_kinematics(sol), T)
+        dp, dr = _pose_error(z1.forward_kinematics(sol), T)
         assert dp < 1e-4 and dr < 1e-3
 
 
