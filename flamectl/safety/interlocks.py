@@ -10,23 +10,30 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
 - ``keep_out``: the flame cone (nozzle axis, half-angle ``keep_out_cone_half_angle_deg``, reach
   ``keep_out_reach_m``) clear of every keep-out capsule of the kinematic model: the configured body,
   legs and gas tank, the thermal/RGB-D cameras and the arm base (positions from the calibration);
-- ``person``: no person-sized warm blob (``person_temp_min_K``..``person_temp_max_K``) in a view
-  within ``person_max_distance_m``; a blob's range is estimated from its size in pixels assuming it
-  shows at least ``person_area_m2`` of a person. The warm fringe of hotter objects (the flame's
-  halo, burnt ground) is cut away (``person_hot_margin_px``, then an opening of
-  ``person_min_width_px``), so a person next to the flame in the image is still seen; blobs less
-  than ``person_min_contrast_K`` warmer (on average) than the background are sun-warmed ground, and
-  blobs without a sharp outline (``person_edge_K``: the step from the blob's rim to just outside it)
-  are warm gas — the flame's plume — or ground gradients, not a solid body.
-  (A thermal camera cannot see a person against ground as warm as the person: on such days the
-  person interlock is blind, which the operator must know.)
+- ``person``: no warm blob that could be a standing person (``person_temp_min_K``..
+  ``person_temp_max_K``, 28-38 °C apparent) in a view within ``person_max_distance_m``. The warm
+  fringe of hotter objects (the flame's halo, burnt ground) is cut away (``person_hot_margin_px``,
+  then an opening of ``person_min_width_px``), so a person next to the flame in the image is still
+  seen; blobs less than ``person_min_contrast_K`` warmer (on average) than the background are
+  sun-warmed ground; blobs without a sharp outline (``person_edge_K``: the step from the blob's rim
+  to just outside it) are warm gas — the flame's plume — or ground gradients; and a blob bordering
+  the hot zone that cools with distance from it is what is left of a hot object's fringe (burnt
+  ground after a burn), while a person beside the flame is about as warm throughout and stays.
+  With the camera's pose over the ground (:class:`PersonInterlock`, or ``T_ground_cam``), a blob is
+  projected onto the ground: its range is where it meets the ground (where a person's feet are),
+  and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from there is a warm
+  patch of ground, not a standing person; :class:`PersonInterlock` also wants the outline to
+  persist over consecutive frames. Without the pose the range comes from the blob's size
+  (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
+  it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
+  days the person interlock is blind, which the operator must know.)
 
 Everything here is pure (no device I/O): :class:`RobotModel` is built from the calibrated extrinsics.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -239,16 +246,34 @@ def check_keep_out(model: RobotModel, T_arm_ee: Array, safety: SafetyConfig) -> 
 # --------------------------------------------------------------------------------------------
 # person detection
 
+FRINGE_MIN_CONTACT = 0.2
+"""A blob whose outline borders the hot zone along at least this fraction may be a hot fringe."""
+FRINGE_MAX_CORR = -0.5
+"""...and is one when its temperature falls with distance from the hot zone at least this
+strongly (Pearson r of temperature against distance from the hot zone)."""
+PERSON_MIN_HEIGHT_M = 0.8
+"""With the camera pose known, a blob seen whole (off the image border) that rises less than this
+from the ground at its foot point is a warm patch on the ground, not a standing person."""
+PERSIST_DILATE_PX = 4
+"""A candidate persists when it overlaps the previous frame's candidates grown by this much (a
+walking person moves a few pixels between frames; a flicker of the plume does not come back)."""
+
 
 @dataclass(frozen=True)
 class WarmBlob:
-    """A warm blob: pixel area, centroid (u, v), estimated range (metres), mean and background (K)."""
+    """A warm blob: pixel area, centroid (u, v), estimated range (metres), mean and background (K).
+
+    ``range_from`` says how the range was found: ``"ground"`` — horizontal distance from the
+    camera to the blob's nearest ground point, where a standing person's feet are (camera pose
+    known); ``"size"`` — from its pixel area, assuming it shows ``person_area_m2``."""
 
     area_px: int
     centroid: tuple[float, float]
     range_m: float
     mean_K: float = 0.0
     background_K: float = 0.0
+    range_from: str = "size"
+    mask: NDArray[np.bool_] | None = field(default=None, compare=False, repr=False)
 
 
 def _edge_step(img: NDArray[np.float32], blob: NDArray[np.bool_], hot: NDArray[np.bool_]) -> float:
@@ -264,20 +289,79 @@ def _edge_step(img: NDArray[np.float32], blob: NDArray[np.bool_], hot: NDArray[n
     return float(np.median(img[rim]) - np.percentile(img[outer], 25))
 
 
+def is_hot_fringe(
+    img: NDArray[np.float32],
+    blob: NDArray[np.bool_],
+    hot_zone: NDArray[np.bool_],
+    dist_from_hot_px: NDArray[np.float32],
+) -> bool:
+    """Whether a blob is the warm band around something hotter (burnt ground, the flame's halo).
+
+    Such a band borders the hot zone along much of its outline (>= :data:`FRINGE_MIN_CONTACT`)
+    and cools with distance from it (r <= :data:`FRINGE_MAX_CORR`). A person next to the flame
+    borders it too but is about as warm throughout, so r stays near 0 and the person stays."""
+    ring = cv2.dilate(blob.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2).astype(bool)
+    ring &= ~blob
+    if not ring.any() or float(np.mean(hot_zone[ring])) < FRINGE_MIN_CONTACT:
+        return False
+    t = img[blob].astype(np.float64)
+    d = dist_from_hot_px[blob].astype(np.float64)
+    if np.ptp(t) <= 0 or np.ptp(d) <= 0:
+        return False
+    return float(np.corrcoef(d, t)[0, 1]) <= FRINGE_MAX_CORR
+
+
+@dataclass(frozen=True)
+class GroundFit:
+    """A blob against the ground plane: ``foot_range_m`` (horizontal distance from the camera to
+    its nearest ground point, inf if no pixel looks below the horizon) and ``rise_m`` (how high
+    it reaches, as a vertical object standing there)."""
+
+    foot_range_m: float
+    rise_m: float
+
+
+def ground_fit(camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]) -> GroundFit:
+    """Project a blob onto the ground (z = 0 of the frame ``T_ground_cam`` maps the camera into,
+    z up): the foot point is the nearest ground point of its pixels; every pixel's ray is then
+    met at that horizontal distance, and the highest such point is how far the blob rises."""
+    T = np.asarray(T_ground_cam, dtype=np.float64)
+    d = camera.pixel_rays[blob] @ T[:3, :3].T  # unit rays, ground frame
+    c = T[:3, 3]
+    horiz = np.hypot(d[:, 0], d[:, 1])
+    below = d[:, 2] < -1e-9
+    if not below.any():
+        return GroundFit(float("inf"), float("inf"))
+    reach = -c[2] / d[below, 2]  # ray length to the ground
+    foot = float(np.min(reach * horiz[below]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(horiz > 1e-9, c[2] + foot * d[:, 2] / horiz, np.inf)
+    return GroundFit(foot, float(np.max(z)))
+
+
+def _touches_border(blob: NDArray[np.bool_]) -> bool:
+    return bool(blob[0].any() or blob[-1].any() or blob[:, 0].any() or blob[:, -1].any())
+
+
 def warm_blobs(
     temp_K: NDArray[np.floating],
     camera: PinholeCamera,
     safety: SafetyConfig,
     ignore: NDArray[np.bool_] | None = None,
+    T_ground_cam: Array | None = None,
 ) -> list[WarmBlob]:
-    """Solid person-temperature blobs standing out of the background (see the module docstring).
+    """Warm blobs that could be a person (see the module docstring).
 
     Steps: the band ``person_temp_min_K``..``person_temp_max_K``, minus ``ignore`` (the robot's own
     burner head) and minus a ``person_hot_margin_px`` strip around anything hotter than the band
     (the flame's warm fringe); a morphological opening removes what is thinner than
     ``person_min_width_px`` (what is left of fringes, noise); blobs of at least
     ``person_min_blob_px`` whose mean is ``person_min_contrast_K`` above the background (the median
-    of the pixels cooler than the band) remain.
+    of the pixels cooler than the band), with a sharp outline, and which are not the cooling band
+    around a hotter zone (:func:`is_hot_fringe`) remain. With the camera pose (``T_ground_cam``:
+    the camera in a frame whose z = 0 plane is the ground, z up) a blob's range is where it stands
+    on the ground, and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from the
+    ground is a warm patch of ground; without it the range comes from the blob's size.
     """
     img = np.asarray(temp_K, dtype=np.float32)
     with np.errstate(invalid="ignore"):
@@ -287,9 +371,11 @@ def warm_blobs(
     if ignore is not None and ignore.shape == warm.shape:
         warm &= ~ignore
     m = safety.person_hot_margin_px
+    hot_zone = hot
     if m > 0 and hot.any():
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1))
-        warm &= ~cv2.dilate(hot.astype(np.uint8), k).astype(bool)
+        hot_zone = cv2.dilate(hot.astype(np.uint8), k).astype(bool)
+        warm &= ~hot_zone
     w = safety.person_min_width_px
     u8 = warm.astype(np.uint8)
     if w > 1:
@@ -305,6 +391,7 @@ def warm_blobs(
         background = float(
             safety.person_temp_min_K
         )  # hardly any background: assume the band's edge
+    dist_from_hot: NDArray[np.float32] | None = None
     f = float(np.sqrt(camera.fx * camera.fy))
     out: list[WarmBlob] = []
     for i in range(1, n):
@@ -317,10 +404,33 @@ def warm_blobs(
             continue  # sun-warmed ground, not a warm body standing out of it
         if safety.person_edge_K > 0 and _edge_step(img, blob, hot) < safety.person_edge_K:
             continue  # no sharp outline: warm gas (the flame's plume) or a ground gradient
+        if hot.any():
+            if dist_from_hot is None:
+                dist_from_hot = cv2.distanceTransform((~hot).astype(np.uint8), cv2.DIST_L2, 5)
+            if is_hot_fringe(img, blob, hot_zone, dist_from_hot):
+                continue  # the cooling band around burnt ground or the flame, not a body
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))
-        out.append(WarmBlob(area, (float(cents[i, 0]), float(cents[i, 1])), rng, mean, background))
+        source = "size"
+        if T_ground_cam is not None:
+            fit = ground_fit(camera, T_ground_cam, blob)
+            if np.isfinite(fit.foot_range_m):
+                if fit.rise_m < PERSON_MIN_HEIGHT_M and not _touches_border(blob):
+                    continue  # seen whole, and flat on the ground: not a standing person
+                rng, source = fit.foot_range_m, "ground"
+        c = (float(cents[i, 0]), float(cents[i, 1]))
+        out.append(WarmBlob(area, c, rng, mean, background, source, blob))
     return out
+
+
+def _person_trip(cam: str, near: list[WarmBlob]) -> Trip:
+    b = min(near, key=lambda x: x.range_m)
+    how = "" if b.range_from == "size" else " (where it meets the ground)"
+    return Trip(
+        "person",
+        f"a person-sized warm object in {cam} at about {b.range_m:.1f} m{how} "
+        f"({b.area_px} px at ({b.centroid[0]:.0f}, {b.centroid[1]:.0f}))",
+    )
 
 
 def check_person(
@@ -329,17 +439,74 @@ def check_person(
     camera: PinholeCamera,
     safety: SafetyConfig,
     ignore: NDArray[np.bool_] | None = None,
+    T_ground_cam: Array | None = None,
 ) -> Trip | None:
-    """No person-sized warm blob within ``person_max_distance_m`` in this view."""
+    """No person-sized warm blob within ``person_max_distance_m`` in this view (one frame)."""
     if not safety.person_check:
         return None
-    blobs = warm_blobs(temp_K, camera, safety, ignore)
+    blobs = warm_blobs(temp_K, camera, safety, ignore, T_ground_cam)
     near = [b for b in blobs if b.range_m <= safety.person_max_distance_m]
-    if near:
-        b = min(near, key=lambda x: x.range_m)
-        return Trip(
-            "person",
-            f"a person-sized warm object in {cam} at about {b.range_m:.1f} m "
-            f"({b.area_px} px at ({b.centroid[0]:.0f}, {b.centroid[1]:.0f}))",
-        )
-    return None
+    return _person_trip(cam, near) if near else None
+
+
+class PersonInterlock:
+    """The person interlock over the frame stream of each camera, with the cameras' poses.
+
+    Per frame it finds candidates as :func:`check_person` does, with each camera's ground pose
+    from the robot model (``T_odom_body``, the measured ``T_arm_ee``; the ground is odom z = 0).
+    A near candidate trips when its outline persists: it overlaps a near candidate of the same
+    camera's previous frame (grown by :data:`PERSIST_DILATE_PX`), which a flicker of the plume does
+    not, and a person walking in does one frame (~0.12 s at 8.7 Hz) after appearing. ``persist_frames
+    = 1`` trips on the first frame. :meth:`reset` forgets the history (a new pose was armed).
+    """
+
+    def __init__(self, model: RobotModel, safety: SafetyConfig, persist_frames: int = 2) -> None:
+        self.model = model
+        self.safety = safety
+        self.persist_frames = max(1, int(persist_frames))
+        self._history: dict[str, list[NDArray[np.bool_]]] = {}
+
+    def reset(self) -> None:
+        self._history.clear()
+
+    def T_ground_cam(self, cam: str, T_odom_body: Array, T_arm_ee: Array) -> Array:
+        """Camera ``cam`` in the odom frame (z = 0 the ground) for these base and flange poses."""
+        frame, T_mount_cam = self.model.camera_mounts[cam]
+        T_body_mount = self.model.T_body_ee(T_arm_ee) if frame == "ee" else np.eye(4)
+        return np.asarray(T_odom_body, dtype=np.float64) @ T_body_mount @ T_mount_cam
+
+    def check(
+        self,
+        cam: str,
+        temp_K: NDArray[np.floating],
+        camera: PinholeCamera,
+        ignore: NDArray[np.bool_] | None = None,
+        T_odom_body: Array | None = None,
+        T_arm_ee: Array | None = None,
+    ) -> Trip | None:
+        if not self.safety.person_check:
+            return None
+        T_gc = None
+        if T_odom_body is not None and T_arm_ee is not None and cam in self.model.camera_mounts:
+            T_gc = self.T_ground_cam(cam, T_odom_body, T_arm_ee)
+        blobs = warm_blobs(temp_K, camera, self.safety, ignore, T_gc)
+        near = [b for b in blobs if b.range_m <= self.safety.person_max_distance_m]
+        masks = [b.mask for b in near if b.mask is not None]
+        history = self._history.setdefault(cam, [])
+        history.append(np.logical_or.reduce(masks) if masks else np.zeros(np.shape(temp_K), bool))
+        del history[: -self.persist_frames]
+        if not near:
+            return None
+        if self.persist_frames > 1:
+            if len(history) < self.persist_frames:
+                return None
+            k = cv2.getStructuringElement(
+                cv2.MORPH_ELLIPSE, (2 * PERSIST_DILATE_PX + 1, 2 * PERSIST_DILATE_PX + 1)
+            )
+            grown = [cv2.dilate(h.astype(np.uint8), k).astype(bool) for h in history[:-1]]
+            near = [
+                b for b in near if b.mask is not None and all((b.mask & g).any() for g in grown)
+            ]
+            if not near:
+                return None
+        return _person_trip(cam, near)

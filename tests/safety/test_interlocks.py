@@ -162,6 +162,120 @@ def test_ignored_pixels_are_the_robots_own() -> None:
     assert il.check_person("cam1", img, CAM, S.model_copy(update={"person_check": False})) is None
 
 
+def _fringe_scene() -> np.ndarray:
+    """Burnt ground next to the flame (the seed-99 false stop, cam1): a hot zone, and around it a
+    band cooling from the band's top to 304 K over 14 px, then the cool ground (a sharp step)."""
+    img = _scene()
+    yy, xx = np.mgrid[0:120, 0:160]
+    r = np.hypot(xx - 20.0, yy - 119.0)
+    img[r < 60] = 360.0
+    band = (r >= 60) & (r < 74)
+    img[band] = (313.0 - (r[band] - 60.0) * (9.0 / 14.0)).astype(np.float32)
+    return img
+
+
+def test_the_warm_band_around_burnt_ground_is_not_a_person() -> None:
+    img = _fringe_scene()
+    assert il.check_person("cam1", img, CAM, S) is None
+    # the band alone passes every older filter (size, contrast, outline): only its cooling with
+    # distance from the hot zone tells it apart
+    blob = (img >= S.person_temp_min_K) & (img <= S.person_temp_max_K)
+    assert blob.sum() > 500
+
+
+def test_a_person_standing_in_front_of_burnt_ground_is_still_seen() -> None:
+    img = _fringe_scene()
+    img[20:100, 95:125] = 306.5  # uniform warm body overlapping the band and the hot zone's edge
+    img[20:30, 103:117] = 310.5
+    trip = il.check_person("cam1", img, CAM, S)
+    assert trip is not None and trip.name == "person"
+
+
+# a camera 0.5 m above the ground looking 30° down, in a ground frame (x ahead, z up)
+_R_CAM_DOWN = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # cam → ground
+_T_GROUND_CAM = transform_from_rt(
+    _R_CAM_DOWN
+    @ np.array(
+        [[1.0, 0, 0], [0, np.cos(-0.52), -np.sin(-0.52)], [0, np.sin(-0.52), np.cos(-0.52)]]
+    ),
+    [0.0, 0.0, 0.5],
+)
+
+
+def _render(person_at=None, patch_at=None) -> np.ndarray:
+    """Ray-cast a standing person (vertical cylinder r 0.22 m, 1.75 m, 306.5 K) and/or a warm
+    disc on the ground (r 0.25 m, 307 K) from :data:`_T_GROUND_CAM` into a 298 K scene."""
+    img = _scene()
+    d = CAM.pixel_rays.reshape(-1, 3) @ _T_GROUND_CAM[:3, :3].T
+    c = _T_GROUND_CAM[:3, 3]
+    flat = img.reshape(-1)
+    down = d[:, 2] < 0
+    t_ground = np.where(down, -c[2] / np.where(down, d[:, 2], -1.0), np.inf)
+    if patch_at is not None:
+        g = c[:2] + t_ground[:, None] * d[:, :2]
+        on = down & (np.hypot(g[:, 0] - patch_at[0], g[:, 1] - patch_at[1]) < 0.25)
+        flat[on] = 307.0
+    if person_at is not None:
+        p = np.asarray(person_at, float)
+        oc = c[:2] - p
+        a = d[:, 0] ** 2 + d[:, 1] ** 2
+        b = 2 * (oc[0] * d[:, 0] + oc[1] * d[:, 1])
+        disc = b * b - 4 * a * (oc @ oc - 0.22**2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-b - np.sqrt(disc)) / (2 * a)
+        z = c[2] + t * d[:, 2]
+        hit = (disc > 0) & (t > 0) & (z >= 0) & (z <= 1.75) & (t < t_ground)
+        flat[hit] = 306.5
+    return flat.reshape(img.shape)
+
+
+def test_with_the_camera_pose_a_warm_patch_on_the_ground_is_not_a_person() -> None:
+    img = _render(patch_at=(1.0, 0.0))
+    # by its size alone it would be a person-sized object within reach
+    assert il.check_person("cam0", img, CAM, S) is not None
+    assert il.check_person("cam0", img, CAM, S, T_ground_cam=_T_GROUND_CAM) is None
+
+
+def test_with_the_camera_pose_a_standing_person_is_ranged_where_they_stand() -> None:
+    img = _render(person_at=(1.5, 0.2))
+    trip = il.check_person("cam0", img, CAM, S, T_ground_cam=_T_GROUND_CAM)
+    assert trip is not None and trip.name == "person"
+    assert "at about 1.3 m (where it meets the ground)" in trip.detail
+    (blob,) = il.warm_blobs(img, CAM, S, T_ground_cam=_T_GROUND_CAM)
+    assert blob.range_from == "ground"
+    assert abs(blob.range_m - (np.hypot(1.5, 0.2) - 0.22)) < 0.1
+    # the same person beside a warm patch of ground is still seen
+    both = np.maximum(img, _render(patch_at=(1.0, -0.5)))
+    assert il.check_person("cam0", both, CAM, S, T_ground_cam=_T_GROUND_CAM) is not None
+
+
+def test_person_interlock_needs_the_outline_to_persist() -> None:
+    pi = il.PersonInterlock(_model(), S)
+    person, empty = _person(_scene()), _scene()
+    assert pi.check("cam0", person, CAM) is None  # first sight: one more frame to confirm
+    assert pi.check("cam0", empty, CAM) is None  # gone again: a flicker
+    assert pi.check("cam0", person, CAM) is None
+    trip = pi.check("cam0", person, CAM)  # still there, same place: a person
+    assert trip is not None and trip.name == "person"
+    moved = _person(_scene(), u0=63)  # walking: a few pixels on, still the same outline
+    assert pi.check("cam0", moved, CAM) is not None
+    pi.reset()
+    assert pi.check("cam0", person, CAM) is None
+    assert il.PersonInterlock(_model(), S, persist_frames=1).check("cam0", person, CAM) is not None
+
+
+def test_person_interlock_uses_the_camera_pose_from_the_robot_model() -> None:
+    m = _model()
+    pi = il.PersonInterlock(m, S, persist_frames=1)
+    T_arm_ee = z1.forward_kinematics(mounts.capture_pose_q())
+    T_odom_body = transform_from_rt(np.eye(3), [2.0, 1.0, 0.5])
+    T = pi.T_ground_cam("cam0", T_odom_body, T_arm_ee)
+    assert np.allclose(T, T_odom_body @ mounts.nominal_extrinsics()["T_body_cam0"])
+    T1 = pi.T_ground_cam("cam1", T_odom_body, T_arm_ee)
+    ext = mounts.nominal_extrinsics()
+    assert np.allclose(T1, T_odom_body @ ext["T_body_arm"] @ T_arm_ee @ ext["T_ee_cam1"])
+
+
 # -- the flame probe --------------------------------------------------------------------------------
 
 
