@@ -19,7 +19,12 @@ import time
 from typing import Any
 
 from flamectl.errors import HardwareError
-from flamectl.hardware.real.z1_worker import _HEADER, MAX_MESSAGE_BYTES, write_message
+from flamectl.hardware.real.z1_worker import (
+    _HEADER,
+    MAX_MESSAGE_BYTES,
+    PARENT_PID_ENV,
+    write_message,
+)
 
 WORKER_MODULE = "flamectl.hardware.real.z1_worker"
 START_TIMEOUT_S = 20.0  # interpreter + numpy start-up on a loaded machine; not a z1_ctrl wait
@@ -33,6 +38,7 @@ class Z1Link:
         root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        env[PARENT_PID_ENV] = str(os.getpid())
         try:
             self.proc = subprocess.Popen(
                 [python or sys.executable, "-m", WORKER_MODULE],

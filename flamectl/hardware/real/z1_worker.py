@@ -17,9 +17,11 @@ Standard library and numpy only: nothing of flamectl beyond this module is impor
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import os
 import pickle
+import signal
 import struct
 import sys
 import time
@@ -30,6 +32,8 @@ import numpy as np
 BINDING = "unitree_arm_interface"
 _HEADER = struct.Struct(">I")
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
+PARENT_PID_ENV = "FLAMECTL_Z1_PARENT_PID"
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def write_message(stream: IO[bytes], obj: Any) -> None:
@@ -174,7 +178,23 @@ def serve(host: Host, inp: IO[bytes], out: IO[bytes]) -> None:
         write_message(out, ("ok", value))
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """SIGKILL this worker when the mission process dies (Linux ``PR_SET_PDEATHSIG``): a worker
+    stuck in a binding call cannot notice the end of its input, and must not outlive the mission
+    holding z1_ctrl's UDP port. Ctrl-C is the mission's to handle (it still homes the arm)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the end of stdin still ends an idle worker
+        return
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def main() -> None:
+    parent = int(os.environ.get(PARENT_PID_ENV, os.getppid()))
+    _die_with_parent(parent)
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # the SDK prints with std::cout: keep it out of the protocol stream
     serve(Host(), sys.stdin.buffer, out)

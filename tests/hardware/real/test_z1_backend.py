@@ -334,3 +334,54 @@ def test_a_stalled_binding_call_during_a_burn_closes_the_gas(
         assert "HardwareError: Z1: MoveJ did not return" in events.of("gas_closed")[-1]["reason"]
     finally:
         z1arm.close()
+
+
+MISSION = """
+import sys, time
+from types import SimpleNamespace
+import numpy as np
+from flamectl.hardware.kinematics import z1 as kin
+from flamectl.hardware.real import z1
+sec = SimpleNamespace(max_joint_speed_rad_s=3.0, move_timeout_s=60.0, connect_timeout_s=60.0,
+    pose_motion="movej", max_linear_speed_mps=0.25, home_on_close=True, sdk_lib_dir=sys.argv[1],
+    has_gripper=False)
+a = z1.open_arm(sec, None)
+print(a.link.proc.pid, flush=True)
+a.move_pose(kin.forward_kinematics(np.array([0.3, 1.0, -1.2, 0.3, 0.2, 0.1])))  # hangs in the worker
+"""
+
+
+def test_the_worker_dies_with_the_mission_process(calls, monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGKILL of the mission process mid-call: the worker, stuck in the binding, goes too."""
+    import os
+    import signal
+    import subprocess
+
+    monkeypatch.setenv("FAKE_Z1_DIE", "MoveJ")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[3]))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", MISSION, str(FAKE_SDK)], stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        assert proc.stdout is not None
+        worker = int(proc.stdout.readline())
+        deadline = time.monotonic() + 30
+        while "MoveJ" not in _names(calls()):  # the worker is now stuck in MoveJ
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while True:
+            try:
+                os.kill(worker, 0)
+            except ProcessLookupError:
+                break
+            with open(f"/proc/{worker}/stat") as f:
+                if f.read().split(")")[-1].split()[0] == "Z":
+                    break  # a zombie (already dead), waiting for init to reap it
+            assert time.monotonic() < deadline, "the worker outlived the mission process"
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
