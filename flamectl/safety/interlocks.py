@@ -456,8 +456,9 @@ class PersonInterlock:
     from the robot model (``T_odom_body``, the measured ``T_arm_ee``; the ground is odom z = 0).
     A near candidate trips when its outline persists: it overlaps a near candidate of the same
     camera's previous frame (grown by :data:`PERSIST_DILATE_PX`), which a flicker of the plume does
-    not, and a person walking in does one frame (~0.12 s at 8.7 Hz) after appearing. ``persist_frames
-    = 1`` trips on the first frame. :meth:`reset` forgets the history (a new pose was armed).
+    not, and a person walking in does one frame (~0.12 s at 8.7 Hz) after appearing. On the first
+    frame after :meth:`reset` (the interlock check before arming and igniting) there is nothing to
+    persist from, and any near candidate trips at once. ``persist_frames = 1`` never waits.
     """
 
     def __init__(self, model: RobotModel, safety: SafetyConfig, persist_frames: int = 2) -> None:
@@ -497,7 +498,7 @@ class PersonInterlock:
         del history[: -self.persist_frames]
         if not near:
             return None
-        if self.persist_frames > 1:
+        if self.persist_frames > 1 and len(history) > 1:  # the first frame (arming) trips at once
             if len(history) < self.persist_frames:
                 return None
             k = cv2.getStructuringElement(

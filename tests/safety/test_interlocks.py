@@ -252,6 +252,7 @@ def test_with_the_camera_pose_a_standing_person_is_ranged_where_they_stand() -> 
 def test_person_interlock_needs_the_outline_to_persist() -> None:
     pi = il.PersonInterlock(_model(), S)
     person, empty = _person(_scene()), _scene()
+    assert pi.check("cam0", empty, CAM) is None
     assert pi.check("cam0", person, CAM) is None  # first sight: one more frame to confirm
     assert pi.check("cam0", empty, CAM) is None  # gone again: a flicker
     assert pi.check("cam0", person, CAM) is None
@@ -259,8 +260,10 @@ def test_person_interlock_needs_the_outline_to_persist() -> None:
     assert trip is not None and trip.name == "person"
     moved = _person(_scene(), u0=63)  # walking: a few pixels on, still the same outline
     assert pi.check("cam0", moved, CAM) is not None
-    pi.reset()
-    assert pi.check("cam0", person, CAM) is None
+    elsewhere = _person(_scene(), u0=120)
+    assert pi.check("cam0", elsewhere, CAM) is None  # a new outline elsewhere: confirm first
+    pi.reset()  # armed again: the check before igniting has no history and does not wait
+    assert pi.check("cam0", person, CAM) is not None
     assert il.PersonInterlock(_model(), S, persist_frames=1).check("cam0", person, CAM) is not None
 
 
