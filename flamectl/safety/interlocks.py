@@ -21,8 +21,9 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   ground after a burn), while a person beside the flame is about as warm throughout and stays.
   With the camera's pose over the ground (:class:`PersonInterlock`, or ``T_ground_cam``), a blob is
   projected onto the ground: its range is where it meets the ground (where a person's feet are),
-  and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from there is a warm
-  patch of ground, not a standing person; :class:`PersonInterlock` also wants the outline to
+  and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from there and covers
+  less than :data:`PERSON_MIN_EXTENT_M` is a warm patch of ground, not a person standing,
+  crouching or lying there; :class:`PersonInterlock` also wants the outline to
   persist over consecutive frames. Without the pose the range comes from the blob's size
   (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
   it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
@@ -253,7 +254,13 @@ FRINGE_MAX_CORR = -0.5
 strongly (Pearson r of temperature against distance from the hot zone)."""
 PERSON_MIN_HEIGHT_M = 0.8
 """With the camera pose known, a blob seen whole (off the image border) that rises less than this
-from the ground at its foot point is a warm patch on the ground, not a standing person."""
+from the ground at its foot point, and ..."""
+PERSON_MIN_EXTENT_M = 0.5
+"""... covers less than this on the ground (its longest extent) is a warm patch on the ground: not
+a person standing, crouching or lying there."""
+CAMERA_HEIGHT_RANGE_M = (0.2, 2.5)
+"""The ground pose is trusted only with the camera this high above it (otherwise the base pose or
+the ground plane is wrong, and the blob's size decides, as without a pose)."""
 PERSIST_DILATE_PX = 4
 """A candidate persists when it overlaps the previous frame's candidates grown by this much (a
 walking person moves a few pixels between frames; a flicker of the plume does not come back)."""
@@ -314,11 +321,13 @@ def is_hot_fringe(
 @dataclass(frozen=True)
 class GroundFit:
     """A blob against the ground plane: ``foot_range_m`` (horizontal distance from the camera to
-    its nearest ground point, inf if no pixel looks below the horizon) and ``rise_m`` (how high
-    it reaches, as a vertical object standing there)."""
+    its nearest ground point, inf if no pixel looks below the horizon), ``rise_m`` (how high it
+    reaches, as a vertical object standing there) and ``extent_m`` (the diagonal of its ground
+    points' bounding box: its size if it lies on the ground)."""
 
     foot_range_m: float
     rise_m: float
+    extent_m: float
 
 
 def ground_fit(camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]) -> GroundFit:
@@ -331,12 +340,21 @@ def ground_fit(camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool
     horiz = np.hypot(d[:, 0], d[:, 1])
     below = d[:, 2] < -1e-9
     if not below.any():
-        return GroundFit(float("inf"), float("inf"))
+        return GroundFit(float("inf"), float("inf"), float("inf"))
     reach = -c[2] / d[below, 2]  # ray length to the ground
     foot = float(np.min(reach * horiz[below]))
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(horiz > 1e-9, c[2] + foot * d[:, 2] / horiz, np.inf)
-    return GroundFit(foot, float(np.max(z)))
+    if not below.all():
+        return GroundFit(foot, float("inf"), float("inf"))
+    g = c[:2] + reach[:, None] * d[below, :2]
+    extent = float(np.hypot(*(g.max(axis=0) - g.min(axis=0))))
+    return GroundFit(foot, float(np.max(z)), extent)
+
+
+def _trusted_ground(T_ground_cam: Array) -> bool:
+    lo, hi = CAMERA_HEIGHT_RANGE_M
+    return bool(lo <= float(np.asarray(T_ground_cam)[2, 3]) <= hi)
 
 
 def _touches_border(blob: NDArray[np.bool_]) -> bool:
@@ -360,8 +378,9 @@ def warm_blobs(
     of the pixels cooler than the band), with a sharp outline, and which are not the cooling band
     around a hotter zone (:func:`is_hot_fringe`) remain. With the camera pose (``T_ground_cam``:
     the camera in a frame whose z = 0 plane is the ground, z up) a blob's range is where it stands
-    on the ground, and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from the
-    ground is a warm patch of ground; without it the range comes from the blob's size.
+    on the ground, and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` and
+    covers less than :data:`PERSON_MIN_EXTENT_M` of ground is a warm patch (a person lying down
+    still counts); without it the range comes from the blob's size.
     """
     img = np.asarray(temp_K, dtype=np.float32)
     with np.errstate(invalid="ignore"):
@@ -412,11 +431,12 @@ def warm_blobs(
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))
         source = "size"
-        if T_ground_cam is not None:
+        if T_ground_cam is not None and _trusted_ground(T_ground_cam):
             fit = ground_fit(camera, T_ground_cam, blob)
             if np.isfinite(fit.foot_range_m):
-                if fit.rise_m < PERSON_MIN_HEIGHT_M and not _touches_border(blob):
-                    continue  # seen whole, and flat on the ground: not a standing person
+                flat = fit.rise_m < PERSON_MIN_HEIGHT_M and fit.extent_m < PERSON_MIN_EXTENT_M
+                if flat and not _touches_border(blob):
+                    continue  # seen whole, low and small on the ground: no person
                 rng, source = fit.foot_range_m, "ground"
         c = (float(cents[i, 0]), float(cents[i, 1]))
         out.append(WarmBlob(area, c, rng, mean, background, source, blob))

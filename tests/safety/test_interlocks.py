@@ -202,9 +202,10 @@ _T_GROUND_CAM = transform_from_rt(
 )
 
 
-def _render(person_at=None, patch_at=None) -> np.ndarray:
+def _render(person_at=None, patch_at=None, patch_r=0.15) -> np.ndarray:
     """Ray-cast a standing person (vertical cylinder r 0.22 m, 1.75 m, 306.5 K) and/or a warm
-    disc on the ground (r 0.25 m, 307 K) from :data:`_T_GROUND_CAM` into a 298 K scene."""
+    disc on the ground (radius ``patch_r`` m, 307 K) from :data:`_T_GROUND_CAM` into a 298 K
+    scene."""
     img = _scene()
     d = CAM.pixel_rays.reshape(-1, 3) @ _T_GROUND_CAM[:3, :3].T
     c = _T_GROUND_CAM[:3, 3]
@@ -213,7 +214,7 @@ def _render(person_at=None, patch_at=None) -> np.ndarray:
     t_ground = np.where(down, -c[2] / np.where(down, d[:, 2], -1.0), np.inf)
     if patch_at is not None:
         g = c[:2] + t_ground[:, None] * d[:, :2]
-        on = down & (np.hypot(g[:, 0] - patch_at[0], g[:, 1] - patch_at[1]) < 0.25)
+        on = down & (np.hypot(g[:, 0] - patch_at[0], g[:, 1] - patch_at[1]) < patch_r)
         flat[on] = 307.0
     if person_at is not None:
         p = np.asarray(person_at, float)
@@ -230,10 +231,21 @@ def _render(person_at=None, patch_at=None) -> np.ndarray:
 
 
 def test_with_the_camera_pose_a_warm_patch_on_the_ground_is_not_a_person() -> None:
-    img = _render(patch_at=(1.0, 0.0))
+    img = _render(patch_at=(0.7, 0.0))
     # by its size alone it would be a person-sized object within reach
     assert il.check_person("cam0", img, CAM, S) is not None
     assert il.check_person("cam0", img, CAM, S, T_ground_cam=_T_GROUND_CAM) is None
+    # a person-sized warm shape lying on the ground (someone lying there) still counts
+    lying = _render(patch_at=(1.0, 0.0), patch_r=0.45)
+    assert il.check_person("cam0", lying, CAM, S, T_ground_cam=_T_GROUND_CAM) is not None
+
+
+def test_an_implausible_ground_pose_is_not_trusted() -> None:
+    """A camera 5 cm above the 'ground' (a wrong base pose): sizes decide, as without a pose."""
+    img = _render(patch_at=(0.7, 0.0))
+    low = _T_GROUND_CAM.copy()
+    low[2, 3] = 0.05
+    assert il.check_person("cam0", img, CAM, S, T_ground_cam=low) is not None
 
 
 def test_with_the_camera_pose_a_standing_person_is_ranged_where_they_stand() -> None:
@@ -245,7 +257,7 @@ def test_with_the_camera_pose_a_standing_person_is_ranged_where_they_stand() -> 
     assert blob.range_from == "ground"
     assert abs(blob.range_m - (np.hypot(1.5, 0.2) - 0.22)) < 0.1
     # the same person beside a warm patch of ground is still seen
-    both = np.maximum(img, _render(patch_at=(1.0, -0.5)))
+    both = np.maximum(img, _render(patch_at=(0.7, -0.3)))
     assert il.check_person("cam0", both, CAM, S, T_ground_cam=_T_GROUND_CAM) is not None
 
 
