@@ -258,6 +258,10 @@ from the ground at its foot point, and ..."""
 PERSON_MIN_EXTENT_M = 0.5
 """... covers less than this on the ground (its longest extent) is a warm patch on the ground: not
 a person standing, crouching or lying there."""
+PERSON_MIN_STANDOFF_M = 0.3
+"""A standing person's feet are at least this far (horizontally) from a camera on the robot; a blob
+reaching the ground closer than that (under a downward-looking camera) is not ranged by the
+ground: its size decides, as without a pose."""
 CAMERA_HEIGHT_RANGE_M = (0.2, 2.5)
 """The ground pose is trusted only with the camera this high above it (otherwise the base pose or
 the ground plane is wrong, and the blob's size decides, as without a pose)."""
@@ -437,7 +441,8 @@ def warm_blobs(
                 flat = fit.rise_m < PERSON_MIN_HEIGHT_M and fit.extent_m < PERSON_MIN_EXTENT_M
                 if flat and not _touches_border(blob):
                     continue  # seen whole, low and small on the ground: no person
-                rng, source = fit.foot_range_m, "ground"
+                if fit.foot_range_m >= PERSON_MIN_STANDOFF_M:
+                    rng, source = fit.foot_range_m, "ground"
         c = (float(cents[i, 0]), float(cents[i, 1]))
         out.append(WarmBlob(area, c, rng, mean, background, source, blob))
     return out

@@ -240,6 +240,17 @@ def test_with_the_camera_pose_a_warm_patch_on_the_ground_is_not_a_person() -> No
     assert il.check_person("cam0", lying, CAM, S, T_ground_cam=_T_GROUND_CAM) is not None
 
 
+def test_a_blob_under_a_downward_camera_is_not_ranged_by_the_ground() -> None:
+    """Straight below the camera nobody can stand: such a blob keeps its size-based range (the
+    seed-99 trial-4 false stop "in cam1 at about 0.0 m" with the ground pose)."""
+    down = transform_from_rt(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.5])  # looking straight down
+    img = _scene()
+    img[0:65, 75:85] = 307.0  # a narrow warm streak from the border to the nadir
+    (blob,) = il.warm_blobs(img, CAM, S, T_ground_cam=down)
+    assert blob.range_from == "size"
+    assert il.check_person("cam1", img, CAM, S, T_ground_cam=down) is None
+
+
 def test_an_implausible_ground_pose_is_not_trusted() -> None:
     """A camera 5 cm above the 'ground' (a wrong base pose): sizes decide, as without a pose."""
     img = _render(patch_at=(0.7, 0.0))
