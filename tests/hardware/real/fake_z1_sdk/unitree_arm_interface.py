@@ -15,7 +15,8 @@ our reading of it:
   ``usleep``, so no other Python thread of the process runs meanwhile.
 - ``backToStart`` goes to the controller's ``startFlat`` pose ``[0, 0, -0.005, -0.074, 0, 0]``
   (z1_controller ``config/savedArmStates.csv``) and returns only when back in JOINTCTRL.
-- After ``loopOn`` z1_ctrl reports PASSIVE, the arm resting at ``startFlat``; only ``setArmCmd``
+- After ``loopOn`` z1_ctrl reports PASSIVE (its FSM is built with ``State_Passive`` first:
+  z1_controller ``main.cpp``), the arm resting at ``startFlat``; only ``setArmCmd``
   moves the joints in JOINTCTRL (after ``startTrack``, which sets ``track``); writing ``arm.q``
   commands nothing (the pybind11 attribute is not what the send loop reads in the current SDK).
 - ``_ctrlComp.armModel.forwardKinematics(q, 6)``: the controller's own model, written here as a
