@@ -57,6 +57,7 @@ class ControllerChecks:
     _lock: threading.RLock
     _commanded: Array | None
     _heads: dict[str, NDArray[np.bool_]]
+    _person: il.PersonInterlock
     _last_seq: dict[str, int]
     _prev_pose: tuple[float, Array] | None
     _hooks: list[Callable[[Any], None]]
@@ -140,7 +141,9 @@ class ControllerChecks:
             return trip
         for name, f in frames.items():
             cam = self.robot.thermal[name].intrinsics
-            trip = il.check_person(name, f.temp_K, cam, self.safety, self._heads.get(name))
+            trip = self._person.check(
+                name, f.temp_K, cam, self._heads.get(name), T_odom_body, T_meas
+            )
             if trip:
                 return trip
         return None

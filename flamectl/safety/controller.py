@@ -76,7 +76,7 @@ from flamectl.errors import HardwareError, LockoutError, SafetyError
 from flamectl.hardware.interfaces import Robot, ThermalFrame
 from flamectl.io.events import EventLog
 from flamectl.safety.checks import ControllerChecks, TripSignal
-from flamectl.safety.interlocks import RobotModel, Trip
+from flamectl.safety.interlocks import PersonInterlock, RobotModel, Trip
 from flamectl.safety.liveness import (
     NO_WATCHDOG_WARNING,
     SIM_WATCHDOG_TIMEOUT_S,
@@ -146,6 +146,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self.cameras = list(robot.thermal)
         intrinsics = {n: cam.intrinsics for n, cam in robot.thermal.items()}
         self.model = RobotModel(robot.extrinsics, intrinsics, safety)
+        self._person = PersonInterlock(self.model, safety)
         self.supervisor = Supervisor(safety, self.cameras)
         self._lock = threading.RLock()
         self._state = S.LOCKOUT if self.store.load().locked else S.IDLE
@@ -403,6 +404,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._commanded = T
         self._prev_pose = None
         self._masks, self._heads = {}, {}
+        self._person.reset()  # nothing persists from before this arming
         for n in self.cameras:
             cam, T_cn = self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T)
             self._masks[n] = probe_mask(cam, T_cn, self.safety)

@@ -173,7 +173,7 @@ class FakeCamera:
             for u, v in px[self._intr.in_image(px)]:
                 img[max(0, int(v) - 3) : int(v) + 4, max(0, int(u) - 3) : int(u) + 4] = 900.0
         if self.robot.world.person.get(self.name):
-            img[20:70, 10:40] = 307.0
+            img[0:70, 10:40] = 307.0  # standing: from the top of the view down
         in_ffc = clock.t < self.ffc_in_progress_until
         return ThermalFrame(
             img, clock.t, self.seq, ffc_in_progress=in_ffc, ffc_imminent=self.ffc_imminent
