@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -41,7 +41,8 @@ def _describe(kind: str, dev: Any, section: Any) -> str:
         h = dev.health()
         p = dev.pose()
         bits = ["E-stop ENGAGED" if h.estop_engaged else "E-stop released"]
-        bits.append("lease ok" if h.lease_ok else "NO LEASE")
+        read_only = bool(getattr(dev, "read_only", False))
+        bits.append("lease ok" if h.lease_ok else "read-only" if read_only else "NO LEASE")
         bits.append(f"pose ({p.x:.2f}, {p.y:.2f}, {np.degrees(p.yaw):.0f}°) in {p.frame}")
         return ", ".join(bits)
     if kind == "arm":
@@ -62,8 +63,12 @@ def _describe(kind: str, dev: Any, section: Any) -> str:
     return "opened"
 
 
-def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
-    """Open, probe and close every configured device (and load the calibration files)."""
+def probe_devices(config: Config, seed: int | None = None, full: bool = False) -> list[Probe]:
+    """Open, probe and close every configured device (and load the calibration files).
+
+    The base is opened read-only (no lease, no E-stop endpoint, no power) unless ``full``: then it
+    takes the lease and probes a stand + sit.
+    """
     from flamectl.hardware.registry import BackendContext, believed_extrinsics, make_world, resolve
 
     rows: list[Probe] = []
@@ -78,9 +83,10 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
         from flamectl.hardware.clock import WallClock
 
         clock = WallClock()
+    base_section = config.base if full else config.base.model_copy(update={"read_only": True})
     devices: list[tuple[str, str, Any]] = [
         ("torch", "torch", config.torch),
-        ("base", "base", config.base),
+        ("base", "base", base_section),
     ]
     devices += [("arm", "arm", config.arm)]
     devices += [(n, "thermal", getattr(config.cameras, n)) for n in ("cam0", "cam1")]
@@ -91,7 +97,10 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
         try:
             factory = resolve(kind, section.backend)
             dev = factory(section, BackendContext(config, clock, world, name))
-            rows.append(Probe(name, kind, section.backend, True, _describe(kind, dev, section)))
+            detail = _describe(kind, dev, section)
+            if full and kind == "base" and hasattr(dev, "probe_motion"):
+                detail += ", " + dev.probe_motion()
+            rows.append(Probe(name, kind, section.backend, True, detail))
         except Exception as err:
             msg = str(err) if isinstance(err, FlamectlError) else f"{type(err).__name__}: {err}"
             rows.append(
@@ -114,13 +123,23 @@ def probe_devices(config: Config, seed: int | None = None) -> list[Probe]:
 
 
 @app.command("check")
-def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
+def check(
+    config: ConfigOpt = None,
+    seed: SeedOpt = None,
+    full: Annotated[
+        bool,
+        typer.Option(
+            "--full", help="Also take the base's lease and probe a stand + sit (moves the robot)."
+        ),
+    ] = False,
+) -> None:
     """Open and probe every configured device; print device, backend, status and detail.
 
-    Exits 4 if any device is unavailable.
+    Read-only by default (the base: no lease, no E-stop endpoint, no power). Exits 4 if any device
+    is unavailable.
     """
     cfg = get_config(config)
-    rows = probe_devices(cfg, seed)
+    rows = probe_devices(cfg, seed, full=full)
     table = Table(title=f"devices of {cfg.name}", show_lines=False)
     for col in ("device", "kind", "backend", "status", "detail"):
         table.add_column(col, overflow="fold")

@@ -48,7 +48,7 @@ app.add_typer(config_cmd.app, name="config")
 
 def _register() -> None:
     """Command modules register here; each is a thin layer over library code."""
-    from flamectl.cli import calibrate, capture, flamefit, hw, report, torch, trial
+    from flamectl.cli import calibrate, capture, emulate, flamefit, hw, report, torch, trial
 
     app.add_typer(calibrate.app, name="calibrate")
     app.command("capture")(capture.capture)
@@ -57,6 +57,7 @@ def _register() -> None:
     app.command("report")(report.report)
     app.add_typer(hw.app, name="hw")
     app.add_typer(torch.app, name="torch")
+    app.add_typer(emulate.app, name="emulate")
 
 
 _register()

@@ -104,8 +104,32 @@ class BaseConfig(Section):
     credentials_file: ResolvedPath | None = None
     walk_timeout_s: float = Field(default=30.0, gt=0)
     max_speed_mps: float = Field(default=0.5, gt=0, le=1.6)
-    estop_timeout_s: float = Field(default=2.0, gt=0)
     # spot backend (flamectl/hardware/real/spot.py)
+    estop: Literal["operator", "own"] = Field(
+        default="operator",
+        description="operator: require the tablet's (or a dedicated) E-stop, never touch the "
+        "robot's E-stop configuration; own: add flamectl's endpoint to it",
+    )
+    estop_timeout_s: float = Field(
+        default=5.0,
+        ge=1.0,
+        le=60,
+        description="own endpoint: check-in timeout (vendor default 5 s)",
+    )
+    estop_checkin_interval_s: float = Field(
+        default=0.5, gt=0, le=5, description="own endpoint: check-in period"
+    )
+    port: int | None = Field(
+        default=None, ge=1, le=65535, description="robot API port (the emulator's; Spot: 443)"
+    )
+    certificate: ResolvedPath | None = Field(
+        default=None, description="CA certificate the robot's is signed by (the emulator's ca.pem)"
+    )
+    read_only: bool = Field(
+        default=False, description="open without lease, E-stop or power (hw check without --full)"
+    )
+    arrival_tolerance_m: float = Field(default=0.10, gt=0, le=1.0)
+    arrival_tolerance_rad: float = Field(default=0.10, gt=0, le=1.0)
     connect_timeout_s: float = Field(
         default=4.0, gt=0, le=60, description="reach / login / time sync"
     )

@@ -1,18 +1,37 @@
 """Boston Dynamics Spot through bosdyn-client (extra ``spot``: ``pip install 'flamectl[spot]'``).
 
 Opening (:func:`open_base`): reach the robot (robot-id, no login needed) → credentials → login →
-time sync → software E-stop endpoint with keep-alive → body lease with
-``LeaseKeepAlive``. The motors are powered on by the first :meth:`SpotBase.stand` (never by merely
-opening, so ``flamectl hw check`` does not power the robot), and powered off safely (sit, then cut)
-by :meth:`SpotBase.close`.
+time sync → E-stop → body lease with ``LeaseKeepAlive``. The motors are powered on by the first
+:meth:`SpotBase.stand` (never by merely opening), and powered off safely (sit, then cut) by
+:meth:`SpotBase.close` if flamectl powered them on.
+
+E-stop (``base.estop``): by default (``operator``) flamectl never touches the robot's E-stop
+configuration: it requires an operator E-stop (the tablet's, or a dedicated E-stop) to be configured
+and not engaged, as the vendor's arm examples do (spot-sdk ``python/examples/arm_simple/
+arm_simple.py``: ``assert not robot.is_estopped()``, "Please use an external E-Stop client").
+With ``estop: own`` flamectl registers its own endpoint *into* the active configuration
+(``EstopEndpoint.register``, leaving the other endpoints as they are), checks in every
+``estop_checkin_interval_s`` with the vendor's default RPC timeout (the endpoint timeout,
+``estop_timeout_s``, ≥ 5 s by default as in ``bosdyn/client/estop.py``) and deregisters it on close.
+``force_simple_setup()``, which replaces the whole configuration (the operator's E-stop included), is
+never called.
+
+Keep-alives are watched through their public hooks: ``EstopKeepAlive.status_queue`` (OK / ERROR /
+DISABLED per check-in) and ``LeaseKeepAlive(on_failure_callback=...)`` plus the lease wallet, which
+the SDK marks as not ours when the robot reports the lease taken.
+
+``base.read_only`` (what ``flamectl hw check`` uses unless ``--full``): reach, log in, sync time and
+read the state — no lease, no E-stop endpoint, no power.
+
+The emulator (``flamectl emulate spot``) is reached through ``base.port`` and ``base.certificate``:
+the SDK's ``update_secure_channel_port`` and ``create_standard_sdk(cert_resource_glob=...)``.
 
 Credentials never come from the config file: ``BOSDYN_CLIENT_USERNAME`` / ``BOSDYN_CLIENT_PASSWORD``
 (the SDK's variables), else ``base.credentials_file``, which must be readable by its owner only
 (``chmod 600``) and holds ``username: ...`` and ``password: ...`` lines. Secrets are never logged.
 
 Command building and feedback interpretation are pure functions (:func:`build_walk_command`,
-:func:`goal_in_odom`, :func:`walk_progress`, :func:`health_from_state`) on the SDK's real protobufs,
-so they are tested without a robot.
+:func:`goal_in_odom`, :func:`walk_progress`, :func:`health_from_state`) on the SDK's real protobufs.
 """
 
 from __future__ import annotations
@@ -162,8 +181,27 @@ def build_walk_command(
     return cmd
 
 
-def walk_progress(feedback: Any) -> tuple[bool, str | None]:
-    """Interpret a ``RobotCommandFeedbackResponse`` of a walk: (arrived, failure reason or None)."""
+@dataclass(frozen=True)
+class ArrivalTolerance:
+    """How close a stopped walk must end to its goal to count as arrived (m, rad)."""
+
+    position_m: float = 0.10
+    yaw_rad: float = 0.10
+
+
+def walk_progress(
+    feedback: Any,
+    remaining: tuple[float, float] | None = None,
+    tolerance: ArrivalTolerance = ArrivalTolerance(),
+) -> tuple[bool, str | None]:
+    """Interpret a ``RobotCommandFeedbackResponse`` of a walk: (arrived, failure reason or None).
+
+    Arrived = the trajectory is ``STATUS_STOPPED`` (whose deprecated alias is ``STATUS_AT_GOAL``),
+    the body settled, the final goal ``FINAL_GOAL_STATUS_ACHIEVABLE``, and the remaining
+    (distance m, |yaw| rad) to the goal — ``remaining``, from the robot state — within
+    ``tolerance``. ``STATUS_STOPPED`` alone also means "stopped short" (basic_command.proto), so a
+    stop that is blocked or short of the goal is a failure, not an arrival.
+    """
     from bosdyn.api import basic_command_pb2
 
     mobility = feedback.feedback.synchronized_feedback.mobility_command_feedback
@@ -172,10 +210,33 @@ def walk_progress(feedback: Any) -> tuple[bool, str | None]:
         return False, f"command no longer processing ({status.Status.Name(mobility.status)})"
     traj = mobility.se2_trajectory_feedback
     fb = basic_command_pb2.SE2TrajectoryCommand.Feedback
-    arrived = (
-        traj.status == fb.STATUS_AT_GOAL and traj.body_movement_status == fb.BODY_STATUS_SETTLED
+    if traj.status != fb.STATUS_STOPPED or traj.body_movement_status != fb.BODY_STATUS_SETTLED:
+        return False, None
+    short = (
+        ""
+        if remaining is None
+        else f" {remaining[0]:.2f} m / {math.degrees(remaining[1]):.0f}° short"
     )
-    return arrived, None
+    if traj.final_goal_status == fb.FINAL_GOAL_STATUS_BLOCKED:
+        return False, f"blocked: the robot stopped{short} of the goal (FINAL_GOAL_STATUS_BLOCKED)"
+    if traj.final_goal_status != fb.FINAL_GOAL_STATUS_ACHIEVABLE:
+        name = fb.FinalGoalStatus.Name(traj.final_goal_status)
+        return False, f"stopped{short} of the goal ({name})"
+    if remaining is None:
+        return False, "stopped, but the remaining pose error is unknown"
+    dist_m, yaw_rad = remaining
+    if dist_m > tolerance.position_m or yaw_rad > tolerance.yaw_rad:
+        return False, (
+            f"stopped{short} of the goal (tolerance {tolerance.position_m:.2f} m / "
+            f"{math.degrees(tolerance.yaw_rad):.0f}°)"
+        )
+    return True, None
+
+
+def remaining_to_goal(pose: Pose2D, goal_odom: tuple[float, float, float]) -> tuple[float, float]:
+    """(distance m, |yaw error| rad) from an odom pose to an odom goal."""
+    x, y, yaw = goal_odom
+    return math.hypot(x - pose.x, y - pose.y), abs(math.remainder(yaw - pose.yaw, 2 * math.pi))
 
 
 def T_from_se3(pose: Any) -> NDArray[np.float64]:
@@ -214,33 +275,64 @@ def health_from_state(
     )
 
 
-# -- keep-alives that remember their last success ----------------------------------------------
+# -- keep-alives watched through their public hooks ---------------------------------------------
 
 
-def _tracked_estop_keepalive(endpoint: Any, **kwargs: Any) -> Any:
-    from bosdyn.client.estop import EstopKeepAlive
+class EstopMonitor:
+    """Stamps every OK an ``EstopKeepAlive`` puts on its public ``status_queue`` (a thread).
 
-    class TrackedEstopKeepAlive(EstopKeepAlive):  # type: ignore[misc]
-        last_ok: float | None = None
+    ``last_ok`` is the monotonic time of the last successful check-in; ``last_error`` the last
+    ERROR/DISABLED message (DISABLED: the endpoint is gone, no further check-ins).
+    """
 
-        def _ok(self) -> None:
-            self.last_ok = time.monotonic()
-            super()._ok()
+    def __init__(self, keepalive: Any) -> None:
+        self.keepalive = keepalive
+        self.last_ok: float | None = None
+        self.last_error: str | None = None
+        self.disabled = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="spot-estop-monitor", daemon=True)
+        self._thread.start()
 
-    return TrackedEstopKeepAlive(endpoint, **kwargs)
+    def _run(self) -> None:
+        import queue
+
+        from bosdyn.client.estop import EstopKeepAlive
+
+        ok = EstopKeepAlive.KeepAliveStatus.OK
+        disabled = EstopKeepAlive.KeepAliveStatus.DISABLED
+        while not self._stop.is_set():
+            try:
+                status, msg = self.keepalive.status_queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if status == ok:
+                self.last_ok = time.monotonic()
+            else:
+                self.last_error = str(msg).splitlines()[0] if msg else str(status)
+                self.disabled = self.disabled or status == disabled
+
+    def mark_ok(self) -> None:
+        self.last_ok = time.monotonic()
+
+    def shutdown(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
 
 
-def _tracked_lease_keepalive(lease_client: Any, **kwargs: Any) -> Any:
-    from bosdyn.client.lease import LeaseKeepAlive
+class LeaseMonitor:
+    """Records ``LeaseKeepAlive``'s ``on_failure_callback`` (a failed RetainLease)."""
 
-    class TrackedLeaseKeepAlive(LeaseKeepAlive):  # type: ignore[misc]
-        last_ok: float | None = None
+    def __init__(self) -> None:
+        self.failures = 0
+        self.last_error: str | None = None
+        self.last_failure: float | None = None
 
-        def _ok(self) -> None:
-            self.last_ok = time.monotonic()
-            super()._ok()
-
-    return TrackedLeaseKeepAlive(lease_client, **kwargs)
+    def on_failure(self, err: BaseException) -> None:
+        self.failures += 1
+        self.last_failure = time.monotonic()
+        self.last_error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+        log.warning("Spot lease keep-alive failed: %s", self.last_error)
 
 
 # -- the backend -------------------------------------------------------------------------------
@@ -248,7 +340,11 @@ def _tracked_lease_keepalive(lease_client: Any, **kwargs: Any) -> Any:
 
 @dataclass
 class SpotClients:
-    """What :class:`SpotBase` talks to (real SDK objects, or test doubles)."""
+    """What :class:`SpotBase` talks to (real SDK objects, or test doubles).
+
+    ``estop_mode``: ``operator`` (an external E-stop guards the robot; flamectl holds no endpoint),
+    ``own`` (``estop_endpoint`` / ``estop_keepalive`` are flamectl's) or ``none`` (read-only).
+    """
 
     robot: Any
     command: Any
@@ -257,6 +353,9 @@ class SpotClients:
     estop_endpoint: Any = None
     estop_keepalive: Any = None
     lease_keepalive: Any = None
+    estop_monitor: Any = None
+    lease_monitor: Any = None
+    estop_mode: str = "operator"
 
 
 class SpotBase:
@@ -271,11 +370,20 @@ class SpotBase:
         self.rpc_timeout_s = float(getattr(section, "rpc_timeout_s", 2.0))
         self.lease_interval_s = float(getattr(section, "lease_interval_s", 1.0))
         self.power_off_on_close = bool(getattr(section, "power_off_on_close", True))
+        self.arrival = ArrivalTolerance(
+            float(getattr(section, "arrival_tolerance_m", 0.10)),
+            float(getattr(section, "arrival_tolerance_rad", 0.10)),
+        )
         self.feedback_period_s = 0.1
         self._walking = False
         self._powered_by_us = False
         self._closed = False
+        self._state_ok_at: float | None = None
         self._lock = threading.RLock()
+
+    @property
+    def read_only(self) -> bool:
+        return self.c.lease_keepalive is None
 
     # -- state ------------------------------------------------------------------------------
     def _call(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
@@ -284,13 +392,21 @@ class SpotBase:
         except HardwareError:
             raise
         except Exception as err:
-            msg = f"Spot {self.hostname}: {what} failed: {type(err).__name__}: {err}"
+            from bosdyn.client.exceptions import TimedOutError, UnableToConnectToRobotError
+
+            if isinstance(err, TimedOutError | UnableToConnectToRobotError):
+                msg = f"Spot {self.hostname}: no answer while {what} ({type(err).__name__}): comms lost?"
+            else:
+                first = str(err).splitlines()[0] if str(err) else ""
+                msg = f"Spot {self.hostname}: {what} failed: {type(err).__name__}: {first}"
             raise HardwareError(msg) from err
 
     def robot_state(self) -> Any:
-        return self._call(
+        st = self._call(
             "reading the robot state", self.c.state.get_robot_state, timeout=self.rpc_timeout_s
         )
+        self._state_ok_at = time.monotonic()
+        return st
 
     def frame_tree(self) -> Any:
         """The current ``FrameTreeSnapshot`` (odom, vision, body, flat_body, feet, ...)."""
@@ -314,27 +430,51 @@ class SpotBase:
         return pose2d_from_T(self.T_odom_body())
 
     def _keepalive_age_s(self) -> float:
-        last = getattr(self.c.estop_keepalive, "last_ok", None)
+        """Seconds since the E-stop guarding the robot was last known alive.
+
+        Own endpoint: since its keep-alive's last OK check-in. Operator E-stop: since the robot
+        state (whose ``estop_states`` the robot derives from the operator endpoint's own timeout)
+        was last read.
+        """
+        if self.c.estop_mode == "own":
+            mon = self.c.estop_monitor
+            last = None if mon is None or mon.disabled else mon.last_ok
+        else:
+            last = self._state_ok_at
         return math.inf if last is None else max(0.0, time.monotonic() - last)
 
     def _lease_ok(self) -> bool:
         ka = self.c.lease_keepalive
         if ka is None or not ka.is_alive():
             return False
+        mon = self.c.lease_monitor
+        if mon is not None and mon.failures:
+            return False
         try:
             ka.lease_wallet.get_lease()
         except Exception:
             return False
-        last = getattr(ka, "last_ok", None)
-        return last is not None and time.monotonic() - last < 3 * self.lease_interval_s + 1.0
+        return True
 
     def health(self) -> BaseHealth:
+        state = self.robot_state()
         return health_from_state(
-            self.robot_state(),
+            state,
             keepalive_age_s=self._keepalive_age_s(),
             lease_ok=self._lease_ok(),
             walking=self._walking,
         )
+
+    def motor_power_on(self) -> bool:
+        from bosdyn.api import robot_state_pb2
+
+        on = robot_state_pb2.PowerState.MOTOR_POWER_STATE_ON
+        return bool(self.robot_state().power_state.motor_power_state == on)
+
+    def _require_control(self, what: str) -> None:
+        if self.read_only:
+            msg = f"Spot {self.hostname}: opened read-only (no lease): cannot {what}"
+            raise HardwareError(msg)
 
     # -- motion -----------------------------------------------------------------------------
     def _ensure_powered(self) -> None:
@@ -342,26 +482,40 @@ class SpotBase:
         if self._call("reading the power state", robot.is_powered_on, timeout=self.rpc_timeout_s):
             return
         log.info("Spot %s: powering on the motors", self.hostname)
-        self._call("powering on", robot.power_on, timeout_sec=20)
+        self._call("powering on", robot.power_on, timeout_sec=20, update_frequency=10.0)
         self._powered_by_us = True
 
     def stand(self) -> None:
         from bosdyn.client.robot_command import blocking_stand
 
         with self._lock:
+            self._require_control("stand")
             self._ensure_powered()
-            self._call("standing up", blocking_stand, self.c.command, timeout_sec=10)
+            self._call(
+                "standing up", blocking_stand, self.c.command, timeout_sec=10, update_frequency=10.0
+            )
 
     def sit(self) -> None:
         from bosdyn.client.robot_command import blocking_sit
 
         with self._lock:
-            self._call("sitting down", blocking_sit, self.c.command, timeout_sec=10)
+            self._require_control("sit")
+            self._call(
+                "sitting down", blocking_sit, self.c.command, timeout_sec=10, update_frequency=10.0
+            )
+
+    def probe_motion(self) -> str:
+        """``hw check --full``: stand up, then sit down (powering on if needed)."""
+        t0 = time.monotonic()
+        self.stand()
+        self.sit()
+        return f"stand + sit ok ({time.monotonic() - t0:.1f} s)"
 
     def walk_to(self, goal: Pose2D, timeout_s: float | None = None) -> None:
         """Walk to an SE(2) goal (odom, or body: converted through the frame tree) and block."""
         timeout = self.walk_timeout_s if timeout_s is None else float(timeout_s)
         with self._lock:
+            self._require_control("walk")
             goal_odom = goal_in_odom(goal, self.frame_tree() if goal.frame != ODOM else None)
             converter = self._call(
                 "time sync",
@@ -398,10 +552,12 @@ class SpotBase:
                 cmd_id,
                 timeout=self.rpc_timeout_s,
             )
-            arrived, failure = walk_progress(fb)
+            remaining = remaining_to_goal(self.pose(), goal_odom)
+            arrived, failure = walk_progress(fb, remaining, self.arrival)
             if arrived:
                 return
             if failure is not None:
+                self._stop_quietly()
                 msg = f"Spot {self.hostname}: walk to {_fmt_goal(goal_odom)} failed: {failure}"
                 raise HardwareError(msg)
             if time.monotonic() >= deadline:
@@ -413,7 +569,7 @@ class SpotBase:
     def stop(self) -> None:
         from bosdyn.client.robot_command import RobotCommandBuilder
 
-        if self._closed:
+        if self._closed or self.read_only:
             return
         self._call(
             "stopping",
@@ -430,7 +586,7 @@ class SpotBase:
 
     # -- shutdown ---------------------------------------------------------------------------
     def close(self) -> None:
-        """Stop, power off safely (sit, then cut) if we powered on, return the lease, end the E-stop."""
+        """Stop, power off safely (sit, then cut) if we powered on, return the lease, end our E-stop."""
         with self._lock:
             if self._closed:
                 return
@@ -443,23 +599,13 @@ class SpotBase:
                         self.c.robot.power_off,
                         cut_immediately=False,
                         timeout_sec=20,
+                        update_frequency=10.0,
                     )
                 except HardwareError as err:
                     log.error("%s", err)
                     errors.append(err)
             self._closed = True
-            for name, fn in (
-                ("lease keep-alive", getattr(self.c.lease_keepalive, "shutdown", None)),
-                ("E-stop keep-alive", getattr(self.c.estop_keepalive, "shutdown", None)),
-                ("E-stop endpoint", getattr(self.c.estop_endpoint, "deregister", None)),
-                ("time sync", getattr(self.c.robot, "stop_time_sync", None)),
-            ):
-                if fn is None:
-                    continue
-                try:
-                    fn()
-                except Exception as err:
-                    log.warning("Spot %s: ending the %s failed: %s", self.hostname, name, err)
+            _release(self.c, self.hostname)
             if errors:
                 raise errors[0]
 
@@ -498,15 +644,74 @@ def _explain(err: BaseException, host: str, step: str) -> HardwareError:
             f"Spot at {host}: the body lease is held by another client (the tablet?); release it "
             "or set base.take_lease: true"
         )
+    elif isinstance(err, OSError) and step == "loading the robot certificate":
+        msg = f"Spot: base.certificate: {err}"
     else:
-        msg = f"Spot at {host}: {step} failed: {type(err).__name__}: {err}"
+        first = str(err).splitlines()[0] if str(err) else ""
+        msg = f"Spot at {host}: {step} failed: {type(err).__name__}: {first}"
     return HardwareError(msg)
 
 
+def check_operator_estop(
+    estop_client: Any, host: str, timeout: float, own_ids: tuple[str, ...] = ()
+) -> None:
+    """HardwareError unless an E-stop endpoint other than ours is configured and nothing is engaged.
+
+    The vendor's application examples refuse to run on an E-stopped robot and ask for an external
+    E-stop client (spot-sdk ``python/examples/arm_simple/arm_simple.py``); the robot's own state is
+    ``GetEstopSystemStatus`` (``estop.proto``): its stop level and each endpoint's.
+    """
+    from bosdyn.api import estop_pb2
+
+    status = estop_client.get_status(timeout=timeout)
+    others = [e for e in status.endpoints if e.endpoint.unique_id not in own_ids]
+    if not others:
+        msg = (
+            f"Spot at {host}: no operator E-stop is configured — run the tablet's E-stop (or a "
+            "dedicated E-stop) first; flamectl never replaces the robot's E-stop configuration "
+            "(base.estop: own adds flamectl's endpoint to it)"
+        )
+        raise HardwareError(msg)
+    if status.stop_level != estop_pb2.ESTOP_LEVEL_NONE:
+        engaged = [
+            e.endpoint.name or e.endpoint.unique_id
+            for e in status.endpoints
+            if e.stop_level != estop_pb2.ESTOP_LEVEL_NONE
+        ]
+        level = estop_pb2.EstopStopLevel.Name(status.stop_level)
+        who = ", ".join(engaged) if engaged else "the robot"
+        msg = f"Spot at {host}: the E-stop is engaged ({level} by {who}): release it first"
+        raise HardwareError(msg)
+
+
+def _register_own_estop(clients: SpotClients, estop_client: Any, section: Any) -> None:
+    """Add flamectl's endpoint to the active configuration and keep it checked in."""
+    from bosdyn.client.estop import EstopEndpoint, EstopKeepAlive
+
+    timeout_s = float(section.estop_timeout_s)
+    endpoint = EstopEndpoint(estop_client, "flamectl", timeout_s)
+    config = estop_client.get_config()
+    endpoint.register(config.unique_id)  # into the existing configuration, others kept
+    clients.estop_endpoint = endpoint
+    keepalive = EstopKeepAlive(
+        endpoint,
+        rpc_timeout_seconds=None,  # the vendor's default: as long as the endpoint's timeout
+        rpc_interval_seconds=float(getattr(section, "estop_checkin_interval_s", 0.5)),
+    )
+    clients.estop_keepalive = keepalive
+    clients.estop_monitor = EstopMonitor(keepalive)
+    keepalive.allow()  # raises if the check-in fails
+    clients.estop_monitor.mark_ok()
+
+
 def connect(section: Any) -> SpotClients:
-    """Log in, sync time, register the E-stop endpoint and take the lease (not powering on)."""
+    """Log in, sync time, check (or register) the E-stop and take the lease; never power on.
+
+    ``section.read_only``: stop after the time sync and an E-stop status read (no lease, no
+    endpoint).
+    """
     bosdyn = import_bosdyn()
-    from bosdyn.client.estop import EstopClient, EstopEndpoint
+    from bosdyn.client.estop import EstopClient
     from bosdyn.client.lease import LeaseClient
     from bosdyn.client.robot_command import RobotCommandClient
     from bosdyn.client.robot_id import RobotIdClient
@@ -514,11 +719,20 @@ def connect(section: Any) -> SpotClients:
 
     host = section.hostname
     timeout = float(getattr(section, "connect_timeout_s", 5.0))
-    step = "connecting"
+    read_only = bool(getattr(section, "read_only", False))
+    mode = "none" if read_only else str(getattr(section, "estop", "operator"))
+    cert = getattr(section, "certificate", None)
+    port = getattr(section, "port", None)
+    step = "loading the robot certificate"
     clients: SpotClients | None = None
     try:
-        sdk = bosdyn.create_standard_sdk("flamectl")
+        sdk = bosdyn.create_standard_sdk(
+            "flamectl", cert_resource_glob=None if cert is None else str(cert)
+        )
+        step = "connecting"
         robot = sdk.create_robot(host)
+        if port is not None:
+            robot.update_secure_channel_port(int(port))
         step = "reaching the robot"
         robot.ensure_client(RobotIdClient.default_service_name).get_id(timeout=timeout)
         creds = load_credentials(getattr(section, "credentials_file", None))
@@ -527,61 +741,70 @@ def connect(section: Any) -> SpotClients:
         del creds
         step = "time sync"
         robot.start_time_sync()
-        robot.time_sync.wait_for_sync(timeout_sec=timeout)
         clients = SpotClients(
             robot=robot,
-            command=robot.ensure_client(RobotCommandClient.default_service_name),
-            state=robot.ensure_client(RobotStateClient.default_service_name),
-            lease=robot.ensure_client(LeaseClient.default_service_name),
+            command=None,
+            state=None,
+            estop_mode=mode,
         )
-        step = "registering the E-stop endpoint"
+        robot.time_sync.wait_for_sync(timeout_sec=timeout)
+        clients.command = robot.ensure_client(RobotCommandClient.default_service_name)
+        clients.state = robot.ensure_client(RobotStateClient.default_service_name)
+        step = "reading the E-stop"
         estop_client = robot.ensure_client(EstopClient.default_service_name)
-        endpoint = EstopEndpoint(estop_client, "flamectl", float(section.estop_timeout_s))
-        endpoint.force_simple_setup()
-        clients.estop_endpoint = endpoint
-        keepalive = _tracked_estop_keepalive(
-            endpoint, rpc_timeout_seconds=min(timeout, float(section.estop_timeout_s))
-        )
-        clients.estop_keepalive = keepalive
-        keepalive.allow()  # raises if the check-in fails
-        keepalive.last_ok = time.monotonic()
+        if read_only:
+            return clients
+        if mode == "own":
+            step = "registering flamectl's E-stop endpoint"
+            _register_own_estop(clients, estop_client, section)
+            own = (clients.estop_endpoint.unique_id,)
+        else:
+            own = ()
+        step = "checking the E-stop"
+        check_operator_estop(estop_client, host, timeout, own)
         step = "taking the body lease"
+        clients.lease = robot.ensure_client(LeaseClient.default_service_name)
         if getattr(section, "take_lease", False):
             clients.lease.take(timeout=timeout)
         else:
             clients.lease.acquire(timeout=timeout)
-        clients.lease_keepalive = _tracked_lease_keepalive(
+        from bosdyn.client.lease import LeaseKeepAlive
+
+        clients.lease_monitor = LeaseMonitor()
+        clients.lease_keepalive = LeaseKeepAlive(
             clients.lease,
             must_acquire=True,
             return_at_exit=True,
             rpc_interval_seconds=float(getattr(section, "lease_interval_s", 1.0)),
+            on_failure_callback=clients.lease_monitor.on_failure,
         )
-        clients.lease_keepalive.last_ok = time.monotonic()
     except HardwareError:
-        _release(clients)
+        _release(clients, host)
         raise
     except Exception as err:
-        _release(clients)
+        _release(clients, host)
         raise _explain(err, host, step) from err
     return clients
 
 
-def _release(clients: SpotClients | None) -> None:
+def _release(clients: SpotClients | None, host: str = "spot") -> None:
+    """End what :func:`connect` started, newest first; never raises."""
     if clients is None:
         return
-    for obj, method in (
-        (clients.lease_keepalive, "shutdown"),
-        (clients.estop_keepalive, "shutdown"),
-        (clients.estop_endpoint, "deregister"),
-        (clients.robot, "stop_time_sync"),
-    ):
-        fn = getattr(obj, method, None) if obj is not None else None
+    steps: list[tuple[str, Any]] = [
+        ("lease keep-alive", getattr(clients.lease_keepalive, "shutdown", None)),
+        ("E-stop keep-alive", getattr(clients.estop_keepalive, "shutdown", None)),
+        ("E-stop monitor", getattr(clients.estop_monitor, "shutdown", None)),
+        ("E-stop endpoint", getattr(clients.estop_endpoint, "deregister", None)),
+        ("time sync", getattr(clients.robot, "stop_time_sync", None)),
+    ]
+    for name, fn in steps:
         if fn is None:
             continue
         try:
             fn()
-        except Exception:
-            log.debug("releasing %s failed", method, exc_info=True)
+        except Exception as err:
+            log.warning("Spot %s: ending the %s failed: %s", host, name, err)
 
 
 def open_base(section: Any, ctx: Any) -> SpotBase:

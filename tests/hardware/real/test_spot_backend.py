@@ -67,7 +67,10 @@ def _state(snapshot=None, vx: float = 0.0, estopped: bool = False) -> robot_stat
 
 
 def _feedback(
-    traj_status: int, body: int = TRAJ_FB.BODY_STATUS_MOVING, cmd_status: int | None = None
+    traj_status: int,
+    body: int = TRAJ_FB.BODY_STATUS_MOVING,
+    cmd_status: int | None = None,
+    final: int = TRAJ_FB.FINAL_GOAL_STATUS_ACHIEVABLE,
 ):
     fb = robot_command_pb2.RobotCommandFeedbackResponse()
     mob = fb.feedback.synchronized_feedback.mobility_command_feedback
@@ -78,6 +81,7 @@ def _feedback(
     )
     mob.se2_trajectory_feedback.status = traj_status
     mob.se2_trajectory_feedback.body_movement_status = body
+    mob.se2_trajectory_feedback.final_goal_status = final
     return fb
 
 
@@ -128,21 +132,40 @@ def test_goal_in_body_is_converted_through_the_frame_tree() -> None:
 
 
 def test_walk_progress_reads_the_feedback() -> None:
-    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL)) == (False, None)
-    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_MOVING)) == (
-        False,
-        None,
-    )
-    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_SETTLED)) == (
-        True,
-        None,
-    )
+    at_goal = (0.01, 0.01)
+    assert spot.walk_progress(_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL), at_goal) == (False, None)
+    moving = _feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_MOVING)
+    assert spot.walk_progress(moving, at_goal) == (False, None)
+    settled = _feedback(TRAJ_FB.STATUS_STOPPED, TRAJ_FB.BODY_STATUS_SETTLED)
+    assert spot.walk_progress(settled, at_goal) == (True, None)
     overridden = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_COMMAND_OVERRIDDEN
     arrived, failure = spot.walk_progress(
-        _feedback(TRAJ_FB.STATUS_GOING_TO_GOAL, cmd_status=overridden)
+        _feedback(TRAJ_FB.STATUS_GOING_TO_GOAL, cmd_status=overridden), at_goal
     )
     assert not arrived
     assert "STATUS_COMMAND_OVERRIDDEN" in failure
+
+
+def test_a_blocked_or_short_stop_is_not_arrived() -> None:
+    """STATUS_AT_GOAL is STATUS_STOPPED, which also means "stopped short" (issue #18)."""
+    blocked = _feedback(
+        TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_SETTLED, final=TRAJ_FB.FINAL_GOAL_STATUS_BLOCKED
+    )
+    arrived, failure = spot.walk_progress(blocked, (0.8, 0.0))
+    assert not arrived
+    assert "blocked" in failure and "0.80 m" in failure
+    # achievable, but the body stopped 0.4 m away: not arrived either
+    short = _feedback(TRAJ_FB.STATUS_STOPPED, TRAJ_FB.BODY_STATUS_SETTLED)
+    arrived, failure = spot.walk_progress(short, (0.4, 0.0))
+    assert not arrived and "0.40 m" in failure
+    arrived, failure = spot.walk_progress(short, (0.0, 0.5))  # facing the wrong way
+    assert not arrived and "29°" in failure
+    unknown = _feedback(
+        TRAJ_FB.STATUS_STOPPED, TRAJ_FB.BODY_STATUS_SETTLED, final=TRAJ_FB.FINAL_GOAL_STATUS_UNKNOWN
+    )
+    assert not spot.walk_progress(unknown, (0.0, 0.0))[0]
+    tol = spot.ArrivalTolerance(position_m=0.5, yaw_rad=0.6)
+    assert spot.walk_progress(short, (0.4, 0.5), tol) == (True, None)
 
 
 def test_health_and_pose_from_robot_state() -> None:
@@ -220,11 +243,13 @@ class FakeRobot:
     def is_powered_on(self, timeout: float | None = None) -> bool:
         return self.powered
 
-    def power_on(self, timeout_sec: float = 20) -> None:
+    def power_on(self, timeout_sec: float = 20, update_frequency: float = 1.0) -> None:
         self.calls.append("power_on")
         self.powered = True
 
-    def power_off(self, cut_immediately: bool = False, timeout_sec: float = 20) -> None:
+    def power_off(
+        self, cut_immediately: bool = False, timeout_sec: float = 20, update_frequency: float = 1.0
+    ) -> None:
         self.calls.append(f"power_off(cut_immediately={cut_immediately})")
 
     def stop_time_sync(self) -> None:
@@ -244,10 +269,18 @@ class FakeKeepAlive:
         self.log.append(f"{self.name}.shutdown")
 
 
-def _base(feedback: list[Any], walk_timeout_s: float = 5.0):
+def _base(feedback: list[Any], walk_timeout_s: float = 5.0, end_pose=None):
+    """A SpotBase on fakes; once the feedback is used up the body is at ``end_pose`` (x, y, yaw)."""
     robot = FakeRobot()
     cmd = FakeCommandClient(feedback)
-    state = SimpleNamespace(get_robot_state=lambda timeout=None: _state())
+
+    def get_robot_state(timeout=None):
+        if end_pose is not None and len(cmd.feedback) <= 1 and cmd.commands:
+            x, y, yaw = end_pose
+            return _state(_snapshot(x=x, y=y, yaw=yaw))
+        return _state()
+
+    state = SimpleNamespace(get_robot_state=get_robot_state)
     clients = spot.SpotClients(
         robot=robot,
         command=cmd,
@@ -269,7 +302,7 @@ def test_walk_to_body_goal_sends_odom_command_and_blocks_until_settled() -> None
         _feedback(TRAJ_FB.STATUS_NEAR_GOAL),
         _feedback(TRAJ_FB.STATUS_AT_GOAL, TRAJ_FB.BODY_STATUS_SETTLED),
     ]
-    base, _, cmd = _base(fb)
+    base, _, cmd = _base(fb, end_pose=(2.0, 2.0, math.pi / 2))
     assert isinstance(base, Base)
     t0 = time.time()
     base.walk_to(Pose2D(1.0, 0.0, 0.0, "body"))
