@@ -185,7 +185,7 @@ class Command:
     traj: int = TRAJ.STATUS_IN_PROGRESS
     final_goal: int = TRAJ.FINAL_GOAL_STATUS_IN_PROGRESS
     settled_since: float | None = None
-    request: Any = None
+    done: bool = False
 
 
 @dataclass
@@ -345,9 +345,11 @@ class RobotModel:
             self.standing = True
         elif cmd.kind in ("sit", "safe_power_off") and now - cmd.t0 >= TRANSITION_S:
             self.standing = False
-            if cmd.kind == "safe_power_off" and self.motor == POWER.STATE_ON:
-                self.motor = POWER.STATE_OFF
-                self.note("safe power off: motors off")
+            if cmd.kind == "safe_power_off" and not cmd.done:
+                cmd.done = True  # once: a later power-on is not undone by it
+                if self.motor == POWER.STATE_ON:
+                    self.motor = POWER.STATE_OFF
+                    self.note("safe power off: motors off")
         elif cmd.kind == "trajectory":
             self._walk(cmd, dt, now)
 

@@ -571,6 +571,11 @@ class SpotBase:
 
         if self._closed or self.read_only:
             return
+        if not self._lease_ok():
+            # someone else holds the robot now (the tablet took it): our stop would be refused,
+            # and the robot obeys its new holder
+            log.warning("Spot %s: lease lost, not sending stop", self.hostname)
+            return
         self._call(
             "stopping",
             self.c.command.robot_command,
@@ -655,7 +660,10 @@ def _explain(err: BaseException, host: str, step: str) -> HardwareError:
 def check_operator_estop(
     estop_client: Any, host: str, timeout: float, own_ids: tuple[str, ...] = ()
 ) -> None:
-    """HardwareError unless an E-stop endpoint other than ours is configured and nothing is engaged.
+    """HardwareError unless an E-stop guards the robot and nothing is engaged.
+
+    Without an endpoint of ours (``own_ids`` empty) another one — the operator's — must be
+    configured; with ours, ours is the E-stop (as the vendor's ``estop_nogui`` example is).
 
     The vendor's application examples refuse to run on an E-stopped robot and ask for an external
     E-stop client (spot-sdk ``python/examples/arm_simple/arm_simple.py``); the robot's own state is
@@ -665,7 +673,7 @@ def check_operator_estop(
 
     status = estop_client.get_status(timeout=timeout)
     others = [e for e in status.endpoints if e.endpoint.unique_id not in own_ids]
-    if not others:
+    if not others and not own_ids:
         msg = (
             f"Spot at {host}: no operator E-stop is configured — run the tablet's E-stop (or a "
             "dedicated E-stop) first; flamectl never replaces the robot's E-stop configuration "
