@@ -76,6 +76,10 @@ class ThermalCameraConfig(Section):
     ffc_stall_s: float = Field(
         default=0.5, gt=0, le=2.0, description="identical frames for this long = FFC in progress"
     )
+    tlinear: Literal["check", "set"] = Field(
+        default="check",
+        description="check: refuse a camera whose TLinear scale is not low_gain's; set: write it",
+    )
 
 
 class RgbdCameraConfig(Section):

@@ -5,8 +5,27 @@ Capture: ``cv2.VideoCapture(device, cv2.CAP_V4L2)``, then **first** request the 
 in the other order OpenCV converts to 8-bit BGR and the radiometric counts are lost. Frames are then
 (120, 160) uint16 (or a flat byte buffer, which is reinterpreted).
 
-Counts → Kelvin: TLinear radiometric output, 0.01 K per count in high gain, 0.1 K per count in low
-gain (``cameras.camN.low_gain``).
+Counts → Kelvin: TLinear radiometric output at the resolution the camera itself reports. TLinear
+enable, resolution (0.1 or 0.01 K per count) and auto-resolution are RAD-module settings separate
+from the gain mode, so at open flamectl reads them over the PureThermal RAD extension unit (and, with
+``cameras.camN.tlinear: set``, writes TLinear on, auto-resolution off and the resolution the config
+implies — 0.1 K with ``low_gain``, else 0.01 K — then reads them back). It refuses to open a camera
+whose TLinear is off, auto-ranging, or at a scale that disagrees with the config's (a silent 10×
+temperature error otherwise): one line naming the camera and the setting.
+
+The Lepton SDK command ids are ``LEPTON_RAD.h``'s (``LEP_CID_RAD_TLINEAR_ENABLE_STATE`` = RAD base +
+0xC0, ``..._RESOLUTION`` + 0xC4, ``..._AUTO_RESOLUTION`` + 0xC8; ``LEP_RAD_RESOLUTION_0_1`` = 0,
+``LEP_RAD_RESOLUTION_0_01`` = 1; 32-bit enums). The PureThermal firmware maps a UVC extension unit
+per SDK module (``purethermal1-firmware`` ``Inc/usbd_uvc.h`` ``VC_TERMINAL_ID``: AGC 3, OEM 4, RAD 5,
+SYS 6, VID 7; controls above 31 also on unit + 0x10, ``WINDOWS_MAX_CONTROLS``) and a control selector
+``cs`` to the SDK command ``module base + ((cs - 1) << 2)`` (``Src/usbd_uvc_if.c`` /
+``Src/usbd_uvc_lepton_xu.c`` ``VC_LEP_GetAttribute``; GetThermal computes ``cs`` the same way).
+
+Blocking reads: ``cv2.VideoCapture.read`` runs in the grabber thread only. OpenCV's Python binding
+releases the GIL around every wrapped call (``modules/python/src2/cv2_util.hpp``: ``ERRWRAP2`` holds
+a ``PyAllowThreads``), so a read stuck in the V4L2 driver stalls that thread alone: :meth:`read`
+waits on a condition with its timeout and raises; :meth:`close` abandons a grabber that does not
+return.
 
 Flat-field correction: the Lepton's shutter closes for an automatic FFC roughly every 3 minutes and
 the stream freezes (identical frames) or stops for about a second. A grabber thread reads frames
@@ -25,10 +44,12 @@ import contextlib
 import ctypes
 import fcntl
 import logging
+import math
 import os
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -49,15 +70,33 @@ K_PER_COUNT_LOW_GAIN = 0.1
 FFC_STATE_IMMINENT = 1
 FFC_STATE_IN_PROGRESS = 2
 
-# PureThermal UVC extension unit for the Lepton SYS module; run commands write one byte.
+# PureThermal UVC extension units per Lepton SDK module; run commands write one byte.
+PT_XU_RAD = 5
 PT_XU_SYS = 6
+PT_XU_SECOND_OFFSET = 0x10  # the same module's controls above WINDOWS_MAX_CONTROLS
+WINDOWS_MAX_CONTROLS = 31
 LEP_CID_SYS_RUN_FFC = 0x0242
+LEP_RAD_MODULE_BASE = 0x4E00  # 0x0E00 with the SDK's OEM bit
+LEP_CID_RAD_TLINEAR_ENABLE_STATE = LEP_RAD_MODULE_BASE + 0x00C0
+LEP_CID_RAD_TLINEAR_RESOLUTION = LEP_RAD_MODULE_BASE + 0x00C4
+LEP_CID_RAD_TLINEAR_AUTO_RESOLUTION = LEP_RAD_MODULE_BASE + 0x00C8
+LEP_RAD_RESOLUTION_0_1 = 0
+LEP_RAD_RESOLUTION_0_01 = 1
+RESOLUTION_K = {LEP_RAD_RESOLUTION_0_1: 0.1, LEP_RAD_RESOLUTION_0_01: 0.01}
 UVC_SET_CUR = 0x01
+UVC_GET_CUR = 0x81
 
 
-def counts_to_kelvin(counts: NDArray[np.uint16], low_gain: bool = False) -> NDArray[np.float32]:
-    """TLinear counts → Kelvin: 0.01 K per count (high gain) or 0.1 K per count (low gain)."""
-    scale = K_PER_COUNT_LOW_GAIN if low_gain else K_PER_COUNT_HIGH_GAIN
+def expected_scale_K(low_gain: bool) -> float:
+    """The Kelvin per count the config implies: 0.1 in low gain, else 0.01."""
+    return K_PER_COUNT_LOW_GAIN if low_gain else K_PER_COUNT_HIGH_GAIN
+
+
+def counts_to_kelvin(
+    counts: NDArray[np.uint16], low_gain: bool = False, scale_K: float | None = None
+) -> NDArray[np.float32]:
+    """TLinear counts → Kelvin at ``scale_K`` per count (default: the gain mode's usual one)."""
+    scale = expected_scale_K(low_gain) if scale_K is None else scale_K
     return (np.asarray(counts, dtype=np.float32) * np.float32(scale)).astype(np.float32)
 
 
@@ -143,7 +182,7 @@ UVCIOC_CTRL_QUERY = _iowr("u", 0x21, ctypes.sizeof(_UvcXuControlQuery))
 
 
 def lepton_run_command(
-    device: str, command_id: int, unit: int = PT_XU_SYS, ioctl: Callable[..., Any] = fcntl.ioctl
+    device: str, command_id: int, unit: int = PT_XU_SYS, ioctl: Callable[..., Any] | None = None
 ) -> None:
     """Run a Lepton SDK command through the PureThermal extension unit (as GetThermal does)."""
     selector = ((command_id & 0x00FF) >> 2) + 1
@@ -151,18 +190,125 @@ def lepton_run_command(
     query = _UvcXuControlQuery(
         unit, selector, UVC_SET_CUR, 1, ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8))
     )
+    with _control_fd(device) as fd:
+        try:
+            (ioctl or fcntl.ioctl)(fd, UVCIOC_CTRL_QUERY, query)
+        except OSError as err:
+            msg = f"Lepton {device}: command 0x{command_id:04x} refused ({err.strerror}; PureThermal firmware?)"
+            raise HardwareError(msg) from err
+
+
+@contextlib.contextmanager
+def _control_fd(device: str) -> Any:
     try:
         fd = os.open(device, os.O_RDWR)
     except OSError as err:
         msg = f"Lepton {device}: cannot open for control: {err.strerror}"
         raise HardwareError(msg) from err
     try:
-        ioctl(fd, UVCIOC_CTRL_QUERY, query)
-    except OSError as err:
-        msg = f"Lepton {device}: command 0x{command_id:04x} refused ({err.strerror}; PureThermal firmware?)"
-        raise HardwareError(msg) from err
+        yield fd
     finally:
         os.close(fd)
+
+
+def _xu_addresses(command_id: int, unit: int) -> list[tuple[int, int]]:
+    """(unit, selector) pairs that reach an SDK attribute: the module's unit, then its second one."""
+    selector = ((command_id & 0x00FF) >> 2) + 1
+    out = [(unit, selector)]
+    if selector > WINDOWS_MAX_CONTROLS:
+        out.append((unit + PT_XU_SECOND_OFFSET, selector - WINDOWS_MAX_CONTROLS))
+    return out
+
+
+def _xu_attribute(
+    device: str,
+    command_id: int,
+    unit: int,
+    query_code: int,
+    value: int | None = None,
+    ioctl: Callable[..., Any] | None = None,
+) -> int:
+    """GET_CUR (``value`` None) or SET_CUR of a 32-bit Lepton SDK attribute; returns its value."""
+    buf = (ctypes.c_uint8 * 4)(*(int(value or 0) & 0xFFFFFFFF).to_bytes(4, "little"))
+    errors: list[str] = []
+    with _control_fd(device) as fd:
+        for xu, selector in _xu_addresses(command_id, unit):
+            query = _UvcXuControlQuery(
+                xu, selector, query_code, 4, ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8))
+            )
+            try:
+                (ioctl or fcntl.ioctl)(fd, UVCIOC_CTRL_QUERY, query)
+            except OSError as err:
+                errors.append(f"unit {xu} control {selector}: {err.strerror}")
+                continue
+            return int.from_bytes(bytes(buf), "little")
+    what = "read" if query_code == UVC_GET_CUR else "write"
+    msg = (
+        f"Lepton {device}: cannot {what} SDK attribute 0x{command_id:04x} "
+        f"({'; '.join(errors)}; PureThermal firmware with the RAD extension unit?)"
+    )
+    raise HardwareError(msg)
+
+
+@dataclass(frozen=True)
+class TLinearState:
+    """The RAD module's TLinear settings as the camera reports them."""
+
+    enabled: bool
+    resolution_K: float  # Kelvin per count
+    auto_resolution: bool
+
+
+def read_tlinear(device: str, ioctl: Callable[..., Any] | None = None) -> TLinearState:
+    """TLinear enable, resolution and auto-resolution, read over the RAD extension unit."""
+
+    def get(cid: int) -> int:
+        return _xu_attribute(device, cid, PT_XU_RAD, UVC_GET_CUR, ioctl=ioctl)
+
+    res = get(LEP_CID_RAD_TLINEAR_RESOLUTION)
+    if res not in RESOLUTION_K:
+        msg = f"Lepton {device}: unknown TLinear resolution code {res}"
+        raise HardwareError(msg)
+    return TLinearState(
+        enabled=get(LEP_CID_RAD_TLINEAR_ENABLE_STATE) == 1,
+        resolution_K=RESOLUTION_K[res],
+        auto_resolution=get(LEP_CID_RAD_TLINEAR_AUTO_RESOLUTION) == 1,
+    )
+
+
+def set_tlinear(
+    device: str, resolution_K: float, ioctl: Callable[..., Any] | None = None
+) -> TLinearState:
+    """TLinear on, auto-resolution off, ``resolution_K`` per count; returns what the camera reads back."""
+    code = {v: k for k, v in RESOLUTION_K.items()}.get(resolution_K)
+    if code is None:
+        msg = f"Lepton {device}: TLinear resolution must be 0.1 or 0.01 K, not {resolution_K:g}"
+        raise HardwareError(msg)
+    for cid, value in (
+        (LEP_CID_RAD_TLINEAR_ENABLE_STATE, 1),
+        (LEP_CID_RAD_TLINEAR_AUTO_RESOLUTION, 0),
+        (LEP_CID_RAD_TLINEAR_RESOLUTION, code),
+    ):
+        _xu_attribute(device, cid, PT_XU_RAD, UVC_SET_CUR, value, ioctl=ioctl)
+    return read_tlinear(device, ioctl)
+
+
+def check_tlinear(state: TLinearState, expected_K: float, where: str, setting: str) -> None:
+    """HardwareError (one line) unless the camera's counts are Kelvin at ``expected_K`` per count."""
+    fix = f"set {setting}.tlinear: set, or configure the camera"
+    if not state.enabled:
+        msg = f"{where}: TLinear is off, the counts are not Kelvin ({fix})"
+        raise HardwareError(msg)
+    if state.auto_resolution:
+        msg = f"{where}: TLinear auto-resolution is on, the scale could change mid-stream ({fix})"
+        raise HardwareError(msg)
+    if not math.isclose(state.resolution_K, expected_K):
+        msg = (
+            f"{where}: the camera's TLinear resolution is {state.resolution_K:g} K per count but "
+            f"the config's scale is {expected_K:g} K ({setting}.low_gain): refusing to record "
+            f"{state.resolution_K / expected_K:g}x wrong temperatures ({fix})"
+        )
+        raise HardwareError(msg)
 
 
 def open_v4l2_y16(device: str) -> Any:
@@ -206,6 +352,7 @@ class LeptonCamera:
         *,
         device: str = "",
         low_gain: bool = False,
+        scale_K: float | None = None,
         telemetry: str = "off",
         ffc_stall_s: float = 0.5,
         ffc_duration_s: float = 1.0,
@@ -217,6 +364,8 @@ class LeptonCamera:
         self._cap = capture
         self._intrinsics = intrinsics
         self.low_gain = low_gain
+        #: Kelvin per count: the camera's TLinear resolution (read at open), else the gain's usual
+        self.scale_K = expected_scale_K(low_gain) if scale_K is None else float(scale_K)
         self.telemetry = telemetry
         self.ffc_duration_s = ffc_duration_s
         self._now = clock
@@ -284,7 +433,7 @@ class LeptonCamera:
             self._seq += 1
             seq = telemetry_frame_counter(row_a) if row_a is not None else self._seq
             self._latest = ThermalFrame(
-                temp_K=counts_to_kelvin(counts, self.low_gain),
+                temp_K=counts_to_kelvin(counts, scale_K=self.scale_K),
                 t=t,
                 seq=seq,
                 ffc_in_progress=bool(stalled),
@@ -357,6 +506,12 @@ def open_thermal(section: Any, ctx: Any) -> LeptonCamera:
     if calib.camera is None:
         msg = f"Lepton {name}: {section.calibration} has no camera block (K, dist, width, height)"
         raise HardwareError(msg)
+    expected = expected_scale_K(bool(section.low_gain))
+    if getattr(section, "tlinear", "check") == "set":
+        state = set_tlinear(device, expected)
+    else:
+        state = read_tlinear(device)
+    check_tlinear(state, expected, f"Lepton {name} ({device})", f"cameras.{name}")
     cap = open_v4l2_y16(device)
     clock = getattr(getattr(ctx, "clock", None), "now", time.monotonic)
     cam = LeptonCamera(
@@ -365,6 +520,7 @@ def open_thermal(section: Any, ctx: Any) -> LeptonCamera:
         calib.camera,
         device=device,
         low_gain=section.low_gain,
+        scale_K=state.resolution_K,
         telemetry=getattr(section, "telemetry", "off"),
         ffc_stall_s=getattr(section, "ffc_stall_s", 0.5),
         clock=clock,

@@ -239,3 +239,119 @@ def test_missing_device_is_one_line_before_opencv_is_touched(tmp_path: Path) -> 
     assert time.monotonic() - t0 < 0.5
     with pytest.raises(HardwareError, match="needs 'device'"):
         lepton.open_thermal(SimpleNamespace(device=None), SimpleNamespace(name="cam1"))
+
+
+# -- TLinear over the RAD extension unit --------------------------------------------------------
+
+
+class FakePureThermal:
+    """The PureThermal firmware's RAD extension unit behind Linux's ``UVCIOC_CTRL_QUERY`` ioctl.
+
+    As ``purethermal1-firmware`` ``Src/usbd_uvc_lepton_xu.c`` does: control selector ``cs`` of unit
+    5 (RAD) is SDK command ``RAD base + ((cs - 1) << 2)``; unit 5 + 0x10 starts
+    ``WINDOWS_MAX_CONTROLS`` (31) controls later; TLinear attributes are 4-byte little-endian enums
+    (``getAttributeLen_RAD``). ``unit5_controls``: how many controls unit 5 declares (47 or 48 in
+    the firmware's descriptors — so TLinear, at cs 49-51, is reachable only through the second unit
+    there, and a driver refuses the first with ENOENT).
+    """
+
+    def __init__(self, enabled: int = 1, resolution: int = 1, auto: int = 0, unit5_controls=48):
+        self.attrs = {0xC0: enabled, 0xC4: resolution, 0xC8: auto}
+        self.unit5_controls = unit5_controls
+        self.log: list[tuple[int, int, int]] = []
+
+    def __call__(self, fd: int, request: int, query) -> int:
+        import errno
+
+        assert request == lepton.UVCIOC_CTRL_QUERY
+        self.log.append((query.unit, query.selector, query.query))
+        if query.unit == 5 and query.selector <= self.unit5_controls:
+            offset = (query.selector - 1) << 2
+        elif query.unit == 5 + 0x10:
+            offset = (query.selector - 1 + 31) << 2
+        else:
+            raise OSError(errno.ENOENT, "No such file or directory")
+        if offset not in self.attrs or query.size != 4:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        if query.query == lepton.UVC_GET_CUR:
+            for i, b in enumerate(self.attrs[offset].to_bytes(4, "little")):
+                query.data[i] = b
+        elif query.query == lepton.UVC_SET_CUR:
+            self.attrs[offset] = int.from_bytes(bytes(query.data[i] for i in range(4)), "little")
+        else:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return 0
+
+
+@pytest.fixture
+def device_node(tmp_path: Path) -> str:
+    dev = tmp_path / "video0"
+    dev.write_bytes(b"")
+    return str(dev)
+
+
+def test_tlinear_is_read_over_the_rad_unit(device_node: str) -> None:
+    fake = FakePureThermal(resolution=0)
+    st = lepton.read_tlinear(device_node, ioctl=fake)
+    assert st == lepton.TLinearState(enabled=True, resolution_K=0.1, auto_resolution=False)
+    # the first unit knows 48 controls: TLinear came through the second unit (0x15, cs 18-20)
+    assert (0x15, 18, lepton.UVC_GET_CUR) in fake.log and (5, 49, lepton.UVC_GET_CUR) in fake.log
+    wide = FakePureThermal(unit5_controls=64)
+    assert lepton.read_tlinear(device_node, ioctl=wide).resolution_K == 0.01
+    assert all(unit == 5 for unit, _, _ in wide.log)
+
+
+def test_tlinear_set_writes_then_reads_back(device_node: str) -> None:
+    fake = FakePureThermal(enabled=0, resolution=0, auto=1)
+    st = lepton.set_tlinear(device_node, 0.01, ioctl=fake)
+    assert st == lepton.TLinearState(enabled=True, resolution_K=0.01, auto_resolution=False)
+    assert fake.attrs == {0xC0: 1, 0xC4: 1, 0xC8: 0}
+
+
+def _open_with(
+    monkeypatch: pytest.MonkeyPatch, device_node: str, fake: FakePureThermal, **section
+) -> lepton.LeptonCamera:
+    import fcntl
+
+    repo = Path(__file__).resolve().parents[3]
+    monkeypatch.setattr(fcntl, "ioctl", fake)
+    monkeypatch.setattr(lepton, "open_v4l2_y16", lambda device: FakeCapture([_frame(3000)] * 50))
+    fields = {
+        "device": device_node,
+        "calibration": repo / "calib" / "sim" / "cam0.yaml",
+        "low_gain": False,
+        "frame_timeout_s": 1.0,
+    }
+    fields.update(section)
+    return lepton.open_thermal(SimpleNamespace(**fields), SimpleNamespace(name="cam0"))
+
+
+def test_a_camera_at_another_scale_than_the_config_is_refused(
+    monkeypatch: pytest.MonkeyPatch, device_node: str
+) -> None:
+    """0.1 K per count read as 0.01 K would be a silent 10x temperature error (issue #18)."""
+    with pytest.raises(HardwareError, match=r"0\.1 K per count .* 0\.01 K .*10x") as exc:
+        _open_with(monkeypatch, device_node, FakePureThermal(resolution=0))
+    assert "\n" not in str(exc.value) and "cameras.cam0" in str(exc.value)
+    with pytest.raises(HardwareError, match="TLinear is off"):
+        _open_with(monkeypatch, device_node, FakePureThermal(enabled=0))
+    with pytest.raises(HardwareError, match="auto-resolution is on"):
+        _open_with(monkeypatch, device_node, FakePureThermal(auto=1))
+
+
+def test_tlinear_set_from_the_config_and_counts_use_the_camera_scale(
+    monkeypatch: pytest.MonkeyPatch, device_node: str
+) -> None:
+    fake = FakePureThermal(resolution=1)
+    cam = _open_with(monkeypatch, device_node, fake, low_gain=True, tlinear="set")
+    try:
+        assert fake.attrs[0xC4] == lepton.LEP_RAD_RESOLUTION_0_1
+        assert cam.scale_K == 0.1
+        assert float(cam.read(1.0).temp_K.mean()) == pytest.approx(300.0)  # 3000 counts x 0.1 K
+    finally:
+        cam.close()
+    cam = _open_with(monkeypatch, device_node, FakePureThermal())
+    try:
+        assert float(cam.read(1.0).temp_K.mean()) == pytest.approx(30.0)  # 3000 x 0.01 K
+    finally:
+        cam.close()
