@@ -4,13 +4,29 @@ Colour (BGR8) and depth (Z16) streams at ``width``×``height``@``fps``; each fra
 colour camera with ``rs.align(rs.stream.color)``, so ``depth_m[v, u]`` is the depth of colour pixel
 (u, v). Depth units come from the device (``first_depth_sensor().get_depth_scale()``, 1 mm on a
 D435); 0 means no depth. Intrinsics are the colour stream's, as reported by the device.
+
+Time stamps: every sensor's ``rs.option.global_time_enabled`` is switched on at open, so a frame's
+``get_timestamp()`` (ms) is in the global time domain — the camera's hardware clock mapped onto the
+host's ``system_clock`` (librealsense ``include/librealsense2/h/rs_frame.h``
+``RS2_TIMESTAMP_DOMAIN_GLOBAL_TIME``; ``src/global_timestamp_reader.cpp``). ``RgbdFrame.t`` is that
+capture instant on flamectl's clock (``clock() - (time.time() - timestamp)``), not the moment the
+host received the frame set. A frame in the camera's own ``hardware_clock`` domain cannot be placed
+on the host's time line and is refused; ``system_time`` (host arrival) is used with a warning.
+
+Blocking waits: ``pipeline.wait_for_frames`` runs in a worker thread, and :meth:`RealSenseCamera.read`
+waits for it at most ``timeout_s`` (+ a small margin): a wait that never returns is abandoned with a
+HardwareError instead of stalling the caller (the torch controller). pyrealsense2 releases the GIL
+in ``wait_for_frames`` and ``stop`` (``wrappers/python/pyrs_pipeline.cpp``:
+``py::call_guard<py::gil_scoped_release>()``), so the stuck worker does not stop other threads.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,6 +40,8 @@ log = logging.getLogger(__name__)
 REALSENSE_EXTRA = "pip install 'flamectl[realsense]'"
 # rs.distortion models whose five coefficients are OpenCV's (k1, k2, p1, p2, k3)
 _BROWN_CONRADY = ("brown_conrady", "modified_brown_conrady", "inverse_brown_conrady")
+#: extra wait beyond the SDK's own timeout before a blocked wait_for_frames is abandoned (s)
+WAIT_MARGIN_S = 0.25
 
 
 def import_pyrealsense2() -> Any:
@@ -55,6 +73,65 @@ def camera_from_intrinsics(intr: Any, name: str = "rgbd") -> PinholeCamera:
     return PinholeCamera(K, dist, int(intr.width), int(intr.height), name)
 
 
+@dataclass
+class _Job:
+    fn: Callable[[], Any]
+    done: threading.Event = field(default_factory=threading.Event)
+    result: Any = None
+    error: BaseException | None = None
+
+
+class _Worker:
+    """One daemon thread running blocking SDK calls; a caller waits a bounded time for each."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: list[_Job] = []
+        self._cond = threading.Condition()
+        self._closed = False
+        self.busy: _Job | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._jobs and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                job = self._jobs.pop(0)
+                self.busy = job
+            try:
+                job.result = job.fn()
+            except BaseException as err:  # handed to the caller
+                job.error = err
+            finally:
+                with self._cond:
+                    self.busy = None
+                job.done.set()
+
+    def call(self, fn: Callable[[], Any], timeout_s: float) -> tuple[bool, Any]:
+        """(finished, result) of ``fn`` run on the worker; (False, None) if it took too long."""
+        job = _Job(fn)
+        with self._cond:
+            self._jobs.append(job)
+            self._cond.notify()
+        if not job.done.wait(timeout_s):
+            with self._cond:
+                if job in self._jobs:
+                    self._jobs.remove(job)
+            return False, None
+        if job.error is not None:
+            raise job.error
+        return True, job.result
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._jobs.clear()
+            self._cond.notify_all()
+
+
 class RealSenseCamera:
     """The :class:`~flamectl.hardware.interfaces.RgbdCamera` on a RealSense pipeline."""
 
@@ -65,6 +142,7 @@ class RealSenseCamera:
         pipeline: Any,
         depth_scale_m: float,
         clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         self.name = name
         self.rs = rs
@@ -72,16 +150,43 @@ class RealSenseCamera:
         self.depth_scale_m = float(depth_scale_m)
         self.align = rs.align(rs.stream.color)
         self._now = clock
+        self._wall = wall
         self._intrinsics: PinholeCamera | None = None
         self._closed = False
+        self._warned_domain = False
+        self._worker = _Worker(f"realsense-{name}")
 
     def read(self, timeout_s: float = 1.0) -> RgbdFrame:
+        """The next aligned frame set; HardwareError within ``timeout_s`` + a margin if none."""
+        if self._worker.busy is not None:
+            msg = f"{self.name}: a RealSense wait is still blocked in the driver (camera hung?)"
+            raise HardwareError(msg)
+        timeout_ms = max(1, int(timeout_s * 1000))
         try:
-            frames = self.pipeline.wait_for_frames(int(timeout_s * 1000))
+            finished, got = self._worker.call(
+                lambda: self._grab(timeout_ms), timeout_s + WAIT_MARGIN_S
+            )
         except RuntimeError as err:
             msg = f"{self.name}: no RealSense frame within {timeout_s:g} s ({err})"
             raise HardwareError(msg) from err
-        t = self._now()
+        if not finished:
+            msg = (
+                f"{self.name}: no RealSense frame within {timeout_s:g} s (wait_for_frames did not "
+                "return; abandoned)"
+            )
+            raise HardwareError(msg)
+        color_bgr, depth_raw, ts_ms, domain = got
+        depth_m = (depth_raw.astype(np.float32) * np.float32(self.depth_scale_m)).astype(np.float32)
+        if depth_m.shape != color_bgr.shape[:2]:
+            msg = f"{self.name}: aligned depth {depth_m.shape} does not match colour {color_bgr.shape[:2]}"
+            raise HardwareError(msg)
+        assert self._intrinsics is not None
+        t = self._frame_time(ts_ms, domain)
+        return RgbdFrame(color_bgr=color_bgr, depth_m=depth_m, intrinsics=self._intrinsics, t=t)
+
+    def _grab(self, timeout_ms: int) -> tuple[Any, Any, float, Any]:
+        """On the worker: wait, align, copy out (frames must not outlive their frame set)."""
+        frames = self.pipeline.wait_for_frames(timeout_ms)
         aligned = self.align.process(frames)
         color = aligned.get_color_frame()
         depth = aligned.get_depth_frame()
@@ -91,13 +196,31 @@ class RealSenseCamera:
         if self._intrinsics is None:
             intr = color.get_profile().as_video_stream_profile().get_intrinsics()
             self._intrinsics = camera_from_intrinsics(intr, self.name)
-        color_bgr = np.ascontiguousarray(np.asanyarray(color.get_data()), dtype=np.uint8)
-        depth_raw = np.asanyarray(depth.get_data())
-        depth_m = (depth_raw.astype(np.float32) * np.float32(self.depth_scale_m)).astype(np.float32)
-        if depth_m.shape != color_bgr.shape[:2]:
-            msg = f"{self.name}: aligned depth {depth_m.shape} does not match colour {color_bgr.shape[:2]}"
+        color_bgr = np.array(np.asanyarray(color.get_data()), dtype=np.uint8, copy=True)
+        depth_raw = np.array(np.asanyarray(depth.get_data()), copy=True)
+        return (
+            color_bgr,
+            depth_raw,
+            float(color.get_timestamp()),
+            color.get_frame_timestamp_domain(),
+        )
+
+    def _frame_time(self, ts_ms: float, domain: Any) -> float:
+        """The frame's capture time on flamectl's clock, from its own time stamp."""
+        td = self.rs.timestamp_domain
+        if domain == td.hardware_clock:
+            msg = (
+                f"{self.name}: RealSense frames are stamped in the camera's hardware clock, not "
+                "global time (global_time_enabled refused: firmware or librealsense too old?)"
+            )
             raise HardwareError(msg)
-        return RgbdFrame(color_bgr=color_bgr, depth_m=depth_m, intrinsics=self._intrinsics, t=t)
+        if domain != td.global_time and not self._warned_domain:
+            self._warned_domain = True
+            log.warning(
+                "%s: RealSense frames in the %s time domain, not global time", self.name, domain
+            )
+        age_s = self._wall() - ts_ms / 1000.0
+        return self._now() - age_s
 
     def close(self) -> None:
         if self._closed:
@@ -107,6 +230,17 @@ class RealSenseCamera:
             self.pipeline.stop()
         except RuntimeError:
             log.debug("%s: pipeline.stop failed", self.name, exc_info=True)
+        self._worker.close()
+
+
+def enable_global_time(rs: Any, device: Any) -> int:
+    """Switch ``global_time_enabled`` on for every sensor that has it; how many were set."""
+    n = 0
+    for sensor in device.query_sensors():
+        if sensor.supports(rs.option.global_time_enabled):
+            sensor.set_option(rs.option.global_time_enabled, 1.0)
+            n += 1
+    return n
 
 
 def open_rgbd(section: Any, ctx: Any) -> RealSenseCamera:
@@ -138,7 +272,10 @@ def open_rgbd(section: Any, ctx: Any) -> RealSenseCamera:
         msg = f"RealSense ({name}): could not start {w}x{h}@{fps} colour+depth: {err}"
         raise HardwareError(msg) from err
     try:
-        scale = profile.get_device().first_depth_sensor().get_depth_scale()
+        device = profile.get_device()
+        if not enable_global_time(rs, device):
+            log.warning("RealSense (%s): no sensor offers global_time_enabled", name)
+        scale = device.first_depth_sensor().get_depth_scale()
         clock = getattr(getattr(ctx, "clock", None), "now", time.monotonic)
         cam = RealSenseCamera(name, rs, pipeline, scale, clock)
         cam.read(timeout_s=5.0)  # first frames take a moment (auto-exposure)

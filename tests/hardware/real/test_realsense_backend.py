@@ -1,9 +1,18 @@
-"""RealSense backend against a fake ``pyrealsense2`` module with the real API surface."""
+"""RealSense backend against a fake ``pyrealsense2`` module with the real API surface.
+
+The fake follows librealsense's Python wrapper: ``wait_for_frames(timeout_ms)`` blocks the calling
+thread with the GIL released (``wrappers/python/pyrs_pipeline.cpp``, ``gil_scoped_release``) and
+raises RuntimeError "Frame didn't arrive within N" on timeout; frames carry ``get_timestamp()`` in
+ms and ``get_frame_timestamp_domain()`` (``rs_frame.h``: global time = host ``system_clock`` ms once
+a sensor's ``global_time_enabled`` option is on, else the camera's ``hardware_clock``).
+"""
 
 from __future__ import annotations
 
 import enum
 import sys
+import threading
+import time
 import types
 from types import SimpleNamespace
 from typing import ClassVar
@@ -41,6 +50,34 @@ class camera_info(enum.Enum):  # noqa: N801
     serial_number = 1
 
 
+class timestamp_domain(enum.Enum):  # noqa: N801
+    hardware_clock = 0
+    system_time = 1
+    global_time = 2
+
+
+class option(enum.Enum):  # noqa: N801
+    global_time_enabled = 76
+
+
+class Sensor:
+    """A sensor with librealsense's options API; global time starts off here (old firmware default)."""
+
+    def __init__(self, has_global_time: bool = True) -> None:
+        self.options = {option.global_time_enabled: 0.0} if has_global_time else {}
+
+    def supports(self, opt) -> bool:
+        return opt in self.options
+
+    def set_option(self, opt, value: float) -> None:
+        if opt not in self.options:
+            raise RuntimeError("option not supported")
+        self.options[opt] = value
+
+    def get_depth_scale(self) -> float:
+        return 0.001
+
+
 class Intrinsics:
     def __init__(
         self, w: int, h: int, model=distortion.inverse_brown_conrady, coeffs=(0, 0, 0, 0, 0)
@@ -51,8 +88,15 @@ class Intrinsics:
 
 
 class Frame:
-    def __init__(self, data: np.ndarray, intr: Intrinsics) -> None:
+    def __init__(self, data: np.ndarray, intr: Intrinsics, ts_ms: float = 0.0, domain=None) -> None:
         self._data, self._intr = data, intr
+        self._ts_ms, self._domain = ts_ms, domain or timestamp_domain.global_time
+
+    def get_timestamp(self) -> float:
+        return self._ts_ms
+
+    def get_frame_timestamp_domain(self):
+        return self._domain
 
     def __bool__(self) -> bool:
         return True
@@ -90,9 +134,9 @@ class align:  # noqa: N801
         d = np.asarray(frames.depth._data)
         rows = np.arange(c.shape[0]) * d.shape[0] // c.shape[0]
         cols = np.arange(c.shape[1]) * d.shape[1] // c.shape[1]
-        return FrameSet(
-            frames.color, Frame(np.ascontiguousarray(d[rows][:, cols]), frames.color._intr), True
-        )
+        c_f = frames.color
+        depth = Frame(np.ascontiguousarray(d[rows][:, cols]), c_f._intr, c_f._ts_ms, c_f._domain)
+        return FrameSet(c_f, depth, True)
 
 
 class config:  # noqa: N801
@@ -110,20 +154,28 @@ class config:  # noqa: N801
 class pipeline:  # noqa: N801
     instances: ClassVar[list[pipeline]] = []
     timeout = False
+    #: frames were exposed this long before wait_for_frames hands them over (s)
+    latency_s = 0.0
+    #: wait_for_frames blocks this long before answering (a hung USB camera), GIL released
+    hang_s = 0.0
+    has_global_time = True
 
     def __init__(self) -> None:
         self.config: config | None = None
         self.stopped = False
+        self.sensors = [Sensor(pipeline.has_global_time), Sensor(pipeline.has_global_time)]
         pipeline.instances.append(self)
 
     def start(self, cfg: config):
         self.config = cfg
-        sensor = SimpleNamespace(get_depth_scale=lambda: 0.001)
-        return SimpleNamespace(
-            get_device=lambda: SimpleNamespace(first_depth_sensor=lambda: sensor)
+        device = SimpleNamespace(
+            first_depth_sensor=lambda: self.sensors[0], query_sensors=lambda: list(self.sensors)
         )
+        return SimpleNamespace(get_device=lambda: device)
 
     def wait_for_frames(self, timeout_ms: int = 5000) -> FrameSet:
+        if pipeline.hang_s:
+            threading.Event().wait(pipeline.hang_s)  # blocks without the GIL, as the SDK does
         if pipeline.timeout:
             raise RuntimeError(f"Frame didn't arrive within {timeout_ms}")
         (_, w, h, _, _) = next(s for s in self.config.streams if s[0] == stream.color)
@@ -131,7 +183,14 @@ class pipeline:  # noqa: N801
         color[..., 2] = 200
         depth = np.full((h // 2, w // 2), 1234, np.uint16)  # the depth sensor's own (coarser) grid
         depth[0, 0] = 0
-        return FrameSet(Frame(color, Intrinsics(w, h)), Frame(depth, Intrinsics(w // 2, h // 2)))
+        if all(s.options.get(option.global_time_enabled) == 1.0 for s in self.sensors):
+            ts, domain = (time.time() - pipeline.latency_s) * 1000.0, timestamp_domain.global_time
+        else:
+            ts, domain = 123456.0, timestamp_domain.hardware_clock  # the camera's own clock
+        return FrameSet(
+            Frame(color, Intrinsics(w, h), ts, domain),
+            Frame(depth, Intrinsics(w // 2, h // 2), ts, domain),
+        )
 
     def stop(self) -> None:
         self.stopped = True
@@ -154,12 +213,15 @@ def rs(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
         distortion,
         camera_info,
     )
+    mod.timestamp_domain, mod.option = timestamp_domain, option
     mod.align, mod.config, mod.pipeline, mod.intrinsics = align, config, pipeline, Intrinsics
     mod.devices = [Device("f1230450")]
     mod.context = lambda: SimpleNamespace(query_devices=lambda: list(mod.devices))
     monkeypatch.setitem(sys.modules, "pyrealsense2", mod)
     pipeline.instances.clear()
     pipeline.timeout = False
+    pipeline.latency_s = pipeline.hang_s = 0.0
+    pipeline.has_global_time = True
     align.targets.clear()
     return mod
 
@@ -229,3 +291,54 @@ def test_missing_pyrealsense2_names_the_extra(monkeypatch: pytest.MonkeyPatch) -
         HardwareError, match=r"^the RealSense backend needs pyrealsense2.*flamectl\[realsense\]"
     ):
         realsense.open_rgbd(_section(), None)
+
+
+def test_frames_carry_their_own_global_timestamp(rs) -> None:
+    """Stamped with the frame's capture time, not the host's receipt (issue #18)."""
+    pipeline.latency_s = 0.25  # exposed 250 ms before the host got it
+    cam = realsense.open_rgbd(_section(), None)
+    try:
+        p = pipeline.instances[-1]
+        assert all(s.options[option.global_time_enabled] == 1.0 for s in p.sensors)
+        f = cam.read(timeout_s=1.0)
+        received = time.monotonic()
+        assert received - f.t == pytest.approx(0.25, abs=0.05)
+    finally:
+        cam.close()
+
+
+def test_frames_without_global_time_are_refused(rs) -> None:
+    pipeline.has_global_time = False
+    with pytest.raises(HardwareError, match="hardware clock, not global time"):
+        realsense.open_rgbd(_section(), None)
+
+
+def test_a_hung_wait_for_frames_cannot_stall_the_caller(rs) -> None:
+    """wait_for_frames blocked in the driver: read() gives up within its timeout + margin while
+    other threads (the safety loop) keep running."""
+    cam = realsense.open_rgbd(_section(), None)
+    ticks: list[float] = []
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.is_set():
+            ticks.append(time.monotonic())
+            time.sleep(0.01)
+
+    ticker = threading.Thread(target=loop, daemon=True)
+    ticker.start()
+    try:
+        pipeline.hang_s = 3.0
+        t0 = time.monotonic()
+        with pytest.raises(HardwareError, match=r"within 0.3 s .*abandoned"):
+            cam.read(timeout_s=0.3)
+        took = time.monotonic() - t0
+        assert took < 0.3 + realsense.WAIT_MARGIN_S + 0.3
+        with pytest.raises(HardwareError, match="still blocked"):
+            cam.read(timeout_s=0.3)  # the stuck wait is not stacked on
+        gaps = np.diff([t for t in ticks if t >= t0])
+        assert gaps.size > 10 and gaps.max() < 0.2  # nobody else was stalled
+    finally:
+        stop.set()
+        pipeline.hang_s = 0.0
+        cam.close()
