@@ -142,7 +142,9 @@ class BaseConfig(Section):
     take_lease: bool = Field(
         default=False, description="take the lease from another holder (tablet)"
     )
-    lease_interval_s: float = Field(default=1.0, gt=0, le=10)
+    lease_interval_s: float = Field(
+        default=0.5, gt=0, le=10, description="RetainLease period: a lost lease is seen within it"
+    )
     power_off_on_close: bool = Field(default=True, description="sit and cut motor power on close")
 
     @model_validator(mode="after")

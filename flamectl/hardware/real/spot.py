@@ -368,7 +368,7 @@ class SpotBase:
         self.max_yaw_rate_rad_s = float(getattr(section, "max_yaw_rate_rad_s", 1.0))
         self.walk_timeout_s = float(section.walk_timeout_s)
         self.rpc_timeout_s = float(getattr(section, "rpc_timeout_s", 2.0))
-        self.lease_interval_s = float(getattr(section, "lease_interval_s", 1.0))
+        self.lease_interval_s = float(getattr(section, "lease_interval_s", 0.5))
         self.power_off_on_close = bool(getattr(section, "power_off_on_close", True))
         self.arrival = ArrivalTolerance(
             float(getattr(section, "arrival_tolerance_m", 0.10)),
@@ -783,7 +783,7 @@ def connect(section: Any) -> SpotClients:
             clients.lease,
             must_acquire=True,
             return_at_exit=True,
-            rpc_interval_seconds=float(getattr(section, "lease_interval_s", 1.0)),
+            rpc_interval_seconds=float(getattr(section, "lease_interval_s", 0.5)),
             on_failure_callback=clients.lease_monitor.on_failure,
         )
     except HardwareError:

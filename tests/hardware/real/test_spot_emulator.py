@@ -262,6 +262,7 @@ def _burn_with_fault(emu: SpotEmulator, folder: Path, fault: str):
     from flamectl.safety import TorchController
 
     cfg = load_config(_config_file(folder, emu, realtime=True))
+    estop_before = emu.estop_config().SerializeToString()
     robot = open_robot(cfg, seed=2)  # the simulator's igniter lights at once with seed 2
     inject = {"lease-loss": emu.take_lease, "estop": emu.press_estop}[fault]
     injected: list[float] = []
@@ -283,6 +284,7 @@ def _burn_with_fault(emu: SpotEmulator, folder: Path, fault: str):
         return events, str(exc.value), injected[0], t_closed
     finally:
         robot.close()
+        assert emu.estop_config().SerializeToString() == estop_before  # a whole trial's open/close
 
 
 @pytest.mark.parametrize(("fault", "trip"), [("lease-loss", "lease"), ("estop", "estop")])
@@ -349,3 +351,57 @@ def test_hw_check_shows_base_ok_read_only_and_full_probes_stand_and_sit(
         whats = [what for _, what in emu.model.events]
     assert "motors on" in whats and "safe power off: motors off" in whats
     assert emu.estop_config().SerializeToString() == before  # the operator's E-stop untouched
+
+
+# -- the CLI -------------------------------------------------------------------------------------
+
+
+def test_flamectl_emulate_spot_serves_until_sigterm(tmp_path: Path) -> None:
+    import signal
+
+    folder = tmp_path / "emu"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flamectl", "emulate", "spot", "--port", "0", "--dir", str(folder)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "COLUMNS": "400"},
+    )
+    try:
+        line = proc.stdout.readline()
+        assert "Spot emulator on 127.0.0.1:" in line, line + proc.stderr.read()
+        port = int(line.split("127.0.0.1:")[1].split()[0])
+        section = BaseConfig(
+            backend="spot",
+            hostname="127.0.0.1",
+            port=port,
+            certificate=folder / "ca.pem",
+            credentials_file=folder / "credentials",
+            read_only=True,
+        )
+        assert (folder / "credentials").stat().st_mode & 0o077 == 0  # owner-only
+        base = spot.open_base(section, None)
+        assert base.pose().frame == "odom"
+        base.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "stopped" in out
+
+
+def test_emulate_spot_bad_options_are_one_line() -> None:
+    for args, needle in (
+        (["--inject", "meteor@1"], "unknown fault"),
+        (["--obstacle", "1,2"], "expected X,Y,R"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "flamectl", "emulate", "spot", "--port", "0", *args],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            cwd=REPO,
+        )
+        assert proc.returncode == 2, proc.stderr
+        assert needle in proc.stderr and "Traceback" not in proc.stderr
