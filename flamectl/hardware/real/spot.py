@@ -609,10 +609,35 @@ class SpotBase:
                 except HardwareError as err:
                     log.error("%s", err)
                     errors.append(err)
+            self._settle_if_our_estop_holds_it_up()
             self._closed = True
             _release(self.c, self.hostname)
             if errors:
                 raise errors[0]
+
+    def _settle_if_our_estop_holds_it_up(self) -> None:
+        """With ``estop: own`` and the motors still on, our endpoint's end would cut them.
+
+        The robot refuses to deregister an endpoint while the motors are on, and an endpoint that
+        stops checking in cuts the power: so, as the vendor's E-stop clients do when they quit,
+        check in SETTLE_THEN_CUT first (the robot sits, then powers off).
+        """
+        ka = self.c.estop_keepalive
+        if self.c.estop_mode != "own" or ka is None:
+            return
+        try:
+            if not self.motor_power_on():
+                return
+            log.warning(
+                "Spot %s: flamectl's E-stop is the robot's; leaving it: settle then cut",
+                self.hostname,
+            )
+            ka.settle_then_cut()
+            deadline = time.monotonic() + 15.0
+            while self.motor_power_on() and time.monotonic() < deadline:
+                time.sleep(0.1)
+        except Exception as err:
+            log.error("Spot %s: settle-then-cut on close failed: %s", self.hostname, err)
 
 
 def _fmt_goal(goal: tuple[float, float, float]) -> str:

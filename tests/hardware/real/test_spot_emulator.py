@@ -405,3 +405,30 @@ def test_emulate_spot_bad_options_are_one_line() -> None:
         )
         assert proc.returncode == 2, proc.stderr
         assert needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_attaching_to_a_standing_robot_leaves_it_standing(emu: SpotEmulator) -> None:
+    """Powered and standing (by the tablet): flamectl attaches, commands, and leaves it so."""
+    with emu.model.lock:
+        emu.model.motor, emu.model.standing = ON, True
+    before = emu.estop_config().SerializeToString()
+    base = spot.open_base(_section(emu), None)
+    try:
+        base.stand()  # already powered: no power-on of ours
+        base.walk_to(Pose2D(0.3, 0.0, 0.0, "odom"), timeout_s=10)
+    finally:
+        base.close()
+    with emu.model.lock:
+        assert emu.model.motor == ON and emu.model.lease_owner == ""
+    assert emu.estop_config().SerializeToString() == before
+
+
+def test_own_estop_on_a_powered_robot_settles_then_cuts_before_leaving(emu: SpotEmulator) -> None:
+    with emu.model.lock:
+        emu.model.motor, emu.model.standing = ON, True
+    before = emu.estop_config().SerializeToString()
+    base = spot.open_base(_section(emu, estop="own"), None)
+    base.close()
+    with emu.model.lock:
+        assert emu.model.motor == robot_state_pb2.PowerState.STATE_OFF  # sat and cut, not dropped
+    assert emu.estop_config().SerializeToString() == before  # and our endpoint is gone
