@@ -264,7 +264,9 @@ def _burn_with_fault(emu: SpotEmulator, folder: Path, fault: str):
     cfg = load_config(_config_file(folder, emu, realtime=True))
     estop_before = emu.estop_config().SerializeToString()
     robot = open_robot(cfg, seed=2)  # the simulator's igniter lights at once with seed 2
-    inject = {"lease-loss": emu.take_lease, "estop": emu.press_estop}[fault]
+    inject = {"lease-loss": emu.take_lease, "estop": emu.press_estop, "comms-loss": emu.lose_comms}[
+        fault
+    ]
     injected: list[float] = []
     try:
         robot.arm.move_joints(mounts.capture_pose_q())
@@ -283,13 +285,22 @@ def _burn_with_fault(emu: SpotEmulator, folder: Path, fault: str):
             assert not robot.torch.gas_is_open()
         return events, str(exc.value), injected[0], t_closed
     finally:
+        emu.lose_comms(False)  # the network is back before the devices are closed
         robot.close()
         assert emu.estop_config().SerializeToString() == estop_before  # a whole trial's open/close
 
 
-@pytest.mark.parametrize(("fault", "trip"), [("lease-loss", "lease"), ("estop", "estop")])
-def test_lease_loss_or_estop_during_a_burn_closes_the_gas(
-    emu: SpotEmulator, tmp_path: Path, fault: str, trip: str
+@pytest.mark.parametrize(
+    ("fault", "trip", "limit_s"),
+    [
+        ("lease-loss", "lease", 1.5),
+        ("estop", "estop", 1.5),
+        # an unanswered robot-state read is seen after base.rpc_timeout_s (1 s here)
+        ("comms-loss", "base_unreachable", 2.5),
+    ],
+)
+def test_lease_loss_estop_or_comms_loss_during_a_burn_closes_the_gas(
+    emu: SpotEmulator, tmp_path: Path, fault: str, trip: str, limit_s: float
 ) -> None:
     events, err, t_fault, t_closed = _burn_with_fault(emu, tmp_path, fault)
     assert trip in err
@@ -300,7 +311,7 @@ def test_lease_loss_or_estop_during_a_burn_closes_the_gas(
     assert names.index("interlock") < names.index("gas_closed")  # the trip's first act
     # the gas closes on the next interlock check after the robot reports it (lease: within one
     # RetainLease period, 0.2 s here); generous wall-time margin for a loaded 2-core machine
-    assert t_closed - t_fault < 1.5
+    assert t_closed - t_fault < limit_s
     print(f"{fault}: gas closed {t_closed - t_fault:.2f} s (wall) after the fault")
 
 
