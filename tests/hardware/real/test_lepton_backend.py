@@ -30,7 +30,12 @@ def _frame(value: int, rng: np.random.Generator | None = None) -> np.ndarray:
 
 
 class FakeCapture:
-    """cv2.VideoCapture-like: ``read()`` returns scripted frames at a fixed period."""
+    """cv2.VideoCapture-like: ``read()`` returns scripted frames at a fixed period.
+
+    As OpenCV's V4L2 backend does, ``read()`` blocks the calling thread without holding the GIL
+    (``cv2_util.hpp`` ``ERRWRAP2``/``PyAllowThreads``; here ``Event.wait``/``time.sleep``) and
+    returns ``(False, None)`` when no frame comes.
+    """
 
     def __init__(
         self, frames: list[np.ndarray | None], period_s: float = 0.02, gap_s: float = 0.6

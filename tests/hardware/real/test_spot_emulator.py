@@ -204,6 +204,8 @@ def test_estop_configuration_unchanged_by_connect_and_close(emu: SpotEmulator) -
             if mode == "own":
                 names = [e.name for e in emu.estop_config().endpoints]
                 assert names == ["tablet", "flamectl"]  # added beside the operator's, not instead
+                ours = emu.estop_config().endpoints[1]
+                assert ours.timeout.seconds + ours.timeout.nanos * 1e-9 == 5.0  # vendor default
                 assert base.health().estop_keepalive_age_s < 1.0
         finally:
             base.close()
