@@ -750,12 +750,13 @@ def connect(section: Any) -> SpotClients:
     from bosdyn.client.robot_id import RobotIdClient
     from bosdyn.client.robot_state import RobotStateClient
 
-    host = section.hostname
     timeout = float(getattr(section, "connect_timeout_s", 5.0))
     read_only = bool(getattr(section, "read_only", False))
     mode = "none" if read_only else str(getattr(section, "estop", "operator"))
     cert = getattr(section, "certificate", None)
     port = getattr(section, "port", None)
+    # in messages: the port too when it is not the robot's (the emulator's)
+    host = section.hostname if port is None else f"{section.hostname}:{port}"
     step = "loading the robot certificate"
     clients: SpotClients | None = None
     try:
@@ -763,7 +764,7 @@ def connect(section: Any) -> SpotClients:
             "flamectl", cert_resource_glob=None if cert is None else str(cert)
         )
         step = "connecting"
-        robot = sdk.create_robot(host)
+        robot = sdk.create_robot(section.hostname)
         if port is not None:
             robot.update_secure_channel_port(int(port))
         step = "reaching the robot"
