@@ -200,7 +200,8 @@ def walk_progress(
     the body settled, the final goal ``FINAL_GOAL_STATUS_ACHIEVABLE``, and the remaining
     (distance m, |yaw| rad) to the goal — ``remaining``, from the robot state — within
     ``tolerance``. ``STATUS_STOPPED`` alone also means "stopped short" (basic_command.proto), so a
-    stop that is blocked or short of the goal is a failure, not an arrival.
+    stop that is blocked or short of the goal is a failure, not an arrival (spot_wrapper's
+    ``wrapper.py`` reads the same fields the same way).
     """
     from bosdyn.api import basic_command_pb2
 

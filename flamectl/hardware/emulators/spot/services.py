@@ -389,9 +389,9 @@ class PowerServicer(power_service_pb2_grpc.PowerServiceServicer, _Base):  # type
 
 class RobotCommandServicer(robot_command_service_pb2_grpc.RobotCommandServiceServicer, _Base):  # type: ignore[misc]
     """robot_command.proto / basic_command.proto: stand, sit, SE(2) trajectory, stop, safe power off;
-    feedback read by bosdyn/client/robot_command.py blocking_stand / blocking_sit and by
-    spot_wrapper/spot_wrapper.py's trajectory feedback handling (STOPPED + ACHIEVABLE = at goal,
-    STOPPED + BLOCKED = could not get there)."""
+    feedback read by bosdyn/client/robot_command.py blocking_stand / blocking_sit and by the
+    trajectory feedback handling of spot_wrapper/wrapper.py (AsyncIdle: STOPPED + ACHIEVABLE = at
+    goal, STOPPED + BLOCKED = could not get there)."""
 
     def RobotCommand(self, request: Any, context: Any) -> Any:
         r = robot_command_pb2.RobotCommandResponse()
