@@ -373,3 +373,42 @@ def test_missing_sdk_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_grpc_is_quiet() -> None:
     spot.import_bosdyn()
     assert os.environ.get("GRPC_VERBOSITY")
+
+
+# -- keep-alives through their public hooks ----------------------------------------------------
+
+
+def test_estop_monitor_reads_the_public_status_queue() -> None:
+    import queue
+
+    from bosdyn.client.estop import EstopKeepAlive
+
+    S = EstopKeepAlive.KeepAliveStatus
+    ka = SimpleNamespace(status_queue=queue.Queue())
+    mon = spot.EstopMonitor(ka)
+    try:
+        assert mon.last_ok is None
+        ka.status_queue.put((S.OK, ""))
+        deadline = time.monotonic() + 2.0
+        while mon.last_ok is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert mon.last_ok is not None and not mon.disabled
+        ka.status_queue.put((S.ERROR, "RPC took longer than 5.00 seconds"))
+        ka.status_queue.put((S.DISABLED, "endpoint unknown\nmore"))
+        while not mon.disabled and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert mon.disabled and mon.last_error == "endpoint unknown"
+    finally:
+        mon.shutdown()
+    base, _, _ = _base([_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL)])
+    base.c.estop_mode, base.c.estop_monitor = "own", mon
+    assert base.health().estop_keepalive_age_s == math.inf  # a disabled endpoint guards nothing
+
+
+def test_lease_monitor_failure_callback_means_no_lease() -> None:
+    base, _, _ = _base([_feedback(TRAJ_FB.STATUS_GOING_TO_GOAL)])
+    assert base.health().lease_ok
+    base.c.lease_monitor = spot.LeaseMonitor()
+    base.c.lease_monitor.on_failure(RuntimeError("LeaseUseError: STATUS_OLDER"))
+    assert not base.health().lease_ok
+    assert "STATUS_OLDER" in base.c.lease_monitor.last_error

@@ -118,6 +118,9 @@ def test_connect_syncs_time_takes_and_returns_the_lease(emu: SpotEmulator) -> No
         assert h.lease_ok and not h.estop_engaged and not h.moving
         assert h.estop_keepalive_age_s < 0.5
         assert not base.motor_power_on()  # opening never powers the motors
+        from bosdyn.client.lease import LeaseKeepAlive
+
+        assert type(base.c.lease_keepalive) is LeaseKeepAlive  # the SDK's own, no private overrides
     finally:
         base.close()
     with emu.model.lock:
