@@ -741,8 +741,7 @@ def _register_own_estop(clients: SpotClients, estop_client: Any, section: Any) -
 def connect(section: Any) -> SpotClients:
     """Log in, sync time, check (or register) the E-stop and take the lease; never power on.
 
-    ``section.read_only``: stop after the time sync and an E-stop status read (no lease, no
-    endpoint).
+    ``section.read_only``: stop after the time sync (no E-stop endpoint, no lease).
     """
     bosdyn = import_bosdyn()
     from bosdyn.client.estop import EstopClient
@@ -826,6 +825,12 @@ def _release(clients: SpotClients | None, host: str = "spot") -> None:
     """End what :func:`connect` started, newest first; never raises."""
     if clients is None:
         return
+    if clients.lease is not None and clients.lease_keepalive is None:
+        # acquired, but the keep-alive (which returns it at exit) never started
+        try:
+            clients.lease.return_lease(clients.lease.lease_wallet.get_lease(), timeout=2)
+        except Exception as err:
+            log.debug("Spot %s: returning the lease failed: %s", host, err)
     steps: list[tuple[str, Any]] = [
         ("lease keep-alive", getattr(clients.lease_keepalive, "shutdown", None)),
         ("E-stop keep-alive", getattr(clients.estop_keepalive, "shutdown", None)),
