@@ -377,7 +377,10 @@ def test_flamectl_emulate_spot_serves_until_sigterm(tmp_path: Path) -> None:
 
     folder = tmp_path / "emu"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "flamectl", "emulate", "spot", "--port", "0", "--dir", str(folder)],
+        [
+            *(sys.executable, "-m", "flamectl", "emulate", "spot", "--port", "0"),
+            *("--dir", str(folder), "--inject", "estop@2"),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -398,8 +401,14 @@ def test_flamectl_emulate_spot_serves_until_sigterm(tmp_path: Path) -> None:
         )
         assert (folder / "credentials").stat().st_mode & 0o077 == 0  # owner-only
         base = spot.open_base(section, None)
-        assert base.pose().frame == "odom"
-        base.close()
+        try:
+            assert not base.health().estop_engaged
+            deadline = time.monotonic() + 10.0
+            while not base.health().estop_engaged and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert base.health().estop_engaged  # --inject estop@2: the operator pressed it
+        finally:
+            base.close()
     finally:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
