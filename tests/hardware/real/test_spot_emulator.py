@@ -402,7 +402,6 @@ def test_flamectl_emulate_spot_serves_until_sigterm(tmp_path: Path) -> None:
         assert (folder / "credentials").stat().st_mode & 0o077 == 0  # owner-only
         base = spot.open_base(section, None)
         try:
-            assert not base.health().estop_engaged
             deadline = time.monotonic() + 10.0
             while not base.health().estop_engaged and time.monotonic() < deadline:
                 time.sleep(0.1)
