@@ -189,7 +189,11 @@ class RobotModel:
         self.active_config_id = config.unique_id
 
     def new_id(self, prefix: str) -> str:
-        return f"{prefix}-{next(self._ids)}"
+        return f"{prefix}-{self.next_number()}"
+
+    def next_number(self) -> int:
+        """A fresh number for a command or id (unique over the emulator's life)."""
+        return next(self._ids)
 
     def note(self, what: str) -> None:
         self.events.append((time.monotonic(), what))

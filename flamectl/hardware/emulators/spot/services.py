@@ -350,7 +350,7 @@ class PowerServicer(power_service_pb2_grpc.PowerServiceServicer, _Base):  # type
             if not self.m.lease_use(request.lease, r.lease_use_result):
                 r.status = S.STATUS_UNKNOWN
                 return self._reply(request, r)
-            pid = next(self.m._ids)
+            pid = self.m.next_number()
             r.power_command_id = pid
             if request.request == request.REQUEST_ON_MOTORS:
                 if self.m.power_fault:
@@ -428,7 +428,7 @@ class RobotCommandServicer(robot_command_service_pb2_grpc.RobotCommandServiceSer
         return self._reply(request, r)
 
     def _parse(self, request: Any) -> Command | None:
-        cid = next(self.m._ids)
+        cid = self.m.next_number()
         now = time.monotonic()
         c = request.command
         if c.HasField("full_body_command"):
