@@ -76,6 +76,10 @@ class ThermalCameraConfig(Section):
     ffc_stall_s: float = Field(
         default=0.5, gt=0, le=2.0, description="identical frames for this long = FFC in progress"
     )
+    tlinear: Literal["check", "set"] = Field(
+        default="check",
+        description="check: refuse a camera whose TLinear scale is not low_gain's; set: write it",
+    )
 
 
 class RgbdCameraConfig(Section):
@@ -104,8 +108,32 @@ class BaseConfig(Section):
     credentials_file: ResolvedPath | None = None
     walk_timeout_s: float = Field(default=30.0, gt=0)
     max_speed_mps: float = Field(default=0.5, gt=0, le=1.6)
-    estop_timeout_s: float = Field(default=2.0, gt=0)
     # spot backend (flamectl/hardware/real/spot.py)
+    estop: Literal["operator", "own"] = Field(
+        default="operator",
+        description="operator: require the tablet's (or a dedicated) E-stop, never touch the "
+        "robot's E-stop configuration; own: add flamectl's endpoint to it",
+    )
+    estop_timeout_s: float = Field(
+        default=5.0,
+        ge=1.0,
+        le=60,
+        description="own endpoint: check-in timeout (vendor default 5 s)",
+    )
+    estop_checkin_interval_s: float = Field(
+        default=0.5, gt=0, le=5, description="own endpoint: check-in period"
+    )
+    port: int | None = Field(
+        default=None, ge=1, le=65535, description="robot API port (the emulator's; Spot: 443)"
+    )
+    certificate: ResolvedPath | None = Field(
+        default=None, description="CA certificate the robot's is signed by (the emulator's ca.pem)"
+    )
+    read_only: bool = Field(
+        default=False, description="open without lease, E-stop or power (hw check without --full)"
+    )
+    arrival_tolerance_m: float = Field(default=0.10, gt=0, le=1.0)
+    arrival_tolerance_rad: float = Field(default=0.10, gt=0, le=1.0)
     connect_timeout_s: float = Field(
         default=4.0, gt=0, le=60, description="reach / login / time sync"
     )
@@ -114,7 +142,9 @@ class BaseConfig(Section):
     take_lease: bool = Field(
         default=False, description="take the lease from another holder (tablet)"
     )
-    lease_interval_s: float = Field(default=1.0, gt=0, le=10)
+    lease_interval_s: float = Field(
+        default=0.5, gt=0, le=10, description="RetainLease period: a lost lease is seen within it"
+    )
     power_off_on_close: bool = Field(default=True, description="sit and cut motor power on close")
 
     @model_validator(mode="after")
