@@ -185,7 +185,9 @@ def test_200_double_signal_races_during_a_burn() -> None:
             assert latency <= LIMIT_S, f"race {race}: gas closed {latency:.3f} s after the signal"
             code = _wait_exit(pid, 5.0)
             assert code is not None, f"race {race}: the process did not exit"
-            assert code == 0, f"race {race}: exit {code}"
+            # 0: unwound by the first signal; -second: the second arrived after every handler
+            # had been restored (the gas already closed, asserted above) and ended the process
+            assert code in (0, -second), f"race {race}: exit {code}"
         finally:
             os.close(r)
             if code is None:

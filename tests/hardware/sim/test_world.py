@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from simhelpers import light
+from simhelpers import burn, light
 
 from flamectl.config import Config
 from flamectl.errors import HardwareError
@@ -26,7 +26,7 @@ def _frames(config: Config, seed: int) -> list[np.ndarray]:
     try:
         r.arm.move_joints(mounts.capture_pose_q())
         light(r)
-        r.clock.sleep(0.5)
+        burn(r, 0.5)
         return [r.thermal[c].read().temp_K for c in ("cam0", "cam1") for _ in range(2)]
     finally:
         r.close()
@@ -46,7 +46,7 @@ def test_thermal_frames_look_like_a_lepton(robot: Robot) -> None:
     assert 280 < float(np.median(cold.temp_K)) < 310
     assert float(cold.temp_K.max()) < 373.15  # no flame yet
     light(robot)
-    robot.clock.sleep(2.0)
+    burn(robot, 2.0)
     f0, f1 = robot.thermal["cam0"].read(), robot.thermal["cam1"].read()
     assert f0.t == pytest.approx(f1.t)  # one frame clock: synchronised pairs
     assert f1.seq == f0.seq
@@ -97,7 +97,7 @@ def test_true_flame_and_3d_scoring(robot: Robot) -> None:
     robot.arm.move_joints(mounts.capture_pose_q())
     assert robot.sim.truth.flame() is None
     light(robot)
-    robot.clock.sleep(1.0)
+    burn(robot, 1.0)
     truth = robot.sim.truth.flame()
     assert truth is not None
     assert 0.2 < truth.length_m < 0.6
@@ -135,7 +135,7 @@ def test_heat_deposition_leaves_a_hot_spot_that_cools(robot: Robot) -> None:
     robot.arm.move_joints(q)
     assert not world.truth.hot_mask(15.0).any()
     light(robot)
-    robot.clock.sleep(3.0)
+    burn(robot, 3.0)
     robot.torch.close_gas()
     robot.clock.sleep(0.5)
     assert world.truth.flame() is None
@@ -183,12 +183,12 @@ def test_fault_thermal_dropout(robot: Robot) -> None:
 def test_fault_flame_out_keeps_the_gas_open(robot: Robot) -> None:
     light(robot)
     robot.sim.inject("flame-out")
-    robot.clock.sleep(0.3)
+    burn(robot, 0.3)
     assert not robot.sim.truth.flame_lit
     assert robot.torch.gas_is_open() and robot.sim.truth.gas_open
     assert robot.sim.truth.unburnt_gas_s > 0.2
     robot.torch.set_igniter(True)
-    robot.clock.sleep(1.0)
+    burn(robot, 1.0)
     assert not robot.sim.truth.flame_lit  # will not relight while the fault lasts
 
 
