@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import CalibrationError, GeometryError
 from flamectl.geometry.transforms import check_transform
+from flamectl.io.yamlfile import load_yaml_file
 
 Array = NDArray[np.float64]
 
@@ -347,8 +348,8 @@ def load_board_file(path: Path) -> Board:
     """Read a board file (YAML: ``spec`` or kind/cols/rows/size_m/..., optional ``T_board_nozzle``)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError, UnicodeDecodeError) as err:
+        data = load_yaml_file(path)
+    except (OSError, yaml.YAMLError, ValueError) as err:
         msg = f"{path}: cannot read board file ({str(err).splitlines()[0]})"
         raise CalibrationError(msg) from err
     if not isinstance(data, dict):

@@ -37,6 +37,7 @@ from flamectl.geometry.transforms import (
     transform_from_rt,
 )
 from flamectl.io.atomic import atomic_write_text
+from flamectl.io.yamlfile import load_yaml_file
 
 Array = NDArray[np.float64]
 
@@ -276,9 +277,7 @@ def collect_dataset(
             extra={"board_parent": parent, "T_parent_board": T_board_parent.tolist()},
         )
         if plan_file.is_file():
-            plan = [
-                np.asarray(q, dtype=np.float64) for q in yaml.safe_load(plan_file.read_text())["q"]
-            ]
+            plan = [np.asarray(q, dtype=np.float64) for q in load_yaml_file(plan_file)["q"]]
         else:
             say(f"planning {n_poses} poses ({mode}, board on {parent}) ...")
             blocked = None

@@ -52,5 +52,12 @@ def quiet() -> bool:
 
 
 def get_config(path: Path | None, *, check_files: bool = True) -> Config:
-    """Load the config named by ``--config`` (or its fallbacks); raises ConfigError."""
-    return load_config(path, check_files=check_files)
+    """Load the config named by ``--config`` (or its fallbacks); raises ConfigError.
+
+    The secrets it points at are registered first thing, so no output of the command shows them.
+    """
+    from flamectl.safety.credentials import register_config_secrets
+
+    cfg = load_config(path, check_files=check_files)
+    register_config_secrets(cfg.base.credentials_file)
+    return cfg

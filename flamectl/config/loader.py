@@ -17,8 +17,10 @@ import yaml
 from pydantic import ValidationError
 
 from flamectl.config.schema import Config
+from flamectl.config.secrets import redact, scrub
 from flamectl.errors import ConfigError
 from flamectl.io.atomic import to_jsonable
+from flamectl.io.yamlfile import load_yaml_file, short_repr
 
 ENV_VAR = "FLAMECTL_CONFIG"
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -68,10 +70,11 @@ def _format_error(path: Path, err: ValidationError) -> str:
             and kind not in ("model_type", "dict_type")
             and not isinstance(e["input"], dict)
         ):
-            got = repr(e["input"])
-            what += f" (got {got if len(got) <= 60 else got[:57] + '...'})"
+            # scrubbed before it is cut: a secret typed into a field never shows, not even half
+            got = redact(e["input"])
+            what += f" (got {short_repr(got)})"
     more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
-    return f"{path}: {loc}: {what}{more}"
+    return scrub(f"{path}: {loc}: {what}{more}")
 
 
 def load_config(path: Path | str | None = None, *, check_files: bool = True) -> Config:
@@ -85,14 +88,14 @@ def load_config(path: Path | str | None = None, *, check_files: bool = True) -> 
         msg = f"{p}: config file not found"
         raise ConfigError(msg)
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = load_yaml_file(p)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
         msg = f"{p}: not valid YAML{where}: {problem}"
         raise ConfigError(msg) from err
-    except (UnicodeDecodeError, OSError) as err:
+    except (ValueError, OSError) as err:  # not UTF-8, too large, unreadable
         msg = f"{p}: cannot be read ({err})"
         raise ConfigError(msg) from err
     except RecursionError as err:
@@ -116,6 +119,6 @@ def load_config(path: Path | str | None = None, *, check_files: bool = True) -> 
 
 
 def config_to_yaml(config: Config) -> str:
-    """The resolved config as YAML (paths absolute; secrets are never in the config)."""
-    data: dict[str, Any] = to_jsonable(config.model_dump(mode="json"))
+    """The resolved config as YAML (paths absolute; any registered secret scrubbed)."""
+    data: dict[str, Any] = redact(to_jsonable(config.model_dump(mode="json")))
     return yaml.safe_dump(data, sort_keys=False)

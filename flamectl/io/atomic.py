@@ -15,6 +15,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from flamectl.errors import FormatError
+
 
 def _fsync_dir(path: Path) -> None:
     try:
@@ -114,15 +116,31 @@ class JsonlAppender:
         self.close()
 
 
-def read_jsonl(path: Path, warn: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+MAX_LINE_BYTES = 4 * 1024 * 1024  # a frame/fit/event line is a few kB; a longer one is not ours
+
+
+class LineTooLong(FormatError, ValueError):
+    """A JSONL line longer than :data:`MAX_LINE_BYTES` (the file is not a flamectl record file)."""
+
+
+def read_jsonl(
+    path: Path, warn: Callable[[str], None] | None = None, max_line: int = MAX_LINE_BYTES
+) -> list[dict[str, Any]]:
     """Read a JSONL file; lines that do not parse (e.g. a truncated last line) are skipped.
 
-    ``warn`` is called with one message per skipped line, naming file and line number.
+    ``warn`` is called with one message per skipped line, naming file and line number. Lines are
+    read bounded: one longer than ``max_line`` bytes raises :class:`LineTooLong` (one line naming
+    file and line number) after reading at most ``max_line`` bytes of it.
     """
     out: list[dict[str, Any]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for n, line in enumerate(fh, start=1):
-            s = line.strip()
+    with open(path, "rb") as fh:
+        n = 0
+        while raw := fh.readline(max_line + 1):
+            n += 1
+            if len(raw) > max_line:
+                msg = f"{path}:{n}: line longer than {max_line // 1024} kB: not a flamectl record"
+                raise LineTooLong(msg)
+            s = raw.decode("utf-8", errors="replace").strip()
             if not s:
                 continue
             try:

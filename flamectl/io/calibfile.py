@@ -20,7 +20,7 @@ from flamectl.errors import CalibrationError, GeometryError
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import atomic_write_text, to_jsonable
-from flamectl.io.yamlfile import read_yaml_mapping
+from flamectl.io.yamlfile import read_yaml_mapping, short_repr
 
 SUPPORTED_MODELS = ("pinhole",)
 
@@ -50,7 +50,7 @@ def parse_camera_block(block: Any, where: str, name: str = "camera") -> PinholeC
             raise CalibrationError(msg)
     model = block.get("model", "pinhole")
     if model not in SUPPORTED_MODELS:
-        msg = f"{where}.model: expected one of {SUPPORTED_MODELS}, got {model!r}"
+        msg = f"{where}.model: expected one of {SUPPORTED_MODELS}, got {short_repr(model)}"
         raise CalibrationError(msg)
     try:
         K = np.asarray(block["K"], dtype=np.float64)
@@ -69,7 +69,7 @@ def parse_camera_block(block: Any, where: str, name: str = "camera") -> PinholeC
         or isinstance(w, bool)
         or isinstance(h, bool)
     ):
-        msg = f"{where}.width/height: expected integers, got {w!r} and {h!r}"
+        msg = f"{where}.width/height: expected integers, got {short_repr(w)} and {short_repr(h)}"
         raise CalibrationError(msg)
     try:
         return PinholeCamera(K, dist, w, h, name)
@@ -115,7 +115,7 @@ def load_calibration(path: Path, name: str | None = None) -> CalibrationFile:
         camera = parse_camera_block(data, str(path), name or path.stem)
     rms = data.get("rms_px")
     if rms is not None and not (_finite_number(rms) and rms >= 0):
-        msg = f"{path}: rms_px: expected a finite number >= 0, got {rms!r}"
+        msg = f"{path}: rms_px: expected a finite number >= 0, got {short_repr(rms)}"
         raise CalibrationError(msg)
     extr_raw = data.get("extrinsics") or {}
     if not isinstance(extr_raw, dict):

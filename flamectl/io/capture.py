@@ -24,7 +24,7 @@ from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import JsonlAppender, atomic_write_text, read_jsonl
 from flamectl.io.calibfile import camera_block, parse_camera_block
 from flamectl.io.thermal import DEFAULT_SCALE_K, read_thermal_png, write_thermal_png
-from flamectl.io.yamlfile import read_yaml_mapping
+from flamectl.io.yamlfile import read_yaml_mapping, short_repr
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ def _parse_frame(
         images_raw = rec["images"]
         poses_raw = rec["T_cam_nozzle"]
     except KeyError as err:
-        msg = f"{where}: missing key {err.args[0]!r}"
+        msg = f"{where}: missing key {short_repr(err.args[0])}"
         raise FormatError(msg) from err
     if not isinstance(images_raw, dict) or not isinstance(poses_raw, dict):
         msg = f"{where}: 'images' and 'T_cam_nozzle' must be mappings by camera name"
@@ -125,7 +125,7 @@ def _parse_frame(
         gravity = gravity / n
     t = rec.get("t", 0.0)
     if not _finite_number(t):
-        msg = f"{where}: t: expected a finite number of seconds, got {t!r}"
+        msg = f"{where}: t: expected a finite number of seconds, got {short_repr(t)}"
         raise FormatError(msg)
     try:
         images = {str(c): (root / str(p)).resolve() for c, p in images_raw.items()}
@@ -179,17 +179,15 @@ class Session:
         )
         fmt = meta.get("format")
         if fmt != FORMAT:
-            msg = f"{meta_path}: format: expected {FORMAT!r}, got {fmt!r}"
+            msg = f"{meta_path}: format: expected {FORMAT!r}, got {short_repr(fmt)}"
             raise FormatError(msg)
         thr = meta.get("threshold_K")
         if not _finite_number(thr) or thr <= 0:
-            msg = (
-                f"{meta_path}: threshold_K: expected a positive temperature in Kelvin, got {thr!r}"
-            )
+            msg = f"{meta_path}: threshold_K: expected a positive temperature in Kelvin, got {short_repr(thr)}"
             raise FormatError(msg)
         scale = meta.get("thermal_scale_K", DEFAULT_SCALE_K)
         if not _finite_number(scale) or not scale > 0:
-            msg = f"{meta_path}: thermal_scale_K: expected a finite positive number, got {scale!r}"
+            msg = f"{meta_path}: thermal_scale_K: expected a finite positive number, got {short_repr(scale)}"
             raise FormatError(msg)
         cams_raw = meta.get("cameras")
         if not isinstance(cams_raw, dict) or not cams_raw:

@@ -80,6 +80,7 @@ from flamectl.io.calibfile import camera_block
 from flamectl.io.capture import SessionWriter
 from flamectl.io.events import EventLog, read_events
 from flamectl.io.thermal import encode_thermal_png
+from flamectl.io.yamlfile import load_yaml_file
 
 INCOMPLETE = "incomplete: the run ended before this trial finished"
 DEPTH_SCALE_M = 0.001
@@ -153,7 +154,7 @@ class TrialDir:
         info.update(meta or {})
         info["config"] = redact(to_jsonable(config_snapshot or {}))
         atomic_write_text(
-            self.root / "trial.yaml", yaml.safe_dump(to_jsonable(info), sort_keys=False)
+            self.root / "trial.yaml", yaml.safe_dump(redact(to_jsonable(info)), sort_keys=False)
         )
         self.result: dict[str, Any] = {
             "trial": self.trial,
@@ -304,9 +305,9 @@ def read_trial(root: Path | str) -> TrialRecord:
             msg = f"{root}: not a trial folder ({name} missing)"
             raise FormatError(msg)
     try:
-        info = yaml.safe_load((root / "trial.yaml").read_text(encoding="utf-8")) or {}
+        info = load_yaml_file(root / "trial.yaml") or {}
         result = json.loads((root / "result.json").read_text(encoding="utf-8"))
-    except (yaml.YAMLError, json.JSONDecodeError) as err:
+    except (yaml.YAMLError, ValueError, OSError) as err:
         msg = f"{root}: unreadable trial.yaml or result.json ({err})"
         raise FormatError(msg) from err
     events = read_events(root / "events.jsonl") if (root / "events.jsonl").is_file() else []

@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from flamectl.errors import FlamectlError
+from flamectl.errors import FlamectlError, FormatError
 from flamectl.io.atomic import read_jsonl
 from flamectl.io.capture import Frame, Session
+from flamectl.io.yamlfile import load_yaml_file
 
 REPORT_MARKER = "flamectl-report/1"
 _MAX_DEPTH = 4
@@ -158,6 +159,9 @@ def read_fits_lenient(path: Path, inputs: Inputs) -> dict[str, list[dict[str, An
     except OSError as err:
         inputs.skip(path, f"fits file not readable ({err.strerror or err})")
         return {}
+    except FormatError as err:
+        inputs.skip(path, str(err))
+        return {}
     for w in warnings:
         inputs.skip(path, w.removeprefix(f"{path}:").strip() if w.startswith(str(path)) else w)
     default = _model_from_name(path)
@@ -268,7 +272,7 @@ def _find_closeup(path: Path, result: dict[str, Any]) -> Path | None:
     if index.is_file():
         try:
             recs = read_jsonl(index)
-        except OSError:
+        except (OSError, FormatError):
             recs = []
         for rec in reversed(recs):
             c = rec.get("color")
@@ -300,8 +304,8 @@ def _trial_wind(path: Path, result: dict[str, Any] | None) -> str | None:
     w = (result or {}).get("wind")
     if w is None and (path / "trial.yaml").is_file():
         try:
-            info = yaml.safe_load((path / "trial.yaml").read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            info = load_yaml_file(path / "trial.yaml")
+        except (OSError, ValueError, yaml.YAMLError):
             info = None
         if isinstance(info, dict):
             w = info.get("wind")

@@ -13,63 +13,41 @@ same for every log record. :class:`Secret` never shows its value in ``repr``/``s
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
-import re
 import stat
-import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from flamectl.config.secrets import REDACTED, SECRET_KEY, Secret, redact, register_secret, scrub
 from flamectl.errors import ConfigError
+
+__all__ = [
+    "ENV_PASSWORD",
+    "ENV_USERNAME",
+    "REDACTED",
+    "SECRET_KEY",
+    "CredentialsError",
+    "RedactingFilter",
+    "Secret",
+    "SpotCredentials",
+    "install_log_redaction",
+    "load_spot_credentials",
+    "read_credentials_file",
+    "redact",
+    "register_config_secrets",
+    "register_environment_secrets",
+    "register_secret",
+]
 
 ENV_USERNAME = "BOSDYN_CLIENT_USERNAME"
 ENV_PASSWORD = "BOSDYN_CLIENT_PASSWORD"
-REDACTED = "<redacted>"
-SECRET_KEY = re.compile(
-    r"(password|passwd|secret|token|api[_-]?key|credential(?!s_file))", re.IGNORECASE
-)
-
-_secrets: set[str] = set()
-_secrets_lock = threading.Lock()
 
 
 class CredentialsError(ConfigError):
     """Credentials are missing, or the credentials file is unsafe or malformed."""
-
-
-class Secret:
-    """A secret string: ``reveal()`` gives it; ``repr``/``str``/f-strings give ``<redacted>``."""
-
-    __slots__ = ("_value",)
-
-    def __init__(self, value: str) -> None:
-        self._value = value
-        register_secret(value)
-
-    def reveal(self) -> str:
-        return self._value
-
-    def __repr__(self) -> str:
-        return f"Secret({REDACTED!r})"
-
-    def __str__(self) -> str:
-        return REDACTED
-
-    def __format__(self, spec: str) -> str:
-        return REDACTED
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, Secret) and other._value == self._value
-
-    def __hash__(self) -> int:
-        return hash(self._value)
-
-    def __reduce__(self) -> Any:
-        msg = "secrets are not picklable"
-        raise TypeError(msg)
 
 
 @dataclass(frozen=True)
@@ -79,36 +57,7 @@ class SpotCredentials:
     source: str
 
 
-def register_secret(value: str) -> None:
-    """Scrub ``value`` from everything :func:`redact` and the log filter see (>= 4 chars)."""
-    if value and len(value) >= 4:
-        with _secrets_lock:
-            _secrets.add(value)
-
-
-def _scrub(text: str) -> str:
-    with _secrets_lock:
-        secrets = sorted(_secrets, key=len, reverse=True)
-    for s in secrets:
-        if s in text:
-            text = text.replace(s, REDACTED)
-    return text
-
-
-def redact(obj: Any) -> Any:
-    """A copy of ``obj`` with secrets replaced by ``<redacted>`` (secret-looking keys too)."""
-    if isinstance(obj, Secret):
-        return REDACTED
-    if isinstance(obj, str):
-        return _scrub(obj)
-    if isinstance(obj, Mapping):
-        return {
-            k: (REDACTED if SECRET_KEY.search(str(k)) and v not in (None, "") else redact(v))
-            for k, v in obj.items()
-        }
-    if isinstance(obj, list | tuple):
-        return type(obj)(redact(v) for v in obj)
-    return obj
+_scrub = scrub
 
 
 class RedactingFilter(logging.Filter):
@@ -153,11 +102,49 @@ def _parse_lines(text: str) -> dict[str, str]:
     return values
 
 
+def _check_folders(path: Path) -> None:
+    """Refuse a file whose folder path holds a symlink, or a real parent others can write to.
+
+    A symlinked parent folder can be swapped by whoever controls the link; a group/other-writable
+    folder (without the sticky bit) lets someone else replace the file. Checked on the real path.
+    """
+    absolute = Path(os.path.abspath(path))
+    real_parent = Path(os.path.realpath(absolute.parent))
+    if real_parent != absolute.parent:
+        msg = (
+            f"Spot credentials file {path} is behind a symlinked folder (really in "
+            f"{real_parent}); refusing it: use the real path"
+        )
+        raise CredentialsError(msg)
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    for folder in (real_parent, *real_parent.parents):
+        try:
+            st = os.stat(folder)
+        except OSError as err:
+            msg = f"Spot credentials file {path}: folder {folder} cannot be checked: {err.strerror}"
+            raise CredentialsError(msg) from err
+        if uid is not None and st.st_uid not in (uid, 0):
+            msg = f"Spot credentials file {path}: folder {folder} is owned by someone else"
+            raise CredentialsError(msg)
+        if st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX:
+            msg = (
+                f"Spot credentials file {path}: folder {folder} is writable by group/others "
+                f"(mode {stat.S_IMODE(st.st_mode):03o}); refusing it"
+            )
+            raise CredentialsError(msg)
+
+
 def read_credentials_file(path: Path) -> SpotCredentials:
-    """An owner-only credentials file; CredentialsError (never showing the secret) otherwise."""
+    """An owner-only credentials file; CredentialsError (never showing the secret) otherwise.
+
+    Never blocks: opened non-blocking (a FIFO is refused, not waited on), never through a symlink
+    (the file itself or a parent folder), only if it and its real parent folders are safe.
+    """
     path = Path(path).expanduser()
+    _check_folders(path)
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        fd = os.open(path, flags)
     except OSError as err:
         msg = f"Spot credentials file {path} cannot be opened: {err.strerror}"
         raise CredentialsError(msg) from err
@@ -217,3 +204,14 @@ def register_environment_secrets(environ: Mapping[str, str] | None = None) -> No
     for k, v in env.items():
         if SECRET_KEY.search(k) and v:
             register_secret(v)
+
+
+def register_config_secrets(credentials_file: Path | None) -> None:
+    """Register the secrets a config points at (its credentials file), so that every output
+    (``config show``, ``trial.yaml``, error lines, logs) scrubs them even before the robot is
+    connected. A missing or unsafe file is ignored here: connecting reports it."""
+    register_environment_secrets()
+    if credentials_file is None:
+        return
+    with contextlib.suppress(CredentialsError):
+        read_credentials_file(Path(credentials_file))
