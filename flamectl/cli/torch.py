@@ -7,6 +7,7 @@ import json
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from flamectl.cli.common import ConfigOpt, console, get_config
 from flamectl.safety.controller import NO_WATCHDOG_WARNING
@@ -50,14 +51,17 @@ def status(
         return
     if st.locked:
         console.print(
-            f"[bold red]LOCKED OUT[/bold red] {store.torch}: {st.reason} (since {st.since})"
+            f"[bold red]LOCKED OUT[/bold red] {escape(store.torch)}: {escape(st.reason or '')} "
+            f"(since {escape(st.since or 'unknown')})",
+            soft_wrap=True,
         )
         console.print("clear it with: flamectl torch reset")
     else:
         console.print(
-            f"[green]ready[/green] {store.torch} (failed ignitions in a row: {st.failed_ignitions})"
+            f"[green]ready[/green] {escape(store.torch)} "
+            f"(failed ignitions in a row: {st.failed_ignitions})"
         )
-    console.print(f"state file: {store.path}", highlight=False, soft_wrap=True)
+    console.print(f"state file: {escape(str(store.path))}", highlight=False, soft_wrap=True)
     if not hw_watchdog:
         console.print(f"[yellow]warning:[/yellow] {NO_WATCHDOG_WARNING}", soft_wrap=True)
 
@@ -71,7 +75,7 @@ def reset(
     store, _, _ = _store(config)
     st = store.load()
     if not st.locked and st.failed_ignitions == 0:
-        console.print(f"{store.torch} is not locked out; nothing to reset")
+        console.print(f"{escape(store.torch)} is not locked out; nothing to reset")
         return
     if st.locked and not yes:
         typer.confirm(
@@ -83,4 +87,4 @@ def reset(
         by = None
     old = store.reset(by=by)
     what = f"lockout cleared ({old.reason})" if old.locked else "failed-ignition count cleared"
-    console.print(f"[green]{what}[/green]: {store.torch}")
+    console.print(f"[green]{escape(what)}[/green]: {escape(store.torch)}", soft_wrap=True)

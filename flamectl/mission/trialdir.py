@@ -67,6 +67,7 @@ import yaml
 from numpy.typing import NDArray
 
 from flamectl import __version__
+from flamectl.config.secrets import redact as redact_secrets
 from flamectl.errors import FormatError
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.io.atomic import (
@@ -154,7 +155,8 @@ class TrialDir:
         info.update(meta or {})
         info["config"] = redact(to_jsonable(config_snapshot or {}))
         atomic_write_text(
-            self.root / "trial.yaml", yaml.safe_dump(redact(to_jsonable(info)), sort_keys=False)
+            self.root / "trial.yaml",
+            yaml.safe_dump(redact_secrets(to_jsonable(info)), sort_keys=False),
         )
         self.result: dict[str, Any] = {
             "trial": self.trial,

@@ -199,3 +199,96 @@ def test_state_dir_resolution(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -
     assert state_dir() == Path(os.path.expanduser("~")) / ".local" / "state" / "flamectl"
     assert torch_id("relay", "/dev/ttyUSB0") == "relay-dev-ttyUSB0"
     assert torch_id("sim") == "sim"
+
+
+def test_fifo_credentials_file_is_refused_without_blocking(tmp_path: Path) -> None:
+    import threading
+
+    fifo = tmp_path / "creds"
+    os.mkfifo(fifo, 0o600)
+    out: list[BaseException] = []
+
+    def read() -> None:
+        try:
+            load_spot_credentials(fifo, {})
+        except BaseException as err:
+            out.append(err)
+
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    th.join(5.0)
+    assert out, "reading a FIFO credentials file blocked"
+    assert isinstance(out[0], CredentialsError) and "not a regular file" in str(out[0])
+
+
+def test_credentials_behind_a_symlinked_folder_are_refused(tmp_path: Path) -> None:
+    real = tmp_path / "real"
+    real.mkdir(mode=0o700)
+    _creds_file(real, 0o600)
+    (tmp_path / "link").symlink_to(real)
+    with pytest.raises(CredentialsError, match="symlinked folder"):
+        load_spot_credentials(tmp_path / "link" / "spot-creds", {})
+    assert load_spot_credentials(real / "spot-creds", {}).username == "admin"
+
+
+def test_credentials_in_a_world_writable_folder_are_refused(tmp_path: Path) -> None:
+    d = tmp_path / "shared"
+    d.mkdir()
+    d.chmod(0o777)
+    _creds_file(d, 0o600)
+    with pytest.raises(CredentialsError, match="writable by group/others"):
+        load_spot_credentials(d / "spot-creds", {})
+
+
+def _config_with(tmp_path: Path, creds: Path | None, file: str = "c.yaml", **top: object) -> Path:
+    import yaml
+
+    from flamectl.config import DEFAULT_CONFIG
+
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    for cam in ("cam0", "cam1", "rgbd"):
+        data["cameras"][cam]["calibration"] = str(
+            (DEFAULT_CONFIG.parent / data["cameras"][cam]["calibration"]).resolve()
+        )
+    data["arm"]["calibration"] = str((DEFAULT_CONFIG.parent / data["arm"]["calibration"]).resolve())
+    if creds is not None:
+        data["base"]["credentials_file"] = str(creds)
+    data.update(top)
+    p = tmp_path / file
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def test_a_secret_typed_into_a_config_field_is_scrubbed_everywhere(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """config show, validation errors and trial.yaml never show a registered secret."""
+    from flamectl.config import load_config
+    from flamectl.mission.trialdir import TrialDir
+
+    d = tmp_path / "creds"
+    d.mkdir(mode=0o700)
+    creds = _creds_file(d, 0o600, "username: admin\npassword: file-pw-7Hq2x\n")
+    # the file's password pasted into the config's name: shown by config show before the fix
+    cfg_path = _config_with(tmp_path, creds, name="run file-pw-7Hq2x")
+    r = runner.invoke(app, ["config", "show", "-c", str(cfg_path)])
+    assert r.exit_code == 0, r.output
+    assert "file-pw-7Hq2x" not in r.output and REDACTED in r.output
+    # an environment secret in a field of the wrong type: the validation error scrubs it
+    monkeypatch.setenv("BOSDYN_CLIENT_PASSWORD", "env-pw-9Zk4v")
+    register_secret("env-pw-9Zk4v")
+    bad = _config_with(tmp_path, None, "bad.yaml", name=["env-pw-9Zk4v"])
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert "env-pw-9Zk4v" not in str(err.value)
+    # the trial folder's config snapshot
+    cfg = load_config(cfg_path)
+    td = TrialDir(
+        tmp_path / "trial-001",
+        1,
+        config_snapshot=cfg.model_dump(mode="json"),
+        meta={"config_file": "file-pw-7Hq2x.yaml"},
+    )
+    td.close()
+    text = (tmp_path / "trial-001" / "trial.yaml").read_text()
+    assert "file-pw-7Hq2x" not in text and REDACTED in text
