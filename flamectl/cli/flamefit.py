@@ -9,14 +9,16 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from flamectl.cli.common import ConfigOpt, console, get_config, quiet
+from flamectl.cli.common import ConfigOpt, console, err_console, get_config, quiet
 from flamectl.errors import ConfigError, FitError, FlamectlError
 from flamectl.flame import FitParams, fit_frame
 from flamectl.flame.curves import CURVES
-from flamectl.io.capture import Session
+from flamectl.io.atomic import fsync_dir as _fsync_dir
+from flamectl.io.capture import Frame, Session
 from flamectl.io.fits import FitsWriter
 
 MODEL_NAMES = {"arc": "Circular Arc", "line": "Straight Line"}
@@ -39,14 +41,19 @@ def _params_from_config(config: Path | None) -> tuple[FitParams, str | None, flo
     return sec.fit_params(), sec.model, sec.threshold_K
 
 
-def _init_worker(session: str, params: FitParams, threshold: float) -> None:
+def _init_worker(
+    session: str, params: FitParams, threshold: float, frames: list[Frame] | None = None
+) -> None:
     try:  # one BLAS thread per worker: the fit is many tiny solves
         from threadpoolctl import threadpool_limits
 
         _worker["limits"] = threadpool_limits(1)
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
         pass
-    _worker["session"] = Session.open(session)
+    s = Session.open(session)
+    _worker["session"] = s
+    # the frame list is parsed once per process, here (not per frame: that made a run quadratic)
+    _worker["frames"] = frames if frames is not None else s.frame_list()
     _worker["params"] = params
     _worker["threshold"] = threshold
 
@@ -55,7 +62,7 @@ def _fit_one(job: tuple[int, str]) -> dict[str, Any]:
     """Fit frame number ``job[0]`` with model ``job[1]`` in a (worker) process."""
     index, model = job
     s: Session = _worker["session"]
-    frame = _worker.setdefault("frames", s.frame_list())[index]
+    frame: Frame = _worker["frames"][index]
     rec: dict[str, Any]
     try:
         images = {c: frame.load_image(c) for c in frame.images if c in s.cameras}
@@ -73,12 +80,62 @@ def _fit_one(job: tuple[int, str]) -> dict[str, Any]:
     return rec
 
 
+def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:
+    """A path's resolved spelling and, if it exists, its (device, inode): two names of one file
+    (a symlink, a hard link, ``..``) compare equal."""
+    real = os.path.realpath(path)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return real, None
+    return real, (st.st_dev, st.st_ino)
+
+
+def check_outputs(sess: Session, frames: list[Frame], outs: list[Path]) -> None:
+    """Refuse (ConfigError, before anything is written) an output that is one of the inputs:
+    the session folder, session.yaml, the frames file or a frame's image."""
+    inputs: dict[str, str] = {}
+    by_inode: dict[tuple[int, int], str] = {}
+
+    def add(path: Path, what: str) -> None:
+        real, ino = _identity(path)
+        inputs.setdefault(real, what)
+        if ino is not None:
+            by_inode.setdefault(ino, what)
+
+    add(sess.root, "the session folder")
+    add(sess.root / "session.yaml", "the session header")
+    add(sess.frames_file, "the session's frame list")
+    for f in frames:
+        for cam, img in f.images.items():
+            add(img, f"the {cam} image of frame {f.id}")
+    for out in outs:
+        real, ino = _identity(out)
+        what = inputs.get(real) or (by_inode.get(ino) if ino is not None else None)
+        if what is None and os.path.isdir(real):
+            what = "a folder"
+        if what is not None:
+            msg = f"--out {out}: is {what}; refusing to overwrite an input (nothing was changed)"
+            raise ConfigError(msg)
+
+
 def _run(
-    session: Path, model: str, out: Path, params: FitParams, threshold: float, workers: int, n: int
+    session: Path,
+    model: str,
+    out: Path,
+    params: FitParams,
+    threshold: float,
+    workers: int,
+    frames: list[Frame],
 ) -> list[dict[str, Any]]:
+    """Fit every frame into ``out``: appended to ``out.partial`` as they come, renamed over
+    ``out`` only when all are done, so an interrupted run leaves the previous ``out`` intact (and
+    the fits made so far in ``out.partial``)."""
+    n = len(frames)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.unlink(missing_ok=True)
-    writer = FitsWriter(out)
+    partial = out.with_name(out.name + ".partial")
+    partial.unlink(missing_ok=True)
+    writer = FitsWriter(partial)
     records: list[dict[str, Any]] = []
     jobs = [(i, model) for i in range(n)]
     progress = Progress(
@@ -93,7 +150,7 @@ def _run(
 
     def results() -> Iterator[dict[str, Any]]:
         if workers <= 1:
-            _init_worker(str(session), params, threshold)
+            _init_worker(str(session), params, threshold, frames)
             for j in jobs:
                 yield _fit_one(j)
             return
@@ -102,6 +159,7 @@ def _run(
         ) as ex:
             yield from ex.map(_fit_one, jobs, chunksize=2)
 
+    done = False
     try:
         with progress:
             task = progress.add_task("fit", total=n)
@@ -111,8 +169,19 @@ def _run(
                 rec["_wind"] = wind
                 records.append(rec)
                 progress.advance(task)
+        done = True
     finally:
         writer.close()
+        if done:
+            os.replace(partial, out)
+            _fsync_dir(out.parent)
+        elif not quiet():
+            err_console.print(
+                f"interrupted: {escape(str(out))} left as it was; the {len(records)} fit(s) "
+                f"made so far are in {escape(str(partial))}",
+                highlight=False,
+                soft_wrap=True,
+            )
     return records
 
 
@@ -208,17 +277,21 @@ def flame_fit(
     if not thr > 0:
         msg = f"--threshold: expected a positive temperature in Kelvin, got {thr}"
         raise ConfigError(msg)
-    n = len(sess.frame_list())
+    frames = sess.frame_list()
+    n = len(frames)
     workers = max(1, min(workers, os.cpu_count() or 1, max(n, 1)))
-    results: dict[str, list[dict[str, Any]]] = {}
+    paths: dict[str, Path] = {}
     for m in models:
         if out is None:
-            path = session / f"fits-{m}.jsonl"
+            paths[m] = session / f"fits-{m}.jsonl"
         elif len(models) > 1:
-            path = out.with_name(f"{out.stem}-{m}{out.suffix or '.jsonl'}")
+            paths[m] = out.with_name(f"{out.stem}-{m}{out.suffix or '.jsonl'}")
         else:
-            path = out
-        results[m] = _run(session, m, path, params, thr, workers, n)
+            paths[m] = out
+    check_outputs(sess, frames, list(paths.values()))
+    results: dict[str, list[dict[str, Any]]] = {}
+    for m, path in paths.items():
+        results[m] = _run(session, m, path, params, thr, workers, frames)
         if not quiet():
             console.print(f"wrote {path}")
     if not quiet():

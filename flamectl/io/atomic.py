@@ -48,6 +48,11 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     _fsync_dir(path.parent)
 
 
+def fsync_dir(path: Path) -> None:
+    """Make a rename in folder ``path`` durable (best effort: not every filesystem allows it)."""
+    _fsync_dir(Path(path))
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write bytes to ``path`` atomically."""
     atomic_write(path, lambda fh: fh.write(data))
