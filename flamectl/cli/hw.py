@@ -12,6 +12,7 @@ from rich.table import Table
 
 from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config
 from flamectl.config.schema import Config
+from flamectl.config.unsafe import unsafe_acknowledgements
 from flamectl.errors import FlamectlError, HardwareError
 
 app = typer.Typer(help="Hardware: probe the configured devices.", no_args_is_help=True)
@@ -134,6 +135,8 @@ def check(config: ConfigOpt = None, seed: SeedOpt = None) -> None:
         from flamectl.safety.controller import NO_WATCHDOG_WARNING
 
         console.print(f"[yellow]warning:[/yellow] {escape(NO_WATCHDOG_WARNING)}", soft_wrap=True)
+    for line in unsafe_acknowledgements(cfg):  # every acknowledged safety weakening, every time
+        console.print(f"[bold yellow]{escape(line)}[/bold yellow]", soft_wrap=True)
     failed = [r for r in rows if not r.ok]
     if failed:
         raise typer.Exit(HardwareError.exit_code)

@@ -3,16 +3,36 @@
 from __future__ import annotations
 
 import contextlib
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from flamectl.cli.common import console, err_console, quiet
 
 if TYPE_CHECKING:
     from flamectl.report.build import Report
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def _printable(value: object) -> str:
+    """Control characters (terminal escape sequences, backspaces, line breaks) as spaces."""
+    return _CONTROL.sub(" ", str(value))
+
+
+def rich_text(value: object) -> Text:
+    """The terminal's escaper: ``value`` as a :class:`rich.text.Text`, which rich never parses
+    as markup (``[bold]``, ``[link=...]`` from an input file stay text); control characters
+    become spaces, so no escape sequence from a file reaches the terminal."""
+    return Text(_printable(value))
+
+
+_plain = rich_text
 
 
 def default_out(paths: list[Path]) -> Path:
@@ -29,13 +49,13 @@ def _table_one(rep: Report) -> Table:
     tab = Table(title="Table I — flame estimation (re-computed): precision / IoU (frames)")
     tab.add_column("Model", style="bold")
     for g in t1.groups:
-        tab.add_column(g.capitalize() + (" wind" if g != OVERALL else ""), justify="right")
+        tab.add_column(_plain(g.capitalize() + (" wind" if g != OVERALL else "")), justify="right")
     for m in t1.shown_models:
-        row = [model_title(m)]
+        row = [_plain(model_title(m))]
         for g in t1.groups:
             c = t1.cell(m, g)
             failed = f" +{c.n_failed} failed" if c.n_failed else ""
-            row.append(f"{fmt_pct(c.precision)} / {fmt_pct(c.iou)} ({c.n}{failed})")
+            row.append(_plain(f"{fmt_pct(c.precision)} / {fmt_pct(c.iou)} ({c.n}{failed})"))
         tab.add_row(*row)
     return tab
 
@@ -55,12 +75,12 @@ def _table_two(rep: Report) -> Table:
         tab.add_column(name, justify=just)  # type: ignore[arg-type]
     for r in t2.rows:
         style = None if r.status == "ok" else "red"
-        tab.add_row(
-            r.label,
-            fmt_pct(r.precision),
-            fmt_cm(r.center_offset_cm),
-            r.status,
-            r.reason or "",
+        tab.add_row(  # every cell is Text: a reason is never read as rich markup
+            _plain(r.label),
+            _plain(fmt_pct(r.precision)),
+            _plain(fmt_cm(r.center_offset_cm)),
+            _plain(r.status),
+            _plain(r.reason or ""),
             style=style,
         )
     tab.add_section()
@@ -89,7 +109,8 @@ def print_summary(rep: Report) -> None:
     if rep.skipped:
         console.print(f"[yellow]{len(rep.skipped)} input(s) skipped:[/yellow]")
         for s in rep.skipped:
-            console.print(f"  {s.path}: {s.reason}", highlight=False, soft_wrap=True)
+            line = Text.assemble("  ", rich_text(s.path), ": ", rich_text(s.reason))
+            console.print(line, highlight=False, soft_wrap=True)
 
 
 def _check_format(value: str) -> str:
@@ -151,8 +172,13 @@ def report(
         print_summary(rep)
     pages = [p for p in written if p.suffix in (".html", ".md")]
     console.print(
-        f"report: {', '.join(str(p) for p in pages)} ({len(rep.figures)} figure(s), CSV/JSON in "
-        f"{dest})",
+        Text.assemble(
+            "report: ",
+            rich_text(", ".join(str(p) for p in pages)),
+            f" ({len(rep.figures)} figure(s), CSV/JSON in ",
+            rich_text(dest),
+            ")",
+        ),
         highlight=False,
         soft_wrap=True,
     )

@@ -20,6 +20,8 @@ from pydantic import (
     model_validator,
 )
 
+from flamectl.config.unsafe import check_acknowledged
+
 if TYPE_CHECKING:
     from flamectl.flame.params import FitParams
 
@@ -161,7 +163,8 @@ class TorchConfig(Section):
     gas_channel: int = Field(default=1, ge=1, le=16)
     igniter_channel: int = Field(default=2, ge=1, le=16)
     heartbeat_period_s: float = Field(default=0.1, gt=0)
-    unit_timeout_s: float = Field(default=0.3, gt=0)
+    # the TCU accepts a dead-man timeout of 100..1000 ms (flamectl/safety/tcu.py TIMEOUT); <= EN 298 1 s
+    unit_timeout_s: float = Field(default=0.3, ge=0.1, le=1.0)
     # relay backend (flamectl/hardware/real/relay.py); channels are 1-based on every board
     relay_channels: int = Field(default=2, ge=1, le=16, description="channels on the relay board")
     serial_timeout_s: float = Field(default=0.5, gt=0, le=5.0, description="write / answer timeout")
@@ -363,6 +366,10 @@ class SafetyConfig(Section):
         default=0.6, gt=0, le=3, description="visible area of a person (for the range estimate)"
     )
     person_max_distance_m: float = Field(default=3.5, gt=0, le=100)
+    # explicit acknowledgement of safety-weakening settings (flamectl/config/unsafe.py)
+    unsafe_ok: tuple[str, ...] = Field(
+        default=(), description="weakening settings knowingly in force, e.g. [person_check]"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> SafetyConfig:
@@ -600,6 +607,14 @@ class Config(Section):
     mission: MissionConfig = MissionConfig()
     sim: SimConfig = SimConfig()
     source: ResolvedPath | None = Field(default=None, description="set by the loader")
+
+    @field_validator("safety")
+    @classmethod
+    def _acknowledged(cls, safety: SafetyConfig) -> SafetyConfig:
+        # a config (file) must acknowledge every weakening it sets; bare SafetyConfig() values
+        # built in code (test fixtures) are not configs and are not checked here
+        check_acknowledged(safety)
+        return safety
 
     def uses_simulator(self) -> bool:
         """True if any device is simulated (they then share one simulated world)."""

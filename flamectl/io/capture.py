@@ -23,6 +23,7 @@ from flamectl.geometry.camera import PinholeCamera
 from flamectl.geometry.transforms import check_transform
 from flamectl.io.atomic import JsonlAppender, atomic_write_text, read_jsonl
 from flamectl.io.calibfile import camera_block, parse_camera_block
+from flamectl.io.paths import OutsideFolder, resolve_inside
 from flamectl.io.thermal import DEFAULT_SCALE_K, read_thermal_png, write_thermal_png
 from flamectl.io.yamlfile import read_yaml_mapping, short_repr
 
@@ -127,11 +128,16 @@ def _parse_frame(
     if not _finite_number(t):
         msg = f"{where}: t: expected a finite number of seconds, got {short_repr(t)}"
         raise FormatError(msg)
-    try:
-        images = {str(c): (root / str(p)).resolve() for c, p in images_raw.items()}
-    except (ValueError, OSError) as err:  # e.g. an embedded NUL byte
-        msg = f"{where}: images: bad path ({err})"
-        raise FormatError(msg) from err
+    images: dict[str, Path] = {}
+    for c, p in images_raw.items():
+        try:  # inside the session folder only (symlinks included), never ../ or /etc/...
+            images[str(c)] = resolve_inside(root, str(p))
+        except OutsideFolder as err:
+            msg = f"{where}: images.{short_repr(c)}: {err}"
+            raise FormatError(msg) from err
+        except (ValueError, OSError) as err:
+            msg = f"{where}: images.{short_repr(c)}: bad path ({err})"
+            raise FormatError(msg) from err
     labels = rec.get("labels") or {}
     known = {"id", "t", "images", "T_cam_nozzle", "gravity_nozzle", "labels"}
     return Frame(
@@ -201,7 +207,11 @@ class Session:
                 )
             except CalibrationError as err:
                 raise FormatError(str(err)) from err
-        frames_file = root / str(meta.get("frames", "frames.jsonl"))
+        try:
+            frames_file = resolve_inside(root, str(meta.get("frames", "frames.jsonl")))
+        except (OutsideFolder, ValueError, OSError) as err:
+            msg = f"{meta_path}: frames: {err}"
+            raise FormatError(msg) from err
         return cls(root, cameras, float(thr), float(scale), frames_file, meta)
 
     def frames(

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from flamectl.config.schema import Config
+from flamectl.config.unsafe import unsafe_acknowledgements
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.flame.params import FitParams
 from flamectl.io.atomic import atomic_write_text, to_jsonable
@@ -277,6 +278,9 @@ def run_trials(
                     "config_file": str(config.source) if config.source else None,
                 },
             )
+            for line in unsafe_acknowledgements(config):  # logged and recorded at every start
+                log.warning(line)
+                td.events.emit("unsafe_setting", message=line)
             if on_trial_start:
                 on_trial_start(i, td)
             try:

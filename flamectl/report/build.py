@@ -22,7 +22,6 @@ import logging
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +36,12 @@ from flamectl.report.collect import (
     REPORT_MARKER,
     Inputs,
     SessionInput,
-    Skipped,
     collect,
     is_report_dir,
 )
+from flamectl.report.document import Report
+from flamectl.report.html import render_html
+from flamectl.report.markdown import render_markdown
 from flamectl.report.tables import (
     OVERALL,
     FrameScore,
@@ -58,23 +59,6 @@ from flamectl.report.width import width_data
 log = logging.getLogger(__name__)
 
 FORMATS = ("html", "md", "both")
-
-
-@dataclass(eq=False)
-class Report:
-    """Everything the page shows, and where it was written."""
-
-    inputs: Inputs
-    table1: TableOne
-    table2: TableTwo
-    figures: list[fig.FigureFile] = field(default_factory=list)
-    out: Path | None = None
-    written: list[Path] = field(default_factory=list)
-    created: str = ""
-
-    @property
-    def skipped(self) -> list[Skipped]:
-        return self.inputs.skipped
 
 
 def _slug(s: str) -> str:
@@ -425,9 +409,6 @@ def _write(path: Path, data: bytes | str) -> None:
 
 def write_report(rep: Report, out: Path, fmt: str = "both") -> list[Path]:
     """Write every output into ``out``; returns the files written (page(s) first)."""
-    from flamectl.report.html import render_html
-    from flamectl.report.markdown import render_markdown
-
     if fmt not in FORMATS:
         msg = f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}"
         raise FormatError(msg)

@@ -29,6 +29,7 @@ import yaml
 from flamectl.errors import FlamectlError, FormatError
 from flamectl.io.atomic import read_jsonl
 from flamectl.io.capture import Frame, Session
+from flamectl.io.paths import OutsideFolder, is_inside, resolve_inside
 from flamectl.io.yamlfile import load_yaml_file
 
 REPORT_MARKER = "flamectl-report/1"
@@ -258,43 +259,72 @@ def _trial_index(result: dict[str, Any], path: Path) -> int:
     return int(m.group(1)) if m else 0
 
 
-def _find_closeup(path: Path, result: dict[str, Any]) -> Path | None:
+def _inside(path: Path, name: str, inputs: Inputs, what: str) -> Path | None:
+    """``path / name`` if it is a file inside the trial folder; else skipped with the reason."""
+    try:
+        p = resolve_inside(path, name)
+    except OutsideFolder as err:
+        inputs.skip(path, f"{what}: {err}: not used")
+        return None
+    return p if p.is_file() else None
+
+
+def _found_inside(path: Path, hits: Iterable[Path], inputs: Inputs, what: str) -> list[Path]:
+    return sorted(
+        p for h in hits if (p := _inside(path, str(h.relative_to(path)), inputs, what)) is not None
+    )
+
+
+def _find_closeup(path: Path, result: dict[str, Any], inputs: Inputs) -> Path | None:
     """The RGB close-up the weed box refers to: named by the result, ``verify/closeup_rgb.png``,
     the last ``stage: closeup`` frame of ``rgbd/frames.jsonl``, or a file called ``*closeup*``.
-    (A survey image is never used: the weed box is not in its coordinates.)"""
+    (A survey image is never used: the weed box is not in its coordinates.) Only files inside
+    the trial folder (symlinks resolved) are used; others are skipped inputs."""
     for key in ("closeup", "rgb_closeup", "rgb_image", "closeup_image"):
         v = result.get(key)
-        if isinstance(v, str) and (path / v).is_file():
-            return path / v
-    if (path / "verify" / "closeup_rgb.png").is_file():
-        return path / "verify" / "closeup_rgb.png"
+        if isinstance(v, str) and (p := _inside(path, v, inputs, f"result.json {key}")):
+            return p
+    if p := _inside(path, "verify/closeup_rgb.png", inputs, "verify/closeup_rgb.png"):
+        return p
     index = path / "rgbd" / "frames.jsonl"
-    if index.is_file():
+    if index.is_file() and is_inside(path, "rgbd/frames.jsonl"):
         try:
             recs = read_jsonl(index)
         except (OSError, FormatError):
             recs = []
         for rec in reversed(recs):
             c = rec.get("color")
-            if rec.get("stage") == "closeup" and isinstance(c, str) and (path / c).is_file():
-                return path / c
-    hits = sorted(
-        p
-        for p in path.rglob("*closeup*")
-        if p.is_file() and p.suffix.lower() in _IMAGE_EXT and "depth" not in p.name.lower()
+            if (
+                rec.get("stage") == "closeup"
+                and isinstance(c, str)
+                and (p := _inside(path, c, inputs, "rgbd/frames.jsonl color"))
+            ):
+                return p
+    hits = _found_inside(
+        path,
+        (
+            h
+            for h in path.rglob("*closeup*")
+            if h.suffix.lower() in _IMAGE_EXT and "depth" not in h.name.lower()
+        ),
+        inputs,
+        "close-up image",
     )
     return hits[-1] if hits else None
 
 
-def _find_hotspot(path: Path, result: dict[str, Any]) -> Path | None:
+def _find_hotspot(path: Path, result: dict[str, Any], inputs: Inputs) -> Path | None:
     for key in ("hotspot_mask", "hotspot_image"):
         v = result.get(key)
-        if isinstance(v, str) and (path / v).is_file():
-            return path / v
-    if (path / "verify" / "hotspot_rgb.png").is_file():
-        return path / "verify" / "hotspot_rgb.png"
-    hits = sorted(
-        p for p in path.rglob("*hotspot*") if p.is_file() and p.suffix.lower() in _IMAGE_EXT
+        if isinstance(v, str) and (p := _inside(path, v, inputs, f"result.json {key}")):
+            return p
+    if p := _inside(path, "verify/hotspot_rgb.png", inputs, "verify/hotspot_rgb.png"):
+        return p
+    hits = _found_inside(
+        path,
+        (h for h in path.rglob("*hotspot*") if h.suffix.lower() in _IMAGE_EXT),
+        inputs,
+        "hot-spot image",
     )
     return hits[0] if hits else None
 
@@ -374,8 +404,8 @@ def load_trial(path: Path, inputs: Inputs) -> None:
             reason=str(reason) if reason not in (None, "") else None,
             result=result,
             sessions=sessions,
-            closeup=_find_closeup(path, result),
-            hotspot_mask=_find_hotspot(path, result),
+            closeup=_find_closeup(path, result, inputs),
+            hotspot_mask=_find_hotspot(path, result, inputs),
         )
     )
 

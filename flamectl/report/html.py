@@ -10,14 +10,11 @@ whether every figure and table rendered.
 from __future__ import annotations
 
 import base64
-import html
-from typing import TYPE_CHECKING
 
 from flamectl import __version__
+from flamectl.report.document import Report
+from flamectl.report.escape import escape_html
 from flamectl.report.tables import OVERALL, TableOne, TableTwo, fmt_cm, fmt_pct, model_title
-
-if TYPE_CHECKING:
-    from flamectl.report.build import Report
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:24px auto;
@@ -62,8 +59,7 @@ window.addEventListener('load', function () {
 """
 
 
-def e(s: object) -> str:
-    return html.escape(str(s), quote=True)
+e = escape_html
 
 
 def table_one_html(t1: TableOne) -> str:

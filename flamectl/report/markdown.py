@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from flamectl import __version__
+from flamectl.report.document import Report
+from flamectl.report.escape import escape_md, md_link_target
 from flamectl.report.tables import OVERALL, TableOne, TableTwo, fmt_cm, fmt_pct, model_title
 
-if TYPE_CHECKING:
-    from flamectl.report.build import Report
-
-
-def _cell(s: object) -> str:
-    return str(s).replace("|", "\\|").replace("\n", " ")
+_cell = escape_md  # every value from an input file is shown as literal text
 
 
 def table_one_md(t1: TableOne) -> str:
@@ -62,7 +57,8 @@ def _figures(rep: Report, group: str, figdir: str, empty: str) -> list[str]:
         members = [f for f in figs if f.key == k]
         out += [f"### {_cell(members[0].heading or k)}", ""]
         for f in members:
-            out += [f"![{_cell(f.name)}]({figdir}/{f.name})", "", f"_{_cell(f.caption)}_", ""]
+            link = md_link_target(figdir, f.name)
+            out += [f"![{_cell(f.name)}]({link})", "", f"_{_cell(f.caption)}_", ""]
     return out
 
 
@@ -109,7 +105,7 @@ def render_markdown(rep: Report, figdir: str = "figures") -> str:
     out += _figures(rep, "trial", figdir, "_No trial images to draw._")
     out += ["## Skipped inputs", ""]
     if rep.skipped:
-        out += [f"- `{s.path}`: {_cell(s.reason)}" for s in rep.skipped]
+        out += [f"- {_cell(s.path)}: {_cell(s.reason)}" for s in rep.skipped]
     else:
         out.append("None.")
     return "\n".join(out) + "\n"

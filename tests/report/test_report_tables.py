@@ -99,7 +99,8 @@ def test_table_one_on_the_flame_sample(
     sess.mkdir()
     shutil.copy(flame_sample / "session.yaml", sess)
     shutil.copy(flame_sample / "frames.jsonl", sess)
-    (sess / "thermal").symlink_to(flame_sample / "thermal")
+    # copied, not symlinked: a session's images must resolve inside its folder (issue 19 #6)
+    shutil.copytree(flame_sample / "thermal", sess / "thermal")
     with open(sess / "fits-line.jsonl", "w") as fl, open(sess / "fits-arc.jsonl", "w") as fa:
         for npz in sorted((flame_sample_gt / "vox").glob("*.npz"))[::2]:  # 12 of the 24 frames
             c = np.load(npz)["centerline"]
