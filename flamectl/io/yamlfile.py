@@ -28,7 +28,7 @@ MAX_YAML_BYTES = 8 * 1024 * 1024  # the largest session.yaml/config we expect is
 class YamlRefused(yaml.MarkedYAMLError):
     """Well-formed YAML that flamectl refuses (alias, anchor, duplicate key); has a line mark."""
 
-    def __init__(self, problem: str, mark: yaml.Mark | None) -> None:
+    def __init__(self, problem: str, mark: Any) -> None:
         super().__init__(problem=problem, problem_mark=mark)
 
     def __str__(self) -> str:

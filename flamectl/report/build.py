@@ -31,6 +31,7 @@ import numpy as np
 from flamectl import __version__
 from flamectl.errors import FlamectlError, FormatError
 from flamectl.io.atomic import atomic_write_bytes, to_jsonable
+from flamectl.io.thermal import png_header
 from flamectl.report import figures as fig
 from flamectl.report.collect import (
     REPORT_MARKER,
@@ -185,15 +186,38 @@ def frame_figures(
     return out
 
 
+_MAX_IMAGE_BYTES = 64 * 1024 * 1024
+_MAX_IMAGE_PIXELS = 8192 * 8192  # a close-up is a few megapixels
+
+
+def _image_bytes(path: Path) -> np.ndarray | None:
+    """The file's bytes if it is a plausible image: bounded size, and a PNG's declared size
+    (read from its header, before anything is decoded) within :data:`_MAX_IMAGE_PIXELS`."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(_MAX_IMAGE_BYTES + 1)
+    except OSError:
+        return None
+    if not raw or len(raw) > _MAX_IMAGE_BYTES:
+        return None
+    if raw[:8] == b"\x89PNG\r\n\x1a\n":
+        try:
+            width, height, _, _ = png_header(raw[:33], path)
+        except FormatError:
+            return None
+        if width * height > _MAX_IMAGE_PIXELS:
+            return None
+    return np.frombuffer(raw, dtype=np.uint8)
+
+
 def _read_color(path: Path) -> np.ndarray | None:
-    data = np.fromfile(path, dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
-    return img
+    data = _image_bytes(path)
+    return cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None else None
 
 
 def _read_mask(path: Path) -> np.ndarray | None:
-    data = np.fromfile(path, dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    data = _image_bytes(path)
+    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data is not None else None
     return None if img is None else img > 0
 
 

@@ -10,7 +10,6 @@ from typer.testing import CliRunner
 
 from flamectl.cli.main import app
 from flamectl.config import DEFAULT_CONFIG, load_config
-from flamectl.config.unsafe import WEAKENING, unsafe_acknowledgements
 from flamectl.errors import ConfigError, HardwareError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -49,6 +48,8 @@ WEAK_VALUES = {
 
 
 def test_every_weakening_has_a_test_value() -> None:
+    from flamectl.config.unsafe import WEAKENING
+
     assert set(WEAK_VALUES) == {w.field for w in WEAKENING}
 
 
@@ -62,6 +63,8 @@ def test_weakening_needs_an_acknowledgement(tmp_path: Path, field: str) -> None:
     assert "\n" not in msg and f"safety: {field}:" in msg and f"unsafe_ok: [{field}]" in msg
     data["safety"]["unsafe_ok"] = [field]
     cfg = load_config(_write(tmp_path, data))
+    from flamectl.config.unsafe import unsafe_acknowledgements
+
     (line,) = unsafe_acknowledgements(cfg)
     assert f"safety.{field}" in line and "UNSAFE" in line
 
@@ -90,6 +93,8 @@ def test_tcu_dead_man_bounded_to_100_1000_ms(tmp_path: Path, value: float, ok: b
 
 @pytest.mark.parametrize("name", ["default.yaml", "spot-z1.yaml"])
 def test_shipped_configs_weaken_nothing(name: str) -> None:
+    from flamectl.config.unsafe import unsafe_acknowledgements
+
     assert unsafe_acknowledgements(load_config(REPO / "configs" / name)) == []
 
 

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 from flamectl.errors import FormatError
 from flamectl.io.capture import Session, SessionWriter
-from flamectl.io.paths import OutsideFolder, is_inside, resolve_inside
 
 # the tree: ROOT/{a/, a/b/, f, in_link -> a, out_link -> OUTSIDE, up_link -> ..}; OUTSIDE/x
 _TMP = Path(tempfile.mkdtemp(prefix="flamectl-paths-"))
@@ -58,6 +57,8 @@ names = st.sampled_from([".", "..", "a", "b", "f", "zz", "in_link", "out_link", 
 @settings(max_examples=400, deadline=None)
 @given(parts=st.lists(names, min_size=1, max_size=7))
 def test_containment_matches_the_model(parts: list[str]) -> None:
+    from flamectl.io.paths import is_inside, resolve_inside
+
     name = "/".join(parts)
     assert is_inside(ROOT, name) == model_inside(parts), name
     if is_inside(ROOT, name):
@@ -67,11 +68,15 @@ def test_containment_matches_the_model(parts: list[str]) -> None:
 
 @given(parts=st.lists(names, min_size=1, max_size=5))
 def test_absolute_paths_only_when_inside(parts: list[str]) -> None:
+    from flamectl.io.paths import is_inside
+
     assert not is_inside(ROOT, "/" + "/".join(parts))
     assert is_inside(ROOT, str(ROOT / "a")) and not is_inside(ROOT, str(OUTSIDE / "x"))
 
 
 def test_nul_byte_is_refused() -> None:
+    from flamectl.io.paths import OutsideFolder, resolve_inside
+
     with pytest.raises(OutsideFolder, match="NUL"):
         resolve_inside(ROOT, "a\x00b")
 

@@ -9,7 +9,7 @@ import yaml
 
 from flamectl.config import load_config
 from flamectl.errors import ConfigError, FormatError
-from flamectl.io.yamlfile import read_yaml_mapping, safe_load
+from flamectl.io.yamlfile import read_yaml_mapping
 
 LAUGHS = "\n".join(
     ["a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
@@ -19,6 +19,8 @@ LAUGHS = "\n".join(
 
 
 def test_duplicate_keys_are_refused_with_both_lines() -> None:
+    from flamectl.io.yamlfile import safe_load
+
     with pytest.raises(yaml.YAMLError, match=r"duplicate key 'safety' \(lines 1 and 3\)"):
         safe_load("safety: {purge_s: 5}\nname: x\nsafety: {purge_s: 0}\n")
     with pytest.raises(yaml.YAMLError, match="duplicate key 'b'"):
@@ -26,6 +28,8 @@ def test_duplicate_keys_are_refused_with_both_lines() -> None:
 
 
 def test_aliases_and_anchors_are_refused() -> None:
+    from flamectl.io.yamlfile import safe_load
+
     with pytest.raises(yaml.YAMLError, match="anchors are not allowed"):
         safe_load(LAUGHS)
     with pytest.raises(yaml.YAMLError, match="line 2"):
@@ -33,6 +37,8 @@ def test_aliases_and_anchors_are_refused() -> None:
 
 
 def test_plain_yaml_still_loads() -> None:
+    from flamectl.io.yamlfile import safe_load
+
     assert safe_load("a: [1, 2]\nb: {c: d}\n'1': x\n1: y\n") == {
         "a": [1, 2],
         "b": {"c": "d"},

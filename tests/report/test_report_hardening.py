@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 from markdown_it import MarkdownIt
 
 from flamectl.report.collect import collect
-from flamectl.report.escape import escape_html, escape_md, md_link_target
 
 OUTSIDE = "/usr/share/pixmaps/debian-logo.png"
 
@@ -79,6 +78,8 @@ def _visible(s: str) -> str:
 @settings(max_examples=400, deadline=None)
 @given(s=_text)
 def test_markdown_escape_renders_as_literal_text(s: str) -> None:
+    from flamectl.report.escape import escape_md
+
     out = _md.render(escape_md(s)).strip()
     if not _visible(s):
         assert out == ""
@@ -92,6 +93,8 @@ def test_markdown_escape_renders_as_literal_text(s: str) -> None:
 @settings(max_examples=200, deadline=None)
 @given(s=_text)
 def test_markdown_escape_keeps_a_table_cell(s: str) -> None:
+    from flamectl.report.escape import escape_md
+
     table = f"| h |\n|:--|\n| {escape_md(s)} |\n"
     out = _md.render(table)
     assert out.count("<td") == 1 and "<a " not in out and "<script" not in out
@@ -103,6 +106,8 @@ def test_markdown_escape_keeps_a_table_cell(s: str) -> None:
 @settings(max_examples=300, deadline=None)
 @given(s=_text)
 def test_html_escape_is_inert_text(s: str) -> None:
+    from flamectl.report.escape import escape_html
+
     e = escape_html(s)
     assert not re.search(r"[<>\"']", e)
     assert html.unescape(e) == s
@@ -111,6 +116,8 @@ def test_html_escape_is_inert_text(s: str) -> None:
 @settings(max_examples=200, deadline=None)
 @given(s=st.text(max_size=30))
 def test_markdown_link_target_stays_a_relative_file(s: str) -> None:
+    from flamectl.report.escape import md_link_target
+
     target = md_link_target("figures", s)
     assert re.fullmatch(r"figures/[A-Za-z0-9%._~-]*", target), target
     out = _md.render(f"![x]({target})")
@@ -158,3 +165,16 @@ def test_report_md_and_html_keep_no_raw_html_or_links(tmp_path: Path) -> None:
     assert "javascript:alert(1)" in html.unescape(rendered)  # shown, as text
     page = (tmp_path / "out" / "report.html").read_text()
     assert "<script>alert" not in page and "<img src=x" not in page
+
+
+def test_a_huge_declared_closeup_png_is_not_decoded(tmp_path: Path) -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "io"))
+    from test_bounded_readers import _png_header_only
+
+    from flamectl.report.build import _read_color
+
+    png = tmp_path / "closeup.png"
+    _png_header_only(png, 20000, 20000)
+    assert _read_color(png) is None
