@@ -62,3 +62,19 @@ def test_oversized_yaml_is_refused(tmp_path: Path) -> None:
         fh.truncate(9 * 1024 * 1024)  # sparse: no disk used
     with pytest.raises(FormatError, match="larger than"):
         read_yaml_mapping(p, FormatError)
+
+
+def test_every_yaml_read_goes_through_the_strict_loader() -> None:
+    """No module parses YAML itself (``yaml.safe_load``/``yaml.load``): only io/yamlfile.py."""
+    import re
+
+    pkg = Path(__file__).resolve().parents[2] / "flamectl"
+    offenders = [
+        str(p.relative_to(pkg))
+        for p in pkg.rglob("*.py")
+        if p.name != "yamlfile.py"
+        and re.search(
+            r"yaml\.(safe_load|load|full_load|unsafe_load|load_all|safe_load_all)\b", p.read_text()
+        )
+    ]
+    assert offenders == []
