@@ -32,3 +32,10 @@ torch:
   baud: 9600
   gas_channel: 1
   igniter_channel: 2
+# safety: the defaults (flamectl/config/schema.py SafetyConfig) are the safe settings. A setting that
+# weakens them (person_check: false, purge_s: 0, keep_out: [], a 0° horizon/cone, a watchdog or E-stop
+# keep-alive over 1 s, ...) is refused unless listed in unsafe_ok, and is then printed by
+# `flamectl hw check` and logged at every trial start:
+#   safety:
+#     person_check: false
+#     unsafe_ok: [person_check]
