@@ -41,7 +41,7 @@ def setup_logging(verbosity: int) -> None:
         force=True,
     )
     # Secrets (Spot password, secret-looking environment values) never reach a log line.
-    from flamectl.safety.credentials import install_log_redaction, register_environment_secrets
+    from flamectl.config.credentials import install_log_redaction, register_environment_secrets
 
     register_environment_secrets()
     install_log_redaction()
@@ -56,7 +56,7 @@ def get_config(path: Path | None, *, check_files: bool = True) -> Config:
 
     The secrets it points at are registered first thing, so no output of the command shows them.
     """
-    from flamectl.safety.credentials import register_config_secrets
+    from flamectl.config.credentials import register_config_secrets
 
     cfg = load_config(path, check_files=check_files)
     register_config_secrets(cfg.base.credentials_file)

@@ -1,7 +1,7 @@
 """The process-wide secret registry and the scrubber every output uses (config layer).
 
 It lives below ``safety`` so that the config loader can scrub its validation errors and
-``config show`` its YAML; :mod:`flamectl.safety.credentials` loads the secrets and registers them
+``config show`` its YAML; :mod:`flamectl.config.credentials` loads the secrets and registers them
 here (and re-exports these names).
 """
 

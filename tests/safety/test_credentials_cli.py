@@ -11,8 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flamectl.cli.main import app
-from flamectl.errors import ConfigError
-from flamectl.safety.credentials import (
+from flamectl.config.credentials import (
     REDACTED,
     CredentialsError,
     RedactingFilter,
@@ -21,6 +20,7 @@ from flamectl.safety.credentials import (
     redact,
     register_secret,
 )
+from flamectl.errors import ConfigError
 from flamectl.safety.lockout import LockoutStore
 
 runner = CliRunner()

@@ -98,10 +98,10 @@ def load_credentials(
 ) -> Credentials:
     """Credentials from the environment, else from an owner-only file; HardwareError otherwise.
 
-    The reading and permission checks are :mod:`flamectl.safety.credentials`' (one implementation);
+    The reading and permission checks are :mod:`flamectl.config.credentials`' (one implementation);
     the password is registered there so the log filter and trial snapshots redact it.
     """
-    from flamectl.safety.credentials import CredentialsError, load_spot_credentials, register_secret
+    from flamectl.config.credentials import CredentialsError, load_spot_credentials, register_secret
 
     try:
         creds = load_spot_credentials(credentials_file, environ)
