@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from flamectl.config.schema import Config
+from flamectl.config.unsafe import unsafe_acknowledgements
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.flame.params import FitParams
 from flamectl.io.atomic import atomic_write_text, to_jsonable
@@ -268,6 +269,9 @@ def run_trials(
             seed = trial_seed(config.sim.seed, i)
             clock_ref: list[Any] = [None]  # the robot's clock once it is open (events use it)
             td = _trial_dir(run_dir, i, seed, config, snapshot, inject, clock_ref)
+            for line in unsafe_acknowledgements(config):  # logged and recorded at every start
+                log.warning(line)
+                td.events.emit("unsafe_setting", message=line)
             if on_trial_start:
                 on_trial_start(i, td)
             try:

@@ -22,7 +22,6 @@ import logging
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,15 +31,18 @@ import numpy as np
 from flamectl import __version__
 from flamectl.errors import FlamectlError, FormatError
 from flamectl.io.atomic import atomic_write_bytes, to_jsonable
+from flamectl.io.thermal import png_header
 from flamectl.report import figures as fig
 from flamectl.report.collect import (
     REPORT_MARKER,
     Inputs,
     SessionInput,
-    Skipped,
     collect,
     is_report_dir,
 )
+from flamectl.report.document import Report
+from flamectl.report.html import render_html
+from flamectl.report.markdown import render_markdown
 from flamectl.report.tables import (
     OVERALL,
     FrameScore,
@@ -58,23 +60,6 @@ from flamectl.report.width import width_data
 log = logging.getLogger(__name__)
 
 FORMATS = ("html", "md", "both")
-
-
-@dataclass(eq=False)
-class Report:
-    """Everything the page shows, and where it was written."""
-
-    inputs: Inputs
-    table1: TableOne
-    table2: TableTwo
-    figures: list[fig.FigureFile] = field(default_factory=list)
-    out: Path | None = None
-    written: list[Path] = field(default_factory=list)
-    created: str = ""
-
-    @property
-    def skipped(self) -> list[Skipped]:
-        return self.inputs.skipped
 
 
 def _slug(s: str) -> str:
@@ -201,15 +186,38 @@ def frame_figures(
     return out
 
 
+_MAX_IMAGE_BYTES = 64 * 1024 * 1024
+_MAX_IMAGE_PIXELS = 8192 * 8192  # a close-up is a few megapixels
+
+
+def _image_bytes(path: Path) -> np.ndarray | None:
+    """The file's bytes if it is a plausible image: bounded size, and a PNG's declared size
+    (read from its header, before anything is decoded) within :data:`_MAX_IMAGE_PIXELS`."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(_MAX_IMAGE_BYTES + 1)
+    except OSError:
+        return None
+    if not raw or len(raw) > _MAX_IMAGE_BYTES:
+        return None
+    if raw[:8] == b"\x89PNG\r\n\x1a\n":
+        try:
+            width, height, _, _ = png_header(raw[:33], path)
+        except FormatError:
+            return None
+        if width * height > _MAX_IMAGE_PIXELS:
+            return None
+    return np.frombuffer(raw, dtype=np.uint8)
+
+
 def _read_color(path: Path) -> np.ndarray | None:
-    data = np.fromfile(path, dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
-    return img
+    data = _image_bytes(path)
+    return cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None else None
 
 
 def _read_mask(path: Path) -> np.ndarray | None:
-    data = np.fromfile(path, dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    data = _image_bytes(path)
+    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data is not None else None
     return None if img is None else img > 0
 
 
@@ -425,9 +433,6 @@ def _write(path: Path, data: bytes | str) -> None:
 
 def write_report(rep: Report, out: Path, fmt: str = "both") -> list[Path]:
     """Write every output into ``out``; returns the files written (page(s) first)."""
-    from flamectl.report.html import render_html
-    from flamectl.report.markdown import render_markdown
-
     if fmt not in FORMATS:
         msg = f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}"
         raise FormatError(msg)
