@@ -30,19 +30,18 @@ Credentials never come from the config file: ``BOSDYN_CLIENT_USERNAME`` / ``BOSD
 (the SDK's variables), else ``base.credentials_file``, which must be readable by its owner only
 (``chmod 600``) and holds ``username: ...`` and ``password: ...`` lines. Secrets are never logged.
 
-Command building and feedback interpretation are pure functions (:func:`build_walk_command`,
-:func:`goal_in_odom`, :func:`walk_progress`, :func:`health_from_state`) on the SDK's real protobufs.
+Modules: this one (:class:`SpotBase`, :func:`open_base`), :mod:`.spot_connect` (credentials, the
+SDK clients, E-stop and lease keep-alives, connecting and releasing) and :mod:`.spot_commands`
+(command building and feedback interpretation as pure functions on the SDK's real protobufs:
+:func:`build_walk_command`, :func:`goal_in_odom`, :func:`walk_progress`, :func:`health_from_state`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import os
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,312 +50,37 @@ from numpy.typing import NDArray
 from flamectl.errors import HardwareError
 from flamectl.hardware.interfaces import BaseHealth, Pose2D
 
+# the parts, re-exported: callers and tests use ``flamectl.hardware.real.spot`` as the one entry
+from flamectl.hardware.real.spot_commands import (  # noqa: F401
+    BODY,
+    ODOM,
+    SPOT_EXTRA,
+    STILL_ANGULAR_RAD_S,
+    STILL_LINEAR_MPS,
+    ArrivalTolerance,
+    T_from_se3,
+    build_walk_command,
+    goal_in_odom,
+    health_from_state,
+    import_bosdyn,
+    pose2d_from_T,
+    remaining_to_goal,
+    walk_progress,
+)
+from flamectl.hardware.real.spot_connect import (  # noqa: F401
+    ENV_PASSWORD,
+    ENV_USERNAME,
+    Credentials,
+    EstopMonitor,
+    LeaseMonitor,
+    SpotClients,
+    check_operator_estop,
+    connect,
+    load_credentials,
+    release,
+)
+
 log = logging.getLogger(__name__)
-
-SPOT_EXTRA = "pip install 'flamectl[spot]'"
-ENV_USERNAME = "BOSDYN_CLIENT_USERNAME"
-ENV_PASSWORD = "BOSDYN_CLIENT_PASSWORD"
-ODOM = "odom"
-BODY = "body"
-#: Body speeds below these count as standing still (m/s, rad/s).
-STILL_LINEAR_MPS = 0.03
-STILL_ANGULAR_RAD_S = 0.05
-
-
-def import_bosdyn() -> Any:
-    """Import bosdyn.client, or HardwareError naming the extra to install."""
-    # gRPC's C core logs TLS handshake failures on stderr at INFO unless told otherwise.
-    os.environ.setdefault("GRPC_VERBOSITY", "ERROR")
-    try:
-        import bosdyn.client
-        import bosdyn.client.frame_helpers
-        import bosdyn.client.math_helpers
-        import bosdyn.client.robot_command
-    except ImportError as err:
-        msg = (
-            "the Spot backend needs bosdyn-client, which is not installed: install the 'spot' "
-            f"extra ({SPOT_EXTRA})"
-        )
-        raise HardwareError(msg) from err
-    return bosdyn.client
-
-
-# -- credentials -------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Credentials:
-    """Spot login. The password never appears in ``repr`` (nor in logs)."""
-
-    username: str
-    password: str = field(repr=False)
-    source: str = "environment"
-
-
-def load_credentials(
-    credentials_file: Path | None = None, environ: dict[str, str] | None = None
-) -> Credentials:
-    """Credentials from the environment, else from an owner-only file; HardwareError otherwise.
-
-    The reading and permission checks are :mod:`flamectl.config.credentials`' (one implementation);
-    the password is registered there so the log filter and trial snapshots redact it.
-    """
-    from flamectl.config.credentials import CredentialsError, load_spot_credentials, register_secret
-
-    try:
-        creds = load_spot_credentials(credentials_file, environ)
-    except CredentialsError as err:
-        raise HardwareError(str(err)) from err
-    password = creds.password.reveal()
-    register_secret(password)
-    return Credentials(creds.username, password, creds.source)
-
-
-# -- pure command building / feedback interpretation --------------------------------------------
-
-
-def goal_in_odom(goal: Pose2D, snapshot: Any) -> tuple[float, float, float]:
-    """An SE(2) goal as (x, y, yaw) in the odom frame.
-
-    ``goal.frame`` is ``odom`` (returned as is) or ``body`` / ``flat_body``: then it is composed with
-    the body's gravity-aligned pose in odom taken from the frame tree ``snapshot``
-    (``bosdyn.api.FrameTreeSnapshot``).
-    """
-    if goal.frame == ODOM:
-        return float(goal.x), float(goal.y), float(goal.yaw)
-    if goal.frame not in (BODY, "flat_body"):
-        msg = f"Spot goals must be in the odom or body frame, got {goal.frame!r}"
-        raise HardwareError(msg)
-    bosdyn = import_bosdyn()
-    fh, mh = bosdyn.frame_helpers, bosdyn.math_helpers
-    odom_T_body = fh.get_se2_a_tform_b(snapshot, fh.ODOM_FRAME_NAME, fh.BODY_FRAME_NAME)
-    if odom_T_body is None:
-        msg = "Spot frame tree has no odom → body transform"
-        raise HardwareError(msg)
-    odom_T_goal = odom_T_body * mh.SE2Pose(goal.x, goal.y, goal.yaw)
-    return float(odom_T_goal.x), float(odom_T_goal.y), float(odom_T_goal.angle)
-
-
-def build_walk_command(
-    goal_odom: tuple[float, float, float],
-    *,
-    max_speed_mps: float,
-    max_yaw_rate_rad_s: float,
-    end_time_local_s: float,
-    time_converter: Any,
-) -> Any:
-    """The ``RobotCommand`` walking to ``goal_odom`` = (x, y, yaw) in odom, speed-limited.
-
-    ``end_time_local_s`` is the local wall-clock time (``time.time()``) by which the robot must
-    stop trying; ``time_converter`` (``bosdyn.util.RobotTimeConverter``, from the time sync) turns
-    it into robot time for the trajectory's ``end_time``.
-    """
-    bosdyn = import_bosdyn()
-    from bosdyn.api import geometry_pb2
-    from bosdyn.api.spot import robot_command_pb2 as spot_command_pb2
-
-    builder = bosdyn.robot_command.RobotCommandBuilder
-    limit = geometry_pb2.SE2VelocityLimit(
-        max_vel=geometry_pb2.SE2Velocity(
-            linear=geometry_pb2.Vec2(x=max_speed_mps, y=max_speed_mps), angular=max_yaw_rate_rad_s
-        ),
-        min_vel=geometry_pb2.SE2Velocity(
-            linear=geometry_pb2.Vec2(x=-max_speed_mps, y=-max_speed_mps),
-            angular=-max_yaw_rate_rad_s,
-        ),
-    )
-    params = builder.mobility_params()
-    params.vel_limit.CopyFrom(limit)
-    params.locomotion_hint = spot_command_pb2.HINT_AUTO
-    x, y, yaw = goal_odom
-    cmd = builder.synchro_se2_trajectory_point_command(
-        goal_x=x,
-        goal_y=y,
-        goal_heading=yaw,
-        frame_name=bosdyn.frame_helpers.ODOM_FRAME_NAME,
-        params=params,
-    )
-    request = cmd.synchronized_command.mobility_command.se2_trajectory_request
-    request.end_time.CopyFrom(time_converter.robot_timestamp_from_local_secs(end_time_local_s))
-    return cmd
-
-
-@dataclass(frozen=True)
-class ArrivalTolerance:
-    """How close a stopped walk must end to its goal to count as arrived (m, rad)."""
-
-    position_m: float = 0.10
-    yaw_rad: float = 0.10
-
-
-def walk_progress(
-    feedback: Any,
-    remaining: tuple[float, float] | None = None,
-    tolerance: ArrivalTolerance = ArrivalTolerance(),
-) -> tuple[bool, str | None]:
-    """Interpret a ``RobotCommandFeedbackResponse`` of a walk: (arrived, failure reason or None).
-
-    Arrived = the trajectory is ``STATUS_STOPPED`` (whose deprecated alias is ``STATUS_AT_GOAL``),
-    the body settled, the final goal ``FINAL_GOAL_STATUS_ACHIEVABLE``, and the remaining
-    (distance m, |yaw| rad) to the goal — ``remaining``, from the robot state — within
-    ``tolerance``. ``STATUS_STOPPED`` alone also means "stopped short" (basic_command.proto), so a
-    stop that is blocked or short of the goal is a failure, not an arrival (spot_wrapper's
-    ``wrapper.py`` reads the same fields the same way).
-    """
-    from bosdyn.api import basic_command_pb2
-
-    mobility = feedback.feedback.synchronized_feedback.mobility_command_feedback
-    status = basic_command_pb2.RobotCommandFeedbackStatus
-    if mobility.status != status.STATUS_PROCESSING:
-        return False, f"command no longer processing ({status.Status.Name(mobility.status)})"
-    traj = mobility.se2_trajectory_feedback
-    fb = basic_command_pb2.SE2TrajectoryCommand.Feedback
-    if traj.status != fb.STATUS_STOPPED or traj.body_movement_status != fb.BODY_STATUS_SETTLED:
-        return False, None
-    short = (
-        ""
-        if remaining is None
-        else f" {remaining[0]:.2f} m / {math.degrees(remaining[1]):.0f}° short"
-    )
-    if traj.final_goal_status == fb.FINAL_GOAL_STATUS_BLOCKED:
-        return False, f"blocked: the robot stopped{short} of the goal (FINAL_GOAL_STATUS_BLOCKED)"
-    if traj.final_goal_status != fb.FINAL_GOAL_STATUS_ACHIEVABLE:
-        name = fb.FinalGoalStatus.Name(traj.final_goal_status)
-        return False, f"stopped{short} of the goal ({name})"
-    if remaining is None:
-        return False, "stopped, but the remaining pose error is unknown"
-    dist_m, yaw_rad = remaining
-    if dist_m > tolerance.position_m or yaw_rad > tolerance.yaw_rad:
-        return False, (
-            f"stopped{short} of the goal (tolerance {tolerance.position_m:.2f} m / "
-            f"{math.degrees(tolerance.yaw_rad):.0f}°)"
-        )
-    return True, None
-
-
-def remaining_to_goal(pose: Pose2D, goal_odom: tuple[float, float, float]) -> tuple[float, float]:
-    """(distance m, |yaw error| rad) from an odom pose to an odom goal."""
-    x, y, yaw = goal_odom
-    return math.hypot(x - pose.x, y - pose.y), abs(math.remainder(yaw - pose.yaw, 2 * math.pi))
-
-
-def T_from_se3(pose: Any) -> NDArray[np.float64]:
-    """4×4 matrix of a ``math_helpers.SE3Pose``."""
-    return np.asarray(pose.to_matrix(), dtype=np.float64)
-
-
-def pose2d_from_T(T_odom_body: NDArray[np.float64]) -> Pose2D:
-    """The planar body pose (x, y, yaw about +Z) in odom."""
-    return Pose2D(
-        float(T_odom_body[0, 3]),
-        float(T_odom_body[1, 3]),
-        math.atan2(float(T_odom_body[1, 0]), float(T_odom_body[0, 0])),
-        ODOM,
-    )
-
-
-def health_from_state(
-    robot_state: Any, *, keepalive_age_s: float, lease_ok: bool, walking: bool
-) -> BaseHealth:
-    """BaseHealth from a ``bosdyn.api.RobotState`` plus what the client knows itself."""
-    from bosdyn.api import robot_state_pb2
-
-    estopped = any(
-        e.state == robot_state_pb2.EStopState.STATE_ESTOPPED for e in robot_state.estop_states
-    )
-    vel = robot_state.kinematic_state.velocity_of_body_in_odom
-    lin = math.hypot(vel.linear.x, vel.linear.y)
-    ang = abs(vel.angular.z)
-    moving = walking or lin > STILL_LINEAR_MPS or ang > STILL_ANGULAR_RAD_S
-    return BaseHealth(
-        estop_engaged=estopped,
-        estop_keepalive_age_s=keepalive_age_s,
-        lease_ok=lease_ok,
-        moving=moving,
-    )
-
-
-# -- keep-alives watched through their public hooks ---------------------------------------------
-
-
-class EstopMonitor:
-    """Stamps every OK an ``EstopKeepAlive`` puts on its public ``status_queue`` (a thread).
-
-    ``last_ok`` is the monotonic time of the last successful check-in; ``last_error`` the last
-    ERROR/DISABLED message (DISABLED: the endpoint is gone, no further check-ins).
-    """
-
-    def __init__(self, keepalive: Any) -> None:
-        self.keepalive = keepalive
-        self.last_ok: float | None = None
-        self.last_error: str | None = None
-        self.disabled = False
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="spot-estop-monitor", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        import queue
-
-        from bosdyn.client.estop import EstopKeepAlive
-
-        ok = EstopKeepAlive.KeepAliveStatus.OK
-        disabled = EstopKeepAlive.KeepAliveStatus.DISABLED
-        while not self._stop.is_set():
-            try:
-                status, msg = self.keepalive.status_queue.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if status == ok:
-                self.last_ok = time.monotonic()
-            else:
-                self.last_error = str(msg).splitlines()[0] if msg else str(status)
-                self.disabled = self.disabled or status == disabled
-
-    def mark_ok(self) -> None:
-        self.last_ok = time.monotonic()
-
-    def shutdown(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-
-
-class LeaseMonitor:
-    """Records ``LeaseKeepAlive``'s ``on_failure_callback`` (a failed RetainLease)."""
-
-    def __init__(self) -> None:
-        self.failures = 0
-        self.last_error: str | None = None
-        self.last_failure: float | None = None
-
-    def on_failure(self, err: BaseException) -> None:
-        self.failures += 1
-        self.last_failure = time.monotonic()
-        self.last_error = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-        log.warning("Spot lease keep-alive failed: %s", self.last_error)
-
-
-# -- the backend -------------------------------------------------------------------------------
-
-
-@dataclass
-class SpotClients:
-    """What :class:`SpotBase` talks to (real SDK objects, or test doubles).
-
-    ``estop_mode``: ``operator`` (an external E-stop guards the robot; flamectl holds no endpoint),
-    ``own`` (``estop_endpoint`` / ``estop_keepalive`` are flamectl's) or ``none`` (read-only).
-    """
-
-    robot: Any
-    command: Any
-    state: Any
-    lease: Any = None
-    estop_endpoint: Any = None
-    estop_keepalive: Any = None
-    lease_keepalive: Any = None
-    estop_monitor: Any = None
-    lease_monitor: Any = None
-    estop_mode: str = "operator"
 
 
 class SpotBase:
@@ -612,7 +336,7 @@ class SpotBase:
                     errors.append(err)
             self._settle_if_our_estop_holds_it_up()
             self._closed = True
-            _release(self.c, self.hostname)
+            release(self.c, self.hostname)
             if errors:
                 raise errors[0]
 
@@ -643,208 +367,6 @@ class SpotBase:
 
 def _fmt_goal(goal: tuple[float, float, float]) -> str:
     return f"(x={goal[0]:.2f} m, y={goal[1]:.2f} m, yaw={math.degrees(goal[2]):.0f}°) in odom"
-
-
-# -- opening -----------------------------------------------------------------------------------
-
-
-def _explain(err: BaseException, host: str, step: str) -> HardwareError:
-    """One line for an SDK error at a step of opening."""
-    from bosdyn.client import exceptions as ex
-    from bosdyn.client import time_sync
-    from bosdyn.client.auth import InvalidLoginError
-    from bosdyn.client.lease import ResourceAlreadyClaimedError
-
-    if isinstance(err, ex.UnknownDnsNameError):
-        msg = f"Spot hostname {host!r} does not resolve (check base.hostname)"
-    elif isinstance(err, ex.TimedOutError):
-        msg = f"Spot at {host} did not answer in time ({step}): robot off or not on its network?"
-    elif isinstance(err, ex.UnableToConnectToRobotError):
-        msg = f"Spot at {host} unreachable (robot off, wrong base.hostname, or not on its network)"
-    elif (
-        isinstance(err, ex.ProxyConnectionError | ex.PersistentRpcError)
-        and step == "reaching the robot"
-    ):
-        msg = f"Spot at {host} unreachable: {type(err).__name__} (is base.hostname the robot?)"
-    elif isinstance(err, time_sync.TimeSyncError):
-        msg = f"Spot at {host}: time sync not established ({type(err).__name__}): check the network"
-    elif isinstance(err, InvalidLoginError):
-        msg = f"Spot at {host} refused the login (check {ENV_USERNAME} / {ENV_PASSWORD})"
-    elif isinstance(err, ResourceAlreadyClaimedError):
-        msg = (
-            f"Spot at {host}: the body lease is held by another client (the tablet?); release it "
-            "or set base.take_lease: true"
-        )
-    elif isinstance(err, OSError) and step == "loading the robot certificate":
-        msg = f"Spot: base.certificate: {err}"
-    else:
-        first = str(err).splitlines()[0] if str(err) else ""
-        msg = f"Spot at {host}: {step} failed: {type(err).__name__}: {first}"
-    return HardwareError(msg)
-
-
-def check_operator_estop(
-    estop_client: Any, host: str, timeout: float, own_ids: tuple[str, ...] = ()
-) -> None:
-    """HardwareError unless an E-stop guards the robot and nothing is engaged.
-
-    Without an endpoint of ours (``own_ids`` empty) another one — the operator's — must be
-    configured; with ours, ours is the E-stop (as the vendor's ``estop_nogui`` example is).
-
-    The vendor's application examples refuse to run on an E-stopped robot and ask for an external
-    E-stop client (spot-sdk ``python/examples/arm_simple/arm_simple.py``); the robot's own state is
-    ``GetEstopSystemStatus`` (``estop.proto``): its stop level and each endpoint's.
-    """
-    from bosdyn.api import estop_pb2
-
-    status = estop_client.get_status(timeout=timeout)
-    others = [e for e in status.endpoints if e.endpoint.unique_id not in own_ids]
-    if not others and not own_ids:
-        msg = (
-            f"Spot at {host}: no operator E-stop is configured — run the tablet's E-stop (or a "
-            "dedicated E-stop) first; flamectl never replaces the robot's E-stop configuration "
-            "(base.estop: own adds flamectl's endpoint to it)"
-        )
-        raise HardwareError(msg)
-    if status.stop_level != estop_pb2.ESTOP_LEVEL_NONE:
-        engaged = [
-            e.endpoint.name or e.endpoint.unique_id
-            for e in status.endpoints
-            if e.stop_level != estop_pb2.ESTOP_LEVEL_NONE
-        ]
-        level = estop_pb2.EstopStopLevel.Name(status.stop_level)
-        who = ", ".join(engaged) if engaged else "the robot"
-        msg = f"Spot at {host}: the E-stop is engaged ({level} by {who}): release it first"
-        raise HardwareError(msg)
-
-
-def _register_own_estop(clients: SpotClients, estop_client: Any, section: Any) -> None:
-    """Add flamectl's endpoint to the active configuration and keep it checked in."""
-    from bosdyn.client.estop import EstopEndpoint, EstopKeepAlive
-
-    timeout_s = float(section.estop_timeout_s)
-    endpoint = EstopEndpoint(estop_client, "flamectl", timeout_s)
-    config = estop_client.get_config()
-    endpoint.register(config.unique_id)  # into the existing configuration, others kept
-    clients.estop_endpoint = endpoint
-    keepalive = EstopKeepAlive(
-        endpoint,
-        rpc_timeout_seconds=None,  # the vendor's default: as long as the endpoint's timeout
-        rpc_interval_seconds=float(getattr(section, "estop_checkin_interval_s", 0.5)),
-    )
-    clients.estop_keepalive = keepalive
-    clients.estop_monitor = EstopMonitor(keepalive)
-    keepalive.allow()  # raises if the check-in fails
-    clients.estop_monitor.mark_ok()
-
-
-def connect(section: Any) -> SpotClients:
-    """Log in, sync time, check (or register) the E-stop and take the lease; never power on.
-
-    ``section.read_only``: stop after the time sync (no E-stop endpoint, no lease).
-    """
-    bosdyn = import_bosdyn()
-    from bosdyn.client.estop import EstopClient
-    from bosdyn.client.lease import LeaseClient
-    from bosdyn.client.robot_command import RobotCommandClient
-    from bosdyn.client.robot_id import RobotIdClient
-    from bosdyn.client.robot_state import RobotStateClient
-
-    timeout = float(getattr(section, "connect_timeout_s", 5.0))
-    read_only = bool(getattr(section, "read_only", False))
-    mode = "none" if read_only else str(getattr(section, "estop", "operator"))
-    cert = getattr(section, "certificate", None)
-    port = getattr(section, "port", None)
-    # in messages: the port too when it is not the robot's (the emulator's)
-    host = section.hostname if port is None else f"{section.hostname}:{port}"
-    step = "loading the robot certificate"
-    clients: SpotClients | None = None
-    try:
-        sdk = bosdyn.create_standard_sdk(
-            "flamectl", cert_resource_glob=None if cert is None else str(cert)
-        )
-        step = "connecting"
-        robot = sdk.create_robot(section.hostname)
-        if port is not None:
-            robot.update_secure_channel_port(int(port))
-        step = "reaching the robot"
-        robot.ensure_client(RobotIdClient.default_service_name).get_id(timeout=timeout)
-        creds = load_credentials(getattr(section, "credentials_file", None))
-        step = "logging in"
-        robot.authenticate(creds.username, creds.password, timeout=timeout)
-        del creds
-        step = "time sync"
-        robot.start_time_sync()
-        clients = SpotClients(
-            robot=robot,
-            command=None,
-            state=None,
-            estop_mode=mode,
-        )
-        robot.time_sync.wait_for_sync(timeout_sec=timeout)
-        clients.command = robot.ensure_client(RobotCommandClient.default_service_name)
-        clients.state = robot.ensure_client(RobotStateClient.default_service_name)
-        step = "reading the E-stop"
-        estop_client = robot.ensure_client(EstopClient.default_service_name)
-        if read_only:
-            return clients
-        if mode == "own":
-            step = "registering flamectl's E-stop endpoint"
-            _register_own_estop(clients, estop_client, section)
-            own = (clients.estop_endpoint.unique_id,)
-        else:
-            own = ()
-        step = "checking the E-stop"
-        check_operator_estop(estop_client, host, timeout, own)
-        step = "taking the body lease"
-        clients.lease = robot.ensure_client(LeaseClient.default_service_name)
-        if getattr(section, "take_lease", False):
-            clients.lease.take(timeout=timeout)
-        else:
-            clients.lease.acquire(timeout=timeout)
-        from bosdyn.client.lease import LeaseKeepAlive
-
-        clients.lease_monitor = LeaseMonitor()
-        clients.lease_keepalive = LeaseKeepAlive(
-            clients.lease,
-            must_acquire=True,
-            return_at_exit=True,
-            rpc_interval_seconds=float(getattr(section, "lease_interval_s", 0.5)),
-            on_failure_callback=clients.lease_monitor.on_failure,
-        )
-    except HardwareError:
-        _release(clients, host)
-        raise
-    except Exception as err:
-        _release(clients, host)
-        raise _explain(err, host, step) from err
-    return clients
-
-
-def _release(clients: SpotClients | None, host: str = "spot") -> None:
-    """End what :func:`connect` started, newest first; never raises."""
-    if clients is None:
-        return
-    if clients.lease is not None and clients.lease_keepalive is None:
-        # acquired, but the keep-alive (which returns it at exit) never started
-        try:
-            clients.lease.return_lease(clients.lease.lease_wallet.get_lease(), timeout=2)
-        except Exception as err:
-            log.debug("Spot %s: returning the lease failed: %s", host, err)
-    steps: list[tuple[str, Any]] = [
-        ("lease keep-alive", getattr(clients.lease_keepalive, "shutdown", None)),
-        ("E-stop keep-alive", getattr(clients.estop_keepalive, "shutdown", None)),
-        ("E-stop monitor", getattr(clients.estop_monitor, "shutdown", None)),
-        ("E-stop endpoint", getattr(clients.estop_endpoint, "deregister", None)),
-        ("time sync", getattr(clients.robot, "stop_time_sync", None)),
-    ]
-    for name, fn in steps:
-        if fn is None:
-            continue
-        try:
-            fn()
-        except Exception as err:
-            log.warning("Spot %s: ending the %s failed: %s", host, name, err)
 
 
 def open_base(section: Any, ctx: Any) -> SpotBase:
