@@ -348,3 +348,67 @@ def hand_eye(
     }
     update_calibration(target, None if Path(target).is_file() else cam, extr, prov)
     console.print(f"wrote {', '.join(extr)} to {target}")
+
+
+@app.command("export")
+def export(
+    calib: Annotated[Path, typer.Argument(help="flamectl calibration file (calib/*.yaml).")],
+    to: Annotated[
+        str,
+        typer.Option(
+            "--to",
+            help="ros (camera_info YAML), opencv (FileStorage YAML) or kalibr (camchain.yaml).",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="File to write.")],
+) -> None:
+    """Write a calibration file's intrinsics for ROS, OpenCV or Kalibr."""
+    from flamectl.io.atomic import atomic_write_text
+    from flamectl.io.calib_formats import export_text
+    from flamectl.io.calibfile import load_calibration
+
+    cal = load_calibration(calib, calib.stem)
+    if cal.camera is None:
+        msg = f"{calib}: has no camera block (K, dist) to export"
+        raise CalibrationError(msg)
+    atomic_write_text(out, export_text(cal.camera, to))
+    console.print(f"wrote {out} ({to})")
+
+
+@app.command("import")
+def import_(
+    file: Annotated[
+        Path, typer.Argument(help="ROS camera_info, OpenCV FileStorage or Kalibr camchain YAML.")
+    ],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", "-o", help="flamectl calibration file to write (its extrinsics are kept)."
+        ),
+    ],
+    from_: Annotated[
+        str | None,
+        typer.Option("--from", help="ros, opencv or kalibr. Default: recognised from the file."),
+    ] = None,
+    camera: Annotated[
+        str | None,
+        typer.Option("--camera", help="Camera key of a camchain with several (cam0, cam1...)."),
+    ] = None,
+) -> None:
+    """Read intrinsics from a ROS, OpenCV or Kalibr calibration file into a flamectl calibration file."""
+    from flamectl.calibration.output import update_calibration
+    from flamectl.io.calib_formats import FORMATS, import_text
+
+    if from_ is not None and from_ not in FORMATS:
+        msg = f"--from: expected one of {', '.join(FORMATS)}, got {from_!r}"
+        raise CalibrationError(msg)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        msg = f"{file}: cannot be read ({getattr(err, 'strerror', None) or err})"
+        raise CalibrationError(msg) from err
+    fmt, cam = import_text(text, str(file), from_, camera)
+    update_calibration(
+        out, cam, {}, {"method": f"imported from {fmt}", "inputs": {"file": str(file)}}
+    )
+    console.print(f"wrote {out} (from {fmt}: {cam.width}x{cam.height}, fx = {cam.fx:.3f})")
