@@ -48,7 +48,17 @@ app.add_typer(config_cmd.app, name="config")
 
 def _register() -> None:
     """Command modules register here; each is a thin layer over library code."""
-    from flamectl.cli import calibrate, capture, flamefit, hw, importcmd, report, torch, trial
+    from flamectl.cli import (
+        calibrate,
+        capture,
+        export,
+        flamefit,
+        hw,
+        importcmd,
+        report,
+        torch,
+        trial,
+    )
 
     app.add_typer(calibrate.app, name="calibrate")
     app.command("capture")(capture.capture)
@@ -56,6 +66,7 @@ def _register() -> None:
     app.command("run-trial")(trial.run_trial)
     app.command("report")(report.report)
     app.command("import")(importcmd.import_recording)
+    app.command("export")(export.export)
     app.add_typer(hw.app, name="hw")
     app.add_typer(torch.app, name="torch")
 

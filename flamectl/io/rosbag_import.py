@@ -36,7 +36,12 @@ log = logging.getLogger(__name__)
 
 ENCODINGS = {"mono16": 2, "16UC1": 2}  # sensor_msgs/image_encodings.h: both one 16-bit channel
 FLAMECTL_META = "flamectl.session"  # MCAP metadata record that flamectl's exporter writes
-FLAMECTL_FRAME_TOPIC = "/flamectl/frames"  # per-frame id, labels and extra fields, JSON
+FLAMECTL_FRAME_TOPIC = "flamectl/frames"  # beside the camera folders: per-frame id, t, labels, keys
+
+
+def topic_prefix(image_topic: str) -> str:
+    """``/trial-001`` of ``/trial-001/cam0/image``; empty for ``/cam0/image``."""
+    return image_topic.rsplit("/", 2)[0] if image_topic.count("/") >= 2 else ""
 
 
 @dataclass(frozen=True)
@@ -195,8 +200,14 @@ def _fox_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
             summary = reader.get_summary()
             if summary is not None:
                 rec.topics = {c.topic for c in summary.channels.values()}
+            prefix = topic_prefix(image_topics[0])
+            frame_topic = f"{prefix}/{FLAMECTL_FRAME_TOPIC}"
+            tf_topics = {
+                f"{prefix}/tf",
+                f"{prefix}/tf_static",
+            }  # a run's other trials have their own
             for m in reader.iter_metadata():
-                if m.name == FLAMECTL_META:
+                if m.name == FLAMECTL_META and m.metadata.get("topic_prefix", "") == prefix:
                     rec.meta = dict(m.metadata)
             f.seek(0)
             reader = make_reader(f)
@@ -209,7 +220,7 @@ def _fox_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
                 if (
                     topic not in image_topics
                     and name not in ("foxglove.FrameTransform", "foxglove.CameraCalibration")
-                    and topic != FLAMECTL_FRAME_TOPIC
+                    and topic != frame_topic
                 ):
                     continue
                 try:
@@ -217,7 +228,7 @@ def _fox_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
                 except ValueError as err:
                     msg = f"{where}: message is not JSON ({err})"
                     raise FormatError(msg) from err
-                if name == "foxglove.FrameTransform":
+                if name == "foxglove.FrameTransform" and topic in tf_topics:
                     tr, q = obj["translation"], obj["rotation"]
                     T = matrix_from_quat(
                         [q["x"], q["y"], q["z"], q["w"]], [tr["x"], tr["y"], tr["z"]]
@@ -241,7 +252,7 @@ def _fox_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
                             img_topic,
                             where,
                         )
-                elif topic == FLAMECTL_FRAME_TOPIC:
+                elif topic == frame_topic:
                     rec.frame_records[_fox_stamp(obj)] = obj
                 elif topic in image_topics:
                     if name != "foxglove.RawImage":
@@ -439,7 +450,7 @@ def import_recording(
                 writer.add(
                     {c: imgs[c].astype(np.float64) * scale for c in names},
                     poses,
-                    t_ns * 1e-9,
+                    float(fr["t"]) if "t" in fr else t_ns * 1e-9,
                     gravity_nozzle=np.asarray(fr["gravity_nozzle"])
                     if fr.get("gravity_nozzle") is not None
                     else gravity,
