@@ -159,8 +159,8 @@ def _table(results: dict[str, list[dict[str, Any]]]) -> Table:
 
 def flame_fit(
     session: Annotated[
-        Path,
-        typer.Argument(help="Capture session folder (flamectl-capture/1).", show_default=False),
+        list[Path],
+        typer.Argument(help="Capture session folder(s) (flamectl-capture/1).", show_default=False),
     ],
     model: Annotated[
         str | None,
@@ -189,6 +189,24 @@ def flame_fit(
         ),
     ] = None,
     workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Worker processes.")] = 1,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            help="Batch over the sessions: N local worker processes (default: one per core), or "
+            "the workers of --scheduler's cluster.",
+            show_default=False,
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Dask scheduler, tcp://HOST:PORT: batch on that cluster.",
+            envvar="DASK_SCHEDULER_ADDRESS",
+            show_default=False,
+        ),
+    ] = None,
     config: ConfigOpt = None,
 ) -> None:
     """Fit the flame model (paper's arc + GP width + IoU refinement) to every frame of a session.
@@ -197,6 +215,13 @@ def flame_fit(
     prints mean precision / IoU per wind label in the layout of the paper's Table I.
     """
     params, cfg_model, cfg_threshold = _params_from_config(config)
+    if len(session) > 1 or jobs is not None or scheduler is not None:
+        from flamectl.cli.batch import fit_batch  # sessions in chunks on a pool or a Dask cluster
+
+        thr_b = threshold if threshold is not None else cfg_threshold
+        fit_batch(session, model or cfg_model or "arc", out, params, thr_b, jobs, scheduler, _table)
+        return
+    session = session[0]  # type: ignore[assignment]
     sess = Session.open(session)
     choice = model or cfg_model or "arc"
     models = sorted(CURVES) if choice == "both" else [choice]
