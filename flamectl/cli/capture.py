@@ -104,6 +104,8 @@ class _Recorder:
             gravity_nozzle=gravity,
             labels=labels,
             extra=extra,
+            T_odom_body=robot.base.T_odom_body(),
+            T_body_nozzle=chain.T_body_nozzle(robot.extrinsics, q),
         )
         self.count += 1
         if self.on_frame is not None:

@@ -8,6 +8,7 @@ crash leaves a readable session whose every listed frame has its images). Unknow
 
 from __future__ import annotations
 
+import datetime as _dt
 import logging
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -272,6 +273,9 @@ class SessionWriter:
                 "thermal_scale_K": float(thermal_scale_K),
                 "cameras": {n: camera_block(c) for n, c in self.cameras.items()},
                 "frames": "frames.jsonl",
+                # wall clock of the session's start, for aligning it with other recordings
+                # (docs/capture-format-extensions.md); readers that do not know it ignore it
+                "start_time_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
             }
             if extra_meta:
                 meta.update(dict(extra_meta))
@@ -290,8 +294,15 @@ class SessionWriter:
         labels: Mapping[str, Any] | None = None,
         frame_id: str | None = None,
         extra: Mapping[str, Any] | None = None,
+        T_odom_body: NDArray[np.floating] | None = None,
+        T_body_nozzle: NDArray[np.floating] | None = None,
     ) -> str:
-        """Record one frame; returns its id. Images are Kelvin arrays per camera name."""
+        """Record one frame; returns its id. Images are Kelvin arrays per camera name.
+
+        ``T_odom_body`` (base odometry) and ``T_body_nozzle`` (arm chain) at the frame's time are
+        optional extension fields (docs/capture-format-extensions.md): with them a reader can
+        place the frame in the robot's transform tree.
+        """
         fid = frame_id or f"{self.count + 1:06d}"
         rel: dict[str, str] = {}
         for cam, img in images_K.items():
@@ -311,6 +322,9 @@ class SessionWriter:
             rec["gravity_nozzle"] = np.round(
                 np.asarray(gravity_nozzle, dtype=np.float64), 9
             ).tolist()
+        for key, T in (("T_odom_body", T_odom_body), ("T_body_nozzle", T_body_nozzle)):
+            if T is not None:
+                rec[key] = np.round(np.asarray(T, dtype=np.float64), 9).tolist()
         if labels:
             rec["labels"] = dict(labels)
         if extra:

@@ -56,7 +56,10 @@ def record_pairs(ctx: StageContext, stage: str, sink: list[ThermalPair]) -> OnFr
         labels: dict[str, Any] = {"stage": stage}
         if wind:
             labels["wind"] = wind
-        fid = ses.add(images, Tcn, t, g, labels)
+        T_body_nozzle = ch.T_body_ee @ ch.extrinsics["T_ee_nozzle"]
+        fid = ses.add(
+            images, Tcn, t, g, labels, T_odom_body=ch.T_odom_body, T_body_nozzle=T_body_nozzle
+        )
         sink.append(ThermalPair(images, Tcn, g, t, fid))
 
     return on_frames

@@ -112,6 +112,18 @@ def test_trial_to_mcap_has_every_topic(trial_run: Path, tmp_path: Path) -> None:
     assert color0 == (trial / rgbd[0]["color"]).read_bytes()
     assert schemas["/weeds"] == schemas["/hotspots"] == "foxglove.SceneUpdate"
     assert len(msgs["/weeds"]) == 1 and len(msgs["/hotspots"]) >= 1
+    # the robot's tree per frame: odom -> body -> nozzle -> cameras (docs/capture-format-extensions.md)
+    # (the verification's post-flame frame is written without them)
+    recorded = [f for f in Session.open(trial / "capture").frame_list() if "T_odom_body" in f.extra]
+    n_frames = len(recorded)
+    assert n_frames > 0
+    for parent, child in (("odom", "body"), ("body", "nozzle")):
+        edges = [
+            m
+            for _, m in msgs["/tf"]
+            if (m["parent_frame_id"], m["child_frame_id"]) == (parent, child)
+        ]
+        assert len(edges) == n_frames, (parent, child)
     (m,) = [m for m in meta if m.name == "flamectl.session"]
     assert float(m.metadata["thermal_scale_K"]) == Session.open(trial / "capture").thermal_scale_K
 
