@@ -29,17 +29,30 @@ def write_bag(
     camera_info: bool = True,
     connect_cam0: bool = True,
 ) -> Session:
+    """``storage``: ``sqlite3`` or ``mcap`` (ROS 2 bag folders), ``ros1`` (a ROS 1 .bag file)."""
+    from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ros1 = storage == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:  # noetic's store has no tf2_msgs: its definition, from tf2_msgs/msg/TFMessage.msg
+        from rosbags.typesys import get_types_from_msg
+
+        ts.register(
+            get_types_from_msg(
+                "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
+            )
+        )
     t = ts.types
     Time, Header = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
+    serialize = ts.serialize_ros1 if ros1 else ts.serialize_cdr
 
     def header(ns: int, frame: str):
-        return Header(
-            stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame
-        )
+        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        if ros1:  # ROS 1 headers carry a sequence number
+            return Header(seq=0, stamp=stamp, frame_id=frame)
+        return Header(stamp=stamp, frame_id=frame)
 
     def tfs(ns: int, parent: str, child: str, T: np.ndarray):
         q = quat_from_matrix(T)
@@ -54,7 +67,8 @@ def write_bag(
 
     s = Session.open(session)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    with Writer(bag, version=9, storage_plugin=plugin) as w:
+    writer = Writer1(bag) if ros1 else Writer(bag, version=9, storage_plugin=plugin)
+    with writer as w:
         tf_c = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=ts)
         static_c = w.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=ts)
         img_c = {
@@ -67,7 +81,7 @@ def write_bag(
         }
 
         def write(conn, ns: int, msg) -> None:
-            w.write(conn, ns, ts.serialize_cdr(msg, conn.msgtype))
+            w.write(conn, ns, serialize(msg, conn.msgtype))
 
         TF = t["tf2_msgs/msg/TFMessage"]
         static_parent = "body" if connect_cam0 else "elsewhere"
@@ -103,10 +117,19 @@ def write_bag(
                             height=cam.height,
                             width=cam.width,
                             distortion_model="plumb_bob",
-                            d=cam.dist.copy(),
-                            k=cam.K.ravel().copy(),
-                            r=np.eye(3).ravel(),
-                            p=P.ravel(),
+                            # ROS 1 names the matrices D K R P, ROS 2 d k r p
+                            **dict(
+                                zip(
+                                    "DKRP" if ros1 else "dkrp",
+                                    (
+                                        cam.dist.copy(),
+                                        cam.K.ravel().copy(),
+                                        np.eye(3).ravel(),
+                                        P.ravel(),
+                                    ),
+                                    strict=True,
+                                )
+                            ),
                             binning_x=0,
                             binning_y=0,
                             roi=t["sensor_msgs/msg/RegionOfInterest"](

@@ -29,11 +29,12 @@ def _import(bag: Path, out: Path, *extra: str):
     return CliRunner().invoke(app, ["import", str(bag), "--out", str(out), *CAMS, *extra])
 
 
-@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap", "ros1"])
 def test_bag_import_reproduces_every_pose_and_image(tmp_path: Path, storage: str) -> None:
     src = need_shared(FLAME_SAMPLE)
-    orig = write_bag(src, tmp_path / "bag", storage=storage)
-    run = _import(tmp_path / "bag", tmp_path / "imported")
+    bag = tmp_path / ("in.bag" if storage == "ros1" else "bag")
+    orig = write_bag(src, bag, storage=storage)
+    run = _import(bag, tmp_path / "imported")
     assert run.exit_code == 0, run.output
     new = Session.open(tmp_path / "imported")
     a, b = orig.frame_list(), new.frame_list()
