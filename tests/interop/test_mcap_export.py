@@ -142,6 +142,14 @@ def test_flame_sample_to_mcap_and_back(tmp_path: Path) -> None:
     shutil.copytree(need_shared(FLAME_SAMPLE), src)
     fit = CliRunner().invoke(app, ["-q", "flame-fit", str(src), "--model", "line"])
     assert fit.exit_code == 0, fit.output
+    # a fused burn estimate (spec: fused-<model>.jsonl) and one that could not be estimated
+    good = next(r for r in read_jsonl(src / "fits-line.jsonl") if "error" not in r)
+    burn = {"burn": "b0001", "frames": ["000001", "000002", "000003"], "model": "line"}
+    fused = [
+        {**burn, "center": good["center"], "radius": good["radius"]},
+        {"burn": "b0002", "model": "line", "error": "no"},
+    ]
+    (src / "fused-line.jsonl").write_text("".join(json.dumps(r) + "\n" for r in fused))
     out = tmp_path / "fs.mcap"
     assert CliRunner().invoke(app, ["export", str(src), "--out", str(out)]).exit_code == 0
     schemas, msgs, _ = _read(out)
@@ -149,6 +157,9 @@ def test_flame_sample_to_mcap_and_back(tmp_path: Path) -> None:
     _check_monotonic(msgs)
     n_fits = len([r for r in read_jsonl(src / "fits-line.jsonl") if "error" not in r])
     assert len(msgs["/flame/line"]) == n_fits > 0
+    (fused_msg,) = msgs["/flame/fused_line"]
+    t3 = next(f.t for f in Session.open(src).frame_list() if f.id == "000003")
+    assert fused_msg[0] == round(t3 * 1e9) and fused_msg[1]["entities"][0]["frame_id"] == "nozzle"
     # and back: the same frames, images and poses, bit for bit
     back = tmp_path / "back"
     cams = ["--camera", "cam0=/cam0/image", "--camera", "cam1=/cam1/image"]
