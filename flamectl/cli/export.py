@@ -35,7 +35,8 @@ def export(
     if to != "mcap":
         msg = f"--to: expected mcap, got {to!r}"
         raise ConfigError(msg)
-    target = out if out is not None else path.resolve().with_suffix(".mcap")
+    here = path.resolve()
+    target = out if out is not None else here.parent / f"{here.name}.mcap"
     if target.resolve() == path.resolve() or (
         target.resolve().is_relative_to(path.resolve()) and target.is_dir()
     ):

@@ -99,7 +99,7 @@ class _Pool:
                 raise ConfigError(msg) from err
             try:
                 self.client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as err:
+            except (OSError, TimeoutError, ValueError) as err:  # unreachable, or a bad address
                 msg = f"--scheduler: no Dask scheduler answers at {scheduler} ({err})"
                 raise ConfigError(msg) from err
         else:

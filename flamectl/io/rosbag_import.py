@@ -335,16 +335,21 @@ def _pairs(
 ) -> list[dict[str, int]]:
     """For each reference image, the nearest unused image of every other camera within tolerance."""
     ref = names[0]
+    order = {n: np.argsort([t for t, _ in index[n]], kind="stable") for n in names[1:]}
+    times = {n: np.asarray([index[n][k][0] for k in order[n]], dtype=np.int64) for n in names[1:]}
     used: dict[str, set[int]] = {n: set() for n in names}
     pairs = []
     for i, (t_ref, _) in enumerate(index[ref]):
         pair = {ref: i}
         for n in names[1:]:
-            times = np.array([t for t, _ in index[n]], dtype=np.int64)
-            if not times.size:
+            ts = times[n]
+            if not ts.size:
                 break
-            j = int(np.argmin(np.abs(times - t_ref)))
-            if abs(int(times[j]) - t_ref) > tol_ns or j in used[n]:
+            k = int(np.searchsorted(ts, t_ref))  # nearest of the two neighbours in time
+            cands = [c for c in (k - 1, k) if 0 <= c < ts.size]
+            c = min(cands, key=lambda c: abs(int(ts[c]) - t_ref))
+            j = int(order[n][c])
+            if abs(int(ts[c]) - t_ref) > tol_ns or j in used[n]:
                 break
             pair[n] = j
         if len(pair) == len(names):
