@@ -43,9 +43,7 @@ def _serial(sessions: list[Path]) -> dict[str, list[dict]]:
 
     ref = {}
     for s in sessions:
-        # the serial path caches its frame list per process (flamefit._worker); in one test
-        # process it would fit the first session's frames again
-        flamefit._worker.clear()
+        flamefit._worker.clear()  # see conftest.py: the serial path's per-process frame cache
         run = CliRunner().invoke(app, ["-q", "flame-fit", str(s), "--model", "arc"])
         assert run.exit_code == 0, run.output
         ref[s.name] = _fits(s / "fits-arc.jsonl")

@@ -16,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bagmaker import write_bag
 from shared_data import FLAME_SAMPLE, need_shared
 
+from flamectl.cli import flamefit
 from flamectl.cli.main import app
 from flamectl.errors import FormatError
 from flamectl.geometry.transforms import matrix_from_rotvec
@@ -59,6 +60,7 @@ def test_bag_import_then_flame_fit_gives_the_same_fits(tmp_path: Path) -> None:
     assert _import(tmp_path / "bag", tmp_path / "imported").exit_code == 0
     fits = {}
     for name, session in (("orig", src), ("imported", tmp_path / "imported")):
+        flamefit._worker.clear()  # see conftest.py: the serial path's per-process frame cache
         out = tmp_path / f"fits-{name}.jsonl"
         run = CliRunner().invoke(
             app, ["-q", "flame-fit", str(session), "--model", "arc", "--out", str(out)]
