@@ -20,3 +20,16 @@ def test_nearest_partner_within_tolerance_each_used_once() -> None:
 def test_a_partner_is_not_used_twice() -> None:
     index = {"cam0": [(0, "a"), (2 * MS, "a")], "cam1": [(1 * MS, "b")]}
     assert _pairs(index, ["cam0", "cam1"], 5 * MS) == [{"cam0": 0, "cam1": 0}]
+
+
+def test_counts_follow_endianness_and_row_padding() -> None:
+    import numpy as np
+
+    from flamectl.io.rosbag_import import _counts
+
+    img = np.array([[1, 2, 3], [40000, 5, 65535]], dtype=np.uint16)
+    pad = 4  # bytes of padding per row (step > 2 * width)
+    for big, dtype in ((False, "<u2"), (True, ">u2")):
+        rows = [img[r].astype(dtype).tobytes() + b"\0" * pad for r in range(2)]
+        got = _counts(b"".join(rows), 3, 2, 6 + pad, big, "x")
+        assert got.dtype == np.uint16 and np.array_equal(got, img)
