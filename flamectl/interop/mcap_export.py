@@ -290,7 +290,9 @@ def _verify_msgs(trial: Path, events: list[dict[str, Any]], p: str, off: int) ->
         v = _read_json(trial / "verify" / name)
         if v and v.get("hotspot_center_odom") is not None:
             t = t_of.get(t_key, t_of.get("verified", off))
-            meta = {k: str(v[k]) for k in ("precision", "center_offset_cm", "hot_px") if k in v}
+            meta: dict[str, str] = {
+                k: str(v[k]) for k in ("precision", "center_offset_cm", "hot_px") if k in v
+            }
             out.append(
                 (
                     t,

@@ -20,6 +20,7 @@ import json
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +84,11 @@ def _counts(
         raise FormatError(msg)
     rows = buf[: step * height].reshape(height, step)[:, : 2 * width]
     return np.ascontiguousarray(rows).view(">u2" if big else "<u2").astype(np.uint16)
+
+
+def _b64_counts(data: str, width: int, height: int, step: int, where: str) -> NDArray[np.uint16]:
+    """Foxglove's JSON encoding carries bytes as base64; RawImage data is little-endian."""
+    return _counts(base64.b64decode(data), width, height, step, False, where)
 
 
 def _info_camera(
@@ -168,7 +174,7 @@ def _ros_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
                     enc,
                     w,
                     h,
-                    lambda d=data, w=w, h=h, s=step, b=big, x=where: _counts(d, w, h, s, b, x),
+                    partial(_counts, data, w, h, step, big, where),
                 )
             else:
                 img_topic = next(t for t in image_topics if info_topic(t) == topic)
@@ -269,9 +275,7 @@ def _fox_scan(path: Path, image_topics: list[str], rec: Recording) -> Iterator[I
                         str(obj.get("encoding", "")),
                         w,
                         h,
-                        lambda d=data, w=w, h=h, s=step, x=where: _counts(
-                            base64.b64decode(d), w, h, s, False, x
-                        ),
+                        partial(_b64_counts, data, w, h, step, where),
                     )
         except (KeyError, TypeError) as err:
             msg = f"{path}: a Foxglove message lacks a field ({err})"
