@@ -230,7 +230,12 @@ def _rgbd_msgs(folder: Path, p: str, off: int) -> Iterator[Msg]:
                 fx.frame_transform(t, "odom", "rgbd", T),
             )
         if rec.get("color"):
-            data = (root / str(rec["color"])).read_bytes()
+            color = root / str(rec["color"])
+            try:
+                data = color.read_bytes()
+            except OSError as err:
+                msg = f"{where}: color: {color} cannot be read ({err.strerror or err})"
+                raise FormatError(msg) from err
             yield (
                 t,
                 3,

@@ -185,3 +185,13 @@ def test_export_of_a_plain_folder_is_one_line(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["export", str(tmp_path), "--out", str(tmp_path / "x.mcap")])
     assert res.exit_code != 0 and "not a capture session" in str(res.exception)
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_missing_rgbd_image_is_one_line(trial_run: Path, tmp_path: Path) -> None:
+    trial = tmp_path / "trial"
+    shutil.copytree(trial_run / "trial-001", trial)
+    first = read_jsonl(trial / "rgbd" / "frames.jsonl")[0]
+    (trial / first["color"]).unlink()
+    res = CliRunner().invoke(app, ["export", str(trial), "--out", str(tmp_path / "t.mcap")])
+    assert "cannot be read" in str(res.exception) and first["color"] in str(res.exception)
+    assert not (tmp_path / "t.mcap").exists()
