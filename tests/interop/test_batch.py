@@ -71,6 +71,14 @@ def test_local_pool_batch_equals_serial(tmp_path: Path) -> None:
             else:
                 assert a == b
     assert not list(tmp_path.glob("*/fits-arc.jsonl.part"))
+    # and `flamectl report` reads the batch's files: one row per fitted frame of every session
+    rep = CliRunner().invoke(
+        app, ["-q", "report", *map(str, sessions), "--out", str(tmp_path / "r"), "--format", "md"]
+    )
+    assert rep.exit_code == 0, rep.output
+    rows = (tmp_path / "r" / "frames.csv").read_text().splitlines()[1:]
+    assert sorted({r.split(",")[0] for r in rows}) == ["s0", "s1", "s2"]
+    assert len(rows) == 3 * N_FRAMES
 
 
 def test_dask_local_cluster_equals_serial_and_survives_a_broken_session(tmp_path: Path) -> None:
