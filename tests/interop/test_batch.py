@@ -67,7 +67,7 @@ def test_local_pool_batch_equals_serial(tmp_path: Path) -> None:
         assert [r["id"] for r in got] == [r["id"] for r in ref[s.name]]
         for a, b in zip(ref[s.name], got, strict=True):
             if s is sessions[1] and a["id"] == broken_id:
-                assert "error" in b and "not a readable PNG" in b["error"]
+                assert "error" in b and "not a PNG file" in b["error"]
             else:
                 assert a == b
     assert not list(tmp_path.glob("*/fits-arc.jsonl.part"))
