@@ -10,6 +10,11 @@ the checks are :mod:`.checks`, the watchdog and heartbeats :mod:`.liveness`, the
 :mod:`.signals` (all re-exported here); the events and trip names are listed in
 :mod:`flamectl.safety`.
 
+Why this module is a little over the project's ~600 lines: what is left is one concern — every
+path that opens or closes the gas, in one place, so a reviewer reads the whole gas lifecycle
+(arm → ignite → tick → shutdown, and every exit) without leaving the file; about 60 of its lines are
+this API reference.
+
 Usage (the mission)::
 
     with TorchController.from_config(robot, config, events) as torch:   # or TorchController(robot, safety, events)
