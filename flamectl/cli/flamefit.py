@@ -18,6 +18,7 @@ from flamectl.flame import FitParams, fit_frame
 from flamectl.flame.curves import CURVES
 from flamectl.io.capture import Session
 from flamectl.io.fits import FitsWriter
+from flamectl.io.fused import fuse_session
 
 MODEL_NAMES = {"arc": "Circular Arc", "line": "Straight Line"}
 
@@ -189,6 +190,14 @@ def flame_fit(
         ),
     ] = None,
     workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Worker processes.")] = 1,
+    fuse: Annotated[
+        bool,
+        typer.Option(
+            "--fuse",
+            help="Also fit each burn jointly and write fused-<model>.jsonl beside the fits "
+            "(docs/fused-format.md).",
+        ),
+    ] = False,
     config: ConfigOpt = None,
 ) -> None:
     """Fit the flame model (paper's arc + GP width + IoU refinement) to every frame of a session.
@@ -221,5 +230,10 @@ def flame_fit(
         results[m] = _run(session, m, path, params, thr, workers, n)
         if not quiet():
             console.print(f"wrote {path}")
+        if fuse:
+            fused = path.with_name(f"fused-{m}.jsonl")
+            fuse_session(sess, m, fused, params, thr, {str(r["id"]): r for r in results[m]})
+            if not quiet():
+                console.print(f"wrote {fused}")
     if not quiet():
         console.print(_table(results))

@@ -19,7 +19,7 @@ Every candidate is scored without drawing an image: the tube's convex pieces are
 into runs and the objective sums prefix tables of the observations over their union
 (:meth:`.objective.SumIoU.score_tubes`: the compiled :mod:`.tube_jit`, or the numpy path of
 :mod:`.tube`). Moves that are known in advance (the starts, initial simplices, shrinks, every
-coordinate move of a pattern-search round) are scored as one batch (:meth:`_Problem.batch`).
+coordinate move of a pattern-search round) are scored as one batch (:meth:`SearchProblem.batch`).
 
 The curve family, the width model and the objective are pluggable (:data:`.curves.CURVES`,
 :class:`.width.WidthModel`, :data:`.objective.OBJECTIVES`).
@@ -28,7 +28,7 @@ The curve family, the width model and the objective are pluggable (:data:`.curve
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +41,7 @@ from flamectl.flame.objective import Objective, make_objective, precision_iou
 from flamectl.flame.outline import render_views
 from flamectl.flame.params import FitParams
 from flamectl.flame.raster import view_raster
+from flamectl.flame.search import batched_compass_search, batched_simplex_search
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.surface import Polyline, width_samples
 from flamectl.flame.viewset import ViewSet
@@ -96,130 +97,7 @@ class FitResult:
         return rec
 
 
-def batched_simplex_search(
-    f: Callable[[Array], float],
-    x0: Array,
-    f0: float,
-    steps: Array,
-    min_steps: Array,
-    budget: int,
-    fb: Callable[[Array], Array],
-) -> tuple[Array, float, int]:
-    """Maximise ``f`` by Nelder–Mead (scipy's coefficients, adaptive for n > 4) from the simplex
-    ``x0 + steps·e_i``, stopping when the simplex is smaller than ``min_steps`` in every
-    coordinate or after ``budget`` evaluations; ``f0`` must be ``f(x0)``. The initial simplex and
-    shrink steps are scored as one batch by ``fb`` (K, n) → (K,); single moves use ``f``."""
-    n = x0.size
-    if n > 4:
-        chi, psi, sigma = 1 + 2 / n, 0.75 - 1 / (2 * n), 1 - 1 / n
-    else:
-        chi, psi, sigma = 2.0, 0.5, 0.5
-    tol = min_steps / np.maximum(steps, 1e-300)
-    xatol = float(np.min(tol))
-    sim = np.vstack([np.zeros(n), np.eye(n)])  # scaled coordinates
-    used = n  # the first vertex's value is given; scipy counts it too
-    fs = np.empty(n + 1)
-    fs[0] = -f0
-    fs[1:] = -fb(x0 + sim[1:] * steps)
-
-    def g(z: Array) -> float:
-        nonlocal used
-        used += 1
-        return -f(x0 + z * steps)
-
-    while used + 1 < budget:
-        order = np.argsort(fs, kind="stable")
-        sim, fs = sim[order], fs[order]
-        if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fs[0] - fs[1:])) <= 1e-4:
-            break
-        xbar = sim[:-1].mean(axis=0)
-        xr = 2 * xbar - sim[-1]
-        fr = g(xr)
-        shrink = False
-        if fr < fs[0]:
-            xe = (1 + chi) * xbar - chi * sim[-1]
-            fe = g(xe)
-            if fe < fr:
-                sim[-1], fs[-1] = xe, fe
-            else:
-                sim[-1], fs[-1] = xr, fr
-        elif fr < fs[-2]:
-            sim[-1], fs[-1] = xr, fr
-        elif fr < fs[-1]:
-            xc = (1 + psi) * xbar - psi * sim[-1]
-            fc = g(xc)
-            if fc <= fr:
-                sim[-1], fs[-1] = xc, fc
-            else:
-                shrink = True
-        else:
-            xcc = (1 - psi) * xbar + psi * sim[-1]
-            fcc = g(xcc)
-            if fcc < fs[-1]:
-                sim[-1], fs[-1] = xcc, fcc
-            else:
-                shrink = True
-        if shrink:
-            sim[1:] = sim[0] + sigma * (sim[1:] - sim[0])
-            fs[1:] = -fb(x0 + sim[1:] * steps)
-            used += n
-    k = int(np.argmin(fs))
-    if -fs[k] > f0:
-        return x0 + sim[k] * steps, float(-fs[k]), used
-    return x0.copy(), f0, used
-
-
-def batched_compass_search(
-    fb: Callable[[Array], Array],
-    x0: Array,
-    f0: float,
-    steps: Array,
-    min_steps: Array,
-    budget: int,
-) -> tuple[Array, float, int]:
-    """Maximise by batched pattern search: each round scores, as one batch, every ±step move on
-    the coordinates whose step is still above ``min_steps`` and the pattern move (the last
-    round's displacement repeated, which follows valleys diagonal to the axes); the best gain is
-    taken, then the sum of all gaining coordinate moves is tried. A round without gain halves the
-    steps. Stops when every step is below ``min_steps`` or after ``budget`` evaluations."""
-    x, fx = x0.copy(), f0
-    st = steps.astype(np.float64).copy()
-    used = 0
-    n = x.size
-    disp = np.zeros(n)
-    while used < budget and np.any(st >= min_steps):
-        act = np.flatnonzero(st >= min_steps)
-        m = act.size
-        pattern = bool(disp.any())
-        Y = np.repeat(x[None], 2 * m + pattern, axis=0)
-        Y[np.arange(m), act] += st[act]
-        Y[m + np.arange(m), act] -= st[act]
-        if pattern:
-            Y[-1] += disp
-        fy = fb(Y)
-        used += Y.shape[0]
-        k = int(np.argmax(fy))
-        if fy[k] <= fx + 1e-12:
-            st *= 0.5
-            disp[:] = 0.0
-            continue
-        up, dn = fy[:m], fy[m : 2 * m]
-        better = np.maximum(up, dn) > fx + 1e-12
-        gain = np.zeros(n)
-        gain[act[better]] = np.where(up >= dn, st[act], -st[act])[better]
-        base = x
-        x, fx = Y[k].copy(), float(fy[k])
-        if k < 2 * m and np.count_nonzero(better) > 1 and used < budget:
-            xg = base + gain
-            fg = float(fb(xg[None])[0])
-            used += 1
-            if fg > fx:
-                x, fx = xg, fg
-        disp = x - base
-    return x, fx, used
-
-
-class _Problem:
+class SearchProblem:
     """The search. Variables: the tip's ideal (undistorted) pixel (u, v) in the side view, its
     depth λ (m) along that pixel's ray, and log knot widths. The side view (the camera farthest from the nozzle) sees the
     whole flame, so (u, v) are well determined by it and λ mostly by the other view: the compass
@@ -354,7 +232,7 @@ class _Problem:
         return out
 
 
-def _scores(
+def view_scores(
     fm: FlameModel, names: Sequence[str], views: Sequence[ViewObservation]
 ) -> dict[str, dict[str, float]]:
     """Per view, the spec's ``precision`` and ``iou`` of the model's silhouette (on a 2× raster)
@@ -368,7 +246,7 @@ def _scores(
 
 
 def _width_from_surface(
-    prob: _Problem,
+    prob: SearchProblem,
     x: Array,
     views: Sequence[ViewObservation],
     wm: WidthModel,
@@ -433,13 +311,24 @@ def _start_tips(
     return out
 
 
+def knot_widths(m: FlameModel, u_knots: Array, params: FitParams) -> Array:
+    """The radii (m) of ``m`` at the arc-length fractions ``u_knots``, clipped to the fit's range."""
+    if m.width is not None:
+        w = m.width.mean(u_knots)
+    else:
+        w = np.interp(u_knots, np.linspace(0.0, 1.0, m.tube.radius.size), m.tube.radius)
+    return np.asarray(np.clip(w, params.min_radius_m, params.max_radius_m), dtype=np.float64)
+
+
 def fit_views(
     views: Mapping[str, ViewObservation],
     params: FitParams | None = None,
     model: str = "arc",
     width_model: WidthModel | None = None,
+    starts: Sequence[FlameModel] = (),
 ) -> FitResult:
-    """Fit one frame from prepared observations (see :func:`fit_frame`)."""
+    """Fit one frame from prepared observations (see :func:`fit_frame`); ``starts``: more
+    candidate starts (e.g. other frames' fits of the same burn), scored with the others."""
     t0 = time.perf_counter()
     stage_ms: dict[str, float] = {}
     mark = [t0]
@@ -458,7 +347,7 @@ def fit_views(
         msg = f"no flame visible in {', '.join(empty)}"
         raise FitError(msg)
     objective = make_objective(params.objective, vlist)
-    prob = _Problem(family, vlist, objective, params)
+    prob = SearchProblem(family, vlist, objective, params)
     wm = width_model or ThinPlateGP(
         params.gp_signal_std_m, params.gp_noise_std_m, params.gp_support
     )
@@ -468,6 +357,7 @@ def fit_views(
     # starts, scored with a typical constant width
     cands: list[tuple[float, Array]] = []
     xs = [prob.x_from_tip(tip, logw0) for tip in _start_tips(family, vlist, prob.side, params)]
+    xs += [prob.x_from_tip(m.tip, np.log(knot_widths(m, prob.u_knots, params))) for m in starts]
     xs_ok = [x for x in xs if x is not None]
     if xs_ok:
         cands = [(float(fv), x) for fv, x in zip(prob.batch(np.stack(xs_ok)), xs_ok, strict=True)]
@@ -565,7 +455,7 @@ def fit_views(
     fm = FlameModel.from_curve(
         prob.curve(best_x), width, params.n_samples, model, params.min_radius_m
     )
-    score = _scores(fm, names, vlist)
+    score = view_scores(fm, names, vlist)
     lap("score")
     ms = (time.perf_counter() - t0) * 1e3
     return FitResult(fm, score, ms, prob.n_evals, dict(views), best_f, stage_ms)

@@ -1,0 +1,90 @@
+"""Burn fusion of a recorded session (``fused-<model>.jsonl``, docs/fused-format.md).
+
+Groups the session's frames into burns (:func:`flamectl.flame.fuse.group_burns`), fits each burn
+jointly (:func:`flamectl.flame.fuse.fit_burn`, with the burn's per-frame fits as extra starts when
+given) and appends one record per burn, fsync'd, to ``<out>.partial``, which replaces ``out`` when
+every burn is done: an interrupted run keeps what it fitted, and never leaves a half file at ``out``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flamectl.errors import ConfigError, FitError, FlamectlError, GeometryError
+from flamectl.flame.fuse import fit_burn, group_burns
+from flamectl.flame.model import FlameModel, model_from_fit_record
+from flamectl.flame.params import FitParams
+from flamectl.flame.silhouette import ViewObservation, observe
+from flamectl.io.atomic import JsonlAppender
+from flamectl.io.capture import Session
+
+
+def fuse_session(
+    session: Session,
+    model: str,
+    out: Path,
+    params: FitParams,
+    threshold_K: float,
+    fits: Mapping[str, Mapping[str, Any]] | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Write ``out`` (one fused record per burn of ``session``) and return the records.
+
+    ``fits``: per-frame fit records by frame id (e.g. the run's fits.jsonl); those without an
+    error start the joint search too. A burn that cannot be fitted gets an error record.
+    """
+    frames = session.frame_list()
+    groups = group_burns(
+        [f.id for f in frames],
+        [None if f.labels.get("burn") is None else str(f.labels["burn"]) for f in frames],
+        [f.T_cam_nozzle for f in frames],
+    )
+    cams = list(session.cameras)[:2]
+    partial = out.with_name(out.name + ".partial")
+    partial.unlink(missing_ok=True)
+    records: list[dict[str, Any]] = []
+    with JsonlAppender(partial) as writer:
+        for burn, idx in groups:
+            ids = [frames[i].id for i in idx]
+            rec: dict[str, Any]
+            try:
+                views: list[dict[str, ViewObservation]] = []
+                for i in idx:
+                    f = frames[i]
+                    views.append(
+                        {
+                            c: observe(
+                                f.load_image(c),
+                                session.cameras[c],
+                                np.asarray(f.T_cam_nozzle[c]),
+                                threshold_K,
+                                params,
+                            )
+                            for c in cams
+                            if c in f.images and c in f.T_cam_nozzle
+                        }
+                    )
+                starts: list[FlameModel] = []
+                for fid in ids:
+                    r = (fits or {}).get(fid)
+                    if r is not None and "error" not in r and r.get("model") == model:
+                        starts.append(model_from_fit_record(r))
+                res = fit_burn(views, params, model, starts=starts)
+                rec = res.record(burn, ids)
+            except (FitError, GeometryError) as err:
+                rec = {"burn": burn, "frames": ids, "model": model, "error": str(err)}
+            except ConfigError:
+                raise
+            except FlamectlError as err:  # an unreadable image: this burn cannot be fitted
+                rec = {"burn": burn, "frames": ids, "model": model, "error": str(err)}
+            writer.append(rec)
+            records.append(rec)
+            if on_record is not None:
+                on_record(rec)
+    os.replace(partial, out)
+    return records
