@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -10,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from flame_synth import THRESHOLD_K, synth_flame
-from typer.testing import CliRunner
 
 from flamectl.errors import FitError
 from flamectl.flame import FitParams, fit_views, observe
@@ -100,7 +100,6 @@ def test_identical_frames_have_a_small_spread_and_empty_frames_are_left_out() ->
 
 
 def test_flame_fit_fuse_writes_one_record_per_burn(tmp_path: Path) -> None:
-    from flamectl.cli.main import app
     from flamectl.io.capture import SessionWriter
 
     sf = synth_flame(np.array([0.0, 0.02, 0.15]), WIDTHS)
@@ -113,8 +112,15 @@ def test_flame_fit_fuse_writes_one_record_per_burn(tmp_path: Path) -> None:
             w.add(sf.images, sf.T_cam_nozzle, 0.1 * t)
         w.add(sf.images, moved, 0.4)
         w.add(blank, sf.T_cam_nozzle, 0.5, labels={"burn": "empty"})
-    res = CliRunner().invoke(app, ["flame-fit", str(root), "--fuse"])
-    assert res.exit_code == 0, res.output
+    # a process of its own: the command's per-process worker state must not meet other tests'
+    res = subprocess.run(
+        [sys.executable, "-m", "flamectl", "flame-fit", str(root), "--fuse"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
     lines = (root / "fused-arc.jsonl").read_text().splitlines()
     recs = [json.loads(x) for x in lines]
     assert [r["burn"] for r in recs] == ["run-000001", "run-000004", "empty"]
