@@ -208,7 +208,7 @@ def flame_fit(
     params, cfg_model, cfg_threshold = _params_from_config(config)
     sess = Session.open(session)
     choice = model or cfg_model or "arc"
-    models = sorted(CURVES) if choice == "both" else [choice]
+    models = ["arc", "line"] if choice == "both" else [choice]  # both: the paper's pair
     for m in models:
         if m not in CURVES:
             msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"

@@ -9,6 +9,8 @@ both and the models differ only in the curve:
   Points are evaluated with sinc forms, so the straight limit (alpha → 0, r → ∞) is exact and
   finite: the arc becomes the segment from the nozzle to ``2 X_M``.
 - ``line`` — the straight baseline: the segment from the nozzle to ``2 X_M`` (any direction).
+- ``clothoid`` — curvature growing linearly from zero at the nozzle (:mod:`.clothoid`): a jet
+  bent progressively by a cross-flow; parametrised by its tip.
 
 New families register in :data:`CURVES`.
 """
@@ -23,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flamectl.errors import GeometryError
+from flamectl.flame.clothoid import ClothoidFamily
 
 Array = NDArray[np.float64]
 
@@ -297,7 +300,11 @@ class LineFamily:
         return u[None, :, None] * T[:, None, :], np.sqrt((T * T).sum(axis=1))
 
 
-CURVES: dict[str, CurveFamily] = {"arc": ArcFamily(), "line": LineFamily()}
+CURVES: dict[str, CurveFamily] = {
+    "arc": ArcFamily(),
+    "line": LineFamily(),
+    "clothoid": ClothoidFamily(),
+}
 
 
 def curve_family(name: str) -> CurveFamily:

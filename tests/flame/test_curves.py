@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flamectl.errors import GeometryError
+from flamectl.flame.clothoid import MAX_TIP_ANGLE_RAD
 from flamectl.flame.curves import CURVES, ArcCurve, ArcFamily, curve_family
 
 
@@ -65,5 +66,38 @@ def test_curve_properties(x: float, y: float, z: float, name: str) -> None:
 
 
 def test_unknown_family() -> None:
-    with pytest.raises(GeometryError, match="known: arc, line"):
+    with pytest.raises(GeometryError, match="known: arc, clothoid, line"):
         curve_family("spline")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(0.05, 0.5))
+def test_clothoid_properties(x: float, y: float, z: float) -> None:
+    fam = CURVES["clothoid"]
+    tip = np.array([x, y, z])
+    if np.arctan2(np.hypot(x, y), z) > MAX_TIP_ANGLE_RAD:
+        pts, _ = fam.points_from_tips(tip[None], np.linspace(0, 1, 5))
+        assert np.isnan(pts).all()  # no clothoid from +Z ends there: infeasible
+        return
+    c = fam.from_params(tip)
+    s = np.linspace(0, c.length, 401)
+    P, T = c.points(s), c.tangents(s)
+    np.testing.assert_allclose(P[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(P[-1], tip, atol=2e-4 * c.length)  # parametrised by its tip
+    np.testing.assert_allclose(T[0], [0, 0, 1], atol=1e-12)
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+    assert seg == pytest.approx(c.length, rel=1e-4)
+    # the tangent is the derivative of the points, and its turn grows as s² (curvature ∝ s)
+    np.testing.assert_allclose(np.gradient(P, s, axis=0)[1:-1], T[1:-1], atol=1e-3)
+    np.testing.assert_allclose(T[:, 2], np.cos(c.theta * (s / c.length) ** 2), atol=1e-9)
+    pts, L = fam.points_from_tips(tip[None], s / c.length)
+    np.testing.assert_allclose(pts[0], P, atol=1e-9)
+    assert L[0] == pytest.approx(c.length)
+    mid = fam.params_from_midpoint(c.points([c.length / 2])[0])
+    np.testing.assert_allclose(mid, tip, atol=5e-4 * c.length)
+
+
+def test_clothoid_straight_limit() -> None:
+    c = CURVES["clothoid"].from_params([1e-9, 0.0, 0.2])
+    assert np.isfinite(c.points([0.0, 0.1, c.length])).all()
+    assert c.length == pytest.approx(0.2)
