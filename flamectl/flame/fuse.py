@@ -25,10 +25,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from flamectl.errors import FitError
 from flamectl.flame.curves import curve_family
-from flamectl.flame.fit import FitResult, SearchProblem, fit_views, knot_widths, view_scores
+from flamectl.flame.fit import FitResult, fit_views, knot_widths, view_scores
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective
 from flamectl.flame.params import FitParams
+from flamectl.flame.problem import SearchProblem
 from flamectl.flame.search import batched_compass_search
 from flamectl.flame.silhouette import ViewObservation
 from flamectl.flame.width import WidthModel, interpolant

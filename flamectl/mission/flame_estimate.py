@@ -4,22 +4,34 @@ recorded, the gas closed, the pairs fitted (:mod:`.estimate`). Wind and buoyancy
 so the flame is kept in odom axes relative to the nozzle: it tells where the heat of a downward
 nozzle lands for the current wind, at any position and roll. Returns a :class:`FlameEstimate`.
 
+The estimate is the burn's **fused** flame (:func:`flamectl.flame.fuse.fit_burn`): one flame fitted
+jointly to all the burn's pairs (mean IoU over frames × views), with the pairs' own fits as extra
+starts, not a median of independent fits; its ``tip_std_m`` is the frame-to-frame spread of the
+tip, which the aim's margins grow with (:mod:`.flaming_plan`). If the joint fit fails or is not
+plausible, the consensus median of the good per-frame fits stands in (as before fusion).
+
 Run once before choosing where to stand and again at the flaming position (``flame_update``); each
-estimate pools the good fits of the one before it (``previous``), so a mission flaming several weeds
-from one base stop can estimate once there and reuse the record for each.
+estimate pools the frames (and good fits) of the one before it (``previous``): the frames of both
+burns, in one frame with odom axes rotated to a nozzle pointing down at roll 0, are fused together,
+so a mission flaming several weeds from one base stop can estimate once there and reuse the record.
 
 Events: ``park``, ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the controller),
-``flame_fit`` (one per pair), ``flame_fit_summary``.
+``flame_fit`` (one per pair), ``flame_fit_summary``, ``flame_fused`` (the fused record's tip, spread,
+scores, or the reason the median stood in).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.errors import FitError, GeometryError
+from flamectl.flame.fuse import BurnFit, fit_burn
+from flamectl.flame.model import FlameModel
+from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.tube import Tube
 from flamectl.geometry.transforms import invert, transform_points
 from flamectl.mission.aim import ArmModel, mean_tube, nominal_tube
@@ -34,13 +46,30 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True, eq=False)
 class FlameEstimate:
     """The flame to aim with, relative to a nozzle pointing straight down, in odom axes:
-    ``center_rel`` (N, 3) m, ``radius`` (N,) m; ``good_fits``: the plausible fits (same axes) it
-    is the consensus median of, pooled with the previous estimate's; ``stage``: which estimate."""
+    ``center_rel`` (N, 3) m, ``radius`` (N,) m; ``good_fits``: the plausible per-frame fits (same
+    axes), pooled with the previous estimate's; ``stage``: which estimate; ``tip_std_m`` (3,): the
+    frame-to-frame standard deviation of the flame's tip per odom axis (m); ``n_frames``: the frames
+    it rests on; ``burn_views``: their observations in the reference frame (:data:`R_REF`), for
+    the next estimate to pool; ``fused``: whether it is the joint fit (else the median stood in)."""
 
     center_rel: Array
     radius: Array
     good_fits: tuple[tuple[Array, Array], ...]
     stage: str
+    tip_std_m: Array = field(default_factory=lambda: np.zeros(3))
+    n_frames: int = 1
+    burn_views: tuple[dict[str, ViewObservation], ...] = ()
+    fused: bool = False
+
+    @property
+    def tip_spread_h_m(self) -> float:
+        """Horizontal (odom x, y) frame-to-frame spread of the tip (m): how far the flame wanders."""
+        return float(np.hypot(self.tip_std_m[0], self.tip_std_m[1]))
+
+    @property
+    def tip_sem_h_m(self) -> float:
+        """Horizontal standard error (m) of the mean flame's tip: the spread over √n_frames."""
+        return self.tip_spread_h_m / float(np.sqrt(max(self.n_frames, 1)))
 
     @property
     def tube(self) -> Tube:
@@ -53,7 +82,7 @@ class FlameEstimate:
 
     def sheared(self, center_rel: Array) -> FlameEstimate:
         """The same estimate with its centre line replaced (the sighting's correction)."""
-        return FlameEstimate(center_rel, self.radius, self.good_fits, "sighting")
+        return replace(self, center_rel=center_rel, stage="sighting")
 
 
 def estimate_flame(
@@ -114,8 +143,78 @@ def estimate_flame(
             f"with a plausible length (<= {m.max_flame_length_m:g} m)"
         )
         raise StageError(msg)
-    med = mean_tube(consensus([Tube(c, r) for c, r in pool[-2 * m.fit_frames :]]))
-    return FlameEstimate(med.center, med.radius, pool, stage)
+    views = tuple(_views_in_ref(ctx, p, Rp) for p in pairs[-m.fit_frames :])
+    burn_views = (*(previous.burn_views if previous is not None else ()), *views)
+    burn_views = burn_views[-2 * m.fit_frames :]
+    recent = pool[-2 * m.fit_frames :]
+    fused = _fused(ctx, stage, burn_views, recent)
+    if fused is not None:
+        tips_odom = fused.frame_tips @ R_REF.T
+        std = tips_odom.std(axis=0) if len(tips_odom) > 1 else np.zeros(3)
+        C = fused.model.tube.center @ R_REF.T
+        return FlameEstimate(
+            C, fused.model.tube.radius, pool, stage, std, len(fused.frames), burn_views, True
+        )
+    kept = consensus([Tube(c, r) for c, r in recent])
+    med = mean_tube(kept)
+    tips = np.array([t.center[-1] for t in kept])
+    std = tips.std(axis=0) if len(kept) > 1 else np.zeros(3)
+    return FlameEstimate(med.center, med.radius, pool, stage, std, len(kept), burn_views)
+
+
+# the reference nozzle frame of the fused fit: pointing down at roll 0 (its axes → odom axes)
+R_REF = vertical(0.0)
+
+
+def _views_in_ref(
+    ctx: StageContext, pair: ThermalPair, R_odom_nozzle: Array
+) -> dict[str, ViewObservation]:
+    """A pair's observations with camera poses relative to the reference nozzle frame (origin the
+    nozzle, orientation :data:`R_REF`), so that the frames of burns at other rolls fuse with it."""
+    T_H_ref = np.eye(4)
+    T_H_ref[:3, :3] = R_odom_nozzle.T @ R_REF
+    cams = ctx.thermal_cams
+    return {
+        n: observe(
+            pair.images_K[n],
+            cams[n],
+            pair.T_cam_nozzle[n] @ T_H_ref,
+            ctx.threshold_K,
+            ctx.fit_params,
+        )
+        for n in ("cam0", "cam1")
+        if n in pair.images_K and n in cams
+    }
+
+
+def _fused(
+    ctx: StageContext,
+    stage: str,
+    views: Sequence[dict[str, ViewObservation]],
+    good: Sequence[tuple[Array, Array]],
+) -> BurnFit | None:
+    """The joint fit of the pooled frames (the good per-frame fits, in odom axes, as extra
+    starts), or None if it fails or is implausible (too short a reprojection IoU, too long)."""
+    m = ctx.m
+    starts = [FlameModel(Tube(c @ R_REF, r)) for c, r in good]
+    try:
+        res = fit_burn(views, ctx.fit_params, ctx.flame_model, starts=starts)
+    except (FitError, GeometryError, ValueError) as err:
+        ctx.ev.emit("flame_fused", stage=stage, error=str(err))
+        return None
+    iou = float(np.mean([s["iou"] for s in res.score.values()])) if res.score else 0.0
+    ok = iou >= m.min_fit_iou and res.model.tube.length_m <= m.max_flame_length_m
+    ctx.ev.emit(
+        "flame_fused",
+        stage=stage,
+        n_frames=len(res.frames),
+        tip=[round(float(v), 4) for v in res.model.tip @ R_REF.T],
+        tip_std_m=[round(float(v), 4) for v in (res.frame_tips @ R_REF.T).std(axis=0)],
+        iou=round(iou, 4),
+        ms=round(res.ms, 1),
+        used=ok,
+    )
+    return res if ok else None
 
 
 def park_pose(

@@ -7,7 +7,7 @@ clear of the weed on the way).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,12 +52,24 @@ def aim_target(ctx: StageContext, cu: Closeup) -> AimTarget:
     )
 
 
+def with_flame_spread(target: AimTarget, flame: FlameEstimate) -> AimTarget:
+    """The target's margins grown by the flame estimate's uncertainty: the footprint keeps the
+    standard error of the mean flame's tip (:attr:`FlameEstimate.tip_sem_h_m`) further inside the
+    weed's box, and the neighbours' keep-out grows by the tip's frame-to-frame spread
+    (:attr:`FlameEstimate.tip_spread_h_m`: a crop touched by the wandering flame is hurt)."""
+    nbs = tuple(
+        replace(nb, radius_m=nb.radius_m + flame.tip_spread_h_m) for nb in target.neighbours
+    )
+    return replace(target, margin_m=target.margin_m + flame.tip_sem_h_m, neighbours=nbs)
+
+
 def plan_flaming(ctx: StageContext, cu: Closeup, flame: FlameEstimate) -> FlamingPlan:
-    """The flaming pose for the estimated flame (nozzle down; the roll the arm reaches)."""
+    """The flaming pose for the estimated flame (nozzle down; the roll the arm reaches); the
+    margins grow with the estimate's spread (:func:`with_flame_spread`)."""
     m = ctx.m
     ctx.stage("aim", "planning")
     arm = ctx.arm_model()
-    target = aim_target(ctx, cu)
+    target = with_flame_spread(aim_target(ctx, cu), flame)
     last: AimError | None = None
     for roll in list(ctx.cache.nozzle_rolls_deg):
         R = vertical(roll)

@@ -59,3 +59,11 @@ def test_empty_view_is_a_fit_error() -> None:
     images["cam1"] = np.full_like(images["cam1"], 290.0)
     with pytest.raises(FitError, match="cam1"):
         fit_frame(images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K)
+
+
+def test_fit_reports_the_tips_spread() -> None:
+    sf = synth_flame(np.array([0.0, 0.03, 0.16]), WIDTHS)
+    r = fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams())
+    assert r.tip_std_m.shape == (3,) and np.all(np.isfinite(r.tip_std_m))
+    assert np.all(r.tip_std_m > 0.0) and np.all(r.tip_std_m < 0.05), r.tip_std_m
+    assert r.record("x")["tip_std_m"] == [round(float(v), 5) for v in r.tip_std_m]
