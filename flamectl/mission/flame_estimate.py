@@ -10,10 +10,12 @@ starts, not a median of independent fits; its ``tip_std_m`` is the frame-to-fram
 tip, which the aim's margins grow with (:mod:`.flaming_plan`). If the joint fit fails or is not
 plausible, the consensus median of the good per-frame fits stands in (as before fusion).
 
-Run once before choosing where to stand and again at the flaming position (``flame_update``); each
-estimate pools the frames (and good fits) of the one before it (``previous``): the frames of both
-burns, in one frame with odom axes rotated to a nozzle pointing down at roll 0, are fused together,
-so a mission flaming several weeds from one base stop can estimate once there and reuse the record.
+Run once before choosing where to stand and again at the flaming position (``flame_update``). Each
+estimate fuses its own burn's frames only: the previous burn was at another pose and time, and the
+flame may have changed (fusing both burns' frames, measured on the Quick-start trials, aimed worse:
+92.7 % precision against 96.3 % for this burn's frames alone). The good per-frame fits are still
+pooled with the previous estimate's (``good_fits``), for the median that stands in when the joint
+fit fails.
 
 Events: ``park``, ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the controller),
 ``flame_fit`` (one per pair), ``flame_fit_summary``, ``flame_fused`` (the fused record's tip, spread,
@@ -49,8 +51,7 @@ class FlameEstimate:
     ``center_rel`` (N, 3) m, ``radius`` (N,) m; ``good_fits``: the plausible per-frame fits (same
     axes), pooled with the previous estimate's; ``stage``: which estimate; ``tip_std_m`` (3,): the
     frame-to-frame standard deviation of the flame's tip per odom axis (m); ``n_frames``: the frames
-    it rests on; ``burn_views``: their observations in the reference frame (:data:`R_REF`), for
-    the next estimate to pool; ``fused``: whether it is the joint fit (else the median stood in)."""
+    it rests on; ``fused``: whether it is the joint fit (else the median stood in)."""
 
     center_rel: Array
     radius: Array
@@ -58,7 +59,6 @@ class FlameEstimate:
     stage: str
     tip_std_m: Array = field(default_factory=lambda: np.zeros(3))
     n_frames: int = 1
-    burn_views: tuple[dict[str, ViewObservation], ...] = ()
     fused: bool = False
 
     @property
@@ -143,23 +143,18 @@ def estimate_flame(
             f"with a plausible length (<= {m.max_flame_length_m:g} m)"
         )
         raise StageError(msg)
-    views = tuple(_views_in_ref(ctx, p, Rp) for p in pairs[-m.fit_frames :])
-    burn_views = (*(previous.burn_views if previous is not None else ()), *views)
-    burn_views = burn_views[-2 * m.fit_frames :]
-    recent = pool[-2 * m.fit_frames :]
-    fused = _fused(ctx, stage, burn_views, recent)
+    views = [_views_in_ref(ctx, p, Rp) for p in pairs[-m.fit_frames :]]
+    fused = _fused(ctx, stage, views, good)
     if fused is not None:
         tips_odom = fused.frame_tips @ R_REF.T
         std = tips_odom.std(axis=0) if len(tips_odom) > 1 else np.zeros(3)
         C = fused.model.tube.center @ R_REF.T
-        return FlameEstimate(
-            C, fused.model.tube.radius, pool, stage, std, len(fused.frames), burn_views, True
-        )
-    kept = consensus([Tube(c, r) for c, r in recent])
+        return FlameEstimate(C, fused.model.tube.radius, pool, stage, std, len(fused.frames), True)
+    kept = consensus([Tube(c, r) for c, r in pool[-2 * m.fit_frames :]])
     med = mean_tube(kept)
     tips = np.array([t.center[-1] for t in kept])
     std = tips.std(axis=0) if len(kept) > 1 else np.zeros(3)
-    return FlameEstimate(med.center, med.radius, pool, stage, std, len(kept), burn_views)
+    return FlameEstimate(med.center, med.radius, pool, stage, std, len(kept))
 
 
 # the reference nozzle frame of the fused fit: pointing down at roll 0 (its axes → odom axes)
@@ -170,7 +165,7 @@ def _views_in_ref(
     ctx: StageContext, pair: ThermalPair, R_odom_nozzle: Array
 ) -> dict[str, ViewObservation]:
     """A pair's observations with camera poses relative to the reference nozzle frame (origin the
-    nozzle, orientation :data:`R_REF`), so that the frames of burns at other rolls fuse with it."""
+    nozzle, orientation :data:`R_REF`): the fused flame comes out in odom axes whatever the roll."""
     T_H_ref = np.eye(4)
     T_H_ref[:3, :3] = R_odom_nozzle.T @ R_REF
     cams = ctx.thermal_cams

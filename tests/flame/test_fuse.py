@@ -17,8 +17,6 @@ from flamectl.flame import FitParams, fit_views, observe
 from flamectl.flame.fuse import fit_burn, group_burns, same_pose
 from flamectl.geometry.transforms import matrix_from_rotvec
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
 
 

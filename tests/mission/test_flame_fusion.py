@@ -80,16 +80,16 @@ def test_parking_burn_is_fused_in_odom_axes_with_its_spread(
         )
     _park(ctx, monkeypatch, pairs)
     est = estimate_flame(ctx, "flame_fit", 0.0, ())
-    assert est.fused and est.n_frames == 4 and len(est.burn_views) == 4
+    assert est.fused and est.n_frames == 4
     # {H} → odom: the flame hangs down, {H} x is odom y
     tip_h = synth_flame(base, WIDTHS).model.tip
     want = np.array([tip_h[1], tip_h[0], -tip_h[2]])
     assert np.linalg.norm(est.center_rel[-1] - want) < 0.03, (est.center_rel[-1], want)
     assert est.tip_std_m.shape == (3,) and np.all(est.tip_std_m < 0.05)
     assert ctx.ev.of("flame_fused")[0]["used"] is True
-    # the refit fuses both burns' frames
+    # the refit fuses its own burn's frames; the per-frame fits pool with the first estimate's
     again = estimate_flame(ctx, "flame_update", 0.0, (), est)
-    assert again.fused and again.n_frames == 8
+    assert again.fused and again.n_frames == 4 and len(again.good_fits) == 8
     assert np.linalg.norm(again.center_rel[-1] - want) < 0.03
 
 
