@@ -20,6 +20,7 @@ from flamectl.flame.curves import CURVES
 from flamectl.io.atomic import fsync_dir as _fsync_dir
 from flamectl.io.capture import Frame, Session
 from flamectl.io.fits import FitsWriter
+from flamectl.io.fused import fuse_session
 
 MODEL_NAMES = {"arc": "Circular Arc", "line": "Straight Line"}
 
@@ -276,6 +277,14 @@ def flame_fit(
             show_default=False,
         ),
     ] = None,
+    fuse: Annotated[
+        bool,
+        typer.Option(
+            "--fuse",
+            help="Also fit each burn jointly and write fused-<model>.jsonl beside the fits "
+            "(docs/fused-format.md).",
+        ),
+    ] = False,
     config: ConfigOpt = None,
 ) -> None:
     """Fit the flame model (paper's arc + GP width + IoU refinement) to every frame of a session.
@@ -293,7 +302,7 @@ def flame_fit(
     session = session[0]  # type: ignore[assignment]
     sess = Session.open(session)
     choice = model or cfg_model or "arc"
-    models = sorted(CURVES) if choice == "both" else [choice]
+    models = ["arc", "line"] if choice == "both" else [choice]  # both: the paper's pair
     for m in models:
         if m not in CURVES:
             msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
@@ -319,5 +328,10 @@ def flame_fit(
         results[m] = _run(session, m, path, params, thr, workers, frames)
         if not quiet():
             console.print(f"wrote {path}")
+        if fuse:
+            fused = path.with_name(f"fused-{m}.jsonl")
+            fuse_session(sess, m, fused, params, thr, {str(r["id"]): r for r in results[m]})
+            if not quiet():
+                console.print(f"wrote {fused}")
     if not quiet():
         console.print(_table(results))
