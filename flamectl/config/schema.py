@@ -2,7 +2,7 @@
 
 Every path is resolved against the folder of the config file that names it (see ``loader.py``);
 calibration files must exist. Units are in the field names (``_m``, ``_s``, ``_K``, ``_deg``).
-Sections: ``cameras``, ``base``, ``arm``, ``torch``, ``flame_fit``, ``safety``, ``mission``, ``sim``.
+Sections: ``cameras``, ``base``, ``arm``, ``torch``, ``flame_fit``, ``safety``, ``mission``, ``sim``, ``plot``.
 """
 
 from __future__ import annotations
@@ -587,6 +587,81 @@ class SimConfig(Section):
     )
 
 
+Point2 = tuple[float, float]
+
+
+class PlotConfig(Section):
+    """A plot for ``flamectl run-plot`` (odom frame after the start-up localisation, metres).
+
+    ``boundary``: the plot polygon, closed (last point = first), simple; ``rows``: crop-row centre
+    lines, each two points inside the boundary. ``crop_margin_m``: how far every predicted flame
+    footprint must stay off a crop canopy. ``burner_flow_g_s``: the torch's propane flow (for
+    ``propane_g``). ``row_halfwidth_m``: plants this close to a row line are crops unless small and
+    low (``weed_max_*``). ``sim_weeds`` / ``sim_crop_spacing_m`` / ``sim_in_row_fraction``: how
+    the simulator plants the plot (ignored on the robot).
+    """
+
+    boundary: tuple[Point2, ...]
+    rows: tuple[tuple[Point2, Point2], ...] = ()
+    crop_margin_m: float = Field(default=0.05, ge=0.0, le=0.5)
+    burner_flow_g_s: float = Field(default=0.45, gt=0.0, le=20.0)
+    row_halfwidth_m: float = Field(default=0.12, gt=0.0, le=1.0)
+    weed_max_radius_m: float = Field(default=0.075, gt=0.0, le=1.0)
+    weed_max_height_m: float = Field(default=0.13, gt=0.0, le=2.0)
+    resight_miss_m: float = Field(
+        default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
+    )
+    sim_weeds: int = Field(default=15, ge=0, le=400)
+    sim_crop_spacing_m: float = Field(default=0.45, gt=0.1, le=3.0)
+    sim_in_row_fraction: float = Field(default=0.15, ge=0.0, le=1.0)
+
+    @field_validator("boundary")
+    @classmethod
+    def _closed_polygon(cls, v: tuple[Point2, ...]) -> tuple[Point2, ...]:
+        if len(v) < 4:
+            msg = f"the plot polygon needs at least 3 corners and the closing point, got {len(v)} points"
+            raise ValueError(msg)
+        if tuple(v[0]) != tuple(v[-1]):
+            msg = (
+                f"the plot polygon does not close: first point {tuple(v[0])} != last {tuple(v[-1])}"
+            )
+            raise ValueError(msg)
+        from shapely.geometry import Polygon
+
+        poly = Polygon(v)
+        if not poly.is_valid or poly.area <= 0:
+            msg = "the plot polygon crosses itself or has no area"
+            raise ValueError(msg)
+        return v
+
+    @model_validator(mode="after")
+    def _rows_inside(self) -> PlotConfig:
+        from shapely.geometry import LineString, Polygon
+
+        poly = Polygon(self.boundary)
+        for i, (a, b) in enumerate(self.rows):
+            if not poly.covers(LineString([a, b])):
+                msg = f"rows[{i}] {a} -> {b} lies (partly) outside the plot boundary"
+                raise ValueError(msg)
+        return self
+
+    @classmethod
+    def for_simulator(cls, rows: int = 2, length_m: float = 6.0, weeds: int = 15) -> PlotConfig:
+        """The simulator's raised-bed plot: ``rows`` rows 1.5 m apart along +x from x = 0.6 m,
+        ``length_m`` long, centred on y = 0 (the robot starts at the origin facing +x), the
+        boundary 0.75 m beyond the outer rows (the corridors the robot walks)."""
+        spacing = 1.5
+        ys = [(k - (rows - 1) / 2) * spacing for k in range(rows)]
+        x0, x1 = 0.6, 0.6 + length_m
+        y0, y1 = min(ys) - 0.75, max(ys) + 0.75
+        boundary = ((x0 - 0.1, y0), (x1 + 0.1, y0), (x1 + 0.1, y1), (x0 - 0.1, y1), (x0 - 0.1, y0))
+        return cls(
+            boundary=boundary,
+            rows=tuple(((x0, y), (x1, y)) for y in ys),
+            sim_weeds=weeds,
+        )
+
+
 class Config(Section):
     """The whole flamectl config."""
 
@@ -599,6 +674,7 @@ class Config(Section):
     safety: SafetyConfig = SafetyConfig()
     mission: MissionConfig = MissionConfig()
     sim: SimConfig = SimConfig()
+    plot: PlotConfig | None = None
     source: ResolvedPath | None = Field(default=None, description="set by the loader")
 
     def uses_simulator(self) -> bool:

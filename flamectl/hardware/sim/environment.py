@@ -14,9 +14,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from flamectl.config.schema import SimConfig
+from flamectl.config.schema import PlotConfig, SimConfig
 from flamectl.hardware.sim.field import Field
 from flamectl.hardware.sim.flame import FlameModel, FlameSpec, FlameState
+from flamectl.hardware.sim.plot_field import plot_field
 from flamectl.hardware.sim.scene import BoardPlacement, Person
 from flamectl.hardware.sim.wind import Wind
 
@@ -35,19 +36,26 @@ class Environment:
         r_field: np.random.Generator,
         r_wind: np.random.Generator,
         r_flame: np.random.Generator,
+        plot: PlotConfig | None = None,
     ) -> None:
         self.t = 0.0
         self.ambient_K = sc.ambient_K
         self.sky_K = sc.sky_K
-        self.field = Field.generate(
-            r_field,
-            size_m=sc.field_size_m,
-            origin_m=sc.field_origin_m,
-            ambient_K=sc.ambient_K,
-            soil_excess_K=sc.soil_excess_K,
-            n_weeds=sc.n_weeds,
-            crop_rows_y_m=sc.crop_rows_y_m,
+        # a plot (``flamectl run-plot``) lays out its own rows and weeds
+        self.field = (
+            plot_field(r_field, sc, plot)
+            if plot is not None
+            else Field.generate(
+                r_field,
+                size_m=sc.field_size_m,
+                origin_m=sc.field_origin_m,
+                ambient_K=sc.ambient_K,
+                soil_excess_K=sc.soil_excess_K,
+                n_weeds=sc.n_weeds,
+                crop_rows_y_m=sc.crop_rows_y_m,
+            )
         )
+
         self.wind = Wind(
             r_wind,
             sc.wind,

@@ -140,7 +140,6 @@ class Field:
     ) -> Field:
         W = round(size_m[0] / res_m)
         H = round(size_m[1] / res_m)
-        origin = np.array(origin_m, dtype=np.float64) + 0.5 * res_m
         # soil temperature: sun-warmed with low-frequency patches (moisture, shade)
         noise = (
             _smooth_noise(rng, (H, W), scale_px=40) * 1.0
@@ -192,6 +191,71 @@ class Field:
                 )
             )
             k += 1
+        return cls.from_plants(
+            rng,
+            plants,
+            soil,
+            noise,
+            size_m=size_m,
+            origin_m=origin_m,
+            ambient_K=ambient_K,
+            res_m=res_m,
+            tex_res_m=tex_res_m,
+        )
+
+    @classmethod
+    def with_plants(
+        cls,
+        rng: np.random.Generator,
+        plants: list[Plant],
+        *,
+        size_m: tuple[float, float],
+        origin_m: tuple[float, float],
+        ambient_K: float = 295.15,
+        soil_excess_K: float = 4.0,
+        res_m: float = 0.01,
+        tex_res_m: float = 0.004,
+    ) -> Field:
+        """A field with the given plants (a plot layout, :mod:`.plot_field`): the soil drawn from
+        ``rng`` as :meth:`generate` draws it, then the plants rasterised."""
+        W = round(size_m[0] / res_m)
+        H = round(size_m[1] / res_m)
+        noise = (
+            _smooth_noise(rng, (H, W), scale_px=40) * 1.0
+            + _smooth_noise(rng, (H, W), scale_px=6) * 0.3
+        )
+        soil = (ambient_K + soil_excess_K + noise).astype(np.float32)
+        return cls.from_plants(
+            rng,
+            plants,
+            soil,
+            noise,
+            size_m=size_m,
+            origin_m=origin_m,
+            ambient_K=ambient_K,
+            res_m=res_m,
+            tex_res_m=tex_res_m,
+        )
+
+    @classmethod
+    def from_plants(
+        cls,
+        rng: np.random.Generator,
+        plants: list[Plant],
+        soil: NDArray[np.float32],
+        noise: NDArray[np.float32],
+        *,
+        size_m: tuple[float, float],
+        origin_m: tuple[float, float],
+        ambient_K: float,
+        res_m: float,
+        tex_res_m: float,
+    ) -> Field:
+        """Rasterise ``plants`` over the soil temperature ``soil`` (its patch ``noise``): ids,
+        heights, the albedo texture (drawn from ``rng``)."""
+        W = round(size_m[0] / res_m)
+        H = round(size_m[1] / res_m)
+        origin = np.array(origin_m, dtype=np.float64) + 0.5 * res_m
         # rasterise plants: ids, heights, albedo (soil texture first)
         Ht, Wt = round(size_m[1] / tex_res_m), round(size_m[0] / tex_res_m)
         base = np.array([55, 82, 112], dtype=np.float32)  # BGR dry brown soil

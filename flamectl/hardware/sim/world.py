@@ -76,7 +76,7 @@ class SimWorld:
         ]
         self._rng_torch = r_torch
         self.faults = ActiveFaults()
-        self.env = Environment(sc, r_field, r_wind, r_flame)
+        self.env = Environment(sc, r_field, r_wind, r_flame, config.plot)
         self.base = BaseModel.create(sc, config.base.max_speed_mps, r_base, self.faults)
         self.arm = ArmModel.stowed(config.arm.max_joint_speed_rad_s, self.faults)
         self.rig = Rig(sc, r_calib, self.base, self.arm)
