@@ -48,12 +48,13 @@ app.add_typer(config_cmd.app, name="config")
 
 def _register() -> None:
     """Command modules register here; each is a thin layer over library code."""
-    from flamectl.cli import calibrate, capture, flamefit, hw, report, torch, trial
+    from flamectl.cli import calibrate, capture, flamefit, hw, plot, report, torch, trial
 
     app.add_typer(calibrate.app, name="calibrate")
     app.command("capture")(capture.capture)
     app.command("flame-fit")(flamefit.flame_fit)
     app.command("run-trial")(trial.run_trial)
+    app.command("run-plot")(plot.run_plot_cmd)
     app.command("report")(report.report)
     app.add_typer(hw.app, name="hw")
     app.add_typer(torch.app, name="torch")

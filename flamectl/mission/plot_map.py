@@ -1,0 +1,162 @@
+"""The plot's weed map: every plant the survey located, merged across views by position, told
+crop from weed by row membership (near a row line of ``plot.rows``), size and height, in odom.
+
+Records are plain JSON (``plot.json``'s ``map``) so that ``--resume`` rebuilds the same map without
+surveying again; :func:`as_location` turns a map plant back into the
+:class:`~.localize.PlantLocation` the stages take.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from shapely.geometry import LineString, Point, Polygon
+
+from flamectl.config.schema import MissionConfig, PlotConfig
+from flamectl.mission.detect import Detection
+from flamectl.mission.keepout import Canopy
+from flamectl.mission.localize import PlantLocation
+
+Array = NDArray[np.float64]
+
+MERGE_M = 0.06  # detections of one plant from several views lie this close
+
+
+@dataclass(frozen=True)
+class MapPlant:
+    """One plant of the map: ``id``, ``kind`` (``weed``, ``crop``, ``other``: a plant that is no
+    flaming target and not in a row), odom centre ``xy`` and top ``top_z`` (m), canopy radius,
+    how many views saw it."""
+
+    id: str
+    kind: str
+    xy: tuple[float, float]
+    top_z: float
+    radius_m: float
+    views: int
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "kind": self.kind,
+            "xy": [round(self.xy[0], 4), round(self.xy[1], 4)],
+            "top_z": round(self.top_z, 4),
+            "radius_m": round(self.radius_m, 4),
+            "views": self.views,
+        }
+
+    @classmethod
+    def from_record(cls, r: dict[str, Any]) -> MapPlant:
+        return cls(
+            str(r["id"]),
+            str(r["kind"]),
+            (float(r["xy"][0]), float(r["xy"][1])),
+            float(r["top_z"]),
+            float(r["radius_m"]),
+            int(r.get("views", 1)),
+        )
+
+
+@dataclass(frozen=True)
+class PlotMap:
+    """The plants of the plot and the ground height (odom z, m)."""
+
+    plants: tuple[MapPlant, ...]
+    ground_z: float
+
+    @property
+    def weeds(self) -> list[MapPlant]:
+        return [p for p in self.plants if p.kind == "weed"]
+
+    @property
+    def crops(self) -> list[MapPlant]:
+        return [p for p in self.plants if p.kind == "crop"]
+
+    def weed(self, weed_id: str) -> MapPlant:
+        return next(p for p in self.plants if p.id == weed_id)
+
+    def canopies(self) -> list[Canopy]:
+        return [Canopy(p.xy, p.radius_m, p.top_z) for p in self.crops]
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "ground_z": round(self.ground_z, 4),
+            "weeds": [p.to_record() for p in self.weeds],
+            "crops": [p.to_record() for p in self.crops],
+            "others": [p.to_record() for p in self.plants if p.kind == "other"],
+        }
+
+    @classmethod
+    def from_record(cls, r: dict[str, Any]) -> PlotMap:
+        recs = [*r.get("weeds", []), *r.get("crops", []), *r.get("others", [])]
+        return cls(tuple(MapPlant.from_record(x) for x in recs), float(r.get("ground_z", 0.0)))
+
+
+def merge_views(
+    located: Sequence[PlantLocation],
+    ground_z: float,
+    plot: PlotConfig,
+    mission: MissionConfig,
+) -> PlotMap:
+    """One map from the plants of every survey view (see the module docstring)."""
+    groups: list[list[PlantLocation]] = []
+    centres: list[Array] = []
+    for p in located:
+        xy = np.asarray(p.center_odom[:2], dtype=np.float64)
+        merge = max(MERGE_M, 0.6 * p.radius_m)
+        k = next(
+            (i for i, c in enumerate(centres) if float(np.linalg.norm(c - xy)) < merge),
+            None,
+        )
+        if k is None:
+            groups.append([p])
+            centres.append(xy)
+        else:
+            groups[k].append(p)
+            centres[k] = np.mean([q.center_odom[:2] for q in groups[k]], axis=0)
+    boundary = Polygon(plot.boundary)
+    rows = [LineString(r) for r in plot.rows]
+    out: list[MapPlant] = []
+    for g, c in zip(groups, centres, strict=True):
+        top = float(np.median([q.center_odom[2] for q in g]))
+        radius = float(np.median([q.radius_m for q in g]))
+        h = top - ground_z
+        pt = Point(float(c[0]), float(c[1]))
+        if not boundary.covers(pt):
+            continue
+        in_row = any(r.distance(pt) <= plot.row_halfwidth_m for r in rows)
+        small = radius <= plot.weed_max_radius_m and h <= plot.weed_max_height_m
+        if in_row and not small:
+            kind = "crop"
+        elif h > mission.max_target_height_m or radius < mission.min_target_radius_m:
+            kind = "crop" if in_row else "other"
+        else:
+            kind = "weed"
+        out.append(MapPlant("", kind, (float(c[0]), float(c[1])), top, radius, len(g)))
+    out.sort(key=lambda p: (p.kind, round(p.xy[0], 2), p.xy[1]))
+    named: list[MapPlant] = []
+    counts: dict[str, int] = {}
+    for p in out:
+        n = counts.get(p.kind, 0)
+        counts[p.kind] = n + 1
+        prefix = {"weed": "w", "crop": "c", "other": "o"}[p.kind]
+        named.append(MapPlant(f"{prefix}{n:02d}", p.kind, p.xy, p.top_z, p.radius_m, p.views))
+    return PlotMap(tuple(named), ground_z)
+
+
+def as_location(p: MapPlant, pad_m: float = 0.0) -> PlantLocation:
+    """A map plant as the stages take it (a box-less detection; ``pad_m`` added to the radius)."""
+    r = p.radius_m + pad_m
+    a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    fp = np.column_stack([p.xy[0] + r * np.cos(a), p.xy[1] + r * np.sin(a)])
+    return PlantLocation(
+        Detection((0.0, 0.0, 1.0, 1.0), 1.0, p.kind),
+        np.array([p.xy[0], p.xy[1], p.top_z], dtype=np.float64),
+        r,
+        0.0,
+        fp,
+    )

@@ -1,0 +1,220 @@
+"""Base stops of a plot: a set cover of the weeds by the arm's reachable footprints, then a tour.
+
+A base pose (odom x, y, yaw) *reaches* a weed when the weed lies in the arm's flaming sector seen
+from it: ``reach_m`` ± ``reach_band_m`` from the arm base, within ``bearing_rad`` of straight
+ahead (the approach stage then corrects the pose to the weed's sweet spot). Candidate poses stand
+on the walk lines (corridor centre lines between the rows) facing along them, plus four poses per
+weed facing it; a candidate whose body footprint (:class:`~.plan_base.BodyShape`, as a shapely
+rectangle) touches a plant is dropped. The greedy set cover picks the candidate reaching the most
+weeds not yet covered (ties: the shorter walk from the last pick), and the tour orders the stops
+from the robot's start: an open path through networkx's threshold-accepting TSP on the complete
+graph with a dummy node that closes the cycle back to the start (``start`` ↔ dummy costs 0, every
+other ↔ dummy the same large constant, so the cheapest cycle is the shortest open path from
+``start``).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.spatial.distance import cdist
+from shapely.geometry import Point, Polygon
+from shapely.ops import unary_union
+
+from flamectl.mission.plan_base import BodyShape
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A base stop: ``pose`` (x, y, yaw) in odom (m, rad), the weed ids flamed from it."""
+
+    index: int
+    pose: tuple[float, float, float]
+    weeds: tuple[str, ...]
+
+    def to_record(self) -> dict[str, object]:
+        return {
+            "index": self.index,
+            "pose": [round(v, 4) for v in self.pose],
+            "weeds": list(self.weeds),
+        }
+
+    @classmethod
+    def from_record(cls, rec: dict[str, object]) -> Stop:
+        pose = [float(v) for v in rec["pose"]]  # type: ignore[attr-defined]
+        return cls(int(rec["index"]), (pose[0], pose[1], pose[2]), tuple(rec["weeds"]))  # type: ignore[arg-type, call-overload]
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The arm's flaming sector from the body: ``arm_xy`` (body frame), ``reach_m`` ahead of it."""
+
+    arm_xy: tuple[float, float]
+    reach_m: float = 0.52
+    reach_band_m: float = 0.2
+    bearing_rad: float = 1.1
+
+    def sector(self, pose: tuple[float, float, float], n: int = 9) -> Polygon:
+        x, y, yaw = pose
+        c, s = np.cos(yaw), np.sin(yaw)
+        ax = x + c * self.arm_xy[0] - s * self.arm_xy[1]
+        ay = y + s * self.arm_xy[0] + c * self.arm_xy[1]
+        a = yaw + np.linspace(-self.bearing_rad, self.bearing_rad, n)
+        r0, r1 = self.reach_m - self.reach_band_m, self.reach_m + self.reach_band_m
+        outer = np.column_stack([ax + r1 * np.cos(a), ay + r1 * np.sin(a)])
+        inner = np.column_stack([ax + r0 * np.cos(a[::-1]), ay + r0 * np.sin(a[::-1])])
+        return Polygon(np.vstack([outer, inner]))
+
+
+def body_polygon(pose: tuple[float, float, float], body: BodyShape) -> Polygon:
+    """What of the base must keep clear of plants at ``pose`` (odom): its feet with their
+    clearance (plants of the plot stay below the belly; :meth:`BodyShape.covers`)."""
+    x, y, yaw = pose
+    c, s = np.cos(yaw), np.sin(yaw)
+    r = body.foot_radius_m + body.clearance_m
+    feet = [Point(x + c * fx - s * fy, y + s * fx + c * fy).buffer(r, 8) for fx, fy in body.feet]
+    return unary_union(feet)
+
+
+def walk_lines(rows: Sequence[tuple[tuple[float, float], tuple[float, float]]]) -> list[Array]:
+    """Corridor centre lines (each (2, 2) odom x, y) between neighbouring rows; a single row has
+    one 0.75 m to each side."""
+    segs = [np.asarray(r, dtype=np.float64) for r in rows]
+    if not segs:
+        return []
+    if len(segs) == 1:
+        a, b = segs[0]
+        d = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+        nrm = np.array([-d[1], d[0]])
+        return [segs[0] + 0.75 * nrm, segs[0] - 0.75 * nrm]
+    mids = sorted(segs, key=lambda s: float(np.mean(s[:, 1])))
+    out = []
+    for s0, s1 in itertools.pairwise(mids):
+        # pair the endpoints so the segments run the same way
+        if np.linalg.norm(s0[0] - s1[0]) > np.linalg.norm(s0[0] - s1[1]):
+            s1 = s1[::-1]
+        out.append(0.5 * (s0 + s1))
+    return out
+
+
+def candidate_poses(
+    weeds_xy: Array, lines: Sequence[Array], reach: Reach, step_m: float = 0.1
+) -> list[tuple[float, float, float]]:
+    """Poses on the walk lines (both directions) and four facing each weed."""
+    out: list[tuple[float, float, float]] = []
+    for ln0 in lines:
+        for off in (0.0, 0.15, -0.15):
+            a, b = ln0
+            d = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+            a, b = a + off * np.array([-d[1], d[0]]), b + off * np.array([-d[1], d[0]])
+            L = float(np.linalg.norm(b - a))
+            yaw = float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+            for s in np.arange(-0.8, L + 0.05, step_m):
+                p = a + (b - a) * (s / max(L, 1e-9))
+                out.append((float(p[0]), float(p[1]), yaw))
+                out.append(
+                    (float(p[0]), float(p[1]), float(np.arctan2(-np.sin(yaw), -np.cos(yaw))))
+                )
+    d = reach.arm_xy[0] + reach.reach_m
+    for w in np.asarray(weeds_xy, dtype=np.float64).reshape(-1, 2):
+        for yaw in (0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi):
+            out.append((float(w[0] - d * np.cos(yaw)), float(w[1] - d * np.sin(yaw)), float(yaw)))
+    return out
+
+
+def plan_stops(
+    weeds: dict[str, Array],
+    plants: Sequence[tuple[Array, float]],
+    rows: Sequence[tuple[tuple[float, float], tuple[float, float]]],
+    reach: Reach,
+    start: tuple[float, float, float],
+    body: BodyShape | None = None,
+) -> tuple[list[Stop], list[str]]:
+    """The stops in tour order and the weed ids no stop reaches (see the module docstring).
+
+    ``weeds``: id → odom (x, y); ``plants``: every plant's (odom x, y) and canopy radius (m), the
+    weeds included (the body keeps clear of all of them)."""
+    body = body or BodyShape()
+    ids = list(weeds)
+    if not ids:
+        return [], []
+    W = np.array([weeds[i][:2] for i in ids], dtype=np.float64)
+    obstacles = unary_union([Point(xy[0], xy[1]).buffer(r, 8) for xy, r in plants])
+    cands = [
+        p
+        for p in candidate_poses(W, walk_lines(rows), reach)
+        if not body_polygon(p, body).intersects(obstacles)
+    ]
+    cover = np.zeros((len(cands), len(ids)), dtype=bool)
+    for k, p in enumerate(cands):
+        cover[k] = shapely.contains_xy(reach.sector(p), W[:, 0], W[:, 1])
+    left = np.ones(len(ids), dtype=bool)
+    picks: list[tuple[int, np.ndarray]] = []
+    last = np.array(start[:2])
+    cxy = np.array([c[:2] for c in cands]).reshape(-1, 2)
+    while left.any():
+        gain = (cover & left).sum(axis=1)
+        if gain.size == 0 or gain.max() == 0:
+            break
+        best = np.flatnonzero(gain == gain.max())
+        k = int(best[np.argmin(np.linalg.norm(cxy[best] - last, axis=1))])
+        got = cover[k] & left
+        picks.append((k, got))
+        left &= ~got
+        last = cxy[k]
+    # weeds no sector reaches join the nearest stop (the approach plans its own base pose)
+    for i in np.flatnonzero(left):
+        if not picks:
+            break
+        j = int(np.argmin([np.linalg.norm(cxy[k] - W[i]) for k, _ in picks]))
+        if np.linalg.norm(cxy[picks[j][0]] - W[i]) < 1.5:
+            picks[j][1][i] = True
+            left[i] = False
+    unreachable = [ids[i] for i in np.flatnonzero(left)]
+    order = tour([start[:2], *(cands[k][:2] for k, _ in picks)])
+    stops = []
+    for n, j in enumerate(order):
+        k, got = picks[j]
+        # the stop's weeds nearest-neighbour ordered from the stop
+        wi = list(np.flatnonzero(got))
+        wi.sort(key=lambda i: float(np.linalg.norm(W[i] - cxy[k])))
+        stops.append(Stop(n, cands[k], tuple(ids[i] for i in wi)))
+    return stops, unreachable
+
+
+def tour(points: Sequence[Sequence[float]]) -> list[int]:
+    """Visiting order of ``points[1:]`` (indices into them) on the shortest open path found from
+    ``points[0]`` (see the module docstring)."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = len(P) - 1
+    if n <= 1:
+        return list(range(n))
+    D = cdist(P, P)
+    big = 10.0 * float(D.max()) + 1.0
+    G = nx.Graph()
+    for i in range(n + 1):
+        for j in range(i + 1, n + 1):
+            G.add_edge(i, j, weight=float(D[i, j]))
+    dummy = n + 1
+    G.add_edge(dummy, 0, weight=0.0)
+    for i in range(1, n + 1):
+        G.add_edge(dummy, i, weight=big)
+    cycle = nx.approximation.greedy_tsp(G, source=0)
+    if n > 2:
+        cycle = nx.approximation.threshold_accepting_tsp(
+            G, cycle, source=0, max_iterations=6, N_inner=60, seed=0
+        )
+    path = cycle[:-1]  # a cycle starting and ending at 0
+    k = path.index(dummy)
+    path = path[k + 1 :] + path[:k]  # dummy removed: an open path with 0 at one end
+    if path[0] != 0:
+        path = path[::-1]
+    return [i - 1 for i in path[1:]]
