@@ -614,6 +614,9 @@ class PlotConfig(Section):
     sim_weeds: int = Field(default=15, ge=0, le=400)
     sim_crop_spacing_m: float = Field(default=0.45, gt=0.1, le=3.0)
     sim_in_row_fraction: float = Field(default=0.15, ge=0.0, le=1.0)
+    sim_weed_xyr: tuple[tuple[float, float, float], ...] | None = Field(
+        default=None, description="hand-placed weeds (x, y, radius m) instead of sim_weeds drawn"
+    )
 
     @field_validator("boundary")
     @classmethod

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
-import shapely
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 from shapely.geometry import Point, Polygon
 from shapely.ops import unary_union
@@ -62,6 +62,20 @@ class Reach:
     reach_band_m: float = 0.2
     bearing_rad: float = 1.1
 
+    def covers(self, poses: Array, points: Array) -> NDArray[np.bool_]:
+        """(N poses, M points): whether each point lies in each pose's :meth:`sector`."""
+        P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        Q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+        ax = P[:, 0] + c * self.arm_xy[0] - s * self.arm_xy[1]
+        ay = P[:, 1] + s * self.arm_xy[0] + c * self.arm_xy[1]
+        dx, dy = Q[None, :, 0] - ax[:, None], Q[None, :, 1] - ay[:, None]
+        r = np.hypot(dx, dy)
+        fwd = c[:, None] * dx + s[:, None] * dy
+        side = -s[:, None] * dx + c[:, None] * dy
+        bearing = np.abs(np.arctan2(side, fwd))
+        return (np.abs(r - self.reach_m) <= self.reach_band_m) & (bearing <= self.bearing_rad)
+
     def sector(self, pose: tuple[float, float, float], n: int = 9) -> Polygon:
         x, y, yaw = pose
         c, s = np.cos(yaw), np.sin(yaw)
@@ -72,6 +86,28 @@ class Reach:
         outer = np.column_stack([ax + r1 * np.cos(a), ay + r1 * np.sin(a)])
         inner = np.column_stack([ax + r0 * np.cos(a[::-1]), ay + r0 * np.sin(a[::-1])])
         return Polygon(np.vstack([outer, inner]))
+
+
+def feet_clear(
+    poses: Array, plants: Sequence[tuple[Array, float]], body: BodyShape
+) -> NDArray[np.bool_]:
+    """Which poses (N, 3) keep every foot (with its clearance) off every plant disk: the
+    vectorised :func:`body_polygon` test (a k-d tree over the plant centres)."""
+    P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if not plants or P.shape[0] == 0:
+        return np.ones(P.shape[0], dtype=bool)
+    xy = np.array([p[0][:2] for p in plants], dtype=np.float64)
+    rad = np.array([p[1] for p in plants], dtype=np.float64)
+    tree = cKDTree(xy)
+    c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+    ok = np.ones(P.shape[0], dtype=bool)
+    r_foot = body.foot_radius_m + body.clearance_m
+    for fx, fy in body.feet:
+        F = np.column_stack([P[:, 0] + c * fx - s * fy, P[:, 1] + s * fx + c * fy])
+        for i, near in enumerate(tree.query_ball_point(F, r_foot + float(rad.max()))):
+            if near and np.any(np.hypot(*(xy[near] - F[i]).T) < r_foot + rad[near]):
+                ok[i] = False
+    return ok
 
 
 def body_polygon(pose: tuple[float, float, float], body: BodyShape) -> Polygon:
@@ -147,15 +183,11 @@ def plan_stops(
     if not ids:
         return [], []
     W = np.array([weeds[i][:2] for i in ids], dtype=np.float64)
-    obstacles = unary_union([Point(xy[0], xy[1]).buffer(r, 8) for xy, r in plants])
-    cands = [
-        p
-        for p in candidate_poses(W, walk_lines(rows), reach)
-        if not body_polygon(p, body).intersects(obstacles)
-    ]
-    cover = np.zeros((len(cands), len(ids)), dtype=bool)
-    for k, p in enumerate(cands):
-        cover[k] = shapely.contains_xy(reach.sector(p), W[:, 0], W[:, 1])
+    cands = candidate_poses(W, walk_lines(rows), reach)
+    C = np.array(cands, dtype=np.float64).reshape(-1, 3)
+    C = C[feet_clear(C, plants, body)]
+    cands = [(float(a), float(b), float(c)) for a, b, c in C]
+    cover = reach.covers(C, W)
     left = np.ones(len(ids), dtype=bool)
     picks: list[tuple[int, np.ndarray]] = []
     last = np.array(start[:2])

@@ -54,6 +54,24 @@ def plot_plants(rng: np.random.Generator, plot: PlotConfig) -> list[Plant]:
                 )
             )
     crops = list(plants)
+    if plot.sim_weed_xyr is not None:
+        # hand-placed weeds (tests, reproducing a scene): the crops' draws are the same as without
+        for k, (x, y, r) in enumerate(plot.sim_weed_xyr):
+            species = str(rng.choice(WEED_SPECIES))
+            plants.append(
+                Plant(
+                    f"weed-{k}",
+                    "weed",
+                    species,
+                    float(x),
+                    float(y),
+                    float(r),
+                    float(rng.uniform(0.03, 0.09)),
+                    float(rng.uniform(0, 2 * np.pi)),
+                    _LEAVES[species][0],
+                )
+            )
+        return plants
     xs = [p[0] for p in plot.boundary]
     x_lo, x_hi = min(xs) + 0.2, max(xs) - 0.2
     bands = corridor_bands(plot)

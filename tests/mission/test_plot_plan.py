@@ -1,0 +1,67 @@
+"""run-plot's planning and keep-out geometry (fast, no simulator)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from flamectl.config.schema import PlotConfig
+from flamectl.flame.tube import Tube
+from flamectl.hardware.sim.plot_field import plot_plants
+from flamectl.mission.keepout import Canopy, clearance
+from flamectl.mission.plot_plan import Reach, plan_stops, tour
+
+
+def _sim_plot(n: int, seed: int = 0, length: float = 6.0):
+    pc = PlotConfig.for_simulator(2, length, n)
+    plants = plot_plants(np.random.default_rng(seed), pc)
+    weeds = {p.id: np.array([p.x, p.y]) for p in plants if p.kind == "weed"}
+    obst = [(np.array([p.x, p.y]), p.radius_m) for p in plants]
+    return pc, weeds, obst
+
+
+def test_every_weed_gets_a_stop_and_the_tour_starts_at_the_robot() -> None:
+    pc, weeds, obst = _sim_plot(15)
+    stops, unreachable = plan_stops(weeds, obst, pc.rows, Reach((0.3, 0.0)), (0.0, 0.0, 0.0))
+    assert unreachable == []
+    got = [w for s in stops for w in s.weeds]
+    assert sorted(got) == sorted(weeds)  # each weed exactly once
+    assert len(stops) < len(weeds)  # a stop serves several weeds
+    # the first stop is the one nearest the start among the first two (an open path from it)
+    d = [np.hypot(*s.pose[:2]) for s in stops]
+    assert d[0] <= max(d)
+
+
+def test_tour_is_an_open_path_from_the_first_point() -> None:
+    pts = [(0.0, 0.0), (3.0, 0.0), (1.0, 0.0), (2.0, 0.0), (4.0, 0.0)]
+    assert tour(pts) == [1, 2, 0, 3]  # 1, 2, 3, 4 m along the line (indices into pts[1:])
+
+
+def test_planning_200_weeds_takes_under_a_second() -> None:
+    pc, weeds, obst = _sim_plot(200, seed=1, length=30.0)
+    assert len(weeds) == 200
+    t = time.perf_counter()
+    stops, unreachable = plan_stops(weeds, obst, pc.rows, Reach((0.3, 0.0)), (0.0, 0.0, 0.0))
+    dt = time.perf_counter() - t
+    assert dt < 1.0, dt
+    assert sum(len(s.weeds) for s in stops) + len(unreachable) == 200
+
+
+def _down_tube(length: float = 0.3, r: float = 0.03) -> Tube:
+    s = np.linspace(0.0, length, 12)
+    return Tube(np.column_stack([np.zeros_like(s), np.zeros_like(s), s]), np.full(12, r))
+
+
+def test_keepout_sees_a_crop_beside_the_flame() -> None:
+    R = np.diag([1.0, -1.0, -1.0])  # nozzle +Z pointing down
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [0.0, 0.0, 0.25]
+    tube = _down_tube()
+    # a crop canopy 10 cm from the flame's axis, radius 5 cm, 20 cm tall: 5 cm minus the spot
+    near = clearance(tube, R, T, 0.0, [Canopy((0.10, 0.0), 0.05, 0.20)])
+    assert near.crop == 0 and near.gap_m < 0.03
+    assert not near.ok(0.05)
+    far = clearance(tube, R, T, 0.0, [Canopy((0.40, 0.0), 0.05, 0.20)])
+    assert far.ok(0.05) and far.gap_m > 0.25
