@@ -531,7 +531,14 @@ class _PlotRun:
             ctx.stage("base", f"walking to stop {stop.index}")
             walk(ctx, Pose2D(x, y, yaw, "odom"))
         near = [as_location(p, 0.03) for p in pmap.plants if _dist(p.xy, stop.pose) < 1.5]
-        flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, self.flame)
+        try:
+            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, self.flame)
+        except StageError as err:
+            if self.flame is None:
+                raise
+            # no safe parking pose here (plants all round): the last stop's estimate serves
+            ctx.ev.emit("flame_update_skipped", reason=str(err))
+            flame = self.flame
         self._truth_after(ctx, f"stop-{stop.index:02d}", None)
         return {"_flame": flame}
 
