@@ -526,21 +526,33 @@ class _PlotRun:
     def _estimate(
         self, ctx: StageContext, stop: Stop, pmap: PlotMap, go: bool = True
     ) -> dict[str, Any]:
-        if go:
-            x, y, yaw = stop.pose
-            ctx.stage("base", f"walking to stop {stop.index}")
-            walk(ctx, Pose2D(x, y, yaw, "odom"))
-        near = [as_location(p, 0.03) for p in pmap.plants if _dist(p.xy, stop.pose) < 1.5]
-        try:
-            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, self.flame)
-        except StageError as err:
-            if self.flame is None:
-                raise
-            # no safe parking pose here (plants all round): the last stop's estimate serves
-            ctx.ev.emit("flame_update_skipped", reason=str(err))
-            flame = self.flame
-        self._truth_after(ctx, f"stop-{stop.index:02d}", None)
-        return {"_flame": flame}
+        """The stop's flame estimate: at the stop pose, else a little further along (no safe
+        parking pose with plants all round), else the previous stop's estimate."""
+        x, y, yaw = stop.pose
+        shifts = (0.0, 0.35, -0.35) if go else (None,)
+        last: StageError | None = None
+        for ahead in shifts:
+            if ahead is not None:
+                g = Pose2D(x + ahead * np.cos(yaw), y + ahead * np.sin(yaw), yaw, "odom")
+                ctx.stage("base", f"walking to stop {stop.index}" + (" (shifted)" if ahead else ""))
+                walk(ctx, g)
+            here = ctx.robot.base.pose()
+            near = [
+                as_location(p, 0.03) for p in pmap.plants if _dist(p.xy, (here.x, here.y)) < 1.5
+            ]
+            try:
+                flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, self.flame)
+            except StageError as err:
+                last = err
+                continue
+            self._truth_after(ctx, f"stop-{stop.index:02d}", None)
+            return {"_flame": flame}
+        if self.flame is None:
+            assert last is not None
+            raise last
+        # no safe parking pose near this stop: the last estimate serves (the wind changes slowly)
+        ctx.ev.emit("flame_update_skipped", reason=str(last))
+        return {"_flame": self.flame}
 
     # -- a weed --------------------------------------------------------------------------
     def _weed(self, pmap: PlotMap, w: MapPlant) -> None:
