@@ -147,6 +147,9 @@ def report(
     with status:
         rep = build_report(paths, samples=samples)
         written = write_report(rep, dest, format)
+        from flamectl.report.plot import add_plot_sections  # run-plot folders: map, table
+
+        written += add_plot_sections(paths, written, dest)
     if not quiet():
         print_summary(rep)
     pages = [p for p in written if p.suffix in (".html", ".md")]

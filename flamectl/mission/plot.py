@@ -33,6 +33,7 @@ from __future__ import annotations
 import datetime as _dt
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -52,12 +53,13 @@ from flamectl.mission.detect import make_detector
 from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan, plan_flaming
-from flamectl.mission.keepout import Clearance, clearance
+from flamectl.mission.keepout import Canopy, Clearance, clearance
 from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene
 from flamectl.mission.plan_base import BodyShape, PlanningError
 from flamectl.mission.plot_log import PlotDir, PlotLogError, read_header, state_of
 from flamectl.mission.plot_map import MapPlant, PlotMap, as_location, merge_views
 from flamectl.mission.plot_plan import Reach, Stop, plan_stops, walk_lines
+from flamectl.mission.plot_result import plot_result
 from flamectl.mission.plot_truth import crop_heat, finish_truth, map_truth, weed_truth
 from flamectl.mission.runner import RunInterrupted, apply_overrides, fit_params_for
 from flamectl.mission.sighting import sight
@@ -442,7 +444,7 @@ class _PlotRun:
         yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
         fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         left = np.array([-fwd[1], fwd[0], 0.0])
-        for lat in (0.0, 0.45, -0.45):
+        for lat in (0.0, 0.6, -0.6):  # the corridor, and each row beside it
             gp = arm_p + 0.95 * fwd + lat * left
             gp[2] = ground[0]
             d = gp - arm_p
@@ -467,8 +469,6 @@ class _PlotRun:
         head = self.pd.header
         if head.get("plan") is not None:
             return [Stop.from_record(s) for s in head["plan"]["stops"]]
-        import time
-
         t = time.perf_counter()
         arm_xy = self.robot.extrinsics["T_body_arm"][:2, 3]
         weeds = {w.id: np.asarray(w.xy) for w in pmap.weeds}
@@ -594,7 +594,7 @@ class _PlotRun:
             if _dist(p.xy, cu.weed.center_odom[:2]) < 0.8
         ]
         cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
-        canopies = pmap.canopies()
+        canopies = [*pmap.canopies(), *self._row_neighbours(cu)]
         plan = plan_flaming(ctx, cu_k, flame)
         gap = self._check(
             ctx, plan, cu.ground_z, canopies, "sighting" if m.sighting_s > 0 else "dwell"
@@ -626,6 +626,20 @@ class _PlotRun:
         ctx.stow()
         self._truth_after(ctx, w.id, w)
         return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+    def _row_neighbours(self, cu: Any) -> list[Canopy]:
+        """Plants the close-up sees next to the weed in a row band: crops for the keep-out even
+        if the survey missed them (seen now, so free of odometry drift since the survey)."""
+        from shapely.geometry import LineString, Point
+
+        rows = [LineString(r) for r in self.plot.rows]
+        out = []
+        for p in cu.neighbours:
+            pt = Point(float(p.center_odom[0]), float(p.center_odom[1]))
+            if any(r.distance(pt) <= self.plot.row_halfwidth_m for r in rows):
+                xy = (float(p.center_odom[0]), float(p.center_odom[1]))
+                out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
+        return out
 
     def _check(
         self, ctx: StageContext, plan: FlamingPlan, ground_z: float, canopies: Any, burn: str
@@ -662,8 +676,6 @@ class _PlotRun:
 
     # -- result ----------------------------------------------------------------------------
     def _result(self, stop_reason: str | None) -> dict[str, Any]:
-        from flamectl.mission.plot_result import plot_result
-
         result = plot_result(self.pd, self.plot, stop_reason)
         if getattr(self.robot, "sim", None) is not None:
             try:

@@ -120,6 +120,10 @@ def finish_truth(robot: Any, pd: Any) -> dict[str, Any]:
         "weeds_killed": len(killed & set(weeds_total)),
         "weeds_killed_ids": sorted(killed & set(weeds_total)),
         "weeds_missed": sorted(set(weeds_total) - matched),
+        # world x, y (= odom at the start, for the report's map)
+        "weeds_missed_xy": [
+            [round(p.x, 4), round(p.y, 4)] for p in truth.weeds() if p.id not in matched
+        ],
         "crop_plants_heated": len(crop_hot),
         "crop_plants_heated_ids": sorted(crop_hot),
         "crop_hot_cm2": round(sum(crop_hot.values()), 1),

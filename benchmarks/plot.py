@@ -1,0 +1,96 @@
+"""run-plot on the simulator: time, stops, walk and gas per weed; planning time for 200 weeds.
+
+Usage: ``python benchmarks/plot.py [--seeds 0,1,2] [--wind light|strong] [--weeds N] [--rows R]
+[--length M] [--out DIR] [--plan-only] [--from PLOTDIR...]``
+
+For each seed it treats the default plot (2 rows × 6 m, 15 weeds; several minutes of CPU each) and
+prints one line: weeds detected/treated, time per weed (mission clock, survey and walking
+included), stops per weed, walk per weed, gas and propane per weed, and the simulator's truth
+(weeds killed, crop plants heated, mean precision and offset). ``--from`` only reads finished plot
+folders. The planning benchmark (set cover + tour for a 200-weed, 2 × 30 m plot) always runs and
+must stay under 1 s wall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from flamectl.config.loader import load_config  # noqa: E402
+from flamectl.config.schema import PlotConfig  # noqa: E402
+from flamectl.hardware.sim.plot_field import plot_plants  # noqa: E402
+from flamectl.mission.plot_plan import Reach, plan_stops  # noqa: E402
+
+
+def planning_s(n: int = 200, seed: int = 1) -> tuple[float, int]:
+    pc = PlotConfig.for_simulator(2, 30.0, n)
+    plants = plot_plants(np.random.default_rng(seed), pc)
+    weeds = {p.id: np.array([p.x, p.y]) for p in plants if p.kind == "weed"}
+    obst = [(np.array([p.x, p.y]), p.radius_m) for p in plants]
+    t = time.perf_counter()
+    stops, _ = plan_stops(weeds, obst, pc.rows, Reach((0.3, 0.0)), (0.0, 0.0, 0.0))
+    return time.perf_counter() - t, len(stops)
+
+
+def line(name: str, r: dict[str, Any]) -> str:
+    n = max(int(r.get("weeds_treated") or 0), 1)
+    tr = r.get("truth") or {}
+    mp, mo = tr.get("mean_precision"), tr.get("mean_center_offset_cm")
+    return (
+        f"{name:>10}  {r.get('weeds_detected', 0):>3} det {r.get('weeds_treated', 0):>3} trt"
+        f"  {r.get('time_per_weed_s') or float('nan'):6.1f} s/weed"
+        f"  {(r.get('stops') or 0) / n:4.2f} stops/weed  {(r.get('walk_m') or 0) / n:5.2f} m/weed"
+        f"  {(r.get('gas_open_s') or 0) / n:5.2f} s gas/weed {(r.get('propane_g') or 0) / n:5.2f} g/weed"
+        f"  killed {tr.get('weeds_killed', '?')}/{tr.get('weeds_total', '?')}"
+        f"  crops heated {tr.get('crop_plants_heated', '?')}"
+        f"  precision {'—' if mp is None else f'{100 * mp:.1f}%'}"
+        f"  offset {'—' if mo is None else f'{mo:.2f} cm'}  [{r.get('status')}]"
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0")
+    ap.add_argument("--wind", choices=["light", "strong"], default="light")
+    ap.add_argument("--weeds", type=int, default=15)
+    ap.add_argument("--rows", type=int, default=2)
+    ap.add_argument("--length", type=float, default=6.0)
+    ap.add_argument("--out", default="plots-bench")
+    ap.add_argument("--plan-only", action="store_true")
+    ap.add_argument("--from", dest="read", nargs="*", default=None)
+    a = ap.parse_args()
+    dt, n_stops = planning_s()
+    print(f"planning a 200-weed plot: {dt:.3f} s wall, {n_stops} stops (limit 1 s)")
+    ok = dt < 1.0
+    if a.plan_only:
+        return 0 if ok else 1
+    if a.read is not None:
+        for p in a.read:
+            print(line(Path(p).name, json.loads((Path(p) / "result.json").read_text())))
+        return 0 if ok else 1
+    from flamectl.mission.plot import PlotStopped, run_plot
+    from flamectl.mission.runner import apply_overrides
+
+    for s in (int(x) for x in a.seeds.split(",")):
+        cfg = apply_overrides(load_config(None), seed=s, wind=a.wind)
+        pc = PlotConfig.for_simulator(a.rows, a.length, a.weeds)
+        try:
+            res = run_plot(cfg, plot=pc, out=Path(a.out))
+            r = res.result
+        except PlotStopped as err:
+            r = json.loads((Path(str(err.root)) / "result.json").read_text())
+        print(line(f"seed {s}", r), flush=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+"""A weed planted 5 cm (canopy edge to canopy edge) from a crop plant, on a hand-placed plot: it
+is skipped ``too close to crop`` or flamed with the flame turned away — never with the crop heated
+(issue 14's acceptance test)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flamectl.config.loader import load_config
+from flamectl.config.schema import PlotConfig
+from flamectl.hardware.sim.plot_field import plot_plants
+from flamectl.mission.plot import TOO_CLOSE, run_plot
+from flamectl.mission.plot_truth import LETHAL_EXCESS_K
+
+pytestmark = pytest.mark.slow
+
+SEED = 5
+
+
+def _crops(pc: PlotConfig) -> list:
+    # the world's field generator is the first of its seed's ten streams (SimWorld); the crops
+    # are drawn before any weed, so they stand where they will in the run
+    rng = np.random.default_rng(np.random.SeedSequence(SEED).spawn(10)[0])
+    return [p for p in plot_plants(rng, pc) if p.kind == "crop"]
+
+
+def test_a_weed_5cm_from_a_crop_is_skipped_or_flamed_away_never_heating_it(
+    tmp_path: Path,
+) -> None:
+    base = PlotConfig.for_simulator(2, 1.6, 0)
+    crops = sorted(_crops(base.model_copy(update={"sim_weed_xyr": ()})), key=lambda p: p.x)
+    row0 = [c for c in crops if c.y < 0]
+    crop = row0[len(row0) // 2]
+    r_w = 0.045
+    # into the corridor (+y), 5 cm of soil between the canopies
+    d = crop.radius_m + 0.05 + r_w
+    weed = (crop.x, crop.y + d, r_w)
+    others = [c for c in crops if c is not crop]
+    assert min(np.hypot(c.x - weed[0], c.y - weed[1]) - c.radius_m - r_w for c in others) > 0.05
+    pc = base.model_copy(update={"sim_weed_xyr": (weed,)})
+    config = load_config(None)
+    config = config.model_copy(
+        update={"sim": config.sim.model_copy(update={"seed": SEED}), "plot": pc}
+    )
+    res = run_plot(config, plot=pc, out=tmp_path)
+    r = res.result
+    assert r["status"] == "ok"
+    assert r["weeds_detected"] >= 1
+    truth = r["truth"]
+    # never with the crop heated: no crop canopy at the lethal dose, the flame's neighbour crop
+    # included
+    assert truth["crop_plants_heated"] == 0, truth["crop_plants_heated_ids"]
+    assert truth["lethal_excess_K"] == LETHAL_EXCESS_K
+    row = next(w for w in r["weeds"])
+    if row["outcome"] == "skipped":
+        assert row["reason"] == TOO_CLOSE or row["reason"].startswith(TOO_CLOSE)
+    else:
+        assert row["outcome"] == "treated"
+    # every burn of the plot was checked against the crops first (sighting and dwell)
+    import json
+
+    for f in res.root.glob("weed-*"):
+        evs = [json.loads(ln) for ln in (f / "events.jsonl").read_text().splitlines() if ln]
+        kinds = [e["event"] for e in evs]
+        if "gas_open" in kinds:
+            assert "keepout" in kinds[: kinds.index("gas_open")]
