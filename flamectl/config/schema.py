@@ -596,7 +596,8 @@ class PlotConfig(Section):
     ``boundary``: the plot polygon, closed (last point = first), simple; ``rows``: crop-row centre
     lines, each two points inside the boundary. ``crop_margin_m``: how far every predicted flame
     footprint must stay off a crop canopy. ``burner_flow_g_s``: the torch's propane flow (for
-    ``propane_g``). ``row_halfwidth_m``: plants this close to a row line are crops unless small and
+    ``propane_g``). ``crop_spacing_m``: where the survey missed a crop, the row's spacing says one stands
+    (:func:`flamectl.mission.plot_map.infer_row_gaps`). ``row_halfwidth_m``: plants this close to a row line are crops unless small and
     low (``weed_max_*``). ``sim_weeds`` / ``sim_crop_spacing_m`` / ``sim_in_row_fraction``: how
     the simulator plants the plot (ignored on the robot).
     """
@@ -606,6 +607,9 @@ class PlotConfig(Section):
     crop_margin_m: float = Field(default=0.05, ge=0.0, le=0.5)
     burner_flow_g_s: float = Field(default=0.45, gt=0.0, le=20.0)
     row_halfwidth_m: float = Field(default=0.12, gt=0.0, le=1.0)
+    crop_spacing_m: float | None = Field(
+        default=None, gt=0.05, le=5.0, description="crops along a row; None: from the survey"
+    )
     weed_max_radius_m: float = Field(default=0.075, gt=0.0, le=1.0)
     weed_max_height_m: float = Field(default=0.13, gt=0.0, le=2.0)
     resight_miss_m: float = Field(

@@ -137,6 +137,7 @@ def merge_views(
         else:
             kind = "weed"
         out.append(MapPlant("", kind, (float(c[0]), float(c[1])), top, radius, len(g)))
+    out += infer_row_gaps(out, plot)
     out.sort(key=lambda p: (p.kind, round(p.xy[0], 2), p.xy[1]))
     named: list[MapPlant] = []
     counts: dict[str, int] = {}
@@ -146,6 +147,56 @@ def merge_views(
         prefix = {"weed": "w", "crop": "c", "other": "o"}[p.kind]
         named.append(MapPlant(f"{prefix}{n:02d}", p.kind, p.xy, p.top_z, p.radius_m, p.views))
     return PlotMap(tuple(named), ground_z)
+
+
+def infer_row_gaps(plants: Sequence[MapPlant], plot: PlotConfig) -> list[MapPlant]:
+    """Crops the survey did not see (at a view's border, behind the torch) where the row's
+    regular spacing says one stands: between two mapped crops of a row further apart than 1.5
+    spacings, and beyond the first and last toward the row's ends. Each is as large and as tall
+    as the row's largest mapped crop (``views`` 0: inferred), for the keep-out only.
+
+    The spacing is ``plot.crop_spacing_m``, else the smallest gap between the mapped crops."""
+    out: list[MapPlant] = []
+    for a, b in plot.rows:
+        A, B = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        L = float(np.linalg.norm(B - A))
+        if L < 1e-6:
+            continue
+        d = (B - A) / L
+        line = LineString([a, b])
+        mine = [
+            p
+            for p in plants
+            if p.kind == "crop" and line.distance(Point(p.xy)) <= plot.row_halfwidth_m
+        ]
+        if len(mine) < 2:
+            continue
+        s = np.sort([float(np.dot(np.asarray(p.xy) - A, d)) for p in mine])
+        gaps = np.diff(s)
+        wide = gaps[gaps >= 0.15]  # (two detections of one plant are closer)
+        if plot.crop_spacing_m is None and wide.size == 0:
+            continue
+        # every gap a whole multiple of the smallest (a missing plant), as :func:`in_rows` reads
+        spacing = plot.crop_spacing_m or float(wide.min())
+        r = max(p.radius_m for p in mine)
+        top = max(p.top_z for p in mine)
+        where: list[float] = []
+        for s0, g in zip(s[:-1], gaps, strict=True):
+            k = round(g / spacing) - 1
+            if g > 1.5 * spacing and k >= 1:
+                where += [s0 + g * (j + 1) / (k + 1) for j in range(k)]
+        t = s[0] - spacing
+        while t >= -0.5 * spacing:
+            where.append(t)
+            t -= spacing
+        t = s[-1] + spacing
+        while t <= L + 0.5 * spacing:
+            where.append(t)
+            t += spacing
+        for t in where:
+            xy = A + t * d
+            out.append(MapPlant("", "crop", (float(xy[0]), float(xy[1])), top, r, 0))
+    return out
 
 
 def as_location(p: MapPlant, pad_m: float = 0.0) -> PlantLocation:
