@@ -240,6 +240,7 @@ class _PlotRun:
         self.flame: FlameEstimate | None = None
         self.flame_stale = False
         self.current: dict[str, Any] = {}
+        self.rgbd_camera: Any = None
 
     # -- status ------------------------------------------------------------------------
     def status(self, **kw: Any) -> None:
@@ -459,6 +460,7 @@ class _PlotRun:
                 continue
             ctx.move_q(q)
             frame, T = ctx.read_rgbd("survey")
+            self.rgbd_camera = frame.intrinsics
             scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, ctx.detector)
             if scene.ground_z is not None:
                 ground[0] = scene.ground_z
@@ -582,16 +584,13 @@ class _PlotRun:
         others = [as_location(p) for p in pmap.plants if p.id != w.id and _dist(p.xy, w.xy) < 1.0]
         plant = as_location(w)
         scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
-        cam = ctx.robot.rgbd.intrinsics if ctx.robot.rgbd is not None else None
-        if cam is None:
-            msg = "the plot needs the end-effector RGB-D camera (cameras.rgbd)"
-            raise StageError(msg)
+        cam = self._rgbd_camera(ctx)
         cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
         # the map's crops as neighbours: the aim planner keeps the flame off them
         crops_near = [
             as_location(p, self.plot.crop_margin_m)
             for p in pmap.crops
-            if _dist(p.xy, cu.weed.center_odom[:2]) < 0.8
+            if _dist(p.xy, tuple(cu.weed.center_odom[:2])) < 0.8
         ]
         cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
         canopies = [*pmap.canopies(), *self._row_neighbours(cu)]
@@ -626,6 +625,15 @@ class _PlotRun:
         ctx.stow()
         self._truth_after(ctx, w.id, w)
         return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+    def _rgbd_camera(self, ctx: StageContext) -> Any:
+        """The RGB-D colour camera's intrinsics (of the survey's frames; one frame if resumed)."""
+        if self.rgbd_camera is None:
+            if ctx.robot.rgbd is None:
+                msg = "the plot needs the end-effector RGB-D camera (cameras.rgbd)"
+                raise StageError(msg)
+            self.rgbd_camera = ctx.robot.rgbd.read(timeout_s=2.0).intrinsics
+        return self.rgbd_camera
 
     def _row_neighbours(self, cu: Any) -> list[Canopy]:
         """Plants the close-up sees next to the weed in a row band: crops for the keep-out even

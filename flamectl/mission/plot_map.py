@@ -141,11 +141,11 @@ def merge_views(
     out.sort(key=lambda p: (p.kind, round(p.xy[0], 2), p.xy[1]))
     named: list[MapPlant] = []
     counts: dict[str, int] = {}
-    for p in out:
-        n = counts.get(p.kind, 0)
-        counts[p.kind] = n + 1
-        prefix = {"weed": "w", "crop": "c", "other": "o"}[p.kind]
-        named.append(MapPlant(f"{prefix}{n:02d}", p.kind, p.xy, p.top_z, p.radius_m, p.views))
+    for mp in out:
+        n = counts.get(mp.kind, 0)
+        counts[mp.kind] = n + 1
+        prefix = {"weed": "w", "crop": "c", "other": "o"}[mp.kind]
+        named.append(MapPlant(f"{prefix}{n:02d}", mp.kind, mp.xy, mp.top_z, mp.radius_m, mp.views))
     return PlotMap(tuple(named), ground_z)
 
 

@@ -71,7 +71,8 @@ def plot_result(pd: PlotDir, plot: PlotConfig, stop_reason: str | None) -> dict[
             dwelled.setdefault(str(e["weed"]), e)
         elif e.get("event") == "weed_end":
             ended[str(e["weed"])] = e
-    skipped, failed = {}, {}
+    skipped: dict[str, Any] = {}
+    failed: dict[str, Any] = {}
     for w, e in ended.items():
         if w in dwelled:
             continue
