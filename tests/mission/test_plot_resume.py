@@ -131,3 +131,21 @@ def test_sigkill_anywhere_then_resume_completes_without_a_second_dwell(tmp_path:
     row = next(r for r in result["weeds"] if r["weed"] == first["weed"])
     assert row["outcome"] in ("interrupted", "treated")
     assert result["weeds_treated"] >= 1
+
+
+def test_a_fault_stops_the_plot_with_its_reason_and_a_non_zero_exit(tmp_path: Path) -> None:
+    out = tmp_path / "plots"
+    p = _spawn(tmp_path, *ARGS, "--out", str(out), "--inject", "estop@15")
+    code = p.wait(timeout=600)
+    assert code != 0
+    root = next(out.glob("plot-*"))
+    result = json.loads((root / "result.json").read_text())
+    assert result["status"] == "stopped"
+    assert "stop" in result["reason"].lower()
+    events = read_plot_events(root)
+    assert events[-1]["event"] == "plot_stopped"
+    assert not any(e["event"] == "dwell_start" for e in events)
+    # every folder the fault stopped is finalised with its reason (readable, resumable)
+    for f in root.iterdir():
+        if f.is_dir() and (f / "result.json").exists():
+            assert json.loads((f / "result.json").read_text())["status"] in ("ok", "aborted")
