@@ -110,7 +110,9 @@ def finish_truth(robot: Any, pd: Any) -> dict[str, Any]:
                 "killed": bool(r.get("killed")),
                 "localisation_error_cm": r.get("localisation_error_cm"),
             }
-    # a weed killed on the way (a neighbour's burn) counts too: true weeds at the dose now
+    # found: matched by the map at the survey, or located by a weed's close-up (the survey's
+    # odom drifts from the world as the base walks; the close-up's match is fresher)
+    matched |= {str(v["true_id"]) for v in per_weed.values() if v["true_id"] is not None}
     prec = [v["precision"] for v in per_weed.values() if v["precision"] is not None]
     offs = [v["center_offset_cm"] for v in per_weed.values() if v["center_offset_cm"] is not None]
     return {
