@@ -56,6 +56,7 @@ def _register() -> None:
         flamefit,
         hw,
         importcmd,
+        plot,
         report,
         torch,
         trial,
@@ -65,6 +66,7 @@ def _register() -> None:
     app.command("capture")(capture.capture)
     app.command("flame-fit")(flamefit.flame_fit)
     app.command("run-trial")(trial.run_trial)
+    app.command("run-plot")(plot.run_plot_cmd)
     app.command("report")(report.report)
     app.command("import")(importcmd.import_recording)
     app.command("export")(export.export)
