@@ -305,14 +305,21 @@ def is_hot_fringe(
     blob: NDArray[np.bool_],
     hot_zone: NDArray[np.bool_],
     dist_from_hot_px: NDArray[np.float32],
+    band: NDArray[np.bool_] | None = None,
 ) -> bool:
     """Whether a blob is the warm band around something hotter (burnt ground, the flame's halo).
 
     Such a band borders the hot zone along much of its outline (>= :data:`FRINGE_MIN_CONTACT`)
     and cools with distance from it (r <= :data:`FRINGE_MAX_CORR`). A person next to the flame
-    borders it too but is about as warm throughout, so r stays near 0 and the person stays."""
-    ring = cv2.dilate(blob.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2).astype(bool)
-    ring &= ~blob
+    borders it too but is about as warm throughout, so r stays near 0 and the person stays.
+
+    ``band`` is the blob's warm region as found in the temperature band, before the opening: the
+    contact is measured on its outline, because the opening cuts away the thin parts of a fringe,
+    which are the ones hugging the hot zone (a fringe cut by the image border was left with too
+    little contact to be recognised: issue 16). The cooling is judged on the blob itself."""
+    region = blob if band is None else (band | blob)
+    grown = cv2.dilate(region.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2)
+    ring = grown.astype(bool) & ~region
     if not ring.any() or float(np.mean(hot_zone[ring])) < FRINGE_MIN_CONTACT:
         return False
     t = img[blob].astype(np.float64)
@@ -408,6 +415,7 @@ def warm_blobs(
     if not u8.any():
         return []
     n, labels, stats, cents = cv2.connectedComponentsWithStats(u8, connectivity=8)
+    band_labels: NDArray[np.int32] | None = None  # the band before the opening, for the fringes
     if cool.sum() >= 0.05 * img.size:
         background = float(np.median(img[cool]))
     else:
@@ -430,7 +438,12 @@ def warm_blobs(
         if hot.any():
             if dist_from_hot is None:
                 dist_from_hot = cv2.distanceTransform((~hot).astype(np.uint8), cv2.DIST_L2, 5)
-            if is_hot_fringe(img, blob, hot_zone, dist_from_hot):
+            if band_labels is None:
+                cc = cv2.connectedComponents(warm.astype(np.uint8), connectivity=8)[1]
+                band_labels = np.asarray(cc, dtype=np.int32)
+            bl = band_labels
+            band = np.isin(bl, np.unique(bl[blob & warm])) & warm
+            if is_hot_fringe(img, blob, hot_zone, dist_from_hot, band):
                 continue  # the cooling band around burnt ground or the flame, not a body
         # a blob showing area A m² at range d covers ≈ A f² / d² pixels
         rng = f * float(np.sqrt(safety.person_area_m2 / area))

@@ -3,11 +3,13 @@ detection, the flame probe."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from flamectl.config.schema import SafetyConfig
-from flamectl.geometry.camera import camera_from_hfov
+from flamectl.geometry.camera import PinholeCamera, camera_from_hfov
 from flamectl.geometry.transforms import compose, invert, transform_from_rt
 from flamectl.hardware.interfaces import BaseHealth
 from flamectl.hardware.kinematics import z1
@@ -322,3 +324,51 @@ def test_probe_none_when_behind_the_camera() -> None:
     )  # the nozzle 1 m behind the camera, looking on
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # pointing away, backwards
     assert probe_mask(CAM, T, S) is None
+
+
+# -- a recorded false stop (issue 16): run-trial --trials 15 --seed 0 --wind light, trial 15 ------
+#
+# Two consecutive cam0 frames (t ≈ 30.1 s and 30.2 s, burning) with the camera's ground pose: a
+# warm band (30 → 37 °C, rising towards a hot spot in the bottom-right corner, r = -0.74 against
+# the distance from it) cut by the right image border, 104 and 61 px, foot at 0.74 m, rising
+# 0.13 / 0.09 m. Its contact with the hot zone (0.12 / 0.19 of its seen outline) is just under
+# FRINGE_MIN_CONTACT, and because it touches the border the flat-patch test does not apply. A
+# vertical through its innermost foot pixel leaves the image at ≈ 0.10 m, so its visible shape is
+# also what a person standing there mostly out of view would show: geometry alone cannot tell.
+# Measured on the band before the opening (which cut the thin part hugging the hot zone), its
+# contact is 0.32 / 0.36: the fringe test recognises it.
+
+_FALSE_STOP = Path(__file__).parent / "data" / "person_false_stop_light15.npz"
+
+
+def _false_stop_frames() -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    d = np.load(_FALSE_STOP)
+    return [(d["temp_K"][i], d["ignore"][i], d["T_ground_cam"][i]) for i in range(2)]
+
+
+def _false_stop_camera() -> PinholeCamera:
+    d = np.load(_FALSE_STOP)
+    return PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
+
+
+def test_recorded_border_fringe_is_a_fringe_with_and_without_the_ground_pose() -> None:
+    """Failed before the fix (issue 16): with the pose, the 61 px frame tripped at 0.7 m."""
+    cam = _false_stop_camera()
+    for temp_K, ignore, T_ground_cam in _false_stop_frames():
+        assert il.warm_blobs(temp_K, cam, S, ignore) == []
+        assert il.check_person("cam0", temp_K, cam, S, ignore) is None
+        assert il.check_person("cam0", temp_K, cam, S, ignore, T_ground_cam) is None
+
+
+def test_a_person_where_the_recorded_fringe_was_is_still_seen() -> None:
+    """A person mostly out of view at the border, right beside the same hot spot, is as warm
+    throughout: the fringe test (now judging contact on the band) does not take them for one."""
+    cam = _false_stop_camera()
+    for temp_K, ignore, T_ground_cam in _false_stop_frames():
+        img = temp_K.copy()
+        body = np.zeros(img.shape, bool)
+        body[30:101, 150:160] = True
+        body &= img <= S.person_temp_max_K  # the hot spot stays in front of them
+        img[body] = 306.5
+        trip = il.check_person("cam0", img, cam, S, ignore, T_ground_cam)
+        assert trip is not None and trip.name == "person"
