@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,10 @@ Array = NDArray[np.float64]
 
 KINDS = ("chessboard", "circles", "charuco")
 DETECTORS = ("auto", "classic", "sb")
-DEFAULT_BOARDS_DIR = Path("calib/boards")
+# The board files shipped in the package (``flamectl/data/calib`` links to the repository's
+# ``calib/``); ``calib/boards`` of the current directory is looked at first, for a user's own boards.
+DEFAULT_BOARDS_DIR = Path(str(files("flamectl").joinpath("data", "calib", "boards")))
+LOCAL_BOARDS_DIR = Path("calib/boards")
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
 
 
@@ -300,14 +304,15 @@ def parse_board_spec(spec: str, boards_dir: Path | None = None) -> Board:
     """A board from an inline spec (``chessboard:9x6:0.025``) or a board file.
 
     ``spec`` may be a path to a YAML board file, or a bare name looked up as
-    ``<boards_dir>/<name>.yaml`` (``calib/boards`` by default). Raises :class:`CalibrationError`
+    ``<boards_dir>/<name>.yaml`` (by default ``calib/boards`` of the current directory, then the
+    packaged board files). Raises :class:`CalibrationError`
     with one line saying what is wrong.
     """
     s = str(spec).strip()
-    boards_dir = DEFAULT_BOARDS_DIR if boards_dir is None else Path(boards_dir)
+    dirs = [LOCAL_BOARDS_DIR, DEFAULT_BOARDS_DIR] if boards_dir is None else [Path(boards_dir)]
     if ":" not in s:
         candidates = [Path(s)] if s.endswith((".yaml", ".yml")) else []
-        candidates.append(boards_dir / f"{s}.yaml")
+        candidates += [d / f"{s}.yaml" for d in dirs]
         for c in candidates:
             if c.is_file():
                 return load_board_file(c)

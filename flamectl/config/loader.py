@@ -1,7 +1,8 @@
 """Load the YAML config: find it, parse it, validate it, resolve its paths.
 
 Precedence (highest first): the ``--config`` option, the ``FLAMECTL_CONFIG`` environment variable,
-then ``configs/default.yaml`` of this checkout (the simulator). CLI flags of a command override the
+then the packaged default (``configs/default.yaml`` of the repository, shipped inside the package
+as ``flamectl/data/configs``, so a wheel or pipx install has it too: the simulator). CLI flags of a command override the
 values the file gives for that run. Every problem becomes one :class:`ConfigError` line naming the
 file, the field path and what was expected.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import os
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +25,9 @@ from flamectl.io.atomic import to_jsonable
 from flamectl.io.yamlfile import load_yaml_file, short_repr
 
 ENV_VAR = "FLAMECTL_CONFIG"
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
+# ``flamectl/data/configs`` is a symlink to the repository's ``configs/`` (one source of truth);
+# building the wheel copies the files in (pyproject ``package-data``).
+DEFAULT_CONFIG = Path(str(files("flamectl").joinpath("data", "configs", "default.yaml")))
 
 
 def find_config(path: Path | str | None = None) -> Path:

@@ -1,7 +1,7 @@
 """The persisted lockout state of a torch (manual reset only: ``flamectl torch reset``).
 
-The state file lives in the state dir: ``$FLAMECTL_STATE_DIR``, else ``$XDG_STATE_HOME/flamectl``,
-else ``~/.local/state/flamectl``; one file per torch, ``torch-<id>.json``, written atomically::
+The state file lives in the state dir: ``$FLAMECTL_STATE_DIR``, else the per-user state dir of
+``platformdirs`` (Linux: ``$XDG_STATE_HOME/flamectl``, else ``~/.local/state/flamectl``); one file per torch, ``torch-<id>.json``, written atomically::
 
     {"locked": true, "reason": "2 consecutive failed ignition trials",
      "failed_ignitions": 2, "since": "2026-12-14T10:00:00+00:00", "history": [...]}
@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import platformdirs
+
 from flamectl.errors import SafetyError
 from flamectl.io.atomic import atomic_write_text
 
@@ -57,13 +59,11 @@ _unpersisted: dict[Path, str] = {}
 
 
 def state_dir() -> Path:
-    """Where flamectl keeps state that outlives a run (the torch lockout)."""
+    """Where flamectl keeps state that outlives a run (the torch lockout): per user, not per cwd."""
     env = os.environ.get(ENV_STATE_DIR)
     if env:
         return Path(env).expanduser()
-    xdg = os.environ.get("XDG_STATE_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".local" / "state"
-    return base / "flamectl"
+    return platformdirs.user_state_path("flamectl", appauthor=False)
 
 
 def _usb_serial(device: str) -> str | None:
