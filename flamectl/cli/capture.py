@@ -14,7 +14,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -23,9 +23,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from flamectl.cli.common import ConfigOpt, SeedOpt, console, err_console, get_config, quiet
 from flamectl.config.schema import Config
 from flamectl.errors import HardwareError
-from flamectl.hardware.interfaces import Robot, ThermalFrame
-from flamectl.hardware.kinematics import chain, z1
-from flamectl.io.capture import SessionWriter
+
+if TYPE_CHECKING:  # the devices and the session format (OpenCV) load when recording, not for --help
+    from flamectl.hardware.interfaces import Robot, ThermalFrame
+    from flamectl.io.capture import SessionWriter
 
 DEFAULT_FRAMES = 20
 DEFAULT_THRESHOLD_K = 373.15
@@ -34,6 +35,7 @@ TORCH_WARMUP_S = 2.0
 
 
 def _capture_q(robot: Robot) -> np.ndarray:
+    from flamectl.hardware.kinematics import z1
     from flamectl.hardware.sim import mounts  # the robot's design (pure; no simulator state)
 
     q = mounts.capture_pose_q()
@@ -69,6 +71,8 @@ class _Recorder:
         return self.limit is not None and self.count >= self.limit
 
     def record(self, frames: dict[str, ThermalFrame], torch_on: bool) -> None:
+        from flamectl.hardware.kinematics import chain
+
         if self.done or not {"cam0", "cam1"} <= set(frames):
             return
         robot = self.robot
@@ -133,6 +137,7 @@ def _capture_burning(
     session: Path,
     q: np.ndarray,
 ) -> None:
+    from flamectl.hardware.kinematics import z1
     from flamectl.io.events import EventLog
     from flamectl.safety.controller import TorchController, install_signal_handlers
 
@@ -210,6 +215,7 @@ def capture(
         err_console.print(f"note: {session} exists; appending to it", highlight=False)
 
     from flamectl.hardware.registry import open_robot
+    from flamectl.io.capture import SessionWriter
 
     robot = open_robot(cfg, seed=seed)
     interrupted = False

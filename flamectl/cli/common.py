@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
+import click
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
 
-from flamectl.config import Config, load_config
+if TYPE_CHECKING:  # pydantic and the schema load when a command reads its config, not for --help
+    from flamectl.config import Config
 
 console = Console()
 err_console = Console(stderr=True)
@@ -20,12 +24,19 @@ ConfigOpt = Annotated[
     typer.Option(
         "--config",
         "-c",
-        help="YAML config file. Default: $FLAMECTL_CONFIG, else configs/default.yaml (simulator).",
+        help="YAML config file. Default: $FLAMECTL_CONFIG, else the packaged configs/default.yaml "
+        "(simulator).",
         envvar="FLAMECTL_CONFIG",
         show_default=False,
     ),
 ]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Simulator seed (overrides sim.seed).")]
+JsonOpt = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="Print one JSON document on stdout; tables, progress and warnings to stderr."
+    ),
+]
 
 _state = {"verbosity": 0}
 
@@ -56,8 +67,28 @@ def get_config(path: Path | None, *, check_files: bool = True) -> Config:
 
     The secrets it points at are registered first thing, so no output of the command shows them.
     """
+    from flamectl.config import load_config
     from flamectl.config.credentials import register_config_secrets
 
     cfg = load_config(path, check_files=check_files)
     register_config_secrets(cfg.base.credentials_file)
     return cfg
+
+
+def json_output(enabled: bool) -> bool:
+    """Start ``--json`` mode: the human output (tables, progress) goes to stderr from here on, so
+    stdout holds only the document :func:`print_json` writes. Undone when the command ends."""
+    if enabled:
+        console.file = sys.stderr
+        ctx = click.get_current_context(silent=True)
+        if ctx is not None:  # the module-level console outlives one command (tests run many)
+            ctx.call_on_close(lambda: setattr(console, "file", None))
+    return enabled
+
+
+def print_json(document: Any) -> None:
+    """The ``--json`` document on stdout: numpy values as plain numbers, NaN/inf as null."""
+    from flamectl.io.atomic import to_jsonable
+
+    sys.stdout.write(json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n")
+    sys.stdout.flush()

@@ -6,24 +6,41 @@ import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from flamectl.cli.common import ConfigOpt, console, err_console, get_config, quiet
+from flamectl.cli.common import (
+    ConfigOpt,
+    JsonOpt,
+    console,
+    err_console,
+    get_config,
+    json_output,
+    print_json,
+    quiet,
+)
 from flamectl.errors import ConfigError, FitError, FlamectlError
-from flamectl.flame import FitParams, fit_frame
-from flamectl.flame.curves import CURVES
 from flamectl.io.atomic import fsync_dir as _fsync_dir
-from flamectl.io.capture import Frame, Session
 from flamectl.io.fits import FitsWriter
+
+if TYPE_CHECKING:  # the fit (scipy, OpenCV) loads when a fit runs, not for --help
+    from flamectl.flame import FitParams
+    from flamectl.io.capture import Frame, Session
 
 MODEL_NAMES = {"arc": "Circular Arc", "line": "Straight Line"}
 
 _worker: dict[str, Any] = {}
+
+
+def fit_frame(*args: Any, **kwargs: Any) -> Any:
+    """:func:`flamectl.flame.fit_frame`, imported on the first fit (scipy, OpenCV: not for --help)."""
+    from flamectl.flame import fit_frame as fit
+
+    return fit(*args, **kwargs)
 
 
 def _params_from_config(config: Path | None) -> tuple[FitParams, str | None, float | None]:
@@ -31,6 +48,8 @@ def _params_from_config(config: Path | None) -> tuple[FitParams, str | None, flo
 
     Precedence (highest first): command-line flags, the config file, FitParams' defaults.
     """
+    from flamectl.flame import FitParams
+
     try:
         cfg = get_config(config, check_files=False)
     except ConfigError:
@@ -50,6 +69,8 @@ def _init_worker(
         _worker["limits"] = threadpool_limits(1)
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
         pass
+    from flamectl.io.capture import Session
+
     s = Session.open(session)
     _worker["session"] = s
     # the frame list is parsed once per process, here (not per frame: that made a run quadratic)
@@ -259,12 +280,17 @@ def flame_fit(
     ] = None,
     workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Worker processes.")] = 1,
     config: ConfigOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Fit the flame model (paper's arc + GP width + IoU refinement) to every frame of a session.
 
     Writes one fits.jsonl record per frame (error records for frames that cannot be fitted) and
     prints mean precision / IoU per wind label in the layout of the paper's Table I.
     """
+    from flamectl.flame.curves import CURVES
+    from flamectl.io.capture import Session
+
+    json_output(as_json)
     params, cfg_model, cfg_threshold = _params_from_config(config)
     sess = Session.open(session)
     choice = model or cfg_model or "arc"
@@ -294,5 +320,23 @@ def flame_fit(
         results[m] = _run(session, m, path, params, thr, workers, frames)
         if not quiet():
             console.print(f"wrote {path}")
-    if not quiet():
+    if as_json:
+        print_json(table_one_document(session, paths, results))
+    elif not quiet():
         console.print(_table(results))
+
+
+def table_one_document(
+    session: Path, paths: dict[str, Path], results: dict[str, list[dict[str, Any]]]
+) -> dict[str, Any]:
+    """``flame-fit --json``: Table I as data: per model and wind label, the mean reprojection
+    precision and IoU (0..1, unfittable frames as 0) over ``n`` frames, and the fits files."""
+    return {
+        "session": str(session),
+        "fits": {m: str(p) for m, p in paths.items()},
+        "table1": {
+            m: {lab: {"precision": p, "iou": i, "n": n} for lab, (p, i, n) in _summary(r).items()}
+            for m, r in results.items()
+        },
+        "failed_frames": {m: sum(1 for rec in r if "error" in rec) for m, r in results.items()},
+    }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -10,7 +11,15 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config
+from flamectl.cli.common import (
+    ConfigOpt,
+    JsonOpt,
+    SeedOpt,
+    console,
+    get_config,
+    json_output,
+    print_json,
+)
 from flamectl.config.schema import Config
 from flamectl.config.unsafe import unsafe_acknowledgements
 from flamectl.errors import FlamectlError, HardwareError
@@ -135,21 +144,32 @@ def check(
             "--full", help="Also take the base's lease and probe a stand + sit (moves the robot)."
         ),
     ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Open and probe every configured device; print device, backend, status and detail.
 
     Read-only by default (the base: no lease, no E-stop endpoint, no power). Exits 4 if any device
     is unavailable.
     """
+    json_output(as_json)
     cfg = get_config(config)
     rows = probe_devices(cfg, seed, full=full)
-    table = Table(title=f"devices of {cfg.name}", show_lines=False)
-    for col in ("device", "kind", "backend", "status", "detail"):
-        table.add_column(col, overflow="fold")
-    for r in rows:
-        status = "[green]ok[/green]" if r.ok else "[bold red]FAIL[/bold red]"
-        table.add_row(r.device, r.kind, r.backend, status, escape(r.detail))
-    console.print(table)
+    if as_json:  # the warnings below still go to stderr
+        print_json(
+            {
+                "config": cfg.name,
+                "ok": all(r.ok for r in rows),
+                "devices": [dataclasses.asdict(r) for r in rows],
+            }
+        )
+    else:
+        table = Table(title=f"devices of {cfg.name}", show_lines=False)
+        for col in ("device", "kind", "backend", "status", "detail"):
+            table.add_column(col, overflow="fold")
+        for r in rows:
+            status = "[green]ok[/green]" if r.ok else "[bold red]FAIL[/bold red]"
+            table.add_row(r.device, r.kind, r.backend, status, escape(r.detail))
+        console.print(table)
     if cfg.torch.backend == "relay" or any(
         r.kind == "torch" and "no hardware watchdog" in r.detail for r in rows
     ):

@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from flamectl.cli.common import console, err_console, quiet
+from flamectl.cli.common import JsonOpt, console, err_console, json_output, print_json, quiet
 
 if TYPE_CHECKING:
     from flamectl.report.build import Report
@@ -148,6 +148,7 @@ def report(
         int,
         typer.Option("--samples", min=0, help="Frames per wind label drawn in the flame figures."),
     ] = 2,
+    as_json: JsonOpt = False,
 ) -> None:
     """Tables, overlays and plots of trials and flame fits: a self-contained HTML page.
 
@@ -157,8 +158,9 @@ def report(
 
     Damaged or missing inputs are skipped and listed in the report.
     """
-    from flamectl.report.build import build_report, write_report
+    from flamectl.report.build import build_report, report_json, write_report
 
+    json_output(as_json)
     dest = out if out is not None else default_out(paths)
     status = (
         err_console.status("building the report…", spinner="dots")
@@ -168,9 +170,25 @@ def report(
     with status:
         rep = build_report(paths, samples=samples)
         written = write_report(rep, dest, format)
+    pages = [p for p in written if p.suffix in (".html", ".md")]
+    if (
+        as_json
+    ):  # the summary: Tables I and II, what was skipped, what was written (all: report.json)
+        doc = report_json(rep)
+        keep = (
+            "format",
+            "flamectl",
+            "created",
+            "table1",
+            "table2",
+            "failures",
+            "skipped",
+            "inputs",
+        )
+        print_json({**{k: doc[k] for k in keep}, "out": str(dest), "written": written})
+        return
     if not quiet():
         print_summary(rep)
-    pages = [p for p in written if p.suffix in (".html", ".md")]
     console.print(
         Text.assemble(
             "report: ",

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import getpass
 import json
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
 
 from flamectl.cli.common import ConfigOpt, console, get_config
-from flamectl.safety.controller import NO_WATCHDOG_WARNING, SUPERVISED_WARNING
-from flamectl.safety.lockout import LockoutStore, torch_id
+
+if TYPE_CHECKING:  # flamectl.safety loads the controller (scipy, OpenCV): not for --help
+    from flamectl.safety.lockout import LockoutStore
 
 app = typer.Typer(
     help="Torch controller state: lockout status and the manual reset.", no_args_is_help=True
@@ -19,6 +20,8 @@ app = typer.Typer(
 
 
 def _store(config: ConfigOpt) -> tuple[LockoutStore, str, bool]:
+    from flamectl.safety.lockout import LockoutStore, torch_id
+
     cfg = get_config(config, check_files=False)
     backend = cfg.torch.backend
     store = LockoutStore(torch_id(backend, cfg.torch.port))
@@ -63,6 +66,8 @@ def status(
         )
     console.print(f"state file: {escape(str(store.path))}", highlight=False, soft_wrap=True)
     if not hw_watchdog:
+        from flamectl.safety.controller import NO_WATCHDOG_WARNING, SUPERVISED_WARNING
+
         # relay and sim torches are switched by the torch supervisor process (issue 16)
         warning = SUPERVISED_WARNING if backend in ("relay", "sim") else NO_WATCHDOG_WARNING
         console.print(f"[yellow]warning:[/yellow] {warning}", soft_wrap=True)

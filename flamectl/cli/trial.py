@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Group
@@ -13,10 +13,20 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config, quiet
+from flamectl.cli.common import (
+    ConfigOpt,
+    JsonOpt,
+    SeedOpt,
+    console,
+    get_config,
+    json_output,
+    print_json,
+    quiet,
+)
 from flamectl.errors import MissionAborted
-from flamectl.mission.runner import RunInterrupted, RunResult, apply_overrides, run_trials
-from flamectl.mission.trial import STAGES
+
+if TYPE_CHECKING:  # the mission (scipy, OpenCV) loads when a trial runs, not for --help
+    from flamectl.mission.runner import RunResult
 
 
 class Wind(StrEnum):
@@ -57,6 +67,11 @@ def results_table(res: RunResult, title: str = "Raised-bed plot experiment resul
     return t
 
 
+def summary_document(res: RunResult, wind: str, flame_model: str) -> dict[str, Any]:
+    """``run-trial --json``: the run folder and Table II as data (every trial's result.json)."""
+    return {"run_dir": str(res.run_dir), "wind": wind, "flame_model": flame_model, **res.summary()}
+
+
 class _Display:
     """The live view: one line per trial with its stage, the latest event, and results so far."""
 
@@ -66,6 +81,8 @@ class _Display:
         self.t0 = time.perf_counter()
 
     def render(self) -> Group:
+        from flamectl.mission.trial import STAGES
+
         t = Table(show_header=True, header_style="bold", box=None, pad_edge=False)
         t.add_column("trial", justify="right")
         t.add_column("stage")
@@ -142,6 +159,7 @@ def run_trial(
             help="Inject a fault: FAULT\\[@SECONDS] (simulator; repeatable; see flamectl/safety/faults.py).",
         ),
     ] = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Run the weed-flaming mission: detect, approach, locate, estimate the flame, aim, flame, verify.
 
@@ -149,6 +167,9 @@ def run_trial(
 
     Ctrl-C (or SIGTERM) shuts the torch off first and leaves the trial folder readable with status "aborted".
     """
+    from flamectl.mission.runner import RunInterrupted, apply_overrides, run_trials
+
+    json_output(as_json)
     # precedence: command-line flags > the config file > the built-in defaults
     cfg = apply_overrides(
         get_config(config),
@@ -193,13 +214,16 @@ def run_trial(
     if res is None:
         raise interrupted or MissionAborted("run-trial ended without results")
     wind_s = cfg.sim.wind if cfg.uses_simulator() else "field"
-    console.print(
-        results_table(
-            res,
-            f"Raised-bed plot experiment results ({wind_s} wind, {cfg.mission.flame_model} model)",
+    if as_json:
+        print_json(summary_document(res, wind_s, cfg.mission.flame_model))
+    else:
+        console.print(
+            results_table(
+                res,
+                f"Raised-bed plot experiment results ({wind_s} wind, {cfg.mission.flame_model} model)",
+            )
         )
-    )
-    console.print(f"trial folders: {res.run_dir}", highlight=False)
+        console.print(f"trial folders: {res.run_dir}", highlight=False)
     if res.interrupted:
         raise RunInterrupted(res.interrupted)
     if len(res.ok) < len(res.results):

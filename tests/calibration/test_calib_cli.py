@@ -61,7 +61,7 @@ def test_bad_board_spec_is_one_line_exit_2(tmp_path: Path) -> None:
         cwd=REPO,
         timeout=60,
     )
-    assert proc.returncode == 2
+    assert proc.returncode == CalibrationError.exit_code  # 7 (2 is usage)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: board 'chessboard:9x6'")
 

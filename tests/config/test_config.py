@@ -101,7 +101,7 @@ def test_cli_reports_typo_with_exit_2_and_no_traceback(tmp_path: Path) -> None:
         text=True,
         check=False,
     )
-    assert proc.returncode == 2
+    assert proc.returncode == ConfigError.exit_code  # 3 (2 is usage)
     assert "Traceback" not in proc.stderr + proc.stdout
     err_lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(err_lines) == 1

@@ -18,6 +18,7 @@ from report_synth import write_session
 from typer.testing import CliRunner
 
 from flamectl.cli.main import app
+from flamectl.errors import FormatError
 
 runner = CliRunner()
 
@@ -138,5 +139,5 @@ def test_nothing_found_exits_with_one_line_and_code_2(tmp_path: Path) -> None:
         timeout=120,
         check=False,
     )
-    assert r.returncode == 2
+    assert r.returncode == FormatError.exit_code  # 8 (2 is usage)
     assert "nothing to report" in r.stderr and "Traceback" not in r.stderr

@@ -199,7 +199,7 @@ def test_bad_inject_specs_fail_before_anything_moves(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
     from flamectl.cli.main import app
-    from flamectl.errors import FlamectlError
+    from flamectl.errors import ConfigError, FlamectlError
 
     for spec, needle in (
         ("nope", "unknown fault"),
@@ -210,7 +210,7 @@ def test_bad_inject_specs_fail_before_anything_moves(tmp_path: Path) -> None:
             app, ["run-trial", "-n", "1", "-o", str(tmp_path / "o"), "--inject", spec]
         )
         assert isinstance(r.exception, FlamectlError), r.output
-        assert r.exception.exit_code == 2
+        assert r.exception.exit_code == ConfigError.exit_code  # 3 (2 is usage)
         assert needle in str(r.exception)
         assert not (tmp_path / "o").exists()
 

@@ -416,6 +416,8 @@ def test_flamectl_emulate_spot_serves_until_sigterm(tmp_path: Path) -> None:
 
 
 def test_emulate_spot_bad_options_are_one_line() -> None:
+    from flamectl.errors import ConfigError
+
     for args, needle in (
         (["--inject", "meteor@1"], "unknown fault"),
         (["--obstacle", "1,2"], "expected X,Y,R"),
@@ -427,7 +429,7 @@ def test_emulate_spot_bad_options_are_one_line() -> None:
             timeout=30,
             cwd=REPO,
         )
-        assert proc.returncode == 2, proc.stderr
+        assert proc.returncode == ConfigError.exit_code, proc.stderr  # 3 (2 is usage)
         assert needle in proc.stderr and "Traceback" not in proc.stderr
 
 
