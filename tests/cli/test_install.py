@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from flamectl import __version__ as flamectl_version
 from flamectl.calibration.boards import DEFAULT_BOARDS_DIR, parse_board_spec
 from flamectl.config import DEFAULT_CONFIG, load_config
 from flamectl.safety.lockout import state_dir
@@ -70,7 +71,7 @@ def test_wheel_installs_and_runs_from_an_empty_directory(tmp_path: Path) -> None
         check=True,
         timeout=300,
     )
-    (wheel,) = wheels.glob("flamectl-*.whl")
+    (wheel,) = wheels.glob(f"flamectl-{flamectl_version}-*.whl")
 
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
@@ -109,6 +110,10 @@ def test_wheel_installs_and_runs_from_an_empty_directory(tmp_path: Path) -> None
     assert Path(where[1]).read_text() == (REPO / "configs" / "default.yaml").read_text()
 
     flamectl = venv / "bin" / "flamectl"
+    version = subprocess.run(
+        [flamectl, "--version"], cwd=work, env=env, capture_output=True, text=True, check=True
+    )
+    assert version.stdout.strip() == f"flamectl {flamectl_version}"  # the wheel's metadata version
     run = subprocess.run(
         [flamectl, "run-trial", "--trials", "1"],
         cwd=work,
