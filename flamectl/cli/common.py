@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import click
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
@@ -77,13 +76,16 @@ def get_config(path: Path | None, *, check_files: bool = True) -> Config:
 
 def json_output(enabled: bool) -> bool:
     """Start ``--json`` mode: the human output (tables, progress) goes to stderr from here on, so
-    stdout holds only the document :func:`print_json` writes. Undone when the command ends."""
+    stdout holds only the document :func:`print_json` writes. The root command undoes it when the
+    command ends (:func:`end_json_output`)."""
     if enabled:
         console.file = sys.stderr
-        ctx = click.get_current_context(silent=True)
-        if ctx is not None:  # the module-level console outlives one command (tests run many)
-            ctx.call_on_close(lambda: setattr(console, "file", None))
     return enabled
+
+
+def end_json_output() -> None:
+    """Point the console back at stdout (the module-level console outlives one command)."""
+    console.file = None  # type: ignore[assignment]  # rich: None means "sys.stdout when printing"
 
 
 def print_json(document: Any) -> None:

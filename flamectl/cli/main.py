@@ -18,7 +18,7 @@ from rich.markup import escape
 from typer.core import TyperCommand, TyperGroup
 
 from flamectl import __version__
-from flamectl.cli.common import err_console, setup_logging
+from flamectl.cli.common import end_json_output, err_console, setup_logging
 from flamectl.errors import FlamectlError
 
 
@@ -80,6 +80,12 @@ class LazyGroup(TyperGroup):
         if cmd_name not in self.commands:
             self.commands[cmd_name] = load_command(entry)
         return self.commands[cmd_name]
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        finally:
+            end_json_output()  # a --json command pointed the console at stderr
 
     def format_help(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         self._listing = True

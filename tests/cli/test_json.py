@@ -97,3 +97,16 @@ def test_run_trial_json_on_an_aborted_trial(tmp_path: Path) -> None:
     )  # fmt: skip
     assert doc["aborted"] == 1 and doc["trials"][0]["status"] == "aborted"
     assert "aborted" in err
+
+
+def test_json_mode_ends_with_the_command() -> None:
+    """In one process (tests, a library user) the next command prints to stdout again."""
+    from typer.testing import CliRunner
+
+    from flamectl.cli.main import app
+
+    runner = CliRunner()
+    first = runner.invoke(app, ["hw", "check", "--json"])
+    assert first.exit_code == 0 and json.loads(first.stdout)["ok"] is True
+    second = runner.invoke(app, ["hw", "check"])
+    assert second.exit_code == 0 and "devices of" in second.stdout
