@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
 
-from flamectl.config import Config, load_config
+if TYPE_CHECKING:  # pydantic and the schema load when a command reads its config, not for --help
+    from flamectl.config import Config
 
 console = Console()
 err_console = Console(stderr=True)
@@ -20,12 +23,19 @@ ConfigOpt = Annotated[
     typer.Option(
         "--config",
         "-c",
-        help="YAML config file. Default: $FLAMECTL_CONFIG, else configs/default.yaml (simulator).",
+        help="YAML config file. Default: $FLAMECTL_CONFIG, else the packaged configs/default.yaml "
+        "(simulator).",
         envvar="FLAMECTL_CONFIG",
         show_default=False,
     ),
 ]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Simulator seed (overrides sim.seed).")]
+JsonOpt = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="Print one JSON document on stdout; tables, progress and warnings to stderr."
+    ),
+]
 
 _state = {"verbosity": 0}
 
@@ -56,8 +66,31 @@ def get_config(path: Path | None, *, check_files: bool = True) -> Config:
 
     The secrets it points at are registered first thing, so no output of the command shows them.
     """
+    from flamectl.config import load_config
     from flamectl.config.credentials import register_config_secrets
 
     cfg = load_config(path, check_files=check_files)
     register_config_secrets(cfg.base.credentials_file)
     return cfg
+
+
+def json_output(enabled: bool) -> bool:
+    """Start ``--json`` mode: the human output (tables, progress) goes to stderr from here on, so
+    stdout holds only the document :func:`print_json` writes. The root command undoes it when the
+    command ends (:func:`end_json_output`)."""
+    if enabled:
+        console.file = sys.stderr
+    return enabled
+
+
+def end_json_output() -> None:
+    """Point the console back at stdout (the module-level console outlives one command)."""
+    console.file = None  # type: ignore[assignment]  # rich: None means "sys.stdout when printing"
+
+
+def print_json(document: Any) -> None:
+    """The ``--json`` document on stdout: numpy values as plain numbers, NaN/inf as null."""
+    from flamectl.io.atomic import to_jsonable
+
+    sys.stdout.write(json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n")
+    sys.stdout.flush()
