@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Group
@@ -14,8 +14,9 @@ from rich.text import Text
 
 from flamectl.cli.common import ConfigOpt, SeedOpt, console, get_config, quiet
 from flamectl.cli.trial import FlameModelName, Wind
-from flamectl.mission.plot import PlotOutcome, PlotStopped, plot_config, run_plot
-from flamectl.mission.runner import apply_overrides
+
+if TYPE_CHECKING:
+    from flamectl.mission.plot import PlotOutcome, PlotStopped
 
 
 def plot_table(result: dict[str, Any], title: str) -> Table:
@@ -125,6 +126,10 @@ def run_plot_cmd(
     --resume PLOTDIR continues a stopped plot with the first untreated weed. Ctrl-C, a fault or a
     kill closes the gas first; the plot folder stays resumable.
     """
+    # the mission (numpy, OpenCV, shapely) only when the command runs, not for --help
+    from flamectl.mission.plot import PlotStopped, plot_config, run_plot
+    from flamectl.mission.runner import apply_overrides
+
     # precedence: command-line flags > the config file > the built-in defaults
     cfg = apply_overrides(
         get_config(config),

@@ -134,5 +134,8 @@ def test_bad_files_are_one_line_errors(tmp_path: Path, text: str, where: str) ->
     run = CliRunner().invoke(
         app, ["calibrate", "import", str(path), "--out", str(tmp_path / "o.yaml")]
     )
-    assert isinstance(run.exception, CalibrationError) and run.exception.exit_code == 2
+    assert (
+        isinstance(run.exception, CalibrationError)
+        and run.exception.exit_code == CalibrationError.exit_code
+    )
     assert where in str(run.exception) and "\n" not in str(run.exception)

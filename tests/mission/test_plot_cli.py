@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from flamectl.config.loader import config_to_yaml, load_config
+from flamectl.errors import ConfigError
 from flamectl.mission.plot_log import PlotDir
 
 REPO = Path(__file__).resolve().parents[2]
@@ -69,7 +70,7 @@ def test_a_plot_polygon_that_does_not_close(tmp_path: Path) -> None:
     cfg = _config_with_plot(tmp_path, {"boundary": [[0, -1], [3, -1], [3, 1], [0, 1]]})
     res = flamectl("run-plot", "--config", str(cfg))
     _one_line_error(res, "plot.boundary", "does not close")
-    assert res.exit_code == 2
+    assert res.exit_code == ConfigError.exit_code
 
 
 def test_rows_outside_the_plot(tmp_path: Path) -> None:
@@ -82,7 +83,7 @@ def test_rows_outside_the_plot(tmp_path: Path) -> None:
     )
     res = flamectl("run-plot", "--config", str(cfg))
     _one_line_error(res, "rows[1]", "outside the plot boundary")
-    assert res.exit_code == 2
+    assert res.exit_code == ConfigError.exit_code
 
 
 def test_resume_on_a_folder_that_is_not_a_plot(tmp_path: Path) -> None:
