@@ -83,48 +83,9 @@ def plot_result(pd: PlotDir, plot: PlotConfig, stop_reason: str | None) -> dict[
             time_s += float(run[-1]["t"]) - float(run[0]["t"])
     units = _unit_events(pd.root)
     gas = sum(gas_open_s(evs) for _, evs in units)
-    # the base's path: from the start of each run through every arrival in that run's folders
-    walk = 0.0
-    run_walls = [float(r[0].get("wall", 0.0)) for r in _runs(events)]
-    last: np.ndarray | None = None
-    run_k = -1
-    for _, evs in units:
-        k = int(np.searchsorted(run_walls, float(evs[0].get("wall", 0.0)), side="right")) - 1
-        if k != run_k:
-            run_k, last = k, np.zeros(2)
-        for e in evs:
-            if e.get("event") == "base_arrived" and isinstance(e.get("pose"), dict):
-                p = np.array([float(e["pose"]["x"]), float(e["pose"]["y"])])
-                if last is not None:
-                    walk += float(np.linalg.norm(p - last))
-                last = p
-    damaged = set()
-    for e in ended.values():
-        h = e.get("hotspot_center_odom")
-        if h is None:
-            continue
-        for c in crops_map:
-            if np.hypot(h[0] - c["xy"][0], h[1] - c["xy"][1]) <= c["radius_m"]:
-                damaged.add(c["id"])
-    rows = []
-    for w in weeds_map:
-        e = ended.get(w, {})
-        if w in dwelled:
-            outcome = "treated" if e.get("outcome") == "ok" else "interrupted"
-        else:
-            outcome = e.get("outcome") or "pending"
-        rows.append(
-            {
-                "weed": w,
-                "stop": stop_of.get(w),
-                "outcome": outcome,
-                "reason": e.get("reason") if outcome not in ("treated",) else None,
-                "precision": e.get("precision"),
-                "center_offset_cm": e.get("center_offset_cm"),
-                "burn_s": e.get("burn_s"),
-                "folder": e.get("folder") or dwelled.get(w, {}).get("folder"),
-            }
-        )
+    walk = _walk_m(events, units)
+    damaged = _crops_damaged(ended, crops_map)
+    rows = [_weed_row(w, stop_of, ended, dwelled) for w in weeds_map]
     n_treated = len(dwelled)
     prec = [r["precision"] for r in rows if r["precision"] is not None]
     offs = [r["center_offset_cm"] for r in rows if r["center_offset_cm"] is not None]
@@ -147,4 +108,60 @@ def plot_result(pd: PlotDir, plot: PlotConfig, stop_reason: str | None) -> dict[
         "mean_center_offset_cm": round(float(np.mean(offs)), 3) if offs else None,
         "runs": len(_runs(events)),
         "weeds": rows,
+    }
+
+
+def _walk_m(events: list[dict[str, Any]], units: list[tuple[str, list[dict[str, Any]]]]) -> float:
+    """The base's path: from the start of each run through every arrival in that run's folders."""
+    walk = 0.0
+    run_walls = [float(r[0].get("wall", 0.0)) for r in _runs(events)]
+    last: np.ndarray | None = None
+    run_k = -1
+    for _, evs in units:
+        k = int(np.searchsorted(run_walls, float(evs[0].get("wall", 0.0)), side="right")) - 1
+        if k != run_k:
+            run_k, last = k, np.zeros(2)
+        for e in evs:
+            if e.get("event") == "base_arrived" and isinstance(e.get("pose"), dict):
+                p = np.array([float(e["pose"]["x"]), float(e["pose"]["y"])])
+                if last is not None:
+                    walk += float(np.linalg.norm(p - last))
+                last = p
+    return walk
+
+
+def _crops_damaged(ended: dict[str, dict[str, Any]], crops_map: list[dict[str, Any]]) -> set[Any]:
+    """Map crops a verified hot spot centre fell on."""
+    damaged = set()
+    for e in ended.values():
+        h = e.get("hotspot_center_odom")
+        if h is None:
+            continue
+        for c in crops_map:
+            if np.hypot(h[0] - c["xy"][0], h[1] - c["xy"][1]) <= c["radius_m"]:
+                damaged.add(c["id"])
+    return damaged
+
+
+def _weed_row(
+    w: str,
+    stop_of: dict[str, Any],
+    ended: dict[str, dict[str, Any]],
+    dwelled: dict[str, dict[str, Any]],
+) -> dict[str, Any]:
+    """One row of ``weeds``: the weed's stop, outcome and measurements."""
+    e = ended.get(w, {})
+    if w in dwelled:
+        outcome = "treated" if e.get("outcome") == "ok" else "interrupted"
+    else:
+        outcome = e.get("outcome") or "pending"
+    return {
+        "weed": w,
+        "stop": stop_of.get(w),
+        "outcome": outcome,
+        "reason": e.get("reason") if outcome not in ("treated",) else None,
+        "precision": e.get("precision"),
+        "center_offset_cm": e.get("center_offset_cm"),
+        "burn_s": e.get("burn_s"),
+        "folder": e.get("folder") or dwelled.get(w, {}).get("folder"),
     }

@@ -1,0 +1,85 @@
+"""One base stop of the plot (folder ``stop-NN``): walk there, one flame estimate (the parking
+burn, :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a sighting miss past
+``plot.resight_miss_m`` estimates again before the next weed (:mod:`.plot_weed`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from flamectl.hardware.interfaces import Pose2D
+from flamectl.mission.context import StageContext, StageError
+from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
+from flamectl.mission.plot_map import PlotMap, as_location
+from flamectl.mission.plot_plan import Stop
+from flamectl.mission.plot_run import PlotRun, dist, walk
+from flamectl.mission.plot_weed import StopFlame, treat_weed
+
+
+def treat_stop(
+    run: PlotRun, stop: Stop, pmap: PlotMap, todo: list[str], previous: FlameEstimate | None
+) -> FlameEstimate | None:
+    """The stop's weeds ``todo`` (not done yet); returns the flame estimate the next stop starts
+    from (``None`` if this stop got none)."""
+    run.pd.events.emit("stop", index=stop.index, pose=list(stop.pose), weeds=todo)
+    run.status(stop=stop.index, weed=None)
+    name = f"stop-{stop.index:02d}"
+    res = run.unit(name, lambda ctx: _estimate(run, ctx, stop, pmap, previous))
+    sf = StopFlame(res.get("_flame") if res.get("status") == "ok" else None)
+    if sf.estimate is None:
+        for w in todo:
+            run.pd.events.emit(
+                "weed_end",
+                weed=w,
+                outcome="failed",
+                reason=f"no flame estimate: {res.get('reason')}",
+            )
+        return None
+    for wid in todo:
+        if run.pd.state().done(wid):
+            continue
+        if sf.stale:
+            res = run.unit(
+                name, lambda ctx, prev=sf.estimate: _estimate(run, ctx, stop, pmap, prev, go=False)
+            )
+            if res.get("status") == "ok":
+                sf.estimate = res["_flame"]
+            sf.stale = False
+        treat_weed(run, sf, pmap, pmap.weed(wid))
+    return sf.estimate
+
+
+def _estimate(
+    run: PlotRun,
+    ctx: StageContext,
+    stop: Stop,
+    pmap: PlotMap,
+    previous: FlameEstimate | None,
+    go: bool = True,
+) -> dict[str, Any]:
+    """The stop's flame estimate: at the stop pose, else a little further along (no safe
+    parking pose with plants all round), else the ``previous`` estimate."""
+    x, y, yaw = stop.pose
+    shifts = (0.0, 0.35, -0.35) if go else (None,)
+    last: StageError | None = None
+    for ahead in shifts:
+        if ahead is not None:
+            g = Pose2D(x + ahead * np.cos(yaw), y + ahead * np.sin(yaw), yaw, "odom")
+            ctx.stage("base", f"walking to stop {stop.index}" + (" (shifted)" if ahead else ""))
+            walk(ctx, g)
+        here = ctx.robot.base.pose()
+        near = [as_location(p, 0.03) for p in pmap.plants if dist(p.xy, (here.x, here.y)) < 1.5]
+        try:
+            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, previous)
+        except StageError as err:
+            last = err
+            continue
+        run.truth_after(ctx, f"stop-{stop.index:02d}", None)
+        return {"_flame": flame}
+    if previous is None:
+        assert last is not None
+        raise last
+    # no safe parking pose near this stop: the last estimate serves (the wind changes slowly)
+    ctx.ev.emit("flame_update_skipped", reason=str(last))
+    return {"_flame": previous}

@@ -1,0 +1,149 @@
+"""One weed of the plot (folder ``weed-ID``): the approach and close-up, the aim (the map's crops
+added as neighbours so the planner turns the flame off them), the **crop keep-out**
+(:mod:`.keepout`) before the sighting burn and before the dwell, the sighting, ``dwell_start``
+logged in the plot's events, the dwell, the verification."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from flamectl.config.schema import PlotConfig
+from flamectl.mission.approach import approach
+from flamectl.mission.context import StageContext
+from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.flaming import dwell
+from flamectl.mission.flaming_plan import FlamingPlan, plan_flaming
+from flamectl.mission.keepout import Canopy, Clearance, clearance
+from flamectl.mission.localize import SceneLocation
+from flamectl.mission.plot_map import MapPlant, PlotMap, as_location
+from flamectl.mission.plot_run import TOO_CLOSE, PlotRun, TooCloseToCrop, dist
+from flamectl.mission.sighting import sight
+from flamectl.mission.survey import Target
+from flamectl.mission.verification import verify
+
+
+@dataclass
+class StopFlame:
+    """The stop's flame estimate; a weed marks it ``stale`` (a sighting miss past
+    ``plot.resight_miss_m``) so that the stop estimates again before its next weed."""
+
+    estimate: FlameEstimate | None = None
+    stale: bool = False
+
+
+def treat_weed(run: PlotRun, flame: StopFlame, pmap: PlotMap, w: MapPlant) -> None:
+    """One weed in its own unit; its outcome logged as ``weed_end`` in the plot's events."""
+    ev = run.pd.events
+    ev.emit("weed_start", weed=w.id, xy=list(w.xy))
+    run.status(weed=w.id, stage="approach", detail="")
+    res = run.unit(f"weed-{w.id}", lambda ctx: _treat(run, flame, ctx, pmap, w))
+    outcome = res.get("outcome", "failed")
+    rec = {
+        k: res.get(k)
+        for k in ("precision", "center_offset_cm", "weed_center_odom", "hotspot_center_odom")
+    }
+    ev.emit(
+        "weed_end",
+        weed=w.id,
+        outcome=outcome,
+        reason=res.get("reason"),
+        folder=res["_td"].root.name if "_td" in res else None,
+        burn_s=res.get("burn_s"),
+        **rec,
+    )
+
+
+def _treat(
+    run: PlotRun, sf: StopFlame, ctx: StageContext, pmap: PlotMap, w: MapPlant
+) -> dict[str, Any]:
+    m, plot = ctx.m, run.plot
+    flame = sf.estimate
+    assert flame is not None
+    others = [as_location(p) for p in pmap.plants if p.id != w.id and dist(p.xy, w.xy) < 1.0]
+    plant = as_location(w)
+    scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
+    cam = run.rgbd(ctx)
+    cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
+    # the map's crops as neighbours: the aim planner keeps the flame off them
+    crops_near = [
+        as_location(p, plot.crop_margin_m)
+        for p in pmap.crops
+        if dist(p.xy, tuple(cu.weed.center_odom[:2])) < 0.8
+    ]
+    cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
+    canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
+    plan = plan_flaming(ctx, cu_k, flame)
+    gap = _check(
+        ctx, plot, plan, cu.ground_z, canopies, "sighting" if m.sighting_s > 0 else "dwell"
+    )
+    if not gap.ok(plot.crop_margin_m):
+        raise TooCloseToCrop(
+            f"{TOO_CLOSE}: the flame would come {gap.gap_m * 100:.1f} cm from crop "
+            f"{gap.crop} (margin {plot.crop_margin_m * 100:.0f} cm)"
+        )
+    corrected = False
+    if m.sighting_s > 0:
+        plan2, corrected = sight(ctx, cu_k, plan)
+        sightings = ctx.ev.of("sighting")
+        miss = sightings[-1].get("miss_m") if sightings else None
+        if miss is not None and float(np.hypot(*miss)) > plot.resight_miss_m:
+            sf.stale = True  # the next weed of this stop estimates the flame again
+        if corrected:
+            gap2 = _check(ctx, plot, plan2, cu.ground_z, canopies, "dwell")
+            if gap2.ok(plot.crop_margin_m):
+                plan = plan2
+            else:
+                corrected = False  # the corrected aim would heat a crop: the first one stands
+                ctx.ev.emit("keepout_kept_first_plan", **gap2.to_record())
+    # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
+    run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
+    burned = dwell(ctx, plan)
+    out = verify(ctx, cu).to_record()
+    ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
+    ctx.stow()
+    run.truth_after(ctx, w.id, w)
+    return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
+    """Plants the close-up sees next to the weed in a row band: crops for the keep-out even
+    if the survey missed them (seen now, so free of odometry drift since the survey)."""
+    from shapely.geometry import LineString, Point
+
+    rows = [LineString(r) for r in plot.rows]
+    out = []
+    for p in cu.neighbours:
+        pt = Point(float(p.center_odom[0]), float(p.center_odom[1]))
+        if any(r.distance(pt) <= plot.row_halfwidth_m for r in rows):
+            xy = (float(p.center_odom[0]), float(p.center_odom[1]))
+            out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
+    return out
+
+
+def _check(
+    ctx: StageContext,
+    plot: PlotConfig,
+    plan: FlamingPlan,
+    ground_z: float,
+    canopies: Any,
+    burn: str,
+) -> Clearance:
+    gap = clearance(
+        plan.tube,
+        plan.R,
+        plan.aim.T_odom_nozzle,
+        ground_z,
+        canopies,
+        extension=ctx.m.flame_extension,
+    )
+    ctx.ev.emit(
+        "keepout",
+        burn=burn,
+        ok=gap.ok(plot.crop_margin_m),
+        margin_m=plot.crop_margin_m,
+        **gap.to_record(),
+    )
+    return gap
