@@ -4,6 +4,7 @@ burn, :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a s
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -40,9 +41,8 @@ def treat_stop(
         if run.pd.state().done(wid):
             continue
         if sf.stale:
-            res = run.unit(
-                name, lambda ctx, prev=sf.estimate: _estimate(run, ctx, stop, pmap, prev, go=False)
-            )
+            again = partial(_estimate, run, stop=stop, pmap=pmap, previous=sf.estimate, go=False)
+            res = run.unit(name, again)
             if res.get("status") == "ok":
                 sf.estimate = res["_flame"]
             sf.stale = False
