@@ -22,6 +22,7 @@ import yaml
 
 from flamectl.errors import CalibrationError, GeometryError
 from flamectl.geometry.camera import PinholeCamera
+from flamectl.io.yamlfile import safe_load as strict_load  # no anchors, aliases, duplicates
 
 FORMATS = ("ros", "opencv", "kalibr")
 
@@ -244,7 +245,7 @@ def detect_format(text: str) -> str:
     if text.lstrip().startswith("%YAML:") or "!!opencv-matrix" in text:
         return "opencv"
     try:
-        data = yaml.safe_load(text)
+        data = strict_load(text)
     except yaml.YAMLError:
         return "unknown"
     if isinstance(data, dict):
@@ -264,7 +265,7 @@ def import_text(
         return fmt, from_opencv(text, where, camera or "camera")
     if fmt in ("ros", "kalibr"):
         try:
-            data = yaml.safe_load(text)
+            data = strict_load(text)
         except yaml.YAMLError as err:
             msg = f"{where}: not valid YAML ({str(err).splitlines()[0]})"
             raise CalibrationError(msg) from err

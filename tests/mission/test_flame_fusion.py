@@ -31,9 +31,14 @@ WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
 @pytest.fixture
 def ctx(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> StageContext:
     robot: Any = SimpleNamespace(base=None, extrinsics={}, thermal={}, sim=None)
+    cfg = load_config(None)
+    # the fused parking-burn estimate is opt-in (mission.flame_estimate; the default is the median)
+    cfg = cfg.model_copy(
+        update={"mission": cfg.mission.model_copy(update={"flame_estimate": "fused"})}
+    )
     c = StageContext(
         robot,
-        load_config(None),
+        cfg,
         TrialDir(tmp_path / "trial-001", 1),
         torch=None,  # type: ignore[arg-type]  # the burn is replaced
         detector=SimpleNamespace(name="fake"),  # type: ignore[arg-type]

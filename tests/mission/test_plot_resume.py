@@ -92,8 +92,16 @@ def test_sigkill_anywhere_then_resume_completes_without_a_second_dwell(tmp_path:
     folder = root / first["folder"]
     _wait(p, lambda: _dwell_gas_openings(folder) >= 1)
     _kill(p)
-    gas = [e["event"] for e in _lines(folder / "events.jsonl") if e["event"].startswith("gas_")]
-    assert gas[-1] == "gas_open"  # killed mid-burn: the gas was open
+    # killed mid-burn with the gas open: the torch supervisor process closes it by itself and
+    # records that in the weed's events (it notices the mission's death within its timeout)
+    deadline = time.monotonic() + 5.0
+    while True:
+        gas = [e for e in _lines(folder / "events.jsonl") if e["event"].startswith("gas_")]
+        if gas[-1]["event"] == "gas_closed" or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert gas[-2]["event"] == "gas_open"
+    assert gas[-1]["event"] == "gas_closed" and gas[-1].get("source") == "supervisor", gas[-1]
     n_dwell = _dwell_gas_openings(folder)
     assert n_dwell == 1
 
