@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import signal
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -53,7 +52,11 @@ from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCr
 from flamectl.mission.plot_stop import treat_stop
 from flamectl.mission.plot_survey import SURVEY_STEP_M, survey_map
 from flamectl.mission.plot_truth import finish_truth
-from flamectl.mission.runner import RunInterrupted, apply_overrides
+from flamectl.mission.runner import (
+    RunInterrupted,
+    RunSignals,  # the run-level SIGINT/SIGTERM guard
+    apply_overrides,
+)
 
 __all__ = [
     "SURVEY_STEP_M",
@@ -188,27 +191,6 @@ def _open_robot(config: Config, seed: int) -> Any:
     return open_robot(config, seed=seed)
 
 
-class _Signals:
-    """SIGINT/SIGTERM between torch uses → TerminatedBySignal (each controller installs its own
-    handlers, which close the gas first, around its use)."""
-
-    def __enter__(self) -> _Signals:
-        self.previous: dict[int, Any] = {}
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self.previous[s] = signal.signal(s, self._handler)
-        return self
-
-    def _handler(self, signum: int, frame: object) -> None:
-        from flamectl.safety import TerminatedBySignal
-
-        raise TerminatedBySignal(signum)
-
-    def __exit__(self, *exc: object) -> None:
-        for s, h in self.previous.items():
-            signal.signal(s, h)
-
-
 def _run(run: PlotRun) -> PlotOutcome:
     """The whole plot: survey, plan, every stop; a fault or a signal stops it (gas closed)."""
     pd, ev = run.pd, run.pd.events
@@ -217,7 +199,7 @@ def _run(run: PlotRun) -> PlotOutcome:
     stop_reason: str | None = None
     exit_code = 3
     try:
-        with _Signals():
+        with RunSignals():
             run.start_faults()
             run.robot.base.stand()
             pmap = survey_map(run)

@@ -103,14 +103,14 @@ def trial_seed(seed: int, index: int) -> int:
     return int(seed) * 1000 + int(index)
 
 
-class _RunSignals:
+class RunSignals:
     """Run-level SIGINT/SIGTERM → KeyboardInterrupt subclass (the controller installs its own,
     which close the gas first, around each trial's torch use)."""
 
     def __init__(self) -> None:
         self.previous: dict[int, Any] = {}
 
-    def __enter__(self) -> _RunSignals:
+    def __enter__(self) -> RunSignals:
         if threading.current_thread() is threading.main_thread():
             for s in (signal.SIGINT, signal.SIGTERM):
                 self.previous[s] = signal.signal(s, self._handler)
@@ -264,7 +264,7 @@ def run_trials(
     snapshot = to_jsonable(config.model_dump(mode="json"))
     from flamectl.safety import TerminatedBySignal
 
-    with _RunSignals():
+    with RunSignals():
         for i in range(1, trials + 1):
             seed = trial_seed(config.sim.seed, i)
             clock_ref: list[Any] = [None]  # the robot's clock once it is open (events use it)

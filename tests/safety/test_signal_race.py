@@ -22,7 +22,7 @@ from safety_fakes import FakeRobot
 
 from flamectl.config.schema import SafetyConfig
 from flamectl.io.events import EventLog
-from flamectl.mission.runner import _RunSignals
+from flamectl.mission.runner import RunSignals
 from flamectl.safety.controller import TorchController
 from flamectl.safety.signals import SignalGuard, TerminatedBySignal, install_signal_handlers
 
@@ -108,7 +108,7 @@ def _child(wfd: int, seed: int) -> None:
     safety = SafetyConfig(watchdog_timeout_s=2.0, max_burn_s=60.0)
     events = EventLog(None, robot.clock.now)
     # as `flamectl run-trial` does: run-level handlers around the controller's own
-    with _RunSignals():
+    with RunSignals():
         with TorchController(robot, safety, events) as c, install_signal_handlers(c):
             c.arm(robot.arm.T)
             c.ignite()
