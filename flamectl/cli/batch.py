@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -13,8 +13,40 @@ from rich.table import Table
 
 from flamectl.cli.common import console, err_console, quiet
 from flamectl.errors import ConfigError, FlamectlError
-from flamectl.flame import FitParams
-from flamectl.flame.curves import CURVES
+
+if TYPE_CHECKING:
+    from flamectl.flame import FitParams
+
+BOTH = ("arc", "line")  # --model both: the paper's pair (Table I)
+
+
+def fit_models(choice: str) -> list[str]:
+    """The models of ``--model CHOICE`` (``both``: the paper's pair); ConfigError if unknown."""
+    from flamectl.flame.curves import CURVES
+
+    models = list(BOTH) if choice == "both" else [choice]
+    for m in models:
+        if m not in CURVES:
+            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
+            raise ConfigError(msg)
+    return models
+
+
+def check_threshold(threshold_K: float | None) -> None:
+    """ConfigError unless ``threshold_K`` is None (the session's) or a positive temperature."""
+    if threshold_K is not None and not threshold_K > 0:
+        msg = f"--threshold: expected a positive temperature in Kelvin, got {threshold_K}"
+        raise ConfigError(msg)
+
+
+def fits_path(session: Path, model: str, out: Path | None, n_models: int) -> Path:
+    """Where ``model``'s fits go: SESSION/fits-<model>.jsonl, or ``--out`` (with -<model> added
+    to its name when several models are fitted)."""
+    if out is None:
+        return session / f"fits-{model}.jsonl"
+    if n_models > 1:
+        return out.with_name(f"{out.stem}-{model}{out.suffix or '.jsonl'}")
+    return out
 
 
 def fit_batch(
@@ -31,14 +63,8 @@ def fit_batch(
     the whole batch if any session failed, naming them; every other session's files are written."""
     from flamectl.interop.batch import run_batch
 
-    models = sorted(CURVES) if choice == "both" else [choice]
-    for m in models:
-        if m not in CURVES:
-            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
-            raise ConfigError(msg)
-    if threshold_K is not None and not threshold_K > 0:
-        msg = f"--threshold: expected a positive temperature in Kelvin, got {threshold_K}"
-        raise ConfigError(msg)
+    models = fit_models(choice)
+    check_threshold(threshold_K)
     if jobs is not None and jobs < 1:
         msg = f"--jobs: expected at least 1, got {jobs}"
         raise ConfigError(msg)
@@ -47,11 +73,7 @@ def fit_batch(
         raise ConfigError(msg)
 
     def out_path(session: Path, m: str) -> Path:
-        if out is None:
-            return session / f"fits-{m}.jsonl"
-        if len(models) > 1:
-            return out.with_name(f"{out.stem}-{m}{out.suffix or '.jsonl'}")
-        return out
+        return fits_path(session, m, out, len(models))
 
     progress = Progress(
         TextColumn(f"flame-fit [bold]{choice}[/bold] × {len(sessions)} session(s)"),

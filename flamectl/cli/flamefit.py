@@ -13,6 +13,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from flamectl.cli.batch import check_threshold, fit_models, fits_path
 from flamectl.cli.common import (
     ConfigOpt,
     JsonOpt,
@@ -23,7 +24,7 @@ from flamectl.cli.common import (
     print_json,
     quiet,
 )
-from flamectl.errors import ConfigError, FitError, FlamectlError
+from flamectl.errors import ConfigError
 from flamectl.io.atomic import fsync_dir as _fsync_dir
 from flamectl.io.fits import FitsWriter
 
@@ -81,24 +82,12 @@ def _init_worker(
 
 def _fit_one(job: tuple[int, str]) -> dict[str, Any]:
     """Fit frame number ``job[0]`` with model ``job[1]`` in a (worker) process."""
+    from flamectl.interop.batch import frame_record  # the one record of every flame-fit path
+
     index, model = job
     s: Session = _worker["session"]
     frame: Frame = _worker["frames"][index]
-    rec: dict[str, Any]
-    try:
-        images = {c: frame.load_image(c) for c in frame.images if c in s.cameras}
-        res = fit_frame(
-            images, s.cameras, frame.T_cam_nozzle, _worker["threshold"], _worker["params"], model
-        )
-        rec = res.record(frame.id)
-    except FitError as err:
-        rec = {"id": frame.id, "model": model, "error": str(err)}
-    except ConfigError:
-        raise
-    except FlamectlError as err:  # an unreadable image: this frame cannot be fitted
-        rec = {"id": frame.id, "model": model, "error": str(err)}
-    rec["_wind"] = frame.wind
-    return rec
+    return frame_record(s, frame, _worker["threshold"], _worker["params"], model, fit_frame)
 
 
 def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:
@@ -313,7 +302,6 @@ def flame_fit(
     Writes one fits.jsonl record per frame (error records for frames that cannot be fitted) and
     prints mean precision / IoU per wind label in the layout of the paper's Table I.
     """
-    from flamectl.flame.curves import CURVES
     from flamectl.io.capture import Session
 
     json_output(as_json)
@@ -326,27 +314,13 @@ def flame_fit(
         return
     session = session[0]  # type: ignore[assignment]
     sess = Session.open(session)
-    choice = model or cfg_model or "arc"
-    models = ["arc", "line"] if choice == "both" else [choice]  # both: the paper's pair
-    for m in models:
-        if m not in CURVES:
-            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
-            raise ConfigError(msg)
+    models = fit_models(model or cfg_model or "arc")
     thr = threshold if threshold is not None else (cfg_threshold or sess.threshold_K)
-    if not thr > 0:
-        msg = f"--threshold: expected a positive temperature in Kelvin, got {thr}"
-        raise ConfigError(msg)
+    check_threshold(thr)
     frames = sess.frame_list()
     n = len(frames)
     workers = max(1, min(workers, os.cpu_count() or 1, max(n, 1)))
-    paths: dict[str, Path] = {}
-    for m in models:
-        if out is None:
-            paths[m] = session / f"fits-{m}.jsonl"
-        elif len(models) > 1:
-            paths[m] = out.with_name(f"{out.stem}-{m}{out.suffix or '.jsonl'}")
-        else:
-            paths[m] = out
+    paths = {m: fits_path(session, m, out, len(models)) for m in models}
     check_outputs(sess, frames, list(paths.values()))
     results: dict[str, list[dict[str, Any]]] = {}
     for m, path in paths.items():

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flamectl.errors import ConfigError, FitError, FlamectlError
+from flamectl.errors import ConfigError, FlamectlError
 from flamectl.flame import FitParams, fit_frame
-from flamectl.io.capture import Session
+from flamectl.io.capture import Frame, Session
 from flamectl.io.fits import FitsWriter
 
 CHUNK_FRAMES = 8  # a few seconds of fitting: amortises the session parse, keeps 2+ workers busy
@@ -29,7 +29,9 @@ CHUNK_FRAMES = 8  # a few seconds of fitting: amortises the session parse, keeps
 
 @dataclass(frozen=True)
 class FitJob:
-    """Frames ``start:stop`` of one session, fitted with one model."""
+    """Frames ``start:stop`` of one session, fitted with one model. ``frames`` are those frames,
+    parsed once by the caller: a worker re-parsing the whole frame list for every chunk made a
+    batch quadratic in the session length (issue 15)."""
 
     session: str
     model: str
@@ -37,6 +39,7 @@ class FitJob:
     stop: int
     threshold_K: float
     params: FitParams
+    frames: tuple[Frame, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,52 @@ class BatchResult:
     failures: list[SessionFailure] = field(default_factory=list)
 
 
+def frame_record(
+    session: Session,
+    frame: Frame,
+    threshold_K: float,
+    params: FitParams,
+    model: str,
+    fit: Callable[..., Any] | None = None,
+) -> dict[str, Any]:
+    """One frame's fits.jsonl record, as every ``flame-fit`` path writes it (with ``_wind``, the
+    frame's wind label, for Table I; not written). A frame that cannot be fitted or whose image
+    cannot be read is an error record; a ConfigError (bad parameters) is raised. ``fit``:
+    :func:`flamectl.flame.fit_frame` unless given."""
+    rec: dict[str, Any]
+    try:
+        images = {c: frame.load_image(c) for c in frame.images if c in session.cameras}
+        res = (fit or fit_frame)(
+            images, session.cameras, frame.T_cam_nozzle, threshold_K, params, model
+        )
+        rec = res.record(frame.id)
+    except ConfigError:
+        raise
+    except FlamectlError as err:  # unfittable (FitError), or an unreadable image
+        rec = {"id": frame.id, "model": model, "error": str(err)}
+    rec["_wind"] = frame.wind
+    return rec
+
+
+_SESSIONS: dict[tuple[str, int, int], Session] = {}  # a worker's open sessions
+
+
+def _open(path: str) -> Session:
+    """``Session.open``, once per worker process and session header version (a long-lived Dask
+    worker sees an edited session.yaml anew)."""
+    try:
+        st = os.stat(Path(path) / "session.yaml")
+    except OSError:
+        return Session.open(path)  # its own one-line FormatError
+    key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+    s = _SESSIONS.get(key)
+    if s is None:
+        if len(_SESSIONS) > 64:
+            _SESSIONS.clear()
+        s = _SESSIONS[key] = Session.open(path)
+    return s
+
+
 def fit_chunk(job: FitJob) -> list[dict[str, Any]]:
     """Fit one chunk in a worker; per-frame failures become error records (as flame-fit's)."""
     try:  # one BLAS thread per worker: the fit is many tiny solves
@@ -62,24 +111,11 @@ def fit_chunk(job: FitJob) -> list[dict[str, Any]]:
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
         limits = None
     try:
-        s = Session.open(job.session)
-        frames = s.frame_list()[job.start : job.stop]
-        out = []
-        for frame in frames:
-            rec: dict[str, Any]
-            try:
-                images = {c: frame.load_image(c) for c in frame.images if c in s.cameras}
-                res = fit_frame(
-                    images, s.cameras, frame.T_cam_nozzle, job.threshold_K, job.params, job.model
-                )
-                rec = res.record(frame.id)
-            except ConfigError:
-                raise
-            except (FitError, FlamectlError) as err:  # unfittable, or an unreadable image
-                rec = {"id": frame.id, "model": job.model, "error": str(err)}
-            rec["_wind"] = frame.wind
-            out.append(rec)
-        return out
+        s = _open(job.session)
+        frames = job.frames
+        if frames is None:  # a job built by hand: its slice of the frame list
+            frames = tuple(s.frame_list()[job.start : job.stop])
+        return [frame_record(s, f, job.threshold_K, job.params, job.model) for f in frames]
     finally:
         if limits is not None:
             limits.restore_original_limits()
@@ -154,7 +190,8 @@ def run_batch(
     for path in sessions:
         try:
             s = Session.open(path)
-            n = len(s.frame_list())
+            frames = s.frame_list()  # parsed once here; each job carries its frames
+            n = len(frames)
         except FlamectlError as err:
             result.failures.append(SessionFailure(str(path), None, str(err)))
             continue
@@ -165,7 +202,12 @@ def run_batch(
             n_frames[key] = n
             result.records[key] = []
             result.outputs[key] = out_path(path, m)
-            jobs_list += [FitJob(str(path), m, a, min(a + chunk, n), thr, params) for a in starts]
+            jobs_list += [
+                FitJob(
+                    str(path), m, a, min(a + chunk, n), thr, params, tuple(frames[a : a + chunk])
+                )
+                for a in starts
+            ]
     if on_total is not None:
         on_total(sum(j.stop - j.start for j in jobs_list))
     if not jobs_list:
