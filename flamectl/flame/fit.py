@@ -42,7 +42,7 @@ from flamectl.flame.outline import render_views
 from flamectl.flame.params import FitParams
 from flamectl.flame.problem import SearchProblem
 from flamectl.flame.raster import view_raster
-from flamectl.flame.search import batched_compass_search, batched_simplex_search
+from flamectl.flame.search import Subspace, batched_compass_search, batched_simplex_search
 from flamectl.flame.silhouette import ViewObservation, observe
 from flamectl.flame.spread import tip_spread
 from flamectl.flame.surface import Polyline, width_samples
@@ -244,20 +244,17 @@ def fit_views(
     mins1 = np.array([0.4, 0.4, params.tol_m, 0.05, 0.1])
     slope = prob.u_knots - 0.5
     best_f, best_x = cands[0]
+    M1 = np.zeros((3 + K, 5))  # x = (y[:3], base widths + y[3] + y[4]·slope)
+    M1[:3, :3] = np.eye(3)
+    M1[3:, 3] = 1.0
+    M1[3:, 4] = slope
     for f0, x0 in cands[:2]:
-
-        def f1(y: Array, base: Array = x0) -> float:
-            return prob(np.concatenate([y[:3], base[3:] + y[3] + y[4] * slope]))
-
-        def fb1(Y: Array, base: Array = x0) -> Array:
-            W = base[3:] + Y[:, 3:4] + Y[:, 4:5] * slope
-            return prob.batch(np.hstack([Y[:, :3], W]))
-
+        sub1 = Subspace(prob, np.concatenate([np.zeros(3), x0[3:]]), M1)
         y, fy, _ = batched_simplex_search(
-            f1, np.concatenate([x0[:3], [0.0, 0.0]]), f0, steps1, mins1, budget1 // 2, fb1
+            sub1, np.concatenate([x0[:3], [0.0, 0.0]]), f0, steps1, mins1, budget1 // 2, sub1.batch
         )
         if fy > best_f:
-            best_f, best_x = fy, np.concatenate([y[:3], x0[3:] + y[3] + y[4] * slope])
+            best_f, best_x = fy, sub1.x(y)
 
     lap("stage1")
 
@@ -276,12 +273,12 @@ def fit_views(
         data_gp = fitted if isinstance(fitted, GPWidth) else None
         best_f, best_x = f_gp, x_gp
         base = best_x.copy()
-
-        def fb2(Y: Array, base: Array = base) -> Array:
-            return prob.batch(np.hstack([Y[:, :3], base[3:] + Y[:, 3:4]]))
-
+        M2 = np.zeros((3 + K, 4))  # x = (y[:3], base widths + y[3])
+        M2[:3, :3] = np.eye(3)
+        M2[3:, 3] = 1.0
+        sub2 = Subspace(prob, np.concatenate([np.zeros(3), base[3:]]), M2)
         y, fy, _ = batched_compass_search(
-            fb2,
+            sub2.batch,
             np.concatenate([base[:3], [0.0]]),
             best_f,
             np.array([1.5, 1.5, 0.03, 0.1]),
@@ -289,7 +286,7 @@ def fit_views(
             params.max_evals // (3 * params.n_alternations),
         )
         if fy > best_f:
-            best_f, best_x = fy, np.concatenate([y[:3], base[3:] + y[3]])
+            best_f, best_x = fy, sub2.x(y)
 
     lap("widths")
 

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.errors import GeometryError
+from flamectl.flame import search_jit
 from flamectl.flame.curves import CenterCurve, CurveFamily
 from flamectl.flame.objective import Objective
 from flamectl.flame.outline import render_views
@@ -134,6 +135,9 @@ class SearchProblem:
         if self._score_tubes is None or fast is None:
             return np.array([self(x) for x in X])
         self.n_evals += K
+        got = search_jit.score(self, X)  # tip, points, radii and score in one compiled call
+        if got is not None:
+            return got
         out = np.full(K, -1.0)
         good = X[:, 2] > 0.01
         cx, fx, cy, fy = self._side_k

@@ -1,5 +1,10 @@
 """Derivative-free searches of the fit (maximisation): Nelder–Mead and compass search, with the
-moves known in advance scored as one batch (the compiled scorer's fast path)."""
+moves known in advance scored as one batch (the compiled scorer's fast path).
+
+When the objective is a :class:`.problem.SearchProblem`'s ``batch`` (or a :class:`Subspace` of
+one) with a compiled path, the whole search runs in compiled code (:mod:`.search_jit`: the same
+steps, no Python between evaluations); otherwise the loops below run it.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,55 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import search_jit
+from flamectl.flame.problem import SearchProblem
+
 Array = NDArray[np.float64]
+
+
+class Subspace:
+    """A search over ``y`` of the problem's vectors ``x = off + M y`` (``off`` (D,), ``M``
+    (D, n)): e.g. the tip with a width profile's level and slope. The sum is accumulated column
+    by column (``off + y₀M₀ + y₁M₁ + …``), as the compiled kernels do, so both build the same x."""
+
+    def __init__(self, prob: SearchProblem, off: Array, M: Array) -> None:
+        self.prob = prob
+        self.off = np.ascontiguousarray(off, dtype=np.float64)
+        self.M = np.ascontiguousarray(M, dtype=np.float64)
+
+    def xs(self, Y: Array) -> Array:
+        """The problem's vectors (K, D) of ``Y`` (K, n)."""
+        Y = np.atleast_2d(Y)
+        X = np.repeat(self.off[None], Y.shape[0], axis=0)
+        for j in range(Y.shape[1]):
+            X += Y[:, j : j + 1] * self.M[:, j]
+        return X
+
+    def x(self, y: Array) -> Array:
+        out: Array = self.xs(y[None])[0]
+        return out
+
+    def __call__(self, y: Array) -> float:
+        return float(self.prob.batch(self.xs(y[None]))[0])
+
+    def batch(self, Y: Array) -> Array:
+        return self.prob.batch(self.xs(Y))
+
+
+def _compiled(
+    f: Callable[..., object], fb: Callable[..., object], n: int
+) -> tuple[SearchProblem, Array, Array] | None:
+    """(problem, off, M) if ``fb`` (and ``f``) score a SearchProblem's vectors through its
+    ``batch``, directly (the identity map on ``n`` variables) or through a :class:`Subspace`."""
+    owner = getattr(fb, "__self__", None)
+    func = getattr(fb, "__func__", None)
+    if f is not owner and f is not fb:
+        return None
+    if isinstance(owner, Subspace) and func is Subspace.batch:
+        return owner.prob, owner.off, owner.M
+    if isinstance(owner, SearchProblem) and func is SearchProblem.batch:
+        return owner, np.zeros(n), np.eye(n)
+    return None
 
 
 def batched_simplex_search(
@@ -24,6 +77,11 @@ def batched_simplex_search(
     ``x0 + steps·e_i``, stopping when the simplex is smaller than ``min_steps`` in every
     coordinate or after ``budget`` evaluations; ``f0`` must be ``f(x0)``. The initial simplex and
     shrink steps are scored as one batch by ``fb`` (K, n) → (K,); single moves use ``f``."""
+    comp = _compiled(f, fb, x0.size)
+    if comp is not None:
+        got = search_jit.simplex(*comp, x0, f0, steps, min_steps, budget)
+        if got is not None:
+            return got
     n = x0.size
     if n > 4:
         chi, psi, sigma = 1 + 2 / n, 0.75 - 1 / (2 * n), 1 - 1 / n
@@ -97,6 +155,11 @@ def batched_compass_search(
     round's displacement repeated, which follows valleys diagonal to the axes); the best gain is
     taken, then the sum of all gaining coordinate moves is tried. A round without gain halves the
     steps. Stops when every step is below ``min_steps`` or after ``budget`` evaluations."""
+    comp = _compiled(fb, fb, x0.size)
+    if comp is not None:
+        got = search_jit.compass(*comp, x0, f0, steps, min_steps, budget)
+        if got is not None:
+            return got
     x, fx = x0.copy(), f0
     st = steps.astype(np.float64).copy()
     used = 0

@@ -500,6 +500,318 @@ def _sum_iou(sums: Array, n_obs: Array) -> Array:
     return out
 
 
+# --- the search of one frame, compiled (flame/search_jit.py builds the problem tuple ``P``) ---
+#
+# ``P`` = (prm, R_H_side, o_H_side, u, A, family, Rs, ts, f, c, heights, widths, flat_base,
+# stride, t_obs, t_val, n_obs, cos_phi, sin_phi); ``prm`` = (cx, fx, cy, fy) of the side camera,
+# then min/max radius and min/max length (m). ``family``: 0 arc, 1 line (curves.py).
+_MIN_NORM = 1e-6  # curves._MIN_NORM
+
+
+@_jit
+def _tube_of(x: Array, P: Any, pts: Array, rad: Array) -> bool:
+    """The tube of search vector ``x`` (D,) into ``pts`` (N, 3) and ``rad`` (N,), as
+    :meth:`.problem.SearchProblem.batch` builds it (tip on the side view's pixel ray, the
+    family's points, GP-operator radii); False if infeasible (too short or long, non-finite)."""
+    prm, R, o, u, A, family = P[0], P[1], P[2], P[3], P[4], P[5]
+    if not x[2] > 0.01:
+        return False
+    v0 = (x[0] - prm[0]) / prm[1]
+    v1 = (x[1] - prm[2]) / prm[3]
+    d0 = v0 * R[0, 0] + v1 * R[0, 1] + R[0, 2]
+    d1 = v0 * R[1, 0] + v1 * R[1, 1] + R[1, 2]
+    d2 = v0 * R[2, 0] + v1 * R[2, 1] + R[2, 2]
+    sc = x[2] / math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    tx = d0 * sc + o[0]
+    ty = d1 * sc + o[1]
+    tz = d2 * sc + o[2]
+    N = u.size
+    if family == 0:  # ArcFamily.points_from_tips
+        tz = max(tz, _MIN_NORM)
+        rho = math.hypot(tx, ty)
+        n = math.sqrt(rho * rho + tz * tz)
+        ha = math.asin(min(rho / n, 1.0))
+        if ha > 1e-9:
+            length = n * ha / math.sin(ha)
+            Rr = 0.5 * length / ha
+            ex = tx / rho
+            ey = ty / rho
+            for j in range(N):
+                sh = math.sin(ha * u[j])
+                h = (2.0 * Rr) * sh * sh
+                pts[j, 0] = h * ex
+                pts[j, 1] = h * ey
+                pts[j, 2] = Rr * math.sin((2.0 * ha) * u[j])
+        else:
+            length = n
+            for j in range(N):
+                pts[j, 0] = 0.0
+                pts[j, 1] = 0.0
+                pts[j, 2] = length * u[j]
+    else:  # LineFamily.points_from_tips
+        if math.sqrt(tx * tx + ty * ty + tz * tz) < 2 * _MIN_NORM:
+            tx, ty, tz = 0.0, 0.0, 2 * _MIN_NORM
+        length = math.sqrt(tx * tx + ty * ty + tz * tz)
+        for j in range(N):
+            pts[j, 0] = u[j] * tx
+            pts[j, 1] = u[j] * ty
+            pts[j, 2] = u[j] * tz
+    if not (length >= prm[6] and length <= prm[7]):
+        return False
+    for j in range(N):
+        for i in range(3):
+            if not math.isfinite(pts[j, i]):
+                return False
+    D = x.size
+    nk = D - 3
+    w = np.empty(nk)
+    m = 0.0
+    for i in range(nk):
+        if not math.isfinite(x[3 + i]):
+            return False
+        w[i] = math.exp(x[3 + i])
+        m += w[i]
+    m /= nk
+    for j in range(N):
+        acc = 0.0
+        for i in range(nk):
+            acc += A[j, i] * (w[i] - m)
+        r = acc + m
+        rad[j] = min(max(r, prm[4]), prm[5]) if math.isfinite(r) else r  # NaN stays (−1)
+    return True
+
+
+@_jit
+def score_x(X: Array, P: Any) -> Array:
+    """Scores (K,) of the search vectors ``X`` (K, D): what ``SearchProblem.batch`` returns
+    (−1 for an infeasible candidate)."""
+    K = X.shape[0]
+    N = P[3].size
+    out = np.full(K, -1.0)
+    C = np.empty((K, N, 3))
+    Rr = np.empty((K, N))
+    sel = np.empty(K, dtype=np.int64)
+    g = 0
+    for k in range(K):
+        if _tube_of(X[k], P, C[g], Rr[g]):
+            sel[g] = k
+            g += 1
+    if g == 0:
+        return out
+    s = tube_sums(
+        C[:g],
+        Rr[:g],
+        P[6],
+        P[7],
+        P[8],
+        P[9],
+        P[10],
+        P[11],
+        P[12],
+        P[13],
+        P[14],
+        P[15],
+        P[17],
+        P[18],
+        np.zeros(0, dtype=np.uint8),
+    )
+    sc = _sum_iou(s, P[16])
+    for i in range(g):
+        out[sel[i]] = sc[i]
+    return out
+
+
+@_jit
+def _score_y(Y: Array, off: Array, M: Array, P: Any) -> Array:
+    """:func:`score_x` of ``x = off + M y`` for the rows of ``Y`` (K, n); the sum is accumulated
+    in column order, as :class:`.search.Subspace` does, so both give the same x bit for bit."""
+    K = Y.shape[0]
+    D = off.size
+    X = np.empty((K, D))
+    for k in range(K):
+        for i in range(D):
+            acc = off[i]
+            for j in range(Y.shape[1]):
+                acc += Y[k, j] * M[i, j]
+            X[k, i] = acc
+    return score_x(X, P)
+
+
+@_jit
+def simplex(
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+    off: Array,
+    M: Array,
+    P: Any,
+) -> tuple[Array, float, int]:
+    """:func:`.search.batched_simplex_search` over ``y ↦ score_x(off + M y)``, step for step."""
+    n = x0.size
+    if n > 4:
+        chi, psi, sigma = 1 + 2 / n, 0.75 - 1 / (2 * n), 1 - 1 / n
+    else:
+        chi, psi, sigma = 2.0, 0.5, 0.5
+    xatol = np.inf
+    for i in range(n):
+        xatol = min(xatol, min_steps[i] / max(steps[i], 1e-300))
+    sim = np.zeros((n + 1, n))
+    for i in range(n):
+        sim[i + 1, i] = 1.0
+    used = n
+    fs = np.empty(n + 1)
+    fs[0] = -f0
+    Y = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Y[i, j] = x0[j] + sim[i + 1, j] * steps[j]
+    fs[1:] = -_score_y(Y, off, M, P)
+    y1 = np.empty((1, n))
+    xbar = np.empty(n)
+    while used + 1 < budget:
+        order = np.argsort(fs, kind="mergesort")  # stable, as search.py's
+        sim = sim[order]
+        fs = fs[order]
+        spread = 0.0
+        for i in range(1, n + 1):
+            for j in range(n):
+                spread = max(spread, abs(sim[i, j] - sim[0, j]))
+        fspread = 0.0
+        for i in range(1, n + 1):
+            fspread = max(fspread, abs(fs[0] - fs[i]))
+        if spread <= xatol and fspread <= 1e-4:
+            break
+        for j in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += sim[i, j]
+            xbar[j] = acc / n
+        last = sim[n].copy()
+        xr = 2 * xbar - last
+        for j in range(n):
+            y1[0, j] = x0[j] + xr[j] * steps[j]
+        fr = -_score_y(y1, off, M, P)[0]
+        used += 1
+        shrink = False
+        if fr < fs[0]:
+            xe = (1 + chi) * xbar - chi * last
+            for j in range(n):
+                y1[0, j] = x0[j] + xe[j] * steps[j]
+            fe = -_score_y(y1, off, M, P)[0]
+            used += 1
+            if fe < fr:
+                sim[n], fs[n] = xe, fe
+            else:
+                sim[n], fs[n] = xr, fr
+        elif fr < fs[n - 1]:
+            sim[n], fs[n] = xr, fr
+        elif fr < fs[n]:
+            xc = (1 + psi) * xbar - psi * last
+            for j in range(n):
+                y1[0, j] = x0[j] + xc[j] * steps[j]
+            fc = -_score_y(y1, off, M, P)[0]
+            used += 1
+            if fc <= fr:
+                sim[n], fs[n] = xc, fc
+            else:
+                shrink = True
+        else:
+            xcc = (1 - psi) * xbar + psi * last
+            for j in range(n):
+                y1[0, j] = x0[j] + xcc[j] * steps[j]
+            fcc = -_score_y(y1, off, M, P)[0]
+            used += 1
+            if fcc < fs[n]:
+                sim[n], fs[n] = xcc, fcc
+            else:
+                shrink = True
+        if shrink:
+            for i in range(1, n + 1):
+                for j in range(n):
+                    sim[i, j] = sim[0, j] + sigma * (sim[i, j] - sim[0, j])
+                    Y[i - 1, j] = x0[j] + sim[i, j] * steps[j]
+            fs[1:] = -_score_y(Y, off, M, P)
+            used += n
+    k = int(np.argmin(fs))
+    if -fs[k] > f0:
+        return x0 + sim[k] * steps, float(-fs[k]), used
+    return x0.copy(), f0, used
+
+
+@_jit
+def compass(
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+    off: Array,
+    M: Array,
+    P: Any,
+) -> tuple[Array, float, int]:
+    """:func:`.search.batched_compass_search` over ``y ↦ score_x(off + M y)``, step for step."""
+    x = x0.copy()
+    fx = f0
+    st = steps.copy()
+    used = 0
+    n = x.size
+    disp = np.zeros(n)
+    act = np.empty(n, dtype=np.int64)
+    gain = np.empty(n)
+    y1 = np.empty((1, n))
+    while used < budget:
+        m = 0
+        for i in range(n):
+            if st[i] >= min_steps[i]:
+                act[m] = i
+                m += 1
+        if m == 0:
+            break
+        pattern = False
+        for i in range(n):
+            if disp[i] != 0.0:
+                pattern = True
+        rows = 2 * m + (1 if pattern else 0)
+        Y = np.empty((rows, n))
+        for r in range(rows):
+            Y[r] = x
+        for i in range(m):
+            Y[i, act[i]] += st[act[i]]
+            Y[m + i, act[i]] -= st[act[i]]
+        if pattern:
+            Y[rows - 1] += disp
+        fy = _score_y(Y, off, M, P)
+        used += rows
+        k = int(np.argmax(fy))
+        if fy[k] <= fx + 1e-12:
+            st *= 0.5
+            disp[:] = 0.0
+            continue
+        gain[:] = 0.0
+        n_better = 0
+        for i in range(m):
+            up = fy[i]
+            dn = fy[m + i]
+            if max(up, dn) > fx + 1e-12:
+                n_better += 1
+                gain[act[i]] = st[act[i]] if up >= dn else -st[act[i]]
+        base = x
+        x = Y[k].copy()
+        fx = float(fy[k])
+        if k < 2 * m and n_better > 1 and used < budget:
+            for j in range(n):
+                y1[0, j] = base[j] + gain[j]
+            fg = float(_score_y(y1, off, M, P)[0])
+            used += 1
+            if fg > fx:
+                x = y1[0].copy()
+                fx = fg
+        disp = x - base
+    return x, fx, used
+
+
 _NO_FILL = np.zeros(0, dtype=np.uint8)
 
 

@@ -1,0 +1,131 @@
+"""The search of one frame in compiled code: a :class:`.problem.SearchProblem` as the tuple the
+kernels of :mod:`.tube_jit` take (:func:`context`), and the compiled counterparts of
+:mod:`.search`'s loops.
+
+Each search stage of :func:`.fit.fit_views` (starts, stage 1, the width alternation, stage 2, the
+polish at output fidelity) is then one call into compiled code: candidate vectors → tip on the
+side view's pixel ray → the family's centre points → radii through the GP knot operator → the
+compiled scorer, with no Python between evaluations. Only families with a compiled points kernel
+(``arc``, ``line``) and the ``iou`` objective take this path; anything else, or
+``FLAMECTL_NO_JIT=1``, runs the same algorithm in Python (:mod:`.search`), which gives the same
+candidates up to float rounding of the tip and radii (numpy's BLAS vs. a sequential sum).
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.flame import tube_jit
+from flamectl.flame.objective import SumIoU
+
+Array = NDArray[np.float64]
+
+FAMILIES = {"arc": 0, "line": 1}  # the families tube_jit._tube_of knows
+
+# per problem: (u, A, viewset) the tuple was built from, and the tuple
+_CONTEXTS: weakref.WeakKeyDictionary[Any, tuple[tuple[Any, Any, Any], tuple[Any, ...]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def context(prob: Any) -> tuple[Any, ...] | None:
+    """The compiled kernels' problem tuple of ``prob`` (a SearchProblem) at its current
+    fidelity, or None if it has no compiled path (another family or objective, no numba)."""
+    hit = _CONTEXTS.get(prob)
+    key = (prob.u, prob.A, prob.viewset)
+    if hit is not None and all(a is b for a, b in zip(hit[0], key, strict=True)):
+        return hit[1]
+    code = FAMILIES.get(getattr(prob.family, "name", ""))
+    obj = prob.objective
+    if code is None or type(obj) is not SumIoU or not tube_jit.available():
+        return None
+    f64, i64 = np.float64, np.int64
+    vs = prob.viewset
+    p = prob.params
+    cx, fx, cy, fy = prob._side_k
+    tables = obj._table(vs)
+    P = (
+        np.array([cx, fx, cy, fy, p.min_radius_m, p.max_radius_m, p.min_length_m, p.max_length_m]),
+        np.ascontiguousarray(prob._R_H_side, dtype=f64),
+        np.ascontiguousarray(prob._o_side, dtype=f64),
+        np.ascontiguousarray(prob.u, dtype=f64),
+        np.ascontiguousarray(prob.A, dtype=f64),
+        code,
+        np.ascontiguousarray(vs.Rs, dtype=f64),
+        np.ascontiguousarray(vs.ts, dtype=f64),
+        np.ascontiguousarray(vs.f, dtype=f64),
+        np.ascontiguousarray(vs.c, dtype=f64),
+        np.ascontiguousarray(vs.heights, dtype=i64),
+        np.ascontiguousarray(vs.widths, dtype=i64),
+        np.ascontiguousarray(vs.flat_base, dtype=i64),
+        int(vs.stride),
+        np.ascontiguousarray(tables[0], dtype=f64),
+        np.ascontiguousarray(tables[1], dtype=f64),
+        np.ascontiguousarray(obj._n_obs, dtype=f64),
+        tube_jit._COS,
+        tube_jit._SIN,
+    )
+    _CONTEXTS[prob] = (key, P)
+    return P
+
+
+def score(prob: Any, X: Array) -> Array | None:
+    """``prob.batch(X)`` compiled (the caller counts the evaluations), or None (no compiled path)."""
+    P = context(prob)
+    if P is None:
+        return None
+    out: Array = tube_jit.score_x(np.ascontiguousarray(X, dtype=np.float64), P)
+    return out
+
+
+def _args(x0: Array, steps: Array, min_steps: Array) -> tuple[Array, Array, Array]:
+    f64 = np.float64
+    return (
+        np.ascontiguousarray(x0, dtype=f64),
+        np.ascontiguousarray(steps, dtype=f64),
+        np.ascontiguousarray(min_steps, dtype=f64),
+    )
+
+
+def simplex(
+    prob: Any,
+    off: Array,
+    M: Array,
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+) -> tuple[Array, float, int] | None:
+    """:func:`.search.batched_simplex_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
+    P = context(prob)
+    if P is None:
+        return None
+    x0c, st, mn = _args(x0, steps, min_steps)
+    x, f, used = tube_jit.simplex(x0c, float(f0), st, mn, int(budget), off, M, P)
+    prob.n_evals += int(used)
+    return x, float(f), int(used)
+
+
+def compass(
+    prob: Any,
+    off: Array,
+    M: Array,
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+) -> tuple[Array, float, int] | None:
+    """:func:`.search.batched_compass_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
+    P = context(prob)
+    if P is None:
+        return None
+    x0c, st, mn = _args(x0, steps, min_steps)
+    x, f, used = tube_jit.compass(x0c, float(f0), st, mn, int(budget), off, M, P)
+    prob.n_evals += int(used)
+    return x, float(f), int(used)
