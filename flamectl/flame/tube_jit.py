@@ -127,6 +127,33 @@ def warm_up() -> float:
             np.zeros(110, dtype=np.uint8),
         )
         _sum_iou(sums, np.ones(1))
+        # the compiled search, with the argument types flame/search_jit.py passes
+        u = np.linspace(0.0, 1.0, 3)
+        P = (
+            np.array([5.0, 100.0, 5.0, 100.0, 0.002, 0.15, 0.03, 1.5]),
+            np.eye(3),
+            np.array([0.0, 0.0, -0.5]),
+            u,
+            np.full((3, 2), 0.5),
+            0,
+            Rs,
+            ts,
+            f2,
+            f2 / 20,
+            one,
+            one,
+            base,
+            11,
+            tab[0],
+            tab[1],
+            np.ones(1),
+            _COS,
+            _SIN,
+        )
+        x = np.array([5.0, 5.0, 0.6, -4.0, -4.0])
+        score_x(x[None], P)
+        for kernel in (simplex, compass):
+            kernel(x, 0.0, np.ones(5), np.ones(5), 3, np.zeros(5), np.eye(5), P)
     return time.perf_counter() - t0
 
 

@@ -6,18 +6,35 @@ See ``shared/spec/capture-format.md``. Records are appended and fsync'd one by o
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from flamectl.errors import FormatError
-from flamectl.io.atomic import JsonlAppender, read_jsonl
+from flamectl.io.atomic import JsonlAppender, read_jsonl, to_jsonable
 
 log = logging.getLogger(__name__)
 
-FitsWriter = JsonlAppender
+
+class FitsWriter(JsonlAppender):
+    """:class:`JsonlAppender` for fit records: a record that is plain JSON already (lists of
+    Python floats, as :meth:`.FitResult.record` builds it) is dumped as it is — the same line
+    ``to_jsonable`` would give, without walking its ~200 numbers in Python; anything else
+    (numpy values, NaN) takes the general path."""
+
+    def append(self, record: dict[str, Any]) -> None:
+        try:
+            line = json.dumps(record, separators=(", ", ": "), allow_nan=False)
+        except (TypeError, ValueError):  # numpy types, non-str keys, NaN/inf: convert first
+            line = json.dumps(to_jsonable(record), separators=(", ", ": "))
+        self._fh.write((line + "\n").encode("utf-8"))
+        self._fh.flush()
+        if self._fsync:
+            os.fsync(self._fh.fileno())
 
 
 def read_fits(path: Path | str) -> dict[str, dict[str, Any]]:

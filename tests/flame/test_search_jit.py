@@ -143,3 +143,18 @@ def test_search_runs_compiled_code() -> None:
         assert type(getattr(tube_jit, name)).__module__.startswith("numba"), name
     # a family without a compiled points kernel takes the Python search
     assert search_jit.context(_problem("clothoid", 3)) is None
+
+
+def test_warm_up_covers_the_compiled_search() -> None:
+    """After warm_up (run before the torch is lit) a fit compiles nothing: each kernel has the
+    one signature the fit calls it with (a new one would compile for seconds, GIL held)."""
+    sf = synth_flame(np.array([0.0, 0.03, 0.16]), np.array([0.008, 0.014, 0.018, 0.02, 0.016]))
+    tube_jit.warm_up()
+    names = ("score_x", "simplex", "compass", "tube_sums", "_sum_iou")
+    before = {n: list(getattr(tube_jit, n).signatures) for n in names}
+    assert all(len(v) == 1 for v in before.values()), before
+    from flamectl.flame import fit_frame
+
+    for model in ("arc", "line"):
+        fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams(), model)
+    assert {n: list(getattr(tube_jit, n).signatures) for n in names} == before
