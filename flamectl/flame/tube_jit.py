@@ -195,6 +195,67 @@ def _hull(px: Array, py: Array, n: int, hx: Array, hy: Array, idx: NDArray[np.in
 
 
 @_jit
+def _chain(sx: Array, sy: Array, n: int, hx: Array, hy: Array) -> int:
+    """:func:`_hull` of ``n`` points already sorted by (x, y): the same chain, vertex for vertex."""
+    m = 0
+    for t in range(n):  # lower chain
+        m = _push(hx, hy, m, 2, sx[t], sy[t])
+    lo = m + 1
+    for t in range(n - 2, -1, -1):  # upper chain
+        m = _push(hx, hy, m, lo, sx[t], sy[t])
+    return m - 1 if m > 1 else m
+
+
+@_jit
+def _sort_xy(px: Array, py: Array, sx: Array, sy: Array) -> None:
+    """``px, py`` sorted by (x, y) into ``sx, sy`` (insertion sort: 12 points, nearly cyclic)."""
+    n = px.size
+    for i in range(n):
+        x = px[i]
+        y = py[i]
+        j = i
+        while j > 0 and (sx[j - 1] > x or (sx[j - 1] == x and sy[j - 1] > y)):
+            sx[j] = sx[j - 1]
+            sy[j] = sy[j - 1]
+            j -= 1
+        sx[j] = x
+        sy[j] = y
+
+
+@_jit
+def _merge_xy(ax: Array, ay: Array, bx: Array, by: Array, sx: Array, sy: Array) -> int:
+    """The (x, y)-sorted ``a`` and ``b`` merged into ``sx, sy``; returns the count. The merged
+    sequence is the one sorting their union gives (equal keys are equal points), so
+    :func:`_chain` on it equals :func:`_hull` on the union."""
+    na = ax.size
+    nb = bx.size
+    i = 0
+    j = 0
+    t = 0
+    while i < na and j < nb:
+        if bx[j] < ax[i] or (bx[j] == ax[i] and by[j] < ay[i]):
+            sx[t] = bx[j]
+            sy[t] = by[j]
+            j += 1
+        else:
+            sx[t] = ax[i]
+            sy[t] = ay[i]
+            i += 1
+        t += 1
+    while i < na:
+        sx[t] = ax[i]
+        sy[t] = ay[i]
+        i += 1
+        t += 1
+    while j < nb:
+        sx[t] = bx[j]
+        sy[t] = by[j]
+        j += 1
+        t += 1
+    return t
+
+
+@_jit
 def _scan(
     hx: Array,
     hy: Array,
@@ -348,6 +409,8 @@ def tube_sums(
     rng = np.zeros(2, dtype=np.int64)
     ox = np.empty((N, _M))  # ball outlines in raster coordinates
     oy = np.empty((N, _M))
+    sox = np.empty((N, _M))  # the same, sorted by (x, y): each ball serves two pieces
+    soy = np.empty((N, _M))
     px = np.empty(3 * _M)
     py = np.empty(3 * _M)
     hx = np.empty(6 * _M + 2)  # a monotone chain holds < 2n points even for degenerate input
@@ -445,6 +508,8 @@ def tube_sums(
                     z = max(rz, _MIN_RAY_Z)
                     ox[i, q] = min(max((fx * rx + cx * rz) / z, -_CLIP), _CLIP)
                     oy[i, q] = min(max((fy * ry + cy * rz) / z, -_CLIP), _CLIP)
+                if i >= 1:
+                    _sort_xy(ox[i], oy[i], sox[i], soy[i])
             if bad:  # a centre at a camera centre, or non-finite poses
                 out[k, :, :] = -1.0
                 break
@@ -493,12 +558,8 @@ def tube_sums(
                     m = _hull(px, py, n, hx, hy, idx)
                     _scan(hx, hy, m, H, W, row_lo, row_hi, cnt, span_s, span_e, rng)
                 for i in range(1, N - 1):
-                    for q in range(_M):
-                        px[q] = ox[i, q]
-                        py[q] = oy[i, q]
-                        px[_M + q] = ox[i + 1, q]
-                        py[_M + q] = oy[i + 1, q]
-                    m = _hull(px, py, 2 * _M, hx, hy, idx)
+                    n2 = _merge_xy(sox[i], soy[i], sox[i + 1], soy[i + 1], px, py)
+                    m = _chain(px, py, n2, hx, hy)
                     _scan(hx, hy, m, H, W, row_lo, row_hi, cnt, span_s, span_e, rng)
                 inter, rend = _union_sum(
                     cnt, span_s, span_e, rng[0], rng[1], base, stride, t_obs, t_val, fill

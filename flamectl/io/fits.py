@@ -1,7 +1,8 @@
 """flame-fit output (``fits.jsonl``): one JSON object per input frame, same ``id``.
 
-See ``shared/spec/capture-format.md``. Records are appended and fsync'd one by one
-(:class:`flamectl.io.atomic.JsonlAppender`), so an interrupted run keeps every fit made so far.
+See ``shared/spec/capture-format.md``. Records are appended one by one and each is flushed to the
+OS at once (:class:`FitsWriter`), so an interrupted, killed or crashed run keeps every fit made
+so far; they reach the disk by an fsync at most :data:`FSYNC_INTERVAL_S` apart and at close.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +22,25 @@ from flamectl.io.atomic import JsonlAppender, read_jsonl, to_jsonable
 log = logging.getLogger(__name__)
 
 
+FSYNC_INTERVAL_S = 0.25  # fits are derived data: a power cut may cost this much of them, no more
+
+
 class FitsWriter(JsonlAppender):
-    """:class:`JsonlAppender` for fit records: a record that is plain JSON already (lists of
-    Python floats, as :meth:`.FitResult.record` builds it) is dumped as it is — the same line
-    ``to_jsonable`` would give, without walking its ~200 numbers in Python; anything else
-    (numpy values, NaN) takes the general path."""
+    """:class:`JsonlAppender` for fit records, at a frame rate of 150/s.
+
+    Every record is written and flushed to the OS at once (a killed or crashed process loses
+    none), but fsync'd at most every :data:`FSYNC_INTERVAL_S` and at :meth:`close` — an fsync per
+    record took ~0.8 ms of wall time here, more than a tenth of a frame's budget; a fits file is
+    re-computable from its session, which stays fsync'd frame by frame. ``close`` fsyncs before
+    the caller renames the ``.partial`` file over the result, so the rename never outruns the
+    data. A record that is plain JSON already (lists of Python floats, as
+    :meth:`.FitResult.record` builds it) is dumped as it is — the line ``to_jsonable`` would give,
+    without walking its ~200 numbers in Python; anything else (numpy values, NaN) is converted."""
+
+    def __init__(self, path: Path, *, fsync: bool = True) -> None:
+        super().__init__(path, fsync=fsync)
+        self._synced_at = time.monotonic()
+        self._dirty = False
 
     def append(self, record: dict[str, Any]) -> None:
         try:
@@ -33,8 +49,20 @@ class FitsWriter(JsonlAppender):
             line = json.dumps(to_jsonable(record), separators=(", ", ": "))
         self._fh.write((line + "\n").encode("utf-8"))
         self._fh.flush()
-        if self._fsync:
-            os.fsync(self._fh.fileno())
+        self._dirty = True
+        if self._fsync and time.monotonic() - self._synced_at >= FSYNC_INTERVAL_S:
+            self._sync()
+
+    def _sync(self) -> None:
+        os.fsync(self._fh.fileno())
+        self._synced_at = time.monotonic()
+        self._dirty = False
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            if self._fsync and self._dirty:
+                self._sync()
+            self._fh.close()
 
 
 def read_fits(path: Path | str) -> dict[str, dict[str, Any]]:

@@ -40,3 +40,30 @@ def test_fits_writer_lines_equal_the_general_appender(tmp_path: Path) -> None:
             ref.append(rec)
     assert (tmp_path / "a.jsonl").read_bytes() == (tmp_path / "b.jsonl").read_bytes()
     assert list(read_fits(tmp_path / "a.jsonl")) == ["000001", "000002", "000003"]
+
+
+def test_fits_writer_flushes_every_record_and_fsyncs_in_groups(tmp_path: Path, monkeypatch) -> None:
+    import os
+
+    import flamectl.io.fits as fits
+
+    synced: list[int] = []
+    real = os.fsync
+    clock = [100.0]
+    monkeypatch.setattr(fits.os, "fsync", lambda fd: (synced.append(fd), real(fd)))
+    monkeypatch.setattr(fits.time, "monotonic", lambda: clock[0])
+    path = tmp_path / "f.jsonl"
+    w = FitsWriter(path)
+    for i in range(200):
+        clock[0] += 0.01  # 100 records a second
+        w.append({"id": f"{i:06d}", "model": "arc", "error": "x"})
+        # on disk for any other reader (and for a kill -9) as soon as append returns
+        assert path.read_text().count("\n") == i + 1
+    assert len(synced) == 8  # one fsync per FSYNC_INTERVAL_S (0.25 s), not one per record
+    clock[0] += 0.01
+    w.append({"id": "last"})
+    w.close()
+    assert len(synced) == 9  # close fsyncs what is not yet on disk, before any rename
+    w2 = FitsWriter(tmp_path / "g.jsonl")
+    w2.close()
+    assert len(synced) == 9  # nothing written, nothing to sync
