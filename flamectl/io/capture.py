@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
+import os
+import stat
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,12 +86,42 @@ def _finite_number(x: Any) -> bool:
         return False
 
 
+class _Resolver:
+    """:func:`resolve_inside` of ``root`` for the many image names of a frame list: the folder's
+    and each image directory's real path are resolved once, then a name costs one ``lstat``. A
+    name whose last part is a symlink, ``.`` or ``..``, or that lands outside, takes the full
+    resolution (and its error message)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.base = os.path.realpath(root)
+        self.dirs: dict[str, str] = {}
+
+    def __call__(self, text: str) -> Path:
+        head, leaf = os.path.split(text)
+        if "\x00" in text or leaf in ("", ".", ".."):
+            return resolve_inside(self.root, text)
+        real_dir = self.dirs.get(head)
+        if real_dir is None:
+            real_dir = self.dirs[head] = os.path.realpath(os.path.join(self.base, head))
+        real = os.path.join(real_dir, leaf)
+        try:
+            if stat.S_ISLNK(os.lstat(real).st_mode):
+                return resolve_inside(self.root, text)
+        except OSError:  # missing: the real path keeps the name, as realpath does
+            pass
+        if not real.startswith(self.base + os.sep) or real == self.base:
+            return resolve_inside(self.root, text)
+        return Path(real)
+
+
 def _parse_frame(
     rec: Mapping[str, Any],
     root: Path,
     where: str,
     scale_K: float,
     shapes: dict[str, tuple[int, int]],
+    resolve: Callable[[str], Path] | None = None,
 ) -> Frame:
     try:
         fid = str(rec["id"])
@@ -132,7 +164,7 @@ def _parse_frame(
     images: dict[str, Path] = {}
     for c, p in images_raw.items():
         try:  # inside the session folder only (symlinks included), never ../ or /etc/...
-            images[str(c)] = resolve_inside(root, str(p))
+            images[str(c)] = resolve(str(p)) if resolve else resolve_inside(root, str(p))
         except OutsideFolder as err:
             msg = f"{where}: images.{short_repr(c)}: {err}"
             raise FormatError(msg) from err
@@ -231,6 +263,7 @@ class Session:
             raise FormatError(msg)
         shapes = {n: c.shape for n, c in self.cameras.items()}
         records = read_jsonl(self.frames_file, warn=warn or log.warning)
+        resolve = _Resolver(self.root)
         for i, rec in enumerate(records):
             try:
                 frame = _parse_frame(
@@ -239,6 +272,7 @@ class Session:
                     f"{self.frames_file}: frame {rec.get('id', i + 1)}",
                     self.thermal_scale_K,
                     shapes,
+                    resolve,
                 )
             except FormatError as err:
                 if on_error is None:
