@@ -102,14 +102,30 @@ def _open(path: str) -> Session:
     return s
 
 
-def fit_chunk(job: FitJob) -> list[dict[str, Any]]:
-    """Fit one chunk in a worker; per-frame failures become error records (as flame-fit's)."""
-    try:  # one BLAS thread per worker: the fit is many tiny solves
+_ONE_BLAS_THREAD: list[Any] = []  # set once in a local pool's worker (see _init_local_worker)
+
+
+def _init_local_worker() -> None:
+    """A local pool worker: one BLAS thread for its whole life (the fit is many tiny solves),
+    set once — threadpoolctl takes ~1 ms per call, per chunk that was 0.16 ms a frame."""
+    try:
         from threadpoolctl import threadpool_limits
 
-        limits: Any = threadpool_limits(1)
+        _ONE_BLAS_THREAD.append(threadpool_limits(1))
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        limits = None
+        pass
+
+
+def fit_chunk(job: FitJob) -> list[dict[str, Any]]:
+    """Fit one chunk in a worker; per-frame failures become error records (as flame-fit's)."""
+    limits: Any = None
+    if not _ONE_BLAS_THREAD:  # a Dask worker: limited for this chunk only, then restored
+        try:
+            from threadpoolctl import threadpool_limits
+
+            limits = threadpool_limits(1)
+        except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+            pass
     try:
         s = _open(job.session)
         frames = job.frames
@@ -139,7 +155,7 @@ class _Pool:
                 msg = f"--scheduler: no Dask scheduler answers at {scheduler} ({err})"
                 raise ConfigError(msg) from err
         else:
-            self.pool = ProcessPoolExecutor(jobs)
+            self.pool = ProcessPoolExecutor(jobs, initializer=_init_local_worker)
 
     def submit(self, job: FitJob) -> Any:
         if self.client is not None:
