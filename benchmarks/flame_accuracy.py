@@ -1,8 +1,9 @@
 """Accuracy of flame-fit on a capture session with voxel ground truth (default: flame-sample), and
 of the burn fusion on a burst session (default: flame-burst-sample).
 
-Usage: ``python benchmarks/flame_accuracy.py [SESSION] [--gt DIR] [--models arc,line]
-[--burst BURST_SESSION | --no-burst] [--max-evals N] [--polish-evals N] [--set NAME=VALUE]``
+Usage: ``python benchmarks/flame_accuracy.py [SESSION] [--gt DIR] [--models arc,line,auto]
+[--burst BURST_SESSION | --no-burst] [--no-temporal] [--max-evals N] [--polish-evals N]
+[--set NAME=VALUE]``
 
 Prints per model:
 
@@ -16,7 +17,9 @@ Prints per model:
   is model error. RMS per component and in each camera's own x/y/z axes;
 - on the burst session: per burn, against the burn's median flame, the fused estimate
   (:func:`flamectl.flame.fuse.fit_burn`), the point-wise median of the per-frame fits after the
-  tip-consensus cut (what the mission did before fusion) and the middle frame's own fit.
+  tip-consensus cut (what the mission did before fusion) and the middle frame's own fit;
+- on the burst session, per frame against each frame's own ground truth, the temporal per-frame
+  fits (:func:`flamectl.flame.temporal.fit_burn_frames`: ``off``, ``causal``, ``smooth``).
 
 The constants of :class:`flamectl.flame.FitParams` are not tuned to this data; this script only
 reports.
@@ -35,6 +38,7 @@ from numpy.typing import NDArray
 
 from flamectl.flame import FitParams, Tube, evaluate_3d, fit_views, observe, voxel_iou
 from flamectl.flame.fuse import fit_burn, group_burns
+from flamectl.flame.temporal import MODES, fit_burn_frames
 from flamectl.geometry.transforms import invert
 from flamectl.io.atomic import read_jsonl
 from flamectl.io.capture import Session
@@ -169,7 +173,9 @@ def _median_of_fits(tubes: list[Tube], min_tol_m: float = 0.04) -> Tube:
     )
 
 
-def burst(session: Path, gt_dir: Path, models: list[str], params: FitParams) -> None:
+def burst(
+    session: Path, gt_dir: Path, models: list[str], params: FitParams, with_temporal: bool = True
+) -> None:
     s = Session.open(session)
     frames = s.frame_list()
     meta = {str(r["burn"]): r for r in read_jsonl(gt_dir / "bursts.jsonl")}
@@ -216,6 +222,52 @@ def burst(session: Path, gt_dir: Path, models: list[str], params: FitParams) -> 
         for k in ("median of fits", "fused"):
             for line in errs[k].lines(f"{model} burst {k}"):
                 print(line)
+        if with_temporal:
+            temporal(gt_dir, frames, groups, obs, model, params)
+
+
+def temporal(
+    gt_dir: Path,
+    frames: list[Any],
+    groups: list[tuple[str, list[int]]],
+    obs: list[dict[str, Any]],
+    model: str,
+    params: FitParams,
+) -> None:
+    """Per frame of the burst session, against each frame's own ground truth: the temporal fits
+    in every mode."""
+    index = read_truth_index(gt_dir)
+    for mode in MODES:
+        rows = []
+        errs = Errors.empty()
+        for _burn, idx in groups:
+            fits = fit_burn_frames([obs[i] for i in idx], mode, params, model)
+            for i, r in zip(idx, fits, strict=True):
+                f = frames[i]
+                truth = read_truth(gt_dir, f.id, index.get(f.id))
+                if isinstance(r, Exception):
+                    rows.append((0.0, 0.0, 0.0, float("nan")))
+                    continue
+                ev = evaluate_3d(
+                    r.model.tube, r.model.tip, truth.occ, truth.origin, truth.voxel, truth.tip
+                )
+                errs.add(r.model.tube, truth, f.T_cam_nozzle)
+                rows.append(
+                    (
+                        float(np.mean([v["precision"] for v in r.score.values()])),
+                        float(np.mean([v["iou"] for v in r.score.values()])),
+                        ev.iou,
+                        ev.tip_error_m,
+                    )
+                )
+        a = np.array(rows)
+        print(
+            f"{model:5s} burst per frame, --temporal {mode:6s}: prec {a[:, 0].mean():.3f} iou "
+            f"{a[:, 1].mean():.3f} | 3-D IoU {a[:, 2].mean():.3f} tip "
+            f"{100 * np.nanmean(a[:, 3]):.1f} cm (median {100 * np.nanmedian(a[:, 3]):.1f})"
+        )
+        for line in errs.lines(f"{model} burst per frame {mode}"):
+            print(line)
 
 
 def main() -> int:
@@ -229,6 +281,7 @@ def main() -> int:
         help="burst session for the fusion figures (ground truth in BURST-gt)",
     )
     ap.add_argument("--no-burst", action="store_true")
+    ap.add_argument("--no-temporal", action="store_true", help="skip the temporal per-frame fits")
     ap.add_argument("--max-evals", type=int, default=None)
     ap.add_argument("--polish-evals", type=int, default=None)
     ap.add_argument("--set", action="append", default=[], help="override FitParams: NAME=VALUE")
@@ -244,7 +297,7 @@ def main() -> int:
     per_frame(session, gt_dir, models, params)
     if not args.no_burst:
         b = Path(args.burst)
-        burst(b, b.with_name(b.name + "-gt"), models, params)
+        burst(b, b.with_name(b.name + "-gt"), models, params, not args.no_temporal)
     return 0
 
 

@@ -14,7 +14,7 @@ from rich.table import Table
 from flamectl.cli.common import console, err_console, quiet
 from flamectl.errors import ConfigError, FlamectlError
 from flamectl.flame import FitParams
-from flamectl.flame.curves import CURVES
+from flamectl.flame.curves import CURVES, MODEL_SETS
 
 
 def fit_batch(
@@ -33,8 +33,8 @@ def fit_batch(
 
     models = sorted(CURVES) if choice == "both" else [choice]
     for m in models:
-        if m not in CURVES:
-            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
+        if m not in CURVES and m not in MODEL_SETS:
+            msg = f"--model: expected one of {', '.join([*sorted(CURVES), *MODEL_SETS, 'both'])}, got {m!r}"
             raise ConfigError(msg)
     if threshold_K is not None and not threshold_K > 0:
         msg = f"--threshold: expected a positive temperature in Kelvin, got {threshold_K}"

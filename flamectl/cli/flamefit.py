@@ -305,6 +305,15 @@ def flame_fit(
             "(docs/fused-format.md).",
         ),
     ] = False,
+    temporal: Annotated[
+        str,
+        typer.Option(
+            "--temporal",
+            help="Per-frame fits with the burn's other frames as prior: off (each frame alone), "
+            "causal (only earlier frames: what the mission can do in real time) or smooth (all "
+            "the burn's frames, both ways: offline).",
+        ),
+    ] = "off",
     config: ConfigOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -313,12 +322,18 @@ def flame_fit(
     Writes one fits.jsonl record per frame (error records for frames that cannot be fitted) and
     prints mean precision / IoU per wind label in the layout of the paper's Table I.
     """
-    from flamectl.flame.curves import CURVES
+    from flamectl.flame.curves import CURVES, MODEL_SETS
     from flamectl.io.capture import Session
 
     json_output(as_json)
     params, cfg_model, cfg_threshold = _params_from_config(config)
+    if temporal not in ("off", "causal", "smooth"):
+        msg = f"--temporal: expected off, causal or smooth, got {temporal!r}"
+        raise ConfigError(msg)
     if len(session) > 1 or jobs is not None or scheduler is not None:
+        if temporal != "off":
+            msg = "--temporal: fits one session at a time (not with several sessions or --jobs)"
+            raise ConfigError(msg)
         from flamectl.cli.batch import fit_batch  # sessions in chunks on a pool or a Dask cluster
 
         thr_b = threshold if threshold is not None else cfg_threshold
@@ -329,8 +344,8 @@ def flame_fit(
     choice = model or cfg_model or "arc"
     models = ["arc", "line"] if choice == "both" else [choice]  # both: the paper's pair
     for m in models:
-        if m not in CURVES:
-            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
+        if m not in CURVES and m not in MODEL_SETS:
+            msg = f"--model: expected one of {', '.join([*sorted(CURVES), *MODEL_SETS, 'both'])}, got {m!r}"
             raise ConfigError(msg)
     thr = threshold if threshold is not None else (cfg_threshold or sess.threshold_K)
     if not thr > 0:
@@ -350,7 +365,15 @@ def flame_fit(
     check_outputs(sess, frames, list(paths.values()))
     results: dict[str, list[dict[str, Any]]] = {}
     for m, path in paths.items():
-        results[m] = _run(session, m, path, params, thr, workers, frames)
+        if temporal == "off":
+            results[m] = _run(session, m, path, params, thr, workers, frames)
+        else:
+            from flamectl.io.fused import temporal_fits  # burn by burn, in time order
+
+            winds = {f.id: f.wind for f in frames}
+            results[m] = temporal_fits(sess, m, path, params, thr, temporal, frames)
+            for rec in results[m]:
+                rec["_wind"] = winds.get(str(rec["id"]))
         if not quiet():
             console.print(f"wrote {path}")
         if fuse:

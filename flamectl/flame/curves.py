@@ -12,7 +12,8 @@ both and the models differ only in the curve:
 - ``clothoid`` — curvature growing linearly from zero at the nozzle (:mod:`.clothoid`): a jet
   bent progressively by a cross-flow; parametrised by its tip.
 
-New families register in :data:`CURVES`.
+New families register in :data:`CURVES`; :data:`MODEL_SETS` names sets of them that a fit
+chooses from (``auto``: arc or clothoid, whichever fits the silhouettes better).
 """
 
 from __future__ import annotations
@@ -305,6 +306,19 @@ CURVES: dict[str, CurveFamily] = {
     "line": LineFamily(),
     "clothoid": ClothoidFamily(),
 }
+
+
+MODEL_SETS: dict[str, tuple[str, ...]] = {"auto": ("arc", "clothoid")}
+"""Model names that select among curve families per fit, by the fit's objective
+(:func:`flamectl.flame.fit.fit_views`): ``auto`` fits a circular arc (uniform bending) and a
+clothoid (bending that grows along the flame: a jet whose momentum decays while buoyancy and the
+wind it picks up bend it ever more) and keeps the one that explains the silhouettes better."""
+
+
+def model_set(model: str) -> tuple[str, ...]:
+    """The curve families a model name fits: a :data:`MODEL_SETS` name → its families, any other
+    name → itself."""
+    return MODEL_SETS.get(model, (model,))
 
 
 def curve_family(name: str) -> CurveFamily:

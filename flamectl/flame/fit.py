@@ -29,18 +29,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.errors import FitError, GeometryError
-from flamectl.flame.curves import CurveFamily, curve_family
+from flamectl.flame.curves import MODEL_SETS, CurveFamily, curve_family
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective, precision_iou
 from flamectl.flame.outline import render_views
 from flamectl.flame.params import FitParams
-from flamectl.flame.problem import SearchProblem
+from flamectl.flame.problem import SearchProblem, TipPrior
 from flamectl.flame.raster import view_raster
 from flamectl.flame.search import batched_compass_search, batched_simplex_search
 from flamectl.flame.silhouette import ViewObservation, observe
@@ -196,9 +196,16 @@ def fit_views(
     model: str = "arc",
     width_model: WidthModel | None = None,
     starts: Sequence[FlameModel] = (),
+    prior: TipPrior | None = None,
 ) -> FitResult:
     """Fit one frame from prepared observations (see :func:`fit_frame`); ``starts``: more
-    candidate starts (e.g. other frames' fits of the same burn), scored with the others."""
+    candidate starts (e.g. other frames' fits of the same burn), scored with the others;
+    ``prior``: a tip prior that regularises the whole search (:class:`.problem.TipPrior`, e.g.
+    from the burn's other frames: :mod:`.temporal`). A :data:`.curves.MODEL_SETS` name (``auto``)
+    fits each of its families with an equal share of the evaluation budget and keeps the fit
+    with the best objective (:func:`_select`)."""
+    if model in MODEL_SETS:
+        return _select(views, params or FitParams(), MODEL_SETS[model], width_model, starts, prior)
     t0 = time.perf_counter()
     stage_ms: dict[str, float] = {}
     mark = [t0]
@@ -218,6 +225,7 @@ def fit_views(
         raise FitError(msg)
     objective = make_objective(params.objective, vlist)
     prob = SearchProblem(family, vlist, objective, params)
+    prob.prior = prior
     wm = width_model or ThinPlateGP(
         params.gp_signal_std_m, params.gp_noise_std_m, params.gp_support
     )
@@ -331,6 +339,37 @@ def fit_views(
     lap("score")
     ms = (time.perf_counter() - t0) * 1e3
     return FitResult(fm, score, ms, prob.n_evals, dict(views), best_f, stage_ms, tip_std)
+
+
+SELECT_BUDGET = 2.0
+"""The evaluations of a model-set fit (``auto``) as a multiple of one fit's budget, shared equally
+among its families: 2 gives each family a whole fit's budget (``auto`` costs two fits). With 1.2
+(the same cost as one fit + 20 %) each family's search stops short of its optimum and the
+selection loses its gain (flame-sample: 2-D IoU 0.715, below the arc's 0.727)."""
+
+
+def _select(
+    views: Mapping[str, ViewObservation],
+    params: FitParams,
+    families: Sequence[str],
+    width_model: WidthModel | None,
+    starts: Sequence[FlameModel],
+    prior: TipPrior | None,
+) -> FitResult:
+    """The fit of the family whose fit scores best (the paper's objective at the polish
+    fidelity, the same for every family), each searched with ``1/len(families)`` of the
+    refinement and polish budgets (the cost of one fit, but for the fixed per-fit stages)."""
+    n = len(families)
+    frac = SELECT_BUDGET / n
+    share = params.with_overrides(
+        max_evals=max(round(params.max_evals * frac), 1),
+        polish_evals=round(params.polish_evals * frac),
+    )
+    fits = [fit_views(views, share, f, width_model, starts, prior) for f in families]
+    best = max(fits, key=lambda r: r.objective)
+    ms = sum(r.ms for r in fits)
+    n_evals = sum(r.n_evals for r in fits)
+    return replace(best, ms=ms, n_evals=n_evals)
 
 
 def fit_frame(

@@ -166,9 +166,10 @@ def fit_burn(
         acc = score.setdefault(cam, dict.fromkeys(s, 0.0))
         for k, v in s.items():
             acc[k] += v / len(used)
+    chosen = res.model.model  # the family the joint fit kept (``auto`` selects one)
     tips = np.array(
         [
-            refine_from(frames[i], res.model, params, model, refine_evals, False).model.tip
+            refine_from(frames[i], res.model, params, chosen, refine_evals, False).model.tip
             for i in used
         ]
     )
