@@ -40,7 +40,7 @@ from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective, precision_iou
 from flamectl.flame.outline import render_views
 from flamectl.flame.params import FitParams
-from flamectl.flame.problem import SearchProblem, TipPrior
+from flamectl.flame.problem import SearchProblem
 from flamectl.flame.raster import view_raster
 from flamectl.flame.search import batched_compass_search, batched_simplex_search
 from flamectl.flame.silhouette import ViewObservation, observe
@@ -196,16 +196,14 @@ def fit_views(
     model: str = "arc",
     width_model: WidthModel | None = None,
     starts: Sequence[FlameModel] = (),
-    prior: TipPrior | None = None,
 ) -> FitResult:
     """Fit one frame from prepared observations (see :func:`fit_frame`); ``starts``: more
-    candidate starts (e.g. other frames' fits of the same burn), scored with the others;
-    ``prior``: a tip prior that regularises the whole search (:class:`.problem.TipPrior`, e.g.
-    from the burn's other frames: :mod:`.temporal`). A :data:`.curves.MODEL_SETS` name (``auto``)
+    candidate starts (e.g. other frames' fits of the same burn: :mod:`.temporal`), scored with
+    the others. A :data:`.curves.MODEL_SETS` name (``auto``)
     fits each of its families with an equal share of the evaluation budget and keeps the fit
     with the best objective (:func:`_select`)."""
     if model in MODEL_SETS:
-        return _select(views, params or FitParams(), MODEL_SETS[model], width_model, starts, prior)
+        return _select(views, params or FitParams(), MODEL_SETS[model], width_model, starts)
     t0 = time.perf_counter()
     stage_ms: dict[str, float] = {}
     mark = [t0]
@@ -225,7 +223,6 @@ def fit_views(
         raise FitError(msg)
     objective = make_objective(params.objective, vlist)
     prob = SearchProblem(family, vlist, objective, params)
-    prob.prior = prior
     wm = width_model or ThinPlateGP(
         params.gp_signal_std_m, params.gp_noise_std_m, params.gp_support
     )
@@ -354,7 +351,6 @@ def _select(
     families: Sequence[str],
     width_model: WidthModel | None,
     starts: Sequence[FlameModel],
-    prior: TipPrior | None,
 ) -> FitResult:
     """The fit of the family whose fit scores best (the paper's objective at the polish
     fidelity, the same for every family), each searched with ``1/len(families)`` of the
@@ -365,7 +361,7 @@ def _select(
         max_evals=max(round(params.max_evals * frac), 1),
         polish_evals=round(params.polish_evals * frac),
     )
-    fits = [fit_views(views, share, f, width_model, starts, prior) for f in families]
+    fits = [fit_views(views, share, f, width_model, starts) for f in families]
     best = max(fits, key=lambda r: r.objective)
     ms = sum(r.ms for r in fits)
     n_evals = sum(r.n_evals for r in fits)

@@ -4,7 +4,6 @@ log knot widths), scored in batches against the views (:class:`SearchProblem`)."
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,25 +20,6 @@ from flamectl.flame.width import knot_operator
 from flamectl.geometry.transforms import invert
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class TipPrior:
-    """A Gaussian prior on the tip (e.g. from the other frames of the same burn): mean ``tip_m``
-    (3,) in {H} and standard deviation ``std_m`` (3,) per {H} axis (m, > 0).
-
-    It enters the search as the penalty ``δ Σ_i ((tip_i − mean_i) / std_i)²`` subtracted from the
-    objective, with ``δ`` = :data:`LOSS_PER_VIEW` × the number of views: the spread's definition
-    (:mod:`.spread`) makes the objective near its optimum ≈ ``f₀ − δ |Δ/σ_obj|²``, so the
-    objective divided by ``2δ`` acts as a log-likelihood and the penalty as the prior's."""
-
-    tip_m: Array
-    std_m: Array
-
-
-LOSS_PER_VIEW = 0.01
-"""The definition of one standard deviation, for the spread (:mod:`.spread`) and the prior: the
-displacement that costs 1 % IoU in each view."""
 
 
 class SearchProblem:
@@ -62,7 +42,6 @@ class SearchProblem:
         self._points_from_tips = getattr(family, "points_from_tips", None)
         self.params = params
         self.n_evals = 0
-        self.prior: TipPrior | None = None
         dist = [float(np.linalg.norm(v.T_cam_nozzle[:3, 3])) for v in views]
         self.side = views[int(np.argmax(dist))]
         T_H_side = invert(self.side.T_cam_nozzle)
@@ -144,16 +123,7 @@ class SearchProblem:
             return -1.0
         if t is None:
             return -1.0
-        f = self.objective(render_views(t[0], t[1], self.viewset))
-        return f - float(self.prior_penalty(self.tip(x)[None])[0])
-
-    def prior_penalty(self, tips: Array) -> Array:
-        """The prior's penalty (K,) of tips (K, 3) in {H} (zeros without a prior)."""
-        if self.prior is None:
-            return np.zeros(tips.shape[0])
-        z = (tips - self.prior.tip_m) / self.prior.std_m
-        out: Array = (LOSS_PER_VIEW * len(self.views)) * (z * z).sum(axis=1)
-        return out
+        return self.objective(render_views(t[0], t[1], self.viewset))
 
     def batch(self, X: Array) -> Array:
         """Scores (K,) of the candidates ``X`` (K, D), in one pass where the objective allows
@@ -184,6 +154,4 @@ class SearchProblem:
         r = (w - m) @ self.A.T + m
         np.clip(r, self.params.min_radius_m, self.params.max_radius_m, out=r)
         out[sel] = self._score_tubes(self.viewset, pts[sel], r)
-        if self.prior is not None:
-            out[sel] -= self.prior_penalty(d[sel])
         return out

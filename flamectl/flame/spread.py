@@ -13,10 +13,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame.problem import LOSS_PER_VIEW, SearchProblem
+from flamectl.flame.problem import SearchProblem
 
 Array = NDArray[np.float64]
 
+LOSS_PER_VIEW = 0.01  # the definition of one standard deviation: 1 % IoU lost in each view
 PROBE = np.array([1.0, 1.0, 0.01])  # ±h: side-view pixels (u, v), metres of depth (λ)
 _MIN_DROP = 1e-4  # the objective's resolution: a flatter direction is "undetermined"
 

@@ -1,4 +1,4 @@
-"""Temporal per-frame fits (a burn's other frames as prior), the tip prior, and model selection."""
+"""Temporal per-frame fits (a burn's other frames' fits as starts) and model selection (auto)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,8 @@ from flame_synth import THRESHOLD_K, synth_flame
 from flamectl.errors import ConfigError, FitError
 from flamectl.flame import FitParams, fit_views, observe
 from flamectl.flame.curves import curve_family
-from flamectl.flame.objective import make_objective
-from flamectl.flame.problem import SearchProblem, TipPrior
 from flamectl.flame.silhouette import ViewObservation
-from flamectl.flame.temporal import FLICKER_STD_M, fit_burn_frames, tip_prior
+from flamectl.flame.temporal import fit_burn_frames
 
 WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
 CAMS = ("cam0", "cam1")
@@ -39,42 +37,6 @@ def _midpoints(n: int, seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     base = np.array([0.02, 0.01, 0.15])
     return [base + rng.normal(0.0, 0.006, 3) * [1.0, 1.0, 0.3] for _ in range(n)]
-
-
-def test_tip_prior_centre_and_spread() -> None:
-    assert tip_prior(np.zeros((0, 3))) is None
-    one = tip_prior(np.array([[0.0, 0.0, 0.3]]))
-    assert one is not None
-    np.testing.assert_allclose(one.std_m, np.sqrt(2.0) * FLICKER_STD_M)  # σ_f² + σ_f²/1
-    tips = np.array([[0.0, 0.0, 0.3], [0.01, 0.0, 0.3], [0.5, 0.0, 0.3]])  # one outlier
-    p = tip_prior(tips)
-    assert p is not None
-    assert p.tip_m[0] == pytest.approx(0.01)  # the median, not pulled by the outlier
-    assert p.std_m[0] > p.std_m[1] > FLICKER_STD_M  # the outlier widens that axis only
-
-
-def test_prior_penalty_is_scored_in_both_paths() -> None:
-    views = list(_views(np.array([0.02, 0.0, 0.15])).values())
-    params = FitParams()
-    prob = SearchProblem(curve_family("arc"), views, make_objective("iou", views), params)
-    x = prob.x_from_tip(np.array([0.05, 0.0, 0.3]), np.log(np.full(5, 0.015)))
-    assert x is not None
-    f0 = float(prob.batch(x[None])[0])
-    prob.prior = TipPrior(prob.tip(x) + [0.02, 0.0, 0.0], np.full(3, 0.01))
-    # 2 σ off in one axis: δ·4 with δ = 1 % IoU × 2 views
-    assert float(prob.batch(x[None])[0]) == pytest.approx(f0 - 0.08)
-    assert prob(x) == pytest.approx(f0 - 0.08)
-
-
-def test_a_strong_prior_pulls_the_fit_and_a_weak_one_does_not() -> None:
-    views = _views(np.array([0.02, 0.0, 0.15]))
-    free = fit_views(views)
-    target = free.model.tip + np.array([0.0, 0.04, 0.0])
-    pulled = fit_views(views, prior=TipPrior(target, np.full(3, 0.002)))
-    weak = fit_views(views, prior=TipPrior(target, np.full(3, 1.0)))
-    d_free = np.linalg.norm(free.model.tip - target)
-    assert np.linalg.norm(pulled.model.tip - target) < 0.5 * d_free
-    assert np.linalg.norm(weak.model.tip - free.model.tip) < 0.01
 
 
 def test_causal_fits_use_only_earlier_frames() -> None:
