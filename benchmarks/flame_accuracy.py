@@ -16,7 +16,8 @@ Prints per model:
   of the fitted tube along d0, along d1 (±8 cm) is the volume error due to that depth; the rest
   is model error. RMS per component and in each camera's own x/y/z axes;
 - on the burst session: per burn, against the burn's median flame, the fused estimate
-  (:func:`flamectl.flame.fuse.fit_burn`), the point-wise median of the per-frame fits after the
+  (:func:`flamectl.flame.fuse.fit_burn`, started from the frames' smoothed temporal fits, as
+  ``flame-fit --fuse`` does), the point-wise median of the per-frame fits after the
   tip-consensus cut (what the mission did before fusion) and the middle frame's own fit;
 - on the burst session, per frame against each frame's own ground truth, the temporal per-frame
   fits (:func:`flamectl.flame.temporal.fit_burn_frames`: ``off``, ``causal``, ``smooth``).
@@ -196,7 +197,10 @@ def burst(
                 continue
             truth = read_truth(gt_dir, burn_id, meta[burn_id])
             fits = [fit_views(obs[i], params, model) for i in idx]
-            fused = fit_burn([obs[i] for i in idx], params, model, starts=[r.model for r in fits])
+            # as flame-fit --fuse does: the frames' smoothed temporal fits start the joint search
+            smooth = fit_burn_frames([obs[i] for i in idx], "smooth", params, model)
+            starts = [r.model for r in smooth if not isinstance(r, Exception)]
+            fused = fit_burn([obs[i] for i in idx], params, model, starts=starts)
             spread.append(fused.tip_std_m)
             tubes = {
                 "fused": fused.model.tube,

@@ -20,6 +20,7 @@ import numpy as np
 
 from flamectl.errors import ConfigError, FitError, FlamectlError, GeometryError
 from flamectl.flame.curves import model_set
+from flamectl.flame.fit import FitResult
 from flamectl.flame.fuse import fit_burn, group_burns
 from flamectl.flame.model import FlameModel, model_from_fit_record
 from flamectl.flame.params import FitParams
@@ -116,8 +117,10 @@ def fuse_session(
 ) -> list[dict[str, Any]]:
     """Write ``out`` (one fused record per burn of ``session``) and return the records.
 
-    ``fits``: per-frame fit records by frame id (e.g. the run's fits.jsonl); those without an
-    error start the joint search too. A burn that cannot be fitted gets an error record.
+    The joint search of a burn starts from its frames' temporal ``smooth`` fits
+    (:mod:`flamectl.flame.temporal`): taken from ``fits`` (per-frame fit records by frame id, e.g.
+    the run's fits.jsonl) when every frame of the burn has a ``"temporal": "smooth"`` record,
+    else computed here. A burn that cannot be fitted gets an error record.
     """
     frames = session.frame_list()
     groups = _burns(frames)
@@ -132,10 +135,18 @@ def fuse_session(
             try:
                 views = [_observe(session, frames[i], cams, params, threshold_K) for i in idx]
                 starts: list[FlameModel] = []
-                for fid in ids:
-                    r = (fits or {}).get(fid)
-                    if r is not None and "error" not in r and r.get("model") in model_set(model):
-                        starts.append(model_from_fit_record(r))
+                given = [(fits or {}).get(fid) for fid in ids]
+                if all(r is not None and r.get("temporal") == "smooth" for r in given):
+                    for r in given:
+                        if (
+                            r is not None
+                            and "error" not in r
+                            and r.get("model") in model_set(model)
+                        ):
+                            starts.append(model_from_fit_record(r))
+                else:  # the frames' smoothed fits start the joint search (docs/fused-format.md)
+                    smooth = fit_burn_frames(views, "smooth", params, model)
+                    starts = [r.model for r in smooth if isinstance(r, FitResult)]
                 res = fit_burn(views, params, model, starts=starts)
                 rec = res.record(burn, ids)
             except (FitError, GeometryError) as err:

@@ -107,3 +107,41 @@ def test_flame_fit_temporal_writes_every_frame(tmp_path: Path) -> None:
     assert not (root / "fits-arc.jsonl.partial").exists()
     bad = subprocess.run([*cmd, "--temporal", "later"], capture_output=True, text=True, check=False)
     assert bad.returncode == 3 and "--temporal" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_fuse_session_starts_from_the_smoothed_fits(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import flamectl.io.fused as fused_io
+    from flamectl.io.capture import Session, SessionWriter
+
+    sf = synth_flame(np.array([0.0, 0.02, 0.15]), WIDTHS)
+    root = tmp_path / "s"
+    with SessionWriter(root, sf.cameras, THRESHOLD_K) as w:
+        for t in range(3):
+            w.add(sf.images, sf.T_cam_nozzle, 0.1 * t, labels={"burn": "b1"})
+    calls: list[str] = []
+    real = fused_io.fit_burn_frames
+
+    def spy(frames: object, mode: str, *a: object, **k: object) -> object:
+        calls.append(mode)
+        return real(frames, mode, *a, **k)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(fused_io, "fit_burn_frames", spy)
+    sess = Session.open(root)
+    recs = fused_io.fuse_session(sess, "arc", root / "fused-arc.jsonl", FitParams(), THRESHOLD_K)
+    assert calls == ["smooth"] and "error" not in recs[0]
+    # fits that are already smoothed are used as they are
+    smooth = fused_io.temporal_fits(
+        sess, "arc", root / "fits.jsonl", FitParams(), THRESHOLD_K, "smooth"
+    )
+    calls.clear()
+    fused_io.fuse_session(
+        sess,
+        "arc",
+        root / "fused-arc.jsonl",
+        FitParams(),
+        THRESHOLD_K,
+        {r["id"]: r for r in smooth},
+    )
+    assert calls == []
