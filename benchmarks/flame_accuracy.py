@@ -2,7 +2,7 @@
 of the burn fusion on a burst session (default: flame-burst-sample).
 
 Usage: ``python benchmarks/flame_accuracy.py [SESSION] [--gt DIR] [--models arc,line,auto]
-[--burst BURST_SESSION | --no-burst] [--no-temporal] [--max-evals N] [--polish-evals N]
+[--burst BURST_SESSION | --no-burst] [--no-per-frame] [--no-temporal] [--max-evals N] [--polish-evals N]
 [--set NAME=VALUE]``
 
 Prints per model:
@@ -285,6 +285,7 @@ def main() -> int:
         help="burst session for the fusion figures (ground truth in BURST-gt)",
     )
     ap.add_argument("--no-burst", action="store_true")
+    ap.add_argument("--no-per-frame", action="store_true", help="only the burst session")
     ap.add_argument("--no-temporal", action="store_true", help="skip the temporal per-frame fits")
     ap.add_argument("--max-evals", type=int, default=None)
     ap.add_argument("--polish-evals", type=int, default=None)
@@ -298,7 +299,8 @@ def main() -> int:
         over[name] = type(getattr(FitParams(), name, ""))(value)
     params = FitParams().with_overrides(**{k: v for k, v in over.items() if v is not None})
     models = args.models.split(",")
-    per_frame(session, gt_dir, models, params)
+    if not args.no_per_frame:
+        per_frame(session, gt_dir, models, params)
     if not args.no_burst:
         b = Path(args.burst)
         burst(b, b.with_name(b.name + "-gt"), models, params, not args.no_temporal)
