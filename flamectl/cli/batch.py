@@ -22,12 +22,13 @@ BOTH = ("arc", "line")  # --model both: the paper's pair (Table I)
 
 def fit_models(choice: str) -> list[str]:
     """The models of ``--model CHOICE`` (``both``: the paper's pair); ConfigError if unknown."""
-    from flamectl.flame.curves import CURVES
+    from flamectl.flame.curves import CURVES, MODEL_SETS
 
     models = list(BOTH) if choice == "both" else [choice]
     for m in models:
-        if m not in CURVES:
-            msg = f"--model: expected one of {', '.join([*sorted(CURVES), 'both'])}, got {m!r}"
+        if m not in CURVES and m not in MODEL_SETS:
+            names = [*sorted(CURVES), *MODEL_SETS, "both"]
+            msg = f"--model: expected one of {', '.join(names)}, got {m!r}"
             raise ConfigError(msg)
     return models
 

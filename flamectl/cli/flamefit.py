@@ -294,6 +294,15 @@ def flame_fit(
             "(docs/fused-format.md).",
         ),
     ] = False,
+    temporal: Annotated[
+        str,
+        typer.Option(
+            "--temporal",
+            help="Per-frame fits with the burn's other frames as prior: off (each frame alone), "
+            "causal (only earlier frames: what the mission can do in real time) or smooth (all "
+            "the burn's frames, both ways: offline).",
+        ),
+    ] = "off",
     config: ConfigOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -306,7 +315,13 @@ def flame_fit(
 
     json_output(as_json)
     params, cfg_model, cfg_threshold = _params_from_config(config)
+    if temporal not in ("off", "causal", "smooth"):
+        msg = f"--temporal: expected off, causal or smooth, got {temporal!r}"
+        raise ConfigError(msg)
     if len(session) > 1 or jobs is not None or scheduler is not None:
+        if temporal != "off":
+            msg = "--temporal: fits one session at a time (not with several sessions or --jobs)"
+            raise ConfigError(msg)
         from flamectl.cli.batch import fit_batch  # sessions in chunks on a pool or a Dask cluster
 
         thr_b = threshold if threshold is not None else cfg_threshold
@@ -324,7 +339,15 @@ def flame_fit(
     check_outputs(sess, frames, list(paths.values()))
     results: dict[str, list[dict[str, Any]]] = {}
     for m, path in paths.items():
-        results[m] = _run(session, m, path, params, thr, workers, frames)
+        if temporal == "off":
+            results[m] = _run(session, m, path, params, thr, workers, frames)
+        else:
+            from flamectl.io.fused import temporal_fits  # burn by burn, in time order
+
+            winds = {f.id: f.wind for f in frames}
+            results[m] = temporal_fits(sess, m, path, params, thr, temporal, frames)
+            for rec in results[m]:
+                rec["_wind"] = winds.get(str(rec["id"]))
         if not quiet():
             console.print(f"wrote {path}")
         if fuse:

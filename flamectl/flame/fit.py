@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.errors import FitError, GeometryError
-from flamectl.flame.curves import CurveFamily, curve_family
+from flamectl.flame.curves import MODEL_SETS, CurveFamily, curve_family
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective, precision_iou
 from flamectl.flame.outline import render_views
@@ -198,7 +198,12 @@ def fit_views(
     starts: Sequence[FlameModel] = (),
 ) -> FitResult:
     """Fit one frame from prepared observations (see :func:`fit_frame`); ``starts``: more
-    candidate starts (e.g. other frames' fits of the same burn), scored with the others."""
+    candidate starts (e.g. other frames' fits of the same burn: :mod:`.temporal`), scored with
+    the others. A :data:`.curves.MODEL_SETS` name (``auto``)
+    fits each of its families with an equal share of the evaluation budget and keeps the fit
+    with the best objective (:func:`_select`)."""
+    if model in MODEL_SETS:
+        return _select(views, params or FitParams(), MODEL_SETS[model], width_model, starts)
     t0 = time.perf_counter()
     stage_ms: dict[str, float] = {}
     mark = [t0]
@@ -328,6 +333,36 @@ def fit_views(
     lap("score")
     ms = (time.perf_counter() - t0) * 1e3
     return FitResult(fm, score, ms, prob.n_evals, dict(views), best_f, stage_ms, tip_std)
+
+
+SELECT_BUDGET = 2.0
+"""The evaluations of a model-set fit (``auto``) as a multiple of one fit's budget, shared equally
+among its families: 2 gives each family a whole fit's budget (``auto`` costs two fits). With 1.2
+(the same cost as one fit + 20 %) each family's search stops short of its optimum and the
+selection loses its gain (flame-sample: 2-D IoU 0.715, below the arc's 0.727)."""
+
+
+def _select(
+    views: Mapping[str, ViewObservation],
+    params: FitParams,
+    families: Sequence[str],
+    width_model: WidthModel | None,
+    starts: Sequence[FlameModel],
+) -> FitResult:
+    """The fit of the family whose fit scores best (the paper's objective at the polish
+    fidelity, the same for every family), each searched with ``1/len(families)`` of the
+    refinement and polish budgets (the cost of one fit, but for the fixed per-fit stages)."""
+    n = len(families)
+    frac = SELECT_BUDGET / n
+    share = params.with_overrides(
+        max_evals=max(round(params.max_evals * frac), 1),
+        polish_evals=round(params.polish_evals * frac),
+    )
+    fits = [fit_views(views, share, f, width_model, starts) for f in families]
+    best = max(fits, key=lambda r: r.objective)
+    ms = sum(r.ms for r in fits)
+    n_evals = sum(r.n_evals for r in fits)
+    return replace(best, ms=ms, n_evals=n_evals)
 
 
 def fit_frame(
