@@ -22,8 +22,23 @@ from flamectl.hardware.sim.faults import ActiveFaults
 Array = NDArray[np.float64]
 
 
+#: Walking acceleration (m/s²), yaw acceleration (rad/s²) and yaw-rate limit (rad/s) of the
+#: simulated body (the Spot SDK publishes no acceleration figures; the same values as before).
+ACCEL_MPS2 = 0.8
+YAW_ACCEL_RAD_S2 = 2.0
+MAX_YAW_RATE_RAD_S = 0.8
+
+
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _braking_speed(remaining: float, vmax: float, accel: float, h: float) -> float:
+    """The speed (≥ 0) toward a goal ``remaining`` away (m or rad) from which braking at
+    ``accel`` stops on it, at most ``vmax``, and never past it within the next step ``h``."""
+    if remaining <= 0.0:
+        return 0.0
+    return float(min(vmax, np.sqrt(2.0 * accel * remaining), remaining / h))
 
 
 @dataclass
@@ -130,19 +145,24 @@ class BaseModel:
         dh = target_h - self.height
         self.height += float(np.clip(dh, -0.4 * h, 0.4 * h))
         vx_d = vy_d = wz_d = 0.0
+        amax, alpha = ACCEL_MPS2, YAW_ACCEL_RAD_S2
         if self.goal is not None and self.standing:
             gx, gy, gyaw = self.goal
             ex, ey = gx - self.ox, gy - self.oy
             c, s = np.cos(self.oyaw), np.sin(self.oyaw)
             bx, by = c * ex + s * ey, -s * ex + c * ey
             dist = float(np.hypot(bx, by))
-            vmax = self.max_speed
-            sp = min(vmax, 1.2 * dist)
+            # Spot follows its SE(2) trajectory to the goal at the commanded speed limit and
+            # brakes to a stop on it (basic_command.proto SE2TrajectoryCommand.Feedback:
+            # STATUS_STOPPING "nearing the end ... final positioning", then STATUS_STOPPED at the
+            # end of the trajectory): the fastest stop the acceleration limit allows, not a
+            # proportional crawl that only ever approaches the goal.
+            sp = _braking_speed(dist, self.max_speed, amax, h)
             if dist > 1e-9:
                 vx_d, vy_d = sp * bx / dist, sp * by / dist
-            wz_d = float(np.clip(1.5 * _wrap(gyaw - self.oyaw), -0.8, 0.8))
+            e = _wrap(gyaw - self.oyaw)
+            wz_d = float(np.sign(e)) * _braking_speed(abs(e), MAX_YAW_RATE_RAD_S, alpha, h)
         # acceleration limits
-        amax, alpha = 0.8, 2.0
         self.vx += float(np.clip(vx_d - self.vx, -amax * h, amax * h))
         self.vy += float(np.clip(vy_d - self.vy, -amax * h, amax * h))
         self.wz += float(np.clip(wz_d - self.wz, -alpha * h, alpha * h))
