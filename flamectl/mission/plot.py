@@ -2,7 +2,7 @@
 
 The pipeline, on the stage modules of the single-weed trial (:mod:`.trial`):
 
-1. **survey** (folder ``survey/``): walk the corridors between the rows, look ahead and to both
+1. **survey** (folder ``survey/``): walk the corridors between the rows once, look ahead and to both
    sides with the RGB-D camera (:func:`.camera_poses.look_at_ground`, :func:`.localize.locate_scene`),
    merge the plants of every view into one map in odom (:mod:`.plot_map`); written to plot.json
    before any gas opens.

@@ -1,10 +1,12 @@
-"""The plot's survey stage (folder ``survey/``): walk the corridors between the rows, look ahead
-and to both sides with the RGB-D camera, merge the plants of every view into one map in odom
-(:mod:`.plot_map`); written to plot.json before any gas opens."""
+"""The plot's survey stage (folder ``survey/``): walk the corridors between the rows once, stopping
+every ``SURVEY_STEP_M`` for two RGB-D views (ahead-left and ahead-right, each from the walk line to
+beyond the row on its side), the arm held out between stops (no burn in the survey, and stowing
+and unstowing at every stop would cost more than the walk), merge the plants of every view into one
+map in odom (:mod:`.plot_map`); written to plot.json before any gas opens."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -17,11 +19,17 @@ from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene
 from flamectl.mission.plan_base import BodyShape
 from flamectl.mission.plot_map import PlotMap, merge_views
 from flamectl.mission.plot_plan import walk_lines
-from flamectl.mission.plot_run import PlotRun, walk
+from flamectl.mission.plot_run import PlotRun, pose_record
 from flamectl.mission.plot_truth import map_truth
 from flamectl.mission.survey import touches_border
 
-SURVEY_STEP_M = 0.6
+SURVEY_STEP_M = 1.2
+#: The survey's views from each stop: (ahead, left, eye raise) in metres — the ground point a
+#: view centres on, ahead of the arm base and to the left of the walk line, and how much higher
+#: than the default eye the camera looks from.
+# Two views 0.2 m higher than the close-ups' eye, 1.2 m ahead, each from the walk line to
+# beyond the row on its side, about 1.8 m deep: every stop 1.2 m on overlaps the last.
+SURVEY_VIEWS = ((1.2, 0.45, 0.2), (1.2, -0.45, 0.2))
 
 
 def survey_map(run: PlotRun) -> PlotMap:
@@ -48,11 +56,14 @@ def _survey(run: PlotRun, ctx: StageContext) -> dict[str, Any]:
     located: list[PlantLocation] = []
     ground = [0.0]
     body = BodyShape()
-    for pose in survey_poses(run.plot):
+    for k, pose in enumerate(survey_poses(run.plot)):
         g = clear_pose(pose, located, ground[0], body)
         ctx.stage("survey", f"walking to ({g.x:.2f}, {g.y:.2f})")
-        walk(ctx, g)
-        for scene in _survey_views(run, ctx, ground):
+        _walk_looking(ctx, g)
+        # the views' order alternates, so that a stop starts with the view the last one ended
+        # with (the same arm pose in the body frame): one arm move less per stop
+        views = SURVEY_VIEWS if k % 2 == 0 else SURVEY_VIEWS[::-1]
+        for scene in _survey_views(run, ctx, ground, views):
             located.extend(
                 p for p in scene.plants if not touches_border(p.detection.bbox, scene.shape)
             )
@@ -62,8 +73,15 @@ def _survey(run: PlotRun, ctx: StageContext) -> dict[str, Any]:
     return {"map": pmap.to_record()}
 
 
+def _walk_looking(ctx: StageContext, goal: Pose2D) -> None:
+    """Walk to the next survey pose with the camera held where it looked (no torch burns during
+    the survey, and the arm stays above the plants): no stow and unstow at every stop."""
+    ctx.robot.base.walk_to(goal, timeout_s=ctx.config.base.walk_timeout_s)
+    ctx.ev.emit("base_arrived", pose=pose_record(ctx.robot.base.pose()))
+
+
 def survey_poses(plot: PlotConfig) -> Iterator[Pose2D]:
-    """Along every walk line, alternating direction (a boustrophedon), every 0.6 m."""
+    """Along every walk line, alternating direction (a boustrophedon), every ``SURVEY_STEP_M``."""
     for k, ln in enumerate(walk_lines(plot.rows)):
         a, b = (ln if k % 2 == 0 else ln[::-1]).astype(float)
         L = float(np.linalg.norm(b - a))
@@ -89,20 +107,25 @@ def clear_pose(
     return pose
 
 
-def _survey_views(run: PlotRun, ctx: StageContext, ground: list[float]) -> Iterator[SceneLocation]:
+def _survey_views(
+    run: PlotRun,
+    ctx: StageContext,
+    ground: list[float],
+    views: Sequence[tuple[float, float, float]],
+) -> Iterator[SceneLocation]:
     ch = ctx.chain()
     arm_p = ch.T_odom_arm[:3, 3]
     yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
     fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     left = np.array([-fwd[1], fwd[0], 0.0])
-    for lat in (0.0, 0.6, -0.6):  # the corridor, and each row beside it
-        gp = arm_p + 0.95 * fwd + lat * left
+    for ahead, lat, raise_m in views:
+        gp = arm_p + ahead * fwd + lat * left
         gp[2] = ground[0]
         d = gp - arm_p
         d[2] = 0.0
         d /= max(float(np.linalg.norm(d)), 1e-9)
         eyes = [
-            arm_p + f * d + np.array([0.0, 0.0, up])
+            arm_p + f * d + np.array([0.0, 0.0, up + raise_m])
             for f, up in ((0.5, 0.15), (0.4, 0.25), (0.6, 0.05))
         ]
         q = look_at_ground(ctx, gp, eyes)
