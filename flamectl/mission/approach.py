@@ -10,7 +10,7 @@ past it. Events: ``workspace``, ``base_goal``, ``base_arrived``, ``weed_located`
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,15 +26,23 @@ from flamectl.mission.survey import Target
 Array = NDArray[np.float64]
 
 
-def approach(ctx: StageContext, target: Target, flame: FlameEstimate) -> Closeup:
+#: ``in_reach(ctx, aim_xy, ground_z, flaming_h)``: whether the base may stay where it is (the
+#: nozzle target already inside the arm's flaming workspace; the plot's stops, :mod:`.plot_reach`).
+ReachTest = Callable[[StageContext, Array, float, "float | None"], bool]
+
+
+def approach(
+    ctx: StageContext, target: Target, flame: FlameEstimate, in_reach: ReachTest | None = None
+) -> Closeup:
     """Walk to the target, take the close-up; walk again if the nozzle target is off the sweet
-    spot (at most ``max_base_corrections`` times)."""
+    spot (at most ``max_base_corrections`` times). With ``in_reach``, no walk while it holds."""
     m = ctx.m
     ground_z = target.ground_z
     plant = target.plant
     others = [p for p in target.scene.plants if p is not plant]
     aim_xy, flaming_h = nozzle_target(ctx, flame, plant, ground_z)
-    plan_and_walk(ctx, aim_xy, [*others, plant], ground_z, flaming_h)
+    if in_reach is None or not in_reach(ctx, aim_xy, ground_z, flaming_h):
+        plan_and_walk(ctx, aim_xy, [*others, plant], ground_z, flaming_h)
     expect = plant.center_odom[:2]
     arm_xy = ctx.robot.extrinsics["T_body_arm"][:2, 3]
     radius = plant.radius_m
@@ -62,6 +70,8 @@ def approach(ctx: StageContext, target: Target, flame: FlameEstimate) -> Closeup
             **weed.to_record(),
         )
         if off <= m.reach_tolerance_m or attempt == m.max_base_corrections:
+            return cu
+        if in_reach is not None and in_reach(ctx, aim_xy, ground_z, flaming_h):
             return cu
         expect = weed.center_odom[:2]
         plan_and_walk(ctx, aim_xy, [*cu.neighbours, weed], ground_z, flaming_h)

@@ -6,11 +6,13 @@ ahead (the approach stage then corrects the pose to the weed's sweet spot). Cand
 on the walk lines (corridor centre lines between the rows) facing along them, plus four poses per
 weed facing it; a candidate whose body footprint (:class:`~.plan_base.BodyShape`, as a shapely
 rectangle) touches a plant is dropped. The greedy set cover picks the candidate reaching the most
-weeds not yet covered (ties: the shorter walk from the last pick), and the tour orders the stops
-from the robot's start: an open path through networkx's threshold-accepting TSP on the complete
-graph with a dummy node that closes the cycle back to the start (``start`` ↔ dummy costs 0, every
-other ↔ dummy the same large constant, so the cheapest cycle is the shortest open path from
-``start``).
+weeds not yet covered (ties: the one whose weeds lie nearest the sweet-spot ring ``reach_m`` —
+the arm reaches them from the stop without a step of the base — plus a tenth of the walk from the
+last pick), and the tour orders the stops
+from the robot's start: an open path from networkx's greedy TSP on the complete graph with a dummy
+node that closes the cycle back to the start (``start`` ↔ dummy costs 0, every other ↔ dummy the
+same large constant, so the cheapest cycle is the shortest open path from ``start``), improved by
+2-opt; a leg costs its length or its turn, whichever takes longer.
 """
 
 from __future__ import annotations
@@ -30,6 +32,12 @@ from shapely.ops import unary_union
 from flamectl.mission.plan_base import BodyShape
 
 Array = NDArray[np.float64]
+
+#: A turn on the spot costs like this many metres of walk per radian (Spot's 0.5 m/s over its
+#: 0.8 rad/s yaw rate, hardware/sim/base.py; both at once when it turns while walking).
+TURN_M_PER_RAD = 0.625
+#: Among stops reaching as many weeds, metres of ring error traded for one metre of walk.
+RING_PER_WALK = 0.1
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,16 @@ class Reach:
         side = -s[:, None] * dx + c[:, None] * dy
         bearing = np.abs(np.arctan2(side, fwd))
         return (np.abs(r - self.reach_m) <= self.reach_band_m) & (bearing <= self.bearing_rad)
+
+    def ring_error(self, poses: Array, points: Array) -> Array:
+        """(N poses, M points): |distance from the arm base − ``reach_m``| (m)."""
+        P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        Q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+        ax = P[:, 0] + c * self.arm_xy[0] - s * self.arm_xy[1]
+        ay = P[:, 1] + s * self.arm_xy[0] + c * self.arm_xy[1]
+        r = np.hypot(Q[None, :, 0] - ax[:, None], Q[None, :, 1] - ay[:, None])
+        return np.asarray(np.abs(r - self.reach_m), dtype=np.float64)
 
     def sector(self, pose: tuple[float, float, float], n: int = 9) -> Polygon:
         x, y, yaw = pose
@@ -188,6 +206,7 @@ def plan_stops(
     C = C[feet_clear(C, plants, body)]
     cands = [(float(a), float(b), float(c)) for a, b, c in C]
     cover = reach.covers(C, W)
+    ring = reach.ring_error(C, W)
     left = np.ones(len(ids), dtype=bool)
     picks: list[tuple[int, np.ndarray]] = []
     last = np.array(start[:2])
@@ -197,7 +216,11 @@ def plan_stops(
         if gain.size == 0 or gain.max() == 0:
             break
         best = np.flatnonzero(gain == gain.max())
-        k = int(best[np.argmin(np.linalg.norm(cxy[best] - last, axis=1))])
+        # ties: the weeds nearest the arm's sweet-spot ring (reached by the arm from the stop,
+        # no step of the base), then the shorter walk from the last pick
+        score = ring[best][:, left].sum(axis=1, where=cover[best][:, left])
+        score = score + RING_PER_WALK * np.linalg.norm(cxy[best] - last, axis=1)
+        k = int(best[np.argmin(score)])
         got = cover[k] & left
         picks.append((k, got))
         left &= ~got
@@ -211,7 +234,7 @@ def plan_stops(
             picks[j][1][i] = True
             left[i] = False
     unreachable = [ids[i] for i in np.flatnonzero(left)]
-    order = tour([start[:2], *(cands[k][:2] for k, _ in picks)])
+    order = tour([start, *(cands[k] for k, _ in picks)], TURN_M_PER_RAD)
     stops = []
     for n, j in enumerate(order):
         k, got = picks[j]
@@ -222,14 +245,17 @@ def plan_stops(
     return stops, unreachable
 
 
-def tour(points: Sequence[Sequence[float]]) -> list[int]:
-    """Visiting order of ``points[1:]`` (indices into them) on the shortest open path found from
-    ``points[0]`` (see the module docstring)."""
-    P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+def tour(points: Sequence[Sequence[float]], yaw_m_per_rad: float = 0.0) -> list[int]:
+    """Visiting order of ``points[1:]`` (indices into them) on a short open path from
+    ``points[0]`` (see the module docstring). Points are (x, y) or (x, y, yaw); a leg costs its
+    length or, if longer, its turn × ``yaw_m_per_rad`` (Spot turns while it walks)."""
+    P = np.asarray([tuple(p) + (0.0,) * (3 - len(p)) for p in points], dtype=np.float64)
     n = len(P) - 1
     if n <= 1:
         return list(range(n))
-    D = cdist(P, P)
+    D = cdist(P[:, :2], P[:, :2])
+    turn = np.abs(np.angle(np.exp(1j * (P[:, None, 2] - P[None, :, 2]))))
+    D = np.maximum(D, yaw_m_per_rad * turn)
     big = 10.0 * float(D.max()) + 1.0
     G = nx.Graph()
     for i in range(n + 1):
@@ -240,13 +266,32 @@ def tour(points: Sequence[Sequence[float]]) -> list[int]:
     for i in range(1, n + 1):
         G.add_edge(dummy, i, weight=big)
     cycle = nx.approximation.greedy_tsp(G, source=0)
-    if n > 2:
-        cycle = nx.approximation.threshold_accepting_tsp(
-            G, cycle, source=0, max_iterations=6, N_inner=60, seed=0
-        )
     path = cycle[:-1]  # a cycle starting and ending at 0
     k = path.index(dummy)
     path = path[k + 1 :] + path[:k]  # dummy removed: an open path with 0 at one end
     if path[0] != 0:
         path = path[::-1]
-    return [i - 1 for i in path[1:]]
+    path = _two_opt(np.asarray(path), D)
+    return [int(i) - 1 for i in path[1:]]
+
+
+def _two_opt(path: NDArray[np.int_], D: Array) -> NDArray[np.int_]:
+    """2-opt on an open path with a fixed first node: reverse ``path[i..j]`` while that shortens
+    it (the greedy tour's long legs back across the plot are what this removes)."""
+    p = path.copy()
+    n = len(p)
+    for _ in range(4 * n):
+        best, bi, bj = -1e-9, 0, 0
+        for i in range(1, n - 1):
+            j = np.arange(i + 1, n)
+            nxt = np.where(j + 1 < n, p[np.minimum(j + 1, n - 1)], -1)
+            old = D[p[i - 1], p[i]] + np.where(nxt >= 0, D[p[j], np.maximum(nxt, 0)], 0.0)
+            new = D[p[i - 1], p[j]] + np.where(nxt >= 0, D[p[i], np.maximum(nxt, 0)], 0.0)
+            gain = new - old
+            m = int(np.argmin(gain))
+            if gain[m] < best:
+                best, bi, bj = float(gain[m]), i, int(j[m])
+        if bj == 0:
+            break
+        p[bi : bj + 1] = p[bi : bj + 1][::-1].copy()
+    return p

@@ -21,6 +21,7 @@ from flamectl.mission.detect import make_detector
 from flamectl.mission.plan_base import PlanningError
 from flamectl.mission.plot_log import PlotDir
 from flamectl.mission.plot_map import MapPlant
+from flamectl.mission.plot_reach import in_flaming_reach
 from flamectl.mission.plot_truth import crop_heat, weed_truth
 from flamectl.mission.runner import RunInterrupted, fit_params_for
 from flamectl.mission.trialdir import TrialDir
@@ -56,6 +57,8 @@ class PlotRun:
         self.units = 0
         self.current: dict[str, Any] = {}
         self.rgbd_camera: Any = None
+        # a weed already in the arm's flaming workspace from the stop: reached, not walked to
+        self.in_reach = in_flaming_reach
 
     # -- status ------------------------------------------------------------------------
     def status(self, **kw: Any) -> None:

@@ -66,7 +66,7 @@ def _treat(
     plant = as_location(w)
     scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
     cam = run.rgbd(ctx)
-    cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
+    cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [
         as_location(p, plot.crop_margin_m)
@@ -103,7 +103,7 @@ def _treat(
     burned = dwell(ctx, plan)
     out = verify(ctx, cu).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
-    ctx.stow()
+    # (no stow here: the next weed of the stop starts from this pose; every walk stows first)
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
 

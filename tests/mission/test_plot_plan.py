@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -65,3 +66,25 @@ def test_keepout_sees_a_crop_beside_the_flame() -> None:
     assert not near.ok(0.05)
     far = clearance(tube, R, T, 0.0, [Canopy((0.40, 0.0), 0.05, 0.20)])
     assert far.ok(0.05) and far.gap_m > 0.25
+
+
+def test_tour_does_not_cross_the_plot_twice() -> None:
+    # the plan of a default plot (seed 0): two stops at x = 5.3 (one facing back) and one at 2.0
+    # facing back; the greedy tour alone went to x = 0.3 first and walked back (10.9 m)
+    pts = [
+        (5.7, -0.24),
+        (5.698, -0.3439),
+        (3.4, -0.15),
+        (1.8, 0.15),
+        (0.9, 0.15),
+        (0.3, -0.15),
+        (2.0012, -0.2881),
+        (5.3, -0.15),
+        (5.3, -0.15),
+    ]
+    order = tour(pts)
+    assert sorted(order) == list(range(len(pts) - 1))
+    P = np.array(pts)
+    seq = [0, *(i + 1 for i in order)]
+    length = float(sum(np.linalg.norm(P[a] - P[b]) for a, b in itertools.pairwise(seq)))
+    assert length <= 6.2, (order, length)  # the straight run down the plot is 5.6 m
