@@ -6,14 +6,16 @@ Usage: ``python benchmarks/plot.py [--seeds 0,1,2] [--wind light|strong] [--weed
 For each seed it treats the default plot (2 rows × 6 m, 15 weeds; several minutes of CPU each) and
 prints one line: weeds detected/treated, time per weed (mission clock, survey and walking
 included), stops per weed, walk per weed, gas and propane per weed, and the simulator's truth
-(weeds killed, crop plants heated, mean precision and offset). ``--from`` only reads finished plot
-folders. The planning benchmark (set cover + tour for a 200-weed, 2 × 30 m plot) always runs and
+(weeds killed, crop plants heated, mean precision and offset), then where the time per weed went
+(survey, walking, the stops' flame estimates, the weeds' stages). ``--from`` only reads finished
+plot folders; ``--config`` runs with another config. The planning benchmark (set cover + tour for a 200-weed, 2 × 30 m plot) always runs and
 must stay under 1 s wall.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -39,6 +41,43 @@ def planning_s(n: int = 200, seed: int = 1) -> tuple[float, int]:
     t = time.perf_counter()
     stops, _ = plan_stops(weeds, obst, pc.rows, Reach((0.3, 0.0)), (0.0, 0.0, 0.0))
     return time.perf_counter() - t, len(stops)
+
+
+def _events(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+def split(root: Path) -> dict[str, float]:
+    """Where the plot's mission time went (s): the survey, walking (a walk stage to its arrival,
+    the stow before it included), the stops' flame estimates and the weeds' stages (less their
+    walking), from the plot folder's event logs."""
+    out = {"survey": 0.0, "walking": 0.0, "estimate": 0.0, "weeds": 0.0}
+    for f in sorted(root.glob("*/events.jsonl")):
+        ev = _events(f)
+        if not ev:
+            continue
+        walk = sum(
+            b["t"] - a["t"]
+            for a, b in itertools.pairwise(ev)
+            if a["event"] == "stage" and str(a.get("detail", "")).startswith("walking")
+        )
+        total = ev[-1]["t"] - ev[0]["t"]
+        kind = f.parent.name.split("-")[0]
+        key = {"survey": "survey", "stop": "estimate", "weed": "weeds"}.get(kind)
+        if key is None:
+            continue
+        if key == "survey":
+            out["survey"] += total  # its walking is the survey
+        else:
+            out["walking"] += walk
+            out[key] += total - walk
+    return out
+
+
+def split_line(root: Path, r: dict[str, Any]) -> str:
+    n = max(int(r.get("weeds_treated") or 0), 1)
+    sp = split(root)
+    return "            per weed: " + "  ".join(f"{k} {v / n:5.1f} s" for k, v in sp.items())
 
 
 def line(name: str, r: dict[str, Any]) -> str:
@@ -67,6 +106,7 @@ def main() -> int:
     ap.add_argument("--out", default="plots-bench")
     ap.add_argument("--plan-only", action="store_true")
     ap.add_argument("--from", dest="read", nargs="*", default=None)
+    ap.add_argument("--config", default=None, help="a config file (default: configs/default.yaml)")
     a = ap.parse_args()
     dt, n_stops = planning_s()
     print(f"planning a 200-weed plot: {dt:.3f} s wall, {n_stops} stops (limit 1 s)")
@@ -75,20 +115,24 @@ def main() -> int:
         return 0 if ok else 1
     if a.read is not None:
         for p in a.read:
-            print(line(Path(p).name, json.loads((Path(p) / "result.json").read_text())))
+            r = json.loads((Path(p) / "result.json").read_text())
+            print(line(Path(p).name, r))
+            print(split_line(Path(p), r))
         return 0 if ok else 1
     from flamectl.mission.plot import PlotStopped, run_plot
     from flamectl.mission.runner import apply_overrides
 
     for s in (int(x) for x in a.seeds.split(",")):
-        cfg = apply_overrides(load_config(None), seed=s, wind=a.wind)
+        cfg = apply_overrides(load_config(a.config), seed=s, wind=a.wind)
         pc = PlotConfig.for_simulator(a.rows, a.length, a.weeds)
         try:
             res = run_plot(cfg, plot=pc, out=Path(a.out))
-            r = res.result
+            r, root = res.result, res.root
         except PlotStopped as err:
-            r = json.loads((Path(str(err.root)) / "result.json").read_text())
+            root = Path(str(err.root))
+            r = json.loads((root / "result.json").read_text())
         print(line(f"seed {s}", r), flush=True)
+        print(split_line(root, r), flush=True)
     return 0 if ok else 1
 
 
