@@ -6,7 +6,9 @@ The pipeline, on the stage modules of the single-weed trial (:mod:`.trial`):
    sides with the RGB-D camera (:func:`.camera_poses.look_at_ground`, :func:`.localize.locate_scene`),
    merge the plants of every view into one map in odom (:mod:`.plot_map`); written to plot.json
    before any gas opens.
-2. **plan** (:mod:`.plot_plan`): base stops by a set cover of the weeds, a tour through them.
+2. **plan** (:mod:`.plot_plan`): base stops by a set cover of the weeds, a tour through them;
+   then a first flame estimate where the survey ended (folder ``stop-start``), the fallback of a
+   stop with no safe parking pose.
 3. **at each stop** (folder ``stop-NN``): walk there, one flame estimate (the parking burn,
    :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a sighting miss past
    ``plot.resight_miss_m`` estimates again before the next weed.
@@ -43,12 +45,13 @@ import numpy as np
 from flamectl.config.schema import Config, PlotConfig
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
-from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.context import StageContext
+from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
 from flamectl.mission.plot_log import PlotDir, PlotLogError, read_header, state_of
-from flamectl.mission.plot_map import PlotMap
+from flamectl.mission.plot_map import PlotMap, as_location
 from flamectl.mission.plot_plan import Reach, Stop, plan_stops
 from flamectl.mission.plot_result import plot_result
-from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, walk
+from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, dist, walk
 from flamectl.mission.plot_stop import treat_stop
 from flamectl.mission.plot_survey import SURVEY_STEP_M, survey_map
 from flamectl.mission.plot_truth import finish_truth
@@ -203,8 +206,9 @@ def _run(run: PlotRun) -> PlotOutcome:
             run.start_faults()
             run.robot.base.stand()
             pmap = survey_map(run)
-            flame: FlameEstimate | None = None
-            for stop in _plan(run, pmap):
+            stops = _plan(run, pmap)
+            flame = _first_estimate(run, pmap) if stops else None
+            for stop in stops:
                 todo = [w for w in stop.weeds if not pd.state().done(w)]
                 if todo:
                     flame = treat_stop(run, stop, pmap, todo, flame)
@@ -235,6 +239,22 @@ def _run(run: PlotRun) -> PlotOutcome:
             pd.root,
         )
     return outcome
+
+
+def _first_estimate(run: PlotRun, pmap: PlotMap) -> FlameEstimate | None:
+    """A flame estimate where the survey ended (on the walk line, facing along it), before the
+    first stop: the fallback of a stop that finds no safe parking pose (``treat_stop``'s
+    ``previous``). Without it a first stop ringed by plants fails all its weeds. ``None`` if no
+    estimate is found here either (the stops then estimate on their own, as before)."""
+
+    def estimate(ctx: StageContext) -> dict[str, Any]:
+        here = ctx.robot.base.pose()
+        near = [as_location(p, 0.03) for p in pmap.plants if dist(p.xy, (here.x, here.y)) < 1.5]
+        return {"_flame": estimate_flame(ctx, "flame_fit", pmap.ground_z, near, None)}
+
+    run.status(stop=None, weed=None, stage="flame_fit", detail="first estimate")
+    res = run.unit("stop-start", estimate)
+    return res.get("_flame") if res.get("status") == "ok" else None
 
 
 def _plan(run: PlotRun, pmap: PlotMap) -> list[Stop]:
