@@ -4,10 +4,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
 from flamectl.config.loader import load_config
+from flamectl.hardware.interfaces import Pose2D
 from flamectl.hardware.registry import open_robot
 from flamectl.mission.context import RunCache, StageContext
 from flamectl.mission.detect import make_detector
@@ -45,3 +48,31 @@ def test_the_sweet_spot_ring_is_in_reach_and_far_or_under_the_body_is_not(tmp_pa
             assert not reach(3.0, 2.0)
     finally:
         robot.close()
+
+
+def test_the_approach_does_not_walk_while_the_weed_is_in_reach(monkeypatch: Any) -> None:
+    from flamectl.mission import approach as ap
+
+    walks: list[Any] = []
+    monkeypatch.setattr(ap, "plan_and_walk", lambda *a, **k: walks.append(a))
+    monkeypatch.setattr(ap, "nozzle_target", lambda ctx, f, p, g: (p.center_odom[:2].copy(), None))
+    monkeypatch.setattr(ap, "nozzle_reach", lambda ctx, g, h: (0.55, 0.4))
+    weed = SimpleNamespace(center_odom=np.array([1.5, 0.3, 0.05]), radius_m=0.04, to_record=dict)
+    cu = SimpleNamespace(weed=weed, ground_z=0.0, neighbours=())
+    monkeypatch.setattr(ap, "take_closeup", lambda *a, **k: cu)
+    config = load_config(None)
+    ctx = SimpleNamespace(
+        m=config.mission,
+        robot=SimpleNamespace(
+            extrinsics={"T_body_arm": np.eye(4)}, base=SimpleNamespace(pose=lambda: Pose2D(0, 0, 0))
+        ),
+        ev=SimpleNamespace(emit=lambda *a, **k: None),
+    )
+    target = SimpleNamespace(plant=weed, scene=SimpleNamespace(plants=[weed]), ground_z=0.0)
+    target.rgbd_camera = None
+    # the weed is 1.5 m off the sweet spot: without the hook the approach walks (and corrects)
+    ap.approach(ctx, target, None)  # type: ignore[arg-type]
+    assert len(walks) == 1 + config.mission.max_base_corrections
+    walks.clear()
+    ap.approach(ctx, target, None, in_reach=lambda *a: True)  # type: ignore[arg-type]
+    assert walks == []
