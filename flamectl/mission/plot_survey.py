@@ -23,12 +23,13 @@ from flamectl.mission.plot_run import PlotRun, pose_record
 from flamectl.mission.plot_truth import map_truth
 from flamectl.mission.survey import touches_border
 
-SURVEY_STEP_M = 1.2
+SURVEY_STEP_M = 0.6
 #: The survey's views from each stop: (ahead, left, eye raise) in metres — the ground point a
 #: view centres on, ahead of the arm base and to the left of the walk line, and how much higher
 #: than the default eye the camera looks from.
 # Two views 0.2 m higher than the close-ups' eye, 1.2 m ahead, each from the walk line to
-# beyond the row on its side, about 1.8 m deep: every stop 1.2 m on overlaps the last.
+# beyond the row on its side, about 1.8 m deep; a stop every 0.6 m sees a plant from two or three
+# stops, one of them near (a stop every 1.2 m missed a weed 5 cm from a crop, seen only from afar).
 SURVEY_VIEWS = ((1.2, 0.45, 0.2), (1.2, -0.45, 0.2))
 
 
