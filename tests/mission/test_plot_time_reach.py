@@ -46,6 +46,8 @@ def test_the_sweet_spot_ring_is_in_reach_and_far_or_under_the_body_is_not(tmp_pa
             assert not reach(arm_x + 1.2, 0.0)  # too far
             assert not reach(arm_x + 0.1, 0.0)  # under the arm base
             assert not reach(3.0, 2.0)
+            # reachable beside the body, but the nozzle would point unlike the approach's pose
+            assert not reach(arm_x, 0.5)
     finally:
         robot.close()
 
