@@ -330,6 +330,15 @@ class PlotConfig(Section):
     sim_weed_xyr: tuple[tuple[float, float, float], ...] | None = Field(
         default=None, description="hand-placed weeds (x, y, radius m) instead of sim_weeds drawn"
     )
+    sim_wind_drift_tau_s: float = Field(
+        default=240.0, gt=1.0, le=7200.0, description="time constant of the wind's slow drift"
+    )
+    sim_wind_drift_direction_deg: float = Field(
+        default=20.0, ge=0.0, le=180.0, description="std of the drifting wind direction"
+    )
+    sim_wind_drift_log_speed: float = Field(
+        default=0.25, ge=0.0, le=2.0, description="std of the log of the drifting wind speed"
+    )
 
     @field_validator("boundary")
     @classmethod

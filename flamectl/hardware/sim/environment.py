@@ -19,7 +19,7 @@ from flamectl.hardware.sim.field import Field
 from flamectl.hardware.sim.flame import FlameModel, FlameSpec, FlameState
 from flamectl.hardware.sim.plot_field import plot_field
 from flamectl.hardware.sim.scene import BoardPlacement, Person
-from flamectl.hardware.sim.wind import Wind
+from flamectl.hardware.sim.wind import Wind, plot_drift
 
 Array = NDArray[np.float64]
 
@@ -65,6 +65,8 @@ class Environment:
             sc.gust_rate_per_min,
             sc.gust_strength,
         )
+        if plot is not None:
+            self.wind.drifting(plot_drift(plot))  # a plot lasts minutes: its mean wind drifts
         self.flame_model = FlameModel(
             FlameSpec(length_m=sc.flame_length_m, core_excess_K=sc.flame_core_K - sc.ambient_K),
             r_flame,

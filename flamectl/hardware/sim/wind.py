@@ -4,6 +4,13 @@ The horizontal wind is ``mean + fluctuation + gusts``: the fluctuation is an Orn
 process per component (relative std ``turbulence``, time constant ``tau_s``); gusts arrive as a
 Poisson process (``gust_rate_per_min``), each a smooth sin² bump of 1–3 s along the mean direction
 ± 30°, of ``gust_strength`` × (mean speed + 1 m/s). :meth:`gust` adds one now (fault injection).
+
+A plot (``flamectl run-plot``) lasts many minutes, over which real wind turns and freshens:
+:meth:`Wind.drifting` lets the *mean* drift (:class:`Drift`: an Ornstein–Uhlenbeck process on the
+direction and on the log of the speed, time constant minutes; the speed kept within the
+kind's range, see :attr:`Wind.speed_mps`) from its own generator, spawned
+from the wind's so that the draws the wind makes without drift (the single-weed trial's) are the
+same draws as before.
 """
 
 from __future__ import annotations
@@ -13,10 +20,31 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.config.schema import PlotConfig
+
 Array = NDArray[np.float64]
 
 LIGHT_SPEED_MPS = (0.3, 1.0)
 STRONG_SPEED_MPS = (2.5, 4.5)
+
+
+@dataclass(frozen=True)
+class Drift:
+    """A slowly drifting mean wind: stationary std of the direction (rad) and of the log speed,
+    and the time constant (s) of both Ornstein–Uhlenbeck processes."""
+
+    tau_s: float = 240.0
+    direction_std_rad: float = 0.35  # 20°
+    log_speed_std: float = 0.25
+
+
+def plot_drift(plot: PlotConfig) -> Drift:
+    """The drift of a plot's wind (``plot.sim_wind_drift_*``)."""
+    return Drift(
+        plot.sim_wind_drift_tau_s,
+        float(np.radians(plot.sim_wind_drift_direction_deg)),
+        plot.sim_wind_drift_log_speed,
+    )
 
 
 @dataclass
@@ -40,8 +68,9 @@ class Wind:
     ) -> None:
         self.kind = kind
         lo, hi = LIGHT_SPEED_MPS if kind == "light" else STRONG_SPEED_MPS
-        self.speed_mps = float(speed_mps) if speed_mps is not None else float(rng.uniform(lo, hi))
-        self.direction_rad = (
+        self._drift_range_mps = (0.5 * lo, 1.2 * hi)
+        self.speed0_mps = float(speed_mps) if speed_mps is not None else float(rng.uniform(lo, hi))
+        self.direction0_rad = (
             float(np.radians(direction_deg))
             if direction_deg is not None
             else float(rng.uniform(0, 2 * np.pi))
@@ -58,6 +87,31 @@ class Wind:
         self._fluct = np.zeros(2)
         self._gusts: list[_Gust] = []
         self._t = 0.0
+        self._drift: Drift | None = None
+        self._drift_rng: np.random.Generator | None = None
+        self._drift_x = np.zeros(2)  # (direction offset rad, log speed factor)
+
+    def drifting(self, drift: Drift) -> Wind:
+        """This wind with a drifting mean from now on (see the module docstring)."""
+        self._drift = drift
+        # spawning leaves this generator's own stream untouched
+        self._drift_rng = self._rng.spawn(1)[0]
+        return self
+
+    @property
+    def speed_mps(self) -> float:
+        """The mean wind's speed now (m/s); a drift stays within half the kind's slowest and
+        1.2 × its fastest drawn speed (a light wind does not drift into a strong one)."""
+        if self._drift is None:
+            return self.speed0_mps
+        lo, hi = self._drift_range_mps
+        v = self.speed0_mps * float(np.exp(self._drift_x[1]))
+        return min(max(v, min(lo, self.speed0_mps)), max(hi, self.speed0_mps))
+
+    @property
+    def direction_rad(self) -> float:
+        """The direction the mean wind blows toward now (world frame, rad)."""
+        return self.direction0_rad + float(self._drift_x[0])
 
     @property
     def mean(self) -> Array:
@@ -70,6 +124,12 @@ class Wind:
         if dt <= 0:
             return
         self._t = t
+        if self._drift is not None and self._drift_rng is not None:
+            d = self._drift
+            b = np.exp(-dt / d.tau_s)
+            sd = np.array([d.direction_std_rad, d.log_speed_std])
+            noise = self._drift_rng.standard_normal(2)
+            self._drift_x = b * self._drift_x + np.sqrt(1 - b * b) * sd * noise
         a = np.exp(-dt / self.tau_s)
         sd = self.turbulence * max(self.speed_mps, 0.2)
         self._fluct = a * self._fluct + np.sqrt(1 - a * a) * sd * self._rng.standard_normal(2)
