@@ -324,6 +324,19 @@ class PlotConfig(Section):
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
     )
+    rewind_tip_m: float = Field(
+        default=0.025,
+        gt=0.0,
+        le=0.5,
+        description="the dwell's fitted flame this far (horizontally, beyond its noise) from the "
+        "predicted one re-estimates the flame (a changed wind)",
+    )
+    rewind_bend_deg: float = Field(
+        default=35.0, gt=0.0, le=180.0, description="the fitted bend turned this far re-estimates"
+    )
+    rewind_min_bend_m: float = Field(
+        default=0.02, gt=0.0, le=0.5, description="bends smaller than this have no direction"
+    )
     sim_weeds: int = Field(default=15, ge=0, le=400)
     sim_crop_spacing_m: float = Field(default=0.45, gt=0.1, le=3.0)
     sim_in_row_fraction: float = Field(default=0.15, ge=0.0, le=1.0)

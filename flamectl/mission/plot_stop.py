@@ -1,6 +1,8 @@
 """One base stop of the plot (folder ``stop-NN``): walk there, one flame estimate (the parking
-burn, :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a sighting miss past
-``plot.resight_miss_m`` estimates again before the next weed (:mod:`.plot_weed`)."""
+burn, :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; when a weed found it
+stale (a sighting miss, a changed wind: :mod:`.plot_flame`) the stop estimates again before the
+next weed — event ``flame_reestimate`` with the reason, in the plot's events and the stop's —
+without pooling the stale estimate's fits (they are of the old wind)."""
 
 from __future__ import annotations
 
@@ -12,10 +14,11 @@ import numpy as np
 from flamectl.hardware.interfaces import Pose2D
 from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
+from flamectl.mission.plot_flame import StopFlame
 from flamectl.mission.plot_map import PlotMap, as_location
 from flamectl.mission.plot_plan import Stop
 from flamectl.mission.plot_run import PlotRun, dist, walk
-from flamectl.mission.plot_weed import StopFlame, treat_weed
+from flamectl.mission.plot_weed import treat_weed
 
 
 def treat_stop(
@@ -40,12 +43,16 @@ def treat_stop(
     for wid in todo:
         if run.pd.state().done(wid):
             continue
-        if sf.stale:
-            again = partial(_estimate, run, stop=stop, pmap=pmap, previous=sf.estimate, go=False)
+        if sf.stale is not None:
+            why = {"stop": stop.index, "next_weed": wid, "reason": sf.stale, **sf.detail}
+            run.pd.events.emit("flame_reestimate", **why)
+            again = partial(
+                _estimate, run, stop=stop, pmap=pmap, previous=sf.estimate, go=False, why=why
+            )
             res = run.unit(name, again)
             if res.get("status") == "ok":
                 sf.estimate = res["_flame"]
-            sf.stale = False
+            sf.stale, sf.detail = None, {}
         treat_weed(run, sf, pmap, pmap.weed(wid))
     return sf.estimate
 
@@ -57,9 +64,14 @@ def _estimate(
     pmap: PlotMap,
     previous: FlameEstimate | None,
     go: bool = True,
+    why: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The stop's flame estimate: at the stop pose, else a little further along (no safe
-    parking pose with plants all round), else the ``previous`` estimate."""
+    parking pose with plants all round), else the ``previous`` estimate. A re-estimate (``why``:
+    its reason) does not pool the previous estimate's fits, which it found stale."""
+    if why is not None:
+        ctx.ev.emit("flame_reestimate", **why)
+    pool = None if why is not None else previous
     x, y, yaw = stop.pose
     shifts = (0.0, 0.35, -0.35) if go else (None,)
     last: StageError | None = None
@@ -71,7 +83,7 @@ def _estimate(
         here = ctx.robot.base.pose()
         near = [as_location(p, 0.03) for p in pmap.plants if dist(p.xy, (here.x, here.y)) < 1.5]
         try:
-            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, previous)
+            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, pool)
         except StageError as err:
             last = err
             continue

@@ -5,7 +5,7 @@ logged in the plot's events, the dwell, the verification."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -18,20 +18,18 @@ from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan, plan_flaming
 from flamectl.mission.keepout import Canopy, Clearance, clearance
 from flamectl.mission.localize import SceneLocation
+from flamectl.mission.plot_flame import (
+    StopFlame,
+    check_wind,
+    dwell_fit_tip,
+    miss_reason,
+    wind_reason,
+)
 from flamectl.mission.plot_map import MapPlant, PlotMap, as_location
 from flamectl.mission.plot_run import TOO_CLOSE, PlotRun, TooCloseToCrop, dist
 from flamectl.mission.sighting import sight
 from flamectl.mission.survey import Target
 from flamectl.mission.verification import verify
-
-
-@dataclass
-class StopFlame:
-    """The stop's flame estimate; a weed marks it ``stale`` (a sighting miss past
-    ``plot.resight_miss_m``) so that the stop estimates again before its next weed."""
-
-    estimate: FlameEstimate | None = None
-    stale: bool = False
 
 
 def treat_weed(run: PlotRun, flame: StopFlame, pmap: PlotMap, w: MapPlant) -> None:
@@ -61,7 +59,7 @@ def _treat(
 ) -> dict[str, Any]:
     m, plot = ctx.m, run.plot
     flame = sf.estimate
-    assert flame is not None
+    assert flame is not None  # (treat_stop calls this only with an estimate)
     others = [as_location(p) for p in pmap.plants if p.id != w.id and dist(p.xy, w.xy) < 1.0]
     plant = as_location(w)
     scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
@@ -89,8 +87,8 @@ def _treat(
         plan2, corrected = sight(ctx, cu_k, plan)
         sightings = ctx.ev.of("sighting")
         miss = sightings[-1].get("miss_m") if sightings else None
-        if miss is not None and float(np.hypot(*miss)) > plot.resight_miss_m:
-            sf.stale = True  # the next weed of this stop estimates the flame again
+        # the next weed of this stop estimates the flame again
+        sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
             gap2 = _check(ctx, plot, plan2, cu.ground_z, canopies, "dwell")
             if gap2.ok(plot.crop_margin_m):
@@ -101,11 +99,32 @@ def _treat(
     # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
     burned = dwell(ctx, plan)
+    _check_wind(ctx, plot, sf, plan, flame, w.id)
     out = verify(ctx, cu).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
     ctx.stow()
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def _check_wind(
+    ctx: StageContext,
+    plot: PlotConfig,
+    sf: StopFlame,
+    plan: FlamingPlan,
+    flame: FlameEstimate,
+    weed: str,
+) -> None:
+    """The dwell's fitted flame against the plan's prediction (:func:`.plot_flame.check_wind`)."""
+    got = dwell_fit_tip(ctx.ev.of("flame_fit_summary"))
+    if got is None:
+        return
+    tip_h, n = got
+    R = np.asarray(plan.R, dtype=np.float64)
+    chk = check_wind(plan.tube.center @ R.T, R @ tip_h, n, flame.tip_spread_h_m, plot)
+    reason = wind_reason(chk, plot)
+    ctx.ev.emit("wind_check", changed=reason is not None, n_fits=n, **chk.to_record())
+    sf.mark(reason, weed=weed, **chk.to_record())
 
 
 def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:

@@ -1,0 +1,129 @@
+"""The flame a base stop aims with, and when to estimate it again.
+
+A stop's flame estimate (its parking burn) serves the stop's weeds while the flame it predicts and
+the flame seen agree. Two measurements of each weed say when they stop agreeing, and the next weed
+of the stop then waits for a new parking burn (:mod:`.plot_stop`; event ``flame_reestimate`` with
+the reason, in the stop's and the plot's events):
+
+- **miss**: the sighting burn's heat landed more than ``plot.resight_miss_m`` from where the plan
+  meant it (:func:`miss_reason`);
+- **wind**: the dwell's own fit of the flame (``aim_fit``, fitted after the retreat) is carried off
+  by a changed wind — at the depth of its tip, its centre line lies more than
+  ``plot.rewind_tip_m`` (plus twice the estimate's standard error at that many frames) from the
+  predicted one horizontally, or its bend points ``plot.rewind_bend_deg`` away from the predicted
+  bend (both bends at least ``plot.rewind_min_bend_m``) (:func:`wind_reason`).
+
+Either way the old estimate's fits are of the old wind, so the new estimate is fitted without them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from flamectl.config.schema import PlotConfig
+from flamectl.mission.flame_estimate import FlameEstimate
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class StopFlame:
+    """The stop's flame estimate; ``stale`` is the reason to estimate it again before the next
+    weed (None: it still serves), ``detail`` the measurement behind it."""
+
+    estimate: FlameEstimate | None = None
+    stale: str | None = None
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def mark(self, reason: str | None, **detail: Any) -> None:
+        """Mark the estimate stale for ``reason`` (the first reason of a weed stands)."""
+        if reason is not None and self.stale is None:
+            self.stale = reason
+            self.detail = detail
+
+
+def miss_reason(miss_xy_m: ArrayLike | None, plot: PlotConfig) -> str | None:
+    """``"miss"`` if the sighting's miss (odom x, y, m) is past ``plot.resight_miss_m``."""
+    if miss_xy_m is None:
+        return None
+    n = float(np.hypot(*np.asarray(miss_xy_m, dtype=np.float64)[:2]))
+    return "miss" if n > plot.resight_miss_m else None
+
+
+@dataclass(frozen=True)
+class WindCheck:
+    """The dwell fit against the prediction at the depth of the fitted tip (odom axes, m):
+    horizontal offsets of the predicted and the fitted centre line from the nozzle, their
+    distance, the allowed distance and the angle between the two bends (rad; None if either bend
+    is too small to have a direction)."""
+
+    predicted_xy: Array
+    fitted_xy: Array
+    shift_m: float
+    allowed_m: float
+    turn_rad: float | None
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "predicted_xy_m": [round(float(v), 4) for v in self.predicted_xy],
+            "fitted_xy_m": [round(float(v), 4) for v in self.fitted_xy],
+            "shift_m": round(self.shift_m, 4),
+            "allowed_m": round(self.allowed_m, 4),
+            "turn_deg": None
+            if self.turn_rad is None
+            else round(float(np.degrees(self.turn_rad)), 1),
+        }
+
+
+def check_wind(
+    predicted_center_odom: ArrayLike,
+    fitted_tip_odom: ArrayLike,
+    n_fits: int,
+    tip_spread_h_m: float,
+    plot: PlotConfig,
+) -> WindCheck:
+    """Compare the dwell's fitted tip (odom axes relative to the nozzle, (3,)) with the predicted
+    centre line (odom axes relative to the nozzle, (N, 3)) at the tip's depth."""
+    C = np.asarray(predicted_center_odom, dtype=np.float64).reshape(-1, 3)
+    tip = np.asarray(fitted_tip_odom, dtype=np.float64).reshape(3)
+    depth = -C[:, 2]
+    k = int(np.searchsorted(np.maximum.accumulate(depth), -tip[2]))
+    if k <= 0:
+        pred = C[0, :2]
+    elif k >= len(C):
+        pred = C[-1, :2]
+    else:
+        d0, d1 = depth[k - 1], depth[k]
+        f = 0.0 if d1 <= d0 else float(np.clip((-tip[2] - d0) / (d1 - d0), 0.0, 1.0))
+        pred = (1 - f) * C[k - 1, :2] + f * C[k, :2]
+    fit = tip[:2]
+    shift = float(np.linalg.norm(fit - pred))
+    allowed = plot.rewind_tip_m + 2.0 * tip_spread_h_m / float(np.sqrt(max(n_fits, 1)))
+    turn = None
+    if min(np.linalg.norm(pred), np.linalg.norm(fit)) >= plot.rewind_min_bend_m:
+        a = float(np.arctan2(fit[1], fit[0]) - np.arctan2(pred[1], pred[0]))
+        turn = abs((a + np.pi) % (2 * np.pi) - np.pi)
+    return WindCheck(pred, fit, shift, allowed, turn)
+
+
+def wind_reason(chk: WindCheck, plot: PlotConfig) -> str | None:
+    """``"wind"`` if the dwell's fit shows a changed wind (see the module docstring)."""
+    if chk.shift_m > chk.allowed_m:
+        return "wind"
+    if chk.turn_rad is not None and chk.turn_rad > np.radians(plot.rewind_bend_deg):
+        return "wind"
+    return None
+
+
+def dwell_fit_tip(events: list[dict[str, Any]]) -> tuple[Array, int] | None:
+    """The dwell fit's tip in {H} of the flaming pose and how many pairs it rests on, from the
+    weed's ``flame_fit_summary`` event of stage ``aim_fit`` (None if the dwell fitted none)."""
+    recs = [e for e in events if e.get("stage") == "aim_fit" and e.get("tip_nozzle") is not None]
+    if not recs:
+        return None
+    r = recs[-1]
+    return np.asarray(r["tip_nozzle"], dtype=np.float64), int(r.get("n_ok") or 1)

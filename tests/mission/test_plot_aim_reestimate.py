@@ -1,0 +1,118 @@
+"""A stop estimates its flame again when a weed's sighting missed by more than
+``plot.resight_miss_m`` or the dwell's fitted flame shows a changed wind (:mod:`.plot_flame`), and
+logs why (``flame_reestimate``) in the plot's events; the new estimate does not pool the stale
+estimate's fits."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flamectl.config.schema import PlotConfig
+from flamectl.mission import plot_stop
+from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.plot_flame import StopFlame, check_wind, miss_reason, wind_reason
+from flamectl.mission.plot_plan import Stop
+
+PLOT = PlotConfig.for_simulator(1, 2.0, 0)
+
+
+def _bent(bend_xy: tuple[float, float], length_m: float = 0.35, n: int = 20) -> np.ndarray:
+    """A flame from a nozzle pointing down (odom axes), its tip carried ``bend_xy`` (m) off,
+    the bend growing with the square of the depth (as a plume picks up the wind)."""
+    s = np.linspace(0.0, 1.0, n)
+    C = np.zeros((n, 3))
+    C[:, 2] = -length_m * s
+    C[:, :2] = np.outer(s**2, bend_xy)
+    return C
+
+
+def test_a_large_sighting_miss_marks_the_estimate_stale() -> None:
+    assert miss_reason([0.025, 0.025], PLOT) == "miss"  # 3.5 cm > 3 cm
+    assert miss_reason([0.02, -0.01], PLOT) is None
+    assert miss_reason(None, PLOT) is None
+
+
+def test_a_changed_fitted_wind_marks_the_estimate_stale() -> None:
+    pred = _bent((0.04, 0.0))
+    # the same wind, the dwell's flame a little shorter (the ground stops it): no change
+    same = _bent((0.04, 0.0))[15] + np.array([0.004, -0.003, 0.0])
+    chk = check_wind(pred, same, 2, 0.004, PLOT)
+    assert wind_reason(chk, PLOT) is None, chk
+    # the wind turned: the flame blown the other way
+    back = _bent((-0.03, 0.0))[15]
+    chk = check_wind(pred, back, 2, 0.004, PLOT)
+    assert chk.shift_m > chk.allowed_m and wind_reason(chk, PLOT) == "wind"
+    # turned by 60° with a bend too short to move the tip past rewind_tip_m: the turn says so
+    ang = np.radians(60.0)
+    turned = _bent((0.022 * np.cos(ang), 0.022 * np.sin(ang)))[-1]
+    chk = check_wind(_bent((0.022, 0.0)), turned, 2, 0.0, PLOT)
+    assert chk.shift_m < chk.allowed_m and chk.turn_rad is not None
+    assert wind_reason(chk, PLOT) == "wind"
+    # a noisy estimate (its tip wanders 3 cm frame to frame) needs a bigger shift
+    chk = check_wind(pred, _bent((0.0, 0.0))[15], 2, 0.03, PLOT)
+    assert chk.allowed_m > 0.06 and wind_reason(chk, PLOT) is None
+
+
+class _Events:
+    def __init__(self) -> None:
+        self.rows: list[dict[str, Any]] = []
+
+    def emit(self, event: str, **kw: Any) -> None:
+        self.rows.append({"event": event, **kw})
+
+
+def _estimate(tag: str) -> FlameEstimate:
+    return FlameEstimate(_bent((0.01, 0.0)), np.full(20, 0.01), (), tag)
+
+
+@pytest.mark.parametrize("reason", ["miss", "wind"])
+def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
+    monkeypatch: pytest.MonkeyPatch, reason: str
+) -> None:
+    plot_ev, stop_ev = _Events(), _Events()
+    pooled: list[FlameEstimate | None] = []
+
+    def fake_estimate(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
+        pooled.append(prev)
+        return _estimate(f"estimate-{len(pooled)}")
+
+    treated: list[tuple[str, str]] = []
+
+    def fake_treat(run: Any, sf: StopFlame, pmap: Any, w: Any) -> None:
+        assert sf.estimate is not None
+        treated.append((w, sf.estimate.stage))
+        if w == "w1":
+            sf.mark(reason, weed=w)
+
+    pose = SimpleNamespace(x=0.0, y=0.0, yaw=0.0)
+    ctx = SimpleNamespace(
+        ev=stop_ev,
+        stage=lambda *a: None,
+        stow=lambda: None,
+        robot=SimpleNamespace(
+            base=SimpleNamespace(pose=lambda: pose, walk_to=lambda *a, **k: None)
+        ),
+        config=SimpleNamespace(base=SimpleNamespace(walk_timeout_s=1.0)),
+    )
+    run = SimpleNamespace(
+        pd=SimpleNamespace(events=plot_ev, state=lambda: SimpleNamespace(done=lambda w: False)),
+        status=lambda **kw: None,
+        unit=lambda name, fn: {"status": "ok", **fn(ctx)},
+        truth_after=lambda *a: None,
+    )
+    monkeypatch.setattr(plot_stop, "estimate_flame", fake_estimate)
+    monkeypatch.setattr(plot_stop, "treat_weed", fake_treat)
+    pmap = SimpleNamespace(plants=[], ground_z=0.0, weed=lambda w: w)
+    old = _estimate("previous stop")
+    stop = Stop(0, (0.0, 0.0, 0.0), ("w1", "w2", "w3"))
+    plot_stop.treat_stop(run, stop, pmap, ["w1", "w2", "w3"], old)  # type: ignore[arg-type]
+    # the stop's first estimate pools the previous stop's fits; the re-estimate does not
+    assert pooled == [old, None]
+    assert treated == [("w1", "estimate-1"), ("w2", "estimate-2"), ("w3", "estimate-2")]
+    why = [e for e in plot_ev.rows if e["event"] == "flame_reestimate"]
+    assert len(why) == 1 and why[0]["reason"] == reason and why[0]["next_weed"] == "w2"
+    assert [e["reason"] for e in stop_ev.rows if e["event"] == "flame_reestimate"] == [reason]
