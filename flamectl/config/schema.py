@@ -8,7 +8,7 @@ Sections: ``cameras``, ``base``, ``arm``, ``torch``, ``flame_fit``, ``safety``, 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import (
     Field,
@@ -323,6 +323,23 @@ class PlotConfig(Section):
     weed_max_height_m: float = Field(default=0.13, gt=0.0, le=2.0)
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
+    )
+    aim_turn_away: bool = Field(
+        default=True,
+        description="when the default aim would touch a crop, tilt the torch away from it "
+        "(and try other nozzle heights) before skipping the weed",
+    )
+    aim_tilts_deg: tuple[Annotated[float, Field(gt=0.0, le=45.0)], ...] = Field(
+        default=(10.0, 20.0, 30.0), description="torch tilts from straight down to try"
+    )
+    aim_max_shift_frac: float = Field(
+        default=0.45,
+        ge=0.0,
+        le=1.0,
+        description="the footprint moved off a crop by up to this fraction of the weed's radius",
+    )
+    aim_max_candidates: int = Field(
+        default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
     )
     rewind_tip_m: float = Field(
         default=0.025,

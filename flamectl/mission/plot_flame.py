@@ -119,11 +119,17 @@ def wind_reason(chk: WindCheck, plot: PlotConfig) -> str | None:
     return None
 
 
-def dwell_fit_tip(events: list[dict[str, Any]]) -> tuple[Array, int] | None:
+def dwell_fit_tip(
+    events: list[dict[str, Any]], min_iou: float, max_length_m: float
+) -> tuple[Array, int] | None:
     """The dwell fit's tip in {H} of the flaming pose and how many pairs it rests on, from the
-    weed's ``flame_fit_summary`` event of stage ``aim_fit`` (None if the dwell fitted none)."""
+    weed's ``flame_fit_summary`` event of stage ``aim_fit``; None if the dwell fitted none, or
+    none plausible (mean IoU under ``min_iou`` or longer than ``max_length_m``, as the estimate
+    itself rejects: a flame spread on the ground fits badly)."""
     recs = [e for e in events if e.get("stage") == "aim_fit" and e.get("tip_nozzle") is not None]
     if not recs:
         return None
     r = recs[-1]
+    if float(r.get("mean_iou") or 0.0) < min_iou or float(r.get("length_m") or 0.0) > max_length_m:
+        return None
     return np.asarray(r["tip_nozzle"], dtype=np.float64), int(r.get("n_ok") or 1)

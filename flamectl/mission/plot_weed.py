@@ -1,7 +1,8 @@
 """One weed of the plot (folder ``weed-ID``): the approach and close-up, the aim (the map's crops
-added as neighbours so the planner turns the flame off them), the **crop keep-out**
-(:mod:`.keepout`) before the sighting burn and before the dwell, the sighting, ``dwell_start``
-logged in the plot's events, the dwell, the verification."""
+added as neighbours so the planner keeps the flame off them) under the **crop keep-out** — before
+the sighting burn and before the dwell, turned away from a crop if need be (:mod:`.plot_aim`) —,
+the sighting, ``dwell_start`` logged in the plot's events, the dwell, the verification; what the
+sighting and the dwell's fit say about the stop's flame estimate (:mod:`.plot_flame`)."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ from flamectl.mission.approach import approach
 from flamectl.mission.context import StageContext
 from flamectl.mission.flame_estimate import FlameEstimate
 from flamectl.mission.flaming import dwell
-from flamectl.mission.flaming_plan import FlamingPlan, plan_flaming
-from flamectl.mission.keepout import Canopy, Clearance, clearance
+from flamectl.mission.flaming_plan import FlamingPlan
+from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
+from flamectl.mission.plan_base import PlanningError
+from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
 from flamectl.mission.plot_flame import (
     StopFlame,
     check_wind,
@@ -64,7 +67,15 @@ def _treat(
     plant = as_location(w)
     scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
     cam = run.rgbd(ctx)
-    cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
+    try:
+        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
+    except PlanningError as err:
+        # the robot may stand beside other weeds (they are to be flamed, not spared): only the
+        # crops block an approach then
+        crops = [as_location(p) for p in pmap.crops if dist(p.xy, w.xy) < 1.0]
+        ctx.ev.emit("approach_retry", reason=str(err), obstacles="crops only")
+        scene = SceneLocation([plant, *crops], pmap.ground_z, np.eye(4), None)
+        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame)
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [
         as_location(p, plot.crop_margin_m)
@@ -73,15 +84,12 @@ def _treat(
     ]
     cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
     canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
-    plan = plan_flaming(ctx, cu_k, flame)
-    gap = _check(
-        ctx, plot, plan, cu.ground_z, canopies, "sighting" if m.sighting_s > 0 else "dwell"
+    first = plan_clear(
+        ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
     )
-    if not gap.ok(plot.crop_margin_m):
-        raise TooCloseToCrop(
-            f"{TOO_CLOSE}: the flame would come {gap.gap_m * 100:.1f} cm from crop "
-            f"{gap.crop} (margin {plot.crop_margin_m * 100:.0f} cm)"
-        )
+    if not first.ok:
+        raise TooCloseToCrop(_too_close(first))
+    plan = first.plan
     corrected = False
     if m.sighting_s > 0:
         plan2, corrected = sight(ctx, cu_k, plan)
@@ -90,12 +98,7 @@ def _treat(
         # the next weed of this stop estimates the flame again
         sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
-            gap2 = _check(ctx, plot, plan2, cu.ground_z, canopies, "dwell")
-            if gap2.ok(plot.crop_margin_m):
-                plan = plan2
-            else:
-                corrected = False  # the corrected aim would heat a crop: the first one stands
-                ctx.ev.emit("keepout_kept_first_plan", **gap2.to_record())
+            plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
     # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
     burned = dwell(ctx, plan)
@@ -107,6 +110,37 @@ def _treat(
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
 
 
+def _too_close(cp: ClearPlan) -> str:
+    g = cp.gap
+    return (
+        f"{TOO_CLOSE}: the flame would come {g.gap_m * 100:.1f} cm from crop {g.crop} "
+        f"(needs {cp.required_m * 100:.1f} cm: margin and the flame's spread)"
+    )
+
+
+def _after_sighting(
+    ctx: StageContext,
+    plot: PlotConfig,
+    cu: Any,
+    plan: FlamingPlan,
+    corrected: FlameEstimate,
+    canopies: list[Canopy],
+) -> tuple[FlamingPlan, bool]:
+    """The dwell's plan after the sighting corrected the flame: the corrected aim if it clears
+    the crops (turned away if need be), else the first plan if the corrected flame from it still
+    clears them; else the weed is skipped (the sighting showed the flame would reach a crop)."""
+    cp = plan_clear(ctx, plot, cu, corrected, canopies, "dwell")
+    if cp.ok:
+        return cp.plan, True
+    again = replace(plan, tube=tilted_flame(corrected, plan.R), flame=corrected)
+    gap = check(ctx, plot, again, cu.ground_z, canopies)
+    kept = ClearPlan(plan, gap, required_gap_m(plot, corrected))
+    ctx.ev.emit("keepout_kept_first_plan", **kept.to_record())
+    if not kept.ok:
+        raise TooCloseToCrop(_too_close(kept))
+    return plan, False
+
+
 def _check_wind(
     ctx: StageContext,
     plot: PlotConfig,
@@ -116,8 +150,10 @@ def _check_wind(
     weed: str,
 ) -> None:
     """The dwell's fitted flame against the plan's prediction (:func:`.plot_flame.check_wind`)."""
-    got = dwell_fit_tip(ctx.ev.of("flame_fit_summary"))
+    m = ctx.m
+    got = dwell_fit_tip(ctx.ev.of("flame_fit_summary"), m.min_fit_iou, m.max_flame_length_m)
     if got is None:
+        ctx.ev.emit("wind_check", changed=False, reason="no plausible dwell fit")
         return
     tip_h, n = got
     R = np.asarray(plan.R, dtype=np.float64)
@@ -140,29 +176,3 @@ def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
             xy = (float(p.center_odom[0]), float(p.center_odom[1]))
             out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
     return out
-
-
-def _check(
-    ctx: StageContext,
-    plot: PlotConfig,
-    plan: FlamingPlan,
-    ground_z: float,
-    canopies: Any,
-    burn: str,
-) -> Clearance:
-    gap = clearance(
-        plan.tube,
-        plan.R,
-        plan.aim.T_odom_nozzle,
-        ground_z,
-        canopies,
-        extension=ctx.m.flame_extension,
-    )
-    ctx.ev.emit(
-        "keepout",
-        burn=burn,
-        ok=gap.ok(plot.crop_margin_m),
-        margin_m=plot.crop_margin_m,
-        **gap.to_record(),
-    )
-    return gap

@@ -14,7 +14,13 @@ import pytest
 from flamectl.config.schema import PlotConfig
 from flamectl.mission import plot_stop
 from flamectl.mission.flame_estimate import FlameEstimate
-from flamectl.mission.plot_flame import StopFlame, check_wind, miss_reason, wind_reason
+from flamectl.mission.plot_flame import (
+    StopFlame,
+    check_wind,
+    dwell_fit_tip,
+    miss_reason,
+    wind_reason,
+)
 from flamectl.mission.plot_plan import Stop
 
 PLOT = PlotConfig.for_simulator(1, 2.0, 0)
@@ -116,3 +122,15 @@ def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
     why = [e for e in plot_ev.rows if e["event"] == "flame_reestimate"]
     assert len(why) == 1 and why[0]["reason"] == reason and why[0]["next_weed"] == "w2"
     assert [e["reason"] for e in stop_ev.rows if e["event"] == "flame_reestimate"] == [reason]
+
+
+def test_only_a_plausible_dwell_fit_measures_the_wind() -> None:
+    good = {"stage": "aim_fit", "tip_nozzle": [0.01, 0.02, 0.3], "n_ok": 2, "mean_iou": 0.6}
+    good["length_m"] = 0.33
+    got = dwell_fit_tip([good], 0.45, 0.5)
+    assert got is not None and got[1] == 2
+    np.testing.assert_allclose(got[0], [0.01, 0.02, 0.3])
+    # the flame spread on the ground fits badly (a low IoU, an implausible length): no measurement
+    assert dwell_fit_tip([{**good, "mean_iou": 0.36}], 0.45, 0.5) is None
+    assert dwell_fit_tip([{**good, "length_m": 0.95}], 0.45, 0.5) is None
+    assert dwell_fit_tip([{**good, "stage": "flame_fit"}], 0.45, 0.5) is None
