@@ -49,6 +49,7 @@ class ClearPlan:
     required_m: float
     tilt_rad: float = 0.0
     azimuth_rad: float | None = None
+    shift_xy_m: tuple[float, float] | None = None
 
     @property
     def ok(self) -> bool:
@@ -63,6 +64,11 @@ class ClearPlan:
             "azimuth_deg": az,
             "height_m": round(self.plan.aim.height_m, 4),
             **self.gap.to_record(),
+            **(
+                {"shift_m": [round(v, 4) for v in self.shift_xy_m]}
+                if self.shift_xy_m is not None
+                else {}
+            ),
         }
 
 
@@ -201,12 +207,12 @@ def plan_clear(
 
     def scored(plan: FlamingPlan, c: _Candidate | None = None) -> ClearPlan:
         gap = check(ctx, plot, plan, ground_z, canopies)
-        tilt, az = (0.0, None) if c is None else (c.tilt_rad, c.azimuth_rad)
-        cp = ClearPlan(plan, gap, need, tilt, az)
-        rec = cp.to_record()
-        if c is not None:
-            rec["shift_m"] = [round(float(v), 4) for v in c.shift_xy_m]
-        ctx.ev.emit("keepout", burn=burn, margin_m=plot.crop_margin_m, **rec)
+        if c is None:
+            cp = ClearPlan(plan, gap, need)
+        else:
+            sh = (float(c.shift_xy_m[0]), float(c.shift_xy_m[1]))
+            cp = ClearPlan(plan, gap, need, c.tilt_rad, c.azimuth_rad, sh)
+        ctx.ev.emit("keepout", burn=burn, margin_m=plot.crop_margin_m, **cp.to_record())
         return cp
 
     first = scored(plan_flaming(ctx, cu, flame))

@@ -1,10 +1,14 @@
 """A weed planted 5 cm (canopy edge to canopy edge) from a crop plant, on a hand-placed plot: it
 is skipped ``too close to crop`` or flamed with the flame turned away — never with the crop heated
-(issue 14's acceptance test)."""
+(issue 14's acceptance test). On this plot the default aim (nozzle down, footprint centred on the
+weed) comes 4.8 cm from the crop, short of the 5 cm margin plus the flame's spread: before the
+turned-away search (:mod:`flamectl.mission.plot_aim`) the weed was skipped; now its flame is moved
+off the crop, the weed killed and the crop left unheated (in truth)."""
 
 from __future__ import annotations
 
-from pathlib import Path
+import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,9 +31,8 @@ def _crops(pc: PlotConfig) -> list:
     return [p for p in plot_plants(rng, pc) if p.kind == "crop"]
 
 
-def test_a_weed_5cm_from_a_crop_is_skipped_or_flamed_away_never_heating_it(
-    tmp_path: Path,
-) -> None:
+@pytest.fixture(scope="module")
+def plot_5cm(tmp_path_factory: pytest.TempPathFactory) -> Any:
     base = PlotConfig.for_simulator(2, 1.6, 0)
     crops = sorted(_crops(base.model_copy(update={"sim_weed_xyr": ()})), key=lambda p: p.x)
     row0 = [c for c in crops if c.y < 0]
@@ -45,7 +48,11 @@ def test_a_weed_5cm_from_a_crop_is_skipped_or_flamed_away_never_heating_it(
     config = config.model_copy(
         update={"sim": config.sim.model_copy(update={"seed": SEED}), "plot": pc}
     )
-    res = run_plot(config, plot=pc, out=tmp_path)
+    return run_plot(config, plot=pc, out=tmp_path_factory.mktemp("plot5cm"))
+
+
+def test_a_weed_5cm_from_a_crop_is_skipped_or_flamed_away_never_heating_it(plot_5cm: Any) -> None:
+    res = plot_5cm
     r = res.result
     assert r["status"] == "ok"
     assert r["weeds_detected"] >= 1
@@ -60,10 +67,40 @@ def test_a_weed_5cm_from_a_crop_is_skipped_or_flamed_away_never_heating_it(
     else:
         assert row["outcome"] == "treated"
     # every burn of the plot was checked against the crops first (sighting and dwell)
-    import json
-
     for f in res.root.glob("weed-*"):
         evs = [json.loads(ln) for ln in (f / "events.jsonl").read_text().splitlines() if ln]
         kinds = [e["event"] for e in evs]
         if "gas_open" in kinds:
             assert "keepout" in kinds[: kinds.index("gas_open")]
+
+
+def _events(folder: Any) -> list[dict[str, Any]]:
+    return [json.loads(ln) for ln in (folder / "events.jsonl").read_text().splitlines() if ln]
+
+
+def test_the_flame_is_turned_away_where_the_default_aim_would_touch_the_crop(
+    plot_5cm: Any,
+) -> None:
+    r = plot_5cm.result
+    row = r["weeds"][0]
+    assert row["outcome"] == "treated", row  # not skipped: the turned-away aim clears the crop
+    evs = _events(plot_5cm.root / row["folder"])
+    kinds = [e["event"] for e in evs]
+    # the default aim, first: it would come closer to the crop than the margin and the spread
+    first = next(e for e in evs if e["event"] == "keepout")
+    assert first["ok"] is False and first["tilt_deg"] == 0.0 and "shift_m" not in first
+    assert first["gap_m"] < first["required_m"]
+    # the plan each burn used cleared the crop, and was chosen before its gas opened
+    opens = [i for i, k in enumerate(kinds) if k == "gas_open"]
+    plans = [i for i, k in enumerate(kinds) if k == "keepout_plan"]
+    assert len(opens) >= 2 and len(plans) >= 2
+    for i in opens[:2]:
+        chosen = [evs[j] for j in plans if j < i][-1]
+        assert chosen["ok"] is True and chosen["gap_m"] >= chosen["required_m"]
+        # turned away: the footprint moved off the crop, or the torch tilted
+        assert "shift_m" in chosen or chosen["tilt_deg"] > 0, chosen
+    # truth: the weed got the lethal dose on most of its canopy, no crop any of it
+    pw = r["truth"]["per_weed"][row["weed"]]
+    assert pw["killed"] is True, pw
+    assert r["truth"]["crop_plants_heated"] == 0
+    assert r["truth"]["crop_hot_cm2"] == 0
