@@ -341,6 +341,11 @@ class PlotConfig(Section):
     aim_max_candidates: int = Field(
         default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
     )
+    reestimate_no_hotspot: bool = Field(
+        default=True,
+        description="a sighting burn that left no hot spot has the weed's flame estimated again "
+        "before its dwell",
+    )
     rewind_tip_m: float = Field(
         default=0.025,
         gt=0.0,

@@ -14,6 +14,12 @@ the reason, in the stop's and the plot's events):
   bend (both bends at least ``plot.rewind_min_bend_m``) (:func:`wind_reason`).
 
 Either way the old estimate's fits are of the old wind, so the new estimate is fitted without them.
+A sighting that left **no hot spot** at all (the flame did not reach the weed as planned) has the
+weed's own flame estimated again at once, before its dwell (:mod:`.plot_weed`).
+
+The parking burn keeps its flame off the plants around (:func:`park_plants`): the crops' keep-out
+grows by ``plot.crop_margin_m`` and by how far the last estimate's flame was carried sideways (the
+parking pose is chosen for a straight nominal flame; in a strong wind the real one is not).
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from flamectl.config.schema import PlotConfig
 from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.localize import PlantLocation
+from flamectl.mission.plot_map import PlotMap, as_location
 
 Array = NDArray[np.float64]
 
@@ -133,3 +141,25 @@ def dwell_fit_tip(
     if float(r.get("mean_iou") or 0.0) < min_iou or float(r.get("length_m") or 0.0) > max_length_m:
         return None
     return np.asarray(r["tip_nozzle"], dtype=np.float64), int(r.get("n_ok") or 1)
+
+
+def park_plants(
+    pmap: PlotMap,
+    here_xy: tuple[float, float],
+    plot: PlotConfig,
+    previous: FlameEstimate | None,
+    *,
+    within_m: float = 1.5,
+    pad_m: float = 0.03,
+    default_bend_m: float = 0.15,
+) -> list[PlantLocation]:
+    """The plants a parking burn at ``here_xy`` must keep its flame off (see the module
+    docstring); ``default_bend_m`` stands in for the sideways carry before any estimate."""
+    bend = float(np.hypot(*previous.center_rel[-1, :2])) if previous is not None else default_bend_m
+    out = []
+    for p in pmap.plants:
+        if float(np.hypot(p.xy[0] - here_xy[0], p.xy[1] - here_xy[1])) >= within_m:
+            continue
+        extra = plot.crop_margin_m + bend if p.kind == "crop" else 0.0
+        out.append(as_location(p, pad_m + extra))
+    return out

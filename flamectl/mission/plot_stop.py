@@ -14,10 +14,10 @@ import numpy as np
 from flamectl.hardware.interfaces import Pose2D
 from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
-from flamectl.mission.plot_flame import StopFlame
-from flamectl.mission.plot_map import PlotMap, as_location
+from flamectl.mission.plot_flame import StopFlame, park_plants
+from flamectl.mission.plot_map import PlotMap
 from flamectl.mission.plot_plan import Stop
-from flamectl.mission.plot_run import PlotRun, dist, walk
+from flamectl.mission.plot_run import PlotRun, walk
 from flamectl.mission.plot_weed import treat_weed
 
 
@@ -81,7 +81,7 @@ def _estimate(
             ctx.stage("base", f"walking to stop {stop.index}" + (" (shifted)" if ahead else ""))
             walk(ctx, g)
         here = ctx.robot.base.pose()
-        near = [as_location(p, 0.03) for p in pmap.plants if dist(p.xy, (here.x, here.y)) < 1.5]
+        near = park_plants(pmap, (here.x, here.y), run.plot, previous)
         try:
             flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, pool)
         except StageError as err:

@@ -13,8 +13,8 @@ import numpy as np
 
 from flamectl.config.schema import PlotConfig
 from flamectl.mission.approach import approach
-from flamectl.mission.context import StageContext
-from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.context import StageContext, StageError
+from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan
 from flamectl.mission.keepout import Canopy
@@ -26,6 +26,7 @@ from flamectl.mission.plot_flame import (
     check_wind,
     dwell_fit_tip,
     miss_reason,
+    park_plants,
     wind_reason,
 )
 from flamectl.mission.plot_map import MapPlant, PlotMap, as_location
@@ -94,7 +95,20 @@ def _treat(
     if m.sighting_s > 0:
         plan2, corrected = sight(ctx, cu_k, plan)
         sightings = ctx.ev.of("sighting")
-        miss = sightings[-1].get("miss_m") if sightings else None
+        last = sightings[-1] if sightings else {}
+        if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
+            # the flame did not reach the weed as planned: this weed's flame estimated again,
+            # planned and sighted again (no heat of the first sighting to confuse the second)
+            again = _estimate_here(run, ctx, pmap, sf, w)
+            if again is not None:
+                flame = again
+                first = plan_clear(ctx, plot, cu_k, flame, canopies, "sighting")
+                if not first.ok:
+                    raise TooCloseToCrop(_too_close(first))
+                plan = first.plan
+                plan2, corrected = sight(ctx, cu_k, plan)
+                last = ctx.ev.of("sighting")[-1]
+        miss = last.get("miss_m")
         # the next weed of this stop estimates the flame again
         sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
@@ -108,6 +122,25 @@ def _treat(
     ctx.stow()
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def _estimate_here(
+    run: PlotRun, ctx: StageContext, pmap: PlotMap, sf: StopFlame, w: MapPlant
+) -> FlameEstimate | None:
+    """A fresh flame estimate from where the base stands (the stop's estimate replaced by it),
+    or None if no parking burn is possible or fits (the stop's estimate then stands)."""
+    why = {"next_weed": w.id, "reason": "no hot spot", "weed": w.id}
+    run.pd.events.emit("flame_reestimate", **why)
+    ctx.ev.emit("flame_reestimate", **why)
+    here = ctx.robot.base.pose()
+    near = park_plants(pmap, (here.x, here.y), run.plot, sf.estimate)
+    try:
+        flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, None)
+    except StageError as err:
+        ctx.ev.emit("flame_update_skipped", reason=str(err))
+        return None
+    sf.estimate = flame
+    return flame
 
 
 def _too_close(cp: ClearPlan) -> str:

@@ -106,6 +106,7 @@ def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
     )
     run = SimpleNamespace(
         pd=SimpleNamespace(events=plot_ev, state=lambda: SimpleNamespace(done=lambda w: False)),
+        plot=PLOT,
         status=lambda **kw: None,
         unit=lambda name, fn: {"status": "ok", **fn(ctx)},
         truth_after=lambda *a: None,
@@ -134,3 +135,22 @@ def test_only_a_plausible_dwell_fit_measures_the_wind() -> None:
     assert dwell_fit_tip([{**good, "mean_iou": 0.36}], 0.45, 0.5) is None
     assert dwell_fit_tip([{**good, "length_m": 0.95}], 0.45, 0.5) is None
     assert dwell_fit_tip([{**good, "stage": "flame_fit"}], 0.45, 0.5) is None
+
+
+def test_a_parking_burn_keeps_further_off_crops_the_more_the_wind_carries_the_flame() -> None:
+    from flamectl.mission.plot_flame import park_plants
+    from flamectl.mission.plot_map import MapPlant, PlotMap
+
+    crop = MapPlant("c00", "crop", (0.3, 0.0), 0.25, 0.1, 1)
+    weed = MapPlant("w00", "weed", (0.0, 0.3), 0.05, 0.05, 1)
+    far = MapPlant("c01", "crop", (3.0, 0.0), 0.25, 0.1, 1)
+    pmap = PlotMap((crop, weed, far), 0.0)
+    calm = _estimate("calm")  # tip carried 1 cm
+    blown = FlameEstimate(_bent((0.0, 0.12)), np.full(20, 0.01), (), "blown")
+    r_calm = {p.center_odom[0]: p.radius_m for p in park_plants(pmap, (0.0, 0.0), PLOT, calm)}
+    r_blown = {p.center_odom[0]: p.radius_m for p in park_plants(pmap, (0.0, 0.0), PLOT, blown)}
+    assert set(r_calm) == {0.3, 0.0}  # the far crop is not near this parking pose
+    # a weed only padded; a crop by the margin and the flame's sideways carry as well
+    assert np.isclose(r_calm[0.0], 0.08) and np.isclose(r_blown[0.0], 0.08)
+    assert np.isclose(r_calm[0.3], 0.1 + 0.03 + 0.05 + 0.01)
+    assert np.isclose(r_blown[0.3], 0.1 + 0.03 + 0.05 + 0.12)
