@@ -19,7 +19,8 @@ weed's own flame estimated again at once, before its dwell (:mod:`.plot_weed`).
 
 The parking burn keeps its flame off the plants around (:func:`park_plants`): the crops' keep-out
 grows by ``plot.crop_margin_m`` and by how far the last estimate's flame was carried sideways (the
-parking pose is chosen for a straight nominal flame; in a strong wind the real one is not).
+parking pose is chosen for a straight nominal flame; in a strong wind the real one is not); where
+no parking pose keeps that, the margin only, then the plain padding (:func:`park_and_estimate`).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flamectl.config.schema import PlotConfig
-from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.context import StageContext, StageError
+from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
 from flamectl.mission.localize import PlantLocation
 from flamectl.mission.plot_map import PlotMap, as_location
 
@@ -143,23 +145,56 @@ def dwell_fit_tip(
     return np.asarray(r["tip_nozzle"], dtype=np.float64), int(r.get("n_ok") or 1)
 
 
+PARK_LEVELS = 3
+NO_PARK = "no safe parking pose"  # (flame_estimate's StageError for it)
+
+
 def park_plants(
     pmap: PlotMap,
     here_xy: tuple[float, float],
     plot: PlotConfig,
     previous: FlameEstimate | None,
     *,
+    level: int = 0,
     within_m: float = 1.5,
     pad_m: float = 0.03,
     default_bend_m: float = 0.15,
 ) -> list[PlantLocation]:
     """The plants a parking burn at ``here_xy`` must keep its flame off (see the module
-    docstring); ``default_bend_m`` stands in for the sideways carry before any estimate."""
+    docstring); ``default_bend_m`` stands in for the sideways carry before any estimate.
+    ``level`` (0 .. ``PARK_LEVELS`` - 1) relaxes the crops' keep-out where no parking pose keeps
+    the full one: 0 the margin and the carry, 1 the margin only, 2 neither (the padding only)."""
     bend = float(np.hypot(*previous.center_rel[-1, :2])) if previous is not None else default_bend_m
+    crop_extra = (plot.crop_margin_m + bend, plot.crop_margin_m, 0.0)[level]
     out = []
     for p in pmap.plants:
         if float(np.hypot(p.xy[0] - here_xy[0], p.xy[1] - here_xy[1])) >= within_m:
             continue
-        extra = plot.crop_margin_m + bend if p.kind == "crop" else 0.0
+        extra = crop_extra if p.kind == "crop" else 0.0
         out.append(as_location(p, pad_m + extra))
     return out
+
+
+def park_and_estimate(
+    ctx: StageContext,
+    pmap: PlotMap,
+    here_xy: tuple[float, float],
+    plot: PlotConfig,
+    previous: FlameEstimate | None,
+    pool: FlameEstimate | None,
+) -> FlameEstimate:
+    """The parking burn's flame estimate (:func:`.flame_estimate.estimate_flame`, pooling
+    ``pool``'s fits) with the widest crop keep-out (:func:`park_plants`) a parking pose keeps;
+    its StageError if none does, or the fit fails."""
+    last: StageError | None = None
+    for level in range(PARK_LEVELS):
+        near = park_plants(pmap, here_xy, plot, previous, level=level)
+        try:
+            return estimate_flame(ctx, "flame_fit", pmap.ground_z, near, pool)
+        except StageError as err:
+            if NO_PARK not in str(err):
+                raise
+            last = err
+            ctx.ev.emit("park_keepout_relaxed", level=level + 1, reason=str(err))
+    assert last is not None
+    raise last

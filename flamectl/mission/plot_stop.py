@@ -13,8 +13,8 @@ import numpy as np
 
 from flamectl.hardware.interfaces import Pose2D
 from flamectl.mission.context import StageContext, StageError
-from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
-from flamectl.mission.plot_flame import StopFlame, park_plants
+from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.plot_flame import StopFlame, park_and_estimate
 from flamectl.mission.plot_map import PlotMap
 from flamectl.mission.plot_plan import Stop
 from flamectl.mission.plot_run import PlotRun, walk
@@ -81,9 +81,8 @@ def _estimate(
             ctx.stage("base", f"walking to stop {stop.index}" + (" (shifted)" if ahead else ""))
             walk(ctx, g)
         here = ctx.robot.base.pose()
-        near = park_plants(pmap, (here.x, here.y), run.plot, previous)
         try:
-            flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, pool)
+            flame = park_and_estimate(ctx, pmap, (here.x, here.y), run.plot, previous, pool)
         except StageError as err:
             last = err
             continue

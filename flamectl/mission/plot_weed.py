@@ -14,7 +14,7 @@ import numpy as np
 from flamectl.config.schema import PlotConfig
 from flamectl.mission.approach import approach
 from flamectl.mission.context import StageContext, StageError
-from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
+from flamectl.mission.flame_estimate import FlameEstimate
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan
 from flamectl.mission.keepout import Canopy
@@ -26,7 +26,7 @@ from flamectl.mission.plot_flame import (
     check_wind,
     dwell_fit_tip,
     miss_reason,
-    park_plants,
+    park_and_estimate,
     wind_reason,
 )
 from flamectl.mission.plot_map import MapPlant, PlotMap, as_location
@@ -133,9 +133,8 @@ def _estimate_here(
     run.pd.events.emit("flame_reestimate", **why)
     ctx.ev.emit("flame_reestimate", **why)
     here = ctx.robot.base.pose()
-    near = park_plants(pmap, (here.x, here.y), run.plot, sf.estimate)
     try:
-        flame = estimate_flame(ctx, "flame_fit", pmap.ground_z, near, None)
+        flame = park_and_estimate(ctx, pmap, (here.x, here.y), run.plot, sf.estimate, None)
     except StageError as err:
         ctx.ev.emit("flame_update_skipped", reason=str(err))
         return None

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flamectl.config.schema import PlotConfig
-from flamectl.mission import plot_stop
+from flamectl.mission import plot_flame, plot_stop
 from flamectl.mission.flame_estimate import FlameEstimate
 from flamectl.mission.plot_flame import (
     StopFlame,
@@ -111,7 +111,7 @@ def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
         unit=lambda name, fn: {"status": "ok", **fn(ctx)},
         truth_after=lambda *a: None,
     )
-    monkeypatch.setattr(plot_stop, "estimate_flame", fake_estimate)
+    monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
     monkeypatch.setattr(plot_stop, "treat_weed", fake_treat)
     pmap = SimpleNamespace(plants=[], ground_z=0.0, weed=lambda w: w)
     old = _estimate("previous stop")
@@ -154,3 +154,41 @@ def test_a_parking_burn_keeps_further_off_crops_the_more_the_wind_carries_the_fl
     assert np.isclose(r_calm[0.0], 0.08) and np.isclose(r_blown[0.0], 0.08)
     assert np.isclose(r_calm[0.3], 0.1 + 0.03 + 0.05 + 0.01)
     assert np.isclose(r_blown[0.3], 0.1 + 0.03 + 0.05 + 0.12)
+    # where no parking pose keeps that, the margin only, then the padding only
+    lv = {k: park_plants(pmap, (0.0, 0.0), PLOT, blown, level=k)[0].radius_m for k in (1, 2)}
+    assert np.isclose(lv[1], 0.1 + 0.03 + 0.05) and np.isclose(lv[2], 0.1 + 0.03)
+
+
+def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from flamectl.mission.context import StageError
+    from flamectl.mission.plot_map import MapPlant, PlotMap
+
+    pmap = PlotMap((MapPlant("c00", "crop", (0.3, 0.0), 0.25, 0.1, 1),), 0.0)
+    radii: list[float] = []
+
+    def fake_estimate(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
+        radii.append(near[0].radius_m)
+        if len(radii) < 3:
+            raise StageError("flame_fit: no safe parking pose where the thermal cameras see it")
+        return _estimate("fitted")
+
+    ev = _Events()
+    monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
+    ctx = SimpleNamespace(ev=ev)
+    got = plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
+    assert got.stage == "fitted"
+    assert radii[0] > radii[1] > radii[2]
+    assert [e["level"] for e in ev.rows if e["event"] == "park_keepout_relaxed"] == [1, 2]
+    # a fit that fails is not retried with a smaller keep-out (no second burn for it)
+    radii.clear()
+
+    def failing_fit(*a: Any) -> FlameEstimate:
+        radii.append(0.0)
+        raise StageError("flame_fit: 16 pairs, none fitted")
+
+    monkeypatch.setattr(plot_flame, "estimate_flame", failing_fit)
+    with pytest.raises(StageError, match="none fitted"):
+        plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
+    assert len(radii) == 1
