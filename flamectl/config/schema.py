@@ -8,7 +8,7 @@ Sections: ``cameras``, ``base``, ``arm``, ``torch``, ``flame_fit``, ``safety``, 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import (
     Field,
@@ -324,11 +324,55 @@ class PlotConfig(Section):
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
     )
+    aim_turn_away: bool = Field(
+        default=True,
+        description="when the default aim would touch a crop, tilt the torch away from it "
+        "(and try other nozzle heights) before skipping the weed",
+    )
+    aim_tilts_deg: tuple[Annotated[float, Field(gt=0.0, le=45.0)], ...] = Field(
+        default=(10.0, 20.0, 30.0), description="torch tilts from straight down to try"
+    )
+    aim_max_shift_frac: float = Field(
+        default=0.45,
+        ge=0.0,
+        le=1.0,
+        description="the footprint moved off a crop by up to this fraction of the weed's radius",
+    )
+    aim_max_candidates: int = Field(
+        default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
+    )
+    reestimate_no_hotspot: bool = Field(
+        default=True,
+        description="a sighting burn that left no hot spot has the weed's flame estimated again "
+        "before its dwell",
+    )
+    rewind_tip_m: float = Field(
+        default=0.025,
+        gt=0.0,
+        le=0.5,
+        description="the dwell's fitted flame this far (horizontally, beyond its noise) from the "
+        "predicted one re-estimates the flame (a changed wind)",
+    )
+    rewind_bend_deg: float = Field(
+        default=35.0, gt=0.0, le=180.0, description="the fitted bend turned this far re-estimates"
+    )
+    rewind_min_bend_m: float = Field(
+        default=0.02, gt=0.0, le=0.5, description="bends smaller than this have no direction"
+    )
     sim_weeds: int = Field(default=15, ge=0, le=400)
     sim_crop_spacing_m: float = Field(default=0.45, gt=0.1, le=3.0)
     sim_in_row_fraction: float = Field(default=0.15, ge=0.0, le=1.0)
     sim_weed_xyr: tuple[tuple[float, float, float], ...] | None = Field(
         default=None, description="hand-placed weeds (x, y, radius m) instead of sim_weeds drawn"
+    )
+    sim_wind_drift_tau_s: float = Field(
+        default=240.0, gt=1.0, le=7200.0, description="time constant of the wind's slow drift"
+    )
+    sim_wind_drift_direction_deg: float = Field(
+        default=20.0, ge=0.0, le=180.0, description="std of the drifting wind direction"
+    )
+    sim_wind_drift_log_speed: float = Field(
+        default=0.25, ge=0.0, le=2.0, description="std of the log of the drifting wind speed"
     )
 
     @field_validator("boundary")

@@ -1,37 +1,39 @@
 """One weed of the plot (folder ``weed-ID``): the approach and close-up, the aim (the map's crops
-added as neighbours so the planner turns the flame off them), the **crop keep-out**
-(:mod:`.keepout`) before the sighting burn and before the dwell, the sighting, ``dwell_start``
-logged in the plot's events, the dwell, the verification."""
+added as neighbours so the planner keeps the flame off them) under the **crop keep-out** — before
+the sighting burn and before the dwell, turned away from a crop if need be (:mod:`.plot_aim`) —,
+the sighting, ``dwell_start`` logged in the plot's events, the dwell, the verification; what the
+sighting and the dwell's fit say about the stop's flame estimate (:mod:`.plot_flame`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from flamectl.config.schema import PlotConfig
 from flamectl.mission.approach import approach
-from flamectl.mission.context import StageContext
+from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.flame_estimate import FlameEstimate
 from flamectl.mission.flaming import dwell
-from flamectl.mission.flaming_plan import FlamingPlan, plan_flaming
-from flamectl.mission.keepout import Canopy, Clearance, clearance
+from flamectl.mission.flaming_plan import FlamingPlan
+from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
+from flamectl.mission.plan_base import PlanningError
+from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
+from flamectl.mission.plot_flame import (
+    StopFlame,
+    check_wind,
+    dwell_fit_tip,
+    miss_reason,
+    park_and_estimate,
+    wind_reason,
+)
 from flamectl.mission.plot_map import MapPlant, PlotMap, as_location
 from flamectl.mission.plot_run import TOO_CLOSE, PlotRun, TooCloseToCrop, dist
 from flamectl.mission.sighting import sight
 from flamectl.mission.survey import Target
 from flamectl.mission.verification import verify
-
-
-@dataclass
-class StopFlame:
-    """The stop's flame estimate; a weed marks it ``stale`` (a sighting miss past
-    ``plot.resight_miss_m``) so that the stop estimates again before its next weed."""
-
-    estimate: FlameEstimate | None = None
-    stale: bool = False
 
 
 def treat_weed(run: PlotRun, flame: StopFlame, pmap: PlotMap, w: MapPlant) -> None:
@@ -61,12 +63,20 @@ def _treat(
 ) -> dict[str, Any]:
     m, plot = ctx.m, run.plot
     flame = sf.estimate
-    assert flame is not None
+    assert flame is not None  # (treat_stop calls this only with an estimate)
     others = [as_location(p) for p in pmap.plants if p.id != w.id and dist(p.xy, w.xy) < 1.0]
     plant = as_location(w)
     scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
     cam = run.rgbd(ctx)
-    cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
+    try:
+        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
+    except PlanningError as err:
+        # the robot may stand beside other weeds (they are to be flamed, not spared): only the
+        # crops block an approach then
+        crops = [as_location(p) for p in pmap.crops if dist(p.xy, w.xy) < 1.0]
+        ctx.ev.emit("approach_retry", reason=str(err), obstacles="crops only")
+        scene = SceneLocation([plant, *crops], pmap.ground_z, np.eye(4), None)
+        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [
         as_location(p, plot.crop_margin_m)
@@ -75,37 +85,114 @@ def _treat(
     ]
     cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
     canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
-    plan = plan_flaming(ctx, cu_k, flame)
-    gap = _check(
-        ctx, plot, plan, cu.ground_z, canopies, "sighting" if m.sighting_s > 0 else "dwell"
+    first = plan_clear(
+        ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
     )
-    if not gap.ok(plot.crop_margin_m):
-        raise TooCloseToCrop(
-            f"{TOO_CLOSE}: the flame would come {gap.gap_m * 100:.1f} cm from crop "
-            f"{gap.crop} (margin {plot.crop_margin_m * 100:.0f} cm)"
-        )
+    if not first.ok:
+        raise TooCloseToCrop(_too_close(first))
+    plan = first.plan
     corrected = False
     if m.sighting_s > 0:
         plan2, corrected = sight(ctx, cu_k, plan)
         sightings = ctx.ev.of("sighting")
-        miss = sightings[-1].get("miss_m") if sightings else None
-        if miss is not None and float(np.hypot(*miss)) > plot.resight_miss_m:
-            sf.stale = True  # the next weed of this stop estimates the flame again
+        last = sightings[-1] if sightings else {}
+        if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
+            # the flame did not reach the weed as planned: this weed's flame estimated again,
+            # planned and sighted again (no heat of the first sighting to confuse the second)
+            again = _estimate_here(run, ctx, pmap, sf, w)
+            if again is not None:
+                flame = again
+                first = plan_clear(ctx, plot, cu_k, flame, canopies, "sighting")
+                if not first.ok:
+                    raise TooCloseToCrop(_too_close(first))
+                plan = first.plan
+                plan2, corrected = sight(ctx, cu_k, plan)
+                last = ctx.ev.of("sighting")[-1]
+        miss = last.get("miss_m")
+        # the next weed of this stop estimates the flame again
+        sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
-            gap2 = _check(ctx, plot, plan2, cu.ground_z, canopies, "dwell")
-            if gap2.ok(plot.crop_margin_m):
-                plan = plan2
-            else:
-                corrected = False  # the corrected aim would heat a crop: the first one stands
-                ctx.ev.emit("keepout_kept_first_plan", **gap2.to_record())
+            plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
     # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
     burned = dwell(ctx, plan)
+    _check_wind(ctx, plot, sf, plan, flame, w.id)
     out = verify(ctx, cu).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
     # (no stow here: the next weed of the stop starts from this pose; every walk stows first)
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def _estimate_here(
+    run: PlotRun, ctx: StageContext, pmap: PlotMap, sf: StopFlame, w: MapPlant
+) -> FlameEstimate | None:
+    """A fresh flame estimate from where the base stands (the stop's estimate replaced by it),
+    or None if no parking burn is possible or fits (the stop's estimate then stands)."""
+    why = {"next_weed": w.id, "reason": "no hot spot", "weed": w.id}
+    run.pd.events.emit("flame_reestimate", **why)
+    ctx.ev.emit("flame_reestimate", **why)
+    here = ctx.robot.base.pose()
+    try:
+        flame = park_and_estimate(ctx, pmap, (here.x, here.y), run.plot, sf.estimate, None)
+    except StageError as err:
+        ctx.ev.emit("flame_update_skipped", reason=str(err))
+        return None
+    sf.estimate = flame
+    return flame
+
+
+def _too_close(cp: ClearPlan) -> str:
+    g = cp.gap
+    return (
+        f"{TOO_CLOSE}: the flame would come {g.gap_m * 100:.1f} cm from crop {g.crop} "
+        f"(needs {cp.required_m * 100:.1f} cm: margin and the flame's spread)"
+    )
+
+
+def _after_sighting(
+    ctx: StageContext,
+    plot: PlotConfig,
+    cu: Any,
+    plan: FlamingPlan,
+    corrected: FlameEstimate,
+    canopies: list[Canopy],
+) -> tuple[FlamingPlan, bool]:
+    """The dwell's plan after the sighting corrected the flame: the corrected aim if it clears
+    the crops (turned away if need be), else the first plan if the corrected flame from it still
+    clears them; else the weed is skipped (the sighting showed the flame would reach a crop)."""
+    cp = plan_clear(ctx, plot, cu, corrected, canopies, "dwell")
+    if cp.ok:
+        return cp.plan, True
+    again = replace(plan, tube=tilted_flame(corrected, plan.R), flame=corrected)
+    gap = check(ctx, plot, again, cu.ground_z, canopies)
+    kept = ClearPlan(plan, gap, required_gap_m(plot, corrected))
+    ctx.ev.emit("keepout_kept_first_plan", **kept.to_record())
+    if not kept.ok:
+        raise TooCloseToCrop(_too_close(kept))
+    return plan, False
+
+
+def _check_wind(
+    ctx: StageContext,
+    plot: PlotConfig,
+    sf: StopFlame,
+    plan: FlamingPlan,
+    flame: FlameEstimate,
+    weed: str,
+) -> None:
+    """The dwell's fitted flame against the plan's prediction (:func:`.plot_flame.check_wind`)."""
+    m = ctx.m
+    got = dwell_fit_tip(ctx.ev.of("flame_fit_summary"), m.min_fit_iou, m.max_flame_length_m)
+    if got is None:
+        ctx.ev.emit("wind_check", changed=False, reason="no plausible dwell fit")
+        return
+    tip_h, n = got
+    R = np.asarray(plan.R, dtype=np.float64)
+    chk = check_wind(plan.tube.center @ R.T, R @ tip_h, n, flame.tip_spread_h_m, plot)
+    reason = wind_reason(chk, plot)
+    ctx.ev.emit("wind_check", changed=reason is not None, n_fits=n, **chk.to_record())
+    sf.mark(reason, weed=weed, **chk.to_record())
 
 
 def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
@@ -121,29 +208,3 @@ def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
             xy = (float(p.center_odom[0]), float(p.center_odom[1]))
             out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
     return out
-
-
-def _check(
-    ctx: StageContext,
-    plot: PlotConfig,
-    plan: FlamingPlan,
-    ground_z: float,
-    canopies: Any,
-    burn: str,
-) -> Clearance:
-    gap = clearance(
-        plan.tube,
-        plan.R,
-        plan.aim.T_odom_nozzle,
-        ground_z,
-        canopies,
-        extension=ctx.m.flame_extension,
-    )
-    ctx.ev.emit(
-        "keepout",
-        burn=burn,
-        ok=gap.ok(plot.crop_margin_m),
-        margin_m=plot.crop_margin_m,
-        **gap.to_record(),
-    )
-    return gap
