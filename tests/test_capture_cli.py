@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flamectl.cli.main import app
+from flamectl.errors import SafetyError
 from flamectl.geometry.transforms import invert
 from flamectl.io.capture import Session
 
@@ -112,3 +113,72 @@ def test_ctrl_c_leaves_a_readable_session(tmp_path: Path, monkeypatch: pytest.Mo
     assert len(Session.open(out).frame_list()) == 2
     events = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
     assert events.count("gas_open") == 1 and "gas_closed" in events
+
+
+def _start_at_capture_pose(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The simulated arm starts where an operator left it: at the capture pose (not stowed)."""
+    from flamectl.hardware.sim import arm, mounts
+
+    def at_capture(cls: type[arm.ArmModel], speed: float, faults: object) -> arm.ArmModel:
+        q = mounts.capture_pose_q()
+        return cls(faults, float(speed), q.copy(), q.copy())  # type: ignore[arg-type]
+
+    monkeypatch.setattr(arm.ArmModel, "stowed", classmethod(at_capture))
+
+
+def test_capture_with_torch_at_the_current_pose(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--torch --stay`` arms right after the cameras power up, inside their power-up FFC: the
+    capture waits the FFC out (the ffc_stall interlock stays) instead of failing at arming."""
+    _start_at_capture_pose(monkeypatch)
+    out = tmp_path / "stay"
+    res = runner.invoke(
+        app, ["-q", "capture", "--torch", "--stay", "--frames", "4", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    frames = Session.open(out).frame_list()
+    assert len(frames) == 4 and all(f.labels["torch"] is True for f in frames)
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    names = [e["event"] for e in events]
+    assert "gas_open" in names and names.index("gas_closed") > names.index("gas_open")
+    assert not [e for e in events if e["event"] == "interlock"]
+
+
+def test_capture_with_torch_at_the_stowed_pose_names_the_real_refusal(tmp_path: Path) -> None:
+    """On the simulator the current pose is the stowed one, whose nozzle points at the body: the
+    keep-out interlock refuses, and says so (the power-up FFC no longer masks it)."""
+    res = runner.invoke(
+        app,
+        ["-q", "capture", "--torch", "--stay", "--frames", "2", "--out", str(tmp_path / "s")],
+    )
+    assert isinstance(res.exception, SafetyError), res.output
+    assert "keep_out" in str(res.exception) and "--stay" in str(res.exception)
+
+
+def test_capture_does_not_light_during_an_ffc_that_never_ends(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The wait does not weaken the interlock: a camera stuck in FFC (frozen image) still keeps
+    the gas shut, with one line naming ffc_stall and the safety exit code."""
+    import dataclasses
+
+    from flamectl.hardware.sim.devices import SimThermalCamera
+
+    real = SimThermalCamera.read
+
+    def frozen(self: SimThermalCamera, timeout_s: float = 1.0):  # type: ignore[no-untyped-def]
+        f = real(self, timeout_s)
+        return dataclasses.replace(f, ffc_in_progress=self.name == "cam0")
+
+    monkeypatch.setattr(SimThermalCamera, "read", frozen)
+    _start_at_capture_pose(monkeypatch)
+    out = tmp_path / "frozen"
+    res = runner.invoke(
+        app, ["-q", "capture", "--torch", "--stay", "--frames", "4", "--out", str(out)]
+    )
+    # main() turns the SafetyError into exit code 5 and one line (tests/cli/test_exit_codes.py)
+    assert isinstance(res.exception, SafetyError), res.output
+    assert "ffc_stall" in str(res.exception)
+    names = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
+    assert "gas_open" not in names

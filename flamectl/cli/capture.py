@@ -22,7 +22,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from flamectl.cli.common import ConfigOpt, SeedOpt, console, err_console, get_config, quiet
 from flamectl.config.schema import Config
-from flamectl.errors import HardwareError
+from flamectl.errors import HardwareError, SafetyError
 
 if TYPE_CHECKING:  # the devices and the session format (OpenCV) load when recording, not for --help
     from flamectl.hardware.interfaces import Robot, ThermalFrame
@@ -123,6 +123,29 @@ def _read_pair(robot: Robot, config: Config) -> dict[str, ThermalFrame]:
     }
 
 
+def _wait_out_ffc(robot: Robot, config: Config) -> None:
+    """Stream both cameras until neither reports a flat-field correction, before arming.
+
+    A Lepton runs an FFC at power-up (the simulator's for 0.4 s after opening), and an FFC shows
+    only on a frame that follows another: the stream freezes (the real backend flags frames
+    identical for ``ffc_stall_s``, :mod:`flamectl.hardware.real.lepton`), so the very first frame
+    cannot say. The mission and a capture at the capture pose arm after an arm move that outlasts
+    it; ``--stay`` armed inside it, and the controller's ``ffc_stall`` check (rightly: a frozen
+    image cannot supervise a flame) refused. So watch the streams for at least the longest
+    ``ffc_stall_s``, then until a pair is out of FFC, at most ``safety.ffc_wait_s``; the
+    interlock is untouched: an FFC that does not end still refuses at arming."""
+    clock = robot.clock
+    watch_s = max(getattr(config.cameras, n).ffc_stall_s for n in ("cam0", "cam1"))
+    t0 = clock.now()
+    while True:
+        frames = _read_pair(robot, config)
+        elapsed = clock.now() - t0
+        if elapsed >= watch_s and not any(f.ffc_in_progress for f in frames.values()):
+            return
+        if elapsed > watch_s + config.safety.ffc_wait_s:
+            return  # the controller refuses to arm (ffc_stall) and says why
+
+
 def _capture_cold(robot: Robot, config: Config, rec: _Recorder, seconds: float | None) -> None:
     t0 = robot.clock.now()
     while not rec.done:
@@ -138,6 +161,7 @@ def _capture_burning(
     seconds: float | None,
     session: Path,
     q: np.ndarray,
+    stay: bool,
 ) -> None:
     from flamectl.hardware.kinematics import z1
     from flamectl.io.events import EventLog
@@ -148,6 +172,7 @@ def _capture_burning(
     max_burn = config.safety.max_burn_s
     T_cmd = z1.forward_kinematics(q)
     t_rec = 0.0  # seconds of recording so far
+    _wait_out_ffc(robot, config)
     with TorchController.from_config(robot, config, events) as tc, install_signal_handlers(tc):
         while not rec.done and (seconds is None or t_rec < seconds):
             # how long this burn must be: warm-up, then the frames still needed (capped)
@@ -157,7 +182,13 @@ def _capture_burning(
                 else (seconds or 0.0) - t_rec
             )
             burn_s = min(max_burn, TORCH_WARMUP_S + max(want, 0.2))
-            tc.arm(T_cmd)
+            try:
+                tc.arm(T_cmd)
+            except SafetyError as err:
+                if not stay:
+                    raise
+                msg = f"{err} (--stay: at the arm's current pose; without it the capture moves to the capture pose first)"
+                raise SafetyError(msg) from err
             start = [math.nan]
 
             def on_frames(frames: dict[str, ThermalFrame], start: list[float] = start) -> None:
@@ -249,7 +280,7 @@ def capture(
             task = progress.add_task("capture", total=total)
             rec.on_frame = lambda: progress.update(task, advance=1)
             if torch:
-                _capture_burning(robot, cfg, rec, seconds, session, q)
+                _capture_burning(robot, cfg, rec, seconds, session, q, stay)
             else:
                 _capture_cold(robot, cfg, rec, seconds)
     except KeyboardInterrupt:
