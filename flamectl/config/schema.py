@@ -126,11 +126,10 @@ class MissionConfig(Section):
     nominal_flame_length_m: float = Field(default=0.35, gt=0.02, le=1.5)
     fit_frames: int = Field(default=16, ge=1, le=50)
     flame_estimate: Literal["median", "fused"] = Field(
-        default="median",
-        description="the parking burn's flame: the consensus median of the per-frame fits, or "
-        "one joint fit of the burn's frames (flamectl/flame/fuse.py; 3-D closer to the truth "
-        "but the aim's constants were set with the median's bias: 96.3 % / 1.38 cm against "
-        "97.6 % / 1.41 cm on the Quick-start trials)",
+        default="fused",
+        description="the parking burn's flame: one joint fit of the burn's frames "
+        "(flamectl/flame/fuse.py, the same fusion as flame-fit --fuse), or the consensus median "
+        "of the per-frame fits",
     )
     update_frames: int = Field(default=2, ge=0, le=50)
     max_flame_length_m: float = Field(

@@ -147,12 +147,12 @@ def estimate_flame(
             f"with a plausible length (<= {m.max_flame_length_m:g} m)"
         )
         raise StageError(msg)
-    views = (
-        [_views_in_ref(ctx, p, Rp) for p in pairs[-m.fit_frames :]]
+    burn_pairs = pairs[-m.fit_frames :]
+    fused = (
+        _fused(ctx, stage, burn_pairs, [_views_in_ref(ctx, p, Rp) for p in burn_pairs], good)
         if m.flame_estimate == "fused"
-        else []
+        else None
     )
-    fused = _fused(ctx, stage, views, good) if m.flame_estimate == "fused" else None
     if fused is not None:
         tips_odom = fused.frame_tips @ R_REF.T
         std = tips_odom.std(axis=0) if len(tips_odom) > 1 else np.zeros(3)
@@ -193,17 +193,19 @@ def _views_in_ref(
 def _fused(
     ctx: StageContext,
     stage: str,
+    pairs: Sequence[ThermalPair],
     views: Sequence[dict[str, ViewObservation]],
     good: Sequence[tuple[Array, Array]],
 ) -> BurnFit | None:
-    """The joint fit of the pooled frames (the good per-frame fits, in odom axes, as extra
-    starts), or None if it fails or is implausible (too short a reprojection IoU, too long)."""
+    """The joint fit of this burn's frames ``views`` (of ``pairs``; the good per-frame fits, in
+    odom axes, as extra starts), or None if it fails or is implausible (too short a reprojection
+    IoU, too long). The ``flame_fused`` event names the burn (the stage) and its frames."""
     m = ctx.m
     starts = [FlameModel(Tube(c @ R_REF, r)) for c, r in good]
     try:
         res = fit_burn(views, ctx.fit_params, ctx.flame_model, starts=starts)
     except (FitError, GeometryError, ValueError) as err:
-        ctx.ev.emit("flame_fused", stage=stage, error=str(err))
+        ctx.ev.emit("flame_fused", stage=stage, frames=[p.frame_id for p in pairs], error=str(err))
         return None
     iou = float(np.mean([s["iou"] for s in res.score.values()])) if res.score else 0.0
     ok = iou >= m.min_fit_iou and res.model.tube.length_m <= m.max_flame_length_m
@@ -211,6 +213,7 @@ def _fused(
         "flame_fused",
         stage=stage,
         n_frames=len(res.frames),
+        frames=[pairs[i].frame_id for i in res.frames],
         tip=[round(float(v), 4) for v in res.model.tip @ R_REF.T],
         tip_std_m=[round(float(v), 4) for v in (res.frame_tips @ R_REF.T).std(axis=0)],
         iou=round(iou, 4),

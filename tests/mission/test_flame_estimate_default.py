@@ -1,0 +1,107 @@
+"""The mission's parking burn uses burn fusion by default (issue 15): its flame estimate is the
+fused record that ``flame-fit --fuse`` (:func:`flamectl.io.fused.fuse_session`) writes for that
+burn's frames, in odom axes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flame"))
+from flame_synth import THRESHOLD_K, cameras, synth_flame
+
+from flamectl.config import load_config
+from flamectl.flame.params import FitParams
+from flamectl.io.capture import Session, SessionWriter
+from flamectl.io.fused import fuse_session
+from flamectl.mission import flame_estimate
+from flamectl.mission.chain import Chain
+from flamectl.mission.context import RunCache, StageContext
+from flamectl.mission.estimate import PairFits, ThermalPair, fit_pairs
+from flamectl.mission.flame_estimate import estimate_flame
+from flamectl.mission.trialdir import TrialDir
+
+WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
+# parked pointing down, rolled 90° about odom z: {H} x is odom y, {H} y is odom x
+R_PARK = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def test_the_default_config_selects_the_fused_estimate() -> None:
+    assert load_config(None).mission.flame_estimate == "fused"
+
+
+@pytest.fixture
+def ctx(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> StageContext:
+    """A stage context with the default config; the burn, the park and the arm are stubbed."""
+    robot: Any = SimpleNamespace(base=None, extrinsics={}, thermal={}, sim=None)
+    c = StageContext(
+        robot,
+        load_config(None),
+        TrialDir(tmp_path / "trial-001", 1),
+        torch=None,  # type: ignore[arg-type]  # the burn is replaced
+        detector=SimpleNamespace(name="fake"),  # type: ignore[arg-type]
+        fit_params=FitParams(),
+        cache=RunCache(),
+        on_weed=lambda w: None,
+    )
+    c.__dict__["thermal_cams"] = cameras()
+    c.__dict__["threshold_K"] = THRESHOLD_K
+    T_arm_ee = np.eye(4)
+    T_arm_ee[:3, :3] = R_PARK
+    chain = Chain(np.eye(4), T_arm_ee, {"T_body_arm": np.eye(4), "T_ee_nozzle": np.eye(4)})
+    monkeypatch.setattr(StageContext, "chain", lambda self, q=None: chain)
+    monkeypatch.setattr(StageContext, "arm_model", lambda self, T=None: None)
+    monkeypatch.setattr(StageContext, "move_q", lambda self, q: None)
+    monkeypatch.setattr(flame_estimate, "park_pose", lambda *a: (np.zeros(6), T_arm_ee))
+    monkeypatch.setattr(flame_estimate, "burn", lambda *a: None)
+    return c
+
+
+def test_the_parking_burn_estimate_is_the_fused_record_of_its_frames(
+    ctx: StageContext, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    rng = np.random.default_rng(11)
+    base = np.array([0.03, -0.01, 0.16])
+    # the burn, recorded as a capture session (what the trial folder's capture/ holds)
+    writer = SessionWriter(tmp_path / "session", cameras(), THRESHOLD_K)
+    pairs = []
+    for k in range(5):
+        sf = synth_flame(base + rng.normal(0.0, 0.004, 3), WIDTHS)
+        fid = writer.add(dict(sf.images), dict(sf.T_cam_nozzle), t=0.115 * k)
+        pairs.append(ThermalPair(dict(sf.images), dict(sf.T_cam_nozzle), np.zeros(3), 0.1 * k, fid))
+    writer.close()
+    monkeypatch.setattr(flame_estimate, "record_pairs", lambda c, s, sink: sink.extend(pairs))
+    fits: dict[str, PairFits] = {}
+
+    def fit(c: StageContext, ps: list[ThermalPair], stage: str) -> PairFits:
+        fits[stage] = fit_pairs(ps, c.thermal_cams, c.threshold_K, c.flame_model, c.fit_params)
+        return fits[stage]
+
+    monkeypatch.setattr(flame_estimate, "fit", fit)
+
+    est = estimate_flame(ctx, "flame_fit", 0.0, ())
+
+    assert est.fused and est.n_frames == len(pairs)
+    ev = ctx.ev.of("flame_fused")[0]
+    assert ev["used"] is True and ev["frames"] == [p.frame_id for p in pairs]
+    # flame-fit --fuse on the same frames (the per-frame fits as starts): one burn, one record
+    records = {r["id"]: r for r in fits["flame_fit"].records}
+    (rec,) = fuse_session(
+        Session.open(tmp_path / "session"),
+        ctx.flame_model,
+        tmp_path / "fused.jsonl",
+        ctx.fit_params,
+        THRESHOLD_K,
+        fits=records,
+    )
+    assert rec["frames"] == [p.frame_id for p in pairs]
+    center_odom = np.asarray(rec["center"]) @ R_PARK.T  # {H} → odom axes
+    assert est.center_rel.shape == center_odom.shape
+    gap = np.linalg.norm(est.center_rel - center_odom, axis=1)
+    assert np.max(gap) < 0.01
+    np.testing.assert_allclose(est.radius, rec["radius"], atol=0.004)
