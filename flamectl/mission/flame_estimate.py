@@ -4,15 +4,15 @@ recorded, the gas closed, the pairs fitted (:mod:`.estimate`). Wind and buoyancy
 so the flame is kept in odom axes relative to the nozzle: it tells where the heat of a downward
 nozzle lands for the current wind, at any position and roll. Returns a :class:`FlameEstimate`.
 
-The estimate (``mission.flame_estimate``) is by default the consensus **median** of the burn's good
-per-frame fits (pooled with the previous estimate's). With ``fused`` it is the burn's fused flame
-(:func:`flamectl.flame.fuse.fit_burn`): one flame fitted jointly to all the burn's pairs (mean IoU
-over frames × views), the pairs' own fits as extra starts, the median standing in if the joint fit
-fails or is not plausible. The fused flame is closer to the truth in 3-D (burst sample: 3-D IoU
-0.51 against 0.42 for the median) but the aim's constants were set with the median's bias: on the
-Quick-start trials fused aims at 96.3 % / 1.38 cm against the median's 97.6 % / 1.41 cm, so the
-median stays the default until the aim is re-tuned. Either way ``tip_std_m`` (the frame-to-frame
-spread of the tip) widens the aim's margins (:mod:`.flaming_plan`).
+The estimate (``mission.flame_estimate``) is by default the burn's **fused** flame
+(:func:`flamectl.flame.fuse.fit_burn`, the same fusion as ``flame-fit --fuse``): one flame fitted
+jointly to all the burn's pairs (mean IoU over frames × views), the pairs' own fits as extra
+starts, the median standing in if the joint fit fails or is not plausible; then stretched about
+the nozzle to the depth the burn's per-frame fits reach (:func:`reach_scale`: the fused flame is the
+burn's median-occupancy shape, shorter than the instantaneous flames whose heat the dwell adds up,
+and the aim's depth band is about those). With ``median`` it is the consensus median of the burn's
+good per-frame fits (pooled with the previous estimate's). Either way ``tip_std_m`` (the
+frame-to-frame spread of the tip) widens the aim's margins (:mod:`.flaming_plan`).
 
 Run once before choosing where to stand and again at the flaming position (``flame_update``). Each
 estimate fuses its own burn's frames only: the previous burn was at another pose and time, and the
@@ -22,8 +22,9 @@ pooled with the previous estimate's (``good_fits``), for the median that stands 
 fit fails.
 
 Events: ``park``, ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the controller),
-``flame_fit`` (one per pair), ``flame_fit_summary``, ``flame_fused`` (the fused record's tip, spread,
-scores, or the reason the median stood in).
+``flame_fit`` (one per pair), ``flame_fit_summary``, ``flame_fused`` (the fused record's frames, tip,
+spread, scores, or the reason the median stood in), ``flame_reach`` (the fused flame's depth and
+the stretch to the frames' reach).
 """
 
 from __future__ import annotations
@@ -157,7 +158,11 @@ def estimate_flame(
         tips_odom = fused.frame_tips @ R_REF.T
         std = tips_odom.std(axis=0) if len(tips_odom) > 1 else np.zeros(3)
         C = fused.model.tube.center @ R_REF.T
-        return FlameEstimate(C, fused.model.tube.radius, pool, stage, std, len(fused.frames), True)
+        k = reach_scale(C, [c for c, _ in good])
+        ctx.ev.emit("flame_reach", stage=stage, depth_m=round(depth_m(C), 4), scale=round(k, 4))
+        return FlameEstimate(
+            k * C, fused.model.tube.radius, pool, stage, std, len(fused.frames), True
+        )
     kept = consensus([Tube(c, r) for c, r in pool[-2 * m.fit_frames :]])
     med = mean_tube(kept)
     tips = np.array([t.center[-1] for t in kept])
@@ -221,6 +226,30 @@ def _fused(
         used=ok,
     )
     return res if ok else None
+
+
+def depth_m(center_rel: Array) -> float:
+    """How far below the nozzle (m) a flame (centre points, odom axes, nozzle down) reaches."""
+    return float(-np.min(np.asarray(center_rel)[:, 2]))
+
+
+def reach_scale(fused_center: Array, frame_centers: Sequence[Array]) -> float:
+    """The factor that stretches the fused flame (about the nozzle) to the depth the burn's own
+    per-frame fits reach (the median over the consensus of them; 1 without fits).
+
+    The fused flame is the burn's median-occupancy shape: one tube that best overlaps every frame,
+    so the tip, which flickers and wanders sideways, is in it only as far as most frames agree on
+    it, short of where each frame's flame ends (on the simulator's truth: ~2-3 cm). The dwell's heat
+    is the sum of those instantaneous flames, and the aim's depth band and extension
+    (``mission.min_penetration_m``, ``max_tip_reach_m``, ``flame_extension``) are about how far
+    they reach, as a per-frame fit sees it: the side camera measures that depth directly, while the
+    fused shape keeps the lean and the position along the cameras' lines of sight."""
+    if not frame_centers:
+        return 1.0
+    kept = consensus([Tube(c, np.zeros(len(c))) for c in frame_centers])
+    reach = float(np.median([depth_m(t.center) for t in kept]))
+    d = depth_m(fused_center)
+    return reach / d if d > 1e-3 and reach > 0 else 1.0
 
 
 def park_pose(

@@ -101,7 +101,28 @@ def test_the_parking_burn_estimate_is_the_fused_record_of_its_frames(
     )
     assert rec["frames"] == [p.frame_id for p in pairs]
     center_odom = np.asarray(rec["center"]) @ R_PARK.T  # {H} → odom axes
+    # ... stretched about the nozzle to the depth the burn's own per-frame fits reach
+    (reach,) = ctx.ev.of("flame_reach")
+    assert 0.8 < reach["scale"] < 1.25
+    center_odom = reach["scale"] * center_odom
     assert est.center_rel.shape == center_odom.shape
     gap = np.linalg.norm(est.center_rel - center_odom, axis=1)
     assert np.max(gap) < 0.01
     np.testing.assert_allclose(est.radius, rec["radius"], atol=0.004)
+
+
+def _hanging(depth: float, lean: float = 0.0, n: int = 12) -> np.ndarray:
+    """A flame's centre points (odom axes, nozzle down) reaching ``depth`` m, leaning in x."""
+    s = np.linspace(0.0, 1.0, n)
+    return np.column_stack([lean * s**2, np.zeros(n), -depth * s])
+
+
+def test_reach_scale_stretches_the_fused_flame_to_the_frames_median_depth() -> None:
+    from flamectl.mission.flame_estimate import depth_m, reach_scale
+
+    fused = _hanging(0.30, 0.05)
+    frames = [_hanging(d) for d in (0.32, 0.33, 0.34, 0.335, 0.60)]  # one caught on a flicker
+    k = reach_scale(fused, frames)
+    assert depth_m(k * fused) == pytest.approx(0.3325)  # the consensus drops the 0.60 outlier
+    assert reach_scale(fused, []) == 1.0
+    assert reach_scale(fused, [_hanging(0.30)]) == pytest.approx(1.0)
