@@ -182,3 +182,19 @@ def test_capture_does_not_light_during_an_ffc_that_never_ends(
     assert "ffc_stall" in str(res.exception)
     names = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
     assert "gas_open" not in names
+
+
+def test_a_torch_capture_is_one_burn_for_flame_fit_fuse(tmp_path: Path) -> None:
+    """A user records a burn on the simulator and fuses it: each lighting of the torch is one
+    ``labels.burn``, and ``flame-fit --fuse`` writes one fused record of all its frames."""
+    out = tmp_path / "burn"
+    res = runner.invoke(app, ["-q", "capture", "--torch", "--frames", "5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    frames = Session.open(out).frame_list()
+    (burn,) = {f.labels["burn"] for f in frames}
+    res = runner.invoke(app, ["-q", "flame-fit", str(out), "--fuse"])
+    assert res.exit_code == 0, res.output
+    (fused,) = sorted(out.glob("fused-*.jsonl"))
+    (rec,) = [json.loads(line) for line in fused.read_text().splitlines()]
+    assert rec["burn"] == burn and rec["frames"] == [f.id for f in frames]
+    assert "error" not in rec and len(rec["center"]) == len(rec["radius"]) > 3

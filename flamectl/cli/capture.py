@@ -65,6 +65,9 @@ class _Recorder:
         if config.uses_simulator():
             self.labels["wind"] = config.sim.wind
         self.on_frame: Any = None
+        self.burn: str | None = None
+        """``labels.burn`` of the frames recorded now (each lighting of the torch is one burn,
+        what ``flame-fit --fuse`` fits jointly), None while the torch is off."""
 
     @property
     def done(self) -> bool:
@@ -101,6 +104,8 @@ class _Recorder:
                 }
             )
         labels = dict(self.labels, torch=bool(torch_on))
+        if torch_on and self.burn is not None:
+            labels["burn"] = self.burn
         self.writer.add(
             {n: frames[n].temp_K for n in ("cam0", "cam1")},
             poses,
@@ -172,6 +177,8 @@ def _capture_burning(
     max_burn = config.safety.max_burn_s
     T_cmd = z1.forward_kinematics(q)
     t_rec = 0.0  # seconds of recording so far
+    n_burns = 0
+    stamp = f"{_dt.datetime.now():%Y%m%dT%H%M%S}"
     _wait_out_ffc(robot, config)
     with TorchController.from_config(robot, config, events) as tc, install_signal_handlers(tc):
         while not rec.done and (seconds is None or t_rec < seconds):
@@ -182,6 +189,9 @@ def _capture_burning(
                 else (seconds or 0.0) - t_rec
             )
             burn_s = min(max_burn, TORCH_WARMUP_S + max(want, 0.2))
+            # unique across captures appended to one session (their clocks may restart)
+            rec.burn = f"burn-{stamp}-{n_burns}"
+            n_burns += 1
             try:
                 tc.arm(T_cmd)
             except SafetyError as err:
