@@ -7,10 +7,10 @@ nozzle lands for the current wind, at any position and roll. Returns a :class:`F
 The estimate (``mission.flame_estimate``) is by default the burn's **fused** flame
 (:func:`flamectl.flame.fuse.fit_burn`, the same fusion as ``flame-fit --fuse``): one flame fitted
 jointly to all the burn's pairs (mean IoU over frames × views), the pairs' own fits as extra
-starts, the median standing in if the joint fit fails or is not plausible; then stretched about
-the nozzle to the depth the burn's per-frame fits reach (:func:`reach_scale`: the fused flame is the
-burn's median-occupancy shape, shorter than the instantaneous flames whose heat the dwell adds up,
-and the aim's depth band is about those). With ``median`` it is the consensus median of the burn's
+starts, the median standing in if the joint fit fails or is not plausible; then carried on
+along its own curve to the path length the burn's per-frame fits reach (:func:`continued`: the
+fused flame is the burn's median-occupancy shape, shorter than the instantaneous flames whose heat
+the dwell adds up, and the aim's depth band is about those). With ``median`` it is the consensus median of the burn's
 good per-frame fits (pooled with the previous estimate's). Either way ``tip_std_m`` (the
 frame-to-frame spread of the tip) widens the aim's margins (:mod:`.flaming_plan`).
 
@@ -23,8 +23,8 @@ fit fails.
 
 Events: ``park``, ``gas_open``, ``flame_confirmed``, ``gas_closed`` (from the controller),
 ``flame_fit`` (one per pair), ``flame_fit_summary``, ``flame_fused`` (the fused record's frames, tip,
-spread, scores, or the reason the median stood in), ``flame_reach`` (the fused flame's depth and
-the stretch to the frames' reach).
+spread, scores, or the reason the median stood in), ``flame_reach`` (the fused flame's length and
+depth, the frames' length, the depth continued to it).
 """
 
 from __future__ import annotations
@@ -158,11 +158,18 @@ def estimate_flame(
         tips_odom = fused.frame_tips @ R_REF.T
         std = tips_odom.std(axis=0) if len(tips_odom) > 1 else np.zeros(3)
         C = fused.model.tube.center @ R_REF.T
-        k = reach_scale(C, [c for c, _ in good])
-        ctx.ev.emit("flame_reach", stage=stage, depth_m=round(depth_m(C), 4), scale=round(k, 4))
-        return FlameEstimate(
-            k * C, fused.model.tube.radius, pool, stage, std, len(fused.frames), True
+        r = fused.model.tube.radius
+        length = frames_length_m([c for c, _ in good])
+        C2, r2 = continued(C, r, length) if length > 0 else (C, r)
+        ctx.ev.emit(
+            "flame_reach",
+            stage=stage,
+            length_m=round(_length(C), 4),
+            frames_length_m=round(length, 4),
+            depth_m=round(depth_m(C), 4),
+            reach_depth_m=round(depth_m(C2), 4),
         )
+        return FlameEstimate(C2, r2, pool, stage, std, len(fused.frames), True)
     kept = consensus([Tube(c, r) for c, r in pool[-2 * m.fit_frames :]])
     med = mean_tube(kept)
     tips = np.array([t.center[-1] for t in kept])
@@ -233,23 +240,64 @@ def depth_m(center_rel: Array) -> float:
     return float(-np.min(np.asarray(center_rel)[:, 2]))
 
 
-def reach_scale(fused_center: Array, frame_centers: Sequence[Array]) -> float:
-    """The factor that stretches the fused flame (about the nozzle) to the depth the burn's own
-    per-frame fits reach (the median over the consensus of them; 1 without fits).
+def _length(center: Array) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(center, axis=0), axis=1)))
 
-    The fused flame is the burn's median-occupancy shape: one tube that best overlaps every frame,
-    so the tip, which flickers and wanders sideways, is in it only as far as most frames agree on
-    it, short of where each frame's flame ends (on the simulator's truth: ~2-3 cm). The dwell's heat
+
+def frames_length_m(frame_centers: Sequence[Array]) -> float:
+    """The median path length (m) of the burn's per-frame flames (over their consensus; 0 if
+    none): how far along its curve each instantaneous flame reaches."""
+    if not frame_centers:
+        return 0.0
+    kept = consensus([Tube(c, np.zeros(len(c))) for c in frame_centers])
+    return float(np.median([_length(t.center) for t in kept]))
+
+
+def continued(center: Array, radius: Array, length_m: float) -> tuple[Array, Array]:
+    """The flame (centre (N, 3), radius (N,)) carried on along its own curve to path length
+    ``length_m`` (or cut back to it), N samples again, the radius profile stretched with it.
+
+    The fused flame is the burn's median-occupancy shape: one tube that best overlaps every
+    frame, so its tip, which flickers and, in wind, whips sideways along the bend, reaches only
+    as far as most frames agree, short of where each frame's flame ends (simulator truth, seed 0:
+    fused 3.0 cm shorter than the true flame, the per-frame fits' median 2.2 cm). The dwell's heat
     is the sum of those instantaneous flames, and the aim's depth band and extension
     (``mission.min_penetration_m``, ``max_tip_reach_m``, ``flame_extension``) are about how far
-    they reach, as a per-frame fit sees it: the side camera measures that depth directly, while the
-    fused shape keeps the lean and the position along the cameras' lines of sight."""
-    if not frame_centers:
-        return 1.0
-    kept = consensus([Tube(c, np.zeros(len(c))) for c in frame_centers])
-    reach = float(np.median([depth_m(t.center) for t in kept]))
-    d = depth_m(fused_center)
-    return reach / d if d > 1e-3 and reach > 0 else 1.0
+    they reach, as a per-frame fit sees it; the fused shape keeps the bend and the position along
+    the cameras' lines of sight. Beyond the tip the curve goes on turning as its last segment did
+    (an arc continues as the same arc)."""
+    C = np.asarray(center, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    n = len(C)
+    L = _length(C)
+    if n < 3 or L <= 1e-6 or length_m <= 0:
+        return C, r
+    pts = list(C)
+    if length_m > L:
+        d1, d0 = C[-1] - C[-2], C[-2] - C[-3]
+        step = float(np.linalg.norm(d1))
+        u1, u0 = d1 / max(step, 1e-12), d0 / max(float(np.linalg.norm(d0)), 1e-12)
+        axis = np.cross(u0, u1)
+        sin_a = float(np.linalg.norm(axis))
+        angle = float(np.arctan2(sin_a, float(np.dot(u0, u1))))
+        k = axis / sin_a if sin_a > 1e-9 else np.zeros(3)
+        u, grown = u1, L
+        while grown < length_m - 1e-9:  # Rodrigues: turn the direction by the last angle
+            u = (
+                u * np.cos(angle)
+                + np.cross(k, u) * np.sin(angle)
+                + k * np.dot(k, u) * (1 - np.cos(angle))
+            )
+            h = min(step, length_m - grown)
+            pts.append(pts[-1] + h * u)
+            grown += h
+    P = np.array(pts)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    s_new = np.linspace(0.0, min(length_m, float(s[-1])), n)
+    C2 = np.column_stack([np.interp(s_new, s, P[:, i]) for i in range(3)])
+    s_old = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(C, axis=0), axis=1))])
+    r2 = np.interp(s_new / s_new[-1], s_old / s_old[-1], r)
+    return C2, r2
 
 
 def park_pose(

@@ -101,28 +101,44 @@ def test_the_parking_burn_estimate_is_the_fused_record_of_its_frames(
     )
     assert rec["frames"] == [p.frame_id for p in pairs]
     center_odom = np.asarray(rec["center"]) @ R_PARK.T  # {H} → odom axes
-    # ... stretched about the nozzle to the depth the burn's own per-frame fits reach
+    # ... carried on along its curve to the path length the burn's own per-frame fits reach
     (reach,) = ctx.ev.of("flame_reach")
-    assert 0.8 < reach["scale"] < 1.25
-    center_odom = reach["scale"] * center_odom
+    assert reach["frames_length_m"] == pytest.approx(
+        np.median([t.length_m for t in flame_estimate.consensus(fits["flame_fit"].tubes)]), abs=1e-4
+    )
+    center_odom, radius = flame_estimate.continued(
+        center_odom, np.asarray(rec["radius"]), reach["frames_length_m"]
+    )
     assert est.center_rel.shape == center_odom.shape
     gap = np.linalg.norm(est.center_rel - center_odom, axis=1)
     assert np.max(gap) < 0.01
-    np.testing.assert_allclose(est.radius, rec["radius"], atol=0.004)
+    np.testing.assert_allclose(est.radius, radius, atol=0.004)
 
 
-def _hanging(depth: float, lean: float = 0.0, n: int = 12) -> np.ndarray:
-    """A flame's centre points (odom axes, nozzle down) reaching ``depth`` m, leaning in x."""
-    s = np.linspace(0.0, 1.0, n)
-    return np.column_stack([lean * s**2, np.zeros(n), -depth * s])
+def _arc(length_m: float, radius_m: float = 0.5, n: int = 16) -> np.ndarray:
+    """A wind-bent flame: centre points on a circle of ``radius_m`` from the nozzle, going down."""
+    th = np.linspace(0.0, length_m / radius_m, n)
+    return np.column_stack([radius_m * (1 - np.cos(th)), np.zeros(n), -radius_m * np.sin(th)])
 
 
-def test_reach_scale_stretches_the_fused_flame_to_the_frames_median_depth() -> None:
-    from flamectl.mission.flame_estimate import depth_m, reach_scale
+def test_continued_carries_the_flame_on_along_its_own_arc() -> None:
+    from flamectl.mission.flame_estimate import _length, continued
 
-    fused = _hanging(0.30, 0.05)
-    frames = [_hanging(d) for d in (0.32, 0.33, 0.34, 0.335, 0.60)]  # one caught on a flicker
-    k = reach_scale(fused, frames)
-    assert depth_m(k * fused) == pytest.approx(0.3325)  # the consensus drops the 0.60 outlier
-    assert reach_scale(fused, []) == 1.0
-    assert reach_scale(fused, [_hanging(0.30)]) == pytest.approx(1.0)
+    C, r = _arc(0.30), np.linspace(0.008, 0.03, 16)
+    C2, r2 = continued(C, r, 0.36)
+    assert C2.shape == C.shape and _length(C2) == pytest.approx(0.36, abs=1e-3)
+    # the same circle (the bend goes on), the nozzle and the radius profile kept
+    np.testing.assert_allclose(np.linalg.norm(C2 - [0.5, 0.0, 0.0], axis=1), 0.5, atol=1e-3)
+    np.testing.assert_allclose(C2[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(r2[[0, -1]], r[[0, -1]])
+    C3, _ = continued(C, r, 0.20)  # cut back
+    assert _length(C3) == pytest.approx(0.20, abs=1e-3)
+    np.testing.assert_allclose(C3[-1], _arc(0.20)[-1], atol=2e-3)
+
+
+def test_frames_length_is_the_median_over_the_consensus() -> None:
+    from flamectl.mission.flame_estimate import frames_length_m
+
+    frames = [_arc(d) for d in (0.32, 0.33, 0.34, 0.335)] + [_arc(0.60, 0.2)]  # a stray fit
+    assert frames_length_m(frames) == pytest.approx(0.3325, abs=1e-3)
+    assert frames_length_m([]) == 0.0
