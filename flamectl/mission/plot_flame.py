@@ -20,7 +20,9 @@ weed's own flame estimated again at once, before its dwell (:mod:`.plot_weed`).
 The parking burn keeps its flame off the plants around (:func:`park_plants`): the crops' keep-out
 grows by ``plot.crop_margin_m`` and by how far the last estimate's flame was carried sideways (the
 parking pose is chosen for a straight nominal flame; in a strong wind the real one is not); where
-no parking pose keeps that, the margin only, then the plain padding (:func:`park_and_estimate`).
+no parking pose keeps that, the margin only (:func:`park_and_estimate`) — never less: the crop
+margin holds for every burn, the parking burn included (a stop with no such pose falls back to the
+plot's earlier estimate).
 """
 
 from __future__ import annotations
@@ -145,7 +147,7 @@ def dwell_fit_tip(
     return np.asarray(r["tip_nozzle"], dtype=np.float64), int(r.get("n_ok") or 1)
 
 
-PARK_LEVELS = 3
+PARK_LEVELS = 2  # never below the crop margin: it holds for every burn
 NO_PARK = "no safe parking pose"  # (flame_estimate's StageError for it)
 
 
@@ -163,9 +165,9 @@ def park_plants(
     """The plants a parking burn at ``here_xy`` must keep its flame off (see the module
     docstring); ``default_bend_m`` stands in for the sideways carry before any estimate.
     ``level`` (0 .. ``PARK_LEVELS`` - 1) relaxes the crops' keep-out where no parking pose keeps
-    the full one: 0 the margin and the carry, 1 the margin only, 2 neither (the padding only)."""
+    the full one: 0 the margin and the carry, 1 the margin only (never less)."""
     bend = float(np.hypot(*previous.center_rel[-1, :2])) if previous is not None else default_bend_m
-    crop_extra = (plot.crop_margin_m + bend, plot.crop_margin_m, 0.0)[level]
+    crop_extra = (plot.crop_margin_m + bend, plot.crop_margin_m)[level]
     out = []
     for p in pmap.plants:
         if float(np.hypot(p.xy[0] - here_xy[0], p.xy[1] - here_xy[1])) >= within_m:

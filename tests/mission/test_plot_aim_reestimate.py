@@ -154,9 +154,11 @@ def test_a_parking_burn_keeps_further_off_crops_the_more_the_wind_carries_the_fl
     assert np.isclose(r_calm[0.0], 0.08) and np.isclose(r_blown[0.0], 0.08)
     assert np.isclose(r_calm[0.3], 0.1 + 0.03 + 0.05 + 0.01)
     assert np.isclose(r_blown[0.3], 0.1 + 0.03 + 0.05 + 0.12)
-    # where no parking pose keeps that, the margin only, then the padding only
-    lv = {k: park_plants(pmap, (0.0, 0.0), PLOT, blown, level=k)[0].radius_m for k in (1, 2)}
-    assert np.isclose(lv[1], 0.1 + 0.03 + 0.05) and np.isclose(lv[2], 0.1 + 0.03)
+    # where no parking pose keeps that, the margin only — never less (the margin holds for every burn)
+    lv1 = park_plants(pmap, (0.0, 0.0), PLOT, blown, level=1)[0].radius_m
+    assert np.isclose(lv1, 0.1 + 0.03 + 0.05)
+    with pytest.raises(IndexError):
+        park_plants(pmap, (0.0, 0.0), PLOT, blown, level=2)
 
 
 def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
@@ -170,7 +172,7 @@ def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
 
     def fake_estimate(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
         radii.append(near[0].radius_m)
-        if len(radii) < 3:
+        if len(radii) < 2:
             raise StageError("flame_fit: no safe parking pose where the thermal cameras see it")
         return _estimate("fitted")
 
@@ -179,8 +181,19 @@ def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
     ctx = SimpleNamespace(ev=ev)
     got = plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
     assert got.stage == "fitted"
-    assert radii[0] > radii[1] > radii[2]
-    assert [e["level"] for e in ev.rows if e["event"] == "park_keepout_relaxed"] == [1, 2]
+    assert radii[0] > radii[1] == pytest.approx(0.1 + 0.03 + PLOT.crop_margin_m)
+    assert [e["level"] for e in ev.rows if e["event"] == "park_keepout_relaxed"] == [1]
+    # no pose keeps even the margin: no parking burn (the StageError), the margin is not given up
+    radii.clear()
+
+    def never(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
+        radii.append(near[0].radius_m)
+        raise StageError("flame_fit: no safe parking pose where the thermal cameras see it")
+
+    monkeypatch.setattr(plot_flame, "estimate_flame", never)
+    with pytest.raises(StageError, match="no safe parking pose"):
+        plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
+    assert min(radii) >= 0.1 + 0.03 + PLOT.crop_margin_m - 1e-9
     # a fit that fails is not retried with a smaller keep-out (no second burn for it)
     radii.clear()
 
