@@ -287,16 +287,23 @@ class WarmBlob:
     mask: NDArray[np.bool_] | None = field(default=None, compare=False, repr=False)
 
 
-def _edge_step(img: NDArray[np.float32], blob: NDArray[np.bool_], hot: NDArray[np.bool_]) -> float:
-    """How sharply a blob stands out: its inner rim's median minus the lower quartile of the
-    ring just outside it (hot pixels left out). A solid body has a sharp outline; warm gas and
-    sun-warmed ground fade out smoothly."""
+def _edge_step(
+    img: NDArray[np.float32], blob: NDArray[np.bool_], unseen: NDArray[np.bool_]
+) -> float:
+    """How sharply a blob stands out: the median of its inner rim where it faces the ground
+    around it, minus the lower quartile of the ring just outside it there. ``unseen`` (the hot
+    zone with its margin, the robot's own pixels) is left out of the ring, and so is the rim
+    facing it: a band bordering the hot zone is warmest on that side, and its step there is to
+    nothing measured (which made a smooth fringe look sharp: the run-plot false stops). A solid
+    body has a sharp outline; warm gas and sun-warmed ground fade out smoothly."""
     k = np.ones((3, 3), np.uint8)
     b8 = blob.astype(np.uint8)
     rim = blob & ~cv2.erode(b8, k).astype(bool)
-    outer = cv2.dilate(b8, k, iterations=3).astype(bool) & ~cv2.dilate(b8, k).astype(bool) & ~hot
+    outer = cv2.dilate(b8, k, iterations=3).astype(bool) & ~cv2.dilate(b8, k).astype(bool)
+    outer &= ~unseen
+    rim &= cv2.dilate(outer.astype(np.uint8), k, iterations=3).astype(bool)
     if not rim.any() or not outer.any():
-        return 0.0
+        return float("inf")  # no outline facing the ground: nothing says it is not a body
     return float(np.median(img[rim]) - np.percentile(img[outer], 25))
 
 
@@ -398,7 +405,9 @@ def warm_blobs(
         warm = (img >= safety.person_temp_min_K) & (img <= safety.person_temp_max_K)
         hot = (img > safety.person_temp_max_K) | ~np.isfinite(img)
         cool = img < safety.person_temp_min_K
+    ignored = np.zeros(warm.shape, bool)
     if ignore is not None and ignore.shape == warm.shape:
+        ignored = np.asarray(ignore, dtype=bool)
         warm &= ~ignore
     m = safety.person_hot_margin_px
     hot_zone = hot
@@ -433,7 +442,8 @@ def warm_blobs(
         mean = float(img[blob].mean())
         if mean - background < safety.person_min_contrast_K:
             continue  # sun-warmed ground, not a warm body standing out of it
-        if safety.person_edge_K > 0 and _edge_step(img, blob, hot) < safety.person_edge_K:
+        unseen = hot_zone | ignored
+        if safety.person_edge_K > 0 and _edge_step(img, blob, unseen) < safety.person_edge_K:
             continue  # no sharp outline: warm gas (the flame's plume) or a ground gradient
         if hot.any():
             if dist_from_hot is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -372,3 +373,149 @@ def test_a_person_where_the_recorded_fringe_was_is_still_seen() -> None:
         img[body] = 306.5
         trip = il.check_person("cam0", img, cam, S, ignore, T_ground_cam)
         assert trip is not None and trip.name == "person"
+
+
+# -- recorded false stops in run-plot (issue 14) --------------------------------------------------
+#
+# Two consecutive frames each (the persistence pair that tripped), with the camera's ground pose.
+# - plot_s3_strong (`run-plot --weeds 4 --rows 1 --length 2 --seed 3 --wind strong`, cam1 0.34 m
+#   above the ground over the burn): the warm band around the burn, with a 34 °C plateau where
+#   the strong wind laid the flame's gas on the ground; 1237 / 1295 px, cut by the top and right
+#   borders, at the camera's nadir (so ranged by its size: 3.2 m). It borders the hot zone
+#   (contact 0.49) but cools only to the plateau (r = -0.45 > FRINGE_MAX_CORR), so the fringe
+#   test kept it, and its outline looked sharp (4.2 K) only because the rim facing the hot zone
+#   (38-40 °C, against the unmeasured hot margin) entered the median. Where it faces the ground
+#   it fades out: 1.4-1.5 K < person_edge_K, a ground gradient.
+# - plot_s1_strong (`... --seed 1 --wind strong`, cam0) and plot_s0_light (`... --seed 0`, cam0):
+#   ground heated by the burns, cut by the bottom border (58 px, and 60 px in the bottom-right
+#   corner), 30 -> 37-39 °C rising towards the border, feet at 0.5-0.6 m, rising < 0.1 m. They
+#   still trip: a limb of a person lying across the border shows the same sliver (a test below),
+#   and a person standing just beyond the corner shows the corner sliver.
+
+_DATA = Path(__file__).parent / "data"
+
+
+def _recorded(name: str, cam: str) -> tuple[PinholeCamera, list[tuple[np.ndarray, ...]]]:
+    d = np.load(_DATA / f"{name}.npz")
+    frames = [(d["temp_K"][i], d["ignore"][i], d["T_ground_cam"][i]) for i in range(2)]
+    return PinholeCamera(d["K"], d["dist"], 160, 120, name=cam), frames
+
+
+def test_recorded_plot_fringe_with_a_plateau_is_not_a_person() -> None:
+    """Failed before the fix (issue 14): both frames tripped, 'in cam1 at about 3.3 / 3.2 m'."""
+    cam, frames = _recorded("person_false_stop_plot_s3_strong", "cam1")
+    for temp_K, ignore, T_ground_cam in frames:
+        assert il.check_person("cam1", temp_K, cam, S, ignore, T_ground_cam) is None
+        assert il.check_person("cam1", temp_K, cam, S, ignore) is None
+        hot = temp_K > S.person_temp_max_K
+        (blob,) = [
+            b.mask
+            for b in il.warm_blobs(temp_K, cam, S.model_copy(update={"person_edge_K": 0.0}), ignore)
+            if b.mask is not None
+        ]
+        # with the rim facing the hot zone in the median (as before the fix) it looked sharp
+        assert il._edge_step(temp_K, blob, hot) > S.person_edge_K
+
+
+def _paint(img: np.ndarray, hit: np.ndarray, temp: np.ndarray) -> np.ndarray:
+    """``temp`` where ``hit``, with the Lepton's optics blur (0.6 px), behind anything hotter
+    than the person band (the flame stays in front)."""
+    w = cv2.GaussianBlur(hit.astype(np.float32), (0, 0), 0.6)
+    layer = cv2.GaussianBlur((temp * hit).astype(np.float32), (0, 0), 0.6)
+    out = img * (1 - w) + layer
+    return np.where(img > S.person_temp_max_K, img, out).astype(np.float32)
+
+
+def _paint_standing(
+    img: np.ndarray, cam: PinholeCamera, T_ground_cam: np.ndarray, xy, r: float = 0.22
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast a standing person (vertical cylinder, 1.75 m, 306 K, head 311 K) into ``img``;
+    returns the image and the person's pixels."""
+    d = cam.pixel_rays.reshape(-1, 3) @ T_ground_cam[:3, :3].T
+    c = T_ground_cam[:3, 3]
+    oc = c[:2] - np.asarray(xy, float)
+    a = d[:, 0] ** 2 + d[:, 1] ** 2
+    b = 2 * (oc[0] * d[:, 0] + oc[1] * d[:, 1])
+    disc = b * b - 4 * a * (oc @ oc - r * r)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(disc)) / (2 * a)
+    z = (c[2] + t * d[:, 2]).reshape(img.shape)
+    hit = ((disc > 0) & (t > 0)).reshape(img.shape) & (z >= 0) & (z <= 1.75)
+    return _paint(img, hit, np.where(z > 1.5, 311.0, 306.0)), hit
+
+
+def _paint_lying(
+    img: np.ndarray, cam: PinholeCamera, T_ground_cam: np.ndarray, xy, yaw: float, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast a limb or body lying on the ground (horizontal cylinder of radius ``r``, 1.6 m
+    long, centred at ``xy``, along ``yaw``, 306 K)."""
+    d = cam.pixel_rays.reshape(-1, 3) @ T_ground_cam[:3, :3].T
+    o = T_ground_cam[:3, 3]
+    w = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    A = np.array([xy[0], xy[1], r]) - 0.8 * w
+    dp, op = d - np.outer(d @ w, w), (o - A) - ((o - A) @ w) * w
+    a, b, cc = np.einsum("ij,ij->i", dp, dp), 2 * dp @ op, op @ op - r * r
+    disc = b * b - 4 * a * cc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(disc)) / (2 * a)
+    s = (o + t[:, None] * d - A) @ w
+    hit = ((disc > 0) & (t > 0) & (s >= 0) & (s <= 1.6)).reshape(img.shape)
+    return _paint(img, hit, np.full(img.shape, 306.0)), hit
+
+
+def _ground_point(cam: PinholeCamera, T_ground_cam: np.ndarray, u: int, v: int) -> np.ndarray:
+    d = T_ground_cam[:3, :3] @ cam.pixel_rays[v, u]
+    c = T_ground_cam[:3, 3]
+    return c[:2] + (-c[2] / d[2]) * d[:2]
+
+
+def _sees(img, hit, cam, ignore, T_ground_cam) -> bool:
+    """A near candidate on the painted person's pixels."""
+    return any(
+        b.range_m <= S.person_max_distance_m and b.mask is not None and (b.mask & hit).any()
+        for b in il.warm_blobs(img, cam, S, ignore, T_ground_cam)
+    )
+
+
+def test_a_person_beside_the_recorded_burn_is_seen() -> None:
+    """cam1 looks down from 0.34 m: its view is ground within 0.5 m, and a leg 0.3-0.5 m away,
+    beside the flame, must stop the torch; so must a warm body bordering the hot zone whose
+    outline faces no ground at all (hot zone, burner head and image border all round)."""
+    cam, frames = _recorded("person_false_stop_plot_s3_strong", "cam1")
+    for temp_K, ignore, T_ground_cam in frames:
+        c = T_ground_cam[:3, 3]
+        for u, v in ((5, 5), (5, 30), (20, 5), (20, 30), (35, 5), (50, 5), (50, 30)):
+            g = _ground_point(cam, T_ground_cam, u, v)
+            xy = g + 0.1 * (g - c[:2]) / np.linalg.norm(g - c[:2])
+            img, hit = _paint_standing(temp_K, cam, T_ground_cam, xy, r=0.1)
+            assert _sees(img, hit, cam, ignore, T_ground_cam), (u, v)
+            trip = il.check_person("cam1", img, cam, S, ignore, T_ground_cam)
+            assert trip is not None and trip.name == "person", (u, v)
+        img = temp_K.copy()
+        body = np.zeros(img.shape, bool)
+        body[0:60, 120:160] = True
+        body &= img <= S.person_temp_max_K
+        img[body] = 307.0
+        assert il.check_person("cam1", img, cam, S, ignore, T_ground_cam) is not None
+
+
+@pytest.mark.parametrize(
+    "name", ["person_false_stop_plot_s1_strong", "person_false_stop_plot_s0_light"]
+)
+def test_a_warm_sliver_cut_by_the_border_still_counts(name: str) -> None:
+    """The recorded heated ground at cam0's bottom border still trips, because a limb of a person
+    lying across the border shows the same: a low sliver whose rest is out of view. (A test of
+    what must not be given up to remove those stops: ruling out a person standing there by the
+    verticals above the sliver also lost such limbs.)"""
+    cam, frames = _recorded(name, "cam0")
+    rng = np.random.default_rng(0)
+    for temp_K, ignore, T_ground_cam in frames:
+        assert il.check_person("cam0", temp_K, cam, S, ignore, T_ground_cam) is not None
+        c = T_ground_cam[:3, 3]
+        for u in (30, 80, 130):
+            g = _ground_point(cam, T_ground_cam, u, 119)
+            yaw = float(rng.uniform(0, np.pi))
+            xy = g + 0.7 * np.array([np.cos(yaw), np.sin(yaw)]) - 0.05 * (g - c[:2])
+            img, hit = _paint_lying(temp_K, cam, T_ground_cam, xy, yaw, r=0.08)
+            if (hit & (img >= S.person_temp_min_K)).sum() >= S.person_min_blob_px:
+                assert _sees(img, hit, cam, ignore, T_ground_cam), (u, yaw)
