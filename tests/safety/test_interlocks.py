@@ -504,11 +504,12 @@ def test_a_person_beside_the_recorded_burn_is_seen() -> None:
 )
 def test_a_warm_sliver_cut_by_the_border_still_counts(name: str) -> None:
     """The recorded heated ground at cam0's bottom border still trips, because a limb of a person
-    lying across the border shows the same: a low sliver whose rest is out of view. (A test of
-    what must not be given up to remove those stops: ruling out a person standing there by the
-    verticals above the sliver also lost such limbs.)"""
+    lying across the border shows the same: a low sliver whose rest is out of view. (What must not
+    be given up to remove those stops: ruling out a person standing there by the verticals above
+    the sliver, tried for issue 14, dismissed 27 of 400 such ray-cast limbs that tripped before.)"""
     cam, frames = _recorded(name, "cam0")
     rng = np.random.default_rng(0)
+    checked = 0
     for temp_K, ignore, T_ground_cam in frames:
         assert il.check_person("cam0", temp_K, cam, S, ignore, T_ground_cam) is not None
         c = T_ground_cam[:3, 3]
@@ -519,3 +520,5 @@ def test_a_warm_sliver_cut_by_the_border_still_counts(name: str) -> None:
             img, hit = _paint_lying(temp_K, cam, T_ground_cam, xy, yaw, r=0.08)
             if (hit & (img >= S.person_temp_min_K)).sum() >= S.person_min_blob_px:
                 assert _sees(img, hit, cam, ignore, T_ground_cam), (u, yaw)
+                checked += 1
+    assert checked >= 4
