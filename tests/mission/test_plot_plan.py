@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import time
 
 import numpy as np
 
@@ -39,14 +38,15 @@ def test_tour_is_an_open_path_from_the_first_point() -> None:
     assert tour(pts) == [1, 2, 0, 3]  # 1, 2, 3, 4 m along the line (indices into pts[1:])
 
 
-def test_planning_200_weeds_takes_under_a_second() -> None:
+def test_planning_200_weeds_serves_every_weed_once() -> None:
+    # (its speed, under 1 s wall, is printed by benchmarks/plot.py: no timed unit tests)
     pc, weeds, obst = _sim_plot(200, seed=1, length=30.0)
     assert len(weeds) == 200
-    t = time.perf_counter()
     stops, unreachable = plan_stops(weeds, obst, pc.rows, Reach((0.3, 0.0)), (0.0, 0.0, 0.0))
-    dt = time.perf_counter() - t
-    assert dt < 1.0, dt
-    assert sum(len(s.weeds) for s in stops) + len(unreachable) == 200
+    served = [w for s in stops for w in s.weeds]
+    assert len(served) == len(set(served))
+    assert len(served) + len(unreachable) == 200
+    assert len(stops) < len(served)
 
 
 def _down_tube(length: float = 0.3, r: float = 0.03) -> Tube:
