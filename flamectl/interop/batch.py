@@ -21,6 +21,7 @@ from typing import Any
 
 from flamectl.errors import ConfigError, FlamectlError
 from flamectl.flame import FitParams, fit_frame
+from flamectl.io.atomic import fsync_dir
 from flamectl.io.capture import Frame, Session
 from flamectl.io.fits import FitsWriter
 
@@ -279,6 +280,7 @@ def run_batch(
             part = result.outputs[key].with_name(result.outputs[key].name + ".part")
             if key not in failed and written[key] == n_frames[key]:
                 os.replace(part, result.outputs[key])  # only a complete file takes the name
+                fsync_dir(result.outputs[key].parent)
     for key in failed:
         result.records.pop(key, None)
     return result

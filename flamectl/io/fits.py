@@ -22,7 +22,9 @@ from flamectl.io.atomic import JsonlAppender, read_jsonl, to_jsonable
 log = logging.getLogger(__name__)
 
 
-FSYNC_INTERVAL_S = 0.25  # fits are derived data: a power cut may cost this much of them, no more
+FSYNC_INTERVAL_S = (
+    0.25  # fits are derived data: an fsync at the first record this long after the last
+)
 
 
 class FitsWriter(JsonlAppender):

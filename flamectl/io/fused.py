@@ -160,4 +160,5 @@ def fuse_session(
             if on_record is not None:
                 on_record(rec)
     os.replace(partial, out)
+    fsync_dir(out.parent)
     return records

@@ -46,12 +46,13 @@ from flamectl.config.schema import Config, PlotConfig
 from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
 from flamectl.mission.context import StageContext
-from flamectl.mission.flame_estimate import FlameEstimate, estimate_flame
+from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.plot_flame import park_and_estimate
 from flamectl.mission.plot_log import PlotDir, PlotLogError, read_header, state_of
-from flamectl.mission.plot_map import PlotMap, as_location
+from flamectl.mission.plot_map import PlotMap
 from flamectl.mission.plot_plan import Reach, Stop, plan_stops
 from flamectl.mission.plot_result import plot_result
-from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, dist, walk
+from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, walk
 from flamectl.mission.plot_stop import treat_stop
 from flamectl.mission.plot_survey import SURVEY_STEP_M, survey_map
 from flamectl.mission.plot_truth import finish_truth
@@ -207,7 +208,8 @@ def _run(run: PlotRun) -> PlotOutcome:
             run.robot.base.stand()
             pmap = survey_map(run)
             stops = _plan(run, pmap)
-            flame = _first_estimate(run, pmap) if stops else None
+            left = any(not pd.state().done(w) for s in stops for w in s.weeds)
+            flame = _first_estimate(run, pmap) if left else None
             for stop in stops:
                 todo = [w for w in stop.weeds if not pd.state().done(w)]
                 if todo:
@@ -245,12 +247,13 @@ def _first_estimate(run: PlotRun, pmap: PlotMap) -> FlameEstimate | None:
     """A flame estimate where the survey ended (on the walk line, facing along it), before the
     first stop: the fallback of a stop that finds no safe parking pose (``treat_stop``'s
     ``previous``). Without it a first stop ringed by plants fails all its weeds. ``None`` if no
-    estimate is found here either (the stops then estimate on their own, as before)."""
+    estimate is found here either (the stops then estimate on their own, as before). Its
+    parking burn keeps off the crops as every parking burn does (the crop margin and the flame's
+    sideways carry: :func:`.plot_flame.park_and_estimate`)."""
 
     def estimate(ctx: StageContext) -> dict[str, Any]:
         here = ctx.robot.base.pose()
-        near = [as_location(p, 0.03) for p in pmap.plants if dist(p.xy, (here.x, here.y)) < 1.5]
-        return {"_flame": estimate_flame(ctx, "flame_fit", pmap.ground_z, near, None)}
+        return {"_flame": park_and_estimate(ctx, pmap, (here.x, here.y), run.plot, None, None)}
 
     run.status(stop=None, weed=None, stage="flame_fit", detail="first estimate")
     res = run.unit("stop-start", estimate)

@@ -205,3 +205,32 @@ def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
     with pytest.raises(StageError, match="none fitted"):
         plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
     assert len(radii) == 1
+
+
+def test_the_plots_first_estimate_keeps_the_crop_margin_too(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The estimate before the first stop is a parking burn like any other: crops kept off by the
+    margin and the carry (it once passed a plain 3 cm pad)."""
+    from flamectl.mission import plot as plot_mod
+    from flamectl.mission.plot_map import MapPlant, PlotMap
+
+    pmap = PlotMap((MapPlant("c00", "crop", (0.3, 0.0), 0.25, 0.1, 1),), 0.0)
+    radii: list[float] = []
+
+    def fake_estimate(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
+        radii.append(near[0].radius_m)
+        return _estimate("first")
+
+    monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
+    ctx = SimpleNamespace(ev=_Events(), robot=SimpleNamespace(base=SimpleNamespace(pose=_origin)))
+    run = SimpleNamespace(
+        plot=PLOT, status=lambda **kw: None, unit=lambda name, fn: {"status": "ok", **fn(ctx)}
+    )
+    got = plot_mod._first_estimate(run, pmap)  # type: ignore[arg-type]
+    assert got is not None and got.stage == "first"
+    assert radii and min(radii) >= 0.1 + 0.03 + PLOT.crop_margin_m - 1e-9
+
+
+def _origin() -> Any:
+    return SimpleNamespace(x=0.0, y=0.0, yaw=0.0)
