@@ -91,6 +91,28 @@ def _args(x0: Array, steps: Array, min_steps: Array) -> tuple[Array, Array, Arra
     )
 
 
+def _search(
+    kernel: Any,
+    prob: Any,
+    off: Array,
+    M: Array,
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+) -> tuple[Array, float, int] | None:
+    """One compiled search ``kernel`` of ``y ↦ prob.batch(off + M y)``, or None (no compiled
+    context for ``prob``); the evaluations are counted on ``prob``."""
+    P = context(prob)
+    if P is None:
+        return None
+    x0c, st, mn = _args(x0, steps, min_steps)
+    x, f, used = kernel(x0c, float(f0), st, mn, int(budget), off, M, P)
+    prob.n_evals += int(used)
+    return x, float(f), int(used)
+
+
 def simplex(
     prob: Any,
     off: Array,
@@ -102,13 +124,7 @@ def simplex(
     budget: int,
 ) -> tuple[Array, float, int] | None:
     """:func:`.search.batched_simplex_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
-    P = context(prob)
-    if P is None:
-        return None
-    x0c, st, mn = _args(x0, steps, min_steps)
-    x, f, used = tube_jit.simplex(x0c, float(f0), st, mn, int(budget), off, M, P)
-    prob.n_evals += int(used)
-    return x, float(f), int(used)
+    return _search(tube_jit.simplex, prob, off, M, x0, f0, steps, min_steps, budget)
 
 
 def compass(
@@ -122,10 +138,4 @@ def compass(
     budget: int,
 ) -> tuple[Array, float, int] | None:
     """:func:`.search.batched_compass_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
-    P = context(prob)
-    if P is None:
-        return None
-    x0c, st, mn = _args(x0, steps, min_steps)
-    x, f, used = tube_jit.compass(x0c, float(f0), st, mn, int(budget), off, M, P)
-    prob.n_evals += int(used)
-    return x, float(f), int(used)
+    return _search(tube_jit.compass, prob, off, M, x0, f0, steps, min_steps, budget)
