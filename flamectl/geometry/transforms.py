@@ -8,11 +8,25 @@ Quaternions are scalar-last ``(x, y, z, w)``, as scipy's.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from flamectl.errors import GeometryError
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
+
+
+def _rotation() -> type[Rotation]:
+    """scipy's Rotation, imported on first use: ``scipy.spatial`` costs ~0.5 s of start-up that
+    the commands which only compose rigid transforms (flame-fit) should not pay."""
+    from scipy.spatial.transform import Rotation as _Rot
+
+    out: type[Rotation] = _Rot
+    return out
+
 
 Array = NDArray[np.float64]
 
@@ -102,14 +116,14 @@ def transform_points(T_a_b: ArrayLike, points_in_b: ArrayLike) -> Array:
 
 def matrix_from_rotvec(rotvec: ArrayLike, t: ArrayLike = (0.0, 0.0, 0.0)) -> Array:
     """``T`` from a rotation vector (axis × angle, radians) and a translation (metres)."""
-    R = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64).reshape(3)).as_matrix()
+    R = _rotation().from_rotvec(np.asarray(rotvec, dtype=np.float64).reshape(3)).as_matrix()
     return transform_from_rt(R, t)
 
 
 def rotvec_from_matrix(T: ArrayLike) -> Array:
     """Rotation vector (radians) of the rotation part of ``T`` (or of a 3×3 rotation)."""
     A = np.asarray(T, dtype=np.float64)
-    return np.asarray(Rotation.from_matrix(A[:3, :3]).as_rotvec(), dtype=np.float64)
+    return np.asarray(_rotation().from_matrix(A[:3, :3]).as_rotvec(), dtype=np.float64)
 
 
 def matrix_from_quat(quat_xyzw: ArrayLike, t: ArrayLike = (0.0, 0.0, 0.0)) -> Array:
@@ -118,13 +132,13 @@ def matrix_from_quat(quat_xyzw: ArrayLike, t: ArrayLike = (0.0, 0.0, 0.0)) -> Ar
     if not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-12:
         msg = f"quaternion: expected a finite non-zero (x, y, z, w), got {q.tolist()}"
         raise GeometryError(msg)
-    return transform_from_rt(Rotation.from_quat(q).as_matrix(), t)
+    return transform_from_rt(_rotation().from_quat(q).as_matrix(), t)
 
 
 def quat_from_matrix(T: ArrayLike) -> Array:
     """Unit quaternion ``(x, y, z, w)`` of the rotation part of ``T``, with w >= 0."""
     A = np.asarray(T, dtype=np.float64)
-    q = np.asarray(Rotation.from_matrix(A[:3, :3]).as_quat(), dtype=np.float64)
+    q = np.asarray(_rotation().from_matrix(A[:3, :3]).as_quat(), dtype=np.float64)
     return q if q[3] >= 0 else -q
 
 
@@ -132,7 +146,7 @@ def rotation_angle_deg(T_a_b: ArrayLike, T_a_b_ref: ArrayLike) -> float:
     """Angle (degrees) of the rotation between two estimates of the same transform."""
     A = np.asarray(T_a_b, dtype=np.float64)[:3, :3]
     B = np.asarray(T_a_b_ref, dtype=np.float64)[:3, :3]
-    return float(np.degrees(Rotation.from_matrix(A.T @ B).magnitude()))
+    return float(np.degrees(_rotation().from_matrix(A.T @ B).magnitude()))
 
 
 def translation_error_m(T_a_b: ArrayLike, T_a_b_ref: ArrayLike) -> float:

@@ -106,3 +106,17 @@ def test_quat_rejects_zero_or_accepts_any_nonzero(q: np.ndarray) -> None:
             matrix_from_quat(q)
     else:
         check_transform(matrix_from_quat(q))
+
+
+def test_import_does_not_load_scipy_spatial() -> None:
+    """scipy.spatial (~0.5 s of start-up) loads on the first rotation call, not on import:
+    ``flamectl flame-fit`` only composes rigid transforms."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, flamectl.geometry.transforms as t; "
+        "assert 'scipy.spatial' not in sys.modules, 'imported'; "
+        "t.matrix_from_rotvec([0, 0, 0.1]); assert 'scipy.spatial' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
