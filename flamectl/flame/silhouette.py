@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -52,6 +53,16 @@ class ViewObservation:
     centroid_px: Array | None
     nozzle_px: Array
     border_cut: bool
+
+    @cached_property
+    def rays(self) -> tuple[Array, Array]:
+        """The boundary pixels' rays in {H}: camera centre (3,) and unit directions (M, 3),
+        C-contiguous (computed once: the width stage reads them several times per frame)."""
+        o, d = self.camera.rays_in(self.T_cam_nozzle, self.boundary_px)
+        return (
+            np.ascontiguousarray(o, dtype=np.float64),
+            np.ascontiguousarray(d, dtype=np.float64).reshape(-1, 3),
+        )
 
     @property
     def valid(self) -> Mask:

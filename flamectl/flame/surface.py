@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import surface_jit
 from flamectl.flame.curves import CenterCurve
 from flamectl.flame.silhouette import ViewObservation
 
@@ -151,6 +152,11 @@ def width_samples(
     max_width_m: float,
 ) -> tuple[Array, Array]:
     """Width training data for the width model: (u = l / L (K,), w (K,))."""
+    fast = surface_jit.width_samples(
+        views, poly.points, poly.s, poly.length, d_m, theta_rad, gamma_rad, max_width_m
+    )
+    if fast is not None:  # the same loops compiled (flamespeed3)
+        return fast
     us: list[Array] = []
     ws: list[Array] = []
     if len(views) >= 2:

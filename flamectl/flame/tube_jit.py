@@ -154,6 +154,10 @@ def warm_up() -> float:
         score_x(x[None], P)
         for kernel in (simplex, compass):
             kernel(x, 0.0, np.ones(5), np.ones(5), 3, np.zeros(5), np.eye(5), P)
+        from flamectl.flame import frame_jit, surface_jit  # the frame's other compiled helpers
+
+        frame_jit.warm_up()
+        surface_jit.warm_up()
     return time.perf_counter() - t0
 
 

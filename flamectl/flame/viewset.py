@@ -11,9 +11,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import frame_jit
 from flamectl.flame.raster import Mask, ViewRaster
 
 Array = NDArray[np.float64]
+
+# rasters (by identity) → their flat pixel index; a few camera pairs × fidelities
+_PIXEL_INDEX: dict[tuple[int, ...], tuple[tuple[ViewRaster, ...], NDArray[np.int64]]] = {}
+_PIXEL_INDEX_SIZE = 16
 
 
 class ViewSet:
@@ -49,28 +54,53 @@ class ViewSet:
         self.row_base = np.arange(len(self.rasters) + 1, dtype=np.int64) * int(self.heights.max())
         self.flat_base = self.row_base * self.stride  # (V + 1,)
         self.size = int(self.flat_base[-1])
-        self._pixel_index: list[NDArray[np.int64]] | None = None
         self._jit_args: tuple[Any, ...] | None = None  # tube_jit's packed copy of the arrays
 
     def table(self, masks: Sequence[Mask]) -> Array:
         """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
         per view): the count of mask pixels reading the flat range [a, b) is ``T[b] − T[a]``."""
-        if self._pixel_index is None:
-            self._pixel_index = [
-                self.flat_base[i]
-                + (ras.index // ras.size[1]) * self.stride
-                + (ras.index % ras.size[1])
-                for i, ras in enumerate(self.rasters)
-            ]
+        pix = self.pixel_index()
+        if frame_jit.available():
+            flat = np.concatenate([np.asarray(m, dtype=np.bool_).reshape(-1) for m in masks])
+            if flat.size == pix.size:
+                out: Array = frame_jit.count_table(pix, flat, self.size)
+                return out
         idx = np.concatenate(
             [
                 ix[np.asarray(m, dtype=np.bool_).reshape(-1)]
-                for ix, m in zip(self._pixel_index, masks, strict=True)
+                for ix, m in zip(self._pixel_index_per_view(), masks, strict=True)
             ]
         )
         out = np.zeros(self.size + 1)
         np.cumsum(np.bincount(idx, minlength=self.size), out=out[1:])
         return out
+
+    def pixel_index(self) -> NDArray[np.int64]:
+        """The flat index (Σ H·W,) each real pixel of each view reads, views concatenated.
+
+        It depends on the rasters only (not the poses), so it is cached across ViewSets (every
+        frame of a session builds new ones over the same cached rasters)."""
+        key = tuple(id(r) for r in self.rasters)
+        hit = _PIXEL_INDEX.get(key)
+        if hit is None or any(a is not b for a, b in zip(hit[0], self.rasters, strict=True)):
+            per = [
+                self.flat_base[i]
+                + (ras.index // ras.size[1]) * self.stride
+                + (ras.index % ras.size[1])
+                for i, ras in enumerate(self.rasters)
+            ]
+            flat = np.ascontiguousarray(np.concatenate(per), dtype=np.int64)
+            flat.setflags(write=False)
+            hit = (tuple(self.rasters), flat)
+            _PIXEL_INDEX[key] = hit
+            while len(_PIXEL_INDEX) > _PIXEL_INDEX_SIZE:
+                _PIXEL_INDEX.pop(next(iter(_PIXEL_INDEX)))
+        return hit[1]
+
+    def _pixel_index_per_view(self) -> list[NDArray[np.int64]]:
+        pix = self.pixel_index()
+        ends = np.cumsum([r.index.size for r in self.rasters])
+        return np.split(pix, ends[:-1])
 
     def union_sums(
         self, pos: NDArray[np.int64], sign: NDArray[np.int64], tables: Sequence[Array] | Array

@@ -15,11 +15,13 @@ the knots, keeping the data's predictive variance).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
+
+from flamectl.flame import frame_jit
 
 Array = NDArray[np.float64]
 
@@ -48,6 +50,14 @@ class WidthModel(Protocol):
 
 def thin_plate(a: ArrayLike, b: ArrayLike, R: float, signal_std: float) -> Array:
     """Thin-plate covariance matrix between 1-D inputs ``a`` (N,) and ``b`` (M,), shape (N, M)."""
+    if frame_jit.available():  # one pass instead of six (N, M) temporaries
+        out: Array = frame_jit.thin_plate_matrix(
+            np.ascontiguousarray(a, dtype=np.float64).reshape(-1),
+            np.ascontiguousarray(b, dtype=np.float64).reshape(-1),
+            float(R),
+            float(signal_std) ** 2,
+        )
+        return out
     A = np.asarray(a, dtype=np.float64).reshape(-1, 1)
     B = np.asarray(b, dtype=np.float64).reshape(1, -1)
     d = np.minimum(np.abs(A - B), R)
@@ -118,17 +128,49 @@ def interpolant(
     u = np.asarray(u_knots, dtype=np.float64).reshape(-1)
     w = np.asarray(w_knots, dtype=np.float64).reshape(-1)
     mu = float(np.mean(w)) if m0 is None else float(m0)
-    K = thin_plate(u, u, R, signal_std) + (_JITTER * signal_std**2 + 1e-14) * np.eye(u.size)
-    c = cho_factor(K)
+    c = _knot_factor(u, float(R), float(signal_std))
     return GPWidth(u, np.asarray(cho_solve(c, w - mu)), mu, R, signal_std, c, var_source)
 
 
 def knot_operator(u_eval: ArrayLike, u_knots: ArrayLike, R: float, signal_std: float) -> Array:
     """Matrix A with ``mean(u_eval) = m0 + A @ (w_knots − m0)`` for the knot interpolant, (M, n)."""
-    u = np.asarray(u_knots, dtype=np.float64).reshape(-1)
-    K = thin_plate(u, u, R, signal_std) + (_JITTER * signal_std**2 + 1e-14) * np.eye(u.size)
-    k = thin_plate(u_eval, u, R, signal_std)
-    return np.asarray(np.linalg.solve(K, k.T).T, dtype=np.float64)
+    ue = np.ascontiguousarray(u_eval, dtype=np.float64).reshape(-1)
+    u = np.ascontiguousarray(u_knots, dtype=np.float64).reshape(-1)
+    key = (ue.tobytes(), u.tobytes(), float(R), float(signal_std))
+    hit = _KNOT_OPERATORS.get(key)
+    if hit is None:
+        K = thin_plate(u, u, R, signal_std) + (_JITTER * signal_std**2 + 1e-14) * np.eye(u.size)
+        k = thin_plate(ue, u, R, signal_std)
+        hit = np.asarray(np.linalg.solve(K, k.T).T, dtype=np.float64)
+        hit.setflags(write=False)
+        _cache_put(_KNOT_OPERATORS, key, hit)
+    return hit.copy()
+
+
+# The knots' kernel matrix and its factor depend only on the knots and the kernel (not on the
+# data): every frame of a session uses the same few, so they are factorised once.
+_KNOT_OPERATORS: dict[tuple[bytes, bytes, float, float], Array] = {}
+_KNOT_FACTORS: dict[tuple[bytes, float, float], tuple[Array, bool]] = {}
+_CACHE_SIZE = 32
+
+
+def _cache_put(cache: dict[Any, Any], key: Any, value: Any) -> None:
+    cache[key] = value
+    while len(cache) > _CACHE_SIZE:
+        cache.pop(next(iter(cache)))
+
+
+def _knot_factor(u: Array, R: float, signal_std: float) -> tuple[Array, bool]:
+    """cho_factor of the knots' (jittered) kernel matrix, cached (read-only: shared)."""
+    key = (np.ascontiguousarray(u).tobytes(), R, signal_std)
+    hit = _KNOT_FACTORS.get(key)
+    if hit is None:
+        K = thin_plate(u, u, R, signal_std) + (_JITTER * signal_std**2 + 1e-14) * np.eye(u.size)
+        c, lower = cho_factor(K)
+        c.setflags(write=False)
+        hit = (c, lower)
+        _cache_put(_KNOT_FACTORS, key, hit)
+    return hit
 
 
 @dataclass(frozen=True)

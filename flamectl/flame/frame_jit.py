@@ -1,0 +1,108 @@
+"""Compiled helpers of one frame's fit outside the search: the observation's prefix-count tables
+(:meth:`.viewset.ViewSet.table`) and the thin-plate covariance (:func:`.width.thin_plate`).
+
+Each replaces a chain of numpy calls (temporaries of the raster's or the N × N matrix's size) by
+one pass. Same results: the tables are integer counts (exact in float64), the covariance the same
+elementwise formula. Compiled lazily and cached on disk like :mod:`.tube_jit`; when numba is
+missing or ``FLAMECTL_NO_JIT=1``, :func:`available` is False and the callers keep their numpy path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flamectl.flame import tube_jit
+
+Array = NDArray[np.float64]
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class JitModule:
+    """A module's kernels, compiled together on first use (numba imported then, ~0.5 s) and
+    swapped into the module's globals, where kernels calling kernels find them (as tube_jit)."""
+
+    def __init__(self, module_globals: dict[str, Any]) -> None:
+        self._globals = module_globals
+        self._kernels: dict[str, Callable[..., Any]] = {}
+        self._compiled = False
+        self._failed = False
+
+    def jit(self, fn: F) -> F:
+        """Register ``fn`` as a kernel of the module."""
+        self._kernels[fn.__name__] = fn
+        return fn
+
+    def available(self) -> bool:
+        """Whether the module's kernels are compiled (numba importable, as for tube_jit)."""
+        if self._compiled:
+            return True
+        if self._failed or not tube_jit.available():
+            return False
+        try:
+            import numba
+
+            jitted = {}
+            for cache in (True, False):  # no writable cache folder: compile in memory
+                try:
+                    jitted = {
+                        name: numba.njit(cache=cache, nogil=True, error_model="numpy")(fn)
+                        for name, fn in self._kernels.items()
+                    }
+                    break
+                except RuntimeError:
+                    if not cache:
+                        raise
+        except Exception:  # tube_jit has already warned about a broken numba
+            self._failed = True
+            return False
+        self._globals.update(jitted)
+        self._compiled = True
+        return True
+
+
+_J = JitModule(globals())
+_jit = _J.jit
+
+
+def available() -> bool:
+    """Whether this module's helpers are compiled."""
+    return _J.available()
+
+
+@_jit
+def count_table(pix: NDArray[np.int64], mask: NDArray[np.bool_], size: int) -> Array:
+    """Prefix sums (size + 1,) of how many true ``mask`` pixels (M,) read each flat raster index
+    (``pix`` (M,): the flat index each real pixel reads)."""
+    out = np.zeros(size + 1)
+    for p in range(pix.size):
+        if mask[p]:
+            out[pix[p] + 1] += 1.0
+    acc = 0.0
+    for i in range(1, size + 1):
+        acc += out[i]
+        out[i] = acc
+    return out
+
+
+@_jit
+def thin_plate_matrix(a: Array, b: Array, R: float, var: float) -> Array:
+    """``var · (2d³ − 3Rd² + R³) / R³`` with ``d = min(|a_i − b_j|, R)``, shape (N, M)."""
+    out = np.empty((a.size, b.size))
+    R3 = R**3
+    for i in range(a.size):
+        for j in range(b.size):
+            d = min(abs(a[i] - b[j]), R)
+            d2 = d * d
+            out[i, j] = var * (2.0 * (d2 * d) - 3.0 * R * d2 + R3) / R3
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) every helper now (see :func:`.tube_jit.warm_up`)."""
+    if available():
+        count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
+        thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)

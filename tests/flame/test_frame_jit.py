@@ -1,0 +1,146 @@
+"""The compiled helpers of one frame's fit (flame/frame_jit.py, flame/surface_jit.py) and the
+per-session caches (pixel index, knot operators) against the numpy paths they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from flame_synth import THRESHOLD_K, poses, synth_flame
+
+from flamectl.flame import FitParams, frame_jit, surface, surface_jit, viewset, width
+from flamectl.flame.curves import curve_family
+from flamectl.flame.raster import view_raster
+from flamectl.flame.silhouette import observe
+from flamectl.flame.surface import Polyline, width_samples
+from flamectl.flame.viewset import ViewSet
+
+pytestmark = pytest.mark.skipif(not frame_jit.available(), reason="numba not installed")
+
+
+def _views(seed: int) -> tuple[list, FitParams, object]:
+    rng = np.random.default_rng(seed)
+    X_M = np.array([rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0.1, 0.2)])
+    sf = synth_flame(X_M, rng.uniform(0.006, 0.025, size=5))
+    params = FitParams()
+    views = [
+        observe(sf.images[n], sf.cameras[n], sf.T_cam_nozzle[n], THRESHOLD_K, params)
+        for n in ("cam0", "cam1")
+    ]
+    return views, params, sf
+
+
+def _numpy_table(vs: ViewSet, masks: list, monkeypatch: pytest.MonkeyPatch) -> np.ndarray:
+    with monkeypatch.context() as m:
+        m.setattr(frame_jit, "available", lambda: False)
+        return vs.table(masks)
+
+
+@pytest.mark.parametrize("scale", [1, 2])
+def test_table_equals_numpy(scale: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(scale)
+    views, _, _ = _views(3)
+    vs = ViewSet([view_raster(v.camera, scale) for v in views], [v.T_cam_nozzle for v in views])
+    for _ in range(5):
+        masks = [rng.random(v.camera.shape) < rng.uniform(0.01, 0.9) for v in views]
+        fast = vs.table(masks)
+        ref = _numpy_table(vs, masks, monkeypatch)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast[-1] == sum(int(m.sum()) for m in masks)
+        # a mutation of one pixel changes the table (the test can fail)
+        masks[1].flat[int(rng.integers(masks[1].size))] ^= True
+        assert not np.array_equal(vs.table(masks), fast)
+
+
+def test_pixel_index_cache_is_keyed_by_rasters() -> None:
+    views, _, _ = _views(4)
+    T = [v.T_cam_nozzle for v in views]
+    a = ViewSet([view_raster(v.camera, 1) for v in views], T)
+    moved = [t.copy() for t in T]
+    moved[0][:3, 3] += 0.05  # another pose, same rasters: the index is the same (pose-free)
+    b = ViewSet([view_raster(v.camera, 1) for v in views], moved)
+    c = ViewSet([view_raster(v.camera, 2) for v in views], T)  # other rasters: not reused
+    assert a.pixel_index() is b.pixel_index()
+    assert c.pixel_index() is not a.pixel_index()
+    assert c.pixel_index().size == a.pixel_index().size
+    assert c.pixel_index().max() > a.pixel_index().max()
+    # an entry under the same key (ids of dead, recycled objects) but for other rasters is not
+    # served: it is rebuilt for these rasters
+    good = a.pixel_index().copy()
+    key = tuple(id(r) for r in a.rasters)
+    viewset._PIXEL_INDEX[key] = (tuple(c.rasters), c.pixel_index())
+    np.testing.assert_array_equal(ViewSet(a.rasters, T).pixel_index(), good)
+
+
+def test_thin_plate_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        a = rng.uniform(-0.2, 1.2, int(rng.integers(1, 50)))
+        b = rng.uniform(-0.2, 1.2, int(rng.integers(1, 50)))
+        R, sd = float(rng.uniform(1.0, 2.0)), float(rng.uniform(0.005, 0.05))
+        fast = width.thin_plate(a, b, R, sd)
+        with monkeypatch.context() as m:
+            m.setattr(frame_jit, "available", lambda: False)
+            ref = width.thin_plate(a, b, R, sd)
+        np.testing.assert_allclose(fast, ref, rtol=1e-13, atol=1e-18)
+
+
+def test_knot_operator_cache() -> None:
+    u_knots = np.linspace(0.0, 1.0, 5)
+    width._KNOT_OPERATORS.clear()
+    A6 = width.knot_operator(np.linspace(0.0, 1.0, 6), u_knots, 1.25, 0.015)
+    fresh = A6.copy()
+    A6[:] = 0.0  # the caller's copy: mutating it does not poison the cache
+    again = width.knot_operator(np.linspace(0.0, 1.0, 6), u_knots, 1.25, 0.015)
+    np.testing.assert_array_equal(again, fresh)
+    # at the knots the operator is (nearly) the identity: an interpolant
+    np.testing.assert_allclose(
+        width.knot_operator(u_knots, u_knots, 1.25, 0.015), np.eye(5), atol=1e-5
+    )
+    A14 = width.knot_operator(np.linspace(0.0, 1.0, 14), u_knots, 1.25, 0.015)
+    assert A14.shape == (14, 5)  # other evaluation points: not the cached (6, 5)
+    other = width.knot_operator(np.linspace(0.0, 1.0, 6), u_knots, 2.0, 0.015)
+    assert not np.allclose(other, again)  # another support R: not reused
+    # the interpolant through cached factors equals a fresh solve
+    w = np.array([0.01, 0.012, 0.015, 0.011, 0.008])
+    gp = width.interpolant(u_knots, w, 1.25, 0.015)
+    np.testing.assert_allclose(gp.mean(u_knots), w, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_width_samples_equals_numpy(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    views, params, _ = _views(seed)
+    rng = np.random.default_rng(100 + seed)
+    fam = curve_family("arc")
+    for _ in range(3):  # curves near and away from the flame
+        tip = np.array([rng.normal(0, 0.04), rng.normal(0, 0.04), rng.uniform(0.08, 0.3)])
+        poly = Polyline.of(fam.from_params(fam.params_from_tip(tip)))
+        args = (
+            params.d_m,
+            np.radians(params.theta_deg),
+            np.radians(params.gamma_deg),
+            params.max_radius_m,
+        )
+        u, w = width_samples(views, poly, *args)
+        with monkeypatch.context() as m:
+            m.setattr(surface_jit, "width_samples", lambda *a, **k: None)
+            u0, w0 = surface.width_samples(views, poly, *args)
+        # same points; a ray or point at a polyline joint may take the other segment on a
+        # float-rounding tie (same place, arc length within ~1e-6)
+        assert u.size == u0.size > 0
+        np.testing.assert_allclose(u, u0, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(w, w0, rtol=0, atol=1e-7)
+        assert np.mean(np.abs(u - u0) < 1e-12) > 0.95
+
+
+def test_rays_follow_the_pose() -> None:
+    """The cached boundary rays belong to the observation: another pose, other rays."""
+    views, params, sf = _views(1)
+    v = views[0]
+    o, _d = v.rays
+    assert v.rays[0] is o  # computed once
+    T = poses(0.7, 0.5)["cam0"]
+    v2 = observe(sf.images["cam0"], v.camera, T, THRESHOLD_K, params)
+    o2, d2 = v2.camera.rays_in(T, v2.boundary_px)
+    np.testing.assert_allclose(v2.rays[0], o2)
+    np.testing.assert_allclose(v2.rays[1], d2)
+    assert not np.allclose(v2.rays[0], o)
