@@ -9,6 +9,7 @@ missing or ``FLAMECTL_NO_JIT=1``, :func:`available` is False and the callers kee
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -101,8 +102,58 @@ def thin_plate_matrix(a: Array, b: Array, R: float, var: float) -> Array:
     return out
 
 
+@_jit
+def fill_convex(
+    vertices: Array, counts: NDArray[np.int64], height: int, width: int
+) -> NDArray[np.bool_]:
+    """:func:`.raster.fill_polygons` on an empty (height, width) raster: the polygons (clockwise,
+    concatenated ``vertices`` (M, 2), ``counts`` (P,)) scan-converted with the same half-open
+    pixel-centre rule and the same float operations as :func:`.raster.scan_events`."""
+    stride = width + 1
+    n = height * stride
+    cov = np.zeros(n + 1, dtype=np.int64)
+    h = float(height)
+    w = float(width)
+    start = 0
+    for p in range(counts.size):
+        m = counts[p]
+        for i in range(m):
+            j = start + i
+            k = start + (i + 1) % m
+            x0 = vertices[j, 0]
+            y0 = vertices[j, 1]
+            ya = min(max(math.ceil(y0), 0.0), h)
+            yb = min(max(math.ceil(vertices[k, 1]), 0.0), h)
+            c = int(yb - ya)
+            if c == 0:
+                continue
+            sgn = -1 if c > 0 else 1
+            dy = vertices[k, 1] - y0
+            slope = (vertices[k, 0] - x0) / (dy + (1.0 if dy == 0.0 else 0.0))
+            icpt = x0 - slope * y0
+            r0 = min(ya, yb)
+            for r in range(abs(c)):
+                row = r0 + r
+                x = slope * row
+                x += icpt
+                x = min(max(math.ceil(x), 0.0), w)
+                x += row * stride
+                cov[int(x)] += sgn
+        start += m
+    out = np.zeros((height, width), dtype=np.bool_)
+    acc = 0
+    for q in range(n):
+        acc += cov[q]
+        col = q % stride
+        if acc > 0 and col < width:  # the padding column (col == width) is not a pixel
+            out[q // stride, col] = True
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the disk cache) every helper now (see :func:`.tube_jit.warm_up`)."""
     if available():
         count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
+        tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+        fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)

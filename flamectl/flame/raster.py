@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flamectl.flame import frame_jit
 from flamectl.geometry.camera import PinholeCamera
 
 Array = NDArray[np.float64]
@@ -120,6 +121,10 @@ def fill_polygons(mask: NDArray[np.bool_], polygons: Sequence[ArrayLike]) -> NDA
         return mask
     h, w = mask.shape
     P = len(polys)
+    if frame_jit.available():  # the same scan conversion in one compiled pass
+        counts = np.array([p.shape[0] for p in polys], dtype=np.int64)
+        mask |= frame_jit.fill_convex(np.ascontiguousarray(np.concatenate(polys)), counts, h, w)
+        return mask
     pos, sign = scan_events(
         np.concatenate(polys),
         np.array([p.shape[0] for p in polys], dtype=np.int64),

@@ -144,3 +144,29 @@ def test_rays_follow_the_pose() -> None:
     np.testing.assert_allclose(v2.rays[0], o2)
     np.testing.assert_allclose(v2.rays[1], d2)
     assert not np.allclose(v2.rays[0], o)
+
+
+def test_fill_polygons_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Random convex polygons (partly outside the raster, on pixel centres, degenerate): the
+    compiled scan conversion sets exactly the numpy path's pixels."""
+    import cv2
+
+    from flamectl.flame.raster import fill_polygons
+
+    rng = np.random.default_rng(7)
+    for trial in range(40):
+        h, w = int(rng.integers(5, 60)), int(rng.integers(5, 60))
+        polys = []
+        for _ in range(int(rng.integers(1, 4))):
+            pts = rng.uniform(-10, max(h, w) + 10, (int(rng.integers(3, 12)), 2))
+            if trial % 3 == 0:
+                pts = np.round(pts)  # vertices on pixel centres: the half-open rule decides
+            polys.append(cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(float))
+        fast = fill_polygons(np.zeros((h, w), dtype=bool), polys)
+        with monkeypatch.context() as m:
+            m.setattr(frame_jit, "available", lambda: False)
+            ref = fill_polygons(np.zeros((h, w), dtype=bool), polys)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast.any() or not ref.any()
+    square = [np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])]
+    assert int(fill_polygons(np.zeros((20, 20), dtype=bool), square).sum()) == 100
