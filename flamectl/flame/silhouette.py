@@ -70,7 +70,7 @@ class ViewObservation:
         return np.asarray(~self.ignore, dtype=np.bool_)
 
 
-_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask]] = OrderedDict()
+_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask, Mask]] = OrderedDict()
 _BURNER_CACHE_SIZE = 8
 
 
@@ -79,6 +79,12 @@ def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -
 
     Cached by camera and pose (a camera rigidly mounted on the torch sees the same mask in every
     frame); the caller gets a fresh copy."""
+    return _burner(camera, T_cam_nozzle, params)[0].copy()
+
+
+def _burner(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> tuple[Mask, Mask]:
+    """The cached (read-only) burner mask and its 3 × 3 dilation (the pixels next to it, whose
+    contour points are not flame boundary)."""
     T = np.ascontiguousarray(T_cam_nozzle, dtype=np.float64)
     key = (
         id(camera),
@@ -90,12 +96,15 @@ def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -
     hit = _BURNER_CACHE.get(key)
     if hit is not None and hit[0] is camera:
         _BURNER_CACHE.move_to_end(key)
-        return hit[1].copy()
+        return hit[1], hit[2]
     m = _burner_mask(camera, T, params)
-    _BURNER_CACHE[key] = (camera, m.copy())
+    near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    m.setflags(write=False)
+    near.setflags(write=False)
+    _BURNER_CACHE[key] = (camera, m, near)
     while len(_BURNER_CACHE) > _BURNER_CACHE_SIZE:
         _BURNER_CACHE.popitem(last=False)
-    return m
+    return m, near
 
 
 def _burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
@@ -113,14 +122,17 @@ def select_flame(
 ) -> Mask:
     """The flame's components of ``candidate``: nearest the nozzle (or touching the burner mask,
     which hides the nozzle), grown by pieces within ``neck_gap_px``."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(
-        candidate.astype(np.uint8), connectivity=8
-    )
+    # the labels of connectedComponentsWithStats (same default algorithm), without its stats
+    # pass: only the areas are used, and a bincount gives them at a fraction of the cost
+    n, labels = cv2.connectedComponents(candidate.astype(np.uint8), connectivity=8)
     if n <= 1:
         return np.zeros_like(candidate)
-    big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= params.min_component_px]
+    area = np.bincount(labels.reshape(-1), minlength=n)
+    big = [i for i in range(1, n) if area[i] >= params.min_component_px]
     if not big:
         return np.zeros_like(candidate)
+    if len(big) == 1:  # the nearest and the only piece to grow by: no distances needed
+        return np.asarray(labels == big[0], dtype=np.bool_)
     h, w = candidate.shape
     if np.all(np.isfinite(nozzle_px)):
         # distance of every pixel to the nozzle point, clipped to the image
@@ -136,7 +148,7 @@ def select_flame(
             dist = dist + off
         seed = min(big, key=lambda i: float(dist[labels == i].min()))
     else:
-        seed = max(big, key=lambda i: int(stats[i, cv2.CC_STAT_AREA]))
+        seed = max(big, key=lambda i: int(area[i]))
     keep = labels == seed
     if params.neck_gap_px > 0:
         k = 2 * params.neck_gap_px + 1
@@ -162,7 +174,8 @@ def observe(
 ) -> ViewObservation:
     """Silhouettes, boundary points and centroid of one view (temperatures in Kelvin)."""
     raw = np.asarray(temp_K > threshold_K, dtype=np.bool_)
-    ignore = burner_mask(camera, T_cam_nozzle, params)
+    ignore_ro, near_burner = _burner(camera, T_cam_nozzle, params)
+    ignore = ignore_ro.copy()  # the observation's own (callers may edit theirs)
     nozzle = camera.project_from(T_cam_nozzle, np.zeros((1, 3)))[0]
     flame = select_flame(raw & ~ignore, nozzle, params, ignore)
     h, w = raw.shape
@@ -178,7 +191,6 @@ def observe(
             (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
         )
         border_cut = bool(on_border.any())
-        near_burner = cv2.dilate(ignore.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         ok = ~on_border & ~near_burner[pts[:, 1], pts[:, 0]]
         pts = pts[ok]
         if pts.shape[0] > params.max_boundary_points:

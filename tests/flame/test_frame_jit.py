@@ -170,3 +170,82 @@ def test_fill_polygons_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
         assert fast.any() or not ref.any()
     square = [np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])]
     assert int(fill_polygons(np.zeros((20, 20), dtype=bool), square).sum()) == 100
+
+
+def _select_flame_before(candidate, nozzle_px, params, ignore=None):  # type: ignore[no-untyped-def]
+    """select_flame as it was (connectedComponentsWithStats, distances always): the reference."""
+    import cv2
+
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        candidate.astype(np.uint8), connectivity=8
+    )
+    if n <= 1:
+        return np.zeros_like(candidate)
+    big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= params.min_component_px]
+    if not big:
+        return np.zeros_like(candidate)
+    h, w = candidate.shape
+    if np.all(np.isfinite(nozzle_px)):
+        target = np.zeros((h, w), np.uint8)
+        uu = min(max(round(float(nozzle_px[0])), 0), w - 1)
+        vv = min(max(round(float(nozzle_px[1])), 0), h - 1)
+        target[vv, uu] = 1
+        if ignore is not None:
+            target[ignore] = 1
+        dist = cv2.distanceTransform(1 - target, cv2.DIST_L2, 3)
+        if not (0 <= nozzle_px[0] < w and 0 <= nozzle_px[1] < h):
+            dist = dist + float(np.hypot(nozzle_px[0] - uu, nozzle_px[1] - vv))
+        seed = min(big, key=lambda i: float(dist[labels == i].min()))
+    else:
+        seed = max(big, key=lambda i: int(stats[i, cv2.CC_STAT_AREA]))
+    keep = labels == seed
+    if params.neck_gap_px > 0:
+        k = 2 * params.neck_gap_px + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        chosen = {seed}
+        while True:
+            grown = cv2.dilate(keep.astype(np.uint8), kernel).astype(bool)
+            touch = set(np.unique(labels[grown & (labels > 0)]).tolist()) & set(big)
+            new = touch - chosen
+            if not new:
+                break
+            chosen |= new
+            keep = np.isin(labels, list(chosen))
+    return np.asarray(keep, dtype=np.bool_)
+
+
+def test_select_flame_equals_before() -> None:
+    """One or many pieces, nozzle inside, outside or unknown: the same flame pixels."""
+    import cv2
+
+    from flamectl.flame.silhouette import select_flame
+
+    rng = np.random.default_rng(11)
+    params = FitParams()
+    n_multi = 0
+    for trial in range(60):
+        m = np.zeros((120, 160), np.uint8)
+        for _ in range(int(rng.integers(1, 6))):
+            c = (int(rng.integers(0, 160)), int(rng.integers(0, 120)))
+            cv2.ellipse(
+                m,
+                c,
+                (int(rng.integers(1, 25)), int(rng.integers(1, 12))),
+                float(rng.uniform(0, 180)),
+                0,
+                360,
+                1,
+                -1,
+            )
+        cand = m.astype(bool) & (rng.random(m.shape) > 0.02)  # speckle: small pieces too
+        nz = [np.array([rng.uniform(-30, 190), rng.uniform(-30, 150)]), np.array([np.nan, 0.0])][
+            trial % 5 == 0
+        ]
+        ign = np.zeros_like(cand)
+        if trial % 2:
+            ign[int(rng.integers(0, 100)) :, int(rng.integers(0, 20)) :][:10, :15] = True
+        n_multi += cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)[0] > 2
+        np.testing.assert_array_equal(
+            select_flame(cand, nz, params, ign), _select_flame_before(cand, nz, params, ign)
+        )
+    assert n_multi > 20  # the distance and neck paths were exercised
