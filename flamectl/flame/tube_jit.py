@@ -905,6 +905,7 @@ def compass(
 
 
 _NO_FILL = np.zeros(0, dtype=np.uint8)
+_ZERO_TABLES: dict[int, Array] = {}
 
 
 def sums(centers: Array, radii: Array, views: Any, tables: Array) -> Array:
@@ -918,7 +919,12 @@ def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
     """The silhouette of one tube (``center`` (N, 3) in {H}, ``radius`` (N,), m) in every view of
     a :class:`.viewset.ViewSet`, as its flat raster (size,) of bools."""
     fill = np.zeros(int(views.size), dtype=np.uint8)
-    zeros = np.zeros((2, int(views.size) + 1))
+    zeros = _ZERO_TABLES.get(int(views.size))
+    if zeros is None:  # the kernel only reads it: one per raster size, not 2 × size floats a call
+        zeros = np.zeros((2, int(views.size) + 1))
+        if len(_ZERO_TABLES) >= 8:
+            _ZERO_TABLES.clear()
+        _ZERO_TABLES[int(views.size)] = zeros
     c = np.asarray(center, dtype=np.float64)[None]
     _call(c, np.asarray(radius, dtype=np.float64)[None], views, zeros, fill)
     return fill.view(np.bool_)
