@@ -9,17 +9,22 @@ missing or ``FLAMECTL_NO_JIT=1``, :func:`available` is False and the callers kee
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame import tube_jit
-
 Array = NDArray[np.float64]
 F = TypeVar("F", bound=Callable[..., Any])
+
+# the same switch as tube_jit's (numba installed, FLAMECTL_NO_JIT unset or 0)
+_ENABLED = importlib.util.find_spec("numba") is not None and os.environ.get(
+    "FLAMECTL_NO_JIT", ""
+) in ("", "0")
 
 
 class JitModule:
@@ -41,7 +46,7 @@ class JitModule:
         """Whether the module's kernels are compiled (numba importable, as for tube_jit)."""
         if self._compiled:
             return True
-        if self._failed or not tube_jit.available():
+        if self._failed or not _ENABLED:
             return False
         try:
             import numba
@@ -57,7 +62,10 @@ class JitModule:
                 except RuntimeError:
                     if not cache:
                         raise
-        except Exception:  # tube_jit has already warned about a broken numba
+        except Exception as err:  # a broken numba install must not stop flame fitting
+            import warnings
+
+            warnings.warn(f"flamectl: numba unusable ({err}); numpy path used", stacklevel=2)
             self._failed = True
             return False
         self._globals.update(jitted)
