@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
@@ -11,7 +10,6 @@ from numpy.typing import NDArray
 
 from flamectl.errors import FormatError
 from flamectl.io.atomic import atomic_write_bytes
-from flamectl.io.png16 import decode_gray16
 
 DEFAULT_SCALE_K = 0.01  # Lepton TLinear high-resolution: 0.01 K per count, saturates at 655.35 K
 
@@ -74,9 +72,7 @@ def read_thermal_png(
     except ValueError as err:  # a path with a NUL byte
         msg = f"{path}: thermal image cannot be read ({err})"
         raise FormatError(msg) from err
-    img: NDArray[Any] | None = decode_gray16(data.tobytes()) if data.size else None
-    if img is None:  # not the plain case (or no numba): libpng decides
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         msg = f"{path}: not a readable PNG (corrupt or truncated)"
         raise FormatError(msg)
