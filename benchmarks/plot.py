@@ -1,13 +1,14 @@
 """run-plot on the simulator: time, stops, walk and gas per weed; planning time for 200 weeds.
 
 Usage: ``python benchmarks/plot.py [--seeds 0,1,2] [--wind light|strong] [--weeds N] [--rows R]
-[--length M] [--out DIR] [--plan-only] [--from PLOTDIR...]``
+[--length M] [--out DIR] [--plan-only] [--stages] [--from PLOTDIR...]``
 
 For each seed it treats the default plot (2 rows × 6 m, 15 weeds; several minutes of CPU each) and
 prints one line: weeds detected/treated, time per weed (mission clock, survey and walking
 included), stops per weed, walk per weed, gas and propane per weed, and the simulator's truth
 (weeds killed, crop plants heated, mean precision and offset), then where the time per weed went
-(survey, walking, the stops' flame estimates, the weeds' stages). ``--from`` only reads finished
+(survey, walking, the stops' flame estimates, the weeds' stages); ``--stages`` adds the time
+per weed of every stage (from one ``stage`` event to the next). ``--from`` only reads finished
 plot folders; ``--config`` runs with another config. The planning benchmark (set cover + tour for a 200-weed, 2 × 30 m plot) always runs and
 must stay under 1 s wall.
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -74,6 +76,36 @@ def split(root: Path) -> dict[str, float]:
     return out
 
 
+def _stage_key(kind: str, e: dict[str, Any]) -> str:
+    d = re.sub(r"[\d.]+ (m|s)\b|\d+ pairs", "", str(e.get("detail", "")))
+    d = re.sub(r"stop \d+", "stop", d)
+    return f"{kind} {e.get('name')}: {' '.join(d.split())}"
+
+
+def stages(root: Path) -> dict[str, float]:
+    """Mission time (s) per stage (``unit-kind name: detail``, numbers dropped) over the plot's
+    units: from each ``stage`` event to the next (the unit's last event ends the last one)."""
+    out: dict[str, float] = {}
+    for f in sorted(root.glob("*/events.jsonl")):
+        ev = _events(f)
+        kind = f.parent.name.split("-")[0]
+        if not ev:
+            continue
+        if kind == "survey":
+            out["survey"] = out.get("survey", 0.0) + ev[-1]["t"] - ev[0]["t"]
+            continue
+        st = [e for e in ev if e["event"] == "stage"] + [ev[-1]]
+        for a, b in itertools.pairwise(st):
+            k = _stage_key(kind, a)
+            out[k] = out.get(k, 0.0) + b["t"] - a["t"]
+    return out
+
+
+def stage_lines(root: Path, r: dict[str, Any]) -> list[str]:
+    n = max(int(r.get("weeds_treated") or 0), 1)
+    return [f"            {k:<44} {v / n:5.2f} s/weed" for k, v in sorted(stages(root).items())]
+
+
 def split_line(root: Path, r: dict[str, Any]) -> str:
     n = max(int(r.get("weeds_treated") or 0), 1)
     sp = split(root)
@@ -106,6 +138,7 @@ def main() -> int:
     ap.add_argument("--out", default="plots-bench")
     ap.add_argument("--plan-only", action="store_true")
     ap.add_argument("--from", dest="read", nargs="*", default=None)
+    ap.add_argument("--stages", action="store_true", help="time per weed of every stage too")
     ap.add_argument("--config", default=None, help="a config file (default: configs/default.yaml)")
     a = ap.parse_args()
     dt, n_stops = planning_s()
@@ -118,6 +151,8 @@ def main() -> int:
             r = json.loads((Path(p) / "result.json").read_text())
             print(line(Path(p).name, r))
             print(split_line(Path(p), r))
+            if a.stages:
+                print("\n".join(stage_lines(Path(p), r)))
         return 0 if ok else 1
     from flamectl.mission.plot import PlotStopped, run_plot
     from flamectl.mission.runner import apply_overrides
@@ -133,6 +168,8 @@ def main() -> int:
             r = json.loads((root / "result.json").read_text())
         print(line(f"seed {s}", r), flush=True)
         print(split_line(root, r), flush=True)
+        if a.stages:
+            print("\n".join(stage_lines(root, r)), flush=True)
     return 0 if ok else 1
 
 

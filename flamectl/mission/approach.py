@@ -30,19 +30,36 @@ Array = NDArray[np.float64]
 #: nozzle target already inside the arm's flaming workspace; the plot's stops, :mod:`.plot_reach`).
 ReachTest = Callable[[StageContext, Array, float, "float | None"], bool]
 
+#: A repositioning step (the plot's: ``unstowed_steps``) walked with the arm where it is, not
+#: stowed first: at most this long (m) and turning at most ``UNSTOWED_TURN_RAD``, with the torch
+#: and flange at least ``UNSTOWED_CLEAR_M`` above every plant top within reach of their path.
+#: Spot walks with an arm held out (spot-sdk python/examples/arm_and_mobility_command/
+#: arm_and_mobility_command.py: one synchronized arm + mobility command; arm_with_body_follow:
+#: the body walks while the hand is deployed); the Z1 is a payload Spot does not know about, so
+#: only short, slow steps keep the moved mass close to where the stand was balanced.
+UNSTOWED_STEP_M = 0.5
+UNSTOWED_TURN_RAD = 0.8
+UNSTOWED_CLEAR_M = 0.15
+
 
 def approach(
-    ctx: StageContext, target: Target, flame: FlameEstimate, in_reach: ReachTest | None = None
+    ctx: StageContext,
+    target: Target,
+    flame: FlameEstimate,
+    in_reach: ReachTest | None = None,
+    unstowed_steps: bool = False,
 ) -> Closeup:
     """Walk to the target, take the close-up; walk again if the nozzle target is off the sweet
-    spot (at most ``max_base_corrections`` times). With ``in_reach``, no walk while it holds."""
+    spot (at most ``max_base_corrections`` times). With ``in_reach``, no walk while it holds;
+    with ``unstowed_steps``, a short step clear of the plants keeps the arm out
+    (:func:`arm_may_stay_out`)."""
     m = ctx.m
     ground_z = target.ground_z
     plant = target.plant
     others = [p for p in target.scene.plants if p is not plant]
     aim_xy, flaming_h = nozzle_target(ctx, flame, plant, ground_z)
     if in_reach is None or not in_reach(ctx, aim_xy, ground_z, flaming_h):
-        plan_and_walk(ctx, aim_xy, [*others, plant], ground_z, flaming_h)
+        plan_and_walk(ctx, aim_xy, [*others, plant], ground_z, flaming_h, unstowed_steps)
     expect = plant.center_odom[:2]
     arm_xy = ctx.robot.extrinsics["T_body_arm"][:2, 3]
     radius = plant.radius_m
@@ -74,7 +91,7 @@ def approach(
         if in_reach is not None and in_reach(ctx, aim_xy, ground_z, flaming_h):
             return cu
         expect = weed.center_odom[:2]
-        plan_and_walk(ctx, aim_xy, [*cu.neighbours, weed], ground_z, flaming_h)
+        plan_and_walk(ctx, aim_xy, [*cu.neighbours, weed], ground_z, flaming_h, unstowed_steps)
     raise AssertionError("unreachable")  # pragma: no cover
 
 
@@ -163,9 +180,11 @@ def plan_and_walk(
     plants: Sequence[PlantLocation],
     ground_z: float,
     flaming_h: float | None,
+    unstowed_ok: bool = False,
 ) -> None:
     """Walk so that ``aim_xy`` (where the nozzle must be) lies at the arm's flaming sweet spot,
-    the body's footprint clear of ``plants``."""
+    the body's footprint clear of ``plants``; the arm stowed first unless ``unstowed_ok`` and
+    :func:`arm_may_stay_out`."""
     ctx.stage("base", "planning")
     reach, _ = nozzle_reach(ctx, ground_z, flaming_h)
     others = [
@@ -191,8 +210,12 @@ def plan_and_walk(
         aim_xy=[round(float(v), 4) for v in aim_xy[:2]],
         **goal.to_record(),
     )
-    ctx.stage("base", f"walking {np.hypot(goal.pose.x - cur.x, goal.pose.y - cur.y):.2f} m")
-    ctx.stow()
+    step = float(np.hypot(goal.pose.x - cur.x, goal.pose.y - cur.y))
+    turn = abs(float(np.angle(np.exp(1j * (goal.pose.yaw - cur.yaw)))))
+    out = unstowed_ok and arm_may_stay_out(ctx, plants, step, turn)
+    ctx.stage("base", f"walking {step:.2f} m" + (" (arm out)" if out else ""))
+    if not out:
+        ctx.stow()
     ctx.robot.base.walk_to(goal.pose, timeout_s=ctx.config.base.walk_timeout_s)
     got = ctx.robot.base.pose()
     ctx.ev.emit(
@@ -200,3 +223,24 @@ def plan_and_walk(
         pose={"x": round(got.x, 4), "y": round(got.y, 4), "yaw": round(got.yaw, 4)},
         error_m=round(float(np.hypot(got.x - goal.pose.x, got.y - goal.pose.y)), 4),
     )
+
+
+def arm_may_stay_out(
+    ctx: StageContext, plants: Sequence[PlantLocation], step_m: float, turn_rad: float
+) -> bool:
+    """Whether a base step of ``step_m`` turning ``turn_rad`` may be walked with the arm where
+    it is (``UNSTOWED_*``): short, and the nozzle and flange (odom z) at least
+    ``UNSTOWED_CLEAR_M`` above the top of every plant their path could pass over."""
+    if step_m > UNSTOWED_STEP_M or turn_rad > UNSTOWED_TURN_RAD:
+        return False
+    ch = ctx.chain()
+    pts = np.array([ch.T_odom_nozzle[:3, 3], ch.T_odom_ee[:3, 3]])
+    body = np.asarray(ctx.robot.base.T_odom_body())[:2, 3]
+    # a point r from the body sweeps at most step + r * turn sideways
+    sweep = step_m + float(np.max(np.linalg.norm(pts[:, :2] - body, axis=1))) * turn_rad
+    for p in plants:
+        c = np.asarray(p.center_odom, dtype=np.float64)
+        near = np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= sweep + p.radius_m + 0.05
+        if np.any(near & (pts[:, 2] < c[2] + UNSTOWED_CLEAR_M)):
+            return False
+    return True

@@ -8,7 +8,8 @@ The pipeline, on the stage modules of the single-weed trial (:mod:`.trial`):
    before any gas opens.
 2. **plan** (:mod:`.plot_plan`): base stops by a set cover of the weeds, a tour through them;
    then a first flame estimate where the survey ended (folder ``stop-start``), the fallback of a
-   stop with no safe parking pose.
+   stop with no safe parking pose, and the estimate of the first stop if that is within
+   ``REUSE_ESTIMATE_M`` of it (:mod:`.plot_stop`).
 3. **at each stop** (folder ``stop-NN``): walk there, one flame estimate (the parking burn,
    :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a sighting miss past
    ``plot.resight_miss_m`` estimates again before the next weed.
@@ -33,6 +34,7 @@ mission (:mod:`.plot_truth`).
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -52,8 +54,8 @@ from flamectl.mission.plot_log import PlotDir, PlotLogError, read_header, state_
 from flamectl.mission.plot_map import PlotMap
 from flamectl.mission.plot_plan import Reach, Stop, plan_stops
 from flamectl.mission.plot_result import plot_result
-from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, walk
-from flamectl.mission.plot_stop import treat_stop
+from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, dist, walk
+from flamectl.mission.plot_stop import REUSE_ESTIMATE_M, treat_stop
 from flamectl.mission.plot_survey import SURVEY_STEP_M, survey_map
 from flamectl.mission.plot_truth import finish_truth
 from flamectl.mission.runner import (
@@ -205,15 +207,21 @@ def _run(run: PlotRun) -> PlotOutcome:
     try:
         with RunSignals():
             run.start_faults()
+            if state.runs:
+                _resume_where_stopped(run)
             run.robot.base.stand()
             pmap = survey_map(run)
             stops = _plan(run, pmap)
             left = any(not pd.state().done(w) for s in stops for w in s.weeds)
             flame = _first_estimate(run, pmap) if left else None
+            here = run.robot.base.pose()
+            first = True
             for stop in stops:
                 todo = [w for w in stop.weeds if not pd.state().done(w)]
                 if todo:
-                    flame = treat_stop(run, stop, pmap, todo, flame)
+                    near = dist((here.x, here.y), stop.pose) <= REUSE_ESTIMATE_M
+                    flame = treat_stop(run, stop, pmap, todo, flame, reuse=first and near)
+                    first = False
             ev.emit("plot_end")
     except RunInterrupted as err:
         stop_reason, exit_code = str(err), err.exit_code
@@ -241,6 +249,43 @@ def _run(run: PlotRun) -> PlotOutcome:
             pd.root,
         )
     return outcome
+
+
+def last_base_pose(root: Path) -> dict[str, float] | None:
+    """The last base pose the plot's units logged (``base_pose``, ``base_arrived``; by wall
+    clock, as the mission clock starts again with every run), or None. Torn lines are skipped."""
+    best: tuple[float, dict[str, float]] | None = None
+    for f in root.glob("*/events.jsonl"):
+        for line in f.read_text(errors="replace").splitlines():
+            if '"base_' not in line:
+                continue
+            try:
+                e = json.loads(line)
+            except ValueError:
+                continue
+            pose = e.get("pose") if e.get("event") == "base_arrived" else None
+            if e.get("event") == "base_pose":
+                pose = {k: e.get(k) for k in ("x", "y", "yaw")}
+            try:
+                rec = {k: float(pose[k]) for k in ("x", "y", "yaw")} if pose else None
+                wall = float(e["wall"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            if rec is not None and (best is None or wall > best[0]):
+                best = (wall, rec)
+    return None if best is None else best[1]
+
+
+def _resume_where_stopped(run: PlotRun) -> None:
+    """A resumed plot walks on from where the robot stopped: the real robot is still there (its
+    odom frame outlives the process); the simulator starts a new world at the origin, so its base
+    is put where the log says it stopped (event ``resume_pose``)."""
+    world = getattr(run.robot, "sim", None)
+    pose = last_base_pose(run.pd.root) if world is not None else None
+    if world is None or pose is None:
+        return
+    world.base.teleport(pose["x"], pose["y"], pose["yaw"])
+    run.pd.events.emit("resume_pose", **pose)
 
 
 def _first_estimate(run: PlotRun, pmap: PlotMap) -> FlameEstimate | None:

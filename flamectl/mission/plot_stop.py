@@ -20,16 +20,31 @@ from flamectl.mission.plot_plan import Stop
 from flamectl.mission.plot_run import PlotRun, walk
 from flamectl.mission.plot_weed import treat_weed
 
+#: A flame estimate taken this close (m) to a stop, just before the walk there, is the stop's
+#: estimate (the flame in the nozzle frame does not depend on where the base stands, and the wind
+#: changes slowly; a sighting miss or a changed wind still estimates again): the plot's first
+#: stop takes no second parking burn beside the one where the survey ended.
+REUSE_ESTIMATE_M = 1.0
+
 
 def treat_stop(
-    run: PlotRun, stop: Stop, pmap: PlotMap, todo: list[str], previous: FlameEstimate | None
+    run: PlotRun,
+    stop: Stop,
+    pmap: PlotMap,
+    todo: list[str],
+    previous: FlameEstimate | None,
+    reuse: bool = False,
 ) -> FlameEstimate | None:
     """The stop's weeds ``todo`` (not done yet); returns the flame estimate the next stop starts
-    from (``None`` if this stop got none)."""
+    from (``None`` if this stop got none). ``reuse``: ``previous`` was just taken near the stop
+    (``REUSE_ESTIMATE_M``) and serves it: a walk there, no parking burn."""
     run.pd.events.emit("stop", index=stop.index, pose=list(stop.pose), weeds=todo)
     run.status(stop=stop.index, weed=None)
     name = f"stop-{stop.index:02d}"
-    res = run.unit(name, lambda ctx: _estimate(run, ctx, stop, pmap, previous))
+    if reuse and previous is not None:
+        res = run.unit(name, lambda ctx: _walk_there(run, ctx, stop, previous))
+    else:
+        res = run.unit(name, lambda ctx: _estimate(run, ctx, stop, pmap, previous))
     sf = StopFlame(res.get("_flame") if res.get("status") == "ok" else None)
     if sf.estimate is None:
         for w in todo:
@@ -55,6 +70,18 @@ def treat_stop(
             sf.stale, sf.detail = None, {}
         treat_weed(run, sf, pmap, pmap.weed(wid))
     return sf.estimate
+
+
+def _walk_there(
+    run: PlotRun, ctx: StageContext, stop: Stop, flame: FlameEstimate
+) -> dict[str, Any]:
+    """To the stop; ``flame`` (taken near it just before) is its estimate."""
+    x, y, yaw = stop.pose
+    ctx.stage("base", f"walking to stop {stop.index}")
+    walk(ctx, Pose2D(x, y, yaw, "odom"))
+    ctx.ev.emit("flame_reused", reason="estimated near this stop just before")
+    run.pd.events.emit("flame_reused", stop=stop.index)
+    return {"_flame": flame}
 
 
 def _estimate(

@@ -69,14 +69,18 @@ def _treat(
     scene = SceneLocation([plant, *others], pmap.ground_z, np.eye(4), None)
     cam = run.rgbd(ctx)
     try:
-        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
+        cu = approach(
+            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
+        )
     except PlanningError as err:
         # the robot may stand beside other weeds (they are to be flamed, not spared): only the
         # crops block an approach then
         crops = [as_location(p) for p in pmap.crops if dist(p.xy, w.xy) < 1.0]
         ctx.ev.emit("approach_retry", reason=str(err), obstacles="crops only")
         scene = SceneLocation([plant, *crops], pmap.ground_z, np.eye(4), None)
-        cu = approach(ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach)
+        cu = approach(
+            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
+        )
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [
         as_location(p, plot.crop_margin_m)
@@ -93,7 +97,7 @@ def _treat(
     plan = first.plan
     corrected = False
     if m.sighting_s > 0:
-        plan2, corrected = sight(ctx, cu_k, plan)
+        plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
         sightings = ctx.ev.of("sighting")
         last = sightings[-1] if sightings else {}
         if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
@@ -106,7 +110,7 @@ def _treat(
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
-                plan2, corrected = sight(ctx, cu_k, plan)
+                plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
                 last = ctx.ev.of("sighting")[-1]
         miss = last.get("miss_m")
         # the next weed of this stop estimates the flame again
@@ -117,7 +121,7 @@ def _treat(
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
     burned = dwell(ctx, plan)
     _check_wind(ctx, plot, sf, plan, flame, w.id)
-    out = verify(ctx, cu).to_record()
+    out = verify(ctx, cu, from_here=True).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
     # (no stow here: the next weed of the stop starts from this pose; every walk stows first)
     run.truth_after(ctx, w.id, w)

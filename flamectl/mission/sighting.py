@@ -30,9 +30,12 @@ from flamectl.mission.verification import measure_hotspot
 Array = NDArray[np.float64]
 
 
-def sight(ctx: StageContext, cu: Closeup, plan: FlamingPlan) -> tuple[FlamingPlan, bool]:
+def sight(
+    ctx: StageContext, cu: Closeup, plan: FlamingPlan, from_here: bool = False
+) -> tuple[FlamingPlan, bool]:
     """The sighting burn at ``plan`` (see the module docstring): the plan to flame with and
-    whether the sighting corrected it."""
+    whether the sighting corrected it. ``from_here``: the hot spot measured from the view nearest
+    the retreat pose (:func:`.verification.measure_hotspot`)."""
     m = ctx.m
     ctx.stage("aim", "sighting burn")
     ctx.ev.emit("aim", model=ctx.flame_model, sighting=True, **plan.aim.to_record())
@@ -54,7 +57,7 @@ def sight(ctx: StageContext, cu: Closeup, plan: FlamingPlan) -> tuple[FlamingPla
         # the measured hot spot would lose the part behind the torch: a false miss
         return keep(f"{100 * hidden:.0f} % of the weed's close-up box is behind the torch")
     try:
-        vr = measure_hotspot(ctx, cu, "sighting")
+        vr = measure_hotspot(ctx, cu, "sighting", from_here)
     except (StageError, GeometryError) as err:
         return keep(f"no measurement: {err}")
     if vr.hotspot_center_odom is None:

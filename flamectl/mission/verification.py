@@ -16,11 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.geometry.transforms import compose, invert
-from flamectl.mission.camera_poses import clear_view, head_mask, torch_mask
+from flamectl.mission.camera_poses import clear_view, head_mask, ik_for_camera, torch_mask
 from flamectl.mission.closeup import Closeup
 from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.verify import VerifyResult, evaluate, hotspot_mask, overlay, reproject_mask
-from flamectl.mission.views import box_on_plane, disk_points
+from flamectl.mission.views import aim_camera, box_on_plane, disk_points, free_pixel, region_clear
 
 Array = NDArray[np.float64]
 
@@ -49,10 +49,11 @@ class Verification:
         }
 
 
-def verify(ctx: StageContext, cu: Closeup) -> Verification:
-    """The post-flame measurement; StageError if there is no hot spot, or none on the weed."""
+def verify(ctx: StageContext, cu: Closeup, from_here: bool = False) -> Verification:
+    """The post-flame measurement; StageError if there is no hot spot, or none on the weed.
+    ``from_here``: see :func:`measure_hotspot`."""
     ctx.stage("verify", "post-flame images")
-    vr = measure_hotspot(ctx, cu, "post_flame")
+    vr = measure_hotspot(ctx, cu, "post_flame", from_here)
     bbox = cu.weed.detection.bbox
     thr = vr.threshold_K
     ctx.ev.emit(
@@ -80,14 +81,23 @@ def verify(ctx: StageContext, cu: Closeup) -> Verification:
     )
 
 
-def measure_hotspot(ctx: StageContext, cu: Closeup, label: str) -> VerifyResult:
+def measure_hotspot(
+    ctx: StageContext, cu: Closeup, label: str, from_here: bool = False
+) -> VerifyResult:
     """The hot spot on the weed now (see the module docstring); images and details are written
-    under ``verify/<label>_*`` (``verify/`` for the post-flame one)."""
+    under ``verify/<label>_*`` (``verify/`` for the post-flame one). ``from_here`` (the plot):
+    the thermal image is taken from where the arm is if that view passes the same test as the
+    verification pose's (:func:`sees_weed`), which saves the arm a move there and back."""
     robot = ctx.robot
     cam = "cam1" if "cam1" in robot.thermal else next(iter(robot.thermal))
-    q_post = verify_q(ctx, cu, cam) if ctx.m.verify_view == "thermal" else None
+    q_post, near = None, False
+    if ctx.m.verify_view == "thermal":
+        q_post = near_view_q(ctx, cu, cam) if from_here else None
+        near = q_post is not None
+        if q_post is None:
+            q_post = verify_q(ctx, cu, cam)
     ctx.move_q(cu.q if q_post is None else q_post)
-    ctx.ev.emit("verify_pose", closeup=q_post is None)
+    ctx.ev.emit("verify_pose", closeup=q_post is None, **({"near": True} if near else {}))
     tf = robot.thermal[cam].read(timeout_s=2.0)
     for _ in range(10):
         if not tf.ffc_in_progress:
@@ -146,6 +156,60 @@ def measure_hotspot(ctx: StageContext, cu: Closeup, label: str) -> VerifyResult:
     return vr
 
 
+def _view_radius(cu: Closeup) -> float:
+    """The weed's radius (m) on the plane of its top: its close-up box's corners included."""
+    w = cu.weed.center_odom
+    corners = box_on_plane(cu.weed.detection.bbox, cu.frame.intrinsics, cu.T_odom_rgbd, float(w[2]))
+    r = cu.weed.radius_m
+    if corners is not None:
+        r = max(float(np.max(np.linalg.norm(np.asarray(corners) - w[:2], axis=1))), r)
+    return r
+
+
+def near_view_q(ctx: StageContext, cu: Closeup, cam: str) -> Array | None:
+    """Of the poses :func:`verify_q` tries with its widest margin, and of the views from where
+    the camera is now (and raised), re-aimed at the weed, the one the arm reaches soonest (the
+    smallest largest joint move: the Z1's joints move together); None if none passes."""
+    key = f"T_ee_{cam}"
+    if key not in ctx.robot.extrinsics:
+        return None
+    intr = ctx.thermal_cams[cam]
+    blocked = torch_mask(ctx, key, intr, head_only=True)
+    tgt, dirs, d0 = _view_lines(cu)
+    region = disk_points(tgt, _view_radius(cu) + 0.05, float(tgt[2]))
+    here = ctx.chain().T_odom_cam(cam)[:3, 3]
+    eyes = [here + np.array([0.0, 0.0, dz]) for dz in (0.0, 0.1, 0.2)]
+    eyes += [tgt + dist * d for d in dirs for dist in (d0, d0 + 0.1, d0 + 0.2, d0 + 0.3, d0 + 0.4)]
+    q_now = np.asarray(ctx.robot.arm.joint_positions(), dtype=np.float64)
+    best: tuple[float, Array] | None = None
+    for pixel in (free_pixel(blocked, intr), None):
+        for eye in eyes:
+            for roll in (0.0, 180.0, 90.0, -90.0):
+                T = aim_camera(eye, tgt, intr, pixel, np.radians(roll))
+                if not region_clear(region, intr, T, blocked):
+                    continue
+                q = ik_for_camera(ctx, T, key)
+                if q is None:
+                    continue
+                cost = float(np.max(np.abs(np.asarray(q) - q_now)))
+                if best is None or cost < best[0]:
+                    best = (cost, np.asarray(q, dtype=np.float64))
+    return None if best is None else best[1]
+
+
+def _view_lines(cu: Closeup) -> tuple[Array, list[Array], float]:
+    """The weed's centre (odom), the directions the verification views come from (the close-up's
+    line of sight, straight up, between the two) and the close-up's distance (m)."""
+    w = cu.weed.center_odom
+    eye0 = cu.T_odom_rgbd[:3, 3]
+    tgt = np.array([w[0], w[1], float(w[2])])
+    los = eye0 - tgt
+    d0 = float(np.linalg.norm(los))
+    los /= max(d0, 1e-9)
+    up = np.array([0.0, 0.0, 1.0])
+    return tgt, [los, up, (los + up) / np.linalg.norm(los + up)], d0
+
+
 def verify_q(ctx: StageContext, cu: Closeup, cam: str) -> Array | None:
     """A post-flame pose for the end-effector thermal camera: the weed (its box on the plane
     of its top, with a margin for heat blown past it) wholly in view, clear of the burner head,
@@ -155,23 +219,13 @@ def verify_q(ctx: StageContext, cu: Closeup, cam: str) -> Array | None:
         return None
     intr = ctx.thermal_cams[cam]
     blocked = torch_mask(ctx, key, intr, head_only=True)
-    w = cu.weed.center_odom
-    corners = box_on_plane(cu.weed.detection.bbox, cu.frame.intrinsics, cu.T_odom_rgbd, float(w[2]))
-    r = cu.weed.radius_m
-    if corners is not None:
-        r = max(float(np.max(np.linalg.norm(np.asarray(corners) - w[:2], axis=1))), r)
+    r = _view_radius(cu)
     # from where the close-up was taken (along its line of sight to the weed, farther if the
     # weed does not fit in the free part of the image): the thermal view and the close-up depth
     # then see the same surfaces (little parallax for the reprojection)
-    eye0 = cu.T_odom_rgbd[:3, 3]
-    tgt = np.array([w[0], w[1], float(w[2])])
-    los = eye0 - tgt
-    d0 = float(np.linalg.norm(los))
-    los /= max(d0, 1e-9)
-    up = np.array([0.0, 0.0, 1.0])
-    dirs = [los, up, (los + up) / np.linalg.norm(los + up)]
+    tgt, dirs, d0 = _view_lines(cu)
     for margin in (0.05, 0.03, 0.0):
-        region = disk_points(tgt, r + margin, float(w[2]))
+        region = disk_points(tgt, r + margin, float(tgt[2]))
         for dirn in dirs:
             eyes = [tgt + dist * dirn for dist in (d0, d0 + 0.1, d0 + 0.2, d0 + 0.3, d0 + 0.4)]
             q = clear_view(ctx, tgt, eyes, key, intr, region, blocked)
