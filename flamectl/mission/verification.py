@@ -169,12 +169,15 @@ def _view_radius(cu: Closeup) -> float:
 def near_view_q(ctx: StageContext, cu: Closeup, cam: str) -> Array | None:
     """Of the poses :func:`verify_q` tries with its widest margin, and of the views from where
     the camera is now (and raised), re-aimed at the weed, the one the arm reaches soonest (the
-    smallest largest joint move: the Z1's joints move together); None if none passes."""
+    smallest largest joint move: the Z1's joints move together); the weed clear of the whole
+    torch, not only its head; None if none passes."""
     key = f"T_ee_{cam}"
     if key not in ctx.robot.extrinsics:
         return None
     intr = ctx.thermal_cams[cam]
-    blocked = torch_mask(ctx, key, intr, head_only=True)
+    # the whole torch, as the measurement leaves out (its burner-head mask): a view close to
+    # the head must not lose the hot spot behind that mask
+    blocked = torch_mask(ctx, key, intr)
     tgt, dirs, d0 = _view_lines(cu)
     region = disk_points(tgt, _view_radius(cu) + 0.05, float(tgt[2]))
     here = ctx.chain().T_odom_cam(cam)[:3, 3]

@@ -3,7 +3,7 @@ wall clock): the arm's moves a weed spends its time on.
 
 - The sighting's and the verification's thermal views are the passing views nearest the arm's
   pose (:func:`flamectl.mission.verification.near_view_q`): after the dwell the post-flame image
-  comes within a second of the gas closing, and after the sighting the arm is back at the flaming
+  comes within 1.5 s of the gas closing, and after the sighting the arm is back at the flaming
   pose within 1.5 s (before: a move to the close-up's line of sight and back, 2.5 s and 2.1-2.6 s).
 - A short repositioning step clear of the plants keeps the arm out (no stow and unstow:
   :func:`flamectl.mission.approach.arm_may_stay_out`).
@@ -65,8 +65,9 @@ def test_the_thermal_views_are_taken_near_the_burn_pose(plot2: Path) -> None:
             continue
         dwelt += 1
         assert all(e.get("near") for e in ev if e["event"] == "verify_pose"), f
-        # the post-flame image within a second of the dwell's end (the retreat included)
-        assert t["verified"] - t["burn_end"] <= 1.0, (f, t["verified"] - t["burn_end"])
+        # the post-flame image within 1.5 s of the dwell's end, the retreat included (the
+        # close-up's line of sight: 2.4-2.7 s)
+        assert t["verified"] - t["burn_end"] <= 1.5, (f, t["verified"] - t["burn_end"])
         stages = [e for e in ev if e["event"] == "stage"]
         move = [
             b["t"] - a["t"]
