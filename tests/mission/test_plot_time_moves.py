@@ -75,6 +75,8 @@ def test_the_thermal_views_are_taken_near_the_burn_pose(plot2: Path) -> None:
             if a["detail"] == "moving to the flaming pose"
         ]
         assert move and max(move) <= 1.5, (f, move)
+        # both together: 2.5-9.1 s per weed on main (6828788, the default plot, seeds 0-2)
+        assert t["verified"] - t["burn_end"] + move[-1] <= 2.4, (f, t, move)
     assert dwelt == 2
 
 
