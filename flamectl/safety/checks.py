@@ -141,8 +141,9 @@ class ControllerChecks:
             return trip
         for name, f in frames.items():
             cam = self.robot.thermal[name].intrinsics
+            burning = self._state == S.BURNING  # the flame confirmed: its heat is the torch's own
             trip = self._person.check(
-                name, f.temp_K, cam, self._heads.get(name), T_odom_body, T_meas
+                name, f.temp_K, cam, self._heads.get(name), T_odom_body, T_meas, f.t, burning
             )
             if trip:
                 return trip

@@ -265,6 +265,17 @@ ground: its size decides, as without a pose."""
 CAMERA_HEIGHT_RANGE_M = (0.2, 2.5)
 """The ground pose is trusted only with the camera this high above it (otherwise the base pose or
 the ground plane is wrong, and the blob's size decides, as without a pose)."""
+OWN_HEAT_RADIUS_M = 0.3
+"""Ground within this of where the nozzle axis met the ground during a burn is heated by the torch
+itself: the flame's footprint on the weed and the burnt ring around it, pushed by the wind (the
+nozzle is 0.35-0.45 m above the ground; its flame spreads over about its own height)."""
+OWN_HEAT_MEMORY_S = 120.0
+"""...and stays warm enough to enter the person band for this long after the burn (flamed plants
+and soil cool over minutes: the simulator's field cools with a 45 s time constant, so a spot
+heated 60 K above the ground around it is still 4 K warmer after two minutes)."""
+PERSON_MIN_PART_M = 0.06
+"""The narrowest part of a person that crosses an image border warm and whole: an ankle or a
+wrist. A blob narrower than that where it crosses is at most the tip of something poking in."""
 PERSIST_DILATE_PX = 4
 """A candidate persists when it overlaps the previous frame's candidates grown by this much (a
 walking person moves a few pixels between frames; a flicker of the plume does not come back)."""
@@ -497,6 +508,60 @@ def check_person(
     return _person_trip(cam, near) if near else None
 
 
+def _ground_points(
+    camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]
+) -> Array | None:
+    """Where the blob's pixels meet the ground (ground frame xy, metres); None if any of them
+    looks above the horizon."""
+    T = np.asarray(T_ground_cam, dtype=np.float64)
+    d = camera.pixel_rays[blob] @ T[:3, :3].T
+    if not np.all(d[:, 2] < -1e-9):
+        return None
+    c = T[:3, 3]
+    out: Array = c[:2] + (-c[2] / d[:, 2])[:, None] * d[:, :2]
+    return out
+
+
+def _border_chord_px(blob: NDArray[np.bool_]) -> int:
+    """How many pixels of the image border the blob covers, on the border it covers most."""
+    return int(max(blob[0].sum(), blob[-1].sum(), blob[:, 0].sum(), blob[:, -1].sum()))
+
+
+def is_own_heat(
+    camera: PinholeCamera,
+    T_ground_cam: Array,
+    blob: NDArray[np.bool_],
+    burnt_xy: Array,
+) -> bool:
+    """Whether a low blob cut by the image border lies wholly on ground the torch itself heated.
+
+    Such a sliver (a flamed weed or the burnt ground around it, cooling through the person band
+    after the burn, seen at the border from the next pose) shows the same as the lowest
+    centimetres of someone standing just beyond the border, so its shape cannot tell (issue 14:
+    a leg barely entering the view makes the same 33-44 px, 8 px wide at the border). The torch
+    knows where it burnt: ``burnt_xy`` (ground frame, metres) are the points where the nozzle
+    axis met the ground while it burnt, within :data:`OWN_HEAT_MEMORY_S`. Every pixel of the blob
+    must meet the ground within :data:`OWN_HEAT_RADIUS_M` of one of them, and the blob must
+    rise less than :data:`PERSON_MIN_HEIGHT_M` where it meets the ground."""
+    if len(burnt_xy) == 0 or not _touches_border(blob):
+        return False
+    g = _ground_points(camera, T_ground_cam, blob)
+    if g is None:
+        return False
+    fit = ground_fit(camera, T_ground_cam, blob)
+    if not fit.rise_m < PERSON_MIN_HEIGHT_M:
+        return False
+    # a limb crossing the border shows its whole width there; only its tip poking in is
+    # narrower, and someone moving in shows more of it a frame later
+    T = np.asarray(T_ground_cam, dtype=np.float64)
+    far_m = float(np.max(np.hypot(g[:, 0] - T[0, 3], g[:, 1] - T[1, 3]) ** 2 + T[2, 3] ** 2)) ** 0.5
+    min_part_px = float(np.sqrt(camera.fx * camera.fy)) * PERSON_MIN_PART_M / far_m
+    if _border_chord_px(blob) >= min_part_px:
+        return False
+    d2 = ((g[:, None, :] - np.asarray(burnt_xy)[None, :, :2]) ** 2).sum(axis=2)
+    return bool(np.all(d2.min(axis=1) <= OWN_HEAT_RADIUS_M**2))
+
+
 class PersonInterlock:
     """The person interlock over the frame stream of each camera, with the cameras' poses.
 
@@ -507,6 +572,11 @@ class PersonInterlock:
     not, and a person walking in does one frame (~0.12 s at 8.7 Hz) after appearing. On the first
     frame after :meth:`reset` (the interlock check before arming and igniting) there is nothing to
     persist from, and any near candidate trips at once. ``persist_frames = 1`` never waits.
+
+    While the flame burns (``burning``) it remembers where the nozzle axis meets the ground; a low
+    candidate cut by the image border lying wholly on ground burnt within
+    :data:`OWN_HEAT_MEMORY_S` is the torch's own heat (:func:`is_own_heat`), not a person. That
+    memory outlives :meth:`reset` (each arming) and needs the frame times (``t_s``).
     """
 
     def __init__(self, model: RobotModel, safety: SafetyConfig, persist_frames: int = 2) -> None:
@@ -514,6 +584,7 @@ class PersonInterlock:
         self.safety = safety
         self.persist_frames = max(1, int(persist_frames))
         self._history: dict[str, list[NDArray[np.bool_]]] = {}
+        self._burnt: list[tuple[float, float, float]] = []  # (t_s, x, y): the nozzle's ground point
 
     def reset(self) -> None:
         self._history.clear()
@@ -524,6 +595,30 @@ class PersonInterlock:
         T_body_mount = self.model.T_body_ee(T_arm_ee) if frame == "ee" else np.eye(4)
         return np.asarray(T_odom_body, dtype=np.float64) @ T_body_mount @ T_mount_cam
 
+    def nozzle_ground_point(self, T_odom_body: Array, T_arm_ee: Array) -> Array | None:
+        """Where the nozzle axis meets the ground (odom xy, metres), if it does within
+        ``keep_out_reach_m`` (the flame's reach)."""
+        T = np.asarray(T_odom_body, dtype=np.float64) @ self.model.T_body_nozzle(T_arm_ee)
+        p, a = T[:3, 3], T[:3, 2] / np.linalg.norm(T[:3, 2])
+        if a[2] >= -1e-6 or p[2] <= 0:
+            return None
+        t = -p[2] / a[2]
+        if t > self.safety.keep_out_reach_m:
+            return None
+        out: Array = (p + t * a)[:2]
+        return out
+
+    def note_burnt_ground(self, t_s: float, xy: Array) -> None:
+        """Remember that the flame met the ground at ``xy`` (odom, metres) at time ``t_s``."""
+        last = self._burnt[-1] if self._burnt else None
+        x, y = float(xy[0]), float(xy[1])
+        if last is None or np.hypot(x - last[1], y - last[2]) > 0.01 or t_s - last[0] > 1.0:
+            self._burnt.append((float(t_s), x, y))  # a held burn adds a point a second
+
+    def _burnt_xy(self, t_s: float) -> Array:
+        self._burnt = [b for b in self._burnt if 0.0 <= t_s - b[0] <= OWN_HEAT_MEMORY_S]
+        return np.array([b[1:] for b in self._burnt], dtype=np.float64).reshape(-1, 2)
+
     def check(
         self,
         cam: str,
@@ -532,7 +627,11 @@ class PersonInterlock:
         ignore: NDArray[np.bool_] | None = None,
         T_odom_body: Array | None = None,
         T_arm_ee: Array | None = None,
+        t_s: float | None = None,
+        burning: bool = False,
     ) -> Trip | None:
+        """Judge one frame of ``cam`` taken at ``t_s`` (backend clock), ``burning`` when the
+        flame is confirmed lit; without ``t_s`` and the poses no burn is remembered or used."""
         if not self.safety.person_check:
             return None
         T_gc = None
@@ -540,6 +639,22 @@ class PersonInterlock:
             T_gc = self.T_ground_cam(cam, T_odom_body, T_arm_ee)
         blobs = warm_blobs(temp_K, camera, self.safety, ignore, T_gc)
         near = [b for b in blobs if b.range_m <= self.safety.person_max_distance_m]
+        if T_gc is not None and t_s is not None:
+            assert T_odom_body is not None and T_arm_ee is not None
+            g = self.nozzle_ground_point(T_odom_body, T_arm_ee) if burning else None
+            if g is not None:
+                self.note_burnt_ground(t_s, g)
+            burnt = self._burnt_xy(t_s)
+            if len(burnt) and _trusted_ground(T_gc):
+                near = [
+                    b
+                    for b in near
+                    if not (
+                        b.range_from == "ground"
+                        and b.mask is not None
+                        and is_own_heat(camera, T_gc, b.mask, burnt)
+                    )
+                ]
         masks = [b.mask for b in near if b.mask is not None]
         history = self._history.setdefault(cam, [])
         history.append(np.logical_or.reduce(masks) if masks else np.zeros(np.shape(temp_K), bool))

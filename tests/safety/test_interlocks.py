@@ -522,3 +522,139 @@ def test_a_warm_sliver_cut_by_the_border_still_counts(name: str) -> None:
                 assert _sees(img, hit, cam, ignore, T_ground_cam), (u, yaw)
                 checked += 1
     assert checked >= 4
+
+
+# -- recorded false stops in run-plot, cam1's top border (issue 14, round 3) ------------------------
+#
+# `run-plot --seed 2` (default plot, light) stopped after 1 weed and `--seed 0` after 4: "a
+# person-sized warm object in cam1 at about 0.4 / 0.5 m (where it meets the ground)", 37 / 33 px
+# at (43, 2) / (17, 2), each on the check before arming (the first frame after the arm reached a
+# new pose, which trips at once). Both are the torch's own heat: seed 2 the weed w13 flamed by its
+# sighting burn 6 s before (seen again from the parking pose of the re-estimate that followed),
+# seed 0 the ring around w12, flamed 50 s before, 12 cm from its centre. cam1 is 0.42-0.50 m
+# above the ground and looks 65° down; at its top border it sees the ground 0.44-0.49 m away and
+# only the lowest 3.5-4.2 cm of anything standing there. Both slivers are 8 px wide at the border
+# and 5-6 px deep, 33-40 °C in thin leaf stripes. A painted leg (r 3-5 cm) whose foot just enters
+# there makes the same blob (33-44 px, 8 px wide, 6 deep): shape cannot tell, and cam0 does not
+# see the spot (the column above it projects to u >= 165). What tells is where the torch burnt:
+# every pixel meets the ground within 0.14 / 0.20 m of where the nozzle axis met it during a burn
+# 7 / 49 s before. Each file: the frame that tripped, its pose, the frame time and the burns of
+# the 120 s before it (`burnt_t_s`, `burnt_xy`: nozzle ground points, from the plot's events).
+
+
+def _own_heat_recording(name: str):
+    d = np.load(_DATA / f"person_false_stop_plot_{name}_cam1_top.npz")
+    cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam1")
+    frame = (d["temp_K"][0], d["ignore"][0], d["T_ground_cam"][0])
+    return cam, frame, float(d["t_s"][0]), d["burnt_t_s"], d["burnt_xy"]
+
+
+def _interlock_with_burns(t_s: np.ndarray, xy: np.ndarray) -> il.PersonInterlock:
+    pi = il.PersonInterlock(_model(), S)
+    for t, g in zip(t_s, xy, strict=True):
+        pi.note_burnt_ground(float(t), g)
+    return pi
+
+
+class _PosedCam1:
+    """Poses that put the model's cam1 at a recorded ``T_ground_cam`` (the capture pose's flange,
+    the base solved for), so :meth:`PersonInterlock.check` sees what the recorded run saw."""
+
+    def __init__(self, T_ground_cam: np.ndarray) -> None:
+        ext = mounts.nominal_extrinsics()
+        self.T_arm_ee = z1.forward_kinematics(mounts.capture_pose_q())
+        T_body_cam = ext["T_body_arm"] @ self.T_arm_ee @ ext["T_ee_cam1"]
+        self.T_odom_body = T_ground_cam @ invert(T_body_cam)
+
+
+@pytest.mark.parametrize("name", ["s2", "s0"])
+def test_recorded_own_heat_at_cam1s_top_border_is_not_a_person(name: str) -> None:
+    """Failed before the fix (the interlock had no memory of its burns: both tripped)."""
+    cam, (temp_K, ignore, T_gc), t_s, burnt_t, burnt_xy = _own_heat_recording(name)
+    # alone, the frame still trips: its shape is a foot's
+    assert il.check_person("cam1", temp_K, cam, S, ignore, T_gc) is not None
+    pose = _PosedCam1(T_gc)
+    assert np.allclose(
+        il.PersonInterlock(_model(), S).T_ground_cam("cam1", pose.T_odom_body, pose.T_arm_ee), T_gc
+    )
+    pi = _interlock_with_burns(burnt_t, burnt_xy)
+    pi.reset()  # the check before arming
+    assert pi.check("cam1", temp_K, cam, ignore, pose.T_odom_body, pose.T_arm_ee, t_s) is None
+    (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+    assert blob.mask is not None and il.is_own_heat(cam, T_gc, blob.mask, burnt_xy)
+    # the same frame with those burns more than OWN_HEAT_MEMORY_S ago, or elsewhere, trips
+    old = _interlock_with_burns(burnt_t - il.OWN_HEAT_MEMORY_S - 1.0, burnt_xy)
+    assert old.check("cam1", temp_K, cam, ignore, pose.T_odom_body, pose.T_arm_ee, t_s) is not None
+    far = _interlock_with_burns(burnt_t, burnt_xy + [2.0, 0.0])
+    assert far.check("cam1", temp_K, cam, ignore, pose.T_odom_body, pose.T_arm_ee, t_s) is not None
+    # without the frame time the memory is not used
+    pi.reset()
+    assert pi.check("cam1", temp_K, cam, ignore, pose.T_odom_body, pose.T_arm_ee) is not None
+
+
+def _top_border_legs(cam, T_gc, temp_K):
+    """Standing legs (r 3-10 cm) whose foot crosses cam1's top border in 1 cm steps (``step``
+    from 10 cm inside to 13 cm beyond), every 8 px along it: (image, person pixels, foot
+    position, radius, path (r, u), step)."""
+    c = T_gc[:3, 3]
+    for r in (0.03, 0.05, 0.1):
+        for u in range(4, 157, 8):
+            g = _ground_point(cam, T_gc, u, 0)
+            away = (g - c[:2]) / np.linalg.norm(g - c[:2])
+            for step in range(-10, 14):
+                xy = g + 0.01 * step * away
+                img, hit = _paint_standing(temp_K, cam, T_gc, xy, r=r)
+                if hit.any():
+                    yield img, hit, xy, r, (r, u), step
+
+
+@pytest.mark.parametrize("name", ["s2", "s0"])
+def test_legs_entering_from_cam1s_top_border_are_still_seen(name: str) -> None:
+    """A leg walking in across cam1's top border is seen as it enters, with the burn memory as
+    without it. The one case given up: the tip of a leg (narrower at the border than an ankle)
+    poking in over ground the torch burnt within OWN_HEAT_MEMORY_S. The same leg trips at most
+    3 cm further in, so it is given up only for someone standing still exactly there."""
+    cam, (temp_K, ignore, T_gc), t_s, burnt_t, burnt_xy = _own_heat_recording(name)
+    pose = _PosedCam1(T_gc)
+    seen: dict[tuple[float, int], dict[int, bool]] = {}
+    for img, hit, xy, r, path, step in _top_border_legs(cam, T_gc, temp_K):
+        if not any(
+            b.range_m <= S.person_max_distance_m
+            and b.mask is not None
+            and (b.mask & hit).sum() >= 0.5 * b.area_px
+            for b in il.warm_blobs(img, cam, S, ignore, T_gc)
+        ):
+            continue  # no candidate mostly on the leg before either (thinner than the opening,
+            # below the band, or the recorded sliver beside it)
+        pi = _interlock_with_burns(burnt_t, burnt_xy)
+        trip = pi.check("cam1", img, cam, ignore, pose.T_odom_body, pose.T_arm_ee, t_s)
+        assert trip is None or trip.name == "person"
+        seen.setdefault(path, {})[step] = trip is not None
+        if trip is None:  # given up: only over burnt ground, and only the tip
+            assert np.min(np.hypot(*(burnt_xy - xy).T)) <= il.OWN_HEAT_RADIUS_M + r, (xy, r)
+            assert hit.sum() < 100, (xy, r, hit.sum())
+    n = sum(len(v) for v in seen.values())
+    given_up = [(p, st) for p, v in seen.items() for st, ok in v.items() if not ok]
+    assert n >= 600
+    assert len(given_up) <= 0.05 * n, given_up
+    for path, step in given_up:  # ... and the same leg at most 3 cm further in trips
+        assert any(seen[path].get(step - k) for k in (1, 2, 3)), (path, step, seen[path])
+
+
+def test_the_interlock_remembers_where_the_flame_met_the_ground_while_burning() -> None:
+    pi = il.PersonInterlock(_model(), S)
+    T_arm_ee = _T_arm_ee_for_nozzle((0.7, 0.1, -0.1), (0.0, 0.0, -1.0))  # straight down
+    T_odom_body = transform_from_rt(np.eye(3), [2.0, 1.0, 0.5])  # nozzle 0.4 m up
+    g = pi.nozzle_ground_point(T_odom_body, T_arm_ee)
+    assert g is not None and np.allclose(g, [2.7, 1.1], atol=1e-6)
+    empty = _scene()
+    pi.check("cam1", empty, CAM, None, T_odom_body, T_arm_ee, 10.0)  # lit but not burning
+    pi.check("cam1", empty, CAM, None, T_odom_body, T_arm_ee, 10.1, burning=False)
+    assert len(pi._burnt_xy(10.1)) == 0
+    pi.check("cam1", empty, CAM, None, T_odom_body, T_arm_ee, 10.2, burning=True)
+    pi.reset()  # arming again keeps it
+    assert np.allclose(pi._burnt_xy(10.3), [[2.7, 1.1]])
+    assert len(pi._burnt_xy(10.2 + il.OWN_HEAT_MEMORY_S + 0.1)) == 0  # forgotten
+    # a nozzle pointing at the horizon meets no ground within reach
+    level = _T_arm_ee_for_nozzle((0.7, 0.1, -0.1), (1.0, 0.0, -0.01))
+    assert pi.nozzle_ground_point(T_odom_body, level) is None
