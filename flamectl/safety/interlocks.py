@@ -24,7 +24,10 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   and a blob seen whole that rises less than :data:`PERSON_MIN_HEIGHT_M` from there and covers
   less than :data:`PERSON_MIN_EXTENT_M` is a warm patch of ground, not a person standing,
   crouching or lying there; :class:`PersonInterlock` also wants the outline to
-  persist over consecutive frames. Without the pose the range comes from the blob's size
+  persist over consecutive frames, and remembers where its flame met the ground: a low sliver cut
+  by the image border, narrower there than an ankle and lying wholly on ground burnt within
+  :data:`OWN_HEAT_MEMORY_S`, is the torch's own heat (:func:`is_own_heat`). Without the pose the
+  range comes from the blob's size
   (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
   it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
   days the person interlock is blind, which the operator must know.)

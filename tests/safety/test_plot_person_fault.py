@@ -15,9 +15,13 @@ import pytest
 from flamectl.mission.plot_log import read_plot_events
 
 REPO = Path(__file__).resolve().parents[2]
-# seed 2's small plot: the first weed starts at t ~ 112 s at the first stop, its sighting burn
-# follows; a person walking in at 113 s stands in the cameras' view from then on
-ARGS = ["--weeds", "4", "--rows", "1", "--length", "2", "--seed", "2", "--inject", "person@113"]
+# seed 2's two-weed plot (events.jsonl of this plot on the current timing): the survey ends at
+# t = 30.6 s; the robot walks to stop 0 and parks for its flame estimate; that parking burn opens
+# the gas at 45.75 s, the flame is confirmed at 46.32 s and the burn ends at 48.62 s. A person
+# injected at 47 s walks in while it burns (at 46.5 s the interlock saw them 0.23 s later, in cam0
+# at 1.3 m, and closed the gas 0.115 s after the trip). Earlier, before the walk to the stop, the
+# person would be left behind out of view; later, the check before the next burn refuses the torch.
+ARGS = ["--weeds", "2", "--rows", "1", "--length", "2", "--seed", "2", "--inject", "person@47"]
 
 pytestmark = pytest.mark.slow
 
@@ -57,3 +61,8 @@ def test_an_injected_person_stops_the_plot_with_the_gas_closed(tmp_path: Path) -
     closed = [e for e in after if e.get("event") == "gas_closed" and e.get("trip") == "person"]
     assert len(closed) >= len(opened)
     assert all(e["latency_s"] <= 0.5 for e in closed), closed
+    # the person was seen within a second of walking in (mid-burn on the current timing)
+    seen = next(
+        e["t"] for e in after if e.get("event") == "interlock" and e.get("name") == "person"
+    )
+    assert seen - t_in <= 1.0, (t_in, seen)
