@@ -658,3 +658,23 @@ def test_the_interlock_remembers_where_the_flame_met_the_ground_while_burning() 
     # a nozzle pointing at the horizon meets no ground within reach
     level = _T_arm_ee_for_nozzle((0.7, 0.1, -0.1), (1.0, 0.0, -0.01))
     assert pi.nozzle_ground_point(T_odom_body, level) is None
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known miss (issue 14, left open): a leg standing on the warm plateau merges with it "
+    "into one blob, whose outline facing the ground is mostly the plateau's soft edge",
+)
+def test_a_leg_standing_on_ground_warmer_than_itself_is_seen() -> None:
+    """cam1, run-plot seed 3 strong: the plateau around the burn is 34 °C, the painted leg 32.9
+    °C. Leg and plateau are one warm blob (1278 px); its rim facing the ground steps 2.8 K
+    (median) against person_edge_K = 3, so the whole blob is taken for a ground gradient. Only
+    6 of the 11 rim pixels facing the ground step >= 3 K locally (the plateau alone: 1-2 of
+    64-70), too thin a margin to split on."""
+    cam, frames = _recorded("person_false_stop_plot_s3_strong", "cam1")
+    temp_K, ignore, T_gc = frames[0]
+    c = T_gc[:3, 3]
+    g = _ground_point(cam, T_gc, 81, 51)
+    xy = g + 0.1 * (g - c[:2]) / np.linalg.norm(g - c[:2])
+    img, _ = _paint_standing(temp_K, cam, T_gc, xy, r=0.1)
+    assert il.check_person("cam1", img, cam, S, ignore, T_gc) is not None
