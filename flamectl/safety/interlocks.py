@@ -544,8 +544,10 @@ def is_own_heat(
     a leg barely entering the view makes the same 33-44 px, 8 px wide at the border). The torch
     knows where it burnt: ``burnt_xy`` (ground frame, metres) are the points where the nozzle
     axis met the ground while it burnt, within :data:`OWN_HEAT_MEMORY_S`. Every pixel of the blob
-    must meet the ground within :data:`OWN_HEAT_RADIUS_M` of one of them, and the blob must
-    rise less than :data:`PERSON_MIN_HEIGHT_M` where it meets the ground."""
+    must meet the ground within :data:`OWN_HEAT_RADIUS_M` of one of them, the blob must rise less
+    than :data:`PERSON_MIN_HEIGHT_M` where it meets the ground, and it must cover fewer pixels of
+    the border than an ankle (:data:`PERSON_MIN_PART_M`) would at its farthest ground point: a
+    leg crossing the border shows its whole width there, only its tip poking in is narrower."""
     if len(burnt_xy) == 0 or not _touches_border(blob):
         return False
     g = _ground_points(camera, T_ground_cam, blob)
@@ -554,8 +556,7 @@ def is_own_heat(
     fit = ground_fit(camera, T_ground_cam, blob)
     if not fit.rise_m < PERSON_MIN_HEIGHT_M:
         return False
-    # a limb crossing the border shows its whole width there; only its tip poking in is
-    # narrower, and someone moving in shows more of it a frame later
+    # someone moving in shows more than the tip a frame later
     T = np.asarray(T_ground_cam, dtype=np.float64)
     far_m = float(np.max(np.hypot(g[:, 0] - T[0, 3], g[:, 1] - T[1, 3]) ** 2 + T[2, 3] ** 2)) ** 0.5
     min_part_px = float(np.sqrt(camera.fx * camera.fy)) * PERSON_MIN_PART_M / far_m
@@ -619,7 +620,8 @@ class PersonInterlock:
             self._burnt.append((float(t_s), x, y))  # a held burn adds a point a second
 
     def _burnt_xy(self, t_s: float) -> Array:
-        self._burnt = [b for b in self._burnt if 0.0 <= t_s - b[0] <= OWN_HEAT_MEMORY_S]
+        # only the old go: the cameras' frames arrive a few ms apart, not in time order
+        self._burnt = [b for b in self._burnt if t_s - b[0] <= OWN_HEAT_MEMORY_S]
         return np.array([b[1:] for b in self._burnt], dtype=np.float64).reshape(-1, 2)
 
     def check(
