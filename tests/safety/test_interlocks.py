@@ -653,8 +653,9 @@ def test_the_interlock_remembers_where_the_flame_met_the_ground_while_burning() 
     assert len(pi._burnt_xy(10.1)) == 0
     pi.check("cam1", empty, CAM, None, T_odom_body, T_arm_ee, 10.2, burning=True)
     pi.reset()  # arming again keeps it
-    assert np.allclose(pi._burnt_xy(10.15), [[2.7, 1.1]])  # another camera's slightly older frame
-    assert np.allclose(pi._burnt_xy(10.3), [[2.7, 1.1]])
+    for t in (10.15, 10.3):  # another camera's slightly older frame, then a newer one
+        burnt = pi._burnt_xy(t)
+        assert burnt.shape == (1, 2) and np.allclose(burnt, [[2.7, 1.1]]), t
     assert len(pi._burnt_xy(10.2 + il.OWN_HEAT_MEMORY_S + 0.1)) == 0  # forgotten
     # a nozzle pointing at the horizon meets no ground within reach
     level = _T_arm_ee_for_nozzle((0.7, 0.1, -0.1), (1.0, 0.0, -0.01))
