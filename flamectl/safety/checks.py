@@ -143,7 +143,15 @@ class ControllerChecks:
             cam = self.robot.thermal[name].intrinsics
             burning = self._state == S.BURNING  # the flame confirmed: its heat is the torch's own
             trip = self._person.check(
-                name, f.temp_K, cam, self._heads.get(name), T_odom_body, T_meas, f.t, burning
+                name,
+                f.temp_K,
+                cam,
+                self._heads.get(name),
+                T_odom_body,
+                T_meas,
+                f.t,
+                burning,
+                il.burnt_ground_of(self.robot),  # one memory per robot: a plot has one per weed
             )
             if trip:
                 return trip

@@ -37,6 +37,7 @@ Everything here is pure (no device I/O): :class:`RobotModel` is built from the c
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import cv2
@@ -566,6 +567,43 @@ def is_own_heat(
     return bool(np.all(d2.min(axis=1) <= OWN_HEAT_RADIUS_M**2))
 
 
+class BurntGround:
+    """Where the flame met the ground and when: ``(t_s, x, y)`` in the odom frame (metres), the
+    last :data:`OWN_HEAT_MEMORY_S` of it."""
+
+    def __init__(self) -> None:
+        self._points: list[tuple[float, float, float]] = []
+
+    def note(self, t_s: float, xy: Array) -> None:
+        """Remember that the flame met the ground at ``xy`` at time ``t_s``."""
+        last = self._points[-1] if self._points else None
+        x, y = float(xy[0]), float(xy[1])
+        if last is None or np.hypot(x - last[1], y - last[2]) > 0.01 or t_s - last[0] > 1.0:
+            self._points.append((float(t_s), x, y))  # a held burn adds a point a second
+
+    def points(self, t_s: float) -> Array:
+        """The ground points burnt within :data:`OWN_HEAT_MEMORY_S` before ``t_s``, shape (N, 2)."""
+        # only the old go: the cameras' frames arrive a few ms apart, not in time order
+        self._points = [b for b in self._points if t_s - b[0] <= OWN_HEAT_MEMORY_S]
+        return np.array([b[1:] for b in self._points], dtype=np.float64).reshape(-1, 2)
+
+
+_BURNT_BY_ROBOT: dict[int, tuple[weakref.ref[object], BurntGround]] = {}
+
+
+def burnt_ground_of(robot: object) -> BurntGround:
+    """The burnt-ground memory of one robot, shared by all its torch controllers: a plot runs one
+    controller per weed, and the ground burnt for the last weed is still warm at the next."""
+    for key, (ref, _) in list(_BURNT_BY_ROBOT.items()):
+        if ref() is None:
+            del _BURNT_BY_ROBOT[key]
+    entry = _BURNT_BY_ROBOT.get(id(robot))
+    if entry is None or entry[0]() is not robot:
+        entry = (weakref.ref(robot), BurntGround())
+        _BURNT_BY_ROBOT[id(robot)] = entry
+    return entry[1]
+
+
 class PersonInterlock:
     """The person interlock over the frame stream of each camera, with the cameras' poses.
 
@@ -580,7 +618,8 @@ class PersonInterlock:
     While the flame burns (``burning``) it remembers where the nozzle axis meets the ground; a low
     candidate cut by the image border lying wholly on ground burnt within
     :data:`OWN_HEAT_MEMORY_S` is the torch's own heat (:func:`is_own_heat`), not a person. That
-    memory outlives :meth:`reset` (each arming) and needs the frame times (``t_s``).
+    memory outlives :meth:`reset` (each arming), is shared by the robot's controllers when
+    passed in (``burnt``), and needs the frame times (``t_s``).
     """
 
     def __init__(self, model: RobotModel, safety: SafetyConfig, persist_frames: int = 2) -> None:
@@ -588,7 +627,7 @@ class PersonInterlock:
         self.safety = safety
         self.persist_frames = max(1, int(persist_frames))
         self._history: dict[str, list[NDArray[np.bool_]]] = {}
-        self._burnt: list[tuple[float, float, float]] = []  # (t_s, x, y): the nozzle's ground point
+        self._burnt = BurntGround()  # used when check() is not given the robot's
 
     def reset(self) -> None:
         self._history.clear()
@@ -614,15 +653,10 @@ class PersonInterlock:
 
     def note_burnt_ground(self, t_s: float, xy: Array) -> None:
         """Remember that the flame met the ground at ``xy`` (odom, metres) at time ``t_s``."""
-        last = self._burnt[-1] if self._burnt else None
-        x, y = float(xy[0]), float(xy[1])
-        if last is None or np.hypot(x - last[1], y - last[2]) > 0.01 or t_s - last[0] > 1.0:
-            self._burnt.append((float(t_s), x, y))  # a held burn adds a point a second
+        self._burnt.note(t_s, xy)
 
     def _burnt_xy(self, t_s: float) -> Array:
-        # only the old go: the cameras' frames arrive a few ms apart, not in time order
-        self._burnt = [b for b in self._burnt if t_s - b[0] <= OWN_HEAT_MEMORY_S]
-        return np.array([b[1:] for b in self._burnt], dtype=np.float64).reshape(-1, 2)
+        return self._burnt.points(t_s)
 
     def check(
         self,
@@ -634,9 +668,12 @@ class PersonInterlock:
         T_arm_ee: Array | None = None,
         t_s: float | None = None,
         burning: bool = False,
+        burnt: BurntGround | None = None,
     ) -> Trip | None:
         """Judge one frame of ``cam`` taken at ``t_s`` (backend clock), ``burning`` when the
-        flame is confirmed lit; without ``t_s`` and the poses no burn is remembered or used."""
+        flame is confirmed lit; without ``t_s`` and the poses no burn is remembered or used.
+        ``burnt`` is the robot's memory of burnt ground (:func:`burnt_ground_of`), else this
+        interlock's own."""
         if not self.safety.person_check:
             return None
         T_gc = None
@@ -646,18 +683,19 @@ class PersonInterlock:
         near = [b for b in blobs if b.range_m <= self.safety.person_max_distance_m]
         if T_gc is not None and t_s is not None:
             assert T_odom_body is not None and T_arm_ee is not None
+            memory = self._burnt if burnt is None else burnt
             g = self.nozzle_ground_point(T_odom_body, T_arm_ee) if burning else None
             if g is not None:
-                self.note_burnt_ground(t_s, g)
-            burnt = self._burnt_xy(t_s)
-            if len(burnt) and _trusted_ground(T_gc):
+                memory.note(t_s, g)
+            burnt_xy = memory.points(t_s)
+            if len(burnt_xy) and _trusted_ground(T_gc):
                 near = [
                     b
                     for b in near
                     if not (
                         b.range_from == "ground"
                         and b.mask is not None
-                        and is_own_heat(camera, T_gc, b.mask, burnt)
+                        and is_own_heat(camera, T_gc, b.mask, burnt_xy)
                     )
                 ]
         masks = [b.mask for b in near if b.mask is not None]

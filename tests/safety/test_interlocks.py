@@ -680,3 +680,28 @@ def test_a_leg_standing_on_ground_warmer_than_itself_is_seen() -> None:
     xy = g + 0.1 * (g - c[:2]) / np.linalg.norm(g - c[:2])
     img, _ = _paint_standing(temp_K, cam, T_gc, xy, r=0.1)
     assert il.check_person("cam1", img, cam, S, ignore, T_gc) is not None
+
+
+def test_the_burnt_ground_memory_is_the_robots_across_its_controllers() -> None:
+    """run-plot makes one torch controller per weed: the seed-0 sliver (w12's ring) was burnt
+    under the previous weed's controller. Failed before the fix (each controller forgot)."""
+    cam, (temp_K, ignore, T_gc), t_s, burnt_t, burnt_xy = _own_heat_recording("s0")
+    pose = _PosedCam1(T_gc)
+
+    class _Robot:  # stands for the plot's one Robot object
+        pass
+
+    robot, other = _Robot(), _Robot()
+    memory = il.burnt_ground_of(robot)
+    assert il.burnt_ground_of(robot) is memory and il.burnt_ground_of(other) is not memory
+    for t, g in zip(burnt_t, burnt_xy, strict=True):  # the earlier weeds' controllers
+        il.PersonInterlock(_model(), S).check(
+            "cam1", _scene(), cam, None, pose.T_odom_body, pose.T_arm_ee, float(t), False, memory
+        )
+        memory.note(float(t), g)
+    fresh = il.PersonInterlock(_model(), S)  # the next weed's controller
+    args = ("cam1", temp_K, cam, ignore, pose.T_odom_body, pose.T_arm_ee, t_s)
+    fresh.reset()  # the check before arming
+    assert fresh.check(*args, burnt=memory) is None
+    fresh.reset()
+    assert fresh.check(*args, burnt=il.burnt_ground_of(other)) is not None  # another robot's
