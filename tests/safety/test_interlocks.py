@@ -705,3 +705,18 @@ def test_the_burnt_ground_memory_is_the_robots_across_its_controllers() -> None:
     assert fresh.check(*args, burnt=memory) is None
     fresh.reset()
     assert fresh.check(*args, burnt=il.burnt_ground_of(other)) is not None  # another robot's
+
+
+def test_recorded_cam0_corner_sliver_after_ten_weeds_still_trips() -> None:
+    """Left open (issue 14): `run-plot --seed 0` (light, torch unit timeout 1 s for the loaded
+    test machine) stopped after 10 weeds on cam0's bottom-right corner: 58 px, foot 0.6 m, 10 px
+    of border against an ankle's 10.5 px, its farthest pixel 0.34 m from the nearest burn point
+    (OWN_HEAT_RADIUS_M = 0.3). The same class as the recorded cam0 corner slivers above; kept,
+    not tuned away: a person standing just beyond the corner shows the same."""
+    d = np.load(_DATA / "person_false_stop_plot_s0_cam0_corner.npz")
+    cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
+    temp_K, ignore, T_gc = d["temp_K"][0], d["ignore"][0], d["T_ground_cam"][0]
+    (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+    assert blob.mask is not None
+    assert not il.is_own_heat(cam, T_gc, blob.mask, d["burnt_xy"])
+    assert il.check_person("cam0", temp_K, cam, S, ignore, T_gc) is not None
