@@ -1,5 +1,6 @@
 """The plot's weed map: every plant the survey located, merged across views by position, told
-crop from weed by row membership (near a row line of ``plot.rows``), size and height, in odom.
+crop from weed by row membership (near a row line of ``plot.rows``), size (the nearest view's, or
+the views' median if larger) and height, in odom.
 
 Records are plain JSON (``plot.json``'s ``map``) so that ``--resume`` rebuilds the same map without
 surveying again; :func:`as_location` turns a map plant back into the
@@ -123,7 +124,10 @@ def merge_views(
     out: list[MapPlant] = []
     for g, c in zip(groups, centres, strict=True):
         top = float(np.median([q.center_odom[2] for q in g]))
-        radius = float(np.median([q.radius_m for q in g]))
+        # the size from the nearest view: it resolves the plant best (a far view's box of a thin
+        # grass misses its blades: a 4.5 cm grass measured 2.0 cm at 1.4 m, 3.0 cm at 1.1 m)
+        nearest = min(g, key=lambda q: q.depth_m)
+        radius = max(float(np.median([q.radius_m for q in g])), float(nearest.radius_m))
         h = top - ground_z
         pt = Point(float(c[0]), float(c[1]))
         if not boundary.covers(pt):
@@ -193,10 +197,49 @@ def infer_row_gaps(plants: Sequence[MapPlant], plot: PlotConfig) -> list[MapPlan
         while t <= L + 0.5 * spacing:
             where.append(t)
             t += spacing
+        seen = [
+            p for p in plants if p.kind != "crop" and line.distance(Point(p.xy)) <= r + p.radius_m
+        ]
         for t in where:
-            xy = A + t * d
+            t_ok = _clear_of_seen(A, d, t, r, seen, 0.5 * spacing)
+            if t_ok is None:
+                continue
+            xy = A + t_ok * d
             out.append(MapPlant("", "crop", (float(xy[0]), float(xy[1])), top, r, 0))
     return out
+
+
+def _clear_of_seen(
+    A: Array, d: Array, t: float, r: float, seen: Sequence[MapPlant], max_move_m: float
+) -> float | None:
+    """Where along the row (arc length from ``A``, m) an inferred crop of radius ``r`` at ``t``
+    can stand without covering a plant the survey saw there: none if a seen plant's centre lies
+    inside its canopy (the survey saw that spot, and a weed, not a crop); else moved along the row
+    away from the seen canopies it overlaps until it only touches them (a crop there stands beside
+    them, the nearest it can), none if that moves it more than ``max_move_m``."""
+    t0 = t
+    for _ in range(4):
+        xy = A + t * d
+        hit = None
+        for p in seen:
+            q = np.asarray(p.xy, dtype=np.float64)
+            dist = float(np.linalg.norm(q - xy))
+            if dist < r:
+                return None
+            if dist < r + p.radius_m - 1e-9:
+                hit = (p, q)
+                break
+        if hit is None:
+            return t
+        p, q = hit
+        # along the row, away from the seen plant, to where the two canopies touch
+        along = float(np.dot(q - A, d))
+        off = float(np.linalg.norm((q - A) - along * d))
+        reach = float(np.sqrt(max((r + p.radius_m) ** 2 - off**2, 0.0)))
+        t = along - reach if t <= along else along + reach
+        if abs(t - t0) > max_move_m:
+            return None
+    return None
 
 
 def as_location(p: MapPlant, pad_m: float = 0.0) -> PlantLocation:
