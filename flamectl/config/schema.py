@@ -320,6 +320,13 @@ class PlotConfig(Section):
     )
     weed_max_radius_m: float = Field(default=0.075, gt=0.0, le=1.0)
     weed_max_height_m: float = Field(default=0.13, gt=0.0, le=2.0)
+    survey_min_radius_m: float = Field(
+        default=0.015,
+        gt=0.0,
+        le=0.5,
+        description="a low plant off the rows the survey measures at least this large is a weed "
+        "(the survey's far views under-measure thin plants; the close-up measures it again)",
+    )
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
     )
@@ -344,6 +351,38 @@ class PlotConfig(Section):
         default=True,
         description="a sighting burn that left no hot spot has the weed's flame estimated again "
         "before its dwell",
+    )
+    dose_max_points: int = Field(
+        default=4,
+        ge=1,
+        le=12,
+        description="aim points of one weed's dwell at most (1: one point, as the trial)",
+    )
+    dose_cover_frac: float = Field(
+        default=0.8,
+        gt=0.0,
+        le=1.0,
+        description="aim points are added until their predicted lethal footprints cover this "
+        "fraction of the weed's canopy",
+    )
+    dose_inset_m: float = Field(
+        default=0.008,
+        ge=0.0,
+        le=0.1,
+        description="the predicted heat footprint's edge this far in takes a lethal dose in one "
+        "dwell",
+    )
+    dose_max_spill: float = Field(
+        default=0.1,
+        ge=0.0,
+        le=1.0,
+        description="a further aim point's lethal footprint at most this fraction off the canopy",
+    )
+    dose_min_gain: float = Field(
+        default=0.08,
+        gt=0.0,
+        le=1.0,
+        description="a further aim point must cover at least this fraction of the canopy more",
     )
     rewind_tip_m: float = Field(
         default=0.025,

@@ -2,6 +2,11 @@
 crop from weed by row membership (near a row line of ``plot.rows``), size (the nearest view's, or
 the views' median if larger) and height, in odom.
 
+A survey view looks from 1–1.8 m: the detector's opening (``open_px``) erases a grass's blades
+that thin at that range, and its box shrinks to the dense centre (a 6 cm grass measured 2.5 cm in
+eight views). So the map's size floor for a weed is ``plot.survey_min_radius_m``, below the
+trial's ``min_target_radius_m``: the close-up, three times nearer, measures the weed it flames.
+
 Records are plain JSON (``plot.json``'s ``map``) so that ``--resume`` rebuilds the same map without
 surveying again; :func:`as_location` turns a map plant back into the
 :class:`~.localize.PlantLocation` the stages take.
@@ -136,7 +141,7 @@ def merge_views(
         small = radius <= plot.weed_max_radius_m and h <= plot.weed_max_height_m
         if in_row and not small:
             kind = "crop"
-        elif h > mission.max_target_height_m or radius < mission.min_target_radius_m:
+        elif h > mission.max_target_height_m or radius < plot.survey_min_radius_m:
             kind = "crop" if in_row else "other"
         else:
             kind = "weed"

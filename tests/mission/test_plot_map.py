@@ -81,3 +81,14 @@ def test_an_inferred_crop_beside_a_weed_moves_along_the_row_to_touch_it_only() -
     d = float(np.hypot(c.xy[0] - weed.xy[0], c.xy[1] - weed.xy[1]))
     assert abs(d - (c.radius_m + weed.radius_m)) < 1e-6
     assert c.xy[0] < 2.05  # moved away from the weed
+
+
+def test_a_grass_the_far_views_measure_small_is_still_a_weed() -> None:
+    # a 6 cm grass in the corridor, measured 2.48 cm by eight survey views at 1.1–1.8 m (the
+    # detector's opening erased its blades there): before, under min_target_radius_m, ``other``
+    views = [_seen(1.394, 0.005, 0.064, 0.0248, 1.1 + 0.1 * k) for k in range(8)]
+    m = merge_views(views, 0.0, _plot(), MissionConfig())
+    assert [p.kind for p in m.plants] == ["weed"]
+    # a speck is still no weed
+    speck = [_seen(6.34, -0.39, 0.047, 0.0129, 1.2)]
+    assert [p.kind for p in merge_views(speck, 0.0, _plot(), MissionConfig()).plants] == ["other"]
