@@ -352,14 +352,22 @@ class PlotConfig(Section):
         description="a sighting burn that left no hot spot has the weed's flame estimated again "
         "before its dwell",
     )
+    aim_max_tip_reach_m: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=0.5,
+        description="the plot's mission.max_tip_reach_m (None: the mission's): how far the "
+        "extended flame may reach past the weed's top; shallower keeps the flame from spreading "
+        "over the soil beside the weed (a wall jet), and the dose takes more aim points",
+    )
     dose_max_points: int = Field(
-        default=4,
+        default=3,
         ge=1,
         le=12,
         description="aim points of one weed's dwell at most (1: one point, as the trial)",
     )
     dose_cover_frac: float = Field(
-        default=0.8,
+        default=0.7,
         gt=0.0,
         le=1.0,
         description="aim points are added until their predicted lethal footprints cover this "
@@ -383,6 +391,11 @@ class PlotConfig(Section):
         gt=0.0,
         le=1.0,
         description="a further aim point must cover at least this fraction of the canopy more",
+    )
+    dwell_unsighted: bool = Field(
+        default=False,
+        description="dwell even where the sighting burn (and the one after the flame's "
+        "re-estimate) left no hot spot on the weed: where that flame lands is unknown",
     )
     rewind_tip_m: float = Field(
         default=0.025,

@@ -21,6 +21,7 @@ from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
 from flamectl.mission.plan_base import PlanningError
 from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
+from flamectl.mission.plot_dose import burn_points, cover
 from flamectl.mission.plot_flame import (
     StopFlame,
     check_wind,
@@ -34,6 +35,8 @@ from flamectl.mission.plot_run import TOO_CLOSE, PlotRun, TooCloseToCrop, dist
 from flamectl.mission.sighting import sight
 from flamectl.mission.survey import Target
 from flamectl.mission.verification import verify
+
+NO_HOT_SPOT = "unsighted"
 
 
 def treat_weed(run: PlotRun, flame: StopFlame, pmap: PlotMap, w: MapPlant) -> None:
@@ -61,6 +64,7 @@ def treat_weed(run: PlotRun, flame: StopFlame, pmap: PlotMap, w: MapPlant) -> No
 def _treat(
     run: PlotRun, sf: StopFlame, ctx: StageContext, pmap: PlotMap, w: MapPlant
 ) -> dict[str, Any]:
+    ctx = plot_context(ctx, run.plot)
     m, plot = ctx.m, run.plot
     flame = sf.estimate
     assert flame is not None  # (treat_stop calls this only with an estimate)
@@ -108,20 +112,46 @@ def _treat(
                 plan = first.plan
                 plan2, corrected = sight(ctx, cu_k, plan)
                 last = ctx.ev.of("sighting")[-1]
+        blind = unsighted(last, corrected, plot)
+        if blind is not None:
+            raise StageError(blind)
         miss = last.get("miss_m")
         # the next weed of this stop estimates the flame again
         sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
             plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
+    # a weed larger than one footprint gets several aim points, each cleared by the keep-out
+    dose = cover(ctx, plot, cu_k, plan, canopies)
+    ctx.ev.emit("dose_plan", **dose.to_record())
     # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
     burned = dwell(ctx, plan)
+    burned += burn_points(ctx, dose)
     _check_wind(ctx, plot, sf, plan, flame, w.id)
     out = verify(ctx, cu).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)
     # (no stow here: the next weed of the stop starts from this pose; every walk stows first)
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def unsighted(last_sighting: dict[str, Any], corrected: bool, plot: PlotConfig) -> str | None:
+    """Why the weed gets no dwell, or None: its last sighting burn left no hot spot (after the
+    flame's re-estimate, if one was possible), so where this flame lands is unknown — the
+    prediction the crop keep-out checked was wrong — unless ``plot.dwell_unsighted``. (On the
+    default plots every such blind dwell left the weed alive: lethal coverage 0.04–0.59.)"""
+    if corrected or plot.dwell_unsighted or last_sighting.get("reason") != "no hot spot":
+        return None
+    return f"{NO_HOT_SPOT}: the sighting burn left no hot spot on the weed (not flamed blind)"
+
+
+def plot_context(ctx: StageContext, plot: PlotConfig) -> StageContext:
+    """``ctx`` with the plot's aim settings in its mission config (``plot.aim_max_tip_reach_m``):
+    the trial's defaults stay as they are."""
+    if plot.aim_max_tip_reach_m is None:
+        return ctx
+    m = ctx.config.mission.model_copy(update={"max_tip_reach_m": plot.aim_max_tip_reach_m})
+    return replace(ctx, config=ctx.config.model_copy(update={"mission": m}))
 
 
 def _estimate_here(
