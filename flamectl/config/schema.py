@@ -360,11 +360,20 @@ class PlotConfig(Section):
         "extended flame may reach past the weed's top; shallower keeps the flame from spreading "
         "over the soil beside the weed (a wall jet), and the dose takes more aim points",
     )
+    dose_max_dwell_s: float = Field(
+        default=9.0,
+        gt=0.0,
+        le=60.0,
+        description="a weed larger than the flame's footprint is dwelled on longer, up to this "
+        "(and safety.max_burn_s): one burn, no more ignitions",
+    )
     dose_max_points: int = Field(
-        default=3,
+        default=1,
         ge=1,
         le=12,
-        description="aim points of one weed's dwell at most (1: one point, as the trial)",
+        description="aim points of one weed's dwell at most (1: one point, as the trial). More "
+        "points re-ignite over ground the last point just heated, which the flame confirmation "
+        "can take for a flame (then flame_lost stops the plot)",
     )
     dose_cover_frac: float = Field(
         default=0.7,

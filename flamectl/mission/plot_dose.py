@@ -1,20 +1,28 @@
-"""A dwell sized to the weed: several aim points when one footprint does not cover the canopy.
+"""A dwell sized to the weed: longer, and at several aim points, when one footprint does not
+cover the canopy.
 
-One dwell at one aim point heats the flame's footprint on the weed (20–40 cm²), while a weed's
-canopy reaches 200 cm²: a large weed then gets the lethal dose on too little of it. The predicted
-*lethal* footprint of a dwell (:func:`lethal_footprint`) is the aim planner's heat footprint on the
-target plane (:func:`flamectl.flame.footprint.heat_footprint`, the plan's tube and extension) inset
-by ``plot.dose_inset_m``: near the edge of the flame's gas the surface heats too slowly to take the
-dose within one dwell. When it covers less than ``plot.dose_cover_frac`` of the weed's leaves (the
-close-up's points on the weed, :func:`leaf_area`, inside its canopy: the detected disk inside its
-box on the target plane; shapely), further aim points are added greedily
-(:func:`cover`): the same nozzle orientation and height moved horizontally so that its footprint
-covers most of the leaves not yet covered, each footprint kept inside the canopy (at most
-``plot.dose_max_spill`` of it outside: the heat belongs on the weed) and **each aim point checked by
-the crop keep-out** (:func:`.plot_aim.check`) before it is accepted. Up to ``plot.dose_max_points``
-aim points in all, each burned for ``dwell_s``, the arm moving between them only with the gas
-closed (:func:`burn_points`). Each further point is one more ignition: the points stop at what the
-canopy needs.
+One dwell of ``dwell_s`` at one aim point heats the flame's footprint on the weed (20–40 cm²),
+while a weed's canopy reaches 200 cm²: a large weed then gets the lethal dose on too little of it.
+The predicted *lethal* footprint of a dwell is the aim planner's heat footprint on the target
+plane (:func:`heat_hull`: :func:`flamectl.flame.footprint.heat_footprint` of the plan's tube and
+extension) inset by :func:`lethal_inset_m` — near the edge of the flame's gas the surface heats
+too slowly to take the dose within the dwell: ``plot.dose_inset_m`` for the mission's ``dwell_s``,
+less for a longer dwell. The dose is sized against the weed's *leaves* (:func:`leaf_area`: the
+close-up's points on the weed inside its canopy, the detected disk inside its box on the target
+plane; shapely), to cover ``plot.dose_cover_frac`` of them (:func:`cover`):
+
+1. the dwell's time first, in steps up to ``plot.dose_max_dwell_s`` (and ``safety.max_burn_s``:
+   one burn, no further ignition);
+2. then, if ``plot.dose_max_points`` > 1, further aim points: the same nozzle orientation and
+   height moved horizontally so that its footprint covers most of the leaves not yet covered,
+   each footprint kept inside the canopy (at most ``plot.dose_max_spill`` of it outside) and
+   **each aim point checked by the crop keep-out** (:func:`.plot_aim.check`) before it is
+   accepted; each burned for the dose's time, the arm moving between them only with the gas
+   closed (:func:`burn_points`). Off by default: a further point re-ignites over ground the last
+   one just heated, which the flame confirmation can take for a flame.
+
+The crop keep-out checked the whole heat footprint (not the inset one) with its margin and the
+flame's spread: a longer dwell heats more of the footprint, not beyond it.
 """
 
 from __future__ import annotations
@@ -45,21 +53,24 @@ Array = NDArray[np.float64]
 #: the canopy's radius.
 _DIRECTIONS = np.radians(np.arange(0.0, 360.0, 30.0))
 _OFFSETS_FRAC = (0.35, 0.55, 0.75)
-#: The spacing of the close-up's points on a weed (about 400 over its box): each stands for a
-#: disk this large (m) of leaf.
-_LEAF_CELL_M = 0.005
+#: The close-up keeps about 400 of a weed's points (4–5 mm apart on a 60–100 cm² weed): each
+#: stands for a disk this large (m) of leaf.
+_LEAF_CELL_M = 0.003
+#: The dose's dwell time grows in steps of this (s).
+_DWELL_STEP_S = 0.5
 
 
 @dataclass(frozen=True)
 class DosePlan:
     """The aim points of one dwell (the first is the plan the sighting corrected), the fraction
-    of the weed's leaves their predicted lethal footprints cover, that of the first point alone,
-    and the leaves' area (m²)."""
+    of the weed's leaves their predicted lethal footprints cover, that of the first point alone
+    at the mission's ``dwell_s``, the leaves' area (m²), and the time (s) each point burns."""
 
     points: tuple[FlamingPlan, ...]
     covered_frac: float
     first_frac: float
     leaf_area_m2: float = 0.0
+    dwell_s: float = 3.0
 
     def to_record(self) -> dict[str, object]:
         return {
@@ -67,6 +78,7 @@ class DosePlan:
             "covered_frac": round(self.covered_frac, 4),
             "first_frac": round(self.first_frac, 4),
             "leaf_area_cm2": round(self.leaf_area_m2 * 1e4, 1),
+            "dwell_s": round(self.dwell_s, 2),
             "nozzles_odom": [
                 [round(float(v), 4) for v in p.aim.T_odom_nozzle[:3, 3]] for p in self.points
             ],
@@ -97,18 +109,22 @@ def leaf_area(cu: Closeup, canopy: BaseGeometry, cell_m: float = _LEAF_CELL_M) -
     return out if out.area > 0 else canopy
 
 
-def lethal_footprint(
-    plan: FlamingPlan, plane_z: float, inset_m: float, extension: float
-) -> BaseGeometry:
-    """The plan's predicted lethal footprint on the plane ``z = plane_z`` (odom, m): its heat
-    footprint's convex hull inset by ``inset_m`` (empty if nothing is left)."""
+def heat_hull(plan: FlamingPlan, plane_z: float, extension: float) -> BaseGeometry:
+    """The convex hull of the plan's predicted heat footprint on the plane ``z = plane_z`` (odom,
+    m; empty if the flame does not reach it)."""
     noz = np.asarray(plan.aim.T_odom_nozzle, dtype=np.float64)[:3, 3]
     fp = heat_footprint(plan.tube, plan.R, plane_z - float(noz[2]), 0.003, extension)
     if fp.empty:
         return Polygon()
     pts = fp.points + noz[:2]
-    hull = MultiPoint([tuple(p) for p in pts]).convex_hull
-    return hull.buffer(-inset_m)
+    return MultiPoint([tuple(p) for p in pts]).convex_hull
+
+
+def lethal_inset_m(plot: PlotConfig, dwell_s: float, base_dwell_s: float) -> float:
+    """How far inside the heat footprint's edge a dwell of ``dwell_s`` gives no lethal dose:
+    ``plot.dose_inset_m`` for the mission's ``base_dwell_s``, shrinking as 1/time (a cell nearer
+    the edge sees cooler gas and takes longer to take the dose)."""
+    return plot.dose_inset_m * base_dwell_s / max(dwell_s, 1e-3)
 
 
 def shifted(ctx: StageContext, plan: FlamingPlan, d_xy: Array) -> FlamingPlan | None:
@@ -135,20 +151,31 @@ def cover(
     first: FlamingPlan,
     canopies: Sequence[Canopy],
 ) -> DosePlan:
-    """The dwell's aim points (see the module docstring); ``first`` always among them."""
+    """The dwell's time and aim points (see the module docstring); ``first`` always among them."""
+    m = ctx.m
     target = aim_target(ctx, cu)
     canopy = canopy_region(target)
     leaves = leaf_area(cu, canopy)
     area = float(leaves.area)
-    z = float(target.center[2])
-    ext = ctx.m.flame_extension
-    fp0 = lethal_footprint(first, z, plot.dose_inset_m, ext)
+    hull = heat_hull(first, float(target.center[2]), m.flame_extension)
+
+    def frac_of(geom: BaseGeometry) -> float:
+        return float(geom.intersection(leaves).area) / area if area > 0 else 1.0
+
+    first_frac = frac_of(hull.buffer(-lethal_inset_m(plot, m.dwell_s, m.dwell_s)))
+    # the dwell's time first (no more ignitions): the shortest that covers enough
+    longest = min(plot.dose_max_dwell_s, ctx.config.safety.max_burn_s)
+    dwell_s = m.dwell_s
+    while dwell_s < longest - 1e-9:
+        if frac_of(hull.buffer(-lethal_inset_m(plot, dwell_s, m.dwell_s))) >= plot.dose_cover_frac:
+            break
+        dwell_s = min(dwell_s + _DWELL_STEP_S, longest)
+    fp0 = hull.buffer(-lethal_inset_m(plot, dwell_s, m.dwell_s))
     covered = fp0.intersection(leaves)
-    first_frac = float(covered.area) / area if area > 0 else 1.0
+    frac = frac_of(fp0)
     points = [first]
-    frac = first_frac
     if fp0.is_empty or plot.dose_max_points <= 1:
-        return DosePlan(tuple(points), frac, first_frac, area)
+        return DosePlan(tuple(points), frac, first_frac, area, dwell_s)
     need = required_gap_m(plot, first.flame)
     c0 = np.asarray(fp0.centroid.coords[0], dtype=np.float64)
     centre = np.asarray(target.center[:2], dtype=np.float64)
@@ -189,7 +216,15 @@ def cover(
             continue
         points.append(cand)
         frac = min(frac + best[0], 1.0)
-    return DosePlan(tuple(points), frac, first_frac, area)
+    return DosePlan(tuple(points), frac, first_frac, area, dwell_s)
+
+
+def with_dwell(ctx: StageContext, dwell_s: float) -> StageContext:
+    """``ctx`` whose mission dwells ``dwell_s`` (the dose's time; the trial's config untouched)."""
+    if abs(dwell_s - ctx.m.dwell_s) < 1e-9:
+        return ctx
+    mission = ctx.config.mission.model_copy(update={"dwell_s": dwell_s})
+    return replace(ctx, config=ctx.config.model_copy(update={"mission": mission}))
 
 
 def _no_frames(frames: object) -> None:
@@ -201,8 +236,8 @@ def burn_points(ctx: StageContext, dose: DosePlan) -> float:
     each for ``dwell_s``, the arm moving with the gas closed: to the first from above, then from
     point to point at the nozzle's height, retreating after the last. Events
     ``aim_point``, ``burn_end`` (``point``). Returns the seconds of confirmed flame."""
-    m = ctx.m
     total = 0.0
+    dwell_s = dose.dwell_s
     for k, plan in enumerate(dose.points[1:], start=1):
         ctx.stage("aim", f"dose point {k + 1}/{len(dose.points)}")
         ctx.ev.emit("aim_point", point=k, model=ctx.flame_model, **plan.aim.to_record())
@@ -214,11 +249,11 @@ def burn_points(ctx: StageContext, dose: DosePlan) -> float:
             ctx.move_q(plan.aim.q)
         burned = 0.0
         for _ in range(3):
-            res = burn(ctx, min(m.dwell_s - burned, ctx.config.safety.max_burn_s), _no_frames)
+            res = burn(ctx, min(dwell_s - burned, ctx.config.safety.max_burn_s), _no_frames)
             burned += res.burn_s
-            if res.completed or m.dwell_s - burned < 0.2:
+            if res.completed or dwell_s - burned < 0.2:
                 break
-        ctx.ev.emit("burn_end", point=k, burn_s=round(burned, 3), dwell_s=m.dwell_s)
+        ctx.ev.emit("burn_end", point=k, burn_s=round(burned, 3), dwell_s=dwell_s)
         total += burned
     if len(dose.points) > 1:
         retreat(ctx, dose.points[-1].aim)

@@ -21,7 +21,7 @@ from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
 from flamectl.mission.plan_base import PlanningError
 from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
-from flamectl.mission.plot_dose import burn_points, cover
+from flamectl.mission.plot_dose import burn_points, cover, with_dwell
 from flamectl.mission.plot_flame import (
     StopFlame,
     check_wind,
@@ -125,8 +125,9 @@ def _treat(
     ctx.ev.emit("dose_plan", **dose.to_record())
     # never twice: logged (fsync'd) in the plot's events before the gas opens for the dwell
     run.pd.events.emit("dwell_start", weed=w.id, folder=ctx.td.root.name)
-    burned = dwell(ctx, plan)
-    burned += burn_points(ctx, dose)
+    dctx = with_dwell(ctx, dose.dwell_s)
+    burned = dwell(dctx, plan)
+    burned += burn_points(dctx, dose)
     _check_wind(ctx, plot, sf, plan, flame, w.id)
     out = verify(ctx, cu).to_record()
     ctx.td.update_result(**out)  # (the truth scoring reads the located weed from it)

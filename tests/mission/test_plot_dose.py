@@ -1,9 +1,10 @@
 """A large weed gets the lethal dose on enough of its canopy (issue 14): from a nozzle high above
 the weed (the flame's tip reaching 4 cm past its top) one aim point's dwell heats a 20–40 cm²
 footprint, and a grass of 9 cm radius standing alone in the corridor was not killed by it
-(lethal coverage 0.27); the dwell sized to the weed (:mod:`flamectl.mission.plot_dose`: further
-aim points covering its leaves) kills it in truth, each aim point cleared by the crop keep-out
-before its gas opened, and no crop heated."""
+(lethal coverage 0.27 after 3 s); the dwell sized to the weed (:mod:`flamectl.mission.plot_dose`:
+its time from the leaves the predicted lethal footprint covers) kills it in truth (0.65 after
+9 s), its aim cleared by the crop keep-out before the gas opened, no crop heated, and the heat
+still on the weed (precision ≥ 0.95)."""
 
 from __future__ import annotations
 
@@ -55,12 +56,13 @@ def _events(folder: Any) -> list[dict[str, Any]]:
 
 @pytest.fixture(scope="module")
 def one_point(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    return _run(tmp_path_factory.mktemp("dose1"), dose_max_points=1)
+    # the dwell as before: dwell_s (3 s) at one aim point
+    return _run(tmp_path_factory.mktemp("dose1"), dose_max_dwell_s=3.0)
 
 
 @pytest.fixture(scope="module")
 def sized(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    return _run(tmp_path_factory.mktemp("dose"), dose_max_points=4)
+    return _run(tmp_path_factory.mktemp("dose"))
 
 
 def test_one_aim_point_does_not_kill_the_large_weed(one_point: Any) -> None:
@@ -70,30 +72,27 @@ def test_one_aim_point_does_not_kill_the_large_weed(one_point: Any) -> None:
     assert row["outcome"] == "treated", row
     pw = r["truth"]["per_weed"][row["weed"]]
     assert pw["lethal_coverage"] < KILL_FRACTION, pw
+    assert row["burn_s"] < 3.5
 
 
-def test_the_dose_sized_to_the_weed_kills_it_keeping_every_aim_point_off_the_crops(
-    sized: Any,
-) -> None:
+def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(sized: Any) -> None:
     r = sized.result
     row = r["weeds"][0]
     assert row["outcome"] == "treated", row
     pw = r["truth"]["per_weed"][row["weed"]]
     assert pw["killed"] is True and pw["lethal_coverage"] >= KILL_FRACTION, pw
-    assert r["truth"]["crop_plants_heated"] == 0
+    assert r["truth"]["crop_plants_heated"] == 0 and r["truth"]["crop_hot_cm2"] == 0
     evs = _events(sized.root / row["folder"])
     kinds = [e["event"] for e in evs]
     dose = next(e for e in evs if e["event"] == "dose_plan")
-    assert dose["points"] >= 2 and dose["covered_frac"] > dose["first_frac"]
-    # every further aim point: checked by the keep-out (and clear) before its gas opened
-    points = [i for i, k in enumerate(kinds) if k == "aim_point"]
-    assert len(points) == dose["points"] - 1
-    for i in points:
-        gas = next(j for j in range(i, len(kinds)) if kinds[j] == "gas_open")
-        assert i < gas
-        checks = [
-            evs[j] for j in range(i) if kinds[j] == "keepout" and evs[j]["burn"] == "dwell_point"
-        ]
-        assert checks and all(c["ok"] for c in checks[-len(points) :])
-    # the truth scores the whole dwell (every aim point's heat) for precision
-    assert pw["precision"] is not None
+    # the predicted leaves covered fall short of plot.dose_cover_frac at 3 s: a longer dwell
+    assert dose["first_frac"] < 0.7 and dose["dwell_s"] > 3.0
+    burns = [e for e in evs if e["event"] == "burn_end"]
+    assert burns[-1]["dwell_s"] == dose["dwell_s"] and row["burn_s"] > 3.5
+    # the dwell's aim was checked by the crop keep-out (and clear) before its gas opened
+    aim = max(i for i, k in enumerate(kinds) if k == "aim" and not evs[i].get("sighting"))
+    gas = next(j for j in range(aim, len(kinds)) if kinds[j] == "gas_open")
+    plans = [evs[j] for j in range(aim) if kinds[j] == "keepout_plan" and evs[j]["burn"] == "dwell"]
+    assert plans and plans[-1]["ok"] is True and aim < gas
+    # the truth scores the whole dwell for precision: the longer dwell stays on the weed
+    assert pw["precision"] is not None and pw["precision"] >= 0.95, pw
