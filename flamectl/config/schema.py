@@ -353,7 +353,7 @@ class PlotConfig(Section):
         "before its dwell",
     )
     aim_max_tip_reach_m: float | None = Field(
-        default=None,
+        default=0.05,
         ge=0.0,
         le=0.5,
         description="the plot's mission.max_tip_reach_m (None: the mission's): how far the "
