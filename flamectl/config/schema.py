@@ -376,11 +376,12 @@ class PlotConfig(Section):
         "can take for a flame (then flame_lost stops the plot)",
     )
     dose_cover_frac: float = Field(
-        default=0.7,
+        default=0.35,
         gt=0.0,
         le=1.0,
-        description="aim points are added until their predicted lethal footprints cover this "
-        "fraction of the weed's canopy",
+        description="the dwell is lengthened (then aim points added) until the predicted lethal "
+        "footprint covers this fraction of the weed's leaves (a pessimistic prediction: on the "
+        "simulator's plots a weed predicted at 0.35 or more after 3 s was killed by them)",
     )
     dose_inset_m: float = Field(
         default=0.008,

@@ -86,7 +86,8 @@ def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(siz
     kinds = [e["event"] for e in evs]
     dose = next(e for e in evs if e["event"] == "dose_plan")
     # the predicted leaves covered fall short of plot.dose_cover_frac at 3 s: a longer dwell
-    assert dose["first_frac"] < 0.7 and dose["dwell_s"] > 3.0
+    assert dose["first_frac"] < PlotConfig.model_fields["dose_cover_frac"].default
+    assert dose["dwell_s"] > 3.0
     burns = [e for e in evs if e["event"] == "burn_end"]
     assert burns[-1]["dwell_s"] == dose["dwell_s"] and row["burn_s"] > 3.5
     # the dwell's aim was checked by the crop keep-out (and clear) before its gas opened
