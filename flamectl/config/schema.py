@@ -320,6 +320,13 @@ class PlotConfig(Section):
     )
     weed_max_radius_m: float = Field(default=0.075, gt=0.0, le=1.0)
     weed_max_height_m: float = Field(default=0.13, gt=0.0, le=2.0)
+    survey_min_radius_m: float = Field(
+        default=0.015,
+        gt=0.0,
+        le=0.5,
+        description="a low plant off the rows the survey measures at least this large is a weed "
+        "(the survey's far views under-measure thin plants; the close-up measures it again)",
+    )
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
     )
@@ -344,6 +351,61 @@ class PlotConfig(Section):
         default=True,
         description="a sighting burn that left no hot spot has the weed's flame estimated again "
         "before its dwell",
+    )
+    aim_max_tip_reach_m: float | None = Field(
+        default=0.05,
+        ge=0.0,
+        le=0.5,
+        description="the plot's mission.max_tip_reach_m (None: the mission's): how far the "
+        "extended flame may reach past the weed's top; shallower keeps the flame from spreading "
+        "over the soil beside the weed (a wall jet), and the dose takes more aim points",
+    )
+    dose_max_dwell_s: float = Field(
+        default=9.0,
+        gt=0.0,
+        le=60.0,
+        description="a weed larger than the flame's footprint is dwelled on longer, up to this "
+        "(and safety.max_burn_s): one burn, no more ignitions",
+    )
+    dose_max_points: int = Field(
+        default=1,
+        ge=1,
+        le=12,
+        description="aim points of one weed's dwell at most (1: one point, as the trial). More "
+        "points re-ignite over ground the last point just heated, which the flame confirmation "
+        "can take for a flame (then flame_lost stops the plot)",
+    )
+    dose_cover_frac: float = Field(
+        default=0.35,
+        gt=0.0,
+        le=1.0,
+        description="the dwell is lengthened (then aim points added) until the predicted lethal "
+        "footprint covers this fraction of the weed's leaves (a pessimistic prediction: on the "
+        "simulator's plots a weed predicted at 0.35 or more after 3 s was killed by them)",
+    )
+    dose_inset_m: float = Field(
+        default=0.008,
+        ge=0.0,
+        le=0.1,
+        description="the predicted heat footprint's edge this far in takes a lethal dose in one "
+        "dwell",
+    )
+    dose_max_spill: float = Field(
+        default=0.1,
+        ge=0.0,
+        le=1.0,
+        description="a further aim point's lethal footprint at most this fraction off the canopy",
+    )
+    dose_min_gain: float = Field(
+        default=0.08,
+        gt=0.0,
+        le=1.0,
+        description="a further aim point must cover at least this fraction of the canopy more",
+    )
+    dwell_unsighted: bool = Field(
+        default=False,
+        description="dwell even where the sighting burn (and the one after the flame's "
+        "re-estimate) left no hot spot on the weed: where that flame lands is unknown",
     )
     rewind_tip_m: float = Field(
         default=0.025,
