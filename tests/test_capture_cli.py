@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flamectl.cli.main import app
-from flamectl.errors import SafetyError
+from flamectl.errors import FormatError, SafetyError
 from flamectl.geometry.transforms import invert
 from flamectl.io.capture import Session
 
@@ -198,3 +198,36 @@ def test_a_torch_capture_is_one_burn_for_flame_fit_fuse(tmp_path: Path) -> None:
     (rec,) = [json.loads(line) for line in fused.read_text().splitlines()]
     assert rec["burn"] == burn and rec["frames"] == [f.id for f in frames]
     assert "error" not in rec and len(rec["center"]) == len(rec["radius"]) > 3
+
+
+def _low_gain_config(tmp_path: Path) -> Path:
+    """configs/default.yaml with both thermal cameras in Lepton low gain (0.1 K per count)."""
+    text = (REPO / "configs" / "default.yaml").read_text()
+    text = text.replace("../calib", str(REPO / "calib"))
+    for mount in ("body", "ee"):
+        text = text.replace(f"    mount: {mount}\n", f"    mount: {mount}\n    low_gain: true\n", 1)
+    cfg = tmp_path / "lowgain.yaml"
+    cfg.write_text(text)
+    return cfg
+
+
+def test_a_low_gain_capture_records_at_0_1_K_and_refuses_to_append_at_another(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "lg"
+    cfg = _low_gain_config(tmp_path)
+    res = runner.invoke(
+        app,
+        ["-q", "capture", "--config", str(cfg), "--torch", "--frames", "3", "--out", str(out)],
+    )
+    assert res.exit_code == 0, res.output
+    s = Session.open(out)
+    assert s.thermal_scale_K == pytest.approx(0.1)
+    assert int(np.sum(s.frame_list()[0].load_image("cam0") > 373.15)) > 50  # the flame, in K
+    before = (out / "session.yaml").read_bytes(), (out / "frames.jsonl").read_bytes()
+    # appending at the high-gain scale would mis-scale one set of images: refused, one line
+    res = runner.invoke(app, ["capture", "--frames", "1", "--out", str(out), "--stay"])
+    assert res.exit_code != 0  # main() prints a FormatError as one line (tests/cli/test_exit_codes)
+    assert isinstance(res.exception, FormatError) and "thermal_scale_K" in str(res.exception)
+    after = (out / "session.yaml").read_bytes(), (out / "frames.jsonl").read_bytes()
+    assert after == before

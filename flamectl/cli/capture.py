@@ -277,7 +277,9 @@ def capture(
         }
         cams = {n: robot.thermal[n].intrinsics for n in ("cam0", "cam1")}
         threshold = cfg.flame_fit.threshold_K or DEFAULT_THRESHOLD_K
-        writer = SessionWriter(session, cams, threshold, extra_meta=meta)
+        writer = SessionWriter(
+            session, cams, threshold, cfg.cameras.recording_scale_K, extra_meta=meta
+        )
         rec = _Recorder(robot, writer, cfg, limit, threshold)
         columns = [
             TextColumn("[bold]capture"),

@@ -34,6 +34,11 @@ class ThermalCameraConfig(Section):
         description="check: refuse a camera whose TLinear scale is not low_gain's; set: write it",
     )
 
+    @property
+    def scale_K(self) -> float:
+        """Kelvin per TLinear count: 0.1 in low gain, else 0.01 (Lepton 3.5 RAD module)."""
+        return 0.1 if self.low_gain else 0.01
+
 
 class RgbdCameraConfig(Section):
     """The RealSense D435 on the end effector; its calibration holds ``T_ee_cam``."""
@@ -50,6 +55,15 @@ class CamerasConfig(Section):
     cam0: ThermalCameraConfig = Field(description="body-mounted thermal camera (side view)")
     cam1: ThermalCameraConfig = Field(description="end-effector thermal camera")
     rgbd: RgbdCameraConfig | None = None
+
+    @property
+    def recording_scale_K(self) -> float:
+        """The one ``thermal_scale_K`` a capture session of both thermal cameras records at.
+
+        A session has a single scale (capture-format.md), so a low-gain camera's flame (up to
+        ~720 K) must not be clipped at the high-gain scale's 655.35 K ceiling: the coarser wins.
+        """
+        return max(self.cam0.scale_K, self.cam1.scale_K)
 
 
 class BaseConfig(Section):

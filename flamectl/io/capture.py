@@ -324,6 +324,18 @@ class SessionWriter:
             atomic_write_text(
                 meta_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None)
             )
+        else:
+            # appending at another scale would silently mis-scale the old or the new images 10x
+            on_disk = read_yaml_mapping(meta_path, FormatError, "not found").get(
+                "thermal_scale_K", DEFAULT_SCALE_K
+            )
+            if on_disk != thermal_scale_K:
+                msg = (
+                    f"{meta_path}: thermal_scale_K: the session records at {short_repr(on_disk)} K"
+                    f" per count, this recording at {thermal_scale_K:g} (a camera's low_gain"
+                    " changed?): record into a new session"
+                )
+                raise FormatError(msg)
         self._lines = JsonlAppender(self.root / "frames.jsonl")
         self.count = len(read_jsonl(self.root / "frames.jsonl"))
 

@@ -94,6 +94,7 @@ class PlotRun:
             self.pd.unit_path(name),
             self.units,
             now=robot.clock.now,
+            thermal_scale_K=self.config.cameras.recording_scale_K,
             meta={"plot": str(self.pd.root), "unit": name, "seed": self.config.sim.seed},
         )
         td.events.emit("trial_start", trial=self.units, unit=name)

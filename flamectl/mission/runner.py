@@ -323,6 +323,7 @@ def _trial_dir(
         i,
         now=lambda ref=clock_ref: ref[0].now() if ref[0] is not None else 0.0,
         config_snapshot=snapshot,
+        thermal_scale_K=config.cameras.recording_scale_K,
         meta={
             "seed": seed,
             "run_seed": config.sim.seed,

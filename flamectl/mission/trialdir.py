@@ -80,7 +80,7 @@ from flamectl.io.atomic import (
 from flamectl.io.calibfile import camera_block
 from flamectl.io.capture import SessionWriter
 from flamectl.io.events import EventLog, read_events
-from flamectl.io.thermal import encode_thermal_png
+from flamectl.io.thermal import DEFAULT_SCALE_K, encode_thermal_png
 from flamectl.io.yamlfile import load_yaml_file
 
 INCOMPLETE = "incomplete: the run ended before this trial finished"
@@ -139,8 +139,10 @@ class TrialDir:
         config_snapshot: dict[str, Any] | None = None,
         meta: dict[str, Any] | None = None,
         now: Any = None,
+        thermal_scale_K: float = DEFAULT_SCALE_K,
     ) -> None:
         self.root = Path(root)
+        self.thermal_scale_K = thermal_scale_K
         if (self.root / "result.json").exists():
             msg = f"{self.root}: a trial folder already exists here (never overwritten)"
             raise FormatError(msg)
@@ -180,7 +182,11 @@ class TrialDir:
         """The capture session of this trial's thermal pairs (created on first use)."""
         if self._session is None:
             self._session = SessionWriter(
-                self.root / "capture", cameras, threshold_K, extra_meta={"trial": self.trial}
+                self.root / "capture",
+                cameras,
+                threshold_K,
+                self.thermal_scale_K,
+                extra_meta={"trial": self.trial},
             )
         return self._session
 
