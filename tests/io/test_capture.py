@@ -214,12 +214,12 @@ def test_a_low_gain_session_keeps_a_720_K_flame_and_refuses_a_second_scale(
     cams = {c: camera_from_hfov(57, 160, 120, name=c) for c in ("cam0", "cam1")}
     hot = np.full((120, 160), 720.0, dtype=np.float32)  # a low-gain Lepton reads up to ~723 K
     with SessionWriter(tmp_path / "lg", cams, 373.15, cfg.recording_scale_K) as w:
-        w.add({c: hot for c in cams}, {c: np.eye(4) for c in cams}, t=0.0)
+        w.add(dict.fromkeys(cams, hot), {c: np.eye(4) for c in cams}, t=0.0)
     assert float(Session.open(tmp_path / "lg").frame_list()[0].load_image("cam0").max()) == (
         pytest.approx(720.0, abs=0.05)
     )
     with SessionWriter(tmp_path / "hg", cams, 373.15) as w:  # 0.01 K per count clips
-        w.add({c: hot for c in cams}, {c: np.eye(4) for c in cams}, t=0.0)
+        w.add(dict.fromkeys(cams, hot), {c: np.eye(4) for c in cams}, t=0.0)
     assert float(Session.open(tmp_path / "hg").frame_list()[0].load_image("cam0").max()) < 655.4
     with pytest.raises(FormatError, match="thermal_scale_K"):
         SessionWriter(tmp_path / "lg", cams, 373.15, 0.01)
