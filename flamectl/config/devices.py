@@ -145,6 +145,14 @@ class ArmConfig(Section):
     position_tolerance_m: float = Field(default=0.005, gt=0, le=0.1)
     rotation_tolerance_rad: float = Field(default=0.02, gt=0, le=0.5)
     home_on_close: bool = Field(default=True, description="backToStart when the arm is closed")
+    max_joint_accel_rad_s2: float = Field(
+        default=4.0, gt=0, le=30.0, description="peak joint acceleration of move_joints' profile"
+    )
+    start_q_rad: tuple[float, float, float, float, float, float] | None = Field(
+        default=None,
+        description="the controller's startFlat joints, where backToStart ends (z1_controller "
+        "config/savedArmStates.csv); default: the shipped row",
+    )
 
 
 class TorchConfig(Section):

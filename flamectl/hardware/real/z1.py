@@ -161,6 +161,14 @@ class Z1Arm:
         self._closed = False
         self.dt_s = float(self._call("_ctrlComp.dt", "dt"))
         self._intersect_controller_limits()
+        outside = np.flatnonzero((self.start_q < self._lower) | (self.start_q > self._upper))
+        if outside.size:
+            j = int(outside[0])
+            msg = (
+                f"arm.start_q_rad: joint {j + 1} at {self.start_q[j]:.3f} rad is outside the Z1's"
+                f" limits [{self._lower[j]:.3f}, {self._upper[j]:.3f}] rad"
+            )
+            raise HardwareError(msg)
 
     def _call(self, what: str, op: str, *args: Any, timeout_s: float | None = None) -> Any:
         t = self.call_timeout_s if timeout_s is None else timeout_s

@@ -385,3 +385,31 @@ def test_the_worker_dies_with_the_mission_process(calls, monkeypatch: pytest.Mon
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_config_schema_carries_the_z1_profile_and_start_pose(calls) -> None:
+    """``arm.max_joint_accel_rad_s2`` / ``arm.start_q_rad`` are read by the backend, so the config
+    (which forbids unknown keys) must accept them, and a start pose outside the limits is refused."""
+    from flamectl.config.devices import ArmConfig
+
+    calib = Path(__file__).resolve().parents[3] / "calib" / "sim" / "arm.yaml"
+    start = (0.0, 0.0, -0.005, -0.05, 0.0, 0.0)
+    section = ArmConfig.model_validate(
+        {
+            "backend": "z1",
+            "calibration": calib,
+            "sdk_lib_dir": FAKE_SDK,
+            "max_joint_accel_rad_s2": 8.0,
+            "start_q_rad": list(start),
+            "connect_timeout_s": 0.5,
+        }
+    )
+    a = z1.open_arm(section, None)
+    try:
+        assert a.max_joint_accel_rad_s2 == 8.0
+        np.testing.assert_array_equal(a.start_q, start)
+    finally:
+        a.close()
+    bad = section.model_copy(update={"start_q_rad": (0.0, 0.0, 0.5, 0.0, 0.0, 0.0)})
+    with pytest.raises(HardwareError, match=r"arm.start_q_rad: joint 3"):
+        z1.open_arm(bad, None)
