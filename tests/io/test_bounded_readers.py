@@ -7,7 +7,6 @@ code fails instead of taking the machine down) that measures its own time and pe
 from __future__ import annotations
 
 import json
-import resource
 import struct
 import subprocess
 import sys
@@ -20,6 +19,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 _CHILD = r"""
 import json, resource, sys, time, tracemalloc
+# capped here, not by a preexec_fn: forking a pytest worker that has loaded grpc (the Spot tests)
+# and running Python before exec aborts in grpc's fork handlers
+resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))
 from pathlib import Path
 from flamectl.errors import FlamectlError
 from flamectl.io.capture import Session
@@ -43,17 +45,12 @@ print(json.dumps({"error": msg, "s": dt, "peak_mb": peak / 2**20, "rss_growth_mb
 """
 
 
-def _limit() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))
-
-
 def _attack(kind: str, path: Path) -> dict:
     r = subprocess.run(
         [sys.executable, "-c", _CHILD, kind, str(path)],
         capture_output=True,
         text=True,
         timeout=60,
-        preexec_fn=_limit,
         cwd=REPO,
     )
     assert r.returncode == 0, r.stderr[-2000:]
