@@ -25,7 +25,6 @@ import yaml
 from report_browser import assert_page_renders
 from report_synth import expected_table_one
 
-
 N_TRIALS = 2
 
 
