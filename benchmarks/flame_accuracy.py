@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.flame import FitParams, Tube, evaluate_3d, fit_views, observe, voxel_iou
-from flamectl.flame.fuse import fit_burn, group_burns
+from flamectl.flame.fuse import fit_burn, fusion_params, group_burns
 from flamectl.flame.temporal import MODES, fit_burn_frames
 from flamectl.geometry.transforms import invert
 from flamectl.io.atomic import read_jsonl
@@ -198,7 +198,7 @@ def burst(
             truth = read_truth(gt_dir, burn_id, meta[burn_id])
             fits = [fit_views(obs[i], params, model) for i in idx]
             # as flame-fit --fuse does: the frames' smoothed temporal fits start the joint search
-            smooth = fit_burn_frames([obs[i] for i in idx], "smooth", params, model)
+            smooth = fit_burn_frames([obs[i] for i in idx], "smooth", fusion_params(params), model)
             starts = [r.model for r in smooth if not isinstance(r, Exception)]
             fused = fit_burn([obs[i] for i in idx], params, model, starts=starts)
             spread.append(fused.tip_std_m)

@@ -232,7 +232,9 @@ def fit_views(
     # starts, scored with a typical constant width
     cands: list[tuple[float, Array]] = []
     xs = [prob.x_from_tip(tip, logw0) for tip in _start_tips(family, vlist, prob.side, params)]
-    xs += [prob.x_from_tip(m.tip, np.log(knot_widths(m, prob.u_knots, params))) for m in starts]
+    xs += [
+        prob.x_from_tip(m.curve_end, np.log(knot_widths(m, prob.u_knots, params))) for m in starts
+    ]
     xs_ok = [x for x in xs if x is not None]
     if xs_ok:
         cands = [(float(fv), x) for fv, x in zip(prob.batch(np.stack(xs_ok)), xs_ok, strict=True)]

@@ -40,6 +40,24 @@ Array = NDArray[np.float64]
 POSE_TOL_M = 1e-3
 POSE_TOL_DEG = 0.1
 
+JOINT_BUDGET = 0.2
+"""The fusion's refinement and polish evaluations (the joint fit's and those of the frames'
+smoothed fits that start it: :func:`fusion_params`) as a fraction of a single frame's
+(``max_evals``, ``polish_evals``). A single frame's fit gains from its full budget (400/100:
+flamectl's simulator, 4 sessions × 16 frames, 3-D IoU 0.509 → 0.546); the fusion does not: on
+the simulator (8 bursts of 8 frames, light and strong wind) the full budget gave 3-D IoU 0.473 and
+tip 3.82 cm against the frames' truth, a fifth of it 0.479 and 3.75 cm, at a fifth of the cost
+(each joint evaluation renders every frame × view). The longer single-frame search converges to
+blunter, shorter tubes, which as starts pull the joint fit the same way."""
+
+
+def fusion_params(params: FitParams) -> FitParams:
+    """``params`` with the fusion's evaluation budget (:data:`JOINT_BUDGET`)."""
+    return params.with_overrides(
+        max_evals=max(round(params.max_evals * JOINT_BUDGET), 1),
+        polish_evals=round(params.polish_evals * JOINT_BUDGET),
+    )
+
 
 def same_pose(
     a: Mapping[str, ArrayLike],
@@ -159,7 +177,7 @@ def fit_burn(
         msg = "no frame of the burn shows the flame in every view"
         raise FitError(msg)
     stacked = _stack([frames[i] for i in used])
-    res = fit_views(stacked, params, model, width_model, starts)
+    res = fit_views(stacked, fusion_params(params), model, width_model, starts)
     score: dict[str, dict[str, float]] = {}
     for key, s in res.score.items():
         cam = key.split("/", 1)[1]
@@ -209,7 +227,7 @@ def refine_from(
         curve_family(model), vlist, make_objective(params.objective, vlist), params
     )
     prob.set_fidelity(params.n_polish_samples, 1)
-    x0 = prob.x_from_tip(prior.tip, np.log(knot_widths(prior, prob.u_knots, params)))
+    x0 = prob.x_from_tip(prior.curve_end, np.log(knot_widths(prior, prob.u_knots, params)))
     if x0 is None:
         msg = "the prior's tip is behind the side camera"
         raise FitError(msg)

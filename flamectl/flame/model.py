@@ -30,6 +30,8 @@ from flamectl.geometry.camera import PinholeCamera
 Array = NDArray[np.float64]
 
 ENVELOPE_SIGMA = 2.0
+TIP_RADIUS_M = 0.002
+"""Radius of the tube's cap ball (:meth:`FlameModel.from_curve`): the flame's tip."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,13 +71,25 @@ class FlameModel:
         model: str = "arc",
         min_radius_m: float = 0.0,
     ) -> FlameModel:
-        """Sample ``curve`` and ``width`` at ``n_samples`` equal arc-length steps."""
-        u = np.linspace(0.0, 1.0, n_samples)
+        """Sample ``curve`` and ``width`` at ``n_samples - 1`` equal arc-length steps and close
+        the tube with a cap point: its last centre point is (within :data:`TIP_RADIUS_M`) where
+        the volume ends, the flame's tip in the spec's sense."""
+        u = np.linspace(0.0, 1.0, max(n_samples - 1, 2))
         center = curve.points(u * curve.length)
         mean = np.maximum(width.mean(u), min_radius_m)
         sd = np.sqrt(width.var(u))
         lo = np.maximum(mean - ENVELOPE_SIGMA * sd, 0.0)
         hi = mean + ENVELOPE_SIGMA * sd
+        # the cap: a ball of the tip's radius inside the last one and tangent to it at the
+        # volume's end, so the volume (and every silhouette) is unchanged but its centre line
+        # now reaches where the flame ends instead of one tip radius short of it
+        end = curve.tangents([curve.length])[0]
+        r_cap = max(min(TIP_RADIUS_M, float(mean[-1])), 1e-6)
+        center = np.vstack([center, center[-1] + (float(mean[-1]) - r_cap) * end])
+        margin = float(hi[-1] - mean[-1])
+        mean = np.append(mean, r_cap)
+        lo = np.append(lo, min(float(lo[-1]), r_cap))
+        hi = np.append(hi, r_cap + margin)
         return cls(Tube(center, mean), model, curve, width, lo, hi, curve.record_params())
 
     # geometry -------------------------------------------------------------------------------
@@ -93,6 +107,14 @@ class FlameModel:
     def tip(self) -> Array:
         """The end of the centre curve (3,) in {H} (where the ground truth's centre line ends)."""
         return np.asarray(self.tube.center[-1].copy(), dtype=np.float64)
+
+    @property
+    def curve_end(self) -> Array:
+        """The end (3,) in {H} of the centre curve the tube was sampled from, before its cap
+        (what a search started from this flame starts at); :attr:`tip` for a record."""
+        if self.curve is None:
+            return self.tip
+        return np.asarray(self.curve.points([self.curve.length])[0], dtype=np.float64)
 
     @property
     def length(self) -> float:

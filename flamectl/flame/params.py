@@ -107,11 +107,11 @@ class FitParams:
     max_radius_m: float = 0.15
     min_length_m: float = 0.03
     max_length_m: float = 1.5
-    max_evals: int = 80
+    max_evals: int = 400
     tol_m: float = 0.002
     n_depth_starts: int = 5
     n_alternations: int = 1
-    polish_evals: int = 20
+    polish_evals: int = 100
     n_polish_samples: int = 14
     objective: str = "iou"
 

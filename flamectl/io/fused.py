@@ -21,7 +21,7 @@ import numpy as np
 from flamectl.errors import ConfigError, FitError, FlamectlError, GeometryError
 from flamectl.flame.curves import model_set
 from flamectl.flame.fit import FitResult
-from flamectl.flame.fuse import fit_burn, group_burns
+from flamectl.flame.fuse import fit_burn, fusion_params, group_burns
 from flamectl.flame.model import FlameModel, model_from_fit_record
 from flamectl.flame.params import FitParams
 from flamectl.flame.silhouette import ViewObservation, observe
@@ -145,7 +145,7 @@ def fuse_session(
                         ):
                             starts.append(model_from_fit_record(r))
                 else:  # the frames' smoothed fits start the joint search (docs/fused-format.md)
-                    smooth = fit_burn_frames(views, "smooth", params, model)
+                    smooth = fit_burn_frames(views, "smooth", fusion_params(params), model)
                     starts = [r.model for r in smooth if isinstance(r, FitResult)]
                 res = fit_burn(views, params, model, starts=starts)
                 rec = res.record(burn, ids)

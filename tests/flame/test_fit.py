@@ -67,3 +67,19 @@ def test_fit_reports_the_tips_spread() -> None:
     assert r.tip_std_m.shape == (3,) and np.all(np.isfinite(r.tip_std_m))
     assert np.all(r.tip_std_m > 0.0) and np.all(r.tip_std_m < 0.05), r.tip_std_m
     assert r.record("x")["tip_std_m"] == [round(float(v), 5) for v in r.tip_std_m]
+
+
+@pytest.mark.parametrize("X_M", [[0.0, 0.03, 0.16], [0.03, -0.02, 0.14]])
+def test_fitted_tip_is_where_the_flame_ends(X_M: list[float]) -> None:
+    """Ground truth: the synthetic flame's volume ends one tip radius past its centre curve's
+    end. The fit's tip (its cap point) lands there; the open end of its centre curve (what the
+    tip was before the cap) is farther from it."""
+    sf = synth_flame(np.array(X_M), WIDTHS, family="arc")
+    r = fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams())
+    c = sf.model.curve
+    assert c is not None
+    flame_end = c.points([c.length])[0] + WIDTHS[-1] * c.tangents([c.length])[0]
+    tip_err = float(np.linalg.norm(r.model.tip - flame_end))
+    open_err = float(np.linalg.norm(r.model.curve_end - flame_end))
+    assert tip_err < 0.008, tip_err
+    assert open_err > tip_err, (open_err, tip_err)

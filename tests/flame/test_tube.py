@@ -154,3 +154,29 @@ def test_batched_runs_match_single_tube() -> None:
         single = np.cumsum(np.bincount(p1, weights=s1, minlength=vs.size + 1))[: vs.size] > 0.5
         assert not np.any(batch[k] & ~single)  # inscribed: never more than the exact hull
         assert np.count_nonzero(batch[k]) >= 0.97 * np.count_nonzero(single)
+
+
+def test_cap_puts_the_tip_where_the_volume_ends() -> None:
+    """The tube's last centre point is the flame's end (within the cap's radius), its volume is
+    the open-ended tube's, and the open end (the centre curve's end, what a tip was before) falls
+    one tip radius short of where the volume ends."""
+    m = _model()
+    curve = m.curve
+    assert curve is not None
+    end = curve.points([curve.length])[0]
+    t_end = curve.tangents([curve.length])[0]
+    open_r = float(m.radius[-2])  # the last sampled radius, before the cap
+    np.testing.assert_allclose(m.center[-2], end, atol=1e-12)
+    np.testing.assert_allclose(m.curve_end, end, atol=1e-12)
+    # the volume ends one tip radius past the curve's end, along its tangent
+    far = end + open_r * t_end
+    assert np.linalg.norm(m.tip - far) <= m.radius[-1] + 1e-9
+    assert np.linalg.norm(end - far) == pytest.approx(open_r)  # the open tip's error
+    assert abs(float(m.sdf([far])[0])) < 1e-9
+    # the cap adds no volume: the same voxels as the open-ended tube
+    open_tube = Tube(m.center[:-1], m.radius[:-1])
+    lo, hi = open_tube.bounds()
+    shape = tuple(int(v) for v in np.ceil((hi - lo) / 0.002) + 1)
+    np.testing.assert_array_equal(
+        m.tube.voxelize(lo, 0.002, shape), open_tube.voxelize(lo, 0.002, shape)
+    )
