@@ -296,7 +296,8 @@ def main() -> int:
     over: dict[str, object] = {"max_evals": args.max_evals, "polish_evals": args.polish_evals}
     for item in args.set:
         name, _, value = item.partition("=")
-        over[name] = type(getattr(FitParams(), name, ""))(value)
+        kind = type(getattr(FitParams(), name, ""))
+        over[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
     params = FitParams().with_overrides(**{k: v for k, v in over.items() if v is not None})
     models = args.models.split(",")
     if not args.no_per_frame:

@@ -65,13 +65,16 @@ class FlameFitConfig(Section):
     max_radius_m: float = Field(default=0.15, gt=0)
     min_length_m: float = Field(default=0.03, gt=0)
     max_length_m: float = Field(default=1.5, gt=0)
-    max_evals: int = Field(default=400, ge=0, description="refinement evaluation cap")
+    max_evals: int = Field(default=80, ge=0, description="refinement evaluation cap")
     tol_m: float = Field(default=0.002, gt=0)
     n_depth_starts: int = Field(default=5, ge=1)
-    polish_evals: int = Field(default=100, ge=0)
+    polish_evals: int = Field(default=20, ge=0)
     n_polish_samples: int = Field(default=14, ge=2)
     n_alternations: int = Field(default=1, ge=0)
     objective: str = "iou"
+    cap_tip: bool = Field(
+        default=False, description="close the fitted tube with a cap point at the flame's end"
+    )
 
     def fit_params(self) -> FitParams:
         """The :class:`flamectl.flame.FitParams` these settings describe (ConfigError if invalid)."""

@@ -329,7 +329,7 @@ def fit_views(
         prob.u_knots, w_fin, params.gp_support, params.gp_signal_std_m, var_source=data_gp
     )
     fm = FlameModel.from_curve(
-        prob.curve(best_x), width, params.n_samples, model, params.min_radius_m
+        prob.curve(best_x), width, params.n_samples, model, params.min_radius_m, params.cap_tip
     )
     score = view_scores(fm, names, vlist)
     lap("score")

@@ -40,22 +40,24 @@ Array = NDArray[np.float64]
 POSE_TOL_M = 1e-3
 POSE_TOL_DEG = 0.1
 
-JOINT_BUDGET = 0.2
-"""The fusion's refinement and polish evaluations (the joint fit's and those of the frames'
-smoothed fits that start it: :func:`fusion_params`) as a fraction of a single frame's
-(``max_evals``, ``polish_evals``). A single frame's fit gains from its full budget (400/100:
-flamectl's simulator, 4 sessions × 16 frames, 3-D IoU 0.509 → 0.546); the fusion does not: on
-the simulator (8 bursts of 8 frames, light and strong wind) the full budget gave 3-D IoU 0.473 and
-tip 3.82 cm against the frames' truth, a fifth of it 0.479 and 3.75 cm, at a fifth of the cost
-(each joint evaluation renders every frame × view). The longer single-frame search converges to
-blunter, shorter tubes, which as starts pull the joint fit the same way."""
+FUSION_MAX_EVALS = 80
+FUSION_POLISH_EVALS = 20
+"""The fusion's refinement and polish evaluations at most (the joint fit's and those of the
+frames' smoothed fits that start it: :func:`fusion_params`), whatever a single frame's budget.
+A single frame's fit gains from a larger budget (400/100 on flamectl's simulator, 4 sessions ×
+16 frames: 3-D IoU 0.509 → 0.546); the fusion does not: on the simulator (8 bursts of 8 frames,
+light and strong wind) 400/100 gave 3-D IoU 0.473 and tip 3.82 cm against the frames' truth,
+80/20 0.479 and 3.75 cm, at a fifth of the cost (each joint evaluation renders every frame ×
+view). The longer single-frame search converges to blunter, shorter tubes, which as starts pull
+the joint fit the same way."""
 
 
 def fusion_params(params: FitParams) -> FitParams:
-    """``params`` with the fusion's evaluation budget (:data:`JOINT_BUDGET`)."""
+    """``params`` with the fusion's evaluation budget (at most :data:`FUSION_MAX_EVALS`,
+    :data:`FUSION_POLISH_EVALS`)."""
     return params.with_overrides(
-        max_evals=max(round(params.max_evals * JOINT_BUDGET), 1),
-        polish_evals=round(params.polish_evals * JOINT_BUDGET),
+        max_evals=min(params.max_evals, FUSION_MAX_EVALS),
+        polish_evals=min(params.polish_evals, FUSION_POLISH_EVALS),
     )
 
 
@@ -248,7 +250,9 @@ def refine_from(
     x = np.concatenate([y[:3], base[3:] + y[3]]) if f > f0 else x0
     w = np.clip(np.exp(x[3:]), params.min_radius_m, params.max_radius_m)
     width = interpolant(prob.u_knots, w, params.gp_support, params.gp_signal_std_m)
-    fm = FlameModel.from_curve(prob.curve(x), width, params.n_samples, model, params.min_radius_m)
+    fm = FlameModel.from_curve(
+        prob.curve(x), width, params.n_samples, model, params.min_radius_m, params.cap_tip
+    )
     score = view_scores(fm, names, vlist) if with_score else {}
     ms = (time.perf_counter() - t0) * 1e3
     return FitResult(fm, score, ms, prob.n_evals, dict(views), max(f, f0))

@@ -70,11 +70,12 @@ class FlameModel:
         n_samples: int = 24,
         model: str = "arc",
         min_radius_m: float = 0.0,
+        cap: bool = False,
     ) -> FlameModel:
-        """Sample ``curve`` and ``width`` at ``n_samples - 1`` equal arc-length steps and close
-        the tube with a cap point: its last centre point is (within :data:`TIP_RADIUS_M`) where
-        the volume ends, the flame's tip in the spec's sense."""
-        u = np.linspace(0.0, 1.0, max(n_samples - 1, 2))
+        """Sample ``curve`` and ``width`` at ``n_samples`` equal arc-length steps; with ``cap``,
+        at ``n_samples - 1`` and close the tube with a cap point: its last centre point is then
+        (within :data:`TIP_RADIUS_M`) where the volume ends, the flame's tip in the spec's sense."""
+        u = np.linspace(0.0, 1.0, max(n_samples - 1, 2) if cap else n_samples)
         center = curve.points(u * curve.length)
         mean = np.maximum(width.mean(u), min_radius_m)
         sd = np.sqrt(width.var(u))
@@ -83,6 +84,8 @@ class FlameModel:
         # the cap: a ball of the tip's radius inside the last one and tangent to it at the
         # volume's end, so the volume (and every silhouette) is unchanged but its centre line
         # now reaches where the flame ends instead of one tip radius short of it
+        if not cap:
+            return cls(Tube(center, mean), model, curve, width, lo, hi, curve.record_params())
         end = curve.tangents([curve.length])[0]
         r_cap = max(min(TIP_RADIUS_M, float(mean[-1])), 1e-6)
         center = np.vstack([center, center[-1] + (float(mean[-1]) - r_cap) * end])

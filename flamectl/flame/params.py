@@ -84,6 +84,12 @@ class FitParams:
         profile) between the coarse search and the joint refinement.
     objective : str
         Name of the refinement objective (see :data:`flamectl.flame.objective.OBJECTIVES`).
+    cap_tip : bool
+        Close the fitted tube with a cap point (:meth:`flamectl.flame.FlameModel.from_curve`):
+        its last centre point is where its volume ends (the flame's tip) instead of one tip
+        radius short of it. Off by default: it moves the tip the mission aims with, and the
+        Quick-start trials with it (and ``max_evals=400``, ``polish_evals=100``) were not shown
+        to be as good (93.6 % / 1.54 cm vs 96.8 % / 1.72 cm on the default seeds, one run).
     """
 
     d_m: float = 0.01
@@ -107,13 +113,14 @@ class FitParams:
     max_radius_m: float = 0.15
     min_length_m: float = 0.03
     max_length_m: float = 1.5
-    max_evals: int = 400
+    max_evals: int = 80
     tol_m: float = 0.002
     n_depth_starts: int = 5
     n_alternations: int = 1
-    polish_evals: int = 100
+    polish_evals: int = 20
     n_polish_samples: int = 14
     objective: str = "iou"
+    cap_tip: bool = False
 
     def __post_init__(self) -> None:
         positive = ("d_m", "burner_radius_m", "gp_signal_std_m", "gp_noise_std_m", "tol_m")

@@ -69,13 +69,17 @@ def test_fit_reports_the_tips_spread() -> None:
     assert r.record("x")["tip_std_m"] == [round(float(v), 5) for v in r.tip_std_m]
 
 
+# the cap with the search budget it needs (a short search stops before the blunt-ended optimum)
+CAPPED = FitParams(cap_tip=True, max_evals=400, polish_evals=100)
+
+
 @pytest.mark.parametrize("X_M", [[0.0, 0.03, 0.16], [0.03, -0.02, 0.14]])
 def test_fitted_tip_is_where_the_flame_ends(X_M: list[float]) -> None:
     """Ground truth: the synthetic flame's volume ends one tip radius past its centre curve's
     end. The fit's tip (its cap point) lands there; the open end of its centre curve (what the
     tip was before the cap) is farther from it."""
     sf = synth_flame(np.array(X_M), WIDTHS, family="arc")
-    r = fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams())
+    r = fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, CAPPED)
     c = sf.model.curve
     assert c is not None
     flame_end = c.points([c.length])[0] + WIDTHS[-1] * c.tangents([c.length])[0]

@@ -160,7 +160,9 @@ def test_cap_puts_the_tip_where_the_volume_ends() -> None:
     """The tube's last centre point is the flame's end (within the cap's radius), its volume is
     the open-ended tube's, and the open end (the centre curve's end, what a tip was before) falls
     one tip radius short of where the volume ends."""
-    m = _model()
+    curve0 = ArcFamily().from_params([0.04, 0.01, 0.15])
+    width = interpolant(np.linspace(0, 1, 4), [0.008, 0.015, 0.02, 0.012], 1.25, 0.015)
+    m = FlameModel.from_curve(curve0, width, 16, "arc", cap=True)
     curve = m.curve
     assert curve is not None
     end = curve.points([curve.length])[0]
