@@ -87,9 +87,12 @@ class FitParams:
     cap_tip : bool
         Close the fitted tube with a cap point (:meth:`flamectl.flame.FlameModel.from_curve`):
         its last centre point is where its volume ends (the flame's tip) instead of one tip
-        radius short of it. Off by default: it moves the tip the mission aims with, and the
-        Quick-start trials with it (and ``max_evals=400``, ``polish_evals=100``) were not shown
-        to be as good (93.6 % / 1.54 cm vs 96.8 % / 1.72 cm on the default seeds, one run).
+        radius short of it; it needs a converged search (``max_evals=400``,
+        ``polish_evals=100``: flamectl's simulator, 4 sessions × 16 frames, 3-D IoU 0.509 →
+        0.546, tip 3.5 → 3.2 cm). Off by default, with the default budget: the Quick-start trials
+        (``run-trial --trials 5``) with both gave mean precision 93.6 % / offset 1.54 cm against
+        96.8 % / 1.72 cm (lower precision), with the budget alone 88.3 % / 2.69 cm and one aim
+        abort.
     """
 
     d_m: float = 0.01
