@@ -92,7 +92,7 @@ class FitParams:
         0.546, tip 3.5 → 3.2 cm). Off by default, with the default budget: the Quick-start trials
         (``run-trial --trials 5``) with both gave mean precision 93.6 % / offset 1.54 cm against
         96.8 % / 1.72 cm (lower precision), with the budget alone 88.3 % / 2.69 cm and one aim
-        abort.
+        abort, with the cap alone 98.8 % / 1.89 cm (larger offset).
     """
 
     d_m: float = 0.01
