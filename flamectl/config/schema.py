@@ -72,6 +72,9 @@ class FlameFitConfig(Section):
     n_polish_samples: int = Field(default=14, ge=2)
     n_alternations: int = Field(default=1, ge=0)
     objective: str = "iou"
+    cap_tip: bool = Field(
+        default=False, description="close the fitted tube with a cap point at the flame's end"
+    )
 
     def fit_params(self) -> FitParams:
         """The :class:`flamectl.flame.FitParams` these settings describe (ConfigError if invalid)."""

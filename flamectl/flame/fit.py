@@ -232,7 +232,9 @@ def fit_views(
     # starts, scored with a typical constant width
     cands: list[tuple[float, Array]] = []
     xs = [prob.x_from_tip(tip, logw0) for tip in _start_tips(family, vlist, prob.side, params)]
-    xs += [prob.x_from_tip(m.tip, np.log(knot_widths(m, prob.u_knots, params))) for m in starts]
+    xs += [
+        prob.x_from_tip(m.curve_end, np.log(knot_widths(m, prob.u_knots, params))) for m in starts
+    ]
     xs_ok = [x for x in xs if x is not None]
     if xs_ok:
         cands = [(float(fv), x) for fv, x in zip(prob.batch(np.stack(xs_ok)), xs_ok, strict=True)]
@@ -327,7 +329,7 @@ def fit_views(
         prob.u_knots, w_fin, params.gp_support, params.gp_signal_std_m, var_source=data_gp
     )
     fm = FlameModel.from_curve(
-        prob.curve(best_x), width, params.n_samples, model, params.min_radius_m
+        prob.curve(best_x), width, params.n_samples, model, params.min_radius_m, params.cap_tip
     )
     score = view_scores(fm, names, vlist)
     lap("score")

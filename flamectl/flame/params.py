@@ -84,6 +84,15 @@ class FitParams:
         profile) between the coarse search and the joint refinement.
     objective : str
         Name of the refinement objective (see :data:`flamectl.flame.objective.OBJECTIVES`).
+    cap_tip : bool
+        Close the fitted tube with a cap point (:meth:`flamectl.flame.FlameModel.from_curve`):
+        its last centre point is where its volume ends (the flame's tip) instead of one tip
+        radius short of it; it needs a converged search (``max_evals=400``,
+        ``polish_evals=100``: flamectl's simulator, 4 sessions × 16 frames, 3-D IoU 0.509 →
+        0.546, tip 3.5 → 3.2 cm). Off by default, with the default budget: the Quick-start trials
+        (``run-trial --trials 5``) with both gave mean precision 93.6 % / offset 1.54 cm against
+        96.8 % / 1.72 cm (lower precision), with the budget alone 88.3 % / 2.69 cm and one aim
+        abort, with the cap alone 98.8 % / 1.89 cm (larger offset).
     """
 
     d_m: float = 0.01
@@ -114,6 +123,7 @@ class FitParams:
     polish_evals: int = 20
     n_polish_samples: int = 14
     objective: str = "iou"
+    cap_tip: bool = False
 
     def __post_init__(self) -> None:
         positive = ("d_m", "burner_radius_m", "gp_signal_std_m", "gp_noise_std_m", "tol_m")
