@@ -156,7 +156,9 @@ def test_approach_walks_again_until_the_nozzle_target_is_at_the_sweet_spot(
         approach, "nozzle_target", lambda ctx, fl, p, gz: (p.center_odom[:2].copy(), 0.3)
     )
     monkeypatch.setattr(approach, "nozzle_reach", lambda ctx, gz, h: (reach_m, 0.3))
-    monkeypatch.setattr(approach, "plan_and_walk", lambda ctx, xy, plants, gz, h: walks.append(xy))
+    monkeypatch.setattr(
+        approach, "plan_and_walk", lambda ctx, xy, plants, gz, h, unstowed=False: walks.append(xy)
+    )
     first = plant(1.05, 0.0)
     target = Target(first, SceneLocation([first], 0.0, np.eye(4)), 0.0, object())  # type: ignore[arg-type]
     cu = approach.approach(ctx, target, flame())
