@@ -1,10 +1,11 @@
 """A large weed gets the lethal dose on enough of its canopy (issue 14): from a nozzle high above
 the weed (the flame's tip reaching 4 cm past its top) one aim point's dwell heats a 20–40 cm²
-footprint, and a grass of 9 cm radius standing alone in the corridor was not killed by it
-(lethal coverage 0.27 after 3 s); the dwell sized to the weed (:mod:`flamectl.mission.plot_dose`:
-its time from the leaves the predicted lethal footprint covers) kills it in truth (0.65 after
-9 s), its aim cleared by the crop keep-out before the gas opened, no crop heated, and the heat
-still on the weed (precision ≥ 0.95)."""
+footprint, and a grass of 11 cm radius standing alone in the corridor is not killed by it; the
+dwell sized to the weed (:mod:`flamectl.mission.plot_dose`: its time from the leaves the predicted
+lethal footprint covers) kills it in truth, its aim cleared by the crop keep-out before the gas
+opened, no crop heated, and the heat still on the weed (precision ≥ 0.95). (At 9 cm the branch
+measured lethal coverage 0.27 after 3 s; after the merge with the nearer sighting views a 3 s
+dwell reached 0.60 there, so the scene's weed is larger.)"""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from flamectl.mission.plot_truth import KILL_FRACTION
 pytestmark = pytest.mark.slow
 
 SEED = 7
-R_WEED_M = 0.09
+R_WEED_M = 0.11
 
 
 def _plot() -> PlotConfig:

@@ -47,8 +47,13 @@ def plot2(tmp_path_factory: pytest.TempPathFactory) -> Path:
         update={"sim_weed_xyr": ((1.0, -0.35, 0.045), (1.8, 0.3, 0.04))}
     )
     config = load_config(None)
+    # the person check off (acknowledged): this test is about arm moves, and the interlock's
+    # false stops on self-heated ground at the image border are left open (issue 14)
+    safety = config.safety.model_copy(
+        update={"person_check": False, "unsafe_ok": ("person_check",)}
+    )
     config = config.model_copy(
-        update={"sim": config.sim.model_copy(update={"seed": SEED}), "plot": pc}
+        update={"sim": config.sim.model_copy(update={"seed": SEED}), "plot": pc, "safety": safety}
     )
     return Path(run_plot(config, plot=pc, out=tmp_path_factory.mktemp("plot2")).root)
 
