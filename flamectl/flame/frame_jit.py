@@ -9,69 +9,17 @@ missing or ``FLAMECTL_NO_JIT=1``, :func:`available` is False and the callers kee
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame.jit import JitModule
+
 Array = NDArray[np.float64]
 F = TypeVar("F", bound=Callable[..., Any])
-
-# the same switch as tube_jit's (numba installed, FLAMECTL_NO_JIT unset or 0)
-_ENABLED = importlib.util.find_spec("numba") is not None and os.environ.get(
-    "FLAMECTL_NO_JIT", ""
-) in ("", "0")
-
-
-class JitModule:
-    """A module's kernels, compiled together on first use (numba imported then, ~0.5 s) and
-    swapped into the module's globals, where kernels calling kernels find them (as tube_jit)."""
-
-    def __init__(self, module_globals: dict[str, Any]) -> None:
-        self._globals = module_globals
-        self._kernels: dict[str, Callable[..., Any]] = {}
-        self._compiled = False
-        self._failed = False
-
-    def jit(self, fn: F) -> F:
-        """Register ``fn`` as a kernel of the module."""
-        self._kernels[fn.__name__] = fn
-        return fn
-
-    def available(self) -> bool:
-        """Whether the module's kernels are compiled (numba importable, as for tube_jit)."""
-        if self._compiled:
-            return True
-        if self._failed or not _ENABLED:
-            return False
-        try:
-            import numba
-
-            jitted = {}
-            for cache in (True, False):  # no writable cache folder: compile in memory
-                try:
-                    jitted = {
-                        name: numba.njit(cache=cache, nogil=True, error_model="numpy")(fn)
-                        for name, fn in self._kernels.items()
-                    }
-                    break
-                except RuntimeError:
-                    if not cache:
-                        raise
-        except Exception as err:  # a broken numba install must not stop flame fitting
-            import warnings
-
-            warnings.warn(f"flamectl: numba unusable ({err}); numpy path used", stacklevel=2)
-            self._failed = True
-            return False
-        self._globals.update(jitted)
-        self._compiled = True
-        return True
-
 
 _J = JitModule(globals())
 _jit = _J.jit

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame.frame_jit import JitModule
+from flamectl.flame.jit import JitModule
 
 Array = NDArray[np.float64]
 

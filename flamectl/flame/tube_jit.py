@@ -16,64 +16,21 @@ numpy path in :mod:`.tube`.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame.jit import JitModule
+
 Array = NDArray[np.float64]
 F = TypeVar("F", bound=Callable[..., Any])
 
-_KERNELS: dict[str, Callable[..., Any]] = {}  # name → Python function, compiled by _compile()
-_COMPILED = False
-_HAVE_NUMBA = importlib.util.find_spec("numba") is not None and os.environ.get(
-    "FLAMECTL_NO_JIT", ""
-) in ("", "0")
-
-
-def _jit(fn: F) -> F:
-    """Register ``fn`` as a kernel. numba is imported (~0.5 s) and the kernels compiled only on
-    first use (:func:`_compile`), so importing flamectl stays fast for commands that never fit."""
-    _KERNELS[fn.__name__] = fn
-    return fn
-
-
-def _compile() -> bool:
-    """Replace the module's kernels by numba dispatchers (kernels calling kernels find the
-    dispatchers through the module globals when they are compiled); False, and the numpy path
-    from then on, if numba cannot be imported or set up (a warning says why)."""
-    global _COMPILED, _HAVE_NUMBA
-    if _COMPILED or not _HAVE_NUMBA:
-        return _COMPILED
-    try:
-        import numba
-
-        jitted = {}
-        for cache in (True, False):  # no writable cache folder: compile in memory
-            try:
-                jitted = {
-                    name: numba.njit(cache=cache, nogil=True, error_model="numpy")(fn)
-                    for name, fn in _KERNELS.items()
-                }
-                break
-            except RuntimeError:
-                if not cache:
-                    raise
-    except Exception as err:  # a broken numba install must not stop flame fitting
-        import warnings
-
-        warnings.warn(
-            f"flamectl: numba unusable ({err}); the flame fit uses its numpy path", stacklevel=2
-        )
-        _HAVE_NUMBA = False
-        return False
-    globals().update(jitted)
-    _COMPILED = True
-    return True
+_J = JitModule(globals())
+_jit = _J.jit
+_KERNELS = _J.kernels  # name → Python function, compiled on first use
 
 
 # the constants of .tube (duplicated as literals: compiled code reads globals at compile time)
@@ -89,7 +46,7 @@ _SIN = np.sin(_PHI)
 
 def available() -> bool:
     """Whether the compiled scorer is in use (the first call imports numba and sets it up)."""
-    return _HAVE_NUMBA and _compile()
+    return _J.available()
 
 
 def warm_up() -> float:
@@ -933,7 +890,7 @@ def raster(center: Array, radius: Array, views: Any) -> NDArray[np.bool_]:
 def _call(
     centers: Array, radii: Array, views: Any, tables: Array, fill: NDArray[np.uint8]
 ) -> Array:
-    if not _compile():
+    if not _J.available():
         msg = "tube_jit: numba is not available (check tube_jit.available() first)"
         raise RuntimeError(msg)
     c = np.ascontiguousarray(centers, dtype=np.float64)
