@@ -133,9 +133,13 @@ class ControllerChecks:
             return trip
         try:
             T_meas = self.robot.arm.forward_kinematics()
+        except HardwareError as err:
+            return Trip("arm_pose", f"cannot read the arm pose: {err}")
+        try:
             T_odom_body = self.robot.base.T_odom_body()
         except HardwareError as err:
-            return Trip("arm_pose", f"cannot read the arm/base pose: {err}")
+            # the base's own read failing is the base unreachable, whichever call noticed first
+            return Trip("base_unreachable", str(err))
         trip = self._check_pose_interlocks(T_meas, T_odom_body) or self._check_arm_motion(T_meas)
         if trip:
             return trip
