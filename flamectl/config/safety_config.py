@@ -94,6 +94,35 @@ class SafetyConfig(Section):
     nozzle_head_length_m: float = Field(default=0.17, ge=0, le=1.0, description="head + neck")
     nozzle_head_margin_px: int = Field(default=6, ge=0, le=20)
     flame_min_hot_px: int = Field(default=5, ge=1)
+    flame_min_rise_K: float = Field(
+        default=50.0,
+        ge=0,
+        le=500,
+        description="a probe pixel is flame only this much hotter than just before the gas opened "
+        "(ground heated by earlier burns is not a flame)",
+    )
+    flame_backed_threshold_K: float = Field(
+        default=523.15,
+        gt=273.15,
+        lt=2000,
+        description="a probe pixel whose line of sight ends on ground the torch heats or heated "
+        "is flame only above this: flamed soil and living plants stay near 100 C while their water "
+        "boils off, a propane flame reads far hotter (in low gain; high gain saturates below it)",
+    )
+    flame_heat_radius_m: float = Field(
+        default=0.15,
+        ge=0,
+        le=1.0,
+        description="ground within this of the nozzle axis's ground point, or of ground burnt in "
+        "the last 2 min, counts as torch-heated (flame footprint + wind bend + heated canopy)",
+    )
+    flame_heat_height_m: float = Field(
+        default=0.15,
+        ge=0,
+        le=1.0,
+        description="heated canopy up to this height above the ground (flame weeding treats weeds "
+        "up to ~15 cm; raise it for taller plants)",
+    )
     flame_views: Literal["any", "all"] = Field(
         default="any",
         description="views (with the probe in the image) that must see the flame; 'all' is stricter "
@@ -151,6 +180,9 @@ class SafetyConfig(Section):
     def _consistent(self) -> SafetyConfig:
         if self.frame_loss_timeout_s > self.flame_loss_timeout_s:
             msg = "frame_loss_timeout_s must not exceed flame_loss_timeout_s"
+            raise ValueError(msg)
+        if self.flame_backed_threshold_K < self.flame_threshold_K:
+            msg = "flame_backed_threshold_K must not be below flame_threshold_K"
             raise ValueError(msg)
         if self.flame_probe_end_m <= self.flame_probe_start_m:
             msg = "flame_probe_end_m must be greater than flame_probe_start_m"

@@ -59,6 +59,21 @@ WEAKENING: tuple[Weakening, ...] = (
     Weakening(
         "keep_out_reach_m", lambda v: v < 0.5, "the keep-out check ends before the flame does"
     ),
+    Weakening(
+        "flame_backed_threshold_K",
+        lambda v: v < 473.15,
+        "ground the torch heated (up to ~100 C wet, more dry) may pass for a flame",
+    ),
+    Weakening(
+        "flame_heat_radius_m",
+        lambda v: v < 0.05,
+        "ground heated beside the flame is not treated as torch-heated",
+    ),
+    Weakening(
+        "flame_min_rise_K",
+        lambda v: v < 20.0,
+        "a probe pixel already hot before the gas opened may pass for a flame",
+    ),
     Weakening("camera_keep_out_radius_m", lambda v: v == 0, "no keep-out around the cameras"),
     Weakening("arm_base_keep_out_radius_m", lambda v: v == 0, "no keep-out around the arm base"),
     Weakening(

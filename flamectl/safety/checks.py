@@ -57,6 +57,7 @@ class ControllerChecks:
     _lock: threading.RLock
     _commanded: Array | None
     _heads: dict[str, NDArray[np.bool_]]
+    _pre_frames: dict[str, ThermalFrame]
     _person: il.PersonInterlock
     _last_seq: dict[str, int]
     _prev_pose: tuple[float, Array] | None
@@ -164,6 +165,7 @@ class ControllerChecks:
     def _precheck(self) -> Trip | None:
         """Every interlock on fresh frames from every camera (before arming / igniting)."""
         frames = self._read_frames(supervised=False)
+        self._pre_frames = frames  # the views with the gas closed: flame_min_rise_K's reference
         missing = [n for n in self.cameras if n not in frames]
         if missing:
             return Trip("thermal_frames_lost", f"no new frame from {', '.join(missing)}")

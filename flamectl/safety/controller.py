@@ -81,7 +81,13 @@ from flamectl.errors import HardwareError, LockoutError, SafetyError
 from flamectl.hardware.interfaces import Robot, ThermalFrame
 from flamectl.io.events import EventLog
 from flamectl.safety.checks import ControllerChecks, TripSignal
-from flamectl.safety.interlocks import PersonInterlock, RobotModel, Trip
+from flamectl.safety.interlocks import (
+    CAMERA_HEIGHT_RANGE_M,
+    PersonInterlock,
+    RobotModel,
+    Trip,
+    burnt_ground_of,
+)
 from flamectl.safety.liveness import (
     NO_WATCHDOG_WARNING,
     SIM_WATCHDOG_TIMEOUT_S,
@@ -98,7 +104,13 @@ from flamectl.safety.states import (
     TorchState,
     next_state,
 )
-from flamectl.safety.supervision import Evidence, Supervisor, head_mask, probe_mask
+from flamectl.safety.supervision import (
+    Evidence,
+    Supervisor,
+    backed_mask,
+    head_mask,
+    probe_mask,
+)
 
 log = logging.getLogger(__name__)
 
@@ -161,6 +173,8 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._commanded: Array | None = None
         self._masks: dict[str, NDArray[np.bool_] | None] = {}
         self._heads: dict[str, NDArray[np.bool_]] = {}
+        self._backed: dict[str, NDArray[np.bool_]] = {}
+        self._pre_frames: Frames = {}
         self._trial_start_t = 0.0
         self._burn_start_t: float | None = None
         self._last_failure_t: float | None = None
@@ -414,6 +428,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
             cam, T_cn = self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T)
             self._masks[n] = probe_mask(cam, T_cn, self.safety)
             self._heads[n] = head_mask(cam, T_cn, self.safety)
+        self._backed = self._backed_masks(T)
         try:
             self._handle_ffc()
             trip = self._precheck()
@@ -431,6 +446,30 @@ class TorchController(ControllerChecks, ControllerLiveness):
             msg = f"torch not armed: {trip}"
             raise SafetyError(msg)
         self._fire(In.ARM_OK, "interlocks satisfied")
+
+    def _backed_masks(self, T_arm_ee: Array) -> dict[str, NDArray[np.bool_]]:
+        """Each view's probe pixels in front of ground this torch heats (the nozzle axis's ground
+        point) or the robot burnt lately; all of them where the ground is not known."""
+        masks = {n: m for n, m in self._masks.items() if m is not None}
+        try:
+            T_odom_body = self.robot.base.T_odom_body()
+        except HardwareError:
+            return {n: m.copy() for n, m in masks.items()}  # the precheck trips on it anyway
+        heat = burnt_ground_of(self.robot).points(self.clock.now())
+        g = self._person.nozzle_ground_point(T_odom_body, T_arm_ee)
+        if g is not None:
+            heat = np.vstack([heat, g[None, :]])
+        T_ground_nozzle = np.asarray(T_odom_body) @ self.model.T_body_nozzle(T_arm_ee)
+        out: dict[str, NDArray[np.bool_]] = {}
+        for n, m in masks.items():
+            T_gc = self._person.T_ground_cam(n, T_odom_body, T_arm_ee)
+            lo, hi = CAMERA_HEIGHT_RANGE_M  # as the person interlock: else odom z = 0 is no ground
+            if not lo <= float(T_gc[2, 3]) <= hi:
+                out[n] = m.copy()
+                continue
+            cam = self.robot.thermal[n].intrinsics
+            out[n] = backed_mask(cam, T_gc, T_ground_nozzle, m, heat, self.safety)
+        return out
 
     def disarm(self, reason: str = "disarm") -> None:
         if self._state == S.ARMED:
@@ -467,7 +506,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         if trip is not None:
             raise self._trip(trip)
         now = self.clock.now()
-        self.supervisor.start(now)
+        self.supervisor.start(now, self._pre_frames)
         self._trial_start_t = now
         self._last_ok_t = now
         self._prev_tick_t = None
@@ -521,7 +560,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
                 sensor = self.torch.flame_sensor()
             except HardwareError as err:
                 raise TripSignal(Trip("torch_unreachable", str(err))) from err
-            ev = self.supervisor.evidence(frames, self._masks, sensor)
+            ev = self.supervisor.evidence(frames, self._masks, sensor, self._backed)
             if ev.trip:
                 raise TripSignal(ev.trip)
             if self._state != S.IGNITION_TRIAL and self._state != S.BURNING:

@@ -9,12 +9,29 @@ Flame evidence, per tick (one frame per thermal camera):
   ``flame_probe_cone_deg``, so a wind-bent root still counts) is projected into each view (forward
   kinematics + calibration), minus the silhouette of the burner head (``nozzle_head_radius_m`` ×
   ``nozzle_head_length_m`` behind the tip, grown by ``nozzle_head_margin_px``); a view *sees the
-  flame* when at least ``flame_min_hot_px`` of those pixels exceed ``flame_threshold_K``.
+  flame* when at least ``flame_min_hot_px`` of those pixels are flame-hot (below).
   ``flame_views`` says whether ``any`` (default) or ``all`` of the views with the probe in their
   image must see it. ``any`` because a crosswind blows the flame out of the end-effector camera's
   view for seconds while the side view (cam0) keeps it; what makes ``any`` safe is that hot metal
   cannot pass for a flame: the head is masked with a margin and the probe starts 4 cm ahead of the
   tip (tested: flame-out detected with the head 300 K above ambient, which a 1-px margin misses).
+
+Heated ground cannot pass for a flame either. A probe pixel sees the flame root *in front of*
+whatever its line of sight ends on, and the torch heats the ground it points at (the simulator caps
+flamed soil and plants ~95 K above the soil: water boiling off; dry litter gets hotter). So:
+
+- a probe pixel is *backed* when its line of sight, past the probe, passes within
+  ``flame_heat_radius_m`` of torch-heated ground (the nozzle axis's ground point, and every point
+  the robot burnt in the last 2 minutes, :func:`~flamectl.safety.interlocks.burnt_ground_of`) below
+  ``flame_heat_height_m`` (the canopy) — :func:`backed_mask`, computed at arming;
+- a backed pixel is flame-hot above ``flame_backed_threshold_K`` (far above flamed ground, well
+  below a low-gain Lepton's reading of the flame gas), any other above ``flame_threshold_K``;
+- and every probe pixel must be ``flame_min_rise_K`` hotter than in the last frame before the gas
+  opened (:meth:`Supervisor.start`), so heat nobody remembered (an earlier session's burn) does
+  not confirm an ignition either.
+
+Without these, an 8 s dwell that was blown out kept its gas open to the end of the dwell: the weed
+below stayed at ~380 K in the end-effector view (tests/safety/test_flame_over_hot_ground.py).
 
 Supervision is lost (a :class:`Trip`) when a camera's last valid frame is older than
 ``frame_loss_timeout_s`` (``thermal_frames_lost``), when a camera reports a flat-field correction in
@@ -91,13 +108,86 @@ def probe_mask(
     return mask if mask.any() else None
 
 
-def hot_pixels(temp_K: NDArray[np.floating], mask: NDArray[np.bool_], safety: SafetyConfig) -> int:
-    """Pixels in ``mask`` hotter than ``flame_threshold_K``."""
+def backed_mask(
+    camera: PinholeCamera,
+    T_ground_cam: Array,
+    T_ground_nozzle: Array,
+    mask: NDArray[np.bool_],
+    heat_xy: Array,
+    safety: SafetyConfig,
+) -> NDArray[np.bool_]:
+    """The pixels of ``mask`` whose line of sight, past the probe, passes within
+    ``flame_heat_radius_m`` (horizontally) of a point of ``heat_xy`` (shape (K, 2), metres, the
+    ground frame: z = 0 the ground) at a height of 0..``flame_heat_height_m``.
+
+    "Past the probe" starts where the pixel's ray comes closest to the probe's stretch of the nozzle
+    axis (+Z of the nozzle frame, ``flame_probe_start_m``..``flame_probe_end_m`` ahead of the tip):
+    heat in front of the flame root would hide it, not mimic it."""
+    out = np.zeros(mask.shape, dtype=bool)
+    heat = np.asarray(heat_xy, dtype=np.float64).reshape(-1, 2)
+    if not mask.any() or len(heat) == 0:
+        return out
+    v, u = np.nonzero(mask)
+    T_cam_ground = np.linalg.inv(np.asarray(T_ground_cam, dtype=np.float64))
+    o, d = camera.rays_in(T_cam_ground, np.column_stack([u, v]).astype(np.float64))
+    T_gn = np.asarray(T_ground_nozzle, dtype=np.float64)
+    p, a = T_gn[:3, 3], T_gn[:3, 2] / np.linalg.norm(T_gn[:3, 2])
+    # closest approach of each ray o + s d to the axis p + t a, t clamped to the probe
+    w0 = o - p
+    b, dw, aw = d @ a, d @ w0, float(a @ w0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(
+            np.abs(1 - b * b) > 1e-9, (aw - b * dw) / (1 - b * b), safety.flame_probe_start_m
+        )
+    t = np.clip(t, safety.flame_probe_start_m, safety.flame_probe_end_m)
+    s0 = np.maximum(np.einsum("ij,ij->i", (p + t[:, None] * a) - o, d), 0.0)
+    # the stretch of the ray past s0 at canopy height (0 <= z <= h), within 3 m
+    h = safety.flame_heat_height_m
+    dz = d[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_a = np.where(np.abs(dz) > 1e-12, (0.0 - o[2]) / dz, -np.inf)
+        s_b = np.where(np.abs(dz) > 1e-12, (h - o[2]) / dz, np.inf)
+    level = np.abs(dz) <= 1e-12
+    lo = np.where(level, np.where((o[2] >= 0) & (o[2] <= h), -np.inf, np.inf), np.minimum(s_a, s_b))
+    hi = np.where(level, np.where((o[2] >= 0) & (o[2] <= h), np.inf, -np.inf), np.maximum(s_a, s_b))
+    lo, hi = np.maximum(lo, s0), np.minimum(hi, s0 + 3.0)
+    seg = lo <= hi
+    A = o[:2] + lo[:, None] * d[:, :2]
+    B = o[:2] + hi[:, None] * d[:, :2]
+    AB = B - A
+    L2 = np.einsum("ij,ij->i", AB, AB)
+    near = np.zeros(len(u), dtype=bool)
+    for q in heat:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(L2 > 1e-18, np.einsum("ij,ij->i", q - A, AB) / L2, 0.0)
+        f = np.clip(np.nan_to_num(f), 0.0, 1.0)
+        dist = np.linalg.norm(A + f[:, None] * AB - q, axis=1)
+        near |= seg & (dist < safety.flame_heat_radius_m)
+    out[v[near], u[near]] = True
+    return out
+
+
+def hot_pixels(
+    temp_K: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    safety: SafetyConfig,
+    backed: NDArray[np.bool_] | None = None,
+    before_K: NDArray[np.floating] | None = None,
+) -> int:
+    """Flame-hot pixels of ``mask``: above ``flame_backed_threshold_K`` where ``backed``, else above
+    ``flame_threshold_K``; and, given the frame from before the gas opened (``before_K``), at least
+    ``flame_min_rise_K`` hotter than in it."""
     img = np.asarray(temp_K)
     if img.shape != mask.shape:
         return 0
+    thr: float | NDArray[np.float64] = safety.flame_threshold_K
+    if backed is not None and backed.shape == img.shape:
+        thr = np.where(backed, safety.flame_backed_threshold_K, safety.flame_threshold_K)
     with np.errstate(invalid="ignore"):
-        return int(np.count_nonzero((img > safety.flame_threshold_K) & mask))
+        hot = (img > thr) & mask
+        if before_K is not None and np.shape(before_K) == img.shape and safety.flame_min_rise_K > 0:
+            hot &= (img - np.asarray(before_K)) >= safety.flame_min_rise_K
+        return int(np.count_nonzero(hot))
 
 
 @dataclass(frozen=True)
@@ -119,12 +209,15 @@ class Supervisor:
         self.last_valid: dict[str, float] = {}
         self.last_flame_t: float | None = None
         self.flameless = 0
+        self.before_K: dict[str, NDArray[np.floating]] = {}
 
-    def start(self, now: float) -> None:
-        """Begin supervising (gas about to open): frames count as fresh from now."""
+    def start(self, now: float, before: dict[str, ThermalFrame] | None = None) -> None:
+        """Begin supervising (gas about to open): frames count as fresh from now; ``before`` are
+        the views' last frames with the gas closed (the reference of ``flame_min_rise_K``)."""
         self.last_valid = dict.fromkeys(self.cameras, now)
         self.last_flame_t = None
         self.flameless = 0
+        self.before_K = {n: np.asarray(f.temp_K) for n, f in (before or {}).items()}
 
     def frame_deadline(self, cam: str) -> float:
         """Robot-clock time by which ``cam`` must deliver a valid frame."""
@@ -153,8 +246,10 @@ class Supervisor:
         frames: dict[str, ThermalFrame | None],
         masks: dict[str, NDArray[np.bool_] | None],
         sensor: bool | None,
+        backed: dict[str, NDArray[np.bool_]] | None = None,
     ) -> Evidence:
-        """This tick's flame evidence (the sensor if present and preferred, else the views)."""
+        """This tick's flame evidence (the sensor if present and preferred, else the views);
+        ``backed``: each view's probe pixels in front of torch-heated ground (:func:`backed_mask`)."""
         if sensor is not None and self.safety.prefer_flame_sensor:
             return Evidence(bool(sensor), "sensor", {})
         hot: dict[str, int] = {}
@@ -163,7 +258,9 @@ class Supervisor:
             f, m = frames.get(cam), masks.get(cam)
             if f is None or m is None:
                 continue
-            hot[cam] = hot_pixels(f.temp_K, m, self.safety)
+            hot[cam] = hot_pixels(
+                f.temp_K, m, self.safety, (backed or {}).get(cam), self.before_K.get(cam)
+            )
             seen.append(hot[cam] >= self.safety.flame_min_hot_px)
         if not seen:
             trip = Trip("flame_unsupervisable", "the nozzle is in no thermal camera's view")
