@@ -180,6 +180,10 @@ def check(
         )
         warning = SUPERVISED_WARNING if supervised else NO_WATCHDOG_WARNING
         console.print(f"[yellow]warning:[/yellow] {escape(warning)}", soft_wrap=True)
+    from flamectl.safety.supervision import gain_warnings
+
+    for line in gain_warnings(cfg):
+        console.print(f"[yellow]warning:[/yellow] {escape(line)}", soft_wrap=True)
     for line in unsafe_acknowledgements(cfg):  # every acknowledged safety weakening, every time
         console.print(f"[bold yellow]{escape(line)}[/bold yellow]", soft_wrap=True)
     failed = [r for r in rows if not r.ok]

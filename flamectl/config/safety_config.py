@@ -110,11 +110,13 @@ class SafetyConfig(Section):
         "boils off, a propane flame reads far hotter (in low gain; high gain saturates below it)",
     )
     flame_heat_radius_m: float = Field(
-        default=0.15,
+        default=0.25,
         ge=0,
         le=1.0,
         description="ground within this of the nozzle axis's ground point, or of ground burnt in "
-        "the last 2 min, counts as torch-heated (flame footprint + wind bend + heated canopy)",
+        "the last 2 min, counts as torch-heated: the flame footprint, bent downwind (the "
+        "simulator's 2-3 m/s flame heats a 5-15 cm canopy by 75 K out to 0.21-0.24 m), and the "
+        "heated canopy",
     )
     flame_heat_height_m: float = Field(
         default=0.15,

@@ -66,8 +66,13 @@ WEAKENING: tuple[Weakening, ...] = (
     ),
     Weakening(
         "flame_heat_radius_m",
+        lambda v: v < 0.2,
+        "ground the flame heats downwind of the nozzle axis is not treated as torch-heated",
+    ),
+    Weakening(
+        "flame_heat_height_m",
         lambda v: v < 0.05,
-        "ground heated beside the flame is not treated as torch-heated",
+        "heated plants above the ground are not treated as torch-heated",
     ),
     Weakening(
         "flame_min_rise_K",

@@ -108,6 +108,7 @@ from flamectl.safety.supervision import (
     Evidence,
     Supervisor,
     backed_mask,
+    gain_warnings,
     head_mask,
     probe_mask,
 )
@@ -174,6 +175,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._masks: dict[str, NDArray[np.bool_] | None] = {}
         self._heads: dict[str, NDArray[np.bool_]] = {}
         self._backed: dict[str, NDArray[np.bool_]] = {}
+        self.warnings: list[str] = []  # logged and recorded at every start (with the event log)
         self._pre_frames: Frames = {}
         self._trial_start_t = 0.0
         self._burn_start_t: float | None = None
@@ -212,7 +214,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
     ) -> TorchController:
         """A controller whose lockout file is that of the configured torch (backend + port)."""
         tid = torch_id(config.torch.backend, config.torch.port)
-        return cls(
+        c = cls(
             robot,
             config.safety,
             events,
@@ -220,6 +222,8 @@ class TorchController(ControllerChecks, ControllerLiveness):
             state_dir=state_dir,
             heartbeat_period_s=config.torch.heartbeat_period_s,
         )
+        c.warnings.extend(gain_warnings(config))
+        return c
 
     # ----------------------------------------------------------------------------------------
     # state
@@ -382,6 +386,9 @@ class TorchController(ControllerChecks, ControllerLiveness):
         )
         if not self.hardware_watchdog:
             warning = SUPERVISED_WARNING if self.supervised else NO_WATCHDOG_WARNING
+            log.warning(warning)
+            self.events.emit("torch_warning", message=warning)
+        for warning in self.warnings:
             log.warning(warning)
             self.events.emit("torch_warning", message=warning)
         return self
@@ -607,9 +614,23 @@ class TorchController(ControllerChecks, ControllerLiveness):
                 "flame_confirmed", after_s=round(after, 6), source=ev.source, hot_px=ev.hot_px
             )
             self.store.record_success()
+            self._note_burnt_ground(now)
             return
         if now - self._trial_start_t >= self.safety.ignition_safety_time_s:
             self._ignition_failed(now)
+
+    def _note_burnt_ground(self, now: float) -> None:
+        """Remember where this flame meets the ground (the robot's memory, which the next arming's
+        backed masks and the person interlock read), whether or not the person check is on."""
+        if self._commanded is None:
+            return
+        try:
+            T_odom_body = self.robot.base.T_odom_body()
+        except HardwareError:
+            return  # the next tick's interlocks trip on it
+        g = self._person.nozzle_ground_point(T_odom_body, self._commanded)
+        if g is not None:
+            burnt_ground_of(self.robot).note(now, g)
 
     def _ignition_failed(self, now: float) -> None:
         limit = self.safety.ignition_safety_time_s

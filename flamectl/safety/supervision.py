@@ -22,7 +22,7 @@ flamed soil and plants ~95 K above the soil: water boiling off; dry litter gets 
 
 - a probe pixel is *backed* when its line of sight, past the probe, passes within
   ``flame_heat_radius_m`` of torch-heated ground (the nozzle axis's ground point, and every point
-  the robot burnt in the last 2 minutes, :func:`~flamectl.safety.interlocks.burnt_ground_of`) below
+  the robot burnt in the last 2 minutes (noted by the controller while burning), :func:`~flamectl.safety.interlocks.burnt_ground_of`) below
   ``flame_heat_height_m`` (the canopy) — :func:`backed_mask`, computed at arming;
 - a backed pixel is flame-hot above ``flame_backed_threshold_K`` (far above flamed ground, well
   below a low-gain Lepton's reading of the flame gas), any other above ``flame_threshold_K``;
@@ -50,7 +50,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.config.schema import SafetyConfig
+from flamectl.config.schema import Config, SafetyConfig
 from flamectl.geometry.camera import PinholeCamera
 from flamectl.hardware.interfaces import ThermalFrame
 from flamectl.safety.interlocks import Trip
@@ -181,13 +181,41 @@ def hot_pixels(
     if img.shape != mask.shape:
         return 0
     thr: float | NDArray[np.float64] = safety.flame_threshold_K
-    if backed is not None and backed.shape == img.shape:
-        thr = np.where(backed, safety.flame_backed_threshold_K, safety.flame_threshold_K)
+    if backed is not None:
+        # a backing of another shape than the frame: every pixel is taken as backed
+        thr = (
+            np.where(backed, safety.flame_backed_threshold_K, safety.flame_threshold_K)
+            if backed.shape == img.shape
+            else safety.flame_backed_threshold_K
+        )
     with np.errstate(invalid="ignore"):
         hot = (img > thr) & mask
-        if before_K is not None and np.shape(before_K) == img.shape and safety.flame_min_rise_K > 0:
+        if before_K is not None and safety.flame_min_rise_K > 0:
+            if np.shape(before_K) != img.shape:
+                return 0  # no reference to rise over: no evidence
             hot &= (img - np.asarray(before_K)) >= safety.flame_min_rise_K
         return int(np.count_nonzero(hot))
+
+
+HIGH_GAIN_SATURATION_K = 413.15
+"""A Lepton 3.5 in high gain reads scenes up to about 140 C (FLIR Lepton 3.5 datasheet)."""
+
+
+def gain_warnings(config: Config) -> list[str]:
+    """One line per real thermal camera that cannot read a flame above
+    ``safety.flame_backed_threshold_K`` (a Lepton in high gain saturates below it)."""
+    out = []
+    for name, cam in (("cam0", config.cameras.cam0), ("cam1", config.cameras.cam1)):
+        saturates = config.safety.flame_backed_threshold_K >= HIGH_GAIN_SATURATION_K
+        if cam.backend == "lepton" and not cam.low_gain and saturates:
+            out.append(
+                f"cameras.{name} is in high gain: it saturates near {HIGH_GAIN_SATURATION_K:g} "
+                f"K, below safety.flame_backed_threshold_K "
+                f"({config.safety.flame_backed_threshold_K:g} K), so it cannot confirm a flame "
+                "in front of ground the torch heated (pointing down at a weed, only the other "
+                f"view's clear lines of sight can); set cameras.{name}.low_gain: true"
+            )
+    return out
 
 
 @dataclass(frozen=True)

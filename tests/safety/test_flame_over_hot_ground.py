@@ -31,7 +31,7 @@ from flamectl.hardware.registry import open_robot
 from flamectl.io.events import EventLog
 from flamectl.safety import TorchController
 from flamectl.safety.interlocks import burnt_ground_of
-from flamectl.safety.supervision import backed_mask, hot_pixels
+from flamectl.safety.supervision import backed_mask, gain_warnings, hot_pixels
 
 SEED = 2  # the simulator's igniter lights at the first attempt with this seed
 LIMIT_S = 0.5  # loss of flame → gas closed
@@ -231,3 +231,43 @@ def test_hot_pixels_backed_threshold_and_rise() -> None:
     before[1, :2] = 580.0  # already that hot with the gas closed
     assert hot_pixels(img, mask, s, backed, before) == 2
     assert hot_pixels(img, mask, s, None, before) == 6
+
+
+def test_a_confirmed_flame_is_remembered_with_the_person_check_off(cfg_path: Path) -> None:
+    """The backed masks read the robot's burn memory; it must fill whatever the person check."""
+    cfg, robot = _robot(cfg_path)
+    safety = cfg.safety.model_copy(update={"person_check": False, "unsafe_ok": ("person_check",)})
+    with TorchController(robot, safety, EventLog(None, robot.clock.now)) as c:
+        c.arm(robot.arm.forward_kinematics())
+        c.ignite()
+        c.shutdown("done")
+        xy = _axis_ground_xy(c)
+    pts = burnt_ground_of(robot).points(robot.clock.now())
+    assert len(pts) and np.min(np.hypot(*(pts - xy).T)) < 0.01
+
+
+def test_a_backing_of_another_shape_counts_as_backed() -> None:
+    s = SafetyConfig()
+    img = np.full((4, 4), 450.0)
+    mask = np.ones((4, 4), dtype=bool)
+    assert hot_pixels(img, mask, s) == 16
+    assert hot_pixels(img, mask, s, np.zeros((2, 2), dtype=bool)) == 0
+    assert hot_pixels(img, mask, s, None, np.zeros((2, 2))) == 0  # no reference: no evidence
+
+
+def test_high_gain_leptons_are_warned_about() -> None:
+    real = load_config(Path(__file__).resolve().parents[2] / "configs" / "spot-z1.yaml")
+    lines = gain_warnings(real)
+    assert [ln.split()[0] for ln in lines] == ["cameras.cam0", "cameras.cam1"]
+    assert all("low_gain: true" in ln for ln in lines)
+    low = real.model_copy(
+        update={
+            "cameras": real.cameras.model_copy(
+                update={
+                    "cam0": real.cameras.cam0.model_copy(update={"low_gain": True}),
+                    "cam1": real.cameras.cam1.model_copy(update={"low_gain": True}),
+                }
+            )
+        }
+    )
+    assert gain_warnings(low) == []
