@@ -466,7 +466,6 @@ class TorchController(ControllerChecks, ControllerLiveness):
         g = self._person.nozzle_ground_point(T_odom_body, T_arm_ee)
         if g is not None:
             heat = np.vstack([heat, g[None, :]])
-        T_ground_nozzle = np.asarray(T_odom_body) @ self.model.T_body_nozzle(T_arm_ee)
         out: dict[str, NDArray[np.bool_]] = {}
         for n, m in masks.items():
             T_gc = self._person.T_ground_cam(n, T_odom_body, T_arm_ee)
@@ -475,7 +474,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
                 out[n] = m.copy()
                 continue
             cam = self.robot.thermal[n].intrinsics
-            out[n] = backed_mask(cam, T_gc, T_ground_nozzle, m, heat, self.safety)
+            out[n] = backed_mask(cam, T_gc, m, heat, self.safety)
         return out
 
     def disarm(self, reason: str = "disarm") -> None:

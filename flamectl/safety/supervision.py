@@ -16,19 +16,22 @@ Flame evidence, per tick (one frame per thermal camera):
   cannot pass for a flame: the head is masked with a margin and the probe starts 4 cm ahead of the
   tip (tested: flame-out detected with the head 300 K above ambient, which a 1-px margin misses).
 
-Heated ground cannot pass for a flame either. A probe pixel sees the flame root *in front of*
-whatever its line of sight ends on, and the torch heats the ground it points at (the simulator caps
-flamed soil and plants ~95 K above the soil: water boiling off; dry litter gets hotter). So:
+Heated ground cannot pass for a flame either. A probe pixel sees the flame root in front of
+whatever its line of sight ends on (or a heated canopy in front of it), and the torch heats what it
+points at (the simulator caps flamed soil and plants ~95 K above the soil, water boiling off; dry
+litter gets hotter). So:
 
-- a probe pixel is *backed* when its line of sight, past the probe, passes within
-  ``flame_heat_radius_m`` of torch-heated ground (the nozzle axis's ground point, and every point
-  the robot burnt in the last 2 minutes (noted by the controller while burning), :func:`~flamectl.safety.interlocks.burnt_ground_of`) below
-  ``flame_heat_height_m`` (the canopy) — :func:`backed_mask`, computed at arming;
+- a probe pixel is *backed* when its line of sight passes within ``flame_heat_radius_m`` of
+  torch-heated ground below ``flame_heat_height_m`` (the canopy): the nozzle axis's ground point,
+  and every point the robot's flames met in the last 2 minutes
+  (:func:`~flamectl.safety.interlocks.burnt_ground_of`, noted at each confirmation) —
+  :func:`backed_mask`, computed at arming;
 - a backed pixel is flame-hot above ``flame_backed_threshold_K`` (far above flamed ground, well
-  below a low-gain Lepton's reading of the flame gas), any other above ``flame_threshold_K``;
+  below a low-gain Lepton's reading of the flame gas; a high-gain Lepton saturates below it and is
+  warned about, :func:`gain_warnings`), any other above ``flame_threshold_K``;
 - and every probe pixel must be ``flame_min_rise_K`` hotter than in the last frame before the gas
-  opened (:meth:`Supervisor.start`), so heat nobody remembered (an earlier session's burn) does
-  not confirm an ignition either.
+  opened (:meth:`Supervisor.start`), so heat nobody remembered (an earlier session's burn, a
+  resumed plot) does not confirm an ignition either.
 
 Without these, an 8 s dwell that was blown out kept its gas open to the end of the dwell: the weed
 below stayed at ~380 K in the end-effector view (tests/safety/test_flame_over_hot_ground.py).
@@ -111,18 +114,16 @@ def probe_mask(
 def backed_mask(
     camera: PinholeCamera,
     T_ground_cam: Array,
-    T_ground_nozzle: Array,
     mask: NDArray[np.bool_],
     heat_xy: Array,
     safety: SafetyConfig,
 ) -> NDArray[np.bool_]:
-    """The pixels of ``mask`` whose line of sight, past the probe, passes within
-    ``flame_heat_radius_m`` (horizontally) of a point of ``heat_xy`` (shape (K, 2), metres, the
-    ground frame: z = 0 the ground) at a height of 0..``flame_heat_height_m``.
+    """The pixels of ``mask`` whose line of sight (from the camera to the ground, at most 3 m)
+    passes within ``flame_heat_radius_m`` (horizontally) of a point of ``heat_xy`` (shape (K, 2),
+    metres, the ground frame: z = 0 the ground) at a height of 0..``flame_heat_height_m``.
 
-    "Past the probe" starts where the pixel's ray comes closest to the probe's stretch of the nozzle
-    axis (+Z of the nozzle frame, ``flame_probe_start_m``..``flame_probe_end_m`` ahead of the tip):
-    heat in front of the flame root would hide it, not mimic it."""
+    Heat behind the flame root shows through it; heat in front of it (a camera looking through a
+    heated canopy) shows instead of it: either way the pixel cannot tell flame from heated ground."""
     out = np.zeros(mask.shape, dtype=bool)
     heat = np.asarray(heat_xy, dtype=np.float64).reshape(-1, 2)
     if not mask.any() or len(heat) == 0:
@@ -130,18 +131,7 @@ def backed_mask(
     v, u = np.nonzero(mask)
     T_cam_ground = np.linalg.inv(np.asarray(T_ground_cam, dtype=np.float64))
     o, d = camera.rays_in(T_cam_ground, np.column_stack([u, v]).astype(np.float64))
-    T_gn = np.asarray(T_ground_nozzle, dtype=np.float64)
-    p, a = T_gn[:3, 3], T_gn[:3, 2] / np.linalg.norm(T_gn[:3, 2])
-    # closest approach of each ray o + s d to the axis p + t a, t clamped to the probe
-    w0 = o - p
-    b, dw, aw = d @ a, d @ w0, float(a @ w0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(
-            np.abs(1 - b * b) > 1e-9, (aw - b * dw) / (1 - b * b), safety.flame_probe_start_m
-        )
-    t = np.clip(t, safety.flame_probe_start_m, safety.flame_probe_end_m)
-    s0 = np.maximum(np.einsum("ij,ij->i", (p + t[:, None] * a) - o, d), 0.0)
-    # the stretch of the ray past s0 at canopy height (0 <= z <= h), within 3 m
+    # the stretch of the ray at canopy height (0 <= z <= h), within 3 m of the camera
     h = safety.flame_heat_height_m
     dz = d[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -150,7 +140,7 @@ def backed_mask(
     level = np.abs(dz) <= 1e-12
     lo = np.where(level, np.where((o[2] >= 0) & (o[2] <= h), -np.inf, np.inf), np.minimum(s_a, s_b))
     hi = np.where(level, np.where((o[2] >= 0) & (o[2] <= h), np.inf, -np.inf), np.maximum(s_a, s_b))
-    lo, hi = np.maximum(lo, s0), np.minimum(hi, s0 + 3.0)
+    lo, hi = np.maximum(lo, 0.0), np.minimum(hi, 3.0)
     seg = lo <= hi
     A = o[:2] + lo[:, None] * d[:, :2]
     B = o[:2] + hi[:, None] * d[:, :2]

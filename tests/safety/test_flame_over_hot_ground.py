@@ -160,13 +160,11 @@ def test_unremembered_hot_ground_does_not_confirm_an_ignition(cfg_path: Path) ->
 # -- backed_mask geometry against a hand-built scene ------------------------------------------
 
 
-def _scene() -> tuple:
-    """A camera 0.6 m up, 0.6 m from a nozzle 0.35 m up pointing straight down at (0, 0)."""
+def _scene(cam_height_m: float = 0.6) -> tuple:
+    """A camera ``cam_height_m`` up, 0.6 m from a nozzle 0.35 m up pointing straight down at
+    (0, 0), looking at the probe (0.25 m up on the axis)."""
     cam = camera_from_hfov(57.0, 160, 120)
-    T_ground_nozzle = np.eye(4)
-    T_ground_nozzle[:3, :3] = np.diag([1.0, -1.0, -1.0])  # +Z of the nozzle points down
-    T_ground_nozzle[:3, 3] = [0.0, 0.0, 0.35]
-    c = np.array([-0.6, 0.0, 0.6])
+    c = np.array([-0.6, 0.0, cam_height_m])
     z = np.array([0.0, 0.0, 0.25]) - c
     z /= np.linalg.norm(z)
     x = np.cross(z, [0.0, 0.0, 1.0])
@@ -175,46 +173,42 @@ def _scene() -> tuple:
     T_ground_cam = np.eye(4)
     T_ground_cam[:3, :3] = np.column_stack([x, y, z])
     T_ground_cam[:3, 3] = c
-    return cam, T_ground_cam, T_ground_nozzle
+    return cam, T_ground_cam
 
 
-def test_backed_mask_marks_what_lies_behind_the_probe() -> None:
-    cam, T_gc, T_gn = _scene()
+def _pixel_of(cam, T_ground_cam, p) -> tuple[int, int]:
+    uv = cam.project_from(np.linalg.inv(T_ground_cam), np.array([p]))[0]
+    return round(uv[1]), round(uv[0])
+
+
+def test_backed_mask_marks_lines_of_sight_through_heated_canopy() -> None:
+    cam, T_gc = _scene()
     s = SafetyConfig(flame_heat_radius_m=0.15, flame_heat_height_m=0.15)
     full = np.ones(cam.shape, dtype=bool)
-    # heat at the impact point: the camera looks down past the probe (0.31..0.15 m up) and over
-    # the canopy; its lines of sight reach the ground 0.3+ m behind the axis, so only low pixels,
-    # which pass through the canopy cylinder, are backed
-    at_axis = backed_mask(cam, T_gc, T_gn, full, np.array([[0.0, 0.0]]), s)
-    # heat 0.45 m behind the axis, where the lines of sight through the probe meet the ground
-    behind = backed_mask(cam, T_gc, T_gn, full, np.array([[0.45, 0.0]]), s)
-    # heat between the camera and the nozzle is in front of the probe: it can hide, not mimic
-    front = backed_mask(cam, T_gc, T_gn, full, np.array([[-0.3, 0.0]]), s)
-    uv = cam.project_from(np.linalg.inv(T_gc), np.array([[0.0, 0.0, 0.25]]))[0]
-    probe_px = (round(uv[1]), round(uv[0]))
+    probe_px = _pixel_of(cam, T_gc, [0.0, 0.0, 0.25])
+    # heat at the impact point: the line of sight through the probe passes over the canopy
+    # (0.15 m high within 0.15 m of the axis) and meets the ground 0.3+ m behind the axis
+    at_axis = backed_mask(cam, T_gc, full, np.array([[0.0, 0.0]]), s)
+    # heat 0.45 m behind the axis, where that line of sight meets the ground
+    behind = backed_mask(cam, T_gc, full, np.array([[0.45, 0.0]]), s)
+    # heat between the camera and the nozzle, far below this camera's line of sight
+    front = backed_mask(cam, T_gc, full, np.array([[-0.3, 0.0]]), s)
     assert behind[probe_px], "the probe's background is the heated ground"
     assert not at_axis[probe_px], "the line of sight passes over the heated canopy"
+    assert at_axis[_pixel_of(cam, T_gc, [0.0, 0.0, 0.05])], "but sees the canopy below it"
     assert not front[probe_px]
     assert not behind[0, :].any(), "the top rows look far beyond the heat"
+    # a camera low enough to look at the probe through the heated canopy in front of it
+    cam_lo, T_lo = _scene(cam_height_m=0.1)
+    through = backed_mask(cam_lo, T_lo, full, np.array([[-0.45, 0.0]]), s)
+    assert through[_pixel_of(cam_lo, T_lo, [0.0, 0.0, 0.25])]
     # a lower canopy limit never backs more pixels, a larger radius never fewer
-    low = backed_mask(
-        cam,
-        T_gc,
-        T_gn,
-        full,
-        np.array([[0.45, 0.0]]),
-        s.model_copy(update={"flame_heat_height_m": 0.0}),
-    )
-    wide = backed_mask(
-        cam,
-        T_gc,
-        T_gn,
-        full,
-        np.array([[0.45, 0.0]]),
-        s.model_copy(update={"flame_heat_radius_m": 0.3}),
-    )
+    heat = np.array([[0.45, 0.0]])
+    low = backed_mask(cam, T_gc, full, heat, s.model_copy(update={"flame_heat_height_m": 0.0}))
+    wide = backed_mask(cam, T_gc, full, heat, s.model_copy(update={"flame_heat_radius_m": 0.3}))
     assert not (low & ~behind).any()
     assert not (behind & ~wide).any()
+    assert not backed_mask(cam, T_gc, full, np.zeros((0, 2)), s).any()
 
 
 def test_hot_pixels_backed_threshold_and_rise() -> None:
