@@ -44,6 +44,10 @@ WEAK_VALUES = {
     "estop_keepalive_max_age_s": 5.0,
     "arm_position_tol_m": 0.2,
     "arm_rotation_tol_deg": 30,
+    "flame_backed_threshold_K": 400.0,
+    "flame_heat_radius_m": 0.1,
+    "flame_heat_height_m": 0.0,
+    "flame_min_rise_K": 0.0,
 }
 
 
