@@ -46,6 +46,25 @@ def count_table(pix: NDArray[np.int64], mask: NDArray[np.bool_], size: int) -> A
 
 
 @_jit
+def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) -> Array:
+    """:func:`count_table` of each row of ``masks`` (T, M) into one (T, size + 1) array: one
+    allocation and one pass over the pixel index for all of a frame's tables."""
+    T = masks.shape[0]
+    out = np.zeros((T, size + 1))
+    for p in range(pix.size):
+        q = pix[p] + 1
+        for t in range(T):
+            if masks[t, p]:
+                out[t, q] += 1.0
+    for t in range(T):
+        acc = 0.0
+        for i in range(1, size + 1):
+            acc += out[t, i]
+            out[t, i] = acc
+    return out
+
+
+@_jit
 def thin_plate_matrix(a: Array, b: Array, R: float, var: float) -> Array:
     """``var · (2d³ − 3Rd² + R³) / R³`` with ``d = min(|a_i − b_j|, R)``, shape (N, M)."""
     out = np.empty((a.size, b.size))
@@ -110,6 +129,7 @@ def warm_up() -> None:
     """Compile (or load from the disk cache) every helper now (see :func:`.tube_jit.warm_up`)."""
     if available():
         count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
+        count_tables(np.zeros(2, dtype=np.int64), np.ones((2, 2), dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)

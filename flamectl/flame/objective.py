@@ -66,7 +66,7 @@ class SumIoU:
         key = id(views)
         hit = self._tables.get(key)
         if hit is None or hit[0] is not views:
-            hit = (views, np.stack([views.table(self.obs), views.table(self.valid)]))
+            hit = (views, views.tables([self.obs, self.valid]))
             self._tables[key] = hit
         return hit[1]
 

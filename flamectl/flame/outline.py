@@ -348,6 +348,11 @@ def tube_runs_batch(
     return pos, sign, ok
 
 
+_RING_PHI = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+_RING_COS = np.cos(_RING_PHI)
+_RING_SIN = np.sin(_RING_PHI)
+
+
 def render_cylinder(
     radius_m: float,
     z0_m: float,
@@ -358,10 +363,13 @@ def render_cylinder(
 ) -> Mask:
     """Silhouette of the solid cylinder ``x²+y² ≤ r², z0 ≤ z ≤ z1`` in {H}, clipped at the near plane."""
     ras = view_raster(camera, scale)
-    phi = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-    ring = np.column_stack([radius_m * np.cos(phi), radius_m * np.sin(phi), np.zeros_like(phi)])
-    a = ring + [0.0, 0.0, z0_m]
-    b = ring + [0.0, 0.0, z1_m]
+    ring = np.zeros((_RING_COS.size, 3))  # the same values as a ring built from linspace anew
+    np.multiply(radius_m, _RING_COS, out=ring[:, 0])
+    np.multiply(radius_m, _RING_SIN, out=ring[:, 1])
+    a = ring.copy()
+    a[:, 2] = z0_m
+    b = ring
+    b[:, 2] = z1_m
     R = T_cam_nozzle[:3, :3]
     t = T_cam_nozzle[:3, 3]
     A = a @ R.T + t

@@ -107,7 +107,10 @@ def scan_events(
 
 def _oriented(p: Array) -> Array:
     """``p`` (k, 2) in clockwise image order (reversed if counter-clockwise)."""
-    area = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    x, y = p[:, 0], p[:, 1]
+    x1 = np.concatenate((x[1:], x[:1]))  # np.roll(x, -1), without its generic-axis overhead
+    y1 = np.concatenate((y[1:], y[:1]))
+    area = float(np.sum(x * y1 - x1 * y))
     return p[::-1] if area < 0 else p
 
 

@@ -75,6 +75,28 @@ class ViewSet:
         np.cumsum(np.bincount(idx, minlength=self.size), out=out[1:])
         return out
 
+    def tables(self, mask_sets: Sequence[Sequence[Mask]]) -> Array:
+        """:meth:`table` of each set of masks (one mask per view), stacked: (T, size + 1) — the
+        same counts, in one compiled pass and one allocation when :mod:`.frame_jit` is there."""
+        pix = self.pixel_index()
+        if frame_jit.available():
+            flat = np.empty((len(mask_sets), pix.size), dtype=np.bool_)
+            ok = True
+            for t, masks in enumerate(mask_sets):
+                a = 0
+                for m in masks:
+                    mm = np.asarray(m, dtype=np.bool_).reshape(-1)
+                    if a + mm.size > pix.size:
+                        ok = False
+                        break
+                    flat[t, a : a + mm.size] = mm
+                    a += mm.size
+                ok = ok and a == pix.size
+            if ok:
+                out: Array = frame_jit.count_tables(pix, flat, self.size)
+                return out
+        return np.stack([self.table(m) for m in mask_sets])
+
     def pixel_index(self) -> NDArray[np.int64]:
         """The flat index (Σ H·W,) each real pixel of each view reads, views concatenated.
 

@@ -51,6 +51,28 @@ def test_table_equals_numpy(scale: int, monkeypatch: pytest.MonkeyPatch) -> None
         assert not np.array_equal(vs.table(masks), fast)
 
 
+@pytest.mark.parametrize("scale", [1, 2])
+def test_tables_equal_numpy(scale: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One compiled pass for a frame's two tables (flame, valid) = the numpy table of each."""
+    rng = np.random.default_rng(10 + scale)
+    views, _, _ = _views(5)
+    vs = ViewSet([view_raster(v.camera, scale) for v in views], [v.T_cam_nozzle for v in views])
+    for _ in range(5):
+        sets = [[rng.random(v.camera.shape) < rng.uniform(0.01, 0.9) for v in views] for _ in "ab"]
+        fast = vs.tables(sets)
+        assert fast.shape == (2, vs.size + 1)
+        for t, masks in enumerate(sets):
+            np.testing.assert_array_equal(fast[t], _numpy_table(vs, masks, monkeypatch))
+        # one pixel flipped in the second set changes only the second table
+        sets[1][0].flat[int(rng.integers(sets[1][0].size))] ^= True
+        again = vs.tables(sets)
+        np.testing.assert_array_equal(again[0], fast[0])
+        assert not np.array_equal(again[1], fast[1])
+    # masks of the wrong size: the per-table path (and its error), not a silent misread
+    with pytest.raises(IndexError):  # as vs.table raises
+        vs.tables([[np.zeros((3, 3), bool) for _ in views]])
+
+
 def test_pixel_index_cache_is_keyed_by_rasters() -> None:
     views, _, _ = _views(4)
     T = [v.T_cam_nozzle for v in views]
