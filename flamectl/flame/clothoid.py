@@ -14,13 +14,13 @@ their Taylor series near Θ = 0, so the straight limit is exact.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import fresnel
 
 from flamectl.errors import GeometryError
 
@@ -32,6 +32,8 @@ _MIN_Z = 1e-6
 
 def _integrals(theta: Array, t: Array) -> tuple[Array, Array]:
     """(∫₀ᵗ sin(Θτ²) dτ, ∫₀ᵗ cos(Θτ²) dτ) for Θ (K, 1) and t (K, M) or broadcastable."""
+    from scipy.special import fresnel  # on first use: scipy.special costs ~0.35 s of start-up
+
     theta = np.asarray(theta, dtype=np.float64)
     small = theta < _SMALL
     th = np.where(small, 1.0, theta)
@@ -54,9 +56,19 @@ def _table(t_ref: float) -> tuple[Array, Array, Array]:
     return theta[:n], phi[:n], np.hypot(hs, hc)[:n]
 
 
-_TIP_THETA, _TIP_PHI, _TIP_CHORD = _table(1.0)
-_MID_THETA, _MID_PHI, _MID_CHORD = _table(0.5)
-MAX_TIP_ANGLE_RAD = float(_TIP_PHI[-1])  # chord angle of the most hooked clothoid
+@functools.cache
+def _tables() -> tuple[tuple[Array, Array, Array], tuple[Array, Array, Array]]:
+    """The tip (t = 1) and midpoint (t = ½) tables, built on first use (they need
+    scipy.special, ~0.35 s of start-up that a fit of another family never uses)."""
+    return _table(1.0), _table(0.5)
+
+
+def __getattr__(name: str) -> float:
+    """``MAX_TIP_ANGLE_RAD``: the chord angle of the most hooked clothoid (from the tables)."""
+    if name == "MAX_TIP_ANGLE_RAD":
+        return float(_tables()[0][1][-1])
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)
 
 
 @dataclass(frozen=True)
@@ -112,9 +124,10 @@ class ClothoidFamily:
         n = math.hypot(rho, float(T[2]))
         if n < _MIN_Z:
             return ClothoidCurve(0.0, np.array([1.0, 0.0, 0.0]), _MIN_Z)
-        phi = min(math.atan2(rho, float(T[2])), MAX_TIP_ANGLE_RAD)
-        theta = float(np.interp(phi, _TIP_PHI, _TIP_THETA))
-        chord = float(np.interp(phi, _TIP_PHI, _TIP_CHORD))
+        (t_theta, t_phi, t_chord), _ = _tables()
+        phi = min(math.atan2(rho, float(T[2])), float(t_phi[-1]))
+        theta = float(np.interp(phi, t_phi, t_theta))
+        chord = float(np.interp(phi, t_phi, t_chord))
         e = np.array([T[0] / rho, T[1] / rho, 0.0]) if rho > 1e-15 else np.array([1.0, 0.0, 0.0])
         return ClothoidCurve(theta, e, n / chord)
 
@@ -125,9 +138,10 @@ class ClothoidFamily:
             raise GeometryError(msg)
         rho = math.hypot(float(X[0]), float(X[1]))
         n = math.hypot(rho, float(X[2]))
-        phi = min(math.atan2(rho, float(X[2])), float(_MID_PHI[-1]))
-        theta = float(np.interp(phi, _MID_PHI, _MID_THETA))
-        length = n / float(np.interp(phi, _MID_PHI, _MID_CHORD))
+        _, (m_theta, m_phi, m_chord) = _tables()
+        phi = min(math.atan2(rho, float(X[2])), float(m_phi[-1]))
+        theta = float(np.interp(phi, m_phi, m_theta))
+        length = n / float(np.interp(phi, m_phi, m_chord))
         e = np.array([X[0] / rho, X[1] / rho, 0.0]) if rho > 1e-15 else np.array([1.0, 0.0, 0.0])
         c = ClothoidCurve(theta, e, length)
         return np.asarray(c.points([length])[0], dtype=np.float64)
@@ -147,8 +161,9 @@ class ClothoidFamily:
         rho = np.hypot(T[:, 0], T[:, 1])
         n = np.maximum(np.hypot(rho, T[:, 2]), _MIN_Z)
         phi = np.arctan2(rho, T[:, 2])
-        theta = np.interp(phi, _TIP_PHI, _TIP_THETA)
-        length = n / np.interp(phi, _TIP_PHI, _TIP_CHORD)
+        (t_theta, t_phi, t_chord), _ = _tables()
+        theta = np.interp(phi, t_phi, t_theta)
+        length = n / np.interp(phi, t_phi, t_chord)
         hs, hc = _integrals(theta[:, None], u[None, :])
         rs = np.where(rho > 1e-15, rho, 1.0)
         ex = np.where(rho > 1e-15, T[:, 0] / rs, 1.0)
@@ -158,5 +173,5 @@ class ClothoidFamily:
         out[..., 0] = h * ex[:, None]
         out[..., 1] = h * ey[:, None]
         out[..., 2] = length[:, None] * hc
-        out[phi > MAX_TIP_ANGLE_RAD] = np.nan
+        out[phi > float(t_phi[-1])] = np.nan  # MAX_TIP_ANGLE_RAD
         return out, length

@@ -1,5 +1,6 @@
 """Compiled helpers of one frame's fit outside the search: the observation's prefix-count tables
-(:meth:`.viewset.ViewSet.table`) and the thin-plate covariance (:func:`.width.thin_plate`).
+(:meth:`.viewset.ViewSet.table`), the thin-plate covariance (:func:`.width.thin_plate`) and the
+triangular solves of its Cholesky factor (:mod:`.width`: no scipy.linalg, ~0.3 s of start-up).
 
 Each replaces a chain of numpy calls (temporaries of the raster's or the N × N matrix's size) by
 one pass. Same results: the tables are integer counts (exact in float64), the covariance the same
@@ -125,6 +126,35 @@ def fill_convex(
     return out
 
 
+@_jit
+def solve_upper_t(U: Array, B: Array) -> Array:
+    """X (N, M) with ``Uᵀ X = B`` for an upper-triangular ``U`` (N, N) (forward substitution;
+    only U's upper triangle is read)."""
+    n = U.shape[0]
+    X = np.empty_like(B)
+    for c in range(B.shape[1]):
+        for i in range(n):
+            acc = B[i, c]
+            for j in range(i):
+                acc -= U[j, i] * X[j, c]
+            X[i, c] = acc / U[i, i]
+    return X
+
+
+@_jit
+def solve_upper(U: Array, B: Array) -> Array:
+    """X (N, M) with ``U X = B`` for an upper-triangular ``U`` (N, N) (back substitution)."""
+    n = U.shape[0]
+    X = np.empty_like(B)
+    for c in range(B.shape[1]):
+        for i in range(n - 1, -1, -1):
+            acc = B[i, c]
+            for j in range(i + 1, n):
+                acc -= U[i, j] * X[j, c]
+            X[i, c] = acc / U[i, i]
+    return X
+
+
 def warm_up() -> None:
     """Compile (or load from the disk cache) every helper now (see :func:`.tube_jit.warm_up`)."""
     if available():
@@ -133,3 +163,5 @@ def warm_up() -> None:
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)
+        solve_upper_t(np.eye(2), np.ones((2, 1)))
+        solve_upper(np.eye(2), np.ones((2, 1)))

@@ -19,13 +19,48 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from flamectl.flame import frame_jit
 
 Array = NDArray[np.float64]
 
 _JITTER = 1e-8
+
+Factor = tuple[Array, bool]
+"""A Cholesky factor as scipy's ``cho_factor`` gives it: (U, False) with ``K = Uᵀ U``."""
+
+
+def cho_factor(K: Array) -> Factor:
+    """The upper Cholesky factor of the SPD matrix ``K`` (N, N): ``(U, False)``, the factor
+    scipy's ``cho_factor`` computes (the same LAPACK potrf; scipy.linalg is not imported: ~0.3 s
+    of start-up). Raises ``numpy.linalg.LinAlgError`` if K is not positive definite."""
+    U: Array = np.asarray(np.linalg.cholesky(K, upper=True), dtype=np.float64)
+    return U, False
+
+
+def _solve_t(U: Array, B: Array) -> Array:
+    """X with ``Uᵀ X = B`` (U upper-triangular (N, N), B (N, M))."""
+    if frame_jit.available():
+        out: Array = frame_jit.solve_upper_t(
+            np.ascontiguousarray(U, dtype=np.float64), np.ascontiguousarray(B, dtype=np.float64)
+        )
+        return out
+    return np.asarray(np.linalg.solve(U.T, B), dtype=np.float64)
+
+
+def cho_solve(c: Factor, b: ArrayLike) -> Array:
+    """x with ``K x = b`` from :func:`cho_factor`'s ``c`` (b (N,) or (N, M))."""
+    U, lower = c
+    if lower:  # a lower factor L (K = L Lᵀ): Uᵀ = L
+        U = U.T
+    B = np.asarray(b, dtype=np.float64)
+    B2 = B.reshape(B.shape[0], -1)
+    y = _solve_t(U, B2)
+    if frame_jit.available():
+        x: Array = frame_jit.solve_upper(np.ascontiguousarray(U, dtype=np.float64), y)
+    else:
+        x = np.asarray(np.linalg.solve(U, y), dtype=np.float64)
+    return x.reshape(B.shape)
 
 
 class WidthFunction(Protocol):
@@ -77,7 +112,7 @@ class GPWidth:
     R, signal_std : float
         Kernel support and prior standard deviation.
     chol : tuple
-        Cholesky factor of the training covariance (for the variance), from scipy's cho_factor.
+        Cholesky factor of the training covariance (for the variance), from :func:`cho_factor`.
     var_source : GPWidth or None
         If set, the variance comes from this (data) posterior instead of this one.
     """
@@ -87,7 +122,7 @@ class GPWidth:
     m0: float
     R: float
     signal_std: float
-    chol: tuple[Array, bool]
+    chol: Factor
     var_source: GPWidth | None = None
 
     def mean(self, u: ArrayLike) -> Array:
@@ -100,7 +135,7 @@ class GPWidth:
         uu = np.asarray(u, dtype=np.float64).reshape(-1)
         k = thin_plate(uu, self.u_train, self.R, self.signal_std)
         c, lower = self.chol
-        v = solve_triangular(c, k.T, lower=lower, trans=0 if lower else 1, check_finite=False)
+        v = _solve_t(c.T if lower else c, k.T)  # Uᵀ v = kᵀ (L v = kᵀ for a lower factor)
         prior = self.signal_std**2
         return np.asarray(np.maximum(prior - np.sum(v * v, axis=0), 0.0), dtype=np.float64)
 
@@ -160,7 +195,7 @@ def _cache_put(cache: dict[Any, Any], key: Any, value: Any) -> None:
         cache.pop(next(iter(cache)))
 
 
-def _knot_factor(u: Array, R: float, signal_std: float) -> tuple[Array, bool]:
+def _knot_factor(u: Array, R: float, signal_std: float) -> Factor:
     """cho_factor of the knots' (jittered) kernel matrix, cached (read-only: shared)."""
     key = (np.ascontiguousarray(u).tobytes(), R, signal_std)
     hit = _KNOT_FACTORS.get(key)

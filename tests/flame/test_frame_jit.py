@@ -271,3 +271,41 @@ def test_select_flame_equals_before() -> None:
             select_flame(cand, nz, params, ign), _select_flame_before(cand, nz, params, ign)
         )
     assert n_multi > 20  # the distance and neck paths were exercised
+
+
+def test_cholesky_solves_equal_scipy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """width.cho_factor / cho_solve and the variance's triangular solve (no scipy.linalg at
+    start-up) equal scipy's on random thin-plate systems, compiled and numpy alike."""
+    scipy_linalg = pytest.importorskip("scipy.linalg")
+    rng = np.random.default_rng(7)
+    for n in (3, 17, 120):
+        u = np.sort(rng.random(n))
+        K = width.thin_plate(u, u, 1.25, 0.015)
+        K[np.diag_indices_from(K)] += 0.003**2
+        c_ref = scipy_linalg.cho_factor(K)
+        c = width.cho_factor(K)
+        assert c[1] is False
+        np.testing.assert_array_equal(c[0], np.triu(c_ref[0]))  # the same potrf
+        b = rng.normal(size=n)
+        B = rng.normal(size=(n, 4))
+        x_ref = scipy_linalg.cho_solve(c_ref, b)
+        for jit in (True, False):
+            with monkeypatch.context() as m:
+                if not jit:
+                    m.setattr(frame_jit, "available", lambda: False)
+                x = width.cho_solve(c, b)
+                np.testing.assert_allclose(x, x_ref, rtol=1e-10, atol=1e-12)
+                np.testing.assert_allclose(
+                    width.cho_solve(c, B), scipy_linalg.cho_solve(c_ref, B), rtol=1e-10, atol=1e-12
+                )
+                # a lower factor (K = L Lᵀ) solves the same system
+                L = np.linalg.cholesky(K)
+                np.testing.assert_allclose(K @ width.cho_solve((L, True), b), b, atol=1e-8)
+                v = width._solve_t(c[0], B)
+                np.testing.assert_allclose(c[0].T @ v, B, rtol=1e-9, atol=1e-12)
+        # a perturbed right-hand side gives another solution (the test can fail)
+        b2 = b.copy()
+        b2[0] += 1.0
+        assert not np.allclose(width.cho_solve(c, b2), x_ref)
+    with pytest.raises(np.linalg.LinAlgError):
+        width.cho_factor(-np.eye(3))
