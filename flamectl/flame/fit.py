@@ -167,14 +167,16 @@ def _start_tips(
     d = d[0]
     lam_c = float(-(o @ d))
     span = params.max_length_m * 0.5
-    for lam in np.linspace(lam_c - span, lam_c + span, 4 * params.n_depth_starts + 1):
-        if lam <= 0.01:
-            continue
-        tip = o + lam * d
-        n = float(np.linalg.norm(tip))
-        if not params.min_length_m <= n <= params.max_length_m * 0.8 or tip[2] <= 0:
-            continue
-        out.append(tip)
+    lams = np.linspace(lam_c - span, lam_c + span, 4 * params.n_depth_starts + 1)
+    tips = o[None, :] + lams[:, None] * d[None, :]  # each row as o + lam * d
+    norms = np.sqrt((tips * tips).sum(axis=1))  # |tip| of all depths at once
+    keep = (
+        (lams > 0.01)
+        & (norms >= params.min_length_m)
+        & (norms <= params.max_length_m * 0.8)
+        & (tips[:, 2] > 0)
+    )
+    out.extend(tips[i] for i in np.flatnonzero(keep))
     if len(out) > params.n_depth_starts + 1:  # keep the paper's start and an even spread
         idx = np.unique(np.linspace(1, len(out) - 1, params.n_depth_starts).round().astype(int))
         out = [out[0], *[out[i] for i in idx]]

@@ -197,8 +197,14 @@ def observe(
             sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
             pts = pts[sel]
         boundary = pts.astype(np.float64)
-        v, u = np.nonzero(flame)
-        centroid = np.array([u.mean(), v.mean()])
+        # the mean pixel (u, v) from row and column counts: integer sums (exact), then one
+        # division, as the mean of np.nonzero's indices gives, without materialising them
+        n_px = int(np.count_nonzero(flame))
+        cols = np.count_nonzero(flame, axis=0)
+        rows = np.count_nonzero(flame, axis=1)
+        su = int(cols @ np.arange(w, dtype=np.int64))
+        sv = int(rows @ np.arange(h, dtype=np.int64))
+        centroid = np.array([su / n_px, sv / n_px])
     return ViewObservation(
         camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut
     )

@@ -309,3 +309,16 @@ def test_cholesky_solves_equal_scipy(monkeypatch: pytest.MonkeyPatch) -> None:
         assert not np.allclose(width.cho_solve(c, b2), x_ref)
     with pytest.raises(np.linalg.LinAlgError):
         width.cho_factor(-np.eye(3))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_centroid_is_the_mean_flame_pixel(seed: int) -> None:
+    """observe's centroid (from row/column counts) is bit for bit the mean of the flame's pixel
+    indices (what np.nonzero + mean gave)."""
+    views, _, _ = _views(seed)
+    for v in views:
+        rows, cols = np.nonzero(v.flame)
+        assert v.centroid_px is not None
+        assert v.centroid_px[0] == cols.mean()
+        assert v.centroid_px[1] == rows.mean()
+        assert not (v.centroid_px[0] == rows.mean() and v.centroid_px[1] == cols.mean())
