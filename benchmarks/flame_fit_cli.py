@@ -9,7 +9,9 @@ command (process start, session parse, every fit, the fits file) in a child proc
 size, after one warm-up run (numba's cache warm). Prints wall and CPU time, frames/s and the CPU
 cost per frame relative to the smallest size: a cost ratio that grows with the size means a
 super-linear path (issue 15: the session was once re-parsed for every frame). The fixed start-up
-(a one-frame session) and the per-frame slope (least squares over the sizes) are printed apart.
+(a one-frame session) and the per-frame slope (least squares over the sizes) are printed apart;
+"net ms/frame" is a size's CPU time less that start-up, per further frame, and "net ratio" its
+ratio to the smallest size's: constant (within the machine's noise) for a linear command.
 Then ``--jobs 1`` against ``--jobs 2`` at ``--jobs-size`` frames: wall and CPU time, the wall
 speed-up, and the load average (on a shared machine the wall speed-up is bounded by free cores).
 """
@@ -84,8 +86,9 @@ def main() -> None:
         base: float | None = None
         print(
             f"{'frames':>8} {'wall s':>8} {'CPU s':>8} {'frames/s':>9} {'frames/CPU-s':>12} "
-            f"{'CPU ms/frame':>12} {'cost ratio':>10}"
+            f"{'CPU ms/frame':>12} {'cost ratio':>10} {'net ms/frame':>12} {'net ratio':>9}"
         )
+        net_base: float | None = None
         pts: list[tuple[int, float, float]] = []
         for n in args.sizes:
             sess = build_session(args.session, Path(tmp) / f"s{n}", n)
@@ -93,9 +96,11 @@ def main() -> None:
             pts.append((n, wall, cpu))
             per = cpu / n
             base = per if base is None else base
+            net = (cpu - c1) / max(n - 1, 1)  # CPU per frame past the 1-frame run's start-up
+            net_base = net if net_base is None else net_base
             print(
                 f"{n:8d} {wall:8.2f} {cpu:8.2f} {n / wall:9.1f} {n / cpu:12.1f} "
-                f"{1000 * per:12.2f} {per / base:10.2f}",
+                f"{1000 * per:12.2f} {per / base:10.2f} {1000 * net:12.2f} {net / net_base:9.2f}",
                 flush=True,
             )
             shutil.rmtree(sess)
