@@ -1,6 +1,6 @@
 """Compiled helpers of one frame's fit outside the search: the observation's prefix-count tables
 (:meth:`.viewset.ViewSet.table`), the thin-plate covariance (:func:`.width.thin_plate`) and the
-triangular solves of its Cholesky factor (:mod:`.width`: no scipy.linalg, ~0.3 s of start-up).
+triangular solves of its Cholesky factor (:mod:`.width`, without scipy.linalg's per-call checks).
 
 Each replaces a chain of numpy calls (temporaries of the raster's or the N × N matrix's size) by
 one pass. Same results: the tables are integer counts (exact in float64), the covariance the same

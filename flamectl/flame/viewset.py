@@ -80,20 +80,12 @@ class ViewSet:
         same counts, in one compiled pass and one allocation when :mod:`.frame_jit` is there."""
         pix = self.pixel_index()
         if frame_jit.available():
-            flat = np.empty((len(mask_sets), pix.size), dtype=np.bool_)
-            ok = True
-            for t, masks in enumerate(mask_sets):
-                a = 0
-                for m in masks:
-                    mm = np.asarray(m, dtype=np.bool_).reshape(-1)
-                    if a + mm.size > pix.size:
-                        ok = False
-                        break
-                    flat[t, a : a + mm.size] = mm
-                    a += mm.size
-                ok = ok and a == pix.size
-            if ok:
-                out: Array = frame_jit.count_tables(pix, flat, self.size)
+            rows = [
+                np.concatenate([np.asarray(m, dtype=np.bool_).reshape(-1) for m in masks])
+                for masks in mask_sets
+            ]
+            if all(r.size == pix.size for r in rows):
+                out: Array = frame_jit.count_tables(pix, np.stack(rows), self.size)
                 return out
         return np.stack([self.table(m) for m in mask_sets])
 

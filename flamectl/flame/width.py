@@ -32,8 +32,9 @@ Factor = tuple[Array, bool]
 
 def cho_factor(K: Array) -> Factor:
     """The upper Cholesky factor of the SPD matrix ``K`` (N, N): ``(U, False)``, the factor
-    scipy's ``cho_factor`` computes (the same LAPACK potrf; scipy.linalg is not imported: ~0.3 s
-    of start-up). Raises ``numpy.linalg.LinAlgError`` if K is not positive definite."""
+    scipy's ``cho_factor`` computes (the same LAPACK potrf), without scipy's per-call checks;
+    the solves are :mod:`.frame_jit`'s. Raises ``numpy.linalg.LinAlgError`` if K is not positive
+    definite."""
     U: Array = np.asarray(np.linalg.cholesky(K, upper=True), dtype=np.float64)
     return U, False
 
