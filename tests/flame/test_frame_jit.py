@@ -51,6 +51,28 @@ def test_table_equals_numpy(scale: int, monkeypatch: pytest.MonkeyPatch) -> None
         assert not np.array_equal(vs.table(masks), fast)
 
 
+@pytest.mark.parametrize("scale", [1, 2])
+def test_tables_equal_numpy(scale: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One compiled pass for a frame's two tables (flame, valid) = the numpy table of each."""
+    rng = np.random.default_rng(10 + scale)
+    views, _, _ = _views(5)
+    vs = ViewSet([view_raster(v.camera, scale) for v in views], [v.T_cam_nozzle for v in views])
+    for _ in range(5):
+        sets = [[rng.random(v.camera.shape) < rng.uniform(0.01, 0.9) for v in views] for _ in "ab"]
+        fast = vs.tables(sets)
+        assert fast.shape == (2, vs.size + 1)
+        for t, masks in enumerate(sets):
+            np.testing.assert_array_equal(fast[t], _numpy_table(vs, masks, monkeypatch))
+        # one pixel flipped in the second set changes only the second table
+        sets[1][0].flat[int(rng.integers(sets[1][0].size))] ^= True
+        again = vs.tables(sets)
+        np.testing.assert_array_equal(again[0], fast[0])
+        assert not np.array_equal(again[1], fast[1])
+    # masks of the wrong size: the per-table path (and its error), not a silent misread
+    with pytest.raises(IndexError):  # as vs.table raises
+        vs.tables([[np.zeros((3, 3), bool) for _ in views]])
+
+
 def test_pixel_index_cache_is_keyed_by_rasters() -> None:
     views, _, _ = _views(4)
     T = [v.T_cam_nozzle for v in views]
@@ -249,3 +271,54 @@ def test_select_flame_equals_before() -> None:
             select_flame(cand, nz, params, ign), _select_flame_before(cand, nz, params, ign)
         )
     assert n_multi > 20  # the distance and neck paths were exercised
+
+
+def test_cholesky_solves_equal_scipy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """width.cho_factor / cho_solve and the variance's triangular solve (no scipy.linalg at
+    start-up) equal scipy's on random thin-plate systems, compiled and numpy alike."""
+    scipy_linalg = pytest.importorskip("scipy.linalg")
+    rng = np.random.default_rng(7)
+    for n in (3, 17, 120):
+        u = np.sort(rng.random(n))
+        K = width.thin_plate(u, u, 1.25, 0.015)
+        K[np.diag_indices_from(K)] += 0.003**2
+        c_ref = scipy_linalg.cho_factor(K)
+        c = width.cho_factor(K)
+        assert c[1] is False
+        np.testing.assert_array_equal(c[0], np.triu(c_ref[0]))  # the same potrf
+        b = rng.normal(size=n)
+        B = rng.normal(size=(n, 4))
+        x_ref = scipy_linalg.cho_solve(c_ref, b)
+        for jit in (True, False):
+            with monkeypatch.context() as m:
+                if not jit:
+                    m.setattr(frame_jit, "available", lambda: False)
+                x = width.cho_solve(c, b)
+                np.testing.assert_allclose(x, x_ref, rtol=1e-10, atol=1e-12)
+                np.testing.assert_allclose(
+                    width.cho_solve(c, B), scipy_linalg.cho_solve(c_ref, B), rtol=1e-10, atol=1e-12
+                )
+                # a lower factor (K = L Lᵀ) solves the same system
+                L = np.linalg.cholesky(K)
+                np.testing.assert_allclose(K @ width.cho_solve((L, True), b), b, atol=1e-8)
+                v = width._solve_t(c[0], B)
+                np.testing.assert_allclose(c[0].T @ v, B, rtol=1e-9, atol=1e-12)
+        # a perturbed right-hand side gives another solution (the test can fail)
+        b2 = b.copy()
+        b2[0] += 1.0
+        assert not np.allclose(width.cho_solve(c, b2), x_ref)
+    with pytest.raises(np.linalg.LinAlgError):
+        width.cho_factor(-np.eye(3))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_centroid_is_the_mean_flame_pixel(seed: int) -> None:
+    """observe's centroid (from row/column counts) is bit for bit the mean of the flame's pixel
+    indices (what np.nonzero + mean gave)."""
+    views, _, _ = _views(seed)
+    for v in views:
+        rows, cols = np.nonzero(v.flame)
+        assert v.centroid_px is not None
+        assert v.centroid_px[0] == cols.mean()
+        assert v.centroid_px[1] == rows.mean()
+        assert not (v.centroid_px[0] == rows.mean() and v.centroid_px[1] == cols.mean())
