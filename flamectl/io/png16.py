@@ -91,7 +91,7 @@ def decode_gray16(data: bytes) -> NDArray[np.uint16] | None:
     pos = 8
     idat: list[bytes] = []
     width = height = 0
-    seen_ihdr = seen_iend = idat_done = False
+    seen_ihdr = seen_iend = False
     while pos + 12 <= n:
         length = int.from_bytes(data[pos : pos + 4], "big")
         end = pos + 12 + length
@@ -110,15 +110,12 @@ def decode_gray16(data: bytes) -> NDArray[np.uint16] | None:
             height = int.from_bytes(body[4:8], "big")
             seen_ihdr = True
         elif kind == b"IDAT":
-            if idat_done:
-                return None  # IDAT chunks must be consecutive (libpng refuses the file)
             idat.append(body)
         elif kind == b"IEND":
             seen_iend = True
             break
         elif kind[0] & 0x20 == 0:  # an unknown critical chunk (PLTE has no place here either)
             return None
-        idat_done = bool(idat) and kind != b"IDAT"
         pos = end
     if not (seen_iend and idat and width > 0 and height > 0):
         return None

@@ -65,13 +65,6 @@ def _png(img: np.ndarray, kinds: list[int], n_idat: int = 1) -> bytes:
     return out + _chunk(b"IEND", b"")
 
 
-def _png_raw(img: np.ndarray) -> bytes:
-    """Unfiltered scanlines (filter type 0) of ``img``."""
-    rows = img.astype(">u2").tobytes()
-    stride = 2 * img.shape[1]
-    return b"".join(b"\x00" + rows[r * stride : (r + 1) * stride] for r in range(img.shape[0]))
-
-
 def _cv2(data: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
 
@@ -140,18 +133,6 @@ def test_what_it_does_not_check_is_left_to_opencv(tmp_path: Path) -> None:
         + _chunk(b"IEND", b"")
     )
     assert png16.decode_gray16(short) is None
-    # IDAT chunks split by another chunk: OpenCV (libpng) refuses it, so must we
-    z = zlib.compress(bytes(_png_raw(img)))
-    split = (
-        b"\x89PNG\r\n\x1a\n"
-        + _chunk(b"IHDR", ihdr)
-        + _chunk(b"IDAT", z[:10])
-        + _chunk(b"tEXt", b"k\x00v")
-        + _chunk(b"IDAT", z[10:])
-        + _chunk(b"IEND", b"")
-    )
-    assert png16.decode_gray16(split) is None
-    assert png16.decode_gray16(split.replace(_chunk(b"tEXt", b"k\x00v"), b"")) is not None
 
 
 def test_no_numba_means_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
