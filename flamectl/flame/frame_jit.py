@@ -51,17 +51,16 @@ def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) ->
     """:func:`count_table` of each row of ``masks`` (T, M) into one (T, size + 1) array: one
     allocation and one pass over the pixel index for all of a frame's tables."""
     T = masks.shape[0]
-    counts = np.zeros((T, size + 1), dtype=np.int64)
+    out = np.zeros((T, size + 1))
     for p in range(pix.size):
         q = pix[p] + 1
         for t in range(T):
             if masks[t, p]:
-                counts[t, q] += 1
-    out = np.empty((T, size + 1))
-    for t in range(T):  # integer prefix sums (exact; a float add chain is 4× slower)
-        acc = 0
-        for i in range(size + 1):
-            acc += counts[t, i]
+                out[t, q] += 1.0
+    for t in range(T):
+        acc = 0.0
+        for i in range(1, size + 1):
+            acc += out[t, i]
             out[t, i] = acc
     return out
 

@@ -10,7 +10,6 @@ from numpy.typing import NDArray
 
 from flamectl.errors import FormatError
 from flamectl.io.atomic import atomic_write_bytes
-from flamectl.io.png16 import decode_gray16
 
 DEFAULT_SCALE_K = 0.01  # Lepton TLinear high-resolution: 0.01 K per count, saturates at 655.35 K
 
@@ -66,18 +65,14 @@ def read_thermal_png(
                 raise FormatError(msg)
             # compressed data cannot be larger than ~the raw pixels plus chunk overhead
             limit = 2 * width * height + 64 * 1024
-            buf = head + fh.read(limit)
+            data = np.frombuffer(head + fh.read(limit), dtype=np.uint8)
     except OSError as err:  # unreadable
         msg = f"{path}: thermal image cannot be read ({err})"
         raise FormatError(msg) from err
     except ValueError as err:  # a path with a NUL byte
         msg = f"{path}: thermal image cannot be read ({err})"
         raise FormatError(msg) from err
-    # the thermal layout (16-bit grey) fully checked, ~3x faster than OpenCV; anything else,
-    # and every error, is OpenCV's as before
-    img = decode_gray16(buf)
-    if img is None:
-        img = cv2.imdecode(np.frombuffer(buf, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         msg = f"{path}: not a readable PNG (corrupt or truncated)"
         raise FormatError(msg)
