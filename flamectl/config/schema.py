@@ -75,6 +75,13 @@ class FlameFitConfig(Section):
     cap_tip: bool = Field(
         default=False, description="close the fitted tube with a cap point at the flame's end"
     )
+    depth_scan_evals: int = Field(
+        default=16, ge=0, description="line search of the tip's depth along cam0's ray; 0: off"
+    )
+    depth_scan_m: float = Field(default=0.10, gt=0, le=1.0)
+    depth_prior_bend: float = Field(
+        default=0.27, ge=0, description="prior std of the out-of-cam0-plane bend (tan); 0: off"
+    )
 
     def fit_params(self) -> FitParams:
         """The :class:`flamectl.flame.FitParams` these settings describe (ConfigError if invalid)."""

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import FitError, GeometryError
 from flamectl.flame.curves import MODEL_SETS, CurveFamily, curve_family
+from flamectl.flame.depth import refine_depth
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective, precision_iou
 from flamectl.flame.outline import render_views
@@ -312,13 +313,16 @@ def fit_views(
     lap("stage2")
 
     # polish at output fidelity (n_samples balls, 2× raster): removes the coarse tube's bias
-    if params.polish_evals > 0:
+    if params.polish_evals > 0 or params.depth_scan_evals > 0:
         prob.set_fidelity(params.n_polish_samples, 1)
         best_f = prob(best_x)
+    if params.polish_evals > 0:
         best_x, best_f, _ = batched_compass_search(
             prob.batch, best_x, best_f, steps2 / 2, mins2, params.polish_evals
         )
 
+    # depth along the side camera's line of sight, under the bend prior (:mod:`.depth`)
+    best_x, best_f = refine_depth(prob, best_x, best_f, params)
     lap("polish")
     tip_std = tip_spread(prob, best_x, best_f)  # at the polish fidelity, where the optimum is
     lap("spread")

@@ -93,6 +93,17 @@ class FitParams:
         (``run-trial --trials 5``) with both gave mean precision 93.6 % / offset 1.54 cm against
         96.8 % / 1.72 cm (lower precision), with the budget alone 88.3 % / 2.69 cm and one aim
         abort, with the cap alone 98.8 % / 1.89 cm (larger offset).
+    depth_scan_evals : int
+        Evaluations of the line search of the tip's depth along the side camera's ray after the
+        polish (:mod:`flamectl.flame.depth`); 0: off. 16 (two batches of 8) costs ~10 % more
+        evaluations per fit; flamectl's simulator (4 sessions × 16 frames): 3-D IoU 0.509 →
+        0.515, tip 3.72 → 3.52 cm.
+    depth_scan_m : float
+        Half-width of that scan (m of depth at the tip): 0.10 m, a 25° bend of a 0.25 m flame.
+    depth_prior_bend : float
+        Standard deviation of the prior on the flame's bend out of the side camera's side-on
+        plane, as tan(angle) (offset of the tip / its distance from the nozzle): 0.27 ≈ 15°, a
+        jet bent by a cross-wind of about a quarter of its exit speed; 0: no prior.
     """
 
     d_m: float = 0.01
@@ -124,9 +135,19 @@ class FitParams:
     n_polish_samples: int = 14
     objective: str = "iou"
     cap_tip: bool = False
+    depth_scan_evals: int = 16
+    depth_scan_m: float = 0.10
+    depth_prior_bend: float = 0.27
 
     def __post_init__(self) -> None:
-        positive = ("d_m", "burner_radius_m", "gp_signal_std_m", "gp_noise_std_m", "tol_m")
+        positive = (
+            "d_m",
+            "burner_radius_m",
+            "gp_signal_std_m",
+            "gp_noise_std_m",
+            "tol_m",
+            "depth_scan_m",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 msg = f"flame_fit.{name}: must be positive, got {getattr(self, name)!r}"
@@ -142,6 +163,12 @@ class FitParams:
                 "flame_fit: n_samples, n_search_samples, n_polish_samples and n_width_knots "
                 "must be >= 2"
             )
+            raise ConfigError(msg)
+        if self.depth_scan_evals < 0:
+            msg = f"flame_fit.depth_scan_evals: must be >= 0, got {self.depth_scan_evals}"
+            raise ConfigError(msg)
+        if self.depth_prior_bend < 0:
+            msg = f"flame_fit.depth_prior_bend: must be >= 0, got {self.depth_prior_bend}"
             raise ConfigError(msg)
         if self.gp_support < 1:
             msg = f"flame_fit.gp_support: must be >= 1, got {self.gp_support}"

@@ -57,6 +57,11 @@ class SearchProblem:
             [view_raster(v.camera, 1) for v in views], [v.T_cam_nozzle for v in views]
         )
 
+    @property
+    def side_origin(self) -> Array:
+        """The side camera's centre (3,) in {H} (m)."""
+        return self._o_side.copy()
+
     def set_fidelity(self, n_samples: int, scale: int) -> None:
         """Render with ``n_samples`` balls on a raster of ``scale`` pixels per pixel from now on."""
         self.u = np.linspace(0.0, 1.0, n_samples)
