@@ -76,7 +76,7 @@ class FlameFitConfig(Section):
         default=False, description="close the fitted tube with a cap point at the flame's end"
     )
     depth_scan_evals: int = Field(
-        default=16, ge=0, description="line search of the tip's depth along cam0's ray; 0: off"
+        default=0, ge=0, description="line search of the tip's depth along cam0's ray; 0: off"
     )
     depth_scan_m: float = Field(default=0.10, gt=0, le=1.0)
     depth_prior_bend: float = Field(

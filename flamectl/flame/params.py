@@ -95,9 +95,13 @@ class FitParams:
         abort, with the cap alone 98.8 % / 1.89 cm (larger offset).
     depth_scan_evals : int
         Evaluations of the line search of the tip's depth along the side camera's ray after the
-        polish (:mod:`flamectl.flame.depth`); 0: off. 16 (two batches of 8) costs ~10 % more
-        evaluations per fit; flamectl's simulator (4 sessions × 16 frames): 3-D IoU 0.509 →
-        0.515, tip 3.72 → 3.52 cm.
+        polish (:mod:`flamectl.flame.depth`); 0: off (the default). 16 (two batches of 8, with
+        ``depth_prior_bend=0.27``) costs ~12 % more evaluations per fit; flamectl's simulator
+        (4 sessions × 16 frames): 3-D IoU 0.509 → 0.515, tip 3.72 → 3.52 cm; flame-sample
+        (checked, not tuned): 0.390 → 0.404, 6.7 → 6.6 cm. Opt-in because the Quick-start
+        trials did not confirm it: ``run-trial --trials 5`` 93.9 % / 1.90 cm against 96.8 % /
+        1.72 cm without; ``--trials 10 --seed 20`` (5 completed in both; trials 6–10 end in an
+        ignition lockout either way) 81.5 % / 2.83 cm against 79.5 % / 3.41 cm.
     depth_scan_m : float
         Half-width of that scan (m of depth at the tip): 0.10 m, a 25° bend of a 0.25 m flame.
     depth_prior_bend : float
@@ -135,7 +139,7 @@ class FitParams:
     n_polish_samples: int = 14
     objective: str = "iou"
     cap_tip: bool = False
-    depth_scan_evals: int = 16
+    depth_scan_evals: int = 0
     depth_scan_m: float = 0.10
     depth_prior_bend: float = 0.27
 

@@ -17,6 +17,7 @@ WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
 AZ = 0.3  # flame_synth's cam0 azimuth: cam0 sits along (cos AZ, sin AZ, 0) from the flame
 TOWARDS_CAM0 = np.array([np.cos(AZ), np.sin(AZ), 0.0])
 ACROSS = np.array([-np.sin(AZ), np.cos(AZ), 0.0])
+SCAN = 16  # the scan's evaluations measured in FitParams' docstring
 
 
 def _problem(X_M: np.ndarray, params: FitParams) -> tuple[SearchProblem, object]:
@@ -52,7 +53,7 @@ def test_bend_is_zero_in_the_side_on_plane_and_signed_out_of_it() -> None:
 def test_scan_finds_the_true_depth_of_a_slipped_tip() -> None:
     """Ground truth: the synthetic flame's own tip and widths, the tip slipped 6 cm along cam0's
     ray. The scan (no prior) brings it back within 1 cm; the slipped start is 6 cm off."""
-    params = FitParams(depth_prior_bend=0.0)
+    params = FitParams(depth_scan_evals=SCAN, depth_prior_bend=0.0)
     prob, sf = _problem(np.array([0.0, 0.02, 0.15]), params)
     true_tip = sf.model.curve_end
     x_true = prob.x_from_tip(true_tip, np.log(WIDTHS))
@@ -88,14 +89,15 @@ def _flames(n: int, max_bend_m: float, seed: int) -> list[np.ndarray]:
 def test_fit_depth_error_is_smaller_with_the_scan() -> None:
     """Ground truth: 16 synthetic arcs bent up to 5 cm at their midpoint towards or away from
     cam0 and 3 cm across. The error of the fitted tip along cam0's line of sight (RMS) is smaller
-    with the scan than without it (the fit before it; measured 1.58 cm without, 1.19 cm with the
-    scan alone, 1.31 cm with the scan and the bend prior, which pulls the most bent ones back)."""
+    with the scan than without it (the default fit, as before the scan; measured 1.58 cm
+    without, 1.19 cm with the scan alone, 1.31 cm with the scan and the bend prior, which pulls
+    the most bent ones back)."""
     from flamectl.geometry.transforms import invert
 
     runs = {
-        "none": FitParams(depth_scan_evals=0),
-        "scan": FitParams(depth_prior_bend=0.0),
-        "default": FitParams(),
+        "none": FitParams(),  # the fit before the scan (the scan is opt-in)
+        "scan": FitParams(depth_scan_evals=SCAN, depth_prior_bend=0.0),
+        "prior": FitParams(depth_scan_evals=SCAN),
     }
     depth: dict[str, list[float]] = {k: [] for k in runs}
     for X_M in _flames(16, 0.05, 1):
@@ -108,4 +110,4 @@ def test_fit_depth_error_is_smaller_with_the_scan() -> None:
             depth[key].append(float((r.model.tip - tip) @ d))
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in depth.items()}
     assert rms["scan"] < 0.85 * rms["none"], rms
-    assert rms["default"] < 0.9 * rms["none"], rms
+    assert rms["prior"] < 0.9 * rms["none"], rms
