@@ -405,6 +405,19 @@ class PlotConfig(Section):
         le=1.0,
         description="a further aim point must cover at least this fraction of the canopy more",
     )
+    sighting_hotspot_scaled: bool = Field(
+        default=True,
+        description="the sighting burn's hot spot is heat above the verification's "
+        "hotspot_delta_K scaled by sighting_s / dwell_s (its shorter burn heats that much "
+        "less), but at least sighting_hotspot_floor_K",
+    )
+    sighting_hotspot_floor_K: float = Field(
+        default=6.0,
+        gt=0.0,
+        le=50.0,
+        description="the sighting's hot-spot threshold never below this rise over the image "
+        "median (the unflamed soil's texture stays a few K under it)",
+    )
     dwell_unsighted: bool = Field(
         default=False,
         description="dwell even where the sighting burn (and the one after the flame's "

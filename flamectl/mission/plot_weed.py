@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from flamectl.config.schema import PlotConfig
+from flamectl.config.schema import MissionConfig, PlotConfig
 from flamectl.mission.approach import approach
 from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.flame_estimate import FlameEstimate
@@ -100,8 +100,9 @@ def _treat(
         raise TooCloseToCrop(_too_close(first))
     plan = first.plan
     corrected = False
+    sight_K = sighting_delta_K(m, plot)
     if m.sighting_s > 0:
-        plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
+        plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
         sightings = ctx.ev.of("sighting")
         last = sightings[-1] if sightings else {}
         if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
@@ -114,7 +115,7 @@ def _treat(
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
-                plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
+                plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
                 last = ctx.ev.of("sighting")[-1]
         blind = unsighted(last, corrected, plot)
         if blind is not None:
@@ -148,6 +149,19 @@ def unsighted(last_sighting: dict[str, Any], corrected: bool, plot: PlotConfig) 
     if corrected or plot.dwell_unsighted or last_sighting.get("reason") != "no hot spot":
         return None
     return f"{NO_HOT_SPOT}: the sighting burn left no hot spot on the weed (not flamed blind)"
+
+
+def sighting_delta_K(m: MissionConfig, plot: PlotConfig) -> float | None:
+    """The sighting burn's hot-spot threshold (K over the image median; None: the
+    verification's). The flaming heat grows about in proportion to the burn's length, so the
+    ``sighting_s`` burn leaves ``sighting_s / dwell_s`` of the dwell's rise: against the dwell's
+    ``hotspot_delta_K`` a sighting's heat on a weed stood 10–15 K, just under the 15 K, and the
+    weed failed ``unsighted`` with its hot spot in view. Never below
+    ``plot.sighting_hotspot_floor_K``, clear of the unflamed soil's texture."""
+    if not plot.sighting_hotspot_scaled or m.sighting_s <= 0:
+        return None
+    scaled = m.hotspot_delta_K * min(1.0, m.sighting_s / m.dwell_s)
+    return max(scaled, plot.sighting_hotspot_floor_K)
 
 
 def plot_context(ctx: StageContext, plot: PlotConfig) -> StageContext:

@@ -82,12 +82,18 @@ def verify(ctx: StageContext, cu: Closeup, from_here: bool = False) -> Verificat
 
 
 def measure_hotspot(
-    ctx: StageContext, cu: Closeup, label: str, from_here: bool = False
+    ctx: StageContext,
+    cu: Closeup,
+    label: str,
+    from_here: bool = False,
+    delta_K: float | None = None,
 ) -> VerifyResult:
     """The hot spot on the weed now (see the module docstring); images and details are written
     under ``verify/<label>_*`` (``verify/`` for the post-flame one). ``from_here`` (the plot):
     the thermal image is taken from where the arm is if that view passes the same test as the
-    verification pose's (:func:`sees_weed`), which saves the arm a move there and back."""
+    verification pose's (:func:`sees_weed`), which saves the arm a move there and back.
+    ``delta_K``: the hot spot's rise over the image median (default ``hotspot_delta_K``; the
+    plot's sighting burn, shorter than a dwell, uses less)."""
     robot = ctx.robot
     cam = "cam1" if "cam1" in robot.thermal else next(iter(robot.thermal))
     q_post, near = None, False
@@ -111,7 +117,11 @@ def measure_hotspot(
     burner = head_mask(ctx, intr, ch.T_cam_nozzle(cam))
     # every hot region counts (heat blown off the weed in a second patch is flamed area too)
     hot_th, thr = hotspot_mask(
-        tf.temp_K, ctx.m.hotspot_delta_K, exclude=burner, keep="all", min_area_px=3
+        tf.temp_K,
+        ctx.m.hotspot_delta_K if delta_K is None else delta_K,
+        exclude=burner,
+        keep="all",
+        min_area_px=3,
     )
     pre = cu.frame
     T_th_rgbd = compose(invert(T_odom_th), cu.T_odom_rgbd)
