@@ -246,14 +246,33 @@ def _check_wind(
 
 def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
     """Plants the close-up sees next to the weed in a row band: crops for the keep-out even
-    if the survey missed them (seen now, so free of odometry drift since the survey)."""
+    if the survey missed them (seen now, so free of odometry drift since the survey) — but not
+    the weed's own leaves (:func:`own_leaf`)."""
     from shapely.geometry import LineString, Point
 
     rows = [LineString(r) for r in plot.rows]
     out = []
     for p in cu.neighbours:
+        if own_leaf(cu.weed, p, plot):
+            continue
         pt = Point(float(p.center_odom[0]), float(p.center_odom[1]))
         if any(r.distance(pt) <= plot.row_halfwidth_m for r in rows):
             xy = (float(p.center_odom[0]), float(p.center_odom[1]))
             out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
     return out
+
+
+OWN_LEAF_TOUCH_M = 0.01  # (canopy edges this close touch: the close-up's depth noise)
+
+
+def own_leaf(weed: Any, p: Any, plot: PlotConfig) -> bool:
+    """Whether the close-up's neighbour detection ``p`` is a leaf of ``weed`` itself: smaller
+    than any plant the survey measures (``plot.survey_min_radius_m``) and touching the weed's
+    canopy. The detector splits a thin-leaved weed into its body and a leaf tip or two; taken
+    for a crop in the row band, such a tip 3 cm off the weed had it skipped ``too close to crop``
+    with the nearest crop 13 cm away (seed 1, w13). A real crop next to the weed is larger than
+    a leaf tip in the close-up, and stays in the keep-out from the survey's map either way."""
+    if float(p.radius_m) >= plot.survey_min_radius_m:
+        return False
+    d = float(np.hypot(*(np.asarray(p.center_odom[:2]) - np.asarray(weed.center_odom[:2]))))
+    return d <= float(weed.radius_m) + float(p.radius_m) + OWN_LEAF_TOUCH_M
