@@ -405,6 +405,11 @@ class PlotConfig(Section):
         le=1.0,
         description="a further aim point must cover at least this fraction of the canopy more",
     )
+    resight_closer: bool = Field(
+        default=True,
+        description="a weed whose sighting (and the one after the re-estimate) left no hot spot "
+        "is sighted once more with the flame's visible tip at its top (the nozzle lower)",
+    )
     sighting_hotspot_scaled: bool = Field(
         default=True,
         description="the sighting burn's hot spot is heat above the verification's "

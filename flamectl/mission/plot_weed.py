@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 
 from flamectl.config.schema import MissionConfig, PlotConfig
+from flamectl.flame.footprint import extend_tube
 from flamectl.mission.approach import approach
 from flamectl.mission.context import StageContext, StageError
-from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.flame_estimate import FlameEstimate, depth_m
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan
 from flamectl.mission.keepout import Canopy
@@ -117,6 +118,23 @@ def _treat(
                 plan = first.plan
                 plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
                 last = ctx.ev.of("sighting")[-1]
+        if not corrected and last.get("reason") == "no hot spot" and plot.resight_closer:
+            # still no heat on the weed: the flame's hot gas past its visible tip (which the aim
+            # counts on) did not get there. Sighted once more with the visible tip itself at
+            # the weed's top (the nozzle lower), under the same crop keep-out
+            cctx = closer_context(ctx, flame)
+            try:
+                near: ClearPlan | None = plan_clear(cctx, plot, cu_k, flame, canopies, "sighting")
+            except StageError as err:
+                near = None
+                ctx.ev.emit("resight_closer", ok=False, reason=str(err))
+            if near is not None:
+                ctx.ev.emit("resight_closer", ok=near.ok, height_m=round(near.plan.aim.height_m, 4))
+            if near is not None and near.ok:
+                # the dwell is planned as this sighting was (the visible tip at the weed)
+                ctx, plan = cctx, near.plan
+                plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
+                last = ctx.ev.of("sighting")[-1]
         blind = unsighted(last, corrected, plot)
         if blind is not None:
             raise StageError(blind)
@@ -162,6 +180,22 @@ def sighting_delta_K(m: MissionConfig, plot: PlotConfig) -> float | None:
         return None
     scaled = m.hotspot_delta_K * min(1.0, m.sighting_s / m.dwell_s)
     return max(scaled, plot.sighting_hotspot_floor_K)
+
+
+def closer_context(ctx: StageContext, flame: FlameEstimate) -> StageContext:
+    """``ctx`` whose aim puts the flame's *visible* tip at the weed's top (``min_penetration_m``
+    .. ``max_tip_reach_m`` past it), not its extended hot gas: the aim's depth band moved down by
+    the extension's reach (:func:`flamectl.flame.footprint.extend_tube`). Every other setting
+    stays (the crop keep-out still checks the extended flame)."""
+    m = ctx.m
+    extra = depth_m(extend_tube(flame.tube, m.flame_extension).center) - depth_m(flame.center_rel)
+    reach = m.max_tip_reach_m if m.max_tip_reach_m is not None else m.min_penetration_m
+    upd = {
+        "min_penetration_m": m.min_penetration_m + max(extra, 0.0),
+        "max_tip_reach_m": reach + max(extra, 0.0),
+    }
+    mission = ctx.config.mission.model_copy(update=upd)
+    return replace(ctx, config=ctx.config.model_copy(update={"mission": mission}))
 
 
 def plot_context(ctx: StageContext, plot: PlotConfig) -> StageContext:
