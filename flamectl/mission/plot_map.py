@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from shapely.geometry import LineString, Point, Polygon
-from shapely.geometry.base import BaseGeometry
 
 from flamectl.config.schema import MissionConfig, PlotConfig
 from flamectl.mission.detect import Detection
@@ -108,10 +107,8 @@ def merge_views(
     ground_z: float,
     plot: PlotConfig,
     mission: MissionConfig,
-    seen: Sequence[BaseGeometry] | None = None,
 ) -> PlotMap:
-    """One map from the plants of every survey view (see the module docstring); ``seen``: the
-    ground each view saw clear of its border and the torch (:func:`infer_row_gaps`)."""
+    """One map from the plants of every survey view (see the module docstring)."""
     groups: list[list[PlantLocation]] = []
     centres: list[Array] = []
     for p in located:
@@ -149,7 +146,7 @@ def merge_views(
         else:
             kind = "weed"
         out.append(MapPlant("", kind, (float(c[0]), float(c[1])), top, radius, len(g)))
-    out += infer_row_gaps(out, plot, seen)
+    out += infer_row_gaps(out, plot)
     out.sort(key=lambda p: (p.kind, round(p.xy[0], 2), p.xy[1]))
     named: list[MapPlant] = []
     counts: dict[str, int] = {}
@@ -161,19 +158,11 @@ def merge_views(
     return PlotMap(tuple(named), ground_z)
 
 
-def infer_row_gaps(
-    plants: Sequence[MapPlant],
-    plot: PlotConfig,
-    views_seen: Sequence[BaseGeometry] | None = None,
-) -> list[MapPlant]:
+def infer_row_gaps(plants: Sequence[MapPlant], plot: PlotConfig) -> list[MapPlant]:
     """Crops the survey did not see (at a view's border, behind the torch) where the row's
     regular spacing says one stands: between two mapped crops of a row further apart than 1.5
     spacings, and beyond the first and last toward the row's ends. Each is as large and as tall
-    as the row's largest mapped crop (``views`` 0: inferred), for the keep-out only — unless one
-    of the survey's views saw that spot (``views_seen``: the ground each view saw; :func:`seen_clear`):
-    a row has gaps, and a crop standing in full view would have been mapped (seed 0's inferred
-    crop in such a gap, pushed against a weed, had the weed skipped ``too close to crop``, the
-    nearest true crop 11 cm off its canopy).
+    as the row's largest mapped crop (``views`` 0: inferred), for the keep-out only.
 
     The spacing is ``plot.crop_spacing_m``, else the smallest gap between the mapped crops."""
     out: list[MapPlant] = []
@@ -221,24 +210,8 @@ def infer_row_gaps(
             if t_ok is None:
                 continue
             xy = A + t_ok * d
-            if views_seen is not None and seen_clear(views_seen, (float(xy[0]), float(xy[1])), r):
-                continue
             out.append(MapPlant("", "crop", (float(xy[0]), float(xy[1])), top, r, 0))
     return out
-
-
-#: The share of an inferred crop's canopy the survey must have seen for it to be no crop.
-SEEN_CLEAR_FRAC = 0.9
-
-
-def seen_clear(seen: Sequence[BaseGeometry], xy: tuple[float, float], radius_m: float) -> bool:
-    """Whether one survey view saw the spot of a crop canopy of ``radius_m`` at ``xy`` (odom) —
-    at least :data:`SEEN_CLEAR_FRAC` of it, inside its image and clear of the torch — and no
-    crop was mapped there: a crop standing there would have been in that view whole, not at its
-    border (where a plant is left out), and detected."""
-    disk = Point(xy).buffer(radius_m, 32)
-    need = SEEN_CLEAR_FRAC * float(disk.area)
-    return any(float(disk.intersection(v).area) >= need for v in seen)
 
 
 def _clear_of_seen(

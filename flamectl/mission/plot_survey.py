@@ -10,16 +10,10 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
-import shapely
-from numpy.typing import NDArray
-from shapely.geometry import Polygon
-from shapely.geometry.base import BaseGeometry
 
 from flamectl.config.schema import PlotConfig
-from flamectl.geometry.camera import PinholeCamera
-from flamectl.geometry.transforms import transform_points
 from flamectl.hardware.interfaces import Pose2D
-from flamectl.mission.camera_poses import look_at_ground, torch_mask
+from flamectl.mission.camera_poses import look_at_ground
 from flamectl.mission.context import StageContext, StageError
 from flamectl.mission.localize import PlantLocation, SceneLocation, locate_scene
 from flamectl.mission.plan_base import BodyShape
@@ -28,9 +22,6 @@ from flamectl.mission.plot_plan import walk_lines
 from flamectl.mission.plot_run import PlotRun, pose_record
 from flamectl.mission.plot_truth import map_truth
 from flamectl.mission.survey import touches_border
-from flamectl.mission.verify import rgbd_points
-
-Array = NDArray[np.float64]
 
 SURVEY_STEP_M = 0.6
 #: The survey's views from each stop: (ahead, left, eye raise) in metres — the ground point a
@@ -64,7 +55,6 @@ def survey_map(run: PlotRun) -> PlotMap:
 
 def _survey(run: PlotRun, ctx: StageContext) -> dict[str, Any]:
     located: list[PlantLocation] = []
-    seen: list[BaseGeometry] = []
     ground = [0.0]
     body = BodyShape()
     for k, pose in enumerate(survey_poses(run.plot)):
@@ -74,13 +64,12 @@ def _survey(run: PlotRun, ctx: StageContext) -> dict[str, Any]:
         # the views' order alternates, so that a stop starts with the view the last one ended
         # with (the same arm pose in the body frame): one arm move less per stop
         views = SURVEY_VIEWS if k % 2 == 0 else SURVEY_VIEWS[::-1]
-        for scene, seen_here in _survey_views(run, ctx, ground, views):
+        for scene in _survey_views(run, ctx, ground, views):
             located.extend(
                 p for p in scene.plants if not touches_border(p.detection.bbox, scene.shape)
             )
-            seen.append(seen_here)
     ctx.stow()
-    pmap = merge_views(located, ground[0], run.plot, ctx.m, seen)
+    pmap = merge_views(located, ground[0], run.plot, ctx.m)
     ctx.ev.emit("survey_map", **pmap.to_record())
     return {"map": pmap.to_record()}
 
@@ -124,7 +113,7 @@ def _survey_views(
     ctx: StageContext,
     ground: list[float],
     views: Sequence[tuple[float, float, float]],
-) -> Iterator[tuple[SceneLocation, BaseGeometry]]:
+) -> Iterator[SceneLocation]:
     ch = ctx.chain()
     arm_p = ch.T_odom_arm[:3, 3]
     yaw = float(np.arctan2(ch.T_odom_body[1, 0], ch.T_odom_body[0, 0]))
@@ -149,47 +138,4 @@ def _survey_views(
         scene = locate_scene(frame.color_bgr, frame.depth_m, frame.intrinsics, T, ctx.detector)
         if scene.ground_z is not None:
             ground[0] = scene.ground_z
-        blocked = torch_mask(ctx, "T_ee_rgbd", frame.intrinsics)
-        yield scene, seen_ground(frame.depth_m, frame.intrinsics, T, blocked, ground[0])
-
-
-#: Pixels this close to the image border do not count as seen (a plant there is left out).
-SEEN_BORDER_PX = 8
-#: Every this many pixels the view's depth is sampled for what it saw.
-SEEN_STEP_PX = 8
-#: A depth point this close to the ground (m) is soil seen: a plant's leaves stand higher.
-SEEN_SOIL_M = 0.02
-
-
-def seen_ground(
-    depth_m: NDArray[np.floating],
-    camera: PinholeCamera,
-    T_odom_cam: Array,
-    blocked: Any,
-    ground_z: float,
-) -> BaseGeometry:
-    """Where (odom x, y) a survey view saw bare soil: its depth points within
-    :data:`SEEN_SOIL_M` of ``ground_z``, sampled every :data:`SEEN_STEP_PX` inside a
-    :data:`SEEN_BORDER_PX` border and off the torch (``blocked``), each standing for the ground
-    its pixel block covers (a square as wide as its neighbours' spacing there). Under a plant's
-    leaves — a crop the detector missed included — and behind a taller plant there is none."""
-    d = np.asarray(depth_m, dtype=np.float64)
-    h, w = d.shape
-    P, valid = rgbd_points(d, camera)
-    keep = np.zeros_like(valid)
-    b, k = SEEN_BORDER_PX, SEEN_STEP_PX
-    keep[b : h - b : k, b : w - b : k] = True
-    keep &= valid & ~np.asarray(blocked, dtype=bool)
-    if not keep.any():
-        return Polygon()
-    X = transform_points(T_odom_cam, P[keep])
-    soil = np.abs(X[:, 2] - ground_z) <= SEEN_SOIL_M
-    if not soil.any():
-        return Polygon()
-    X = X[soil]
-    # a sample's block on the ground: k pixels at its range, wider for a slanting view
-    rng = np.linalg.norm(P[keep][soil], axis=1)
-    half = 0.5 * k * rng / float(camera.fx) * 1.5
-    return shapely.union_all(
-        shapely.box(X[:, 0] - half, X[:, 1] - half, X[:, 0] + half, X[:, 1] + half)
-    )
+        yield scene
