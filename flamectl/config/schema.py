@@ -419,6 +419,11 @@ class PlotConfig(Section):
         description="a weed whose sighting (and the one after the re-estimate) left no hot spot "
         "is sighted once more with the flame's visible tip at its top (the nozzle lower)",
     )
+    sighting_near_only: bool = Field(
+        default=True,
+        description="the sighting's hot spot: only the heat that comes within "
+        "max_sighting_shift_m of the planned footprint (the rest in view is an earlier burn's)",
+    )
     sighting_hotspot_scaled: bool = Field(
         default=True,
         description="the sighting burn's hot spot is heat above the verification's "

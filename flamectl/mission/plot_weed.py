@@ -102,8 +102,10 @@ def _treat(
     plan = first.plan
     corrected = False
     sight_K = sighting_delta_K(m, plot)
+    # (heat farther off than a trusted miss is another burn's: an earlier weed's, a parking's)
+    near_m = m.max_sighting_shift_m if plot.sighting_near_only else None
     if m.sighting_s > 0:
-        plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
+        plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m)
         sightings = ctx.ev.of("sighting")
         last = sightings[-1] if sightings else {}
         if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
@@ -116,7 +118,9 @@ def _treat(
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
-                plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
+                plan2, corrected = sight(
+                    ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
+                )
                 last = ctx.ev.of("sighting")[-1]
         if not corrected and last.get("reason") == "no hot spot" and plot.resight_closer:
             # still no heat on the weed: the flame's hot gas past its visible tip (which the aim
@@ -133,7 +137,9 @@ def _treat(
             if near is not None and near.ok:
                 # the dwell is planned as this sighting was (the visible tip at the weed)
                 ctx, plan = cctx, near.plan
-                plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K)
+                plan2, corrected = sight(
+                    ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
+                )
                 last = ctx.ev.of("sighting")[-1]
         blind = unsighted(last, corrected, plot)
         if blind is not None:

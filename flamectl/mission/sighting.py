@@ -36,11 +36,13 @@ def sight(
     plan: FlamingPlan,
     from_here: bool = False,
     delta_K: float | None = None,
+    near_m: float | None = None,
 ) -> tuple[FlamingPlan, bool]:
     """The sighting burn at ``plan`` (see the module docstring): the plan to flame with and
     whether the sighting corrected it. ``from_here``: the hot spot measured from the view nearest
     the retreat pose (:func:`.verification.measure_hotspot`); ``delta_K`` its hot-spot threshold
-    (default: the verification's)."""
+    (default: the verification's); ``near_m``: only heat that comes this close to the planned
+    footprint's centre counts (default: all in view)."""
     m = ctx.m
     ctx.stage("aim", "sighting burn")
     ctx.ev.emit("aim", model=ctx.flame_model, sighting=True, **plan.aim.to_record())
@@ -62,7 +64,10 @@ def sight(
         # the measured hot spot would lose the part behind the torch: a false miss
         return keep(f"{100 * hidden:.0f} % of the weed's close-up box is behind the torch")
     try:
-        vr = measure_hotspot(ctx, cu, "sighting", from_here, delta_K)
+        near = None
+        if near_m is not None:
+            near = (np.asarray(plan.aim.footprint_center[:2], dtype=np.float64), near_m)
+        vr = measure_hotspot(ctx, cu, "sighting", from_here, delta_K, near)
     except (StageError, GeometryError) as err:
         return keep(f"no measurement: {err}")
     if vr.hotspot_center_odom is None:

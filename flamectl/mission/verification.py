@@ -12,14 +12,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.geometry.transforms import compose, invert
+from flamectl.geometry.camera import PinholeCamera
+from flamectl.geometry.transforms import compose, invert, transform_points
 from flamectl.mission.camera_poses import clear_view, head_mask, ik_for_camera, torch_mask
 from flamectl.mission.closeup import Closeup
 from flamectl.mission.context import StageContext, StageError
-from flamectl.mission.verify import VerifyResult, evaluate, hotspot_mask, overlay, reproject_mask
+from flamectl.mission.verify import (
+    VerifyResult,
+    evaluate,
+    hotspot_mask,
+    overlay,
+    reproject_mask,
+    rgbd_points,
+)
 from flamectl.mission.views import aim_camera, box_on_plane, disk_points, free_pixel, region_clear
 
 Array = NDArray[np.float64]
@@ -87,13 +96,15 @@ def measure_hotspot(
     label: str,
     from_here: bool = False,
     delta_K: float | None = None,
+    near_heat: tuple[Array, float] | None = None,
 ) -> VerifyResult:
     """The hot spot on the weed now (see the module docstring); images and details are written
     under ``verify/<label>_*`` (``verify/`` for the post-flame one). ``from_here`` (the plot):
     the thermal image is taken from where the arm is if that view passes the same test as the
     verification pose's (:func:`sees_weed`), which saves the arm a move there and back.
     ``delta_K``: the hot spot's rise over the image median (default ``hotspot_delta_K``; the
-    plot's sighting burn, shorter than a dwell, uses less)."""
+    plot's sighting burn, shorter than a dwell, uses less). ``near_heat`` (odom x, y; radius, m): only
+    the hot regions that come that close to the point count (:func:`near_regions`)."""
     robot = ctx.robot
     cam = "cam1" if "cam1" in robot.thermal else next(iter(robot.thermal))
     q_post, near = None, False
@@ -129,6 +140,8 @@ def measure_hotspot(
     # the torch in the close-up is no flamed surface (it is elsewhere when the thermal image is
     # taken, and could borrow the hot spot behind it)
     hot_rgb &= ~torch_mask(ctx, "T_ee_rgbd", pre.intrinsics)
+    if near_heat is not None:
+        hot_rgb = near_regions(hot_rgb, pre.depth_m, pre.intrinsics, cu.T_odom_rgbd, *near_heat)
     weed = cu.weed
     bbox = weed.detection.bbox
     vr = evaluate(
@@ -164,6 +177,28 @@ def measure_hotspot(
     }
     ctx.td.write_json(f"{pfx}verify.json", details)
     return vr
+
+
+def near_regions(
+    hot_rgb: NDArray[np.bool_],
+    depth_m: NDArray[np.floating],
+    camera: PinholeCamera,
+    T_odom_rgbd: Array,
+    xy: Array,
+    radius_m: float,
+) -> NDArray[np.bool_]:
+    """The connected hot regions of ``hot_rgb`` (the close-up's pixels) with a point within
+    ``radius_m`` (horizontally) of ``xy`` (odom): heat farther off is another burn's (a parking
+    burn's, an earlier weed's dwell), which the flame aimed at ``xy`` cannot have left."""
+    n, labels = cv2.connectedComponents(hot_rgb.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return hot_rgb
+    P, valid = rgbd_points(depth_m, camera)
+    sel = hot_rgb & valid
+    X = transform_points(T_odom_rgbd, P[sel])
+    d = np.hypot(X[:, 0] - float(xy[0]), X[:, 1] - float(xy[1]))
+    keep = np.unique(labels[sel][d <= radius_m])
+    return np.isin(labels, keep[keep > 0]) & hot_rgb
 
 
 def _view_radius(cu: Closeup) -> float:

@@ -64,3 +64,31 @@ def test_a_view_without_flamed_surface_still_has_no_hot_spot() -> None:
     delta = sighting_delta_K(m, _plot())
     assert delta is not None
     assert not _measure("seed0_strong_w00_missed", delta).any()
+
+
+def test_heat_far_from_the_aim_is_another_burns() -> None:
+    """Seed 2 w14 (the run after the threshold fix): an earlier burn's heat at the close-up's
+    edge, 14 cm from the sighting's, pulled the measured hot spot off — a 13.6 cm "miss", not
+    trusted, and the weed dwelled uncorrected (lethal 0.52). Only the heat that comes within a
+    trusted miss of the planned footprint counts now."""
+    from flamectl.geometry.camera import PinholeCamera
+    from flamectl.mission.verification import near_regions
+
+    # a close-up camera 0.4 m above flat soil, looking straight down
+    cam = PinholeCamera(
+        np.array([[400.0, 0, 160], [0, 400.0, 120], [0, 0, 1]]), np.zeros(5), 320, 240
+    )
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = 0.4
+    depth = np.full((240, 320), 0.4)
+    v, u = np.mgrid[0:240, 0:320]
+    x, y = (u - 160) / 400.0 * 0.4, -(v - 120) / 400.0 * 0.4
+    sighting = np.hypot(x - 0.01, y) < 0.025  # the sighting's heat, 1 cm off the aim
+    earlier = np.hypot(x + 0.12, y + 0.08) < 0.02  # an earlier burn's, 14 cm off
+    hot = sighting | earlier
+    got = near_regions(hot, depth, cam, T, np.array([0.0, 0.0]), 0.08)
+    assert np.array_equal(got, sighting)
+    # a miss up to the trusted shift still counts (its nearest heat within reach)
+    far = np.hypot(x - 0.09, y) < 0.025
+    assert near_regions(far, depth, cam, T, np.array([0.0, 0.0]), 0.08).sum() == far.sum()
