@@ -393,15 +393,6 @@ class PlotConfig(Section):
         description="the predicted heat footprint's edge this far in takes a lethal dose in one "
         "dwell",
     )
-    dose_aim_error_m: float = Field(
-        default=0.01,
-        ge=0.0,
-        le=0.1,
-        description="the sighted aim's residual error: the predicted lethal footprint is inset "
-        "this much more, as the dwell lands about this far off its plan (on the simulator's "
-        "default plots its hot spot lay a median 1.0 cm, mean 1.3 cm off the weed after the "
-        "sighting's correction)",
-    )
     dose_max_spill: float = Field(
         default=0.1,
         ge=0.0,

@@ -7,8 +7,7 @@ The predicted *lethal* footprint of a dwell is the aim planner's heat footprint 
 plane (:func:`heat_hull`: :func:`flamectl.flame.footprint.heat_footprint` of the plan's tube and
 extension) inset by :func:`lethal_inset_m` — near the edge of the flame's gas the surface heats
 too slowly to take the dose within the dwell: ``plot.dose_inset_m`` for the mission's ``dwell_s``,
-less for a longer dwell; and ``plot.dose_aim_error_m`` more, as far as the sighted aim lands off
-its plan. The dose is sized against the weed's *leaves* (:func:`leaf_area`: the
+less for a longer dwell. The dose is sized against the weed's *leaves* (:func:`leaf_area`: the
 close-up's points on the weed inside its canopy, the detected disk inside its box on the target
 plane; shapely), to cover ``plot.dose_cover_frac`` of them (:func:`cover`):
 
@@ -122,13 +121,10 @@ def heat_hull(plan: FlamingPlan, plane_z: float, extension: float) -> BaseGeomet
 
 
 def lethal_inset_m(plot: PlotConfig, dwell_s: float, base_dwell_s: float) -> float:
-    """How far inside the planned heat footprint's edge a dwell of ``dwell_s`` gives no lethal
-    dose: ``plot.dose_inset_m`` for the mission's ``base_dwell_s``, shrinking as 1/time (a cell
-    nearer the edge sees cooler gas and takes longer to take the dose), plus
-    ``plot.dose_aim_error_m`` — the footprint lands that far off its plan, so only its part that
-    far inside is sure to be on the leaves planned (without it, 3 s dwells predicted to cover
-    0.36–0.51 of the leaves landed 1–3 cm off and left 0.16–0.59 of the canopy lethal)."""
-    return plot.dose_inset_m * base_dwell_s / max(dwell_s, 1e-3) + plot.dose_aim_error_m
+    """How far inside the heat footprint's edge a dwell of ``dwell_s`` gives no lethal dose:
+    ``plot.dose_inset_m`` for the mission's ``base_dwell_s``, shrinking as 1/time (a cell nearer
+    the edge sees cooler gas and takes longer to take the dose)."""
+    return plot.dose_inset_m * base_dwell_s / max(dwell_s, 1e-3)
 
 
 def shifted(ctx: StageContext, plan: FlamingPlan, d_xy: Array) -> FlamingPlan | None:
