@@ -11,10 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from flamectl.config.schema import PlotConfig
+from flamectl.config.schema import MissionConfig, PlotConfig
+from flamectl.flame.footprint import extend_tube
 from flamectl.mission.approach import approach
 from flamectl.mission.context import StageContext, StageError
-from flamectl.mission.flame_estimate import FlameEstimate
+from flamectl.mission.flame_estimate import FlameEstimate, depth_m
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan
 from flamectl.mission.keepout import Canopy
@@ -100,8 +101,11 @@ def _treat(
         raise TooCloseToCrop(_too_close(first))
     plan = first.plan
     corrected = False
+    sight_K = sighting_delta_K(m, plot)
+    # (heat farther off than a trusted miss is another burn's: an earlier weed's, a parking's)
+    near_m = m.max_sighting_shift_m if plot.sighting_near_only else None
     if m.sighting_s > 0:
-        plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
+        plan2, corrected = sight(ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m)
         sightings = ctx.ev.of("sighting")
         last = sightings[-1] if sightings else {}
         if not corrected and last.get("reason") == "no hot spot" and plot.reestimate_no_hotspot:
@@ -114,7 +118,28 @@ def _treat(
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
-                plan2, corrected = sight(ctx, cu_k, plan, from_here=True)
+                plan2, corrected = sight(
+                    ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
+                )
+                last = ctx.ev.of("sighting")[-1]
+        if not corrected and last.get("reason") == "no hot spot" and plot.resight_closer:
+            # still no heat on the weed: the flame's hot gas past its visible tip (which the aim
+            # counts on) did not get there. Sighted once more with the visible tip itself at
+            # the weed's top (the nozzle lower), under the same crop keep-out
+            cctx = closer_context(ctx, flame)
+            try:
+                near: ClearPlan | None = plan_clear(cctx, plot, cu_k, flame, canopies, "sighting")
+            except StageError as err:
+                near = None
+                ctx.ev.emit("resight_closer", ok=False, reason=str(err))
+            if near is not None:
+                ctx.ev.emit("resight_closer", ok=near.ok, height_m=round(near.plan.aim.height_m, 4))
+            if near is not None and near.ok:
+                # the dwell is planned as this sighting was (the visible tip at the weed)
+                ctx, plan = cctx, near.plan
+                plan2, corrected = sight(
+                    ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
+                )
                 last = ctx.ev.of("sighting")[-1]
         blind = unsighted(last, corrected, plot)
         if blind is not None:
@@ -148,6 +173,35 @@ def unsighted(last_sighting: dict[str, Any], corrected: bool, plot: PlotConfig) 
     if corrected or plot.dwell_unsighted or last_sighting.get("reason") != "no hot spot":
         return None
     return f"{NO_HOT_SPOT}: the sighting burn left no hot spot on the weed (not flamed blind)"
+
+
+def sighting_delta_K(m: MissionConfig, plot: PlotConfig) -> float | None:
+    """The sighting burn's hot-spot threshold (K over the image median; None: the
+    verification's). The flaming heat grows about in proportion to the burn's length, so the
+    ``sighting_s`` burn leaves ``sighting_s / dwell_s`` of the dwell's rise: against the dwell's
+    ``hotspot_delta_K`` a sighting's heat on a weed stood 10–15 K, just under the 15 K, and the
+    weed failed ``unsighted`` with its hot spot in view. Never below
+    ``plot.sighting_hotspot_floor_K``, clear of the unflamed soil's texture."""
+    if not plot.sighting_hotspot_scaled or m.sighting_s <= 0:
+        return None
+    scaled = m.hotspot_delta_K * min(1.0, m.sighting_s / m.dwell_s)
+    return max(scaled, plot.sighting_hotspot_floor_K)
+
+
+def closer_context(ctx: StageContext, flame: FlameEstimate) -> StageContext:
+    """``ctx`` whose aim puts the flame's *visible* tip at the weed's top (``min_penetration_m``
+    .. ``max_tip_reach_m`` past it), not its extended hot gas: the aim's depth band moved down by
+    the extension's reach (:func:`flamectl.flame.footprint.extend_tube`). Every other setting
+    stays (the crop keep-out still checks the extended flame)."""
+    m = ctx.m
+    extra = depth_m(extend_tube(flame.tube, m.flame_extension).center) - depth_m(flame.center_rel)
+    reach = m.max_tip_reach_m if m.max_tip_reach_m is not None else m.min_penetration_m
+    upd = {
+        "min_penetration_m": m.min_penetration_m + max(extra, 0.0),
+        "max_tip_reach_m": reach + max(extra, 0.0),
+    }
+    mission = ctx.config.mission.model_copy(update=upd)
+    return replace(ctx, config=ctx.config.model_copy(update={"mission": mission}))
 
 
 def plot_context(ctx: StageContext, plot: PlotConfig) -> StageContext:
@@ -232,14 +286,33 @@ def _check_wind(
 
 def _row_neighbours(plot: PlotConfig, cu: Any) -> list[Canopy]:
     """Plants the close-up sees next to the weed in a row band: crops for the keep-out even
-    if the survey missed them (seen now, so free of odometry drift since the survey)."""
+    if the survey missed them (seen now, so free of odometry drift since the survey) — but not
+    the weed's own leaves (:func:`own_leaf`)."""
     from shapely.geometry import LineString, Point
 
     rows = [LineString(r) for r in plot.rows]
     out = []
     for p in cu.neighbours:
+        if own_leaf(cu.weed, p, plot):
+            continue
         pt = Point(float(p.center_odom[0]), float(p.center_odom[1]))
         if any(r.distance(pt) <= plot.row_halfwidth_m for r in rows):
             xy = (float(p.center_odom[0]), float(p.center_odom[1]))
             out.append(Canopy(xy, float(p.radius_m), float(p.center_odom[2])))
     return out
+
+
+OWN_LEAF_TOUCH_M = 0.01  # (canopy edges this close touch: the close-up's depth noise)
+
+
+def own_leaf(weed: Any, p: Any, plot: PlotConfig) -> bool:
+    """Whether the close-up's neighbour detection ``p`` is a leaf of ``weed`` itself: smaller
+    than any plant the survey measures (``plot.survey_min_radius_m``) and touching the weed's
+    canopy. The detector splits a thin-leaved weed into its body and a leaf tip or two; taken
+    for a crop in the row band, such a tip 3 cm off the weed had it skipped ``too close to crop``
+    with the nearest crop 13 cm away (seed 1, w13). A real crop next to the weed is larger than
+    a leaf tip in the close-up, and stays in the keep-out from the survey's map either way."""
+    if float(p.radius_m) >= plot.survey_min_radius_m:
+        return False
+    d = float(np.hypot(*(np.asarray(p.center_odom[:2]) - np.asarray(weed.center_odom[:2]))))
+    return d <= float(weed.radius_m) + float(p.radius_m) + OWN_LEAF_TOUCH_M
