@@ -526,9 +526,101 @@ def _ground_points(
     return out
 
 
-def _border_chord_px(blob: NDArray[np.bool_]) -> int:
-    """How many pixels of the image border the blob covers, on the border it covers most."""
-    return int(max(blob[0].sum(), blob[-1].sum(), blob[:, 0].sum(), blob[:, -1].sum()))
+def _up_the_verticals(
+    camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None:
+    """The pixels above each blob pixel along the image of the vertical through it, up to the
+    image border: (rows, cols, which walk). Verticals meet in the image of the nadir (the camera
+    looks down: it lies below the image centre); up a vertical is away from it. None if the
+    camera does not look below the horizon."""
+    R = np.asarray(T_ground_cam, dtype=np.float64)[:3, :3]
+    down = R.T @ np.array([0.0, 0.0, -1.0])  # the nadir in camera coordinates
+    if down[2] <= 1e-6:
+        return None
+    vp = np.array(
+        [camera.fx * down[0] / down[2] + camera.cx, camera.fy * down[1] / down[2] + camera.cy]
+    )
+    vs, us = np.nonzero(blob)
+    p = np.column_stack([us, vs]).astype(np.float64)
+    step = p - vp
+    step /= np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-9)
+    h, w = blob.shape
+    s = np.arange(1, h + w, dtype=np.float64)
+    q = p[:, None, :] + s[None, :, None] * step[:, None, :]  # (pixels, steps, uv)
+    col, row = np.rint(q[..., 0]).astype(np.intp), np.rint(q[..., 1]).astype(np.intp)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    walk = np.broadcast_to(np.arange(len(p))[:, None], inside.shape)
+    return row[inside], col[inside], walk[inside]
+
+
+def stands_up_the_verticals(
+    img: NDArray[np.float32],
+    camera: PinholeCamera,
+    T_ground_cam: Array,
+    blob: NDArray[np.bool_],
+    safety: SafetyConfig,
+) -> bool:
+    """Whether the blob could be the part in view of something standing: a leg is warm all the
+    way up the verticals from any of its pixels to the image border (the image of a 1.75 m
+    person close to a camera 0.5 m up leaves the view before its top). A sliver most of whose
+    verticals run into ground cooler than a person before they leave the view is not (in cam0's
+    bottom corners the verticals leave through the side border, nearly along it: a leg's edge
+    there is a narrow strip along the border reaching up to where its verticals leave)."""
+    up = _up_the_verticals(camera, T_ground_cam, blob)
+    if up is None:
+        return True
+    rows, cols, _ = up
+    outside = ~blob[rows, cols]
+    if not outside.any():
+        return True  # the verticals leave the view within the blob
+    with np.errstate(invalid="ignore"):
+        cool = img[rows[outside], cols[outside]] < safety.person_temp_min_K
+    return bool(np.mean(cool) <= 0.5)
+
+
+def _verticals_leave_through_the_top(
+    camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]
+) -> bool:
+    """Whether most of the blob's verticals leave the view through its top border (there a leg
+    crossing the border shows its whole width, across the verticals)."""
+    up = _up_the_verticals(camera, T_ground_cam, blob)
+    if up is None:
+        return False
+    rows, _, walk = up
+    if len(walk) == 0:
+        return bool(blob[0].any())
+    last = np.zeros(int(blob.sum()), np.intp)
+    last_row = np.full(len(last), -1, np.intp)
+    order = np.argsort(walk, kind="stable")
+    w, r = walk[order], rows[order]
+    ends = np.r_[np.nonzero(np.diff(w))[0], len(w) - 1]
+    last_row[w[ends]] = r[ends]
+    vs, _ = np.nonzero(blob)
+    last_row[last_row < 0] = vs[last_row < 0]  # walks that left at once start on the border
+    return bool(np.mean(last_row <= 0) > 0.5)
+
+
+def _holds_a_lying_part(
+    camera: PinholeCamera, T_ground_cam: Array, blob: NDArray[np.bool_]
+) -> bool:
+    """Whether the blob's part in view is wide enough on the ground for a limb lying there: it
+    holds a disc of :data:`PERSON_MIN_PART_M` on the ground (an ellipse in the image, narrowed
+    vertically by the view's slant), at its farthest point. A limb lying across the border shows
+    its width there and beyond; only its tip or edge is narrower."""
+    g = _ground_points(camera, T_ground_cam, blob)
+    if g is None:
+        return True
+    T = np.asarray(T_ground_cam, dtype=np.float64)
+    horiz = np.hypot(g[:, 0] - T[0, 3], g[:, 1] - T[1, 3])
+    far = float(np.max(horiz))
+    slant = float(np.hypot(far, T[2, 3]))
+    w_px = float(np.sqrt(camera.fx * camera.fy)) * PERSON_MIN_PART_M / slant
+    h_px = w_px * T[2, 3] / slant  # foreshortened by the sine of the view's depression
+    k = cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (max(1, int(np.floor(w_px))), max(1, int(np.floor(h_px))))
+    )
+    core = cv2.erode(blob.astype(np.uint8), k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return bool(core.any())
 
 
 def is_own_heat(
@@ -536,6 +628,8 @@ def is_own_heat(
     T_ground_cam: Array,
     blob: NDArray[np.bool_],
     burnt_xy: Array,
+    img: NDArray[np.float32] | None = None,
+    safety: SafetyConfig | None = None,
 ) -> bool:
     """Whether a low blob cut by the image border lies wholly on ground the torch itself heated.
 
@@ -548,7 +642,14 @@ def is_own_heat(
     must meet the ground within :data:`OWN_HEAT_RADIUS_M` of one of them, the blob must rise less
     than :data:`PERSON_MIN_HEIGHT_M` where it meets the ground, and it must cover fewer pixels of
     the border than an ankle (:data:`PERSON_MIN_PART_M`) would at its farthest ground point: a
-    leg crossing the border shows its whole width there, only its tip poking in is narrower."""
+    leg crossing the border shows its whole width there, only its tip poking in is narrower.
+    Where the verticals leave the view through a side border (cam0's bottom corners: issue 14,
+    the 11 px along the right border were a leg's length there, not its width, and a leg's edge
+    is just such a strip), a sliver longer on the border than that is still the torch's heat
+    when no standing leg can show so — its verticals run into cooler ground before they leave
+    the view (:func:`stands_up_the_verticals`, needs ``img`` and ``safety``) — and no limb lying
+    there either: it holds no :data:`PERSON_MIN_PART_M` disc on the ground
+    (:func:`_holds_a_lying_part`)."""
     if len(burnt_xy) == 0 or not _touches_border(blob):
         return False
     g = _ground_points(camera, T_ground_cam, blob)
@@ -557,14 +658,27 @@ def is_own_heat(
     fit = ground_fit(camera, T_ground_cam, blob)
     if not fit.rise_m < PERSON_MIN_HEIGHT_M:
         return False
+    d2 = ((g[:, None, :] - np.asarray(burnt_xy)[None, :, :2]) ** 2).sum(axis=2)
+    if not np.all(d2.min(axis=1) <= OWN_HEAT_RADIUS_M**2):
+        return False
     # someone moving in shows more than the tip a frame later
     T = np.asarray(T_ground_cam, dtype=np.float64)
     far_m = float(np.max(np.hypot(g[:, 0] - T[0, 3], g[:, 1] - T[1, 3]) ** 2 + T[2, 3] ** 2)) ** 0.5
     min_part_px = float(np.sqrt(camera.fx * camera.fy)) * PERSON_MIN_PART_M / far_m
-    if _border_chord_px(blob) >= min_part_px:
+    if _border_chord_px(blob) < min_part_px:
+        return True
+    # where the verticals leave through a side border (cam0's bottom corners) a leg's edge is
+    # a narrow strip along it: there a leg is ruled out by its verticals, a lying limb by width
+    if img is None or safety is None or _verticals_leave_through_the_top(camera, T, blob):
         return False
-    d2 = ((g[:, None, :] - np.asarray(burnt_xy)[None, :, :2]) ** 2).sum(axis=2)
-    return bool(np.all(d2.min(axis=1) <= OWN_HEAT_RADIUS_M**2))
+    if _holds_a_lying_part(camera, T, blob):
+        return False
+    return not stands_up_the_verticals(img, camera, T, blob, safety)
+
+
+def _border_chord_px(blob: NDArray[np.bool_]) -> int:
+    """How many pixels of the image border the blob covers, on the border it covers most."""
+    return int(max(blob[0].sum(), blob[-1].sum(), blob[:, 0].sum(), blob[:, -1].sum()))
 
 
 class BurntGround:
@@ -689,13 +803,14 @@ class PersonInterlock:
                 memory.note(t_s, g)
             burnt_xy = memory.points(t_s)
             if len(burnt_xy) and _trusted_ground(T_gc):
+                img = np.asarray(temp_K, dtype=np.float32)
                 near = [
                     b
                     for b in near
                     if not (
                         b.range_from == "ground"
                         and b.mask is not None
-                        and is_own_heat(camera, T_gc, b.mask, burnt_xy)
+                        and is_own_heat(camera, T_gc, b.mask, burnt_xy, img, self.safety)
                     )
                 ]
         masks = [b.mask for b in near if b.mask is not None]

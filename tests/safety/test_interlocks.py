@@ -720,3 +720,164 @@ def test_recorded_cam0_corner_sliver_after_ten_weeds_still_trips() -> None:
     assert blob.mask is not None
     assert not il.is_own_heat(cam, T_gc, blob.mask, d["burnt_xy"])
     assert il.check_person("cam0", temp_K, cam, S, ignore, T_gc) is not None
+
+
+# -- recorded false stop in run-plot, cam0's bottom-right corner (issue 14, round 4) ---------------
+#
+# `run-plot --seed 1` (default plot, light) stopped after 3 weeds, during w12's dwell: "a
+# person-sized warm object in cam0 at about 0.6 m (where it meets the ground) (67 px at
+# (156, 115))". cam0 is 0.54 m up, looking 26° down (±22° vertically): its bottom row meets the
+# ground 0.48 m ahead. The sliver is the ground w10's sighting burn heated 40 s before, 0.12 m
+# from where the nozzle axis met it: every pixel lies on burnt ground, it rises 7 cm, and 11 px
+# of it run along the right border, against an ankle's 10.2 px there — so the cam1 rule (the
+# most border pixels on one border) kept it. But a standing leg's image runs along the verticals,
+# which fan out from their vanishing point 300 px below the image: in the bottom corners they
+# leave through the side border, nearly along it. The 11 px along the right border are a leg's
+# length there, not its width (3.6-3.9 cm across the verticals), and a leg's edge there is just
+# such a narrow strip, so narrowness cannot rule a leg out in the corners. What does: a leg is
+# warm all the way up its verticals to the image border (it reaches up to v ≈ 93 there), while
+# the sliver's verticals run into 26 °C ground above v = 109. Nor is it a limb lying there: it
+# holds no 6 cm disc on the ground. (Further in along the bottom border a standing leg would rise
+# through the whole view.) The file: the persistence pair that tripped, poses, frame times and
+# the burns of the 120 s before it.
+
+
+def _cam0_recording():
+    d = np.load(_DATA / "person_false_stop_plot_s1_cam0_corner.npz")
+    cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
+    frames = [
+        (
+            d["temp_K"][i],
+            d["ignore"][i],
+            d["T_ground_cam"][i],
+            d["T_odom_body"][i],
+            d["T_arm_ee"][i],
+        )
+        for i in range(2)
+    ]
+    return cam, frames, d["t_s"], d["burnt_t_s"], d["burnt_xy"]
+
+
+def test_recorded_own_heat_in_cam0s_bottom_corner_is_not_a_person() -> None:
+    """Failed before the fix: the 11 px along the right border counted as the sliver's width
+    (against an ankle's 10.2 px), so both frames tripped."""
+    cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
+    model = _model()
+    pi = _interlock_with_burns(burnt_t, burnt_xy)
+    pi.reset()
+    for (temp_K, ignore, T_gc, T_odom_body, T_arm_ee), t in zip(frames, t_s, strict=True):
+        assert np.allclose(pi.T_ground_cam("cam0", T_odom_body, T_arm_ee), T_gc)
+        # alone, the frame still trips: its shape is the lowest part of a leg beyond the corner
+        assert il.check_person("cam0", temp_K, cam, S, ignore, T_gc) is not None
+        (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+        assert blob.mask is not None and blob.mask[:, -1].sum() >= 10  # along the right border
+        # its verticals leave through the right border, and most run into cool ground first
+        assert not il._verticals_leave_through_the_top(cam, T_gc, blob.mask)
+        assert not il.stands_up_the_verticals(temp_K, cam, T_gc, blob.mask, S)
+        assert not il._holds_a_lying_part(cam, T_gc, blob.mask)
+        assert il.is_own_heat(cam, T_gc, blob.mask, burnt_xy, temp_K, S)
+        assert not il.is_own_heat(cam, T_gc, blob.mask, burnt_xy)  # without the image: in doubt
+        assert pi.check("cam0", temp_K, cam, ignore, T_odom_body, T_arm_ee, float(t)) is None
+        assert model.camera_mounts["cam0"][0] == "body"
+    # the same frames with those burns elsewhere trip
+    far = _interlock_with_burns(burnt_t, burnt_xy + [2.0, 0.0])
+    temp_K, ignore, _, T_odom_body, T_arm_ee = frames[0]
+    assert far.check("cam0", temp_K, cam, ignore, T_odom_body, T_arm_ee, float(t_s[0])) is not None
+
+
+def _cam0_bottom_legs(cam, T_gc, temp_K):
+    """Standing legs (r 3-10 cm) whose foot crosses cam0's bottom border in 1 cm steps (``step``
+    from 10 cm inside to 13 cm beyond, towards the camera), every 8 px along it, and the right
+    and left borders' lowest 40 px: (image, person pixels, foot, radius, path, step)."""
+    c = T_gc[:3, 3]
+    starts = [(u, 119) for u in range(4, 157, 8)] + [
+        (u, v) for u in (0, 159) for v in range(80, 119, 8)
+    ]
+    for r in (0.03, 0.05, 0.1):
+        for u, v in starts:
+            g = _ground_point(cam, T_gc, u, v)
+            if v == 119:
+                out = (c[:2] - g) / np.linalg.norm(c[:2] - g)  # beyond the bottom: nearer
+            else:  # beyond a side border: sideways, away from the optical axis
+                ax = T_gc[:2, 2] / np.linalg.norm(T_gc[:2, 2])
+                side = np.array([ax[1], -ax[0]]) * (1 if u > 80 else -1)
+                out = side
+            for step in range(-10, 14):
+                xy = g + 0.01 * step * out
+                img, hit = _paint_standing(temp_K, cam, T_gc, xy, r=r)
+                if hit.any():
+                    yield img, hit, xy, r, (r, u, v), step
+
+
+def _given_up_sweep(cam, frame, t_s, burnt_t, burnt_xy, cases):
+    """Run the interlock with the burn memory over painted cases that were candidates without
+    it; returns (candidates, given up (path, step), seen)."""
+    _, ignore, T_gc, T_odom_body, T_arm_ee = frame
+    seen: dict[tuple, dict[int, bool]] = {}
+    for img, hit, xy, r, path, step in cases:
+        if not any(
+            b.range_m <= S.person_max_distance_m
+            and b.mask is not None
+            and (b.mask & hit).sum() >= 0.5 * b.area_px
+            for b in il.warm_blobs(img, cam, S, ignore, T_gc)
+        ):
+            continue  # no candidate mostly on the person before either
+        pi = _interlock_with_burns(burnt_t, burnt_xy)
+        trip = pi.check("cam0", img, cam, ignore, T_odom_body, T_arm_ee, t_s)
+        assert trip is None or trip.name == "person"
+        seen.setdefault(path, {})[step] = trip is not None
+        if trip is None:  # given up: only over burnt ground, and only the edge or tip
+            assert np.min(np.hypot(*(burnt_xy - xy).T)) <= il.OWN_HEAT_RADIUS_M + 0.8 + r
+            assert hit.sum() < 100, (path, step, hit.sum())
+    n = sum(len(v) for v in seen.values())
+    given_up = [(p, st) for p, v in seen.items() for st, ok in v.items() if not ok]
+    return n, given_up, seen
+
+
+def test_legs_entering_cam0s_bottom_border_and_corners_are_still_seen() -> None:
+    """A leg stepping in across cam0's bottom border or the lowest part of its side borders, next
+    to the recorded burnt ground, is seen as it enters, with the burn memory as without it. Given
+    up: the edge of a leg (narrower across the verticals than an ankle) in the corner over ground
+    the torch burnt within OWN_HEAT_MEMORY_S, merged with the recorded sliver into one blob whose
+    verticals mostly run into cool ground; the same leg 1-3 cm away along its path trips."""
+    cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
+    temp_K, _, T_gc = frames[0][:3]
+    # the recorded burn is in the bottom-right corner: the legs are painted where it is
+    n, given_up, seen = _given_up_sweep(
+        cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, _cam0_bottom_legs(cam, T_gc, temp_K)
+    )
+    assert n >= 600
+    assert len(given_up) <= 0.05 * n, given_up
+    for path, step in given_up:  # ... and the same leg 3 cm or less away along its path trips
+        assert any(seen[path].get(step + k) for k in (-3, -2, -1, 1, 2, 3)), (path, step)
+    assert len(given_up) <= 3, given_up  # measured: 1 of 1891, (r 3 cm, u 156) 9 cm in view
+
+
+def test_limbs_lying_across_cam0s_bottom_border_are_still_seen() -> None:
+    """A limb (r 3-8 cm, 1.6 m) lying across cam0's bottom border or the lowest part of its side
+    borders, at any angle, by the recorded burnt ground, trips with the burn memory as without
+    (but for the end of a thin one just entering, tripping 2 cm further in)."""
+    cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
+    temp_K, _, T_gc = frames[0][:3]
+    c = T_gc[:3, 3]
+
+    def cases():
+        for r in (0.03, 0.05, 0.08):
+            for u, v in [(u, 119) for u in range(10, 160, 20)] + [(159, 100), (159, 112)]:
+                g = _ground_point(cam, T_gc, u, v)
+                for yaw in np.linspace(0, np.pi, 7, endpoint=False):
+                    w = np.array([np.cos(yaw), np.sin(yaw)])
+                    # the limb's near end beyond the border (nearer the camera), the rest crossing
+                    for step in range(-4, 10, 2):
+                        xy = g + 0.01 * step * (c[:2] - g) / np.linalg.norm(c[:2] - g) + 0.6 * w
+                        img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
+                        if hit.any() and il._touches_border(hit):
+                            yield img, hit, xy, r, (r, u, v, round(yaw, 2)), step
+
+    n, given_up, seen = _given_up_sweep(cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, cases())
+    assert n >= 200
+    # measured: 1 of the candidates, a 6 cm limb lying along the view at u = 150 whose end
+    # just enters; the same limb 2 cm further in trips
+    assert len(given_up) <= 0.01 * n, given_up
+    for path, step in given_up:
+        assert any(seen[path].get(step + k) for k in (-2, 2)), (path, step)
