@@ -26,7 +26,9 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   crouching or lying there; :class:`PersonInterlock` also wants the outline to
   persist over consecutive frames, and remembers where its flame met the ground: a low sliver cut
   by the image border, narrower there than an ankle and lying wholly on ground burnt within
-  :data:`OWN_HEAT_MEMORY_S`, is the torch's own heat (:func:`is_own_heat`). Without the pose the
+  :data:`OWN_HEAT_MEMORY_S`, is the torch's own heat (:func:`is_own_heat`; in a bottom corner,
+  where the verticals leave along the side border, a longer one whose verticals all run into cool
+  ground and that holds no lying limb's width). Without the pose the
   range comes from the blob's size
   (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
   it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
@@ -560,22 +562,30 @@ def stands_up_the_verticals(
     blob: NDArray[np.bool_],
     safety: SafetyConfig,
 ) -> bool:
-    """Whether the blob could be the part in view of something standing: a leg is warm all the
-    way up the verticals from any of its pixels to the image border (the image of a 1.75 m
-    person close to a camera 0.5 m up leaves the view before its top). A sliver most of whose
-    verticals run into ground cooler than a person before they leave the view is not (in cam0's
-    bottom corners the verticals leave through the side border, nearly along it: a leg's edge
-    there is a narrow strip along the border reaching up to where its verticals leave)."""
+    """Whether the blob could be the part in view of something standing. A leg is warm all the
+    way up the verticals from its pixels to the image border (a 1.75 m person close to a camera
+    0.5 m up leaves the view before their top), so its part in view reaches up its verticals to
+    the border: from most of its pixels they leave the view within it, and any that leaves it
+    inside the view runs on over warm ground. A blob is not standing when, from most of its
+    pixels, the vertical leaves it inside the view, and every one that does runs into ground
+    cooler than a person before the border (in cam0's bottom corners the verticals leave through
+    the side border, nearly along it, and a leg's edge there is a narrow strip along the border
+    reaching up to where its verticals leave; the recorded sliver stops 16 px short of that)."""
     up = _up_the_verticals(camera, T_ground_cam, blob)
     if up is None:
         return True
-    rows, cols, _ = up
+    rows, cols, walk = up
+    n = int(blob.sum())
     outside = ~blob[rows, cols]
-    if not outside.any():
-        return True  # the verticals leave the view within the blob
     with np.errstate(invalid="ignore"):
-        cool = img[rows[outside], cols[outside]] < safety.person_temp_min_K
-    return bool(np.mean(cool) <= 0.5)
+        cool = img[rows, cols] < safety.person_temp_min_K  # NaN or hotter: not cool
+    leaves = np.zeros(n, bool)
+    meets_cool = np.zeros(n, bool)
+    np.logical_or.at(leaves, walk[outside], True)
+    np.logical_or.at(meets_cool, walk[outside], cool[outside])
+    if not leaves.sum() > 0.5 * n:
+        return True
+    return bool(np.any(leaves & ~meets_cool))
 
 
 def _verticals_leave_through_the_top(
@@ -589,14 +599,10 @@ def _verticals_leave_through_the_top(
     rows, _, walk = up
     if len(walk) == 0:
         return bool(blob[0].any())
-    last = np.zeros(int(blob.sum()), np.intp)
-    last_row = np.full(len(last), -1, np.intp)
-    order = np.argsort(walk, kind="stable")
-    w, r = walk[order], rows[order]
-    ends = np.r_[np.nonzero(np.diff(w))[0], len(w) - 1]
-    last_row[w[ends]] = r[ends]
-    vs, _ = np.nonzero(blob)
-    last_row[last_row < 0] = vs[last_row < 0]  # walks that left at once start on the border
+    start_rows, _ = np.nonzero(blob)
+    last_row = start_rows.copy()  # a walk that leaves at once starts on the border
+    ends = np.r_[np.nonzero(np.diff(walk))[0], len(walk) - 1]  # walks come in order
+    last_row[walk[ends]] = rows[ends]
     return bool(np.mean(last_row <= 0) > 0.5)
 
 

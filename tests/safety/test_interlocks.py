@@ -835,28 +835,23 @@ def _given_up_sweep(cam, frame, t_s, burnt_t, burnt_xy, cases):
 
 
 def test_legs_entering_cam0s_bottom_border_and_corners_are_still_seen() -> None:
-    """A leg stepping in across cam0's bottom border or the lowest part of its side borders, next
-    to the recorded burnt ground, is seen as it enters, with the burn memory as without it. Given
-    up: the edge of a leg (narrower across the verticals than an ankle) in the corner over ground
-    the torch burnt within OWN_HEAT_MEMORY_S, merged with the recorded sliver into one blob whose
-    verticals mostly run into cool ground; the same leg 1-3 cm away along its path trips."""
+    """A leg stepping in across cam0's bottom border or the lowest part of its side borders, on
+    and beside the recorded burnt ground, is seen as it enters, with the burn memory as without
+    it: none is given up (measured: 0 of 1891 candidates; the old rule gave up none either). A
+    leg merged with the recorded sliver into one blob still has verticals running up warm."""
     cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
     temp_K, _, T_gc = frames[0][:3]
-    # the recorded burn is in the bottom-right corner: the legs are painted where it is
-    n, given_up, seen = _given_up_sweep(
+    n, given_up, _ = _given_up_sweep(
         cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, _cam0_bottom_legs(cam, T_gc, temp_K)
     )
-    assert n >= 600
-    assert len(given_up) <= 0.05 * n, given_up
-    for path, step in given_up:  # ... and the same leg 3 cm or less away along its path trips
-        assert any(seen[path].get(step + k) for k in (-3, -2, -1, 1, 2, 3)), (path, step)
-    assert len(given_up) <= 3, given_up  # measured: 1 of 1891, (r 3 cm, u 156) 9 cm in view
+    assert n >= 1500
+    assert given_up == []
 
 
 def test_limbs_lying_across_cam0s_bottom_border_are_still_seen() -> None:
     """A limb (r 3-8 cm, 1.6 m) lying across cam0's bottom border or the lowest part of its side
     borders, at any angle, by the recorded burnt ground, trips with the burn memory as without
-    (but for the end of a thin one just entering, tripping 2 cm further in)."""
+    (but for the edge of a thin one clipping the corner on the sliver: 2 cm further in it trips)."""
     cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
     temp_K, _, T_gc = frames[0][:3]
     c = T_gc[:3, 3]
@@ -876,8 +871,8 @@ def test_limbs_lying_across_cam0s_bottom_border_are_still_seen() -> None:
 
     n, given_up, seen = _given_up_sweep(cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, cases())
     assert n >= 200
-    # measured: 1 of the candidates, a 6 cm limb lying along the view at u = 150 whose end
-    # just enters; the same limb 2 cm further in trips
+    # measured: 1 of 1469 (the old rule: 0), a 6 cm limb whose edge clips the corner exactly
+    # over the recorded sliver, merged with it (74 px, 5 rows); 2 cm further in it trips
     assert len(given_up) <= 0.01 * n, given_up
     for path, step in given_up:
         assert any(seen[path].get(step + k) for k in (-2, 2)), (path, step)
