@@ -876,3 +876,29 @@ def test_limbs_lying_across_cam0s_bottom_border_are_still_seen() -> None:
     assert len(given_up) <= 0.01 * n, given_up
     for path, step in given_up:
         assert any(seen[path].get(step + k) for k in (-2, 2)), (path, step)
+
+
+def test_recorded_cam0_corner_slivers_beyond_the_burn_memory_still_trip() -> None:
+    """Left open (issue 14): the arm-moves test plot (tests/mission/test_plot_time_moves.py, seed
+    5, person check on) stops during its first dwell on cam0's bottom-right corner: 48 / 39 px,
+    foot 0.6 m. Its shape is the torch's heat's (its verticals all run into cool ground, it holds
+    no lying limb's width), but its ground lies 0.34 m from where the nozzle axis met the ground
+    0.6 s before, outside OWN_HEAT_RADIUS_M = 0.3: the memory does not say the torch heated it,
+    and the radius is not widened for one recording (the ten-weeds corner above: 0.34 m too)."""
+    d = np.load(_DATA / "person_false_stop_plot_moves_cam0_corner.npz")
+    cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
+    for i in range(2):
+        temp_K, ignore, T_gc = d["temp_K"][i], d["ignore"][i], d["T_ground_cam"][i]
+        (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+        assert blob.mask is not None
+        assert not il.stands_up_the_verticals(temp_K, cam, T_gc, blob.mask, S)
+        assert not il._holds_a_lying_part(cam, T_gc, blob.mask)
+        assert not il.is_own_heat(cam, T_gc, blob.mask, d["burnt_xy"], temp_K, S)
+        g = il._ground_points(cam, T_gc, blob.mask)
+        assert g is not None
+        far = np.sqrt(((g[:, None] - d["burnt_xy"][None]) ** 2).sum(2)).min(1).max()
+        assert 0.3 < far < 0.36
+        pi = _interlock_with_burns(d["burnt_t_s"], d["burnt_xy"])
+        pi.reset()
+        args = (temp_K, cam, ignore, d["T_odom_body"][i], d["T_arm_ee"][i], float(d["t_s"][i]))
+        assert pi.check("cam0", *args) is not None
