@@ -21,11 +21,18 @@ from flamectl.safety import BurnResult
 OnFrames = Callable[[dict[str, ThermalFrame]], None]
 
 
-def burn(ctx: StageContext, seconds: float, on_frames: OnFrames) -> BurnResult:
+def burn(
+    ctx: StageContext,
+    seconds: float,
+    on_frames: OnFrames,
+    flame_ground_xy: np.ndarray | None = None,
+) -> BurnResult:
     """Arm at the current flange pose and burn; one more ignition trial if the first fails
-    (the controller enforces the purge time and locks out after its limit)."""
+    (the controller enforces the purge time and locks out after its limit). ``flame_ground_xy``:
+    where the aimed flame is predicted to meet the ground (odom, metres), for the controller's
+    heated-ground memory (:meth:`TorchController.arm`)."""
     for attempt in range(2):
-        ctx.torch.arm(ctx.robot.arm.forward_kinematics())
+        ctx.torch.arm(ctx.robot.arm.forward_kinematics(), flame_ground_xy)
         n_failed = len(ctx.ev.of("ignition_failed"))
         try:
             return ctx.torch.burn(seconds, on_frames=on_frames)

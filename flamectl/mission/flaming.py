@@ -57,7 +57,10 @@ def dwell(ctx: StageContext, plan: FlamingPlan) -> float:
     for _ in range(3):
         ctx.stage("aim", f"flaming {remaining:.1f} s")
         res = burn(
-            ctx, min(remaining, ctx.config.safety.max_burn_s), record_pairs(ctx, "aim_fit", pairs)
+            ctx,
+            min(remaining, ctx.config.safety.max_burn_s),
+            record_pairs(ctx, "aim_fit", pairs),
+            plan.aim.footprint_center,
         )
         burned += res.burn_s
         remaining = m.dwell_s - burned

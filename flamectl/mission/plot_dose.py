@@ -249,7 +249,12 @@ def burn_points(ctx: StageContext, dose: DosePlan) -> float:
             ctx.move_q(plan.aim.q)
         burned = 0.0
         for _ in range(3):
-            res = burn(ctx, min(dwell_s - burned, ctx.config.safety.max_burn_s), _no_frames)
+            res = burn(
+                ctx,
+                min(dwell_s - burned, ctx.config.safety.max_burn_s),
+                _no_frames,
+                plan.aim.footprint_center,
+            )
             burned += res.burn_s
             if res.completed or dwell_s - burned < 0.2:
                 break

@@ -49,7 +49,10 @@ def sight(
     move_to_plan(ctx, plan.aim)
     pairs: list[ThermalPair] = []
     res = burn(
-        ctx, min(m.sighting_s, ctx.config.safety.max_burn_s), record_pairs(ctx, "sighting", pairs)
+        ctx,
+        min(m.sighting_s, ctx.config.safety.max_burn_s),
+        record_pairs(ctx, "sighting", pairs),
+        plan.aim.footprint_center,
     )
     retreat(ctx, plan.aim)
 

@@ -118,6 +118,9 @@ log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
 Frames = dict[str, ThermalFrame]
 
+FLAME_GROUND_MAX_M = 0.5
+"""A mission's flame ground point this far from the nozzle axis's ground point is not believed."""
+
 FFC_RIDE_S = 1.5
 """A burn with at most this much left rides out an announced FFC (it comes ~2 s after notice)."""
 
@@ -177,6 +180,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._backed: dict[str, NDArray[np.bool_]] = {}
         self.warnings: list[str] = []  # logged and recorded at every start (with the event log)
         self._pre_frames: Frames = {}
+        self._flame_ground: Array | None = None
         self._trial_start_t = 0.0
         self._burn_start_t: float | None = None
         self._last_failure_t: float | None = None
@@ -415,8 +419,12 @@ class TorchController(ControllerChecks, ControllerLiveness):
     # ----------------------------------------------------------------------------------------
     # the API
 
-    def arm(self, commanded_T_arm_ee: Array) -> None:
-        """idle → armed if every interlock holds (see the module docstring)."""
+    def arm(self, commanded_T_arm_ee: Array, flame_ground_xy: Array | None = None) -> None:
+        """idle → armed if every interlock holds (see the module docstring). ``flame_ground_xy``
+        (odom, metres): where the mission predicts this flame meets the ground — a wind-bent flame
+        heats ground up to ~0.35 m from the nozzle axis's ground point. It only adds heat: ground
+        near it backs the probe pixels and is remembered as burnt once the flame is confirmed;
+        a point more than :data:`FLAME_GROUND_MAX_M` from the axis's ground point is ignored."""
         self._check_lockout()
         if self._state not in (S.IDLE, S.ARMED):
             msg = f"cannot arm the torch in state {self._state}"
@@ -428,6 +436,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._ensure_watchdog()
         self._run_hooks()
         self._commanded = T
+        self._flame_ground = self._checked_flame_ground(T, flame_ground_xy)
         self._prev_pose = None
         self._masks, self._heads = {}, {}
         self._person.reset()  # nothing persists from before this arming
@@ -464,8 +473,9 @@ class TorchController(ControllerChecks, ControllerLiveness):
             return {n: m.copy() for n, m in masks.items()}  # the precheck trips on it anyway
         heat = burnt_ground_of(self.robot).points(self.clock.now())
         g = self._person.nozzle_ground_point(T_odom_body, T_arm_ee)
-        if g is not None:
-            heat = np.vstack([heat, g[None, :]])
+        for p in (g, self._flame_ground):
+            if p is not None:
+                heat = np.vstack([heat, p[None, :]])
         out: dict[str, NDArray[np.bool_]] = {}
         for n, m in masks.items():
             T_gc = self._person.T_ground_cam(n, T_odom_body, T_arm_ee)
@@ -628,8 +638,25 @@ class TorchController(ControllerChecks, ControllerLiveness):
         except HardwareError:
             return  # the next tick's interlocks trip on it
         g = self._person.nozzle_ground_point(T_odom_body, self._commanded)
-        if g is not None:
-            burnt_ground_of(self.robot).note(now, g)
+        for p in (g, self._flame_ground):
+            if p is not None:
+                burnt_ground_of(self.robot).note(now, p)
+
+    def _checked_flame_ground(self, T_arm_ee: Array, xy: Array | None) -> Array | None:
+        """``xy`` as a point (2,), if finite and near the nozzle axis's ground point."""
+        if xy is None:
+            return None
+        p = np.asarray(xy, dtype=np.float64).reshape(-1)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            return None
+        try:
+            g = self._person.nozzle_ground_point(self.robot.base.T_odom_body(), T_arm_ee)
+        except HardwareError:
+            return None
+        if g is None or float(np.hypot(*(p - g))) > FLAME_GROUND_MAX_M:
+            log.warning("flame ground point %s ignored: not near the nozzle axis's", p.round(3))
+            return None
+        return p
 
     def _ignition_failed(self, now: float) -> None:
         limit = self.safety.ignition_safety_time_s

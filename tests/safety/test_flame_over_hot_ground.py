@@ -265,3 +265,30 @@ def test_high_gain_leptons_are_warned_about() -> None:
         }
     )
     assert gain_warnings(low) == []
+
+
+def test_the_missions_flame_ground_point_is_heat_and_is_remembered(cfg_path: Path) -> None:
+    """A wind-bent flame meets the ground off the nozzle axis: the mission's predicted point
+    backs more probe pixels and joins the burn memory; a point far from the axis is ignored."""
+    cfg, robot = _robot(cfg_path)
+    safety = cfg.safety.model_copy(update={"flame_heat_radius_m": 0.15})  # cam0 clear at the axis
+    with TorchController(robot, safety, EventLog(None, robot.clock.now)) as c:
+        T = robot.arm.forward_kinematics()
+        g = _axis_ground_xy(c)
+        c.arm(T)
+        plain = {n: m.sum() for n, m in c._backed.items()}
+        c.disarm()
+        cam0 = c._person.T_ground_cam("cam0", robot.base.T_odom_body(), T)[:2, 3]
+        away = (g - cam0) / np.linalg.norm(g - cam0)
+        bent = g + 0.2 * away  # bent away from cam0: behind the flame root in its view
+        c.arm(T, flame_ground_xy=bent)
+        with_point = {n: m.sum() for n, m in c._backed.items()}
+        assert all(with_point[n] >= plain[n] for n in plain)
+        assert any(with_point[n] > plain[n] for n in plain)
+        c.ignite()
+        c.shutdown("done")
+        pts = burnt_ground_of(robot).points(robot.clock.now())
+        assert np.min(np.hypot(*(pts - bent).T)) < 0.01
+        c.arm(T, flame_ground_xy=g + np.array([1.0, 0.0]))  # not believed
+        assert c._flame_ground is None
+        c.disarm()
