@@ -306,13 +306,22 @@ def test_dwell_burns_again_after_an_early_end_up_to_the_dwell_time(
         SimpleNamespace(completed=True, burn_s=9),
     ]
     asked: list[float] = []
-    monkeypatch.setattr(flaming, "burn", lambda ctx, s, cb: (asked.append(s), burns.pop(0))[1])
+    grounds: list[object] = []
+
+    def burn(ctx: StageContext, s: float, cb: object, ground: object = None) -> SimpleNamespace:
+        asked.append(s)
+        grounds.append(ground)
+        return burns.pop(0)
+
+    monkeypatch.setattr(flaming, "burn", burn)
     monkeypatch.setattr(flaming, "move_to_plan", lambda *a: None)
     monkeypatch.setattr(flaming, "retreat", lambda *a: None)
     burned = flaming.dwell(ctx, _plan(flame()))
     dwell_s, max_s = ctx.m.dwell_s, ctx.config.safety.max_burn_s
     assert asked == [min(dwell_s, max_s), min(dwell_s - 1.0, max_s)]
     assert burned == 10.0
+    # every burn tells the controller where the aimed flame meets the ground
+    assert all(g is not None and np.shape(g) == (2,) for g in grounds)
     assert ctx.ev.of("burn_end")[0]["burn_s"] == 10.0
 
 
