@@ -181,6 +181,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self.warnings: list[str] = []  # logged and recorded at every start (with the event log)
         self._pre_frames: Frames = {}
         self._flame_ground: Array | None = None
+        self._axis_ground: Array | None = None  # where the armed nozzle's axis meets the ground
         self._trial_start_t = 0.0
         self._burn_start_t: float | None = None
         self._last_failure_t: float | None = None
@@ -436,7 +437,14 @@ class TorchController(ControllerChecks, ControllerLiveness):
         self._ensure_watchdog()
         self._run_hooks()
         self._commanded = T
-        self._flame_ground = self._checked_flame_ground(T, flame_ground_xy)
+        try:
+            T_odom_body: Array | None = self.robot.base.T_odom_body()
+        except HardwareError:
+            T_odom_body = None  # the precheck trips on it
+        self._axis_ground = (
+            None if T_odom_body is None else self._person.nozzle_ground_point(T_odom_body, T)
+        )
+        self._flame_ground = self._checked_flame_ground(flame_ground_xy)
         self._prev_pose = None
         self._masks, self._heads = {}, {}
         self._person.reset()  # nothing persists from before this arming
@@ -444,7 +452,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
             cam, T_cn = self.robot.thermal[n].intrinsics, self.model.T_cam_nozzle(n, T)
             self._masks[n] = probe_mask(cam, T_cn, self.safety)
             self._heads[n] = head_mask(cam, T_cn, self.safety)
-        self._backed = self._backed_masks(T)
+        self._backed = self._backed_masks(T, T_odom_body)
         try:
             self._handle_ffc()
             trip = self._precheck()
@@ -463,17 +471,17 @@ class TorchController(ControllerChecks, ControllerLiveness):
             raise SafetyError(msg)
         self._fire(In.ARM_OK, "interlocks satisfied")
 
-    def _backed_masks(self, T_arm_ee: Array) -> dict[str, NDArray[np.bool_]]:
+    def _backed_masks(
+        self, T_arm_ee: Array, T_odom_body: Array | None
+    ) -> dict[str, NDArray[np.bool_]]:
         """Each view's probe pixels in front of ground this torch heats (the nozzle axis's ground
-        point) or the robot burnt lately; all of them where the ground is not known."""
+        point, the mission's flame ground point) or the robot burnt lately; all of them where the
+        ground is not known."""
         masks = {n: m for n, m in self._masks.items() if m is not None}
-        try:
-            T_odom_body = self.robot.base.T_odom_body()
-        except HardwareError:
-            return {n: m.copy() for n, m in masks.items()}  # the precheck trips on it anyway
+        if T_odom_body is None:
+            return {n: m.copy() for n, m in masks.items()}
         heat = burnt_ground_of(self.robot).points(self.clock.now())
-        g = self._person.nozzle_ground_point(T_odom_body, T_arm_ee)
-        for p in (g, self._flame_ground):
+        for p in (self._axis_ground, self._flame_ground):
             if p is not None:
                 heat = np.vstack([heat, p[None, :]])
         out: dict[str, NDArray[np.bool_]] = {}
@@ -630,29 +638,20 @@ class TorchController(ControllerChecks, ControllerLiveness):
 
     def _note_burnt_ground(self, now: float) -> None:
         """Remember where this flame meets the ground (the robot's memory, which the next arming's
-        backed masks and the person interlock read), whether or not the person check is on."""
-        if self._commanded is None:
-            return
-        try:
-            T_odom_body = self.robot.base.T_odom_body()
-        except HardwareError:
-            return  # the next tick's interlocks trip on it
-        g = self._person.nozzle_ground_point(T_odom_body, self._commanded)
-        for p in (g, self._flame_ground):
+        backed masks and the person interlock read), whether or not the person check is on. The
+        points are the arming's: the base and the flange hold still while burning (interlocks)."""
+        for p in (self._axis_ground, self._flame_ground):
             if p is not None:
                 burnt_ground_of(self.robot).note(now, p)
 
-    def _checked_flame_ground(self, T_arm_ee: Array, xy: Array | None) -> Array | None:
+    def _checked_flame_ground(self, xy: Array | None) -> Array | None:
         """``xy`` as a point (2,), if finite and near the nozzle axis's ground point."""
         if xy is None:
             return None
         p = np.asarray(xy, dtype=np.float64).reshape(-1)
         if p.shape != (2,) or not np.all(np.isfinite(p)):
             return None
-        try:
-            g = self._person.nozzle_ground_point(self.robot.base.T_odom_body(), T_arm_ee)
-        except HardwareError:
-            return None
+        g = self._axis_ground
         if g is None or float(np.hypot(*(p - g))) > FLAME_GROUND_MAX_M:
             log.warning("flame ground point %s ignored: not near the nozzle axis's", p.round(3))
             return None
