@@ -10,19 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from sim_stage import sim_stage_context
 
-from flamectl.config.loader import load_config
 from flamectl.config.schema import PlotConfig
 from flamectl.flame.footprint import extend_tube
-from flamectl.hardware.registry import open_robot
 from flamectl.mission.aim import AimTarget, plan_aim
-from flamectl.mission.context import RunCache, StageContext, vertical
-from flamectl.mission.detect import make_detector
+from flamectl.mission.context import StageContext, vertical
 from flamectl.mission.flame_estimate import FlameEstimate, depth_m
 from flamectl.mission.plot_weed import closer_context, plot_context
-from flamectl.mission.runner import fit_params_for
-from flamectl.mission.trialdir import TrialDir
-from flamectl.safety import TorchController
 
 
 def _flame(length_m: float = 0.30) -> FlameEstimate:
@@ -51,41 +46,26 @@ def _nozzle_z(ctx: StageContext, flame: FlameEstimate, target: AimTarget) -> flo
 
 
 def test_the_closer_sighting_puts_the_visible_tip_at_the_weed(tmp_path: Path) -> None:
-    config = load_config(None)
-    robot = open_robot(config, seed=0)
-    try:
-        robot.base.stand()
-        td = TrialDir(tmp_path / "t", 1, now=robot.clock.now, meta={})
-        with TorchController.from_config(robot, config, td.events) as torch:
-            ctx = StageContext(
-                robot,
-                config,
-                td,
-                torch,
-                make_detector(config.mission),
-                fit_params_for(config),
-                RunCache(),
-            )
-            ctx = plot_context(ctx, PlotConfig.for_simulator(2, 6.0, 15))
-            flame = _flame()
-            arm_x = float(robot.extrinsics["T_body_arm"][0, 3])
-            top = 0.09
-            target = AimTarget((arm_x + 0.55, 0.0, top), 0.06, 0.0)
-            z_first = _nozzle_z(ctx, flame, target)
-            near = closer_context(ctx, flame)
-            z_near = _nozzle_z(near, flame, target)
-            extra = depth_m(extend_tube(flame.tube, ctx.m.flame_extension).center) - depth_m(
-                flame.center_rel
-            )
-            assert extra > 0.05
-            # the first aim leaves the visible tip short of the weed's top (the hot gas reaches)
-            assert z_first - top > depth_m(flame.center_rel)
-            # the closer one: the visible flame reaches it, within the plot's tip band
-            past = depth_m(flame.center_rel) - (z_near - top)
-            assert ctx.m.min_penetration_m - 0.01 <= past <= ctx.m.max_tip_reach_m + 0.01
-            assert z_first - z_near > 0.5 * extra
-            # the rest of the mission's settings as they were
-            assert near.m.flame_extension == ctx.m.flame_extension
-            assert near.m.dwell_s == ctx.m.dwell_s
-    finally:
-        robot.close()
+    with sim_stage_context(tmp_path) as sim:
+        robot = sim.robot
+        ctx = plot_context(sim, PlotConfig.for_simulator(2, 6.0, 15))
+        flame = _flame()
+        arm_x = float(robot.extrinsics["T_body_arm"][0, 3])
+        top = 0.09
+        target = AimTarget((arm_x + 0.55, 0.0, top), 0.06, 0.0)
+        z_first = _nozzle_z(ctx, flame, target)
+        near = closer_context(ctx, flame)
+        z_near = _nozzle_z(near, flame, target)
+        extra = depth_m(extend_tube(flame.tube, ctx.m.flame_extension).center) - depth_m(
+            flame.center_rel
+        )
+        assert extra > 0.05
+        # the first aim leaves the visible tip short of the weed's top (the hot gas reaches)
+        assert z_first - top > depth_m(flame.center_rel)
+        # the closer one: the visible flame reaches it, within the plot's tip band
+        past = depth_m(flame.center_rel) - (z_near - top)
+        assert ctx.m.min_penetration_m - 0.01 <= past <= ctx.m.max_tip_reach_m + 0.01
+        assert z_first - z_near > 0.5 * extra
+        # the rest of the mission's settings as they were
+        assert near.m.flame_extension == ctx.m.flame_extension
+        assert near.m.dwell_s == ctx.m.dwell_s
