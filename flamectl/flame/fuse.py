@@ -7,7 +7,10 @@ fused flame is the tube that maximises the mean IoU over all the burn's frames Ã
 centre curve and width function is searched by the same pipeline as a single frame
 (:func:`flamectl.flame.fit.fit_views`). Unlike a point-wise median of independent fits, every
 frame's evidence constrains the same depth along each camera's line of sight, and a frame whose
-own fit would slip along a ray only pulls as much as its silhouette disagrees.
+own fit would slip along a ray only pulls as much as its silhouette disagrees. The fused tube is
+closed with a cap point (``FitParams.fuse_cap_tip``): the frames' tips flicker along the flame,
+so the joint fit ends in a blunt ball, and its last centre point is moved to where the volume
+ends, the burn's tip.
 
 The spread: each frame is then refitted alone from the fused flame (tip and a global width scale,
 a few dozen evaluations: :func:`refine_from`); the standard deviation of those tips is the burn's
@@ -179,7 +182,9 @@ def fit_burn(
         msg = "no frame of the burn shows the flame in every view"
         raise FitError(msg)
     stacked = _stack([frames[i] for i in used])
-    res = fit_views(stacked, fusion_params(params), model, width_model, starts)
+    joint = fusion_params(params)
+    joint = joint.with_overrides(cap_tip=joint.cap_tip or joint.fuse_cap_tip)
+    res = fit_views(stacked, joint, model, width_model, starts)
     score: dict[str, dict[str, float]] = {}
     for key, s in res.score.items():
         cam = key.split("/", 1)[1]

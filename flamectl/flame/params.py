@@ -93,6 +93,16 @@ class FitParams:
         (``run-trial --trials 5``) with both gave mean precision 93.6 % / offset 1.54 cm against
         96.8 % / 1.72 cm (lower precision), with the budget alone 88.3 % / 2.69 cm and one aim
         abort, with the cap alone 98.8 % / 1.89 cm (larger offset).
+    fuse_cap_tip : bool
+        Close the *fused* burn fit's tube with a cap point (as ``cap_tip`` does for a frame's fit,
+        :func:`flamectl.flame.fuse.fit_burn`): the fused record's last centre point is where
+        its volume ends, the burn's flame tip; the volume is unchanged. The joint fit over a
+        burn's frames ends in a blunt, wide tip (the frames' tips flicker along the flame), so
+        without the cap its last centre point lies a tip radius short of the flame's end.
+        flamectl's simulator, 21 burns of 10–12 frames (seeds 2–12, light and strong wind),
+        against the burn's median flame: tip 3.40 → 2.26 cm, signed error along the flame
+        −2.37 → −0.11 cm, 3-D IoU 0.534 either way. On by default (the ``flame-fit --fuse``
+        records and the mission's fused estimate); ``cap_tip`` caps both.
     depth_scan_evals : int
         Evaluations of the line search of the tip's depth along the side camera's ray after the
         polish (:mod:`flamectl.flame.depth`); 0: off (the default). 16 (two batches of 8, with
@@ -139,6 +149,7 @@ class FitParams:
     n_polish_samples: int = 14
     objective: str = "iou"
     cap_tip: bool = False
+    fuse_cap_tip: bool = True
     depth_scan_evals: int = 0
     depth_scan_m: float = 0.10
     depth_prior_bend: float = 0.27

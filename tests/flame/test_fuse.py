@@ -15,6 +15,7 @@ from flame_synth import THRESHOLD_K, synth_flame
 from flamectl.errors import FitError
 from flamectl.flame import FitParams, fit_views, observe
 from flamectl.flame.fuse import fit_burn, group_burns, same_pose
+from flamectl.flame.model import FlameModel
 from flamectl.geometry.transforms import matrix_from_rotvec
 
 WIDTHS = np.array([0.008, 0.014, 0.018, 0.02, 0.016])
@@ -64,7 +65,15 @@ def _frames(tips_jitter_m: float, n: int = 6) -> tuple[list[dict[str, object]], 
                 for c in ("cam0", "cam1")
             }
         )
-    return out, synth_flame(base, WIDTHS).model.tip
+    return out, _volume_end(synth_flame(base, WIDTHS).model)
+
+
+def _volume_end(fm: FlameModel) -> np.ndarray:
+    """Where a rendered (round-ended) synthetic flame's volume ends: its curve's end carried on
+    by the last radius (the flame's tip, as the simulators' ground truth defines it)."""
+    assert fm.curve is not None
+    t = fm.curve.tangents([fm.curve.length])[0]
+    return np.asarray(fm.tip + fm.radius[-1] * t)
 
 
 def test_fused_fit_finds_the_burns_flame_and_its_spread() -> None:
@@ -83,6 +92,37 @@ def test_fused_fit_finds_the_burns_flame_and_its_spread() -> None:
     assert rec["burn"] == "b7" and rec["frames"] == [f"f{i}" for i in range(6)]
     assert len(rec["tip_std_m"]) == 3 and rec["model"] == "arc"  # type: ignore[arg-type]
     json.dumps(rec)
+
+
+def test_fused_tip_is_where_the_burns_flame_ends() -> None:
+    """A burn whose flame's length flickers (±5 %) and ends wide: the joint fit's tube ends in a
+    blunt ball, so its last centre point lies a tip radius (2.6 cm) short of the flame's end; the
+    fused fit's cap (``fuse_cap_tip``, the default) puts it where the volume ends."""
+    widths = np.array([0.010, 0.018, 0.024, 0.026, 0.024])
+    rng = np.random.default_rng(5)
+    base = np.array([0.02, 0.01, 0.15])
+    frames, ends = [], []
+    for _ in range(6):
+        sf = synth_flame(base * (1.0 + rng.normal(0.0, 0.05)), widths)
+        ends.append(_volume_end(sf.model))
+        frames.append(
+            {
+                c: observe(
+                    sf.images[c], sf.cameras[c], sf.T_cam_nozzle[c], THRESHOLD_K, FitParams()
+                )
+                for c in ("cam0", "cam1")
+            }
+        )
+    end = np.median(ends, axis=0)
+    starts = [fit_views(f).model for f in frames]
+    capped = fit_burn(frames, FitParams(), starts=starts)
+    blunt = fit_burn(frames, FitParams(fuse_cap_tip=False), starts=starts)
+    err = float(np.linalg.norm(capped.model.tip - end))
+    err_blunt = float(np.linalg.norm(blunt.model.tip - end))
+    assert err < 0.012 and err_blunt > 0.02, (err, err_blunt)
+    # the volume is the same tube: the cap ball lies inside the last one
+    assert capped.model.radius[-1] < 0.003
+    assert abs(capped.objective - blunt.objective) < 0.02
 
 
 def test_identical_frames_have_a_small_spread_and_empty_frames_are_left_out() -> None:
