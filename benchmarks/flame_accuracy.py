@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,20 +56,31 @@ Array = NDArray[np.float64]
 @dataclass
 class Errors:
     """Per estimate: tip error components (a, b, c) (m), tip error in cam0 / cam1 axes (m), the
-    3-D IoU and the IoU after the best shift along d0 / d1."""
+    3-D IoU and the IoU after the best shift along d0 / d1, and the length bias: the tip error
+    along the true centre line's last direction (m, + beyond the true tip) and the centre
+    polyline's length minus the true one (m)."""
 
     abc: list[Array]
     in_cam: dict[str, list[Array]]
     iou: list[float]
     iou_d0: list[float]
     iou_d1: list[float]
+    along: list[float]
+    d_length: list[float]
 
     @classmethod
     def empty(cls) -> Errors:
-        return cls([], {c: [] for c in CAMS}, [], [], [])
+        return cls([], {c: [] for c in CAMS}, [], [], [], [], [])
 
     def add(self, tube: Tube, truth: FlameTruth, T_cam_nozzle: dict[str, Array]) -> None:
         e = tube.center[-1] - truth.tip
+        cl = truth.centerline
+        if len(cl) >= 2:
+            k = max(int(np.argmin(np.linalg.norm(cl - truth.tip, axis=1))), 1)
+            t = cl[k] - cl[max(k - 3, 0)]  # the true centre line's direction at the tip
+            self.along.append(float(e @ t) / max(float(np.linalg.norm(t)), 1e-12))
+            true_len = float(np.sum(np.linalg.norm(np.diff(cl, axis=0), axis=1)))
+            self.d_length.append(tube.length_m - float(truth.meta.get("length_m", true_len)))
         rays = []
         for c in CAMS:
             T = np.asarray(T_cam_nozzle[c])
@@ -107,6 +119,9 @@ class Errors:
             f"component) | {cams} cm",
             f"  {label}: 3-D IoU {iou:.3f}; best shift along cam0's line of sight +{i0 - iou:.3f}, "
             f"along cam1's +{i1 - iou:.3f}; the rest (1 − {max(i0, i1):.3f}) is model error",
+            f"  {label}: length bias: tip error along the flame {100 * np.mean(self.along):+.1f} cm"
+            f" (+ beyond the true tip), centre-line length − true length "
+            f"{100 * np.mean(self.d_length):+.1f} cm",
         ]
 
 
@@ -192,6 +207,7 @@ def burst(
         res: dict[str, list[tuple[float, float]]] = {k: [] for k in kinds}
         errs = {k: Errors.empty() for k in kinds}
         spread = []
+        fuse_cpu_s = []
         for burn_id, idx in groups:
             if burn_id not in meta:
                 continue
@@ -200,7 +216,9 @@ def burst(
             # as flame-fit --fuse does: the frames' smoothed temporal fits start the joint search
             smooth = fit_burn_frames([obs[i] for i in idx], "smooth", fusion_params(params), model)
             starts = [r.model for r in smooth if not isinstance(r, Exception)]
+            c0 = time.process_time()
             fused = fit_burn([obs[i] for i in idx], params, model, starts=starts)
+            fuse_cpu_s.append(time.process_time() - c0)
             spread.append(fused.tip_std_m)
             tubes = {
                 "fused": fused.model.tube,
@@ -223,6 +241,11 @@ def burst(
                 f"{100 * a[:, 1].mean():.1f} cm (per burn vs the burn's median flame)"
             )
         print(f"  {model} fused tip std mean {np.round(100 * np.mean(spread, axis=0), 1)} cm")
+        print(
+            f"  {model} fused joint fit CPU {np.mean(fuse_cpu_s):.2f} s per burn (the frames' "
+            f"smoothed fits that start it excluded; {np.mean([len(i) for _, i in groups]):.0f} "
+            "frames per burn)"
+        )
         for k in ("median of fits", "fused"):
             for line in errs[k].lines(f"{model} burst {k}"):
                 print(line)
