@@ -52,7 +52,20 @@ A single frame's fit gains from a larger budget (400/100 on flamectl's simulator
 light and strong wind) 400/100 gave 3-D IoU 0.473 and tip 3.82 cm against the frames' truth,
 80/20 0.479 and 3.75 cm, at a fifth of the cost (each joint evaluation renders every frame ×
 view). The longer single-frame search converges to blunter, shorter tubes, which as starts pull
-the joint fit the same way."""
+the joint fit the same way.
+
+Measured again (21 simulator burns of 10–12 frames, seeds 2–12, light and strong wind, against
+the burn's median flame; flame-burst-sample checked, not tuned): the joint fit costs ~0.05 s CPU
+per 8-frame burn, but a larger budget does not help (200/50: 0.528 / 3.63 cm, 400/100: 0.518 /
+4.03 cm, 1000/250: 0.522 / 4.08 cm against 0.534 / 3.40 cm, uncapped tips). The mean IoU over
+frames is not the median flame's objective: adding a pixel raises a mean IoU ``J`` when the
+frames cover it more than ``J / (1 + J)`` ≈ 0.4 of the time, where the median flame takes those
+covered at least half the time; so a tighter search of it does not approach the median flame.
+Refining the fused flame against the burn's coverage-≥ ½ silhouettes instead moved 3-D IoU
+0.534 → 0.542 but the tip 2.26 → 2.32 cm (capped; flame-burst-sample 0.541 / 5.5 → 0.546 /
+5.3 cm): within the noise of 21 burns, not adopted. The ``clothoid`` and ``auto`` families as
+the joint fit's curve were not better either (simulator 0.537 / 4.55 and 0.553 / 2.84 cm capped,
+against arc 0.534 / 2.26 cm)."""
 
 
 def fusion_params(params: FitParams) -> FitParams:

@@ -101,8 +101,11 @@ class FitParams:
         without the cap its last centre point lies a tip radius short of the flame's end.
         flamectl's simulator, 21 burns of 10–12 frames (seeds 2–12, light and strong wind),
         against the burn's median flame: tip 3.40 → 2.26 cm, signed error along the flame
-        −2.37 → −0.11 cm, 3-D IoU 0.534 either way. On by default (the ``flame-fit --fuse``
-        records and the mission's fused estimate); ``cap_tip`` caps both.
+        −2.37 → −0.11 cm, 3-D IoU 0.534 either way; flame-burst-sample (checked) 0.541 / 5.5 cm
+        either way. On by default (the ``flame-fit --fuse`` records and the mission's fused
+        estimate, which :func:`flamectl.mission.flame_estimate.continued` then carries to the
+        frames' length): Quick-start trials (``run-trial --trials 5``) 97.5 % / 1.65 cm against
+        97.2 % / 1.71 cm without. ``cap_tip`` caps both.
     depth_scan_evals : int
         Evaluations of the line search of the tip's depth along the side camera's ray after the
         polish (:mod:`flamectl.flame.depth`); 0: off (the default). 16 (two batches of 8, with
