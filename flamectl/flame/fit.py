@@ -164,7 +164,7 @@ def _start_tips(
     nz = v.nozzle_px if np.all(np.isfinite(v.nozzle_px)) else np.array([uu.mean(), vv.mean()])
     k = int(np.argmax((uu - nz[0]) ** 2 + (vv - nz[1]) ** 2))
     far = np.array([[uu[k], vv[k]]], dtype=np.float64)
-    o, d = v.camera.rays_in(v.T_cam_nozzle, far)
+    o, d = v.camera.pixel_rays_in(v.T_cam_nozzle, far)
     d = d[0]
     lam_c = float(-(o @ d))
     span = params.max_length_m * 0.5

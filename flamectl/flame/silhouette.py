@@ -58,7 +58,7 @@ class ViewObservation:
     def rays(self) -> tuple[Array, Array]:
         """The boundary pixels' rays in {H}: camera centre (3,) and unit directions (M, 3),
         C-contiguous (computed once: the width stage reads them several times per frame)."""
-        o, d = self.camera.rays_in(self.T_cam_nozzle, self.boundary_px)
+        o, d = self.camera.pixel_rays_in(self.T_cam_nozzle, self.boundary_px)  # whole pixels
         return (
             np.ascontiguousarray(o, dtype=np.float64),
             np.ascontiguousarray(d, dtype=np.float64).reshape(-1, 3),

@@ -159,6 +159,30 @@ class PinholeCamera:
         d = self.backproject(pixels) @ T_frame_cam[:3, :3].T
         return T_frame_cam[:3, 3].copy(), d
 
+    def pixel_rays_in(self, T_cam_frame: ArrayLike, pixels: ArrayLike) -> tuple[Array, Array]:
+        """:meth:`rays_in` of whole-pixel coordinates (u, v), looked up in :attr:`pixel_rays`
+        instead of undistorting them one call at a time (the same per-point undistortion, so the
+        same rays); pixels that are not whole or lie outside the image take :meth:`rays_in`.
+
+        Returns
+        -------
+        origin : ndarray, shape (3,)
+        directions : ndarray, shape (N, 3)
+        """
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        uu = px[:, 0].astype(np.int64)
+        vv = px[:, 1].astype(np.int64)
+        whole = (
+            np.array_equal(uu, px[:, 0])
+            and np.array_equal(vv, px[:, 1])
+            and bool(np.all((uu >= 0) & (uu < self.width) & (vv >= 0) & (vv < self.height)))
+        )
+        if not whole or px.shape[0] == 0:
+            return self.rays_in(T_cam_frame, px)
+        T_frame_cam = invert(T_cam_frame)
+        d = self.pixel_rays[vv, uu] @ T_frame_cam[:3, :3].T
+        return T_frame_cam[:3, 3].copy(), d
+
     @cached_property
     def pixel_rays(self) -> Array:
         """Unit rays (camera frame) through every pixel centre, shape (height, width, 3), cached."""

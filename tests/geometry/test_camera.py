@@ -110,3 +110,22 @@ def test_ray_angle_is_acute() -> None:
     assert ray_angle_rad([1, 0, 0], [0, 1, 0]) == pytest.approx(np.pi / 2)
     T = matrix_from_rotvec([0, 0, 0.3])
     assert ray_angle_rad([1, 0, 0], transform_points(T, [1, 0, 0])) == pytest.approx(0.3)
+
+
+def test_pixel_rays_in_equals_rays_in_on_whole_pixels(rng: np.random.Generator) -> None:
+    """The cached lookup gives exactly the rays of :meth:`rays_in` (bit for bit: the fit's
+    results must not move), and falls back to it for fractional or outside pixels."""
+    T = np.eye(4)
+    T[:3, :3] = matrix_from_rotvec(rng.normal(size=3))[:3, :3]
+    T[:3, 3] = rng.normal(size=3)
+    px = np.column_stack([rng.integers(0, 160, 200), rng.integers(0, 120, 200)]).astype(float)
+    o0, d0 = LEPTON.rays_in(T, px)
+    o1, d1 = LEPTON.pixel_rays_in(T, px)
+    assert np.array_equal(o0, o1) and np.array_equal(d0, d1)
+    for odd in ([[10.5, 3.0]], [[-1.0, 3.0]], [[160.0, 3.0]], [[3.0, 120.0]]):
+        assert np.array_equal(LEPTON.pixel_rays_in(T, odd)[1], LEPTON.rays_in(T, odd)[1])
+    # another pose is not served from the first one's rays
+    T2 = T.copy()
+    T2[:3, :3] = matrix_from_rotvec(rng.normal(size=3))[:3, :3]
+    assert np.array_equal(LEPTON.pixel_rays_in(T2, px)[1], LEPTON.rays_in(T2, px)[1])
+    assert not np.allclose(LEPTON.pixel_rays_in(T2, px)[1], d0)
