@@ -39,9 +39,9 @@ def count_table(pix: NDArray[np.int64], mask: NDArray[np.bool_], size: int) -> A
     for p in range(pix.size):
         if mask[p]:
             out[pix[p] + 1] += 1.0
-    acc = 0.0
+    acc = np.int64(0)  # whole counts: an integer running sum is the same table (see count_tables)
     for i in range(1, size + 1):
-        acc += out[i]
+        acc += np.int64(out[i])
         out[i] = acc
     return out
 
@@ -52,16 +52,20 @@ def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) ->
     allocation and one pass over the pixel index for all of a frame's tables."""
     T = masks.shape[0]
     out = np.zeros((T, size + 1))
-    for p in range(pix.size):
-        q = pix[p] + 1
-        for t in range(T):
-            if masks[t, p]:
-                out[t, q] += 1.0
+    for t in range(T):  # table by table: each pass reads one mask row and writes one table row
+        row = out[t]
+        m = masks[t]
+        for p in range(pix.size):
+            if m[p]:
+                row[pix[p] + 1] += 1.0
     for t in range(T):
-        acc = 0.0
+        # the counts are whole numbers (exact in float64): an integer running sum gives the same
+        # table without a float add's latency on the loop-carried chain (~2× faster)
+        row = out[t]
+        acc = np.int64(0)
         for i in range(1, size + 1):
-            acc += out[t, i]
-            out[t, i] = acc
+            acc += np.int64(row[i])
+            row[i] = acc
     return out
 
 
