@@ -160,10 +160,12 @@ def _start_tips(
         except GeometryError:
             pass
     v = side
-    vv, uu = np.nonzero(v.flame)
-    nz = v.nozzle_px if np.all(np.isfinite(v.nozzle_px)) else np.array([uu.mean(), vv.mean()])
-    k = int(np.argmax((uu - nz[0]) ** 2 + (vv - nz[1]) ** 2))
-    far = np.array([[uu[k], vv[k]]], dtype=np.float64)
+    if np.all(np.isfinite(v.nozzle_px)):
+        nz = v.nozzle_px
+    else:
+        vv, uu = np.nonzero(v.flame)
+        nz = np.array([uu.mean(), vv.mean()])
+    far = v.farthest_flame_px(nz)
     o, d = v.camera.pixel_rays_in(v.T_cam_nozzle, far)
     d = d[0]
     lam_c = float(-(o @ d))

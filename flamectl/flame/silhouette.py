@@ -42,6 +42,8 @@ class ViewObservation:
     centroid_px : ndarray (2,) or None — centre of the flame area (distorted pixels).
     nozzle_px : ndarray (2,) — projection of the nozzle (may be outside the image or NaN).
     border_cut : bool — the flame touches the image border (its centroid is biased).
+    outline_px : ndarray (K, 2) int or None — every pixel (u, v) of the flame's outer contours,
+        before the border/burner filtering (the flame's extreme points lie on it).
     """
 
     camera: PinholeCamera
@@ -53,6 +55,7 @@ class ViewObservation:
     centroid_px: Array | None
     nozzle_px: Array
     border_cut: bool
+    outline_px: NDArray[np.int64] | None = None
 
     @cached_property
     def rays(self) -> tuple[Array, Array]:
@@ -64,13 +67,29 @@ class ViewObservation:
             np.ascontiguousarray(d, dtype=np.float64).reshape(-1, 3),
         )
 
+    def farthest_flame_px(self, from_px: Array) -> Array:
+        """The flame pixel (u, v) farthest from ``from_px`` (2,), as (1, 2) floats: the first in
+        ``np.nonzero``'s row-major order among the farthest, as ``argmax`` over all flame pixels
+        gives. A farthest pixel is a vertex of the flame's convex hull (the squared distance is
+        strictly convex), hence on an outer contour: only :attr:`outline_px` is searched."""
+        if self.outline_px is None or self.outline_px.shape[0] == 0:
+            vv, uu = np.nonzero(self.flame)
+        else:
+            uu, vv = self.outline_px[:, 0], self.outline_px[:, 1]
+        d2 = (uu - from_px[0]) ** 2 + (vv - from_px[1]) ** 2
+        ties = np.flatnonzero(d2 == d2.max())
+        k = int(ties[np.argmin(vv[ties] * (int(uu.max()) + 1) + uu[ties])])  # first row-major
+        return np.array([[uu[k], vv[k]]], dtype=np.float64)
+
     @property
     def valid(self) -> Mask:
         """Pixels that count in the objective."""
         return np.asarray(~self.ignore, dtype=np.bool_)
 
 
-_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask, Mask]] = OrderedDict()
+_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask, Mask, Array]] = (
+    OrderedDict()
+)
 _BURNER_CACHE_SIZE = 8
 
 
@@ -82,9 +101,12 @@ def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -
     return _burner(camera, T_cam_nozzle, params)[0].copy()
 
 
-def _burner(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> tuple[Mask, Mask]:
-    """The cached (read-only) burner mask and its 3 × 3 dilation (the pixels next to it, whose
-    contour points are not flame boundary)."""
+def _burner(
+    camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams
+) -> tuple[Mask, Mask, Array]:
+    """The cached (read-only) burner mask, its 3 × 3 dilation (the pixels next to it, whose
+    contour points are not flame boundary) and the nozzle's pixel (2,) (NaN if behind): all
+    functions of the camera and its pose only."""
     T = np.ascontiguousarray(T_cam_nozzle, dtype=np.float64)
     key = (
         id(camera),
@@ -96,15 +118,16 @@ def _burner(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> tu
     hit = _BURNER_CACHE.get(key)
     if hit is not None and hit[0] is camera:
         _BURNER_CACHE.move_to_end(key)
-        return hit[1], hit[2]
+        return hit[1], hit[2], hit[3]
     m = _burner_mask(camera, T, params)
     near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    m.setflags(write=False)
-    near.setflags(write=False)
-    _BURNER_CACHE[key] = (camera, m, near)
+    nozzle = camera.project_from(T, np.zeros((1, 3)))[0]
+    for a in (m, near, nozzle):
+        a.setflags(write=False)
+    _BURNER_CACHE[key] = (camera, m, near, nozzle)
     while len(_BURNER_CACHE) > _BURNER_CACHE_SIZE:
         _BURNER_CACHE.popitem(last=False)
-    return m, near
+    return m, near, nozzle
 
 
 def _burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
@@ -174,19 +197,20 @@ def observe(
 ) -> ViewObservation:
     """Silhouettes, boundary points and centroid of one view (temperatures in Kelvin)."""
     raw = np.asarray(temp_K > threshold_K, dtype=np.bool_)
-    ignore_ro, near_burner = _burner(camera, T_cam_nozzle, params)
+    ignore_ro, near_burner, nozzle_ro = _burner(camera, T_cam_nozzle, params)
     ignore = ignore_ro.copy()  # the observation's own (callers may edit theirs)
-    nozzle = camera.project_from(T_cam_nozzle, np.zeros((1, 3)))[0]
+    nozzle = nozzle_ro.copy()
     flame = select_flame(raw & ~ignore, nozzle, params, ignore)
     h, w = raw.shape
     boundary = np.zeros((0, 2))
     centroid = None
     border_cut = False
+    outline = None
     if flame.any():
-        contours, _ = cv2.findContours(
-            flame.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-        )
+        flame_u8 = flame.astype(np.uint8)
+        contours, _ = cv2.findContours(flame_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int64)
+        outline = pts
         on_border = (
             (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
         )
@@ -197,14 +221,11 @@ def observe(
             sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
             pts = pts[sel]
         boundary = pts.astype(np.float64)
-        # the mean pixel (u, v) from row and column counts: integer sums (exact), then one
-        # division, as the mean of np.nonzero's indices gives, without materialising them
-        n_px = int(np.count_nonzero(flame))
-        cols = np.count_nonzero(flame, axis=0)
-        rows = np.count_nonzero(flame, axis=1)
-        su = int(cols @ np.arange(w, dtype=np.int64))
-        sv = int(rows @ np.arange(h, dtype=np.int64))
-        centroid = np.array([su / n_px, sv / n_px])
+        # the mean pixel (u, v): the binary image's moments are the pixel count and the sums of
+        # u and v, whole numbers (exact in float64), so one division gives what the mean of
+        # np.nonzero's indices gives, without materialising them
+        mo = cv2.moments(flame_u8, binaryImage=True)
+        centroid = np.array([mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]])
     return ViewObservation(
-        camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut
+        camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut, outline
     )
