@@ -134,28 +134,41 @@ def fill_convex(
 def solve_upper_t(U: Array, B: Array) -> Array:
     """X (N, M) with ``Uᵀ X = B`` for an upper-triangular ``U`` (N, N) (forward substitution;
     only U's upper triangle is read)."""
-    n = U.shape[0]
+    n, m = U.shape[0], B.shape[1]
     X = np.empty_like(B)
-    for c in range(B.shape[1]):
-        for i in range(n):
-            acc = B[i, c]
-            for j in range(i):
-                acc -= U[j, i] * X[j, c]
-            X[i, c] = acc / U[i, i]
+    acc = np.empty(m)
+    # the columns side by side: each column's sum runs in the same order as one column alone
+    # (j = 0, 1, …), so X is the same, but the m independent chains pipeline (and vectorise)
+    # instead of one add's latency per term
+    for i in range(n):
+        for c in range(m):
+            acc[c] = B[i, c]
+        for j in range(i):
+            u = U[j, i]
+            for c in range(m):
+                acc[c] -= u * X[j, c]
+        d = U[i, i]
+        for c in range(m):
+            X[i, c] = acc[c] / d
     return X
 
 
 @_jit
 def solve_upper(U: Array, B: Array) -> Array:
     """X (N, M) with ``U X = B`` for an upper-triangular ``U`` (N, N) (back substitution)."""
-    n = U.shape[0]
+    n, m = U.shape[0], B.shape[1]
     X = np.empty_like(B)
-    for c in range(B.shape[1]):
-        for i in range(n - 1, -1, -1):
-            acc = B[i, c]
-            for j in range(i + 1, n):
-                acc -= U[i, j] * X[j, c]
-            X[i, c] = acc / U[i, i]
+    acc = np.empty(m)
+    for i in range(n - 1, -1, -1):  # the columns side by side, as in solve_upper_t
+        for c in range(m):
+            acc[c] = B[i, c]
+        for j in range(i + 1, n):
+            u = U[i, j]
+            for c in range(m):
+                acc[c] -= u * X[j, c]
+        d = U[i, i]
+        for c in range(m):
+            X[i, c] = acc[c] / d
     return X
 
 

@@ -235,7 +235,7 @@ class ThinPlateGP:
             raise ValueError(msg)
         m0 = float(np.median(ww))
         K = thin_plate(uu, uu, self.support, self.signal_std)
-        K[np.diag_indices_from(K)] += self.noise_std**2
+        K.flat[:: K.shape[0] + 1] += self.noise_std**2  # the diagonal, without index arrays
         c = cho_factor(K)
         return GPWidth(uu, np.asarray(cho_solve(c, ww - m0)), m0, self.support, self.signal_std, c)
 

@@ -322,3 +322,34 @@ def test_centroid_is_the_mean_flame_pixel(seed: int) -> None:
         assert v.centroid_px[0] == cols.mean()
         assert v.centroid_px[1] == rows.mean()
         assert not (v.centroid_px[0] == rows.mean() and v.centroid_px[1] == cols.mean())
+
+
+def _solve_by_column(U: np.ndarray, B: np.ndarray, transposed: bool) -> np.ndarray:
+    """The triangular solves one column at a time, each sum in index order (the plain loops)."""
+    n = U.shape[0]
+    X = np.empty_like(B)
+    for c in range(B.shape[1]):
+        order = range(n) if transposed else range(n - 1, -1, -1)
+        for i in order:
+            acc = B[i, c]
+            for j in range(i) if transposed else range(i + 1, n):
+                acc -= (U[j, i] if transposed else U[i, j]) * X[j, c]
+            X[i, c] = acc / U[i, i]
+    return X
+
+
+@pytest.mark.parametrize("m", [1, 3, 23])
+def test_triangular_solves_equal_the_column_loops(m: int) -> None:
+    """The columns solved side by side give the column-by-column loops' values bit for bit
+    (each sum keeps its order), and solve the systems."""
+    rng = np.random.default_rng(m)
+    for n in (1, 2, 7, 40):
+        A = rng.normal(size=(n, n))
+        U = np.linalg.cholesky(A @ A.T + n * np.eye(n), upper=True)
+        B = rng.normal(size=(n, m))
+        Xt = frame_jit.solve_upper_t(U, B)
+        X = frame_jit.solve_upper(U, B)
+        np.testing.assert_array_equal(Xt, _solve_by_column(U, B, True))
+        np.testing.assert_array_equal(X, _solve_by_column(U, B, False))
+        np.testing.assert_allclose(U.T @ Xt, B, atol=1e-9)
+        np.testing.assert_allclose(U @ X, B, atol=1e-9)
