@@ -6,6 +6,7 @@ prefix-sum table (what the fit's objectives score).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -32,19 +33,9 @@ class ViewSet:
     def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
         self.rasters = list(rasters)
         self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
-        self.RsT = np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
         self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
         self.f = np.stack([ras.f for ras in self.rasters])  # (V, 2)
         self.c = np.stack([ras.c for ras in self.rasters])
-        K = np.zeros((len(self.rasters), 3, 3))
-        K[:, 0, 0] = self.f[:, 0]
-        K[:, 1, 1] = self.f[:, 1]
-        K[:, 0, 2] = self.c[:, 0]
-        K[:, 1, 2] = self.c[:, 1]
-        K[:, 2, 2] = 1.0
-        self.KT = np.ascontiguousarray(K.transpose(0, 2, 1))  # raster K, transposed (V, 3, 3)
-        self.RKT = self.RsT @ self.KT  # {H} → homogeneous raster coordinates: X @ RKT + tKT
-        self.tKT = np.einsum("vk,vkj->vj", self.ts, self.KT)
         self.heights = np.array([ras.size[0] for ras in self.rasters], dtype=np.int64)
         self.widths = np.array([ras.size[1] for ras in self.rasters], dtype=np.int64)
         # every view gets a block of the same size (padding has no pixels): scalar clipping
@@ -55,6 +46,35 @@ class ViewSet:
         self.flat_base = self.row_base * self.stride  # (V + 1,)
         self.size = int(self.flat_base[-1])
         self._jit_args: tuple[Any, ...] | None = None  # tube_jit's packed copy of the arrays
+
+    # the numpy renderer's forms of the poses and intrinsics (:mod:`.outline`), built on first
+    # use: the compiled path (two ViewSets per frame) never reads them
+    @cached_property
+    def RsT(self) -> Array:
+        """The rotations, transposed (V, 3, 3)."""
+        return np.ascontiguousarray(self.Rs.transpose(0, 2, 1))
+
+    @cached_property
+    def KT(self) -> Array:
+        """The rasters' camera matrices, transposed (V, 3, 3)."""
+        K = np.zeros((len(self.rasters), 3, 3))
+        K[:, 0, 0] = self.f[:, 0]
+        K[:, 1, 1] = self.f[:, 1]
+        K[:, 0, 2] = self.c[:, 0]
+        K[:, 1, 2] = self.c[:, 1]
+        K[:, 2, 2] = 1.0
+        return np.ascontiguousarray(K.transpose(0, 2, 1))
+
+    @cached_property
+    def RKT(self) -> Array:
+        """{H} → homogeneous raster coordinates: ``X @ RKT + tKT`` (V, 3, 3)."""
+        out: Array = self.RsT @ self.KT
+        return out
+
+    @cached_property
+    def tKT(self) -> Array:
+        """The translation part of :attr:`RKT` (V, 3)."""
+        return np.einsum("vk,vkj->vj", self.ts, self.KT)
 
     def table(self, masks: Sequence[Mask]) -> Array:
         """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
