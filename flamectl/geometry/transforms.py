@@ -33,6 +33,17 @@ Array = NDArray[np.float64]
 _RIGID_TOL = 1e-4
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
+def _det3(R: Array) -> float:
+    """det of a 3 × 3 matrix by cofactors (only its sign is used, on a near-orthonormal R whose
+    determinant is within the tolerance of ±1)."""
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+
+
 def check_transform(T: ArrayLike, name: str = "transform", tol: float = _RIGID_TOL) -> Array:
     """Validate a rigid transform and return it as a float array.
 
@@ -58,11 +69,13 @@ def check_transform(T: ArrayLike, name: str = "transform", tol: float = _RIGID_T
         msg = f"{name}: contains NaN or inf"
         raise GeometryError(msg)
     R = A[:3, :3]
-    if not np.allclose(A[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
+    # np.allclose(A[3], [0, 0, 0, 1], atol=tol) on finite values (|a − b| ≤ atol + rtol·|b|,
+    # numpy's default rtol), without its generic broadcasting (a session parses thousands)
+    if not bool(np.all(np.abs(A[3] - _LAST_ROW) <= tol + 1e-5 * _LAST_ROW)):
         msg = f"{name}: last row must be [0, 0, 0, 1], got {A[3].tolist()}"
         raise GeometryError(msg)
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if err > tol or np.linalg.det(R) < 0:
+    err = float(np.max(np.abs(R.T @ R - _EYE3)))
+    if err > tol or _det3(R) < 0:
         msg = f"{name}: rotation part is not a proper rotation (orthonormality error {err:.2e})"
         raise GeometryError(msg)
     return A

@@ -120,3 +120,40 @@ def test_import_does_not_load_scipy_spatial() -> None:
         "t.matrix_from_rotvec([0, 0, 0.1]); assert 'scipy.spatial' in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _check_reference(A: np.ndarray, tol: float = 1e-4) -> bool:
+    """check_transform's acceptance as numpy's allclose and det say it."""
+    R = A[:3, :3]
+    if not np.allclose(A[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
+        return False
+    return not (float(np.max(np.abs(R.T @ R - np.eye(3)))) > tol or np.linalg.det(R) < 0)
+
+
+def test_check_transform_accepts_exactly_what_allclose_and_det_accept() -> None:
+    """The fast checks (frame lists parse thousands of poses) decide as allclose/det do, at and
+    around the tolerance's edge, for reflections and for perturbed last rows."""
+    rng = np.random.default_rng(7)
+    n_ok = n_bad = 0
+    for _ in range(3000):
+        q = rng.normal(size=4)
+        T = np.eye(4)
+        T[:3, :3] = matrix_from_quat(q / np.linalg.norm(q))[:3, :3]
+        T[:3, 3] = rng.normal(size=3)
+        kind = rng.integers(4)
+        if kind == 0:  # rotation noise around the tolerance
+            T[:3, :3] += rng.normal(size=(3, 3)) * 10 ** rng.uniform(-6, -3.5)
+        elif kind == 1:  # last row off by about the tolerance
+            T[3, int(rng.integers(4))] += rng.choice([-1, 1]) * 10 ** rng.uniform(-4.5, -3.7)
+        elif kind == 2:  # a reflection
+            T[:3, int(rng.integers(3))] *= -1
+        want = _check_reference(T)
+        try:
+            check_transform(T)
+            got = True
+        except GeometryError:
+            got = False
+        assert got == want, T
+        n_ok += want
+        n_bad += not want
+    assert n_ok > 500 and n_bad > 500
