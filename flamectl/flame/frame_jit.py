@@ -70,6 +70,18 @@ def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) ->
 
 
 @_jit
+def label_areas(labels: NDArray[np.int32], n: int) -> NDArray[np.int64]:
+    """Pixel count (n,) of each label 0..n-1 of a label image (H, W): ``np.bincount`` of it,
+    without its cast of the whole image to intp."""
+    out = np.zeros(n, dtype=np.int64)
+    h, w = labels.shape
+    for r in range(h):
+        for c in range(w):
+            out[labels[r, c]] += 1
+    return out
+
+
+@_jit
 def thin_plate_matrix(a: Array, b: Array, R: float, var: float) -> Array:
     """``var · (2d³ − 3Rd² + R³) / R³`` with ``d = min(|a_i − b_j|, R)``, shape (N, M)."""
     out = np.empty((a.size, b.size))
@@ -178,6 +190,7 @@ def warm_up() -> None:
         count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
         count_tables(np.zeros(2, dtype=np.int64), np.ones((2, 2), dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
+        label_areas(np.zeros((2, 2), dtype=np.int32), 1)
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)
         solve_upper_t(np.eye(2), np.ones((2, 1)))

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import frame_jit
 from flamectl.flame.outline import render_cylinder
 from flamectl.flame.params import FitParams
 from flamectl.flame.raster import Mask
@@ -150,7 +151,10 @@ def select_flame(
     n, labels = cv2.connectedComponents(candidate.astype(np.uint8), connectivity=8)
     if n <= 1:
         return np.zeros_like(candidate)
-    area = np.bincount(labels.reshape(-1), minlength=n)
+    if frame_jit.available() and labels.dtype == np.int32 and labels.ndim == 2:
+        area = frame_jit.label_areas(labels, n)
+    else:
+        area = np.bincount(labels.reshape(-1), minlength=n)
     big = [i for i in range(1, n) if area[i] >= params.min_component_px]
     if not big:
         return np.zeros_like(candidate)

@@ -170,17 +170,18 @@ class PinholeCamera:
         directions : ndarray, shape (N, 3)
         """
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        uu = px[:, 0].astype(np.int64)
-        vv = px[:, 1].astype(np.int64)
-        whole = (
-            np.array_equal(uu, px[:, 0])
-            and np.array_equal(vv, px[:, 1])
-            and bool(np.all((uu >= 0) & (uu < self.width) & (vv >= 0) & (vv < self.height)))
-        )
-        if not whole or px.shape[0] == 0:
+        if px.shape[0] == 0:
+            return self.rays_in(T_cam_frame, px)
+        iv = px.astype(np.int64)  # whole pixels inside the image: (0, 0) <= iv < (W, H)
+        if not (
+            bool((iv == px).all())
+            and int(iv.min()) >= 0
+            and int(iv[:, 0].max()) < self.width
+            and int(iv[:, 1].max()) < self.height
+        ):
             return self.rays_in(T_cam_frame, px)
         T_frame_cam = invert(T_cam_frame)
-        d = self.pixel_rays[vv, uu] @ T_frame_cam[:3, :3].T
+        d = self.pixel_rays[iv[:, 1], iv[:, 0]] @ T_frame_cam[:3, :3].T
         return T_frame_cam[:3, 3].copy(), d
 
     @cached_property

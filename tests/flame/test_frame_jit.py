@@ -353,3 +353,16 @@ def test_triangular_solves_equal_the_column_loops(m: int) -> None:
         np.testing.assert_array_equal(X, _solve_by_column(U, B, False))
         np.testing.assert_allclose(U.T @ Xt, B, atol=1e-9)
         np.testing.assert_allclose(U @ X, B, atol=1e-9)
+
+
+def test_label_areas_equal_bincount() -> None:
+    """The compiled per-label pixel counts of select_flame = np.bincount of the label image."""
+    import cv2
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        m = (rng.random((120, 160)) < rng.uniform(0.01, 0.6)).astype(np.uint8)
+        n, labels = cv2.connectedComponents(m, connectivity=8)
+        got = frame_jit.label_areas(labels, n)
+        np.testing.assert_array_equal(got, np.bincount(labels.reshape(-1), minlength=n))
+        assert got.dtype == np.int64 and got.sum() == m.size
