@@ -152,7 +152,7 @@ def select_flame(
     if n <= 1:
         return np.zeros_like(candidate)
     if frame_jit.available() and labels.dtype == np.int32 and labels.ndim == 2:
-        area = frame_jit.label_areas(labels, n)
+        area = frame_jit.label_areas(np.asarray(labels, dtype=np.int32), n)
     else:
         area = np.bincount(labels.reshape(-1), minlength=n)
     big = [i for i in range(1, n) if area[i] >= params.min_component_px]

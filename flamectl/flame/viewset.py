@@ -74,7 +74,8 @@ class ViewSet:
     @cached_property
     def tKT(self) -> Array:
         """The translation part of :attr:`RKT` (V, 3)."""
-        return np.einsum("vk,vkj->vj", self.ts, self.KT)
+        out: Array = np.einsum("vk,vkj->vj", self.ts, self.KT)
+        return out
 
     def table(self, masks: Sequence[Mask]) -> Array:
         """Prefix sums (size + 1,) of per-raster-pixel counts of the real-image ``masks`` (one
