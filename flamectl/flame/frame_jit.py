@@ -103,7 +103,7 @@ def fill_convex(
     pixel-centre rule and the same float operations as :func:`.raster.scan_events`."""
     stride = width + 1
     n = height * stride
-    cov = np.zeros(n + 1, dtype=np.int64)
+    cov = np.zeros(n + 1, dtype=np.int32)  # ±1 per edge row: small; half the memory to clear
     h = float(height)
     w = float(width)
     start = 0
@@ -134,11 +134,14 @@ def fill_convex(
         start += m
     out = np.zeros((height, width), dtype=np.bool_)
     acc = 0
-    for q in range(n):
-        acc += cov[q]
-        col = q % stride
-        if acc > 0 and col < width:  # the padding column (col == width) is not a pixel
-            out[q // stride, col] = True
+    q = 0
+    for row in range(height):  # row by row: the flat index q = row · stride + col, no division
+        for col in range(width):
+            acc += cov[q]
+            q += 1
+            out[row, col] = acc > 0
+        acc += cov[q]  # the padding column (col == width): counted, not a pixel
+        q += 1
     return out
 
 
