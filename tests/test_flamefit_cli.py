@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "flame"))
@@ -142,3 +143,44 @@ def test_session_is_parsed_once_per_run_not_once_per_frame(tmp_path: Path, monke
         assert len(read_fits(root / "fits-arc.jsonl")) == n
         counts[n] = len(parses)
     assert counts[3] == counts[30] <= 2, counts
+
+
+def test_flame_fit_help_loads_neither_numpy_nor_the_config_schema() -> None:
+    """``flame-fit --help`` (start-up, issue 15): the fits writer (numpy) loads when a fit runs,
+    and the log redaction's import of the config's secrets does not build the pydantic schema."""
+    import os
+    import subprocess
+
+    probe = (
+        "import sys; sys.argv = ['flamectl', 'flame-fit', '--help']\n"
+        "from flamectl.cli.main import main\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "bad = sorted(m for m in ('numpy', 'flamectl.config.schema', 'flamectl.config.loader')"
+        " if m in sys.modules)\n"
+        "sys.stderr.write('LOADED ' + ','.join(bad) + '\\n')\n"
+    )
+    repo = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(repo)},
+        timeout=60,
+        check=True,
+    )
+    line = next(ln for ln in r.stderr.splitlines() if ln.startswith("LOADED"))
+    assert line == "LOADED ", line
+    assert "flame-fit" in r.stdout
+
+
+def test_config_names_load_on_first_use() -> None:
+    """The lazy ``flamectl.config`` still gives its names (and only those)."""
+    import flamectl.config as cfg
+
+    assert cfg.load_config.__module__ == "flamectl.config.loader"
+    assert cfg.Config.__module__ == "flamectl.config.schema"
+    from flamectl.config import DEFAULT_CONFIG, find_config
+
+    assert find_config() == DEFAULT_CONFIG or find_config().name
+    with pytest.raises(AttributeError, match="no_such_name"):
+        cfg.no_such_name  # noqa: B018

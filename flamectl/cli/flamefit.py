@@ -25,10 +25,8 @@ from flamectl.cli.common import (
     quiet,
 )
 from flamectl.errors import ConfigError
-from flamectl.io.atomic import fsync_dir as _fsync_dir
-from flamectl.io.fits import FitsWriter
 
-if TYPE_CHECKING:  # the fit (scipy, OpenCV) loads when a fit runs, not for --help
+if TYPE_CHECKING:  # the fit (scipy, OpenCV) and numpy load when a fit runs, not for --help
     from flamectl.flame import FitParams
     from flamectl.io.capture import Frame, Session
 
@@ -141,6 +139,9 @@ def _run(
     """Fit every frame into ``out``: appended to ``out.partial`` as they come, renamed over
     ``out`` only when all are done, so an interrupted run leaves the previous ``out`` intact (and
     the fits made so far in ``out.partial``)."""
+    from flamectl.io.atomic import fsync_dir
+    from flamectl.io.fits import FitsWriter
+
     n = len(frames)
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_name(out.name + ".partial")
@@ -184,7 +185,7 @@ def _run(
         writer.close()
         if done:
             os.replace(partial, out)
-            _fsync_dir(out.parent)
+            fsync_dir(out.parent)
         elif not quiet():
             err_console.print(
                 f"interrupted: {escape(str(out))} left as it was; the {len(records)} fit(s) "
