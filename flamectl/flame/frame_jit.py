@@ -82,6 +82,25 @@ def label_areas(labels: NDArray[np.int32], n: int) -> NDArray[np.int64]:
 
 
 @_jit
+def mask_sums(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(pixel count, Σ u, Σ v) of a mask (H, W) (u the column, v the row): whole numbers, the
+    mean pixel of ``np.nonzero``'s indices once divided."""
+    out = np.zeros(3, dtype=np.int64)
+    h, w = mask.shape
+    for r in range(h):
+        n_row = 0
+        s_row = 0
+        for c in range(w):
+            if mask[r, c]:
+                n_row += 1
+                s_row += c
+        out[0] += n_row
+        out[1] += s_row
+        out[2] += n_row * r
+    return out
+
+
+@_jit
 def thin_plate_matrix(a: Array, b: Array, R: float, var: float) -> Array:
     """``var · (2d³ − 3Rd² + R³) / R³`` with ``d = min(|a_i − b_j|, R)``, shape (N, M)."""
     out = np.empty((a.size, b.size))
@@ -194,6 +213,7 @@ def warm_up() -> None:
         count_tables(np.zeros(2, dtype=np.int64), np.ones((2, 2), dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
         label_areas(np.zeros((2, 2), dtype=np.int32), 1)
+        mask_sums(np.ones((2, 2), dtype=np.bool_))
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)
         solve_upper_t(np.eye(2), np.ones((2, 1)))

@@ -225,11 +225,15 @@ def observe(
             sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
             pts = pts[sel]
         boundary = pts.astype(np.float64)
-        # the mean pixel (u, v): the binary image's moments are the pixel count and the sums of
-        # u and v, whole numbers (exact in float64), so one division gives what the mean of
-        # np.nonzero's indices gives, without materialising them
-        mo = cv2.moments(flame_u8, binaryImage=True)
-        centroid = np.array([mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]])
+        # the mean pixel (u, v): the pixel count and the sums of u and v are whole numbers
+        # (exact), so one division gives what the mean of np.nonzero's indices gives, without
+        # materialising them
+        if frame_jit.available():
+            n_px, su, sv = (int(x) for x in frame_jit.mask_sums(flame))
+        else:
+            mo = cv2.moments(flame_u8, binaryImage=True)
+            n_px, su, sv = int(mo["m00"]), int(mo["m10"]), int(mo["m01"])
+        centroid = np.array([su / n_px, sv / n_px])
     return ViewObservation(
         camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut, outline
     )

@@ -366,3 +366,14 @@ def test_label_areas_equal_bincount() -> None:
         got = frame_jit.label_areas(labels, n)
         np.testing.assert_array_equal(got, np.bincount(labels.reshape(-1), minlength=n))
         assert got.dtype == np.int64 and got.sum() == m.size
+
+
+def test_mask_sums_equal_nonzero() -> None:
+    """(count, Σu, Σv) compiled = the sums of np.nonzero's indices (the observation's centroid)."""
+    rng = np.random.default_rng(9)
+    for shape in ((1, 1), (7, 3), (120, 160)):
+        for frac in (0.0, 0.05, 0.7, 1.0):
+            m = rng.random(shape) < frac
+            vv, uu = np.nonzero(m)
+            got = frame_jit.mask_sums(m)
+            np.testing.assert_array_equal(got, [m.sum(), uu.sum(), vv.sum()])
