@@ -39,9 +39,9 @@ def count_table(pix: NDArray[np.int64], mask: NDArray[np.bool_], size: int) -> A
     for p in range(pix.size):
         if mask[p]:
             out[pix[p] + 1] += 1.0
-    acc = 0.0
+    acc = np.int64(0)  # whole counts: an integer running sum is the same table (see count_tables)
     for i in range(1, size + 1):
-        acc += out[i]
+        acc += np.int64(out[i])
         out[i] = acc
     return out
 
@@ -52,16 +52,51 @@ def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) ->
     allocation and one pass over the pixel index for all of a frame's tables."""
     T = masks.shape[0]
     out = np.zeros((T, size + 1))
-    for p in range(pix.size):
-        q = pix[p] + 1
-        for t in range(T):
-            if masks[t, p]:
-                out[t, q] += 1.0
+    for t in range(T):  # table by table: each pass reads one mask row and writes one table row
+        row = out[t]
+        m = masks[t]
+        for p in range(pix.size):
+            if m[p]:
+                row[pix[p] + 1] += 1.0
     for t in range(T):
-        acc = 0.0
+        # the counts are whole numbers (exact in float64): an integer running sum gives the same
+        # table without a float add's latency on the loop-carried chain (~2× faster)
+        row = out[t]
+        acc = np.int64(0)
         for i in range(1, size + 1):
-            acc += out[t, i]
-            out[t, i] = acc
+            acc += np.int64(row[i])
+            row[i] = acc
+    return out
+
+
+@_jit
+def label_areas(labels: NDArray[np.int32], n: int) -> NDArray[np.int64]:
+    """Pixel count (n,) of each label 0..n-1 of a label image (H, W): ``np.bincount`` of it,
+    without its cast of the whole image to intp."""
+    out = np.zeros(n, dtype=np.int64)
+    h, w = labels.shape
+    for r in range(h):
+        for c in range(w):
+            out[labels[r, c]] += 1
+    return out
+
+
+@_jit
+def mask_sums(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(pixel count, Σ u, Σ v) of a mask (H, W) (u the column, v the row): whole numbers, the
+    mean pixel of ``np.nonzero``'s indices once divided."""
+    out = np.zeros(3, dtype=np.int64)
+    h, w = mask.shape
+    for r in range(h):
+        n_row = 0
+        s_row = 0
+        for c in range(w):
+            if mask[r, c]:
+                n_row += 1
+                s_row += c
+        out[0] += n_row
+        out[1] += s_row
+        out[2] += n_row * r
     return out
 
 
@@ -87,7 +122,7 @@ def fill_convex(
     pixel-centre rule and the same float operations as :func:`.raster.scan_events`."""
     stride = width + 1
     n = height * stride
-    cov = np.zeros(n + 1, dtype=np.int64)
+    cov = np.zeros(n + 1, dtype=np.int32)  # ±1 per edge row: small; half the memory to clear
     h = float(height)
     w = float(width)
     start = 0
@@ -118,11 +153,14 @@ def fill_convex(
         start += m
     out = np.zeros((height, width), dtype=np.bool_)
     acc = 0
-    for q in range(n):
-        acc += cov[q]
-        col = q % stride
-        if acc > 0 and col < width:  # the padding column (col == width) is not a pixel
-            out[q // stride, col] = True
+    q = 0
+    for row in range(height):  # row by row: the flat index q = row · stride + col, no division
+        for col in range(width):
+            acc += cov[q]
+            q += 1
+            out[row, col] = acc > 0
+        acc += cov[q]  # the padding column (col == width): counted, not a pixel
+        q += 1
     return out
 
 
@@ -130,28 +168,41 @@ def fill_convex(
 def solve_upper_t(U: Array, B: Array) -> Array:
     """X (N, M) with ``Uᵀ X = B`` for an upper-triangular ``U`` (N, N) (forward substitution;
     only U's upper triangle is read)."""
-    n = U.shape[0]
+    n, m = U.shape[0], B.shape[1]
     X = np.empty_like(B)
-    for c in range(B.shape[1]):
-        for i in range(n):
-            acc = B[i, c]
-            for j in range(i):
-                acc -= U[j, i] * X[j, c]
-            X[i, c] = acc / U[i, i]
+    acc = np.empty(m)
+    # the columns side by side: each column's sum runs in the same order as one column alone
+    # (j = 0, 1, …), so X is the same, but the m independent chains pipeline (and vectorise)
+    # instead of one add's latency per term
+    for i in range(n):
+        for c in range(m):
+            acc[c] = B[i, c]
+        for j in range(i):
+            u = U[j, i]
+            for c in range(m):
+                acc[c] -= u * X[j, c]
+        d = U[i, i]
+        for c in range(m):
+            X[i, c] = acc[c] / d
     return X
 
 
 @_jit
 def solve_upper(U: Array, B: Array) -> Array:
     """X (N, M) with ``U X = B`` for an upper-triangular ``U`` (N, N) (back substitution)."""
-    n = U.shape[0]
+    n, m = U.shape[0], B.shape[1]
     X = np.empty_like(B)
-    for c in range(B.shape[1]):
-        for i in range(n - 1, -1, -1):
-            acc = B[i, c]
-            for j in range(i + 1, n):
-                acc -= U[i, j] * X[j, c]
-            X[i, c] = acc / U[i, i]
+    acc = np.empty(m)
+    for i in range(n - 1, -1, -1):  # the columns side by side, as in solve_upper_t
+        for c in range(m):
+            acc[c] = B[i, c]
+        for j in range(i + 1, n):
+            u = U[i, j]
+            for c in range(m):
+                acc[c] -= u * X[j, c]
+        d = U[i, i]
+        for c in range(m):
+            X[i, c] = acc[c] / d
     return X
 
 
@@ -161,6 +212,8 @@ def warm_up() -> None:
         count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
         count_tables(np.zeros(2, dtype=np.int64), np.ones((2, 2), dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
+        label_areas(np.zeros((2, 2), dtype=np.int32), 1)
+        mask_sums(np.ones((2, 2), dtype=np.bool_))
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)
         solve_upper_t(np.eye(2), np.ones((2, 1)))

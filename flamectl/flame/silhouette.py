@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import frame_jit
 from flamectl.flame.outline import render_cylinder
 from flamectl.flame.params import FitParams
 from flamectl.flame.raster import Mask
@@ -42,6 +43,8 @@ class ViewObservation:
     centroid_px : ndarray (2,) or None — centre of the flame area (distorted pixels).
     nozzle_px : ndarray (2,) — projection of the nozzle (may be outside the image or NaN).
     border_cut : bool — the flame touches the image border (its centroid is biased).
+    outline_px : ndarray (K, 2) int or None — every pixel (u, v) of the flame's outer contours,
+        before the border/burner filtering (the flame's extreme points lie on it).
     """
 
     camera: PinholeCamera
@@ -53,16 +56,31 @@ class ViewObservation:
     centroid_px: Array | None
     nozzle_px: Array
     border_cut: bool
+    outline_px: NDArray[np.int64] | None = None
 
     @cached_property
     def rays(self) -> tuple[Array, Array]:
         """The boundary pixels' rays in {H}: camera centre (3,) and unit directions (M, 3),
         C-contiguous (computed once: the width stage reads them several times per frame)."""
-        o, d = self.camera.rays_in(self.T_cam_nozzle, self.boundary_px)
+        o, d = self.camera.pixel_rays_in(self.T_cam_nozzle, self.boundary_px)  # whole pixels
         return (
             np.ascontiguousarray(o, dtype=np.float64),
             np.ascontiguousarray(d, dtype=np.float64).reshape(-1, 3),
         )
+
+    def farthest_flame_px(self, from_px: Array) -> Array:
+        """The flame pixel (u, v) farthest from ``from_px`` (2,), as (1, 2) floats: the first in
+        ``np.nonzero``'s row-major order among the farthest, as ``argmax`` over all flame pixels
+        gives. A farthest pixel is a vertex of the flame's convex hull (the squared distance is
+        strictly convex), hence on an outer contour: only :attr:`outline_px` is searched."""
+        if self.outline_px is None or self.outline_px.shape[0] == 0:
+            vv, uu = np.nonzero(self.flame)
+        else:
+            uu, vv = self.outline_px[:, 0], self.outline_px[:, 1]
+        d2 = (uu - from_px[0]) ** 2 + (vv - from_px[1]) ** 2
+        ties = np.flatnonzero(d2 == d2.max())
+        k = int(ties[np.argmin(vv[ties] * (int(uu.max()) + 1) + uu[ties])])  # first row-major
+        return np.array([[uu[k], vv[k]]], dtype=np.float64)
 
     @property
     def valid(self) -> Mask:
@@ -70,7 +88,9 @@ class ViewObservation:
         return np.asarray(~self.ignore, dtype=np.bool_)
 
 
-_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask, Mask]] = OrderedDict()
+_BURNER_CACHE: OrderedDict[tuple[object, ...], tuple[PinholeCamera, Mask, Mask, Array]] = (
+    OrderedDict()
+)
 _BURNER_CACHE_SIZE = 8
 
 
@@ -82,9 +102,12 @@ def burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -
     return _burner(camera, T_cam_nozzle, params)[0].copy()
 
 
-def _burner(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> tuple[Mask, Mask]:
-    """The cached (read-only) burner mask and its 3 × 3 dilation (the pixels next to it, whose
-    contour points are not flame boundary)."""
+def _burner(
+    camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams
+) -> tuple[Mask, Mask, Array]:
+    """The cached (read-only) burner mask, its 3 × 3 dilation (the pixels next to it, whose
+    contour points are not flame boundary) and the nozzle's pixel (2,) (NaN if behind): all
+    functions of the camera and its pose only."""
     T = np.ascontiguousarray(T_cam_nozzle, dtype=np.float64)
     key = (
         id(camera),
@@ -96,15 +119,16 @@ def _burner(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> tu
     hit = _BURNER_CACHE.get(key)
     if hit is not None and hit[0] is camera:
         _BURNER_CACHE.move_to_end(key)
-        return hit[1], hit[2]
+        return hit[1], hit[2], hit[3]
     m = _burner_mask(camera, T, params)
     near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    m.setflags(write=False)
-    near.setflags(write=False)
-    _BURNER_CACHE[key] = (camera, m, near)
+    nozzle = camera.project_from(T, np.zeros((1, 3)))[0]
+    for a in (m, near, nozzle):
+        a.setflags(write=False)
+    _BURNER_CACHE[key] = (camera, m, near, nozzle)
     while len(_BURNER_CACHE) > _BURNER_CACHE_SIZE:
         _BURNER_CACHE.popitem(last=False)
-    return m, near
+    return m, near, nozzle
 
 
 def _burner_mask(camera: PinholeCamera, T_cam_nozzle: Array, params: FitParams) -> Mask:
@@ -127,7 +151,10 @@ def select_flame(
     n, labels = cv2.connectedComponents(candidate.astype(np.uint8), connectivity=8)
     if n <= 1:
         return np.zeros_like(candidate)
-    area = np.bincount(labels.reshape(-1), minlength=n)
+    if frame_jit.available() and labels.dtype == np.int32 and labels.ndim == 2:
+        area = frame_jit.label_areas(np.asarray(labels, dtype=np.int32), n)
+    else:
+        area = np.bincount(labels.reshape(-1), minlength=n)
     big = [i for i in range(1, n) if area[i] >= params.min_component_px]
     if not big:
         return np.zeros_like(candidate)
@@ -174,19 +201,20 @@ def observe(
 ) -> ViewObservation:
     """Silhouettes, boundary points and centroid of one view (temperatures in Kelvin)."""
     raw = np.asarray(temp_K > threshold_K, dtype=np.bool_)
-    ignore_ro, near_burner = _burner(camera, T_cam_nozzle, params)
+    ignore_ro, near_burner, nozzle_ro = _burner(camera, T_cam_nozzle, params)
     ignore = ignore_ro.copy()  # the observation's own (callers may edit theirs)
-    nozzle = camera.project_from(T_cam_nozzle, np.zeros((1, 3)))[0]
+    nozzle = nozzle_ro.copy()
     flame = select_flame(raw & ~ignore, nozzle, params, ignore)
     h, w = raw.shape
     boundary = np.zeros((0, 2))
     centroid = None
     border_cut = False
+    outline = None
     if flame.any():
-        contours, _ = cv2.findContours(
-            flame.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-        )
+        flame_u8 = flame.astype(np.uint8)
+        contours, _ = cv2.findContours(flame_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int64)
+        outline = pts
         on_border = (
             (pts[:, 0] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] <= 0) | (pts[:, 1] >= h - 1)
         )
@@ -197,14 +225,15 @@ def observe(
             sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
             pts = pts[sel]
         boundary = pts.astype(np.float64)
-        # the mean pixel (u, v) from row and column counts: integer sums (exact), then one
-        # division, as the mean of np.nonzero's indices gives, without materialising them
-        n_px = int(np.count_nonzero(flame))
-        cols = np.count_nonzero(flame, axis=0)
-        rows = np.count_nonzero(flame, axis=1)
-        su = int(cols @ np.arange(w, dtype=np.int64))
-        sv = int(rows @ np.arange(h, dtype=np.int64))
+        # the mean pixel (u, v): the pixel count and the sums of u and v are whole numbers
+        # (exact), so one division gives what the mean of np.nonzero's indices gives, without
+        # materialising them
+        if frame_jit.available():
+            n_px, su, sv = (int(x) for x in frame_jit.mask_sums(flame))
+        else:
+            mo = cv2.moments(flame_u8, binaryImage=True)
+            n_px, su, sv = int(mo["m00"]), int(mo["m10"]), int(mo["m01"])
         centroid = np.array([su / n_px, sv / n_px])
     return ViewObservation(
-        camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut
+        camera, T_cam_nozzle, raw, flame, ignore, boundary, centroid, nozzle, border_cut, outline
     )
