@@ -57,6 +57,7 @@ class ControllerChecks:
     _lock: threading.RLock
     _commanded: Array | None
     _heads: dict[str, NDArray[np.bool_]]
+    _masks: dict[str, NDArray[np.bool_] | None]
     _pre_frames: dict[str, ThermalFrame]
     _person: il.PersonInterlock
     _last_seq: dict[str, int]
@@ -157,6 +158,7 @@ class ControllerChecks:
                 f.t,
                 burning,
                 il.burnt_ground_of(self.robot),  # one memory per robot: a plot has one per weed
+                self._masks.get(name),  # the flame's probe zone: its own gas while it burns
             )
             if trip:
                 return trip

@@ -687,6 +687,48 @@ def _border_chord_px(blob: NDArray[np.bool_]) -> int:
     return int(max(blob[0].sum(), blob[-1].sum(), blob[:, 0].sum(), blob[:, -1].sum()))
 
 
+def is_flame_edge(
+    img: NDArray[np.float32],
+    camera: PinholeCamera,
+    T_cam_nozzle: Array,
+    blob: NDArray[np.bool_],
+    flame_px: NDArray[np.bool_],
+    safety: SafetyConfig,
+) -> bool:
+    """Whether a blob is the thin edge of the lit flame, whose core is out of view or hidden.
+
+    Issue 14's cam0 bottom-right corner slivers (39-67 px in four plots, during dwells) lie wholly
+    in the flame's probe zone (``flame_px``: where the flame root shows,
+    :func:`~flamectl.safety.supervision.probe_mask`), their lines of sight 3.6-5.2 cm from the
+    nozzle axis 8-15 cm below the tip, over ground the simulator had not heated at all: the
+    flame's own warm gas, warming towards its axis just beyond the corner (r = -0.84..-0.90 of
+    temperature against the distance from the axis's image). The same test as the fringe of a hot
+    zone in view (:func:`is_hot_fringe`, :data:`FRINGE_MAX_CORR`), with the flame placed by the
+    nozzle pose: a blob wholly in the zone that cools with distance from the axis is the flame's
+    edge; a person seen there through the gas is about as warm throughout and stays."""
+    if blob.shape != flame_px.shape or not np.all(flame_px[blob]):
+        return False
+    z = np.linspace(0.0, safety.flame_probe_end_m, 64)
+    axis_px = camera.project_from(T_cam_nozzle, np.column_stack([0 * z, 0 * z, z]))
+    axis_px = axis_px[np.all(np.isfinite(axis_px), axis=1)]
+    if len(axis_px) < 2:
+        return False
+    # judged inside the outline: the optics blur a body's rim, which alone cools outwards
+    inner = cv2.erode(blob.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if inner.sum() < 3:
+        return False
+    vs, us = np.nonzero(inner)
+    d = np.min(
+        np.hypot(us[:, None] - axis_px[None, :, 0], vs[:, None] - axis_px[None, :, 1]), axis=1
+    )
+    t = img[inner].astype(np.float64)
+    if np.ptp(t) <= 0 or np.ptp(d) <= 0:
+        return False
+    # and by more than a body's own unevenness: the gas's warming is several kelvin
+    rise_K = -float(np.polyfit(d, t, 1)[0]) * float(np.ptp(d))
+    return float(np.corrcoef(d, t)[0, 1]) <= FRINGE_MAX_CORR and rise_K >= safety.person_edge_K
+
+
 class BurntGround:
     """Where the flame met the ground and when: ``(t_s, x, y)`` in the odom frame (metres), the
     last :data:`OWN_HEAT_MEMORY_S` of it."""
@@ -789,11 +831,14 @@ class PersonInterlock:
         t_s: float | None = None,
         burning: bool = False,
         burnt: BurntGround | None = None,
+        flame_px: NDArray[np.bool_] | None = None,
     ) -> Trip | None:
         """Judge one frame of ``cam`` taken at ``t_s`` (backend clock), ``burning`` when the
         flame is confirmed lit; without ``t_s`` and the poses no burn is remembered or used.
         ``burnt`` is the robot's memory of burnt ground (:func:`burnt_ground_of`), else this
-        interlock's own."""
+        interlock's own. ``flame_px``: the view's flame probe zone (where the flame root shows,
+        :func:`~flamectl.safety.supervision.probe_mask`); while ``burning`` a candidate wholly in
+        it that warms towards the nozzle axis is the flame's own edge (:func:`is_flame_edge`)."""
         if not self.safety.person_check:
             return None
         T_gc = None
@@ -801,6 +846,15 @@ class PersonInterlock:
             T_gc = self.T_ground_cam(cam, T_odom_body, T_arm_ee)
         blobs = warm_blobs(temp_K, camera, self.safety, ignore, T_gc)
         near = [b for b in blobs if b.range_m <= self.safety.person_max_distance_m]
+        if burning and flame_px is not None and T_arm_ee is not None:
+            img = np.asarray(temp_K, dtype=np.float32)
+            T_cn = self.model.T_cam_nozzle(cam, T_arm_ee)
+            near = [
+                b
+                for b in near
+                if b.mask is None
+                or not is_flame_edge(img, camera, T_cn, b.mask, flame_px, self.safety)
+            ]
         if T_gc is not None and t_s is not None:
             assert T_odom_body is not None and T_arm_ee is not None
             memory = self._burnt if burnt is None else burnt

@@ -884,7 +884,10 @@ def test_recorded_cam0_corner_slivers_beyond_the_burn_memory_still_trip() -> Non
     foot 0.6 m. Its shape is the torch's heat's (its verticals all run into cool ground, it holds
     no lying limb's width), but its ground lies 0.34 m from where the nozzle axis met the ground
     0.6 s before, outside OWN_HEAT_RADIUS_M = 0.3: the memory does not say the torch heated it,
-    and the radius is not widened for one recording (the ten-weeds corner above: 0.34 m too)."""
+    and the radius is not widened for one recording (the ten-weeds corner above: 0.34 m too).
+    Round 5: it is not burnt ground but the lit flame's edge, and with the flame's probe zone
+    (which the controller passes while burning) it no longer trips:
+    test_recorded_flame_edge_in_cam0s_corner_is_not_a_person."""
     d = np.load(_DATA / "person_false_stop_plot_moves_cam0_corner.npz")
     cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
     for i in range(2):
@@ -902,3 +905,146 @@ def test_recorded_cam0_corner_slivers_beyond_the_burn_memory_still_trip() -> Non
         pi.reset()
         args = (temp_K, cam, ignore, d["T_odom_body"][i], d["T_arm_ee"][i], float(d["t_s"][i]))
         assert pi.check("cam0", *args) is not None
+
+
+# -- the lit flame's edge in cam0's bottom-right corner (issue 14, round 5) -----------------------
+#
+# `run-plot --seed 0` (default plot, light) stopped after 3 weeds during w12's dwell: "a
+# person-sized warm object in cam0 at about 0.6 m (where it meets the ground) (62 px at (156,
+# 116))", 0.31-0.39 m from where the nozzle axis and the aimed flame met the ground. The
+# simulator's field at that moment (dumped with the frames) shows the ground under the sliver
+# unheated (25 °C): it is not burnt ground. The nozzle is 0.46 m up, pointing straight down, 0.3 m
+# in front of cam0; the corner pixels' lines of sight pass 3.6-5.2 cm from the nozzle axis 8-15 cm
+# below the tip, through the flame's thin outer gas, and the sliver warms smoothly towards the
+# corner (26 -> 39 °C), towards the flame just out of view. The same holds for the arm-moves plot's
+# corner (48 / 39 px) and for plot seed 1's (67 px) recorded earlier: each lies wholly in the
+# flame's probe zone (the supervision's probe_mask) and cools with distance from the axis's image
+# (r = -0.84..-0.90). The file: the persistence pair that tripped, poses, frame times, the burns.
+
+
+def _flame_edge_recordings():
+    for name in (
+        "person_false_stop_plot_s0_cam0_flame_edge",
+        "person_false_stop_plot_moves_cam0_corner",
+        "person_false_stop_plot_s1_cam0_corner",
+    ):
+        d = np.load(_DATA / f"{name}.npz")
+        cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam0")
+        for i in range(2):
+            yield name, cam, d, i
+
+
+def test_recorded_flame_edge_in_cam0s_corner_is_not_a_person() -> None:
+    """Failed before the fix (the interlock had no notion of the lit flame's zone): every frame
+    tripped, the burn memory or not."""
+    model = _model()
+    for name, cam, d, i in _flame_edge_recordings():
+        temp_K, ignore, T_gc = d["temp_K"][i], d["ignore"][i], d["T_ground_cam"][i]
+        T_odom_body, T_arm_ee, t = d["T_odom_body"][i], d["T_arm_ee"][i], float(d["t_s"][i])
+        zone = probe_mask(cam, model.T_cam_nozzle("cam0", T_arm_ee), S)
+        assert zone is not None
+        (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+        assert blob.mask is not None and np.all(zone[blob.mask]), name
+        T_cn = model.T_cam_nozzle("cam0", T_arm_ee)
+        assert il.is_flame_edge(temp_K, cam, T_cn, blob.mask, zone, S), name
+
+        poses = (cam, ignore, T_odom_body, T_arm_ee, t)
+
+        def check(burning: bool, flame_px, img, poses=poses):
+            pi = il.PersonInterlock(model, S)
+            return pi.check("cam0", img, *poses, burning, il.BurntGround(), flame_px)
+
+        assert check(True, zone, temp_K) is None, name
+        assert check(True, None, temp_K) is not None  # as before the fix
+        assert check(False, zone, temp_K) is not None  # no flame lit (arming): no flame's edge
+        # a body there, as warm throughout, is not the flame's edge
+        img = temp_K.copy()
+        img[blob.mask] = 306.0
+        assert check(True, zone, img) is not None, name
+
+
+def test_legs_and_limbs_by_the_flame_zone_in_cam0_are_still_seen() -> None:
+    """Painted standing legs (r 3-10 cm) and lying limbs across cam0's bottom border and corners,
+    on the seed-1 corner recording (its flame-edge sliver in place), while the flame burns: with
+    the flame zone, measured: 15 of 1891 leg candidates given up (0.8 %), all merged with the
+    flame's edge in the bottom-right corner: a 3 cm leg 5-9 cm inside the corner, and up the right
+    border's lowest 16 px the edge of a 3-10 cm leg standing 1 cm inside to 8 cm beyond it; each
+    trips within 5 cm of where it was given up. 0 of 1469 lying limbs."""
+    cam, frames, _, _, _ = _cam0_recording()
+    temp_K, ignore, T_gc, T_odom_body, T_arm_ee = frames[0]
+    model = _model()
+    zone = probe_mask(cam, model.T_cam_nozzle("cam0", T_arm_ee), S)
+    assert zone is not None
+    c = T_gc[:3, 3]
+
+    def lying():
+        for r in (0.03, 0.05, 0.08):
+            for u, v in [(u, 119) for u in range(10, 160, 20)] + [(159, 100), (159, 112)]:
+                g = _ground_point(cam, T_gc, u, v)
+                for yaw in np.linspace(0, np.pi, 7, endpoint=False):
+                    w = np.array([np.cos(yaw), np.sin(yaw)])
+                    for step in range(-4, 10, 2):
+                        xy = g + 0.01 * step * (c[:2] - g) / np.linalg.norm(c[:2] - g) + 0.6 * w
+                        img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
+                        if hit.any() and il._touches_border(hit):
+                            yield img, hit, xy, r, (r, u, v, round(yaw, 2)), step
+
+    def sweep(cases):
+        seen: dict[tuple, dict[int, bool]] = {}
+        for img, hit, _, _, path, step in cases:
+            if not any(
+                b.range_m <= S.person_max_distance_m
+                and b.mask is not None
+                and (b.mask & hit).sum() >= 0.5 * b.area_px
+                for b in il.warm_blobs(img, cam, S, ignore, T_gc)
+            ):
+                continue  # no candidate mostly on the person before either
+            pi = il.PersonInterlock(model, S)
+            args = (img, cam, ignore, T_odom_body, T_arm_ee, 1000.0, True, il.BurntGround())
+            seen.setdefault(path, {})[step] = pi.check("cam0", *args, zone) is not None
+        given_up = [(p, st) for p, v in seen.items() for st, ok in v.items() if not ok]
+        return sum(len(v) for v in seen.values()), given_up, seen
+
+    n, given_up, seen = sweep(_cam0_bottom_legs(cam, T_gc, temp_K))
+    assert n >= 1500
+    assert len(given_up) <= 0.01 * n, given_up
+    for path, step in given_up:
+        assert path[1] >= 150 and path[2] >= 104, path  # at the bottom-right corner
+        near = [k for k in range(-5, 6) if k]
+        assert any(seen[path].get(step + k) for k in near), (path, step, seen[path])
+    n, given_up, _ = sweep(lying())
+    assert n >= 1000
+    assert given_up == []
+
+
+def test_the_controller_gives_the_person_interlock_the_flame_zone_while_burning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The controller passes each view's probe zone; the interlock uses it only while burning."""
+    from safety_fakes import sim_config_file
+
+    from flamectl.config import load_config
+    from flamectl.hardware.registry import open_robot
+    from flamectl.io.events import EventLog
+    from flamectl.safety import TorchController
+
+    cfg = load_config(sim_config_file(tmp_path))
+    robot = open_robot(cfg, seed=2)  # its igniter lights at the first attempt
+    robot.arm.move_joints(np.array([0.04112, 2.5266, -1.205, -0.18197, -0.06919, 0.14916]))
+    calls: list[tuple[bool, bool]] = []
+    orig = il.PersonInterlock.check
+
+    def spy(self, cam, *args, **kw):  # type: ignore[no-untyped-def]
+        c_masks = controller._masks
+        calls.append((bool(args[6]), args[8] is not None and args[8] is c_masks.get(cam)))
+        return orig(self, cam, *args, **kw)
+
+    monkeypatch.setattr(il.PersonInterlock, "check", spy)
+    with TorchController.from_config(robot, cfg, EventLog(None, robot.clock.now)) as controller:
+        controller.arm(robot.arm.forward_kinematics())
+        controller.ignite()
+        for _ in range(5):
+            controller.tick()
+        controller.shutdown("done")
+    assert calls and all(passed for _, passed in calls)
+    assert any(burning for burning, _ in calls) and not calls[0][0]
