@@ -282,6 +282,10 @@ heated 60 K above the ground around it is still 4 K warmer after two minutes).""
 PERSON_MIN_PART_M = 0.06
 """The narrowest part of a person that crosses an image border warm and whole: an ankle or a
 wrist. A blob narrower than that where it crosses is at most the tip of something poking in."""
+FLAME_EDGE_MIN_RISE_K = 1.0
+"""The flame's edge warms towards the nozzle axis by at least this across a blob's interior
+(10th to 90th percentile): 20 times a Lepton's NETD (< 50 mK); a body's interior, as warm
+throughout, shows no ordered rise that large."""
 PERSIST_DILATE_PX = 4
 """A candidate persists when it overlaps the previous frame's candidates grown by this much (a
 walking person moves a few pixels between frames; a flicker of the plume does not come back)."""
@@ -697,11 +701,11 @@ def is_flame_edge(
 ) -> bool:
     """Whether a blob is the thin edge of the lit flame, whose core is out of view or hidden.
 
-    Issue 14's cam0 bottom-right corner slivers (39-67 px in four plots, during dwells) lie wholly
+    Issue 14's cam0 bottom-right corner slivers (35-67 px in four plots, during dwells) lie wholly
     in the flame's probe zone (``flame_px``: where the flame root shows,
     :func:`~flamectl.safety.supervision.probe_mask`), their lines of sight 3.6-5.2 cm from the
     nozzle axis 8-15 cm below the tip, over ground the simulator had not heated at all: the
-    flame's own warm gas, warming towards its axis just beyond the corner (r = -0.84..-0.90 of
+    flame's own warm gas, warming towards its axis just beyond the corner (r = -0.58..-0.90 of
     temperature against the distance from the axis's image). The same test as the fringe of a hot
     zone in view (:func:`is_hot_fringe`, :data:`FRINGE_MAX_CORR`), with the flame placed by the
     nozzle pose: a blob wholly in the zone that cools with distance from the axis is the flame's
@@ -724,9 +728,10 @@ def is_flame_edge(
     t = img[inner].astype(np.float64)
     if np.ptp(t) <= 0 or np.ptp(d) <= 0:
         return False
-    # and by more than a body's own unevenness: the gas's warming is several kelvin
-    rise_K = -float(np.polyfit(d, t, 1)[0]) * float(np.ptp(d))
-    return float(np.corrcoef(d, t)[0, 1]) <= FRINGE_MAX_CORR and rise_K >= safety.person_edge_K
+    # an ordering of differences the imager cannot resolve says nothing (a body's interior is
+    # isothermal to within that); the gas warms by kelvins across the blob
+    rise_K = float(np.percentile(t, 90) - np.percentile(t, 10))
+    return float(np.corrcoef(d, t)[0, 1]) <= FRINGE_MAX_CORR and rise_K >= FLAME_EDGE_MIN_RISE_K
 
 
 class BurntGround:

@@ -45,17 +45,11 @@ def plot_5cm(tmp_path_factory: pytest.TempPathFactory) -> Any:
     assert min(np.hypot(c.x - weed[0], c.y - weed[1]) - c.radius_m - r_w for c in others) > 0.05
     pc = base.model_copy(update={"sim_weed_xyr": (weed,)})
     config = load_config(None)
-    # the person check off, acknowledged: this plot tests the crop keep-out, and since the merge
-    # of round 5 it false-stops on a 39 px cam0 corner sliver of its own burnt ground (issue 14's
-    # open item, recorded in tests/safety/test_interlocks.py)
-    safety = config.safety.model_copy(
-        update={"person_check": False, "unsafe_ok": ("person_check",)}
-    )
+    # the default person check: its cam0 corner false stop was the lit flame's edge (issue 14)
     config = config.model_copy(
         update={
             "sim": config.sim.model_copy(update={"seed": SEED}),
             "plot": pc,
-            "safety": safety,
         }
     )
     return run_plot(config, plot=pc, out=tmp_path_factory.mktemp("plot5cm"))

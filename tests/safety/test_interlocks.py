@@ -917,14 +917,16 @@ def test_recorded_cam0_corner_slivers_beyond_the_burn_memory_still_trip() -> Non
 # in front of cam0; the corner pixels' lines of sight pass 3.6-5.2 cm from the nozzle axis 8-15 cm
 # below the tip, through the flame's thin outer gas, and the sliver warms smoothly towards the
 # corner (26 -> 39 °C), towards the flame just out of view. The same holds for the arm-moves plot's
-# corner (48 / 39 px) and for plot seed 1's (67 px) recorded earlier: each lies wholly in the
+# corner (48 / 39 px), the 5 cm keep-out plot's (tests/mission/test_plot_keepout.py: 35 / 39 px)
+# and plot seed 1's (67 px) recorded earlier: each lies wholly in the
 # flame's probe zone (the supervision's probe_mask) and cools with distance from the axis's image
-# (r = -0.84..-0.90). The file: the persistence pair that tripped, poses, frame times, the burns.
+# (r = -0.58..-0.90). The file: the persistence pair that tripped, poses, frame times, the burns.
 
 
 def _flame_edge_recordings():
     for name in (
         "person_false_stop_plot_s0_cam0_flame_edge",
+        "person_false_stop_plot_keepout_cam0_flame_edge",
         "person_false_stop_plot_moves_cam0_corner",
         "person_false_stop_plot_s1_cam0_corner",
     ):
