@@ -1050,3 +1050,33 @@ def test_the_controller_gives_the_person_interlock_the_flame_zone_while_burning(
         controller.shutdown("done")
     assert calls and all(passed for _, passed in calls)
     assert any(burning for burning, _ in calls) and not calls[0][0]
+
+
+def test_recorded_flamed_weed_at_cam1s_top_border_at_arming_still_trips() -> None:
+    """Left open (issue 14, round 5): `run-plot --seed 1` (default plot, light) stops after 4
+    weeds at w13's arming (the check before igniting, which trips on its first frame): "cam1 at
+    about 0.4 m (where it meets the ground) (336 px at (26, 7))". The simulator's field at that
+    moment shows what it is: weed w14's canopy (4 cm tall), flamed by the first dwell 87-98 s
+    before, still 9-12 K above the soil (33-34 °C), 0.03-0.14 m from that dwell's nozzle ground
+    points. Cut by cam1's top border, 24 px of it on the border (an ankle there: about 15 px) and
+    17 cm across on the ground, it holds a lying limb's 6 cm width: a limb lying in across the
+    border shows the same, so neither the sliver rule nor the corner rule gives it up (a rule
+    giving up any border-cut blob on the flame's own 0.25 m footprint gave up 263 px lying limbs in
+    the cam0 sweep above: not taken). Its verticals run into cool ground (no standing leg)."""
+    d = np.load(_DATA / "person_false_stop_plot_s1_cam1_arming.npz")
+    cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam1")
+    temp_K, ignore, T_gc = d["temp_K"][0], d["ignore"][0], d["T_ground_cam"][0]
+    (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
+    assert blob.mask is not None and blob.area_px == 336
+    g = il._ground_points(cam, T_gc, blob.mask)
+    assert g is not None
+    burnt = d["burnt_xy"][d["burnt_t_s"] < 70.0]  # w14's sighting and dwell
+    assert np.sqrt(((g[:, None] - burnt[None]) ** 2).sum(2)).min(1).max() < 0.15
+    assert il._border_chord_px(blob.mask) == 24
+    assert il._holds_a_lying_part(cam, T_gc, blob.mask)
+    assert not il.stands_up_the_verticals(temp_K, cam, T_gc, blob.mask, S)
+    assert not il.is_own_heat(cam, T_gc, blob.mask, d["burnt_xy"], temp_K, S)
+    pi = _interlock_with_burns(d["burnt_t_s"], d["burnt_xy"])
+    pi.reset()  # the check before arming
+    args = (temp_K, cam, ignore, d["T_odom_body"][0], d["T_arm_ee"][0], float(d["t_s"][0]))
+    assert pi.check("cam1", *args) is not None
