@@ -1058,7 +1058,7 @@ def test_recorded_flamed_weed_at_cam1s_top_border_at_arming_still_trips() -> Non
     about 0.4 m (where it meets the ground) (336 px at (26, 7))". The simulator's field at that
     moment shows what it is: weed w14's canopy (4 cm tall), flamed by the first dwell 87-98 s
     before, still 9-12 K above the soil (33-34 °C), 0.03-0.14 m from that dwell's nozzle ground
-    points. Cut by cam1's top border, 24 px of it on the border (an ankle there: about 15 px) and
+    points. Cut by cam1's top border, 24 px of it on the border (an ankle there: 12 px) and
     17 cm across on the ground, it holds a lying limb's 6 cm width: a limb lying in across the
     border shows the same, so neither the sliver rule nor the corner rule gives it up (a rule
     giving up any border-cut blob on the flame's own 0.25 m footprint gave up 263 px lying limbs in
