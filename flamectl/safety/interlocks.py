@@ -28,7 +28,9 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   by the image border, narrower there than an ankle and lying wholly on ground burnt within
   :data:`OWN_HEAT_MEMORY_S`, is the torch's own heat (:func:`is_own_heat`; in a bottom corner,
   where the verticals leave along the side border, a longer one whose verticals all run into cool
-  ground and that holds no lying limb's width). Without the pose the
+  ground and that holds no lying limb's width). While the flame burns, a blob wholly in a view's
+  flame probe zone that warms towards the nozzle axis is the flame's own thin edge
+  (:func:`is_flame_edge`). Without the pose the
   range comes from the blob's size
   (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
   it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
