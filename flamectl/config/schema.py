@@ -76,7 +76,7 @@ class FlameFitConfig(Section):
         default=False, description="close the fitted tube with a cap point at the flame's end"
     )
     fuse_cap_tip: bool = Field(
-        default=True, description="close the fused burn fit's tube with a cap point at its end"
+        default=False, description="close the fused burn fit's tube with a cap point at its end"
     )
     depth_scan_evals: int = Field(
         default=0, ge=0, description="line search of the tip's depth along cam0's ray; 0: off"

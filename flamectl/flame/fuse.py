@@ -7,8 +7,8 @@ fused flame is the tube that maximises the mean IoU over all the burn's frames Ã
 centre curve and width function is searched by the same pipeline as a single frame
 (:func:`flamectl.flame.fit.fit_views`). Unlike a point-wise median of independent fits, every
 frame's evidence constrains the same depth along each camera's line of sight, and a frame whose
-own fit would slip along a ray only pulls as much as its silhouette disagrees. The fused tube is
-closed with a cap point (``FitParams.fuse_cap_tip``): the frames' tips flicker along the flame,
+own fit would slip along a ray only pulls as much as its silhouette disagrees. The fused tube may be
+closed with a cap point (``FitParams.fuse_cap_tip``, opt-in): the frames' tips flicker along the flame,
 so the joint fit ends in a blunt ball, and its last centre point is moved to where the volume
 ends, the burn's tip.
 

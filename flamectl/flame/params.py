@@ -102,10 +102,13 @@ class FitParams:
         flamectl's simulator, 21 burns of 10–12 frames (seeds 2–12, light and strong wind),
         against the burn's median flame: tip 3.40 → 2.26 cm, signed error along the flame
         −2.37 → −0.11 cm, 3-D IoU 0.534 either way; flame-burst-sample (checked) 0.541 / 5.5 cm
-        either way. On by default (the ``flame-fit --fuse`` records and the mission's fused
-        estimate, which :func:`flamectl.mission.flame_estimate.continued` then carries to the
-        frames' length): Quick-start trials (``run-trial --trials 5``) 97.5 % / 1.65 cm against
-        97.2 % / 1.71 cm without. ``cap_tip`` caps both.
+        either way. Off by default: it applies to the ``flame-fit --fuse`` records and the mission's
+        fused estimate (which :func:`flamectl.mission.flame_estimate.continued` then carries to
+        the frames' length), and the aims were set with the uncapped tip. Quick-start trials
+        (``run-trial --trials 5``) 97.5 % / 1.65 cm against 97.2 % / 1.71 cm without, but the
+        default plots (``run-plot``, seeds 0–2 light, person check on) fell to precision
+        90.8 / 88.8 / 81.2 % and 32 s per weed, against 92.6 / (stopped) / 91.3 % and 27.6–28.5 s
+        without. ``cap_tip`` caps both.
     depth_scan_evals : int
         Evaluations of the line search of the tip's depth along the side camera's ray after the
         polish (:mod:`flamectl.flame.depth`); 0: off (the default). 16 (two batches of 8, with
@@ -152,7 +155,7 @@ class FitParams:
     n_polish_samples: int = 14
     objective: str = "iou"
     cap_tip: bool = False
-    fuse_cap_tip: bool = True
+    fuse_cap_tip: bool = False
     depth_scan_evals: int = 0
     depth_scan_m: float = 0.10
     depth_prior_bend: float = 0.27

@@ -80,7 +80,7 @@ def test_fused_fit_finds_the_burns_flame_and_its_spread() -> None:
     frames, tip = _frames(0.006)
     # as flame-fit --fuse and the mission do: the frames' own fits are starts too
     starts = [fit_views(f).model for f in frames]  # type: ignore[arg-type]
-    res = fit_burn(frames, FitParams(), starts=starts)  # type: ignore[arg-type]
+    res = fit_burn(frames, FitParams(fuse_cap_tip=True), starts=starts)  # type: ignore[arg-type]
     assert res.frames == tuple(range(6))
     err = float(np.linalg.norm(res.model.tip - tip))
     per_frame = float(np.mean([np.linalg.norm(m.tip - tip) for m in starts]))
@@ -97,7 +97,7 @@ def test_fused_fit_finds_the_burns_flame_and_its_spread() -> None:
 def test_fused_tip_is_where_the_burns_flame_ends() -> None:
     """A burn whose flame's length flickers (±5 %) and ends wide: the joint fit's tube ends in a
     blunt ball, so its last centre point lies a tip radius (2.6 cm) short of the flame's end; the
-    fused fit's cap (``fuse_cap_tip``, the default) puts it where the volume ends."""
+    fused fit's cap (``fuse_cap_tip``, opt-in) puts it where the volume ends."""
     widths = np.array([0.010, 0.018, 0.024, 0.026, 0.024])
     rng = np.random.default_rng(5)
     base = np.array([0.02, 0.01, 0.15])
@@ -115,7 +115,7 @@ def test_fused_tip_is_where_the_burns_flame_ends() -> None:
         )
     end = np.median(ends, axis=0)
     starts = [fit_views(f).model for f in frames]
-    capped = fit_burn(frames, FitParams(), starts=starts)
+    capped = fit_burn(frames, FitParams(fuse_cap_tip=True), starts=starts)
     blunt = fit_burn(frames, FitParams(fuse_cap_tip=False), starts=starts)
     err = float(np.linalg.norm(capped.model.tip - end))
     err_blunt = float(np.linalg.norm(blunt.model.tip - end))
