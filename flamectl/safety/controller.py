@@ -624,8 +624,13 @@ class TorchController(ControllerChecks, ControllerLiveness):
     def _ignition_step(self, ev: Evidence, now: float) -> None:
         if self.supervisor.confirmed(ev, now):
             after = now - self._trial_start_t
-            self._burn_start_t = now
-            self._fire(In.FLAME_CONFIRMED, "flame confirmed")
+            with self._lock:
+                # another thread (the watchdog, a heartbeat failure, a signal) may have closed
+                # the gas since this tick's state check: report its trip, not the transition
+                if self._state != S.IGNITION_TRIAL:
+                    raise TripSignal(self._last_trip or Trip("stopped", "the gas was closed"))
+                self._burn_start_t = now
+                self._fire(In.FLAME_CONFIRMED, "flame confirmed")
             self.torch.set_igniter(False)
             self.events.emit(
                 "flame_confirmed", after_s=round(after, 6), source=ev.source, hot_px=ev.hot_px

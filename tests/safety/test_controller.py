@@ -362,6 +362,31 @@ def test_watchdog_closes_the_gas_when_the_loop_stalls(robot: FakeRobot, events: 
         assert c.state == TorchState.IDLE
 
 
+def test_gas_closed_by_another_thread_during_the_confirming_tick_reports_its_trip(
+    controller: TorchController, robot: FakeRobot, events: EventLog
+) -> None:
+    """A heartbeat failure closes the gas (from the watchdog's thread) after a tick has checked
+    the state but before it confirms the flame: the tick raises that trip, with the gas closed,
+    not a state-machine error that hides why the torch stopped (seen in a starved plot run)."""
+    controller.arm(robot.arm.T)
+    real = controller.supervisor.confirmed
+
+    def confirmed_as_the_heartbeat_fails(ev, now):  # type: ignore[no-untyped-def]
+        ok = real(ev, now)
+        if ok:
+            controller.close_gas_now("heartbeat failed: test")
+        return ok
+
+    controller.supervisor.confirmed = confirmed_as_the_heartbeat_fails  # type: ignore[method-assign]
+    with pytest.raises(SafetyError) as err:
+        controller.burn(3.0)
+    assert "heartbeat failed: test" in str(err.value)
+    assert "not allowed in state" not in str(err.value)
+    assert not robot.ftorch.gas
+    assert controller.state == TorchState.IDLE
+    assert not events.of("flame_confirmed")
+
+
 def test_watchdog_heartbeats_a_hardware_unit(robot: FakeRobot, events: EventLog) -> None:
     safety = SafetyConfig(watchdog_timeout_s=0.5, watchdog_period_s=0.02)
     with TorchController(robot, safety, events, watchdog_timeout_s=0.5) as c:
