@@ -848,28 +848,32 @@ def test_legs_entering_cam0s_bottom_border_and_corners_are_still_seen() -> None:
     assert given_up == []
 
 
+def _limbs_across_cam0s_bottom_border(cam, temp_K, T_gc):  # type: ignore[no-untyped-def]
+    """Painted limbs (r 3-8 cm, 1.6 m) lying across cam0's bottom border or the lowest part of its
+    side borders, at 7 yaws, stepped from beyond the border inwards: (image, hit, xy, r, key, step)."""
+    c = T_gc[:3, 3]
+    for r in (0.03, 0.05, 0.08):
+        for u, v in [(u, 119) for u in range(10, 160, 20)] + [(159, 100), (159, 112)]:
+            g = _ground_point(cam, T_gc, u, v)
+            for yaw in np.linspace(0, np.pi, 7, endpoint=False):
+                w = np.array([np.cos(yaw), np.sin(yaw)])
+                # the limb's near end beyond the border (nearer the camera), the rest crossing
+                for step in range(-4, 10, 2):
+                    xy = g + 0.01 * step * (c[:2] - g) / np.linalg.norm(c[:2] - g) + 0.6 * w
+                    img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
+                    if hit.any() and il._touches_border(hit):
+                        yield img, hit, xy, r, (r, u, v, round(yaw, 2)), step
+
+
 def test_limbs_lying_across_cam0s_bottom_border_are_still_seen() -> None:
     """A limb (r 3-8 cm, 1.6 m) lying across cam0's bottom border or the lowest part of its side
     borders, at any angle, by the recorded burnt ground, trips with the burn memory as without
     (but for the edge of a thin one clipping the corner on the sliver: 2 cm further in it trips)."""
     cam, frames, t_s, burnt_t, burnt_xy = _cam0_recording()
     temp_K, _, T_gc = frames[0][:3]
-    c = T_gc[:3, 3]
 
-    def cases():
-        for r in (0.03, 0.05, 0.08):
-            for u, v in [(u, 119) for u in range(10, 160, 20)] + [(159, 100), (159, 112)]:
-                g = _ground_point(cam, T_gc, u, v)
-                for yaw in np.linspace(0, np.pi, 7, endpoint=False):
-                    w = np.array([np.cos(yaw), np.sin(yaw)])
-                    # the limb's near end beyond the border (nearer the camera), the rest crossing
-                    for step in range(-4, 10, 2):
-                        xy = g + 0.01 * step * (c[:2] - g) / np.linalg.norm(c[:2] - g) + 0.6 * w
-                        img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
-                        if hit.any() and il._touches_border(hit):
-                            yield img, hit, xy, r, (r, u, v, round(yaw, 2)), step
-
-    n, given_up, seen = _given_up_sweep(cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, cases())
+    cases = _limbs_across_cam0s_bottom_border(cam, temp_K, T_gc)
+    n, given_up, seen = _given_up_sweep(cam, frames[0], float(t_s[0]), burnt_t, burnt_xy, cases)
     assert n >= 200
     # measured: 1 of 1469 (the old rule: 0), a 6 cm limb whose edge clips the corner exactly
     # over the recorded sliver, merged with it (74 px, 5 rows); 2 cm further in it trips
@@ -977,19 +981,9 @@ def test_legs_and_limbs_by_the_flame_zone_in_cam0_are_still_seen() -> None:
     model = _model()
     zone = probe_mask(cam, model.T_cam_nozzle("cam0", T_arm_ee), S)
     assert zone is not None
-    c = T_gc[:3, 3]
 
     def lying():
-        for r in (0.03, 0.05, 0.08):
-            for u, v in [(u, 119) for u in range(10, 160, 20)] + [(159, 100), (159, 112)]:
-                g = _ground_point(cam, T_gc, u, v)
-                for yaw in np.linspace(0, np.pi, 7, endpoint=False):
-                    w = np.array([np.cos(yaw), np.sin(yaw)])
-                    for step in range(-4, 10, 2):
-                        xy = g + 0.01 * step * (c[:2] - g) / np.linalg.norm(c[:2] - g) + 0.6 * w
-                        img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
-                        if hit.any() and il._touches_border(hit):
-                            yield img, hit, xy, r, (r, u, v, round(yaw, 2)), step
+        return _limbs_across_cam0s_bottom_border(cam, temp_K, T_gc)
 
     def sweep(cases):
         seen: dict[tuple, dict[int, bool]] = {}
