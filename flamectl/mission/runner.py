@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +35,16 @@ from flamectl.mission.detect import make_detector
 from flamectl.mission.localize import PlantLocation
 from flamectl.mission.trial import run_trial
 from flamectl.mission.trialdir import TrialDir, new_run_dir
+from flamectl.safety.signals import (
+    UNWINDING,
+    TerminatedBySignal,
+    defers_signals,
+    raise_once,
+    restore_handlers,
+)
+
+if TYPE_CHECKING:
+    from types import FrameType
 
 log = logging.getLogger(__name__)
 
@@ -105,25 +115,30 @@ def trial_seed(seed: int, index: int) -> int:
 
 class RunSignals:
     """Run-level SIGINT/SIGTERM → KeyboardInterrupt subclass (the controller installs its own,
-    which close the gas first, around each trial's torch use)."""
+    which close the gas first, around each trial's torch use). Raised once per unwinding, shared
+    with the controller's (:func:`flamectl.safety.signals.raise_once`): a second signal must not
+    interrupt the unwinding (closing the gas, finalising the trial folder); every signal is
+    recorded in ``received``."""
 
     def __init__(self) -> None:
         self.previous: dict[int, Any] = {}
+        self.received: list[int] = []
 
     def __enter__(self) -> RunSignals:
         if threading.current_thread() is threading.main_thread():
+            UNWINDING.reset()
             for s in (signal.SIGINT, signal.SIGTERM):
                 self.previous[s] = signal.signal(s, self._handler)
         return self
 
-    def _handler(self, signum: int, frame: object) -> None:
-        from flamectl.safety import TerminatedBySignal
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        # a signal handler: no locks, no blocking calls (as flamectl.safety.signals)
+        self.received.append(signum)
+        raise_once(signum, frame)
 
-        raise TerminatedBySignal(signum)
-
+    @defers_signals
     def __exit__(self, *exc: object) -> None:
-        for s, h in self.previous.items():
-            signal.signal(s, h)
+        restore_handlers(self.previous)
 
 
 def _open_robot(config: Config, seed: int) -> Any:
@@ -161,7 +176,7 @@ def run_one(
     inject: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run one trial on an opened robot and finalise its folder. Re-raises signals (after)."""
-    from flamectl.safety import TerminatedBySignal, TorchController, install_signal_handlers
+    from flamectl.safety import TorchController, install_signal_handlers
 
     t_wall = time.perf_counter()
     td.events.emit("trial_start", trial=td.trial)
@@ -262,7 +277,6 @@ def run_trials(
     res = RunResult(run_dir)
     cache = RunCache()
     snapshot = to_jsonable(config.model_dump(mode="json"))
-    from flamectl.safety import TerminatedBySignal
 
     with RunSignals():
         for i in range(1, trials + 1):

@@ -60,6 +60,7 @@ class ControllerChecks:
     _masks: dict[str, NDArray[np.bool_] | None]
     _pre_frames: dict[str, ThermalFrame]
     _person: il.PersonInterlock
+    _flame_ground: Array | None
     _last_seq: dict[str, int]
     _prev_pose: tuple[float, Array] | None
     _hooks: list[Callable[[Any], None]]
@@ -159,6 +160,7 @@ class ControllerChecks:
                 burning,
                 il.burnt_ground_of(self.robot),  # one memory per robot: a plot has one per weed
                 self._masks.get(name),  # the flame's probe zone: its own gas while it burns
+                self._flame_ground,  # earlier doses count only away from this burn's ground
             )
             if trip:
                 return trip

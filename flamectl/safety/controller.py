@@ -95,7 +95,12 @@ from flamectl.safety.liveness import (
     ControllerLiveness,
 )
 from flamectl.safety.lockout import LockoutStore, torch_id
-from flamectl.safety.signals import SignalGuard, TerminatedBySignal, install_signal_handlers
+from flamectl.safety.signals import (
+    SignalGuard,
+    TerminatedBySignal,
+    defers_signals,
+    install_signal_handlers,
+)
 from flamectl.safety.states import (
     GAS_STATES,
     TRANSITIONS,
@@ -209,6 +214,7 @@ class TorchController(ControllerChecks, ControllerLiveness):
             self.watchdog_timeout_s = max(self.watchdog_timeout_s, SIM_WATCHDOG_TIMEOUT_S)
         self.watchdog = self._new_watchdog()
         self._entered = False
+        self._signal_guards: list[SignalGuard] = []  # released after __exit__ closed the gas
         self._prev_tick_t: float | None = None
         self._last_hb = 0.0
         self._prev_pose: tuple[float, Array] | None = None
@@ -398,6 +404,15 @@ class TorchController(ControllerChecks, ControllerLiveness):
             self.events.emit("torch_warning", message=warning)
         return self
 
+    def adopt_signal_guard(self, guard: SignalGuard) -> bool:
+        """Keep ``guard``'s handlers until :meth:`__exit__` has closed the gas (the guard's own
+        exit comes first in ``with controller as c, install_signal_handlers(c)``)."""
+        if not self._entered:
+            return False
+        self._signal_guards.append(guard)
+        return True
+
+    @defers_signals  # a signal landing here is raised after the gas is closed (issue 19)
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object
     ) -> None:
@@ -416,6 +431,9 @@ class TorchController(ControllerChecks, ControllerLiveness):
             self.watchdog.stop()
             self._entered = False
             self._attach_event_log(None)
+            guards, self._signal_guards = self._signal_guards, []
+            for guard in guards:
+                guard.release()  # its handlers back only now: the gas is closed
 
     # ----------------------------------------------------------------------------------------
     # the API
@@ -503,9 +521,13 @@ class TorchController(ControllerChecks, ControllerLiveness):
         """The ignition trial (see the module docstring). Returns the confirming tick's frames."""
         self.start_ignition()
         while True:
-            frames = self.tick()
-            if on_frames is not None:
-                self._guarded(on_frames, frames)
+            try:
+                frames = self.tick()
+                if on_frames is not None:
+                    self._guarded(on_frames, frames)
+            except BaseException as err:
+                self._fail_if_open(err)
+                raise
             if self._state == S.BURNING:
                 return frames
 
@@ -556,6 +578,12 @@ class TorchController(ControllerChecks, ControllerLiveness):
         except BaseException as err:
             self._fail(err)
             raise
+
+    def _fail_if_open(self, err: BaseException) -> None:
+        """An exception between the guarded calls (a signal lands anywhere): the gas closed now
+        by this thread, not only once the unwinding reaches ``__exit__``."""
+        if self._gas_open or self._state in GAS_STATES:
+            self._fail(err)
 
     def _fail(self, err: BaseException) -> None:
         """An exception while the gas may be open: gas closed first, state follows."""
@@ -645,9 +673,12 @@ class TorchController(ControllerChecks, ControllerLiveness):
         """Remember where this flame meets the ground (the robot's memory, which the next arming's
         backed masks and the person interlock read), whether or not the person check is on. The
         points are the arming's: the base and the flange hold still while burning (interlocks)."""
+        memory = burnt_ground_of(self.robot)
+        if self._flame_ground is not None:  # an aimed burn: the weed it doses (person interlock)
+            memory.note_dose(now, self._flame_ground)
         for p in (self._axis_ground, self._flame_ground):
             if p is not None:
-                burnt_ground_of(self.robot).note(now, p)
+                memory.note(now, p)
 
     def _checked_flame_ground(self, xy: Array | None) -> Array | None:
         """``xy`` as a point (2,), if finite and near the nozzle axis's ground point."""
@@ -694,28 +725,32 @@ class TorchController(ControllerChecks, ControllerLiveness):
         if not 0 < seconds <= self.safety.max_burn_s:
             msg = f"burn of {seconds:g} s requested: must be > 0 and <= safety.max_burn_s ({self.safety.max_burn_s:g} s)"
             raise SafetyError(msg)
-        if self._state == S.ARMED:
-            frames = self.ignite()
-            if on_frames is not None:
-                self._guarded(on_frames, frames)
-        if self._state != S.BURNING:
-            msg = f"cannot burn in state {self._state}"
-            raise SafetyError(msg)
-        assert self._burn_start_t is not None
-        start = self._burn_start_t
-        while True:
-            frames = self.tick()
-            if on_frames is not None:
-                self._guarded(on_frames, frames)
-            elapsed = self.clock.now() - start
-            if elapsed >= seconds:
-                self.shutdown("burn complete")
-                return BurnResult(elapsed, True, "burn complete")
-            soon = [n for n, f in frames.items() if f.ffc_imminent]
-            if soon and seconds - elapsed > FFC_RIDE_S:
-                reason = f"thermal camera FFC imminent ({', '.join(soon)}): burn ended early"
-                self.shutdown(reason)
-                return BurnResult(elapsed, False, reason)
+        try:
+            if self._state == S.ARMED:
+                frames = self.ignite()
+                if on_frames is not None:
+                    self._guarded(on_frames, frames)
+            if self._state != S.BURNING:
+                msg = f"cannot burn in state {self._state}"
+                raise SafetyError(msg)
+            assert self._burn_start_t is not None
+            start = self._burn_start_t
+            while True:
+                frames = self.tick()
+                if on_frames is not None:
+                    self._guarded(on_frames, frames)
+                elapsed = self.clock.now() - start
+                if elapsed >= seconds:
+                    self.shutdown("burn complete")
+                    return BurnResult(elapsed, True, "burn complete")
+                soon = [n for n, f in frames.items() if f.ffc_imminent]
+                if soon and seconds - elapsed > FFC_RIDE_S:
+                    reason = f"thermal camera FFC imminent ({', '.join(soon)}): burn ended early"
+                    self.shutdown(reason)
+                    return BurnResult(elapsed, False, reason)
+        except BaseException as err:
+            self._fail_if_open(err)  # e.g. a signal between the guarded calls: closed at once
+            raise
 
     def shutdown(self, reason: str = "shutdown") -> None:
         """Gas closed (if open) and verified, → idle. From armed: disarm. Idempotent."""

@@ -30,7 +30,9 @@ Each check returns ``None`` when satisfied or a :class:`Trip` naming the interlo
   where the verticals leave along the side border, a longer one whose verticals all run into cool
   ground and that holds no lying limb's width). While the flame burns, a blob wholly in a view's
   flame probe zone that warms towards the nozzle axis is the flame's own thin edge
-  (:func:`is_flame_edge`). Without the pose the
+  (:func:`is_flame_edge`). A low blob lying wholly on a weed an earlier aimed burn dosed, no
+  warmer than that dose can have left, is that weed cooling (:func:`is_dosed_heat`). Without the
+  pose the
   range comes from the blob's size
   (assuming it shows ``person_area_m2`` of a person). In doubt — a blob that could be a person —
   it trips. (A thermal camera cannot see a person against ground as warm as the person: on such
@@ -288,6 +290,20 @@ FLAME_EDGE_MIN_RISE_K = 1.0
 """The flame's edge warms towards the nozzle axis by at least this across a blob's interior
 (10th to 90th percentile): 20 times a Lepton's NETD (< 50 mK); a body's interior, as warm
 throughout, shows no ordered rise that large."""
+DOSE_RADIUS_M = 0.12
+"""A dose (an aimed burn on a weed) heats the ground within this of its footprint centre (the
+mission's flame ground point): the canopy of the largest plot weed (0.09 m radius,
+``hardware/sim/plot_field.py``) and a ring of soil heated around it (issue 14: w14's 0.061 m
+canopy, seen 87 s after its dwell, was warm out to 0.10 m from the footprint centre)."""
+DOSE_MAX_EXCESS_K = 95.0
+"""A dosed surface is at most this much warmer than the soil around it when the gas closes:
+leaves and soil surface cap out as their moisture boils off (the simulator's
+``Field.heat_cap_K``, ``hardware/sim/field.py``)."""
+DOSE_COOL_TAU_S = 45.0
+"""... and that excess decays exponentially with this time constant (the simulator's
+``Field.cool_tau_s``, ``hardware/sim/field.py``). On the robot it must be measured: real
+flamed leaves (a fraction of a millimetre thick) cool in seconds, soil in minutes, and a decay
+slower than the real one lets a dose explain a warmer blob than the dosed weed can still be."""
 PERSIST_DILATE_PX = 4
 """A candidate persists when it overlaps the previous frame's candidates grown by this much (a
 walking person moves a few pixels between frames; a flicker of the plume does not come back)."""
@@ -693,6 +709,55 @@ def _border_chord_px(blob: NDArray[np.bool_]) -> int:
     return int(max(blob[0].sum(), blob[-1].sum(), blob[:, 0].sum(), blob[:, -1].sum()))
 
 
+@dataclass(frozen=True)
+class Dose:
+    """An aimed burn: its flame footprint centre ``xy`` (odom, metres), the flame confirmed at
+    ``start_s`` and last seen burning at ``end_s`` (backend clock)."""
+
+    xy: tuple[float, float]
+    start_s: float
+    end_s: float
+
+    def max_excess_K(self, t_s: float) -> float:
+        """The most the dosed ground can be above the soil around it at ``t_s``."""
+        return DOSE_MAX_EXCESS_K * float(np.exp(-max(0.0, t_s - self.end_s) / DOSE_COOL_TAU_S))
+
+
+def is_dosed_heat(
+    camera: PinholeCamera,
+    T_ground_cam: Array,
+    blob: NDArray[np.bool_],
+    img: NDArray[np.float32],
+    background_K: float,
+    doses: list[Dose],
+    t_s: float,
+) -> bool:
+    """Whether a low blob is a weed an earlier burn dosed, still cooling (issue 14, plot seed 1:
+    w14's canopy, seen 87 s after its dwell at cam1's top border from w13's arming pose, 336 px,
+    holding a lying limb's width, so neither :func:`is_own_heat` rule could give it up).
+
+    The torch knows what it heated and when: every ground point of the blob lies within
+    :data:`DOSE_RADIUS_M` of one dose's footprint centre, the blob rises less than
+    :data:`PERSON_MIN_HEIGHT_M` where it meets the ground, and its warmest pixel is no more above
+    ``background_K`` than that dose can have left by ``t_s`` (:meth:`Dose.max_excess_K`). What it
+    gives up: a person whose in-view part lies wholly on such a dosed weed within the two minutes
+    the excess stays above the person band (a foot or hand on it, just beyond the border); a
+    part reaching past the weed's 0.12 m, or a body warmer than the dose's remaining heat, trips.
+    ``doses`` are the earlier burns' only: the ground the current burn is aimed at is judged
+    afresh (the caller leaves out doses near it)."""
+    if not doses:
+        return False
+    g = _ground_points(camera, T_ground_cam, blob)
+    if g is None or not ground_fit(camera, T_ground_cam, blob).rise_m < PERSON_MIN_HEIGHT_M:
+        return False
+    excess_K = float(np.max(img[blob])) - background_K
+    for dose in doses:
+        inside = np.hypot(g[:, 0] - dose.xy[0], g[:, 1] - dose.xy[1]) <= DOSE_RADIUS_M
+        if inside.all() and excess_K <= dose.max_excess_K(t_s):
+            return True
+    return False
+
+
 def is_flame_edge(
     img: NDArray[np.float32],
     camera: PinholeCamera,
@@ -736,19 +801,40 @@ def is_flame_edge(
     return float(np.corrcoef(d, t)[0, 1]) <= FRINGE_MAX_CORR and rise_K >= FLAME_EDGE_MIN_RISE_K
 
 
+DOSE_FRAME_GAP_S = 0.6
+"""A burning frame this soon after a dose's last one continues it (frames arrive every 0.115 s;
+the gas stays closed for more than a second between two burns)."""
+
+
 class BurntGround:
     """Where the flame met the ground and when: ``(t_s, x, y)`` in the odom frame (metres), the
-    last :data:`OWN_HEAT_MEMORY_S` of it."""
+    last :data:`OWN_HEAT_MEMORY_S` of it, and the aimed burns (:class:`Dose`)."""
 
     def __init__(self) -> None:
         self._points: list[tuple[float, float, float]] = []
+        self._doses: list[Dose] = []
 
     def note(self, t_s: float, xy: Array) -> None:
-        """Remember that the flame met the ground at ``xy`` at time ``t_s``."""
+        """Remember that the flame met the ground at ``xy`` at time ``t_s`` (the flame burning
+        then: a dose confirmed just before, burning on, lasts until ``t_s``)."""
         last = self._points[-1] if self._points else None
         x, y = float(xy[0]), float(xy[1])
         if last is None or np.hypot(x - last[1], y - last[2]) > 0.01 or t_s - last[0] > 1.0:
             self._points.append((float(t_s), x, y))  # a held burn adds a point a second
+        if self._doses:
+            d = self._doses[-1]  # frames come at 8.7 Hz while burning: a gap is another burn
+            if d.end_s <= t_s <= d.end_s + DOSE_FRAME_GAP_S:
+                self._doses[-1] = Dose(d.xy, d.start_s, float(t_s))
+
+    def note_dose(self, t_s: float, xy: Array) -> None:
+        """Remember an aimed burn confirmed at ``t_s`` whose flame footprint is centred at ``xy``
+        (odom, metres: the mission's flame ground point); :meth:`note` while it burns extends it."""
+        self._doses.append(Dose((float(xy[0]), float(xy[1])), float(t_s), float(t_s)))
+
+    def doses(self, t_s: float) -> list[Dose]:
+        """The doses that ended within :data:`OWN_HEAT_MEMORY_S` before ``t_s``."""
+        self._doses = [d for d in self._doses if t_s - d.end_s <= OWN_HEAT_MEMORY_S]
+        return list(self._doses)
 
     def points(self, t_s: float) -> Array:
         """The ground points burnt within :data:`OWN_HEAT_MEMORY_S` before ``t_s``, shape (N, 2)."""
@@ -797,9 +883,26 @@ class PersonInterlock:
         self.persist_frames = max(1, int(persist_frames))
         self._history: dict[str, list[NDArray[np.bool_]]] = {}
         self._burnt = BurntGround()  # used when check() is not given the robot's
+        self._armed_t: float | None = None  # the first frame's time since reset()
 
     def reset(self) -> None:
         self._history.clear()
+        self._armed_t = None
+
+    def _earlier_doses(self, memory: BurntGround, t_s: float, aim_xy: list[Array]) -> list[Dose]:
+        """The doses of earlier armings whose heated ground is clear of the ground this burn heats
+        (within ``flame_heat_radius_m`` of the nozzle axis's or the mission's flame ground point,
+        ``aim_xy``): ground about to be flamed is judged without the memory. None without a
+        ground point of this burn, or before a frame time."""
+        if not aim_xy or self._armed_t is None:
+            return []
+        clear = DOSE_RADIUS_M + self.safety.flame_heat_radius_m
+        return [
+            d
+            for d in memory.doses(t_s)
+            if d.start_s < self._armed_t
+            and all(float(np.hypot(d.xy[0] - a[0], d.xy[1] - a[1])) > clear for a in aim_xy)
+        ]
 
     def T_ground_cam(self, cam: str, T_odom_body: Array, T_arm_ee: Array) -> Array:
         """Camera ``cam`` in the odom frame (z = 0 the ground) for these base and flange poses."""
@@ -839,15 +942,21 @@ class PersonInterlock:
         burning: bool = False,
         burnt: BurntGround | None = None,
         flame_px: NDArray[np.bool_] | None = None,
+        flame_xy: Array | None = None,
     ) -> Trip | None:
         """Judge one frame of ``cam`` taken at ``t_s`` (backend clock), ``burning`` when the
         flame is confirmed lit; without ``t_s`` and the poses no burn is remembered or used.
         ``burnt`` is the robot's memory of burnt ground (:func:`burnt_ground_of`), else this
         interlock's own. ``flame_px``: the view's flame probe zone (where the flame root shows,
         :func:`~flamectl.safety.supervision.probe_mask`); while ``burning`` a candidate wholly in
-        it that warms towards the nozzle axis is the flame's own edge (:func:`is_flame_edge`)."""
+        it that warms towards the nozzle axis is the flame's own edge (:func:`is_flame_edge`).
+        ``flame_xy``: where the mission predicts this arming's flame meets the ground (odom,
+        metres); with the nozzle axis's ground point it keeps the doses of earlier burns
+        (:func:`is_dosed_heat`) off the ground this burn heats."""
         if not self.safety.person_check:
             return None
+        if t_s is not None and (self._armed_t is None or t_s < self._armed_t):
+            self._armed_t = t_s  # this arming's first frames (the cameras' arrive ms apart)
         T_gc = None
         if T_odom_body is not None and T_arm_ee is not None and cam in self.model.camera_mounts:
             T_gc = self.T_ground_cam(cam, T_odom_body, T_arm_ee)
@@ -869,7 +978,13 @@ class PersonInterlock:
             if g is not None:
                 memory.note(t_s, g)
             burnt_xy = memory.points(t_s)
-            if len(burnt_xy) and _trusted_ground(T_gc):
+            aim_xy = [
+                p
+                for p in (self.nozzle_ground_point(T_odom_body, T_arm_ee), flame_xy)
+                if p is not None and np.all(np.isfinite(p))
+            ]
+            doses = self._earlier_doses(memory, t_s, aim_xy)
+            if (len(burnt_xy) or doses) and _trusted_ground(T_gc):
                 img = np.asarray(temp_K, dtype=np.float32)
                 near = [
                     b
@@ -877,7 +992,10 @@ class PersonInterlock:
                     if not (
                         b.range_from == "ground"
                         and b.mask is not None
-                        and is_own_heat(camera, T_gc, b.mask, burnt_xy, img, self.safety)
+                        and (
+                            is_own_heat(camera, T_gc, b.mask, burnt_xy, img, self.safety)
+                            or is_dosed_heat(camera, T_gc, b.mask, img, b.background_K, doses, t_s)
+                        )
                     )
                 ]
         masks = [b.mask for b in near if b.mask is not None]

@@ -234,15 +234,25 @@ def test_host_freeze_cli(tmp_path: Path) -> None:
 
 def test_relay_board_behind_the_supervisor(tmp_path: Path) -> None:
     """The warning's claim, proven on the relay path: the supervisor process switches the LCUS
-    board, and when the host stops refreshing (frozen), the gas relay goes off by itself."""
+    board, and when the host stops refreshing (frozen), the gas relay goes off by itself.
+
+    The timeout is the supervisor's: its own record of the close says how long after the last
+    refresh *it received* it closed (``since_refresh_s``, its monotonic clock, taken when it
+    decided) — the bound is checked on that, and on the wall time it recorded after its relay
+    write. This test's threads (the emulator's I/O thread and
+    the polling loop, in the pytest process) only see the relay go off, later by their own
+    scheduling delay on a loaded host; what they check is that it went off by the supervisor's
+    frame, before anything else here switched it."""
 
     from types import SimpleNamespace
 
     from flamectl.config.schema import SafetyConfig, TorchConfig
     from flamectl.hardware.clock import WallClock
     from flamectl.hardware.emulators.relay_board import LcusBoardEmulator
+    from flamectl.hardware.real.relay import lcus_frame
     from flamectl.safety.supervised_torch import open_relay_torch
 
+    events = tmp_path / "events.jsonl"
     with LcusBoardEmulator(2, link=tmp_path / "ttyUSB0") as board:
         section = TorchConfig(backend="relay", port=board.port)
         cfg = SimpleNamespace(safety=SafetyConfig())
@@ -250,16 +260,30 @@ def test_relay_board_behind_the_supervisor(tmp_path: Path) -> None:
         torch = open_relay_torch(section, ctx)
         try:
             assert torch.supervised and not torch.hardware_watchdog
+            torch.attach_event_log(events)  # where the supervisor records what it closes
             torch.open_gas()
             torch.set_igniter(True)
             # the LCUS board never answers: its emulator thread switches a moment after the write
             assert _wait(lambda: board.state(1) and board.state(2), 1.0) is not None
-            torch.heartbeat()
+            rx_on = len(board.rx)
+            torch.heartbeat()  # a round trip: the supervisor has it when this returns
             t_last = time.time()
             off = _wait(lambda: not board.state(1), 2.0)
             assert off is not None, "the gas relay stayed on without heartbeats"
-            assert off - t_last <= UNIT_TIMEOUT_S + 0.2
             assert not board.state(2)
+            # switched off by the supervisor's frames, nothing else wrote to the board
+            assert board.rx[rx_on:] == lcus_frame(1, False) + lcus_frame(2, False)
+            rec = _supervisor_close(events)
+            assert rec is not None, "the supervisor did not record the close"
+            assert rec["trip"] == "supervisor_timeout"
+            assert UNIT_TIMEOUT_S - 0.01 <= rec["since_refresh_s"] <= UNIT_TIMEOUT_S + 0.2
+            # its relay write done (``wall`` is taken after it) within the bound of the last
+            # heartbeat's answer (ms rounding)
+            assert t_last - 0.01 <= rec["wall"] <= t_last + UNIT_TIMEOUT_S + 0.2
+            print(
+                f"supervisor: closed {rec['since_refresh_s']:.3f} s after the refresh, wrote "
+                f"{rec['wall'] - t_last:.3f} s after the heartbeat; seen {off - t_last:.3f} s"
+            )
         finally:
             torch.close()
 
