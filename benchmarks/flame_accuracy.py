@@ -3,7 +3,7 @@ of the burn fusion on a burst session (default: flame-burst-sample).
 
 Usage: ``python benchmarks/flame_accuracy.py [SESSION] [--gt DIR] [--models arc,line,auto]
 [--burst BURST_SESSION | --no-burst] [--no-per-frame] [--no-temporal] [--max-evals N] [--polish-evals N]
-[--set NAME=VALUE]``
+[--set NAME=VALUE] [--sim SIM_SESSION ...]``
 
 Prints per model:
 
@@ -18,7 +18,15 @@ Prints per model:
 - on the burst session: per burn, against the burn's median flame, the fused estimate
   (:func:`flamectl.flame.fuse.fit_burn`, started from the frames' smoothed temporal fits, as
   ``flame-fit --fuse`` does), the point-wise median of the per-frame fits after the
-  tip-consensus cut (what the mission did before fusion) and the middle frame's own fit;
+  tip-consensus cut (what the mission did before fusion) and the middle frame's own fit, and the
+  fused estimate with its tip closed (``flame_fit.fuse_tip_closure: 0.25``, opt-in) or, when
+  ``--set fuse_tip_closure=...`` turns it on, without;
+- **the volume**: 3-D precision and recall, the fit's volume over the truth's, and the fit's radius
+  minus the truth's equivalent radius per tenth of the length (where a tube too wide or too
+  narrow loses its IoU);
+- with ``--sim``, the same burn figures on flamectl's own simulator: sessions of
+  ``flamectl capture --torch`` (each frame stores its ``sim_truth``), against each burn's median
+  flame (voxels inside at least half of the frames' true tubes);
 - on the burst session, per frame against each frame's own ground truth, the temporal per-frame
   fits (:func:`flamectl.flame.temporal.fit_burn_frames`: ``off``, ``causal``, ``smooth``).
 
@@ -31,7 +39,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.flame import FitParams, Tube, evaluate_3d, fit_views, observe, voxel_iou
+from flamectl.flame.closure import close_tip
 from flamectl.flame.fuse import fit_burn, fusion_params, group_burns
 from flamectl.flame.temporal import MODES, fit_burn_frames
 from flamectl.geometry.transforms import invert
@@ -49,6 +58,9 @@ from flamectl.io.gt import FlameTruth, read_truth, read_truth_index
 REPO = Path(__file__).resolve().parents[1]
 CAMS = ("cam0", "cam1")
 SHIFTS_M = np.linspace(-0.08, 0.08, 17)
+CLOSURE_PROBE = 0.25
+"""The tip closure the fused figures are also printed with (``flame_fit.fuse_tip_closure``, opt-in),
+and the per-frame fits closed with, only to report it."""
 
 Array = NDArray[np.float64]
 
@@ -67,6 +79,12 @@ class Errors:
     iou_d1: list[float]
     along: list[float]
     d_length: list[float]
+    volume: list[tuple[float, float, float]] = field(default_factory=list)
+    """Per estimate: 3-D precision (share of the fit's voxels in the truth), recall (share of
+    the truth's voxels in the fit) and the fit's volume over the truth's."""
+    d_radius: list[Array] = field(default_factory=list)
+    """Per estimate: the fit's radius minus the truth's equivalent radius (m) at the middle of
+    each tenth of the length (:func:`radius_profile`)."""
 
     @classmethod
     def empty(cls) -> Errors:
@@ -91,7 +109,11 @@ class Errors:
         n = np.cross(rays[0], rays[1])
         n /= np.linalg.norm(n)
         self.abc.append(np.linalg.solve(np.column_stack([rays[0], rays[1], n]), e))
-        iou = voxel_iou(tube, truth.occ, truth.origin, truth.voxel)[0]
+        iou, n_fit, inter = voxel_iou(tube, truth.occ, truth.origin, truth.voxel)
+        n_gt = max(int(truth.occ.sum()), 1)
+        self.volume.append((inter / max(n_fit, 1), inter / n_gt, n_fit / n_gt))
+        if len(cl) >= 2:
+            self.d_radius.append(fit_radius_profile(tube) - radius_profile(truth))
         self.iou.append(iou)
         for d, out in ((rays[0], self.iou_d0), (rays[1], self.iou_d1)):
             best = iou
@@ -106,6 +128,8 @@ class Errors:
         err = np.array([np.linalg.norm(v) for v in self.in_cam["cam0"]])
         tot = float(np.sqrt((err**2).mean())) * 100
         iou, i0, i1 = (float(np.mean(v)) for v in (self.iou, self.iou_d0, self.iou_d1))
+        vol = np.mean(self.volume, axis=0)
+        d_r = 100 * np.mean(self.d_radius, axis=0) if self.d_radius else np.full(10, np.nan)
         cams = " | ".join(
             f"in {c} x/y/z (z = depth) "
             + "/".join(
@@ -122,7 +146,34 @@ class Errors:
             f"  {label}: length bias: tip error along the flame {100 * np.mean(self.along):+.1f} cm"
             f" (+ beyond the true tip), centre-line length − true length "
             f"{100 * np.mean(self.d_length):+.1f} cm",
+            f"  {label}: volume: 3-D precision {vol[0]:.3f}, recall {vol[1]:.3f}, fit volume / "
+            f"true volume {vol[2]:.2f} | radius − true equivalent radius per tenth of the length "
+            f"(nozzle → tip) {' '.join(f'{v:+.1f}' for v in d_r)} cm",
         ]
+
+
+TENTHS = np.linspace(0.05, 0.95, 10)
+
+
+def radius_profile(truth: FlameTruth) -> Array:
+    """The truth's equivalent radius (m) per tenth of its centre line's length: each occupied
+    voxel counts for its nearest centre-line point, and a tenth's volume V over its length ℓ
+    gives ``sqrt(V / (π ℓ))``."""
+    cl = np.asarray(truth.centerline, dtype=np.float64)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(cl, axis=0), axis=1))])
+    P = np.asarray(truth.origin) + np.argwhere(truth.occ) * truth.voxel
+    near = np.empty(len(P), dtype=np.int64)
+    for k in range(0, len(P), 4096):  # chunks: (chunk, N) distances
+        d = np.linalg.norm(P[k : k + 4096, None, :] - cl[None], axis=2)
+        near[k : k + 4096] = np.argmin(d, axis=1)
+    h, _ = np.histogram(s[near] / s[-1], bins=10, range=(0.0, 1.0))
+    return np.asarray(np.sqrt(h * truth.voxel**3 / (s[-1] / 10) / np.pi), dtype=np.float64)
+
+
+def fit_radius_profile(tube: Tube) -> Array:
+    """The tube's radius (m) at the middle of each tenth of its length."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tube.center, axis=0), axis=1))])
+    return np.asarray(np.interp(TENTHS * s[-1], s, tube.radius), dtype=np.float64)
 
 
 def _views(s: Session, f: Any, params: FitParams) -> dict[str, Any]:
@@ -143,6 +194,7 @@ def per_frame(session: Path, gt_dir: Path, models: list[str], params: FitParams)
     obs = [_views(s, f, params) for f in frames]
     for model in models:
         rows = []
+        closed_rows: list[tuple[float, float]] = []
         errs = Errors.empty()
         for f, views in zip(frames, obs, strict=True):
             truth = read_truth(gt_dir, f.id, index.get(f.id))
@@ -151,6 +203,11 @@ def per_frame(session: Path, gt_dir: Path, models: list[str], params: FitParams)
                 r.model.tube, r.model.tip, truth.occ, truth.origin, truth.voxel, truth.tip
             )
             errs.add(r.model.tube, truth, f.T_cam_nozzle)
+            closed = close_tip(r.model, CLOSURE_PROBE).tube  # measured, not the frames' default
+            ev_c = evaluate_3d(
+                closed, closed.center[-1], truth.occ, truth.origin, truth.voxel, truth.tip
+            )
+            closed_rows.append((ev_c.iou, ev_c.tip_error_m))
             rows.append(
                 (
                     str(f.wind),
@@ -175,6 +232,11 @@ def per_frame(session: Path, gt_dir: Path, models: list[str], params: FitParams)
         )
         for line in errs.lines(f"{model} per frame"):
             print(line)
+        c = np.array(closed_rows)
+        print(
+            f"  {model} per frame, tip closed (close_tip {CLOSURE_PROBE}, not the per-frame "
+            f"default): 3-D IoU {c[:, 0].mean():.3f} tip {100 * c[:, 1].mean():.1f} cm"
+        )
 
 
 def _median_of_fits(tubes: list[Tube], min_tol_m: float = 0.04) -> Tube:
@@ -187,6 +249,18 @@ def _median_of_fits(tubes: list[Tube], min_tol_m: float = 0.04) -> Tube:
         np.median(np.stack([t.center for t in keep]), axis=0),
         np.median(np.stack([t.radius for t in keep]), axis=0),
     )
+
+
+@dataclass
+class BurnCase:
+    """One burn to score: its id, wind label, the frames' observations, a frame's
+    ``T_cam_nozzle`` (the burn's pose) and the burn's median-flame truth."""
+
+    burn: str
+    wind: str | None
+    obs: list[dict[str, Any]]
+    T_cam_nozzle: dict[str, Array]
+    truth: FlameTruth
 
 
 def burst(
@@ -202,55 +276,126 @@ def burst(
     )
     print(f"{session.name}: {len(frames)} frames in {len(groups)} burns")
     obs = [_views(s, f, params) for f in frames]
-    for model in models:
-        kinds = ("fused", "median of fits", "middle frame")
-        res: dict[str, list[tuple[float, float]]] = {k: [] for k in kinds}
-        errs = {k: Errors.empty() for k in kinds}
-        spread = []
-        fuse_cpu_s = []
-        for burn_id, idx in groups:
-            if burn_id not in meta:
-                continue
-            truth = read_truth(gt_dir, burn_id, meta[burn_id])
-            fits = [fit_views(obs[i], params, model) for i in idx]
-            # as flame-fit --fuse does: the frames' smoothed temporal fits start the joint search
-            smooth = fit_burn_frames([obs[i] for i in idx], "smooth", fusion_params(params), model)
-            starts = [r.model for r in smooth if not isinstance(r, Exception)]
-            c0 = time.process_time()
-            fused = fit_burn([obs[i] for i in idx], params, model, starts=starts)
-            fuse_cpu_s.append(time.process_time() - c0)
-            spread.append(fused.tip_std_m)
-            tubes = {
-                "fused": fused.model.tube,
-                "median of fits": _median_of_fits([r.model.tube for r in fits]),
-                "middle frame": fits[len(fits) // 2].model.tube,
-            }
-            for k, t in tubes.items():
-                ev = evaluate_3d(t, t.center[-1], truth.occ, truth.origin, truth.voxel, truth.tip)
-                res[k].append((ev.iou, ev.tip_error_m))
-                errs[k].add(t, truth, frames[idx[0]].T_cam_nozzle)
-            f_iou, f_tip = res["fused"][-1]
-            print(
-                f"  {model} {burn_id} ({meta[burn_id].get('wind')}): fused 3-D IoU {f_iou:.3f} "
-                f"tip {100 * f_tip:.1f} cm, tip std {np.round(100 * fused.tip_std_m, 1)} cm"
-            )
-        for k in kinds:
-            a = np.array(res[k])
-            print(
-                f"{model:5s} burst {k:15s}: 3-D IoU {a[:, 0].mean():.3f} tip "
-                f"{100 * a[:, 1].mean():.1f} cm (per burn vs the burn's median flame)"
-            )
-        print(f"  {model} fused tip std mean {np.round(100 * np.mean(spread, axis=0), 1)} cm")
-        print(
-            f"  {model} fused joint fit CPU {np.mean(fuse_cpu_s):.2f} s per burn (the frames' "
-            f"smoothed fits that start it excluded; {np.mean([len(i) for _, i in groups]):.0f} "
-            "frames per burn)"
+    cases = [
+        BurnCase(
+            b,
+            meta[b].get("wind"),
+            [obs[i] for i in idx],
+            frames[idx[0]].T_cam_nozzle,
+            read_truth(gt_dir, b, meta[b]),
         )
-        for k in ("median of fits", "fused"):
-            for line in errs[k].lines(f"{model} burst {k}"):
-                print(line)
+        for b, idx in groups
+        if b in meta
+    ]
+    for model in models:
+        burn_figures("burst", cases, model, params)
         if with_temporal:
             temporal(gt_dir, frames, groups, obs, model, params)
+
+
+def sim_truth(records: list[dict[str, Any]], burn: str, voxel_m: float = 0.005) -> FlameTruth:
+    """A simulator burn's median flame from its frames' ``sim_truth`` (flamectl capture): the
+    voxels inside at least half of the frames' true tubes (the simulator records an equivalent
+    circular radius), the median of their tips, the point-wise median of their centre lines."""
+    tubes = [
+        Tube(np.asarray(r["center"], dtype=np.float64), np.maximum(np.asarray(r["radius"]), 1e-4))
+        for r in records
+    ]
+    lo = np.min([t.bounds()[0] for t in tubes], axis=0) - 2 * voxel_m
+    hi = np.max([t.bounds()[1] for t in tubes], axis=0) + 2 * voxel_m
+    n = np.ceil((hi - lo) / voxel_m).astype(int) + 1
+    shape = (int(n[0]), int(n[1]), int(n[2]))
+    count = np.sum([t.voxelize(lo, voxel_m, shape) for t in tubes], axis=0)
+    lines = [t.center[np.linspace(0, len(t.center) - 1, 30).round().astype(int)] for t in tubes]
+    return FlameTruth(
+        burn,
+        count >= len(tubes) / 2,
+        lo,
+        voxel_m,
+        np.median(lines, axis=0),
+        np.median([t.center[-1] for t in tubes], axis=0),
+        {"length_m": float(np.median([t.length_m for t in tubes]))},
+    )
+
+
+def sim_bursts(sessions: list[Path], models: list[str], params: FitParams) -> None:
+    """Burns of flamectl's own simulator (``flamectl capture --torch`` sessions, which store
+    each frame's ``sim_truth``), against each burn's median flame (:func:`sim_truth`)."""
+    cases = []
+    for d in sessions:
+        s = Session.open(d)
+        recs = {str(r["id"]): r for r in read_jsonl(d / "frames.jsonl")}
+        frames = [f for f in s.frame_list() if recs[f.id].get("sim_truth")]
+        groups = group_burns(
+            [f.id for f in frames],
+            [None if f.labels.get("burn") is None else str(f.labels["burn"]) for f in frames],
+            [f.T_cam_nozzle for f in frames],
+        )
+        for b, idx in groups:
+            truth = sim_truth([recs[frames[i].id]["sim_truth"] for i in idx], b)
+            obs = [_views(s, frames[i], params) for i in idx]
+            cases.append(
+                BurnCase(b, str(frames[idx[0]].wind), obs, frames[idx[0]].T_cam_nozzle, truth)
+            )
+    print(f"simulator: {len(cases)} burns from {len(sessions)} sessions")
+    for model in models:
+        burn_figures("sim", cases, model, params)
+
+
+def burn_figures(label: str, cases: list[BurnCase], model: str, params: FitParams) -> None:
+    """Per burn, against its median flame: the fused estimate (with ``params``, and with the
+    tip closure the other way: :data:`CLOSURE_PROBE` or off), the point-wise median of the
+    per-frame fits and the middle frame's fit."""
+    other = 0.0 if params.fuse_tip_closure > 0 else CLOSURE_PROBE
+    alt = "fused, no closure" if other == 0.0 else "fused, tip closed"
+    kinds = ("fused", alt, "median of fits", "middle frame")
+    res: dict[str, list[tuple[float, float]]] = {k: [] for k in kinds}
+    errs = {k: Errors.empty() for k in kinds}
+    spread = []
+    fuse_cpu_s = []
+    for case in cases:
+        truth = case.truth
+        fits = [fit_views(v, params, model) for v in case.obs]
+        # as flame-fit --fuse does: the frames' smoothed temporal fits start the joint search
+        smooth = fit_burn_frames(case.obs, "smooth", fusion_params(params), model)
+        starts = [r.model for r in smooth if not isinstance(r, Exception)]
+        c0 = time.process_time()
+        fused = fit_burn(case.obs, params, model, starts=starts)
+        fuse_cpu_s.append(time.process_time() - c0)
+        open_ = fit_burn(
+            case.obs, params.with_overrides(fuse_tip_closure=other), model, starts=starts
+        )
+        spread.append(fused.tip_std_m)
+        tubes = {
+            "fused": fused.model.tube,
+            alt: open_.model.tube,
+            "median of fits": _median_of_fits([r.model.tube for r in fits]),
+            "middle frame": fits[len(fits) // 2].model.tube,
+        }
+        for k, t in tubes.items():
+            ev = evaluate_3d(t, t.center[-1], truth.occ, truth.origin, truth.voxel, truth.tip)
+            res[k].append((ev.iou, ev.tip_error_m))
+            errs[k].add(t, truth, case.T_cam_nozzle)
+        f_iou, f_tip = res["fused"][-1]
+        print(
+            f"  {model} {case.burn} ({case.wind}): fused 3-D IoU {f_iou:.3f} "
+            f"tip {100 * f_tip:.1f} cm, tip std {np.round(100 * fused.tip_std_m, 1)} cm"
+        )
+    for k in kinds:
+        a = np.array(res[k])
+        print(
+            f"{model:5s} {label} {k:17s}: 3-D IoU {a[:, 0].mean():.3f} tip "
+            f"{100 * a[:, 1].mean():.1f} cm (per burn vs the burn's median flame)"
+        )
+    print(f"  {model} fused tip std mean {np.round(100 * np.mean(spread, axis=0), 1)} cm")
+    print(
+        f"  {model} fused joint fit CPU {np.mean(fuse_cpu_s):.2f} s per burn (the frames' "
+        f"smoothed fits that start it excluded; {np.mean([len(c.obs) for c in cases]):.0f} "
+        "frames per burn)"
+    )
+    for k in ("median of fits", "fused", alt):
+        for line in errs[k].lines(f"{model} {label} {k}"):
+            print(line)
 
 
 def temporal(
@@ -308,6 +453,12 @@ def main() -> int:
         help="burst session for the fusion figures (ground truth in BURST-gt)",
     )
     ap.add_argument("--no-burst", action="store_true")
+    ap.add_argument(
+        "--sim",
+        nargs="*",
+        default=[],
+        help="flamectl simulator burn sessions (flamectl capture --torch; with sim_truth)",
+    )
     ap.add_argument("--no-per-frame", action="store_true", help="only the burst session")
     ap.add_argument("--no-temporal", action="store_true", help="skip the temporal per-frame fits")
     ap.add_argument("--max-evals", type=int, default=None)
@@ -328,6 +479,8 @@ def main() -> int:
     if not args.no_burst:
         b = Path(args.burst)
         burst(b, b.with_name(b.name + "-gt"), models, params, not args.no_temporal)
+    if args.sim:
+        sim_bursts([Path(d) for d in args.sim], models, params)
     return 0
 
 

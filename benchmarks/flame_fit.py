@@ -6,6 +6,7 @@ Loads every frame of SESSION (default ../shared/data/flame-sample) into memory f
 PNGs is not part of the pipeline), pins BLAS to one thread, then times ``fit_frame`` per frame:
 prints frames per second and latency percentiles, both wall-clock and process CPU time (on a
 machine shared with other jobs, CPU time is the fairer figure; wall time is what the robot sees),
+each frame's cheapest repeat (the load-robust figure for comparing two trees on a busy machine),
 a per-stage breakdown, the slowest frames, and the machine's own jitter on a constant workload.
 """
 
@@ -73,6 +74,7 @@ def main() -> int:
     evals: list[int] = []
     stages: dict[str, list[float]] = {}
     per_frame: dict[str, list[float]] = {}
+    cpu_frame: dict[str, list[float]] = {}
     for _ in range(args.repeat):
         for f, (images, T) in zip(frames, data, strict=True):
             w0, c0 = time.perf_counter(), time.process_time()
@@ -87,6 +89,7 @@ def main() -> int:
             wall.append((time.perf_counter() - w0) * 1e3)
             cpu.append((time.process_time() - c0) * 1e3)
             per_frame.setdefault(f.id, []).append(wall[-1])
+            cpu_frame.setdefault(f.id, []).append(cpu[-1])
     for name, v in (("wall", np.array(wall)), ("cpu", np.array(cpu))):
         p50, p90, p99 = np.percentile(v, [50, 90, 99])
         print(
@@ -94,6 +97,13 @@ def main() -> int:
             f"p50 {p50:6.1f}  p90 {p90:6.1f}  p99 {p99:6.1f}  max {v.max():6.1f} ms  "
             f"(n={v.size}, errors={errors})"
         )
+    # each frame's cheapest repeat: what the fit costs a core that no other job disturbs (on a
+    # loaded machine the mean CPU time grows with cache and SMT contention; the minimum less so)
+    best = np.array([min(v) for v in cpu_frame.values()])
+    print(
+        f"{args.model} cpu, each frame's minimum over {args.repeat} repeats: "
+        f"{1e3 / best.mean():6.1f} pairs/s  mean {best.mean():6.2f} ms  max {best.max():6.2f} ms"
+    )
     if evals:
         print(f"objective evaluations per frame: mean {np.mean(evals):.1f}, max {max(evals)}")
     if stages:

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from flamectl.errors import FitError, GeometryError
 from flamectl.flame.curves import MODEL_SETS, CurveFamily, curve_family
 from flamectl.flame.depth import refine_depth
+from flamectl.flame.grids import even_indices, linspace
 from flamectl.flame.model import FlameModel
 from flamectl.flame.objective import make_objective, precision_iou
 from flamectl.flame.outline import render_views
@@ -135,7 +136,7 @@ def _width_from_surface(
     )
     if u_s.size > params.max_gp_points:  # even subsample along the curve (Cholesky is O(N³))
         order = np.argsort(u_s)
-        sel = order[np.linspace(0, u_s.size - 1, params.max_gp_points).round().astype(int)]
+        sel = order[even_indices(0, u_s.size - 1, params.max_gp_points)]
         u_s, w_s = u_s[sel], w_s[sel]
     if u_s.size < 3:
         return None
@@ -170,7 +171,7 @@ def _start_tips(
     d = d[0]
     lam_c = float(-(o @ d))
     span = params.max_length_m * 0.5
-    lams = np.linspace(lam_c - span, lam_c + span, 4 * params.n_depth_starts + 1)
+    lams = linspace(lam_c - span, lam_c + span, 4 * params.n_depth_starts + 1)
     tips = o[None, :] + lams[:, None] * d[None, :]  # each row as o + lam * d
     norms = np.sqrt((tips * tips).sum(axis=1))  # |tip| of all depths at once
     keep = (
@@ -181,7 +182,7 @@ def _start_tips(
     )
     out.extend(tips[i] for i in np.flatnonzero(keep))
     if len(out) > params.n_depth_starts + 1:  # keep the paper's start and an even spread
-        idx = np.unique(np.linspace(1, len(out) - 1, params.n_depth_starts).round().astype(int))
+        idx = np.unique(even_indices(1, len(out) - 1, params.n_depth_starts))
         out = [out[0], *[out[i] for i in idx]]
     return out
 

@@ -51,20 +51,22 @@ def count_tables(pix: NDArray[np.int64], masks: NDArray[np.bool_], size: int) ->
     """:func:`count_table` of each row of ``masks`` (T, M) into one (T, size + 1) array: one
     allocation and one pass over the pixel index for all of a frame's tables."""
     T = masks.shape[0]
-    out = np.zeros((T, size + 1))
+    # whole counts in int32 (exact, and the same table once summed): an integer add of the
+    # 0/1 mask value has no branch and no float add's latency (322 → 123 µs on 2 × 19,200 px)
+    cnt = np.zeros((T, size + 1), dtype=np.int32)
     for t in range(T):  # table by table: each pass reads one mask row and writes one table row
-        row = out[t]
+        c = cnt[t]
         m = masks[t]
         for p in range(pix.size):
-            if m[p]:
-                row[pix[p] + 1] += 1.0
+            c[pix[p] + 1] += m[p]
+    out = np.empty((T, size + 1))
     for t in range(T):
-        # the counts are whole numbers (exact in float64): an integer running sum gives the same
-        # table without a float add's latency on the loop-carried chain (~2× faster)
+        c = cnt[t]
         row = out[t]
+        row[0] = 0.0
         acc = np.int64(0)
         for i in range(1, size + 1):
-            acc += np.int64(row[i])
+            acc += c[i]
             row[i] = acc
     return out
 

@@ -7,10 +7,13 @@ fused flame is the tube that maximises the mean IoU over all the burn's frames Ã
 centre curve and width function is searched by the same pipeline as a single frame
 (:func:`flamectl.flame.fit.fit_views`). Unlike a point-wise median of independent fits, every
 frame's evidence constrains the same depth along each camera's line of sight, and a frame whose
-own fit would slip along a ray only pulls as much as its silhouette disagrees. The fused tube may be
-closed with a cap point (``FitParams.fuse_cap_tip``, opt-in): the frames' tips flicker along the flame,
-so the joint fit ends in a blunt ball, and its last centre point is moved to where the volume
-ends, the burn's tip.
+own fit would slip along a ray only pulls as much as its silhouette disagrees. The frames' tips
+flicker along the flame and whip across it, so the joint fit ends in a blunt ball as wide as its
+last knot; its tip may then be closed as a flame's isotherm closes, a paraboloid over the
+last quarter of its reach (``FitParams.fuse_tip_closure``, opt-in,
+:func:`flamectl.flame.closure.close_tip`), so that its last centre point is where the volume
+ends, the burn's tip; or, with the closure off, with a cap point (``FitParams.fuse_cap_tip``,
+opt-in: same volume, the last centre point moved to its end).
 
 The spread: each frame is then refitted alone from the fused flame (tip and a global width scale,
 a few dozen evaluations: :func:`refine_from`); the standard deviation of those tips is the burn's
@@ -21,12 +24,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flamectl.errors import FitError
+from flamectl.flame.closure import close_tip
 from flamectl.flame.curves import curve_family
 from flamectl.flame.fit import FitResult, fit_views, knot_widths, view_scores
 from flamectl.flame.model import FlameModel
@@ -196,15 +200,23 @@ def fit_burn(
         raise FitError(msg)
     stacked = _stack([frames[i] for i in used])
     joint = fusion_params(params)
-    joint = joint.with_overrides(cap_tip=joint.cap_tip or joint.fuse_cap_tip)
+    # the closure replaces the cap: it closes the uncapped tube's hemisphere
+    capped = (joint.cap_tip or joint.fuse_cap_tip) and joint.fuse_tip_closure <= 0
+    joint = joint.with_overrides(cap_tip=capped)
     res = fit_views(stacked, joint, model, width_model, starts)
+    chosen = res.model.model  # the family the joint fit kept (``auto`` selects one)
+    fused = close_tip(res.model, params.fuse_tip_closure)
+    if fused is not res.model:  # the closed tube's own silhouettes
+        names = list(stacked)
+        res = replace(
+            res, model=fused, score=view_scores(fused, names, [stacked[n] for n in names])
+        )
     score: dict[str, dict[str, float]] = {}
     for key, s in res.score.items():
         cam = key.split("/", 1)[1]
         acc = score.setdefault(cam, dict.fromkeys(s, 0.0))
         for k, v in s.items():
             acc[k] += v / len(used)
-    chosen = res.model.model  # the family the joint fit kept (``auto`` selects one)
     tips = np.array(
         [
             refine_from(frames[i], res.model, params, chosen, refine_evals, False).model.tip

@@ -109,6 +109,21 @@ class FitParams:
         default plots (``run-plot``, seeds 0–2 light, person check on) fell to precision
         90.8 / 88.8 / 81.2 % and 32 s per weed, against 92.6 / (stopped) / 91.3 % and 27.6–28.5 s
         without. ``cap_tip`` caps both.
+    fuse_tip_closure : float
+        Close the fused burn fit's tip over this last fraction of its reach
+        (:func:`flamectl.flame.closure.close_tip`; 0: off, the default): the joint fit's tube
+        ends in a hemisphere as wide as its last knot, where a flame's isotherm closes as a
+        paraboloid. 0.25 is the value to use: the true threshold radius of flamectl's simulator
+        peaks at 0.73 (mean; median 0.75) of the flame's length (90 frames, seeds 3–11, light
+        and strong wind) and closes after it. It keeps the fused volume's reach, so the last
+        centre point moves to where the volume ends (as ``fuse_cap_tip``, which is then moot).
+        Against each burn's median flame, 0.25: flamectl's simulator (9 burns of 10 frames)
+        3-D IoU 0.496 → 0.510, tip 4.0 → 2.7 cm; flame-burst-sample (checked, not tuned)
+        0.541 → 0.562, 5.5 → 5.6 cm. Opt-in because the mission's aim did not gain: Quick-start
+        trials (``run-trial --trials 5``) 97.0 % / 1.75 cm against 97.2 % / 1.71 cm without
+        (per trial 96.3 / 97.9 / 99.6 / 95.6 / 95.9 %, 3.40 / 0.82 / 0.47 / 3.05 / 1.00 cm): the
+        mission carries the fused flame to the frames' length (``continued``), so the closure
+        only narrows its end, where the aim was set with the blunt tip.
     depth_scan_evals : int
         Evaluations of the line search of the tip's depth along the side camera's ray after the
         polish (:mod:`flamectl.flame.depth`); 0: off (the default). 16 (two batches of 8, with
@@ -156,6 +171,7 @@ class FitParams:
     objective: str = "iou"
     cap_tip: bool = False
     fuse_cap_tip: bool = False
+    fuse_tip_closure: float = 0.0
     depth_scan_evals: int = 0
     depth_scan_m: float = 0.10
     depth_prior_bend: float = 0.27
@@ -187,6 +203,9 @@ class FitParams:
             raise ConfigError(msg)
         if self.depth_scan_evals < 0:
             msg = f"flame_fit.depth_scan_evals: must be >= 0, got {self.depth_scan_evals}"
+            raise ConfigError(msg)
+        if not 0 <= self.fuse_tip_closure < 1:
+            msg = f"flame_fit.fuse_tip_closure: must be in [0, 1), got {self.fuse_tip_closure}"
             raise ConfigError(msg)
         if self.depth_prior_bend < 0:
             msg = f"flame_fit.depth_prior_bend: must be >= 0, got {self.depth_prior_bend}"

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.flame import frame_jit
+from flamectl.flame.grids import even_indices
 from flamectl.flame.outline import render_cylinder
 from flamectl.flame.params import FitParams
 from flamectl.flame.raster import Mask
@@ -222,8 +223,7 @@ def observe(
         ok = ~on_border & ~near_burner[pts[:, 1], pts[:, 0]]
         pts = pts[ok]
         if pts.shape[0] > params.max_boundary_points:
-            sel = np.linspace(0, pts.shape[0] - 1, params.max_boundary_points).round().astype(int)
-            pts = pts[sel]
+            pts = pts[even_indices(0, pts.shape[0] - 1, params.max_boundary_points)]
         boundary = pts.astype(np.float64)
         # the mean pixel (u, v): the pixel count and the sums of u and v are whole numbers
         # (exact), so one division gives what the mean of np.nonzero's indices gives, without

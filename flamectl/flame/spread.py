@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from flamectl.flame import search_jit, tube_jit
 from flamectl.flame.problem import SearchProblem
 
 Array = NDArray[np.float64]
@@ -25,17 +26,23 @@ _MIN_DROP = 1e-4  # the objective's resolution: a flatter direction is "undeterm
 def tip_spread(prob: SearchProblem, x: Array, f: float) -> Array:
     """Standard deviation (3,) per {H} axis (m) of the tip of the fitted vector ``x`` whose
     objective is ``f`` (see the module docstring)."""
+    delta = LOSS_PER_VIEW * len(prob.views)
+    P = search_jit.context(prob)
+    if P is not None:  # the same probes, Jacobian and covariance diagonal in one compiled call
+        prob.n_evals += 6
+        out: Array = tube_jit.spread(
+            np.ascontiguousarray(x, dtype=np.float64), float(f), PROBE, delta, _MIN_DROP, P
+        )
+        return out
     X = np.repeat(x[None], 6, axis=0)
     for i in range(3):
         X[2 * i, i] += PROBE[i]
         X[2 * i + 1, i] -= PROBE[i]
     fs = prob.batch(X)
     drop = f - 0.5 * (fs[0::2] + fs[1::2])
-    delta = LOSS_PER_VIEW * len(prob.views)
     sigma = PROBE * np.sqrt(delta / np.maximum(drop, _MIN_DROP))
     J = np.column_stack(
         [(prob.tip(X[2 * i]) - prob.tip(X[2 * i + 1])) / (2 * PROBE[i]) for i in range(3)]
     )
     cov = (J * sigma**2) @ J.T
-    out: Array = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    return out
+    return np.asarray(np.sqrt(np.maximum(np.diag(cov), 0.0)), dtype=np.float64)

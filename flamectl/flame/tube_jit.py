@@ -109,6 +109,7 @@ def warm_up() -> float:
         )
         x = np.array([5.0, 5.0, 0.6, -4.0, -4.0])
         score_x(x[None], P)
+        spread(x, 1.0, np.ones(3), 0.02, 1e-4, P)
         for kernel in (simplex, compass):
             kernel(x, 0.0, np.ones(5), np.ones(5), 3, np.zeros(5), np.eye(5), P)
         from flamectl.flame import frame_jit, surface_jit  # the frame's other compiled helpers
@@ -558,22 +559,28 @@ _MIN_NORM = 1e-6  # curves._MIN_NORM
 
 
 @_jit
-def _tube_of(x: Array, P: Any, pts: Array, rad: Array) -> bool:
-    """The tube of search vector ``x`` (D,) into ``pts`` (N, 3) and ``rad`` (N,), as
-    :meth:`.problem.SearchProblem.batch` builds it (tip on the side view's pixel ray, the
-    family's points, GP-operator radii); False if infeasible (too short or long, non-finite)."""
-    prm, R, o, u, A, family = P[0], P[1], P[2], P[3], P[4], P[5]
-    if not x[2] > 0.01:
-        return False
+def _tip(x: Array, prm: Array, R: Array, o: Array) -> tuple[float, float, float]:
+    """The tip in {H} of search vector ``x``: at distance ``x[2]`` on the side view's ray through
+    the ideal pixel ``x[:2]`` (:meth:`.problem.SearchProblem.tip`; ``prm, R, o`` = ``P[0:3]``,
+    passed apart: a call that takes the whole problem tuple copies it, every evaluation)."""
     v0 = (x[0] - prm[0]) / prm[1]
     v1 = (x[1] - prm[2]) / prm[3]
     d0 = v0 * R[0, 0] + v1 * R[0, 1] + R[0, 2]
     d1 = v0 * R[1, 0] + v1 * R[1, 1] + R[1, 2]
     d2 = v0 * R[2, 0] + v1 * R[2, 1] + R[2, 2]
     sc = x[2] / math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    tx = d0 * sc + o[0]
-    ty = d1 * sc + o[1]
-    tz = d2 * sc + o[2]
+    return d0 * sc + o[0], d1 * sc + o[1], d2 * sc + o[2]
+
+
+@_jit
+def _tube_of(x: Array, P: Any, pts: Array, rad: Array) -> bool:
+    """The tube of search vector ``x`` (D,) into ``pts`` (N, 3) and ``rad`` (N,), as
+    :meth:`.problem.SearchProblem.batch` builds it (tip on the side view's pixel ray, the
+    family's points, GP-operator radii); False if infeasible (too short or long, non-finite)."""
+    prm, u, A, family = P[0], P[3], P[4], P[5]
+    if not x[2] > 0.01:
+        return False
+    tx, ty, tz = _tip(x, prm, P[1], P[2])
     N = u.size
     if family == 0:  # ArcFamily.points_from_tips
         tz = max(tz, _MIN_NORM)
@@ -667,6 +674,39 @@ def score_x(X: Array, P: Any) -> Array:
     sc = _sum_iou(s, P[16])
     for i in range(g):
         out[sel[i]] = sc[i]
+    return out
+
+
+@_jit
+def spread(x: Array, f: float, probe: Array, delta: float, min_drop: float, P: Any) -> Array:
+    """:func:`.spread.tip_spread` in one call: the 6 probes ±``probe`` of the tip's search
+    coordinates scored by :func:`score_x`, each coordinate's σ from the objective's drop, mapped
+    into {H} through the tip's central-difference Jacobian; the standard deviation (3,) per axis."""
+    D = x.size
+    X = np.empty((6, D))
+    for r in range(6):
+        X[r] = x
+    for i in range(3):
+        X[2 * i, i] += probe[i]
+        X[2 * i + 1, i] -= probe[i]
+    fs = score_x(X, P)
+    var = np.zeros(3)
+    for i in range(3):
+        drop = f - 0.5 * (fs[2 * i] + fs[2 * i + 1])
+        sigma = probe[i] * math.sqrt(delta / max(drop, min_drop))
+        ax, ay, az = _tip(X[2 * i], P[0], P[1], P[2])
+        bx, by, bz = _tip(X[2 * i + 1], P[0], P[1], P[2])
+        h2 = 2.0 * probe[i]
+        jx = (ax - bx) / h2
+        jy = (ay - by) / h2
+        jz = (az - bz) / h2
+        s2 = sigma * sigma
+        var[0] += jx * s2 * jx
+        var[1] += jy * s2 * jy
+        var[2] += jz * s2 * jz
+    out = np.empty(3)
+    for a in range(3):
+        out[a] = math.sqrt(max(var[a], 0.0))
     return out
 
 

@@ -6,6 +6,7 @@ prefix-sum table (what the fit's objectives score).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
@@ -22,6 +23,67 @@ _PIXEL_INDEX: dict[tuple[int, ...], tuple[tuple[ViewRaster, ...], NDArray[np.int
 _PIXEL_INDEX_SIZE = 16
 
 
+@dataclass(frozen=True, eq=False)
+class _Layout:
+    """The part of a ViewSet that depends on its rasters only (not the poses), shared by every
+    ViewSet over the same rasters (two per frame, the same rasters every frame): never written.
+    Not flagged read-only: numba types a read-only array apart, and would compile every kernel
+    that takes these a second time."""
+
+    rasters: tuple[ViewRaster, ...]
+    f: Array
+    c: Array
+    heights: NDArray[np.int64]
+    widths: NDArray[np.int64]
+    block_rows: float
+    block_cols: float
+    stride: int
+    row_base: NDArray[np.int64]
+    flat_base: NDArray[np.int64]
+    size: int
+
+
+_LAYOUTS: dict[tuple[int, ...], _Layout] = {}
+
+
+def _layout(rasters: Sequence[ViewRaster]) -> _Layout:
+    """The cached :class:`_Layout` of ``rasters`` (by identity; a stale id is rebuilt)."""
+    key = tuple(id(r) for r in rasters)
+    hit = _LAYOUTS.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit.rasters, rasters, strict=True)):
+        return hit
+    heights = np.array([ras.size[0] for ras in rasters], dtype=np.int64)
+    widths = np.array([ras.size[1] for ras in rasters], dtype=np.int64)
+    stride = int(widths.max()) + 1
+    row_base = np.arange(len(rasters) + 1, dtype=np.int64) * int(heights.max())
+    flat_base = row_base * stride
+    arrays = (
+        np.stack([ras.f for ras in rasters]),
+        np.stack([ras.c for ras in rasters]),
+        heights,
+        widths,
+        row_base,
+        flat_base,
+    )
+    hit = _Layout(
+        tuple(rasters),
+        arrays[0],
+        arrays[1],
+        heights,
+        widths,
+        float(heights.max()),
+        float(widths.max()),
+        stride,
+        row_base,
+        flat_base,
+        int(flat_base[-1]),
+    )
+    _LAYOUTS[key] = hit
+    while len(_LAYOUTS) > _PIXEL_INDEX_SIZE:
+        _LAYOUTS.pop(next(iter(_LAYOUTS)))
+    return hit
+
+
 class ViewSet:
     """Several views (rasters + poses) stacked for :func:`tube_runs`.
 
@@ -32,19 +94,19 @@ class ViewSet:
 
     def __init__(self, rasters: Sequence[ViewRaster], T_cam_nozzle: Sequence[Array]) -> None:
         self.rasters = list(rasters)
-        self.Rs = np.stack([np.asarray(T, dtype=np.float64)[:3, :3] for T in T_cam_nozzle])
-        self.ts = np.stack([np.asarray(T, dtype=np.float64)[:3, 3] for T in T_cam_nozzle])
-        self.f = np.stack([ras.f for ras in self.rasters])  # (V, 2)
-        self.c = np.stack([ras.c for ras in self.rasters])
-        self.heights = np.array([ras.size[0] for ras in self.rasters], dtype=np.int64)
-        self.widths = np.array([ras.size[1] for ras in self.rasters], dtype=np.int64)
+        T = np.array(T_cam_nozzle, dtype=np.float64)  # (V, 4, 4): one copy of every pose
+        self.Rs = np.ascontiguousarray(T[:, :3, :3])
+        self.ts = np.ascontiguousarray(T[:, :3, 3])
+        lay = _layout(self.rasters)
+        self.f, self.c = lay.f, lay.c  # (V, 2) each; shared, never written
+        self.heights, self.widths = lay.heights, lay.widths
         # every view gets a block of the same size (padding has no pixels): scalar clipping
-        self.block_rows = float(self.heights.max())
-        self.block_cols = float(self.widths.max())
-        self.stride = int(self.widths.max()) + 1
-        self.row_base = np.arange(len(self.rasters) + 1, dtype=np.int64) * int(self.heights.max())
-        self.flat_base = self.row_base * self.stride  # (V + 1,)
-        self.size = int(self.flat_base[-1])
+        self.block_rows = lay.block_rows
+        self.block_cols = lay.block_cols
+        self.stride = lay.stride
+        self.row_base = lay.row_base
+        self.flat_base = lay.flat_base  # (V + 1,)
+        self.size = lay.size
         self._jit_args: tuple[Any, ...] | None = None  # tube_jit's packed copy of the arrays
 
     # the numpy renderer's forms of the poses and intrinsics (:mod:`.outline`), built on first

@@ -93,6 +93,46 @@ def test_pixel_index_cache_is_keyed_by_rasters() -> None:
     np.testing.assert_array_equal(ViewSet(a.rasters, T).pixel_index(), good)
 
 
+def _layout_by_hand(rasters: list) -> dict[str, object]:
+    """A ViewSet's raster layout as ViewSet.__init__ computed it before the layout cache."""
+    heights = np.array([r.size[0] for r in rasters], dtype=np.int64)
+    widths = np.array([r.size[1] for r in rasters], dtype=np.int64)
+    stride = int(widths.max()) + 1
+    row_base = np.arange(len(rasters) + 1, dtype=np.int64) * int(heights.max())
+    return {
+        "f": np.stack([r.f for r in rasters]),
+        "c": np.stack([r.c for r in rasters]),
+        "heights": heights,
+        "widths": widths,
+        "stride": stride,
+        "row_base": row_base,
+        "flat_base": row_base * stride,
+        "size": int((row_base * stride)[-1]),
+        "block_rows": float(heights.max()),
+        "block_cols": float(widths.max()),
+    }
+
+
+def test_viewset_layout_cache_is_keyed_by_rasters_and_poses_are_not_cached() -> None:
+    views, _, _ = _views(6)
+    T = [v.T_cam_nozzle for v in views]
+    moved = [t.copy() for t in T]
+    moved[0][:3, 3] += 0.05
+    for scale in (1, 2, 1):
+        rasters = [view_raster(v.camera, scale) for v in views]
+        for Ts in (T, moved):
+            vs = ViewSet(rasters, Ts)
+            for name, want in _layout_by_hand(rasters).items():
+                np.testing.assert_array_equal(getattr(vs, name), want, err_msg=name)
+            np.testing.assert_array_equal(vs.Rs, np.stack([p[:3, :3] for p in Ts]))
+            np.testing.assert_array_equal(vs.ts, np.stack([p[:3, 3] for p in Ts]))
+    # a stale entry (the ids of other rasters) is not served
+    a = ViewSet([view_raster(v.camera, 1) for v in views], T)
+    c = ViewSet([view_raster(v.camera, 2) for v in views], T)
+    viewset._LAYOUTS[tuple(id(r) for r in a.rasters)] = viewset._layout(c.rasters)
+    assert ViewSet(a.rasters, T).size == a.size != c.size
+
+
 def test_thin_plate_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(0)
     for _ in range(10):

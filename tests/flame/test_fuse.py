@@ -115,11 +115,14 @@ def test_fused_tip_is_where_the_burns_flame_ends() -> None:
         )
     end = np.median(ends, axis=0)
     starts = [fit_views(f).model for f in frames]
-    capped = fit_burn(frames, FitParams(fuse_cap_tip=True), starts=starts)
-    blunt = fit_burn(frames, FitParams(fuse_cap_tip=False), starts=starts)
+    # the cap alone (the tip closure, which replaces it, off)
+    capped = fit_burn(frames, FitParams(fuse_cap_tip=True, fuse_tip_closure=0.0), starts=starts)
+    blunt = fit_burn(frames, FitParams(fuse_cap_tip=False, fuse_tip_closure=0.0), starts=starts)
+    closed = fit_burn(frames, FitParams(fuse_tip_closure=0.25), starts=starts)  # closed instead
     err = float(np.linalg.norm(capped.model.tip - end))
     err_blunt = float(np.linalg.norm(blunt.model.tip - end))
-    assert err < 0.012 and err_blunt > 0.02, (err, err_blunt)
+    err_closed = float(np.linalg.norm(closed.model.tip - end))
+    assert err < 0.012 and err_blunt > 0.02 and err_closed < 0.012, (err, err_blunt, err_closed)
     # the volume is the same tube: the cap ball lies inside the last one
     assert capped.model.radius[-1] < 0.003
     assert abs(capped.objective - blunt.objective) < 0.02

@@ -158,3 +158,45 @@ def test_warm_up_covers_the_compiled_search() -> None:
     for model in ("arc", "line"):
         fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams(), model)
     assert {n: list(getattr(tube_jit, n).signatures) for n in names} == before
+
+
+def _python_spread(prob: SearchProblem, x: Array, f: float) -> Array:
+    from flamectl.flame import spread
+
+    real = search_jit.context
+    search_jit.context = lambda p: None  # type: ignore[assignment]
+    try:
+        return spread.tip_spread(prob, x, f)
+    finally:
+        search_jit.context = real  # type: ignore[assignment]
+
+
+@pytest.mark.parametrize("model", ["arc", "line"])
+def test_compiled_spread_equals_python(model: str) -> None:
+    """tube_jit.spread = spread.py's numpy path (probes, Jacobian, covariance diagonal), also
+    after a fidelity change (a new context, not the old one's tables or samples)."""
+    from flamectl.flame.spread import tip_spread
+
+    checked = 0
+    for seed in (3, 4):
+        prob = _problem(model, seed)
+        rng = np.random.default_rng(seed)
+        X = _starts(prob, rng, 12)
+        fs = search_jit.score(prob, X)
+        assert fs is not None
+        for fidelity in ((6, 1), (14, 1), (6, 2)):
+            prob.set_fidelity(*fidelity)
+            for x, f in zip(X, fs, strict=True):
+                n0 = prob.n_evals
+                got = tip_spread(prob, x, float(f) + 0.05)
+                assert prob.n_evals == n0 + 6
+                ref = _python_spread(prob, x, float(f) + 0.05)
+                np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+                checked += int(np.all(ref > 0))
+        # a mutated kernel input (the probe) is caught by the comparison
+        P = search_jit.context(prob)
+        assert P is not None
+        x, f = X[0], float(fs[0]) + 0.05
+        wrong = tube_jit.spread(x, f, np.array([1.0, 1.0, 0.02]), 0.02, 1e-4, P)
+        assert not np.allclose(wrong, _python_spread(prob, x, f), rtol=1e-6)
+    assert checked > 20
