@@ -78,6 +78,12 @@ class FlameFitConfig(Section):
     fuse_cap_tip: bool = Field(
         default=False, description="close the fused burn fit's tube with a cap point at its end"
     )
+    fuse_tip_closure: float = Field(
+        default=0.0,
+        ge=0,
+        lt=1,
+        description="close the fused fit's tip as a paraboloid over this last fraction (0.25); 0: off",
+    )
     depth_scan_evals: int = Field(
         default=0, ge=0, description="line search of the tip's depth along cam0's ray; 0: off"
     )
@@ -342,6 +348,31 @@ class PlotConfig(Section):
     )
     resight_miss_m: float = Field(
         default=0.03, gt=0.0, le=0.5, description="a sighting miss past this re-estimates the flame"
+    )
+    reuse_estimate_s: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=3600.0,
+        description="a stop takes no parking burn of its own when the plot's last flame estimate "
+        "is at most this old (mission s) and no weed found it stale (a sighting miss, a changed "
+        "wind); 0 (default): every stop estimates. Opt-in: at 60 s the default plots ran 1.8-4 s "
+        "per weed faster but killed 9/15 weeds instead of 12/15 in seed 2 light and in seed 0 "
+        "strong (the reused flame under-doses; the dwell's wind check finds no plausible fit to "
+        "mark it stale)",
+    )
+    keepout_at_planning: bool = Field(
+        default=True,
+        description="before the walk to a stop, predict each of its weeds' crop keep-out from "
+        "the survey map with the flame estimate in hand (the weed's own check: default aim, "
+        "turned away); a weed no plan clears is skipped 'too close to crop' without the walk",
+    )
+    keepout_plan_slack_m: float = Field(
+        default=0.02,
+        ge=0.0,
+        le=0.5,
+        description="a weed is skipped before the walk only when its best predicted plan falls "
+        "this much short of the required clearance (the survey map's error); the others go on "
+        "to their close-up, whose keep-out decides",
     )
     aim_turn_away: bool = Field(
         default=True,

@@ -16,11 +16,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flamectl.flame.footprint import extend_tube, heat_footprint
+from flamectl.hardware.interfaces import Pose2D
 from flamectl.mission.closeup import Closeup, take_closeup
 from flamectl.mission.context import NotATarget, RunCache, StageContext, StageError, vertical
 from flamectl.mission.flame_estimate import FlameEstimate
 from flamectl.mission.localize import PlantLocation
-from flamectl.mission.plan_base import BodyShape, Plant, plan_base, sweet_spot, weed_in_arm
+from flamectl.mission.plan_base import (
+    BaseGoal,
+    BodyShape,
+    PlanningError,
+    Plant,
+    plan_base,
+    sweet_spot,
+    weed_in_arm,
+)
 from flamectl.mission.survey import Target
 
 Array = NDArray[np.float64]
@@ -40,6 +49,8 @@ ReachTest = Callable[[StageContext, Array, float, "float | None"], bool]
 UNSTOWED_STEP_M = 0.5
 UNSTOWED_TURN_RAD = 0.8
 UNSTOWED_CLEAR_M = 0.15
+#: Stand-off distances (m, from the sweet spot) tried when no bearing is free at the sweet spot.
+REACH_FALLBACK_M = (0.05, -0.05)
 
 
 def approach(
@@ -196,14 +207,7 @@ def plan_and_walk(
         for p in plants
     ]
     cur = ctx.robot.base.pose()
-    goal = plan_base(
-        aim_xy,
-        cur,
-        others,
-        arm_xy=ctx.robot.extrinsics["T_body_arm"][:2, 3],
-        reach_m=reach,
-        body=BodyShape(),
-    )
+    goal = stand_off(aim_xy, cur, others, ctx.robot.extrinsics["T_body_arm"][:2, 3], reach)
     ctx.ev.emit(
         "base_goal",
         reach_m=round(reach, 3),
@@ -223,6 +227,28 @@ def plan_and_walk(
         pose={"x": round(got.x, 4), "y": round(got.y, 4), "yaw": round(got.yaw, 4)},
         error_m=round(float(np.hypot(got.x - goal.pose.x, got.y - goal.pose.y)), 4),
     )
+
+
+def stand_off(
+    aim_xy: Array, current: Pose2D, plants: Sequence[Plant], arm_xy: Array, reach_m: float
+) -> BaseGoal:
+    """:func:`.plan_base.plan_base` at the sweet spot ``reach_m``; if every bearing is blocked
+    there, at ``REACH_FALLBACK_M`` nearer or farther (still inside the arm's flaming workspace
+    around the sweet spot; the aim's IK has the last word). A low flaming height in a strong wind
+    shortens the sweet spot, and the feet then stand among the plants on every side (seed 0
+    strong, w03: every bearing blocked at 0.44 m, free at 0.45 m)."""
+    try:
+        return plan_base(aim_xy, current, plants, arm_xy=arm_xy, reach_m=reach_m, body=BodyShape())
+    except PlanningError as err:
+        first = err
+    for d in REACH_FALLBACK_M:
+        try:
+            return plan_base(
+                aim_xy, current, plants, arm_xy=arm_xy, reach_m=reach_m + d, body=BodyShape()
+            )
+        except PlanningError:
+            continue
+    raise first
 
 
 def arm_may_stay_out(

@@ -12,7 +12,11 @@ The pipeline, on the stage modules of the single-weed trial (:mod:`.trial`):
    ``REUSE_ESTIMATE_M`` of it (:mod:`.plot_stop`).
 3. **at each stop** (folder ``stop-NN``): walk there, one flame estimate (the parking burn,
    :func:`.flame_estimate.estimate_flame`) serves every weed of the stop; a sighting miss past
-   ``plot.resight_miss_m`` estimates again before the next weed.
+   ``plot.resight_miss_m`` estimates again before the next weed. The plot's last estimate serves
+   the next stop too (no parking burn) while no weed found it stale and it is at most
+   ``plot.reuse_estimate_s`` old (:func:`.plot_stop.reuse_reason`). Before the walk there, a
+   weed of the stop whose crop keep-out, predicted from the map with that estimate, no plan can
+   clear is skipped ``too close to crop`` (:mod:`.plot_keepout_plan`).
 4. **per weed** (folder ``weed-ID``): the approach and close-up (:func:`.approach.approach`), the
    aim (:func:`.flaming_plan.plan_flaming`, the map's crops added as neighbours so the planner
    turns the flame off them), the **crop keep-out** (:mod:`.keepout`) before the sighting burn and
@@ -49,13 +53,18 @@ from flamectl.errors import FlamectlError, MissionAborted
 from flamectl.mission.closing import DEBUG_LOG, close_robot, report_failure
 from flamectl.mission.context import StageContext
 from flamectl.mission.flame_estimate import FlameEstimate
-from flamectl.mission.plot_flame import park_and_estimate
+from flamectl.mission.plot_flame import StopFlame, park_and_estimate
 from flamectl.mission.plot_log import PlotDir, PlotLogError, read_header, state_of
 from flamectl.mission.plot_map import PlotMap
 from flamectl.mission.plot_plan import Reach, Stop, plan_stops
 from flamectl.mission.plot_result import plot_result
 from flamectl.mission.plot_run import TOO_CLOSE, OnStatus, PlotRun, TooCloseToCrop, dist, walk
-from flamectl.mission.plot_stop import REUSE_ESTIMATE_M, treat_stop
+from flamectl.mission.plot_stop import (
+    REUSE_ESTIMATE_M,
+    keepout_before_walk,
+    reuse_reason,
+    treat_stop,
+)
 from flamectl.mission.plot_survey import SURVEY_STEP_M, survey_map
 from flamectl.mission.plot_truth import finish_truth
 from flamectl.mission.runner import (
@@ -213,14 +222,20 @@ def _run(run: PlotRun) -> PlotOutcome:
             pmap = survey_map(run)
             stops = _plan(run, pmap)
             left = any(not pd.state().done(w) for s in stops for w in s.weeds)
-            flame = _first_estimate(run, pmap) if left else None
+            first_est = _first_estimate(run, pmap) if left else None
+            flame = StopFlame(first_est, taken_t=run.robot.clock.now() if first_est else None)
             here = run.robot.base.pose()
             first = True
             for stop in stops:
                 todo = [w for w in stop.weeds if not pd.state().done(w)]
+                if todo and flame.estimate is not None and run.plot.keepout_at_planning:
+                    todo = keepout_before_walk(run, stop, pmap, todo, flame.estimate)
                 if todo:
-                    near = dist((here.x, here.y), stop.pose) <= REUSE_ESTIMATE_M
-                    flame = treat_stop(run, stop, pmap, todo, flame, reuse=first and near)
+                    near = first and dist((here.x, here.y), stop.pose) <= REUSE_ESTIMATE_M
+                    why = reuse_reason(flame, run.robot.clock.now(), run.plot, near)
+                    flame = treat_stop(
+                        run, stop, pmap, todo, flame.estimate, why or False, flame.taken_t
+                    )
                     first = False
             ev.emit("plot_end")
     except RunInterrupted as err:

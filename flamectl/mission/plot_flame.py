@@ -50,6 +50,8 @@ class StopFlame:
     estimate: FlameEstimate | None = None
     stale: str | None = None
     detail: dict[str, Any] = field(default_factory=dict)
+    #: when ``estimate``'s parking burn was taken (mission clock, s; None: unknown)
+    taken_t: float | None = None
 
     def mark(self, reason: str | None, **detail: Any) -> None:
         """Mark the estimate stale for ``reason`` (the first reason of a weed stands)."""

@@ -227,7 +227,7 @@ def _estimate_here(
     except StageError as err:
         ctx.ev.emit("flame_update_skipped", reason=str(err))
         return None
-    sf.estimate = flame
+    sf.estimate, sf.taken_t = flame, float(ctx.robot.clock.now())
     return flame
 
 

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from plot_stop_fakes import Events, fake_stop_run
 
 from flamectl.config.schema import PlotConfig
 from flamectl.mission import plot_flame, plot_stop
@@ -63,14 +64,6 @@ def test_a_changed_fitted_wind_marks_the_estimate_stale() -> None:
     assert chk.allowed_m > 0.06 and wind_reason(chk, PLOT) is None
 
 
-class _Events:
-    def __init__(self) -> None:
-        self.rows: list[dict[str, Any]] = []
-
-    def emit(self, event: str, **kw: Any) -> None:
-        self.rows.append({"event": event, **kw})
-
-
 def _estimate(tag: str) -> FlameEstimate:
     return FlameEstimate(_bent((0.01, 0.0)), np.full(20, 0.01), (), tag)
 
@@ -79,7 +72,7 @@ def _estimate(tag: str) -> FlameEstimate:
 def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
     monkeypatch: pytest.MonkeyPatch, reason: str
 ) -> None:
-    plot_ev, stop_ev = _Events(), _Events()
+    plot_ev, stop_ev = Events(), Events()
     pooled: list[FlameEstimate | None] = []
 
     def fake_estimate(ctx: Any, stage: str, gz: float, near: Any, prev: Any) -> FlameEstimate:
@@ -94,23 +87,7 @@ def test_a_stale_estimate_is_estimated_again_before_the_next_weed(
         if w == "w1":
             sf.mark(reason, weed=w)
 
-    pose = SimpleNamespace(x=0.0, y=0.0, yaw=0.0)
-    ctx = SimpleNamespace(
-        ev=stop_ev,
-        stage=lambda *a: None,
-        stow=lambda: None,
-        robot=SimpleNamespace(
-            base=SimpleNamespace(pose=lambda: pose, walk_to=lambda *a, **k: None)
-        ),
-        config=SimpleNamespace(base=SimpleNamespace(walk_timeout_s=1.0)),
-    )
-    run = SimpleNamespace(
-        pd=SimpleNamespace(events=plot_ev, state=lambda: SimpleNamespace(done=lambda w: False)),
-        plot=PLOT,
-        status=lambda **kw: None,
-        unit=lambda name, fn: {"status": "ok", **fn(ctx)},
-        truth_after=lambda *a: None,
-    )
+    run = fake_stop_run(PLOT, plot_ev, stop_ev, lambda: 0.0)
     monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
     monkeypatch.setattr(plot_stop, "treat_weed", fake_treat)
     pmap = SimpleNamespace(plants=[], ground_z=0.0, weed=lambda w: w)
@@ -176,7 +153,7 @@ def test_the_parking_keepout_relaxes_only_where_no_parking_pose_keeps_it(
             raise StageError("flame_fit: no safe parking pose where the thermal cameras see it")
         return _estimate("fitted")
 
-    ev = _Events()
+    ev = Events()
     monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
     ctx = SimpleNamespace(ev=ev)
     got = plot_flame.park_and_estimate(ctx, pmap, (0.0, 0.0), PLOT, None, None)  # type: ignore[arg-type]
@@ -223,7 +200,7 @@ def test_the_plots_first_estimate_keeps_the_crop_margin_too(
         return _estimate("first")
 
     monkeypatch.setattr(plot_flame, "estimate_flame", fake_estimate)
-    ctx = SimpleNamespace(ev=_Events(), robot=SimpleNamespace(base=SimpleNamespace(pose=_origin)))
+    ctx = SimpleNamespace(ev=Events(), robot=SimpleNamespace(base=SimpleNamespace(pose=_origin)))
     run = SimpleNamespace(
         plot=PLOT, status=lambda **kw: None, unit=lambda name, fn: {"status": "ok", **fn(ctx)}
     )

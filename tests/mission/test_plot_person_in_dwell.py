@@ -2,9 +2,10 @@
 
 Issue 14: the person interlock now leaves out the lit flame's own thin edge (a candidate wholly in
 the view's flame probe zone that warms towards the nozzle axis); a person walking into view while
-the flame burns must still close the gas at once. The small plot below (seed 0, 2 weeds) flames
-w01 from mission time 64.3 s for 9 s; the fault is injected at 66 s (the simulator's clock, so
-the moment does not depend on the machine's load)."""
+the flame burns must still close the gas at once. The small plot below (seed 0, 2 weeds) skips
+w00 (too close to crop, judged before the walk) and flames w01 with the gas open from mission
+time 57.4 s to 64.6 s; the fault is injected at 60 s (the simulator's clock, so the moment does
+not depend on the machine's load; the test checks that it landed in the dwell)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 ARGS = ["--weeds", "2", "--rows", "1", "--length", "2", "--seed", "0"]
-INJECT_S = 66.0
+INJECT_S = 60.0
 LIMIT_S = 0.5  # person → gas closed
 
 pytestmark = pytest.mark.slow

@@ -1046,31 +1046,230 @@ def test_the_controller_gives_the_person_interlock_the_flame_zone_while_burning(
     assert any(burning for burning, _ in calls) and not calls[0][0]
 
 
-def test_recorded_flamed_weed_at_cam1s_top_border_at_arming_still_trips() -> None:
-    """Left open (issue 14, round 5): `run-plot --seed 1` (default plot, light) stops after 4
-    weeds at w13's arming (the check before igniting, which trips on its first frame): "cam1 at
-    about 0.4 m (where it meets the ground) (336 px at (26, 7))". The simulator's field at that
-    moment shows what it is: weed w14's canopy (4 cm tall), flamed by the first dwell 87-98 s
-    before, still 9-12 K above the soil (33-34 °C), 0.03-0.14 m from that dwell's nozzle ground
-    points. Cut by cam1's top border, 24 px of it on the border (an ankle there: 12 px) and
-    17 cm across on the ground, it holds a lying limb's 6 cm width: a limb lying in across the
-    border shows the same, so neither the sliver rule nor the corner rule gives it up (a rule
-    giving up any border-cut blob on the flame's own 0.25 m footprint gave up 263 px lying limbs in
-    the cam0 sweep above: not taken). Its verticals run into cool ground (no standing leg)."""
+# -- recorded false stop at arming: a weed flamed 87 s before (issue 14, round 7) ------------------
+#
+# `run-plot --seed 1` (default plot, light) stopped after 4 weeds at w13's arming (the check
+# before igniting, which trips on its first frame): "cam1 at about 0.4 m (where it meets the
+# ground) (336 px at (26, 7))". The simulator's field at that moment shows what it is: weed w14's
+# canopy (4 cm tall), flamed by the first dwell 87-98 s before, still 9-12 K above the soil
+# (33-34 °C), 0.03-0.14 m from that dwell's nozzle ground points. Cut by cam1's top border, 24 px
+# of it on the border (an ankle there: 12 px) and 17 cm across on the ground, it holds a lying
+# limb's 6 cm width, so neither sliver rule of the burn memory gives it up (a rule giving up any
+# border-cut blob on the flame's own 0.25 m footprint gave up 263 px lying limbs in the cam0 sweep
+# above: not taken). What does: the torch knows which weed it dosed, where the flame footprint was
+# centred (the mission's flame ground point, 6.175, -0.202: every pixel of the blob meets the
+# ground within 0.10 m of it) and when the gas closed, so how warm that weed can still be.
+# The plot's aimed burns before the frame (events.jsonl of /tmp/pp5/1-light: flame_confirmed,
+# gas_closed); each confirmation noted the nozzle axis's ground point, then the flame ground point
+# (the second of the points noted then, in the recorded `burnt_xy`).
+_S1_DOSES = (  # (flame confirmed, gas closed), backend clock, s: w14, w10, w12, w11 (sight, dwell)
+    (55.747, 56.782),
+    (59.195, 66.782),
+    (89.195, 90.230),
+    (93.103, 96.667),
+    (107.126, 108.161),
+    (110.230, 119.310),
+    (125.862, 126.897),
+    (128.851, 132.414),
+)
+
+
+def _s1_arming():  # type: ignore[no-untyped-def]
     d = np.load(_DATA / "person_false_stop_plot_s1_cam1_arming.npz")
     cam = PinholeCamera(d["K"], d["dist"], 160, 120, name="cam1")
+    return cam, d
+
+
+def _s1_memory(d, doses=_S1_DOSES, shift=(0.0, 0.0), dt: float = 0.0) -> il.BurntGround:  # type: ignore[no-untyped-def]
+    """The robot's memory as the controller and the interlock filled it: the recorded burnt
+    points, and each aimed burn noted at its confirmation, extended by the frames (8.7 Hz) the
+    interlock judged while it burnt; ``shift`` (m) moves the doses, ``dt`` (s) makes them older."""
+    bt, bxy = d["burnt_t_s"], d["burnt_xy"]
+    notes = [(float(t) - dt, None, g) for t, g in zip(bt, bxy, strict=True)]
+    for t0, t1 in doses:
+        k = int(np.nonzero(np.abs(bt - t0) < 0.15)[0][1])  # axis point, then the flame's
+        notes.append((t0 - dt - 1e-6, bxy[k] + np.asarray(shift), bxy[k]))
+        notes += [(float(t) - dt, None, bxy[k - 1]) for t in np.arange(t0 + 0.115, t1, 0.115)]
+    memory = il.BurntGround()
+    for t, dose_xy, g in sorted(notes, key=lambda n: n[0]):
+        if dose_xy is None:
+            memory.note(t, g)
+        else:
+            memory.note_dose(t, dose_xy)
+    return memory
+
+
+def _s1_check(d, img, memory, cam, flame_xy=None):  # type: ignore[no-untyped-def]
+    pi = il.PersonInterlock(_model(), S)
+    pi.reset()  # the check before arming
+    args = (img, cam, d["ignore"][0], d["T_odom_body"][0], d["T_arm_ee"][0], float(d["t_s"][0]))
+    return pi.check("cam1", *args, burnt=memory, flame_xy=flame_xy)
+
+
+def test_recorded_dosed_weed_at_cam1s_top_border_at_arming_is_not_a_person() -> None:
+    """Failed before the fix (the memory knew no doses: it tripped, as the plot did)."""
+    cam, d = _s1_arming()
     temp_K, ignore, T_gc = d["temp_K"][0], d["ignore"][0], d["T_ground_cam"][0]
     (blob,) = il.warm_blobs(temp_K, cam, S, ignore, T_gc)
     assert blob.mask is not None and blob.area_px == 336
-    g = il._ground_points(cam, T_gc, blob.mask)
-    assert g is not None
-    burnt = d["burnt_xy"][d["burnt_t_s"] < 70.0]  # w14's sighting and dwell
-    assert np.sqrt(((g[:, None] - burnt[None]) ** 2).sum(2)).min(1).max() < 0.15
+    # what the older rules see: a limb's width across the border, no standing leg
     assert il._border_chord_px(blob.mask) == 24
     assert il._holds_a_lying_part(cam, T_gc, blob.mask)
     assert not il.stands_up_the_verticals(temp_K, cam, T_gc, blob.mask, S)
     assert not il.is_own_heat(cam, T_gc, blob.mask, d["burnt_xy"], temp_K, S)
-    pi = _interlock_with_burns(d["burnt_t_s"], d["burnt_xy"])
-    pi.reset()  # the check before arming
-    args = (temp_K, cam, ignore, d["T_odom_body"][0], d["T_arm_ee"][0], float(d["t_s"][0]))
-    assert pi.check("cam1", *args) is not None
+    memory = _s1_memory(d)
+    (w14_dwell,) = [x for x in memory.doses(float(d["t_s"][0])) if abs(x.start_s - 59.195) < 0.01]
+    assert abs(w14_dwell.end_s - 66.782) < 0.12  # extended by the burning frames
+    g = il._ground_points(cam, T_gc, blob.mask)
+    assert g is not None and np.hypot(*(g - w14_dwell.xy).T).max() < il.DOSE_RADIUS_M
+    assert _s1_check(d, temp_K, memory, cam) is None
+    # ... and the same frame still trips
+    assert _s1_check(d, temp_K, _s1_memory(d, doses=()), cam) is not None  # no dose noted
+    w14 = _S1_DOSES[:2]
+    assert _s1_check(d, temp_K, _s1_memory(d, doses=w14), cam) is None
+    # the dose 8 cm elsewhere (the blob fits in a 0.085 m disc: it no longer fits in the dose's)
+    for shift in ((0.08, 0.0), (0.0, 0.08), (-0.08, 0.0), (0.0, -0.08)):
+        assert _s1_check(d, temp_K, _s1_memory(d, w14, shift), cam) is not None, shift
+    # a dose that cannot have left the heat the blob shows: 117 s after the gas closed (still
+    # remembered) it is at most 7.1 K above the soil, the blob's warmest pixel 7.8 K
+    old = _s1_memory(d, w14, dt=30.0)
+    (old_dwell,) = [x for x in old.doses(float(d["t_s"][0])) if x.start_s > 29.0]
+    assert old_dwell.max_excess_K(float(d["t_s"][0])) < 7.2
+    assert _s1_check(d, temp_K, old, cam) is not None
+    assert _s1_check(d, temp_K, _s1_memory(d, w14, dt=20.0), cam) is None  # 107 s: 8.5 K
+    # the weed this burn is aimed at (or beside) is judged afresh, without the memory
+    assert _s1_check(d, temp_K, memory, cam, flame_xy=np.array([6.05, -0.25])) is not None
+    # a dose of this very arming is not an earlier weed's heat
+    late = il.BurntGround()
+    late.note_dose(float(d["t_s"][0]) + 0.5, w14_dwell.xy)
+    assert _s1_check(d, temp_K, late, cam) is not None
+
+
+def _tripping_on(monkeypatch: pytest.MonkeyPatch):  # type: ignore[no-untyped-def]
+    """A judge of painted persons over the recorded s1 frame: whether the interlock, with a
+    memory, trips on a candidate overlapping the person's pixels."""
+    caught: list[list[np.ndarray]] = []
+    orig = il._person_trip
+
+    def spy(cam_name, near):  # type: ignore[no-untyped-def]
+        caught.append([b.mask for b in near if b.mask is not None])
+        return orig(cam_name, near)
+
+    monkeypatch.setattr(il, "_person_trip", spy)
+
+    def on_person(d, img, hit, memory, cam) -> bool:  # type: ignore[no-untyped-def]
+        caught.clear()
+        trip = _s1_check(d, img, memory, cam)
+        return trip is not None and any((m & hit).any() for m in caught[-1])
+
+    return on_person
+
+
+def _limbs_across_cam1s_top_border(cam, temp_K, T_gc):  # type: ignore[no-untyped-def]
+    """Painted limbs (r 3-8 cm, 1.6 m) lying across cam1's top border, every 8 px along the half
+    holding the recorded dosed weed (u 7-45) and every 24 px along the other, at 7 yaws, the inner
+    end stepped from 4 cm beyond the border to 8 cm inside: (image, hit, xy, r, key, step)."""
+    c = T_gc[:3, 3]
+    for r in (0.03, 0.05, 0.08):
+        for u in [*range(4, 84, 8), *range(92, 157, 24)]:
+            g = _ground_point(cam, T_gc, u, 0)
+            away = (g - c[:2]) / np.linalg.norm(g - c[:2])
+            for yaw in np.linspace(0, np.pi, 7, endpoint=False):
+                w = np.array([np.cos(yaw), np.sin(yaw)])
+                for step in range(-4, 10, 2):
+                    xy = g - 0.01 * step * away + 0.8 * w
+                    img, hit = _paint_lying(temp_K, cam, T_gc, xy, yaw, r)
+                    if hit.any() and il._touches_border(hit):
+                        yield img, hit, xy, r, (r, u, round(float(yaw), 2)), step
+
+
+@pytest.mark.parametrize("kind", ["standing", "lying"])
+def test_persons_across_cam1s_top_border_by_the_dosed_weed_are_still_seen(
+    kind: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Standing legs (r 3-10 cm, foot crossing the border in 1 cm steps) and lying limbs (r 3-8 cm)
+    across cam1's top border, all along it and over the recorded dosed weed, that tripped without
+    the doses trip with them, but for those whose whole in-view part lies on the dosed weed (the
+    rule's stated cost). Measured: standing legs 7 of 559 given up (1.3 %: a 3 cm leg 4-6 cm
+    beyond the border and a 5 cm leg 1-4 cm inside it, over w14; each trips 1 cm further), lying
+    limbs 15 of 803 (1.9 %: each one whose part in view, beside the burner head, lies on w14, or
+    one thin limb's end on it), all on w14's dosed 0.12 m; nothing elsewhere on the border."""
+    cam, d = _s1_arming()
+    temp_K, T_gc = d["temp_K"][0], d["T_ground_cam"][0]
+    with_doses, without = _s1_memory(d), _s1_memory(d, doses=())
+    cases = (
+        (
+            (img, hit, xy, r, path, step)
+            for img, hit, xy, r, path, step in _top_border_legs(cam, T_gc, temp_K)
+        )
+        if kind == "standing"
+        else _limbs_across_cam1s_top_border(cam, temp_K, T_gc)
+    )
+    w14 = np.array([6.17541411, -0.20205925])
+    on_person = _tripping_on(monkeypatch)
+    seen: dict[tuple, dict[int, bool]] = {}
+    for img, hit, _xy, _r, path, step in cases:
+        if not any(
+            b.range_m <= S.person_max_distance_m
+            and b.mask is not None
+            and (b.mask & hit).sum() >= 0.5 * b.area_px
+            for b in il.warm_blobs(img, cam, S, d["ignore"][0], T_gc)
+        ):
+            continue  # no candidate mostly on the person (what shows of it: only the dosed
+            # weed's blob grown by a leg's tip, or nothing warm enough and wide enough)
+        if not on_person(d, img, hit, without, cam):
+            continue  # not seen without the doses either
+        ok = on_person(d, img, hit, with_doses, cam)
+        seen.setdefault(path, {})[step] = ok
+        if not ok:  # given up: what is in view of it lies on the dosed weed
+            shown = hit & (img >= S.person_temp_min_K) & (img <= S.person_temp_max_K)
+            g = il._ground_points(cam, T_gc, shown)
+            assert g is not None and np.hypot(*(g - w14).T).min() < il.DOSE_RADIUS_M, path
+    n = sum(len(v) for v in seen.values())
+    given_up = [(p, st) for p, v in seen.items() for st, ok in v.items() if not ok]
+    assert n >= (500 if kind == "standing" else 800)
+    assert len(given_up) <= 0.025 * n, given_up
+    if kind == "standing":  # ... and the same leg a few cm further trips
+        for path, step in given_up:
+            assert any(seen[path].get(step + k) for k in (-4, -3, -2, -1, 1, 2, 3, 4)), path
+
+
+def test_the_controller_notes_each_aimed_burn_as_a_dose(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An arming with the mission's flame ground point is a dose once the flame is confirmed,
+    lasting while it burns; the interlock gets that point to keep earlier doses off this burn's
+    ground. Failed before the fix (no doses were noted)."""
+    from safety_fakes import sim_config_file
+
+    from flamectl.config import load_config
+    from flamectl.hardware.registry import open_robot
+    from flamectl.io.events import EventLog
+    from flamectl.safety import TorchController
+
+    cfg = load_config(sim_config_file(tmp_path))
+    robot = open_robot(cfg, seed=2)  # its igniter lights at the first attempt
+    robot.arm.move_joints(np.array([0.04112, 2.5266, -1.205, -0.18197, -0.06919, 0.14916]))
+    passed: list[object] = []
+    orig = il.PersonInterlock.check
+
+    def spy(self, cam, *args, **kw):  # type: ignore[no-untyped-def]
+        passed.append(kw.get("flame_xy", args[9] if len(args) > 9 else None))
+        return orig(self, cam, *args, **kw)
+
+    monkeypatch.setattr(il.PersonInterlock, "check", spy)
+    memory = il.burnt_ground_of(robot)
+    with TorchController.from_config(robot, cfg, EventLog(None, robot.clock.now)) as controller:
+        T = robot.arm.forward_kinematics()
+        axis = controller._person.nozzle_ground_point(robot.base.T_odom_body(), T)
+        assert axis is not None
+        aim = axis + np.array([0.05, 0.0])
+        controller.arm(T, aim)
+        assert memory.doses(robot.clock.now()) == []  # not before the flame is confirmed
+        controller.ignite()
+        for _ in range(8):
+            controller.tick()
+        controller.shutdown("done")
+    (dose,) = memory.doses(robot.clock.now())
+    assert np.allclose(dose.xy, aim) and dose.end_s > dose.start_s + 0.3
+    assert passed and all(p is not None and np.allclose(p, aim) for p in passed)
