@@ -28,6 +28,9 @@ Array = NDArray[np.float64]
 
 _SMALL = 1e-3  # Θ below which the series are used (their error is far below a micrometre per metre)
 _MIN_Z = 1e-6
+_N_THETA = 4001
+THETA_STEP = 3.0 * math.pi / 2.0 / (_N_THETA - 1)
+"""The step (rad) of the tables' uniform Θ grid over [0, 3π/2] (:func:`_table`)."""
 
 
 def _integrals(theta: Array, t: Array) -> tuple[Array, Array]:
@@ -48,7 +51,7 @@ def _integrals(theta: Array, t: Array) -> tuple[Array, Array]:
 def _table(t_ref: float) -> tuple[Array, Array, Array]:
     """Θ (n,), the chord angle at fraction ``t_ref`` (n,) over the range where it grows with Θ,
     and the chord length over L there."""
-    theta = np.linspace(0.0, 3.0 * math.pi / 2.0, 4001)
+    theta = np.linspace(0.0, 3.0 * math.pi / 2.0, _N_THETA)
     hs, hc = _integrals(theta, np.full_like(theta, t_ref))
     phi = np.arctan2(hs, hc)
     grows = np.flatnonzero(np.diff(phi) <= 0.0)
@@ -61,6 +64,36 @@ def _tables() -> tuple[tuple[Array, Array, Array], tuple[Array, Array, Array]]:
     """The tip (t = 1) and midpoint (t = ½) tables, built on first use (they need
     scipy.special, ~0.35 s of start-up that a fit of another family never uses)."""
     return _table(1.0), _table(0.5)
+
+
+@functools.lru_cache(maxsize=16)
+def _fraction_table(u_bytes: bytes) -> tuple[Array, Array]:
+    u = np.frombuffer(u_bytes, dtype=np.float64)
+    theta = _tables()[0][0]
+    hs, hc = _integrals(theta[:, None], u[None, :])
+    hs, hc = np.ascontiguousarray(hs), np.ascontiguousarray(hc)
+    hs.setflags(write=False)
+    hc.setflags(write=False)
+    return hs, hc
+
+
+def fraction_table(u: Array) -> tuple[Array, Array]:
+    """The position integrals (``∫₀ᵗ sin``, ``∫₀ᵗ cos``), each (n, M), on the tip table's Θ grid
+    (step :data:`THETA_STEP`) at the fractions ``u`` (M,): the search evaluates its fixed
+    fractions by linear interpolation in Θ (error below 4e-8 of the length: the integrands'
+    second Θ-derivative is at most 1/5), the same in Python and in the compiled kernel
+    (:mod:`.tube_jit`). Cached per ``u`` (read-only arrays)."""
+    return _fraction_table(np.ascontiguousarray(u, dtype=np.float64).tobytes())
+
+
+def _interp_theta(theta: Array, hs_tab: Array, hc_tab: Array) -> tuple[Array, Array]:
+    """(hs, hc) (K, M) of Θ (K,) by linear interpolation of :func:`fraction_table`'s rows."""
+    g = theta / THETA_STEP
+    i = np.clip(np.floor(g).astype(np.int64), 0, hs_tab.shape[0] - 2)
+    w = (g - i)[:, None]
+    hs = hs_tab[i] + w * (hs_tab[i + 1] - hs_tab[i])
+    hc = hc_tab[i] + w * (hc_tab[i + 1] - hc_tab[i])
+    return hs, hc
 
 
 def __getattr__(name: str) -> float:
@@ -156,7 +189,9 @@ class ClothoidFamily:
 
     def points_from_tips(self, tips: Array, u: Array) -> tuple[Array, Array]:
         """Points (K, M, 3) and lengths (K,) of the clothoids ending at ``tips`` (K, 3); a tip
-        more hooked than :data:`MAX_TIP_ANGLE_RAD` gives NaN points (no clothoid ends there)."""
+        more hooked than :data:`MAX_TIP_ANGLE_RAD` gives NaN points (no clothoid ends there).
+        The search's path: positions interpolated in Θ (:func:`fraction_table`), as the
+        compiled kernel does."""
         T = np.asarray(tips, dtype=np.float64)
         rho = np.hypot(T[:, 0], T[:, 1])
         n = np.maximum(np.hypot(rho, T[:, 2]), _MIN_Z)
@@ -164,7 +199,7 @@ class ClothoidFamily:
         (t_theta, t_phi, t_chord), _ = _tables()
         theta = np.interp(phi, t_phi, t_theta)
         length = n / np.interp(phi, t_phi, t_chord)
-        hs, hc = _integrals(theta[:, None], u[None, :])
+        hs, hc = _interp_theta(theta, *fraction_table(u))
         rs = np.where(rho > 1e-15, rho, 1.0)
         ex = np.where(rho > 1e-15, T[:, 0] / rs, 1.0)
         ey = np.where(rho > 1e-15, T[:, 1] / rs, 0.0)

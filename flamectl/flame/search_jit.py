@@ -6,7 +6,7 @@ Each search stage of :func:`.fit.fit_views` (starts, stage 1, the width alternat
 polish at output fidelity) is then one call into compiled code: candidate vectors → tip on the
 side view's pixel ray → the family's centre points → radii through the GP knot operator → the
 compiled scorer, with no Python between evaluations. Only families with a compiled points kernel
-(``arc``, ``line``) and the ``iou`` objective take this path; anything else, or
+(``arc``, ``line``, ``clothoid``) and the ``iou`` objective take this path; anything else, or
 ``FLAMECTL_NO_JIT=1``, runs the same algorithm in Python (:mod:`.search`), which gives the same
 candidates up to float rounding of the tip and radii (numpy's BLAS vs. a sequential sum).
 """
@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame import tube_jit
+from flamectl.flame import clothoid, tube_jit
 from flamectl.flame.objective import SumIoU
 
 Array = NDArray[np.float64]
 
-FAMILIES = {"arc": 0, "line": 1}  # the families tube_jit._tube_of knows
+FAMILIES = {"arc": 0, "line": 1, "clothoid": 2}  # the families tube_jit._tube_of knows
 
 # per problem: (u, A, viewset) the tuple was built from, and the tuple
 _CONTEXTS: weakref.WeakKeyDictionary[Any, tuple[tuple[Any, Any, Any], tuple[Any, ...]]] = (
@@ -68,9 +68,28 @@ def context(prob: Any) -> tuple[Any, ...] | None:
         np.ascontiguousarray(obj._n_obs, dtype=f64),
         tube_jit._COS,
         tube_jit._SIN,
+        *_clothoid_tables(code, prob.u),
     )
     _CONTEXTS[prob] = (key, P)
     return P
+
+
+def _clothoid_tables(code: int, u: Array) -> tuple[Any, ...]:
+    """The clothoid's slots of the problem tuple: its tip table (chord angle → Θ, chord/length)
+    and the position integrals at the fractions ``u`` on the Θ grid; placeholders for the others."""
+    if code != FAMILIES["clothoid"]:
+        return tube_jit._NO_CLOTHOID
+    (t_theta, t_phi, t_chord), _ = clothoid._tables()
+    hs, hc = clothoid.fraction_table(u)
+    f64 = np.float64
+    return (
+        np.ascontiguousarray(t_phi, dtype=f64),
+        np.ascontiguousarray(t_theta, dtype=f64),
+        np.ascontiguousarray(t_chord, dtype=f64),
+        hs,
+        hc,
+        clothoid.THETA_STEP,
+    )
 
 
 def score(prob: Any, X: Array) -> Array | None:

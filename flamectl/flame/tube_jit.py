@@ -44,6 +44,23 @@ _COS = np.cos(_PHI)
 _SIN = np.sin(_PHI)
 
 
+def _read_only(a: Array) -> Array:
+    a.setflags(write=False)
+    return a
+
+
+_NO_CLOTHOID = (
+    np.zeros(2),
+    np.zeros(2),
+    np.ones(2),
+    _read_only(np.zeros((2, 1))),
+    _read_only(np.zeros((2, 1))),
+    1.0,
+)
+"""The clothoid's slots of the problem tuple for the other families (never read); its fraction
+tables are read-only, as :func:`.clothoid.fraction_table`'s cached ones: one kernel signature."""
+
+
 def available() -> bool:
     """Whether the compiled scorer is in use (the first call imports numba and sets it up)."""
     return _J.available()
@@ -106,6 +123,7 @@ def warm_up() -> float:
             np.ones(1),
             _COS,
             _SIN,
+            *_NO_CLOTHOID,
         )
         x = np.array([5.0, 5.0, 0.6, -4.0, -4.0])
         score_x(x[None], P)
@@ -553,8 +571,10 @@ def _sum_iou(sums: Array, n_obs: Array) -> Array:
 # --- the search of one frame, compiled (flame/search_jit.py builds the problem tuple ``P``) ---
 #
 # ``P`` = (prm, R_H_side, o_H_side, u, A, family, Rs, ts, f, c, heights, widths, flat_base,
-# stride, t_obs, t_val, n_obs, cos_phi, sin_phi); ``prm`` = (cx, fx, cy, fy) of the side camera,
-# then min/max radius and min/max length (m). ``family``: 0 arc, 1 line (curves.py).
+# stride, t_obs, t_val, n_obs, cos_phi, sin_phi, t_phi, t_theta, t_chord, hs_tab, hc_tab,
+# theta_step); ``prm`` = (cx, fx, cy, fy) of the side camera, then min/max radius and min/max
+# length (m). ``family``: 0 arc, 1 line, 2 clothoid (curves.py, clothoid.py); the clothoid's
+# tables (its tip table and :func:`.clothoid.fraction_table` at ``u``) are empty for the others.
 _MIN_NORM = 1e-6  # curves._MIN_NORM
 
 
@@ -570,6 +590,25 @@ def _tip(x: Array, prm: Array, R: Array, o: Array) -> tuple[float, float, float]
     d2 = v0 * R[2, 0] + v1 * R[2, 1] + R[2, 2]
     sc = x[2] / math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     return d0 * sc + o[0], d1 * sc + o[1], d2 * sc + o[2]
+
+
+@_jit
+def _interp1(x: float, xp: Array, fp: Array) -> float:
+    """``np.interp(x, xp, fp)`` for one ``x`` (``xp`` increasing): the same formula."""
+    n = xp.size
+    if x <= xp[0]:
+        return float(fp[0])
+    if x >= xp[n - 1]:
+        return float(fp[n - 1])
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    return float(slope * (x - xp[lo]) + fp[lo])
 
 
 @_jit
@@ -604,6 +643,31 @@ def _tube_of(x: Array, P: Any, pts: Array, rad: Array) -> bool:
                 pts[j, 0] = 0.0
                 pts[j, 1] = 0.0
                 pts[j, 2] = length * u[j]
+    elif family == 2:  # ClothoidFamily.points_from_tips (Θ-interpolated fraction tables)
+        t_phi, t_theta, t_chord, hs_tab, hc_tab = P[19], P[20], P[21], P[22], P[23]
+        rho = math.hypot(tx, ty)
+        n = max(math.hypot(rho, tz), _MIN_NORM)
+        phi = math.atan2(rho, tz)
+        if phi > t_phi[-1]:
+            return False  # more hooked than any clothoid from +Z
+        theta = _interp1(phi, t_phi, t_theta)
+        length = n / _interp1(phi, t_phi, t_chord)
+        g = theta / P[24]  # Θ on the tables' uniform grid
+        i = min(max(math.floor(g), 0), hs_tab.shape[0] - 2)
+        w = g - i
+        if rho > 1e-15:
+            ex = tx / rho
+            ey = ty / rho
+        else:
+            ex = 1.0
+            ey = 0.0
+        for j in range(N):
+            hs = hs_tab[i, j] + w * (hs_tab[i + 1, j] - hs_tab[i, j])
+            hc = hc_tab[i, j] + w * (hc_tab[i + 1, j] - hc_tab[i, j])
+            h = length * hs
+            pts[j, 0] = h * ex
+            pts[j, 1] = h * ey
+            pts[j, 2] = length * hc
     else:  # LineFamily.points_from_tips
         if math.sqrt(tx * tx + ty * ty + tz * tz) < 2 * _MIN_NORM:
             tx, ty, tz = 0.0, 0.0, 2 * _MIN_NORM

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flamectl.errors import GeometryError
-from flamectl.flame.clothoid import MAX_TIP_ANGLE_RAD
+from flamectl.flame.clothoid import MAX_TIP_ANGLE_RAD, THETA_STEP
 from flamectl.flame.curves import CURVES, ArcCurve, ArcFamily, curve_family
 
 
@@ -90,8 +90,10 @@ def test_clothoid_properties(x: float, y: float, z: float) -> None:
     # the tangent is the derivative of the points, and its turn grows as s² (curvature ∝ s)
     np.testing.assert_allclose(np.gradient(P, s, axis=0)[1:-1], T[1:-1], atol=1e-3)
     np.testing.assert_allclose(T[:, 2], np.cos(c.theta * (s / c.length) ** 2), atol=1e-9)
-    pts, L = fam.points_from_tips(tip[None], s / c.length)
-    np.testing.assert_allclose(pts[0], P, atol=1e-9)
+    # the search's path interpolates the positions in Θ (clothoid.fraction_table): within its
+    # bound (h² / 8 · max |∂²/∂Θ²| = (THETA_STEP)² / 40 of the length) of the exact Fresnel points
+    pts, L = fam.points_from_tips(tip[None], s[::20] / c.length)  # a table per fraction set
+    np.testing.assert_allclose(pts[0], P[::20], atol=THETA_STEP**2 / 40 * c.length + 1e-12)
     assert L[0] == pytest.approx(c.length)
     mid = fam.params_from_midpoint(c.points([c.length / 2])[0])
     np.testing.assert_allclose(mid, tip, atol=5e-4 * c.length)

@@ -59,7 +59,7 @@ def _starts(prob: SearchProblem, rng: np.random.Generator, k: int) -> Array:
     return np.stack([x for x in xs if x is not None])
 
 
-@pytest.mark.parametrize("model", ["arc", "line"])
+@pytest.mark.parametrize("model", ["arc", "line", "clothoid"])
 def test_compiled_scores_equal_python(model: str) -> None:
     prob = _problem(model, 1)
     rng = np.random.default_rng(2)
@@ -106,7 +106,7 @@ def _both(
 
 
 @pytest.mark.parametrize("search", ["simplex", "compass"])
-@pytest.mark.parametrize("model", ["arc", "line"])
+@pytest.mark.parametrize("model", ["arc", "line", "clothoid"])
 def test_compiled_search_equals_python_on_random_problems(model: str, search: str) -> None:
     steps = np.array([3.0, 3.0, 0.08, 0.3, 0.5])
     mins = np.array([0.4, 0.4, 0.002, 0.05, 0.1])
@@ -141,8 +141,23 @@ def test_search_runs_compiled_code() -> None:
     assert search_jit.context(prob) is not None
     for name in ("score_x", "simplex", "compass", "_tube_of", "_score_y"):
         assert type(getattr(tube_jit, name)).__module__.startswith("numba"), name
+    assert search_jit.context(_problem("clothoid", 3)) is not None
     # a family without a compiled points kernel takes the Python search
-    assert search_jit.context(_problem("clothoid", 3)) is None
+    other = _problem("arc", 3)
+    other.family = _Renamed(other.family)
+    assert search_jit.context(other) is None
+
+
+class _Renamed:
+    """A family the compiled kernels do not know (the arc under another name)."""
+
+    name = "arc-copy"
+
+    def __init__(self, inner: object) -> None:
+        self._inner = inner
+
+    def __getattr__(self, key: str) -> object:
+        return getattr(self._inner, key)
 
 
 def test_warm_up_covers_the_compiled_search() -> None:
@@ -155,7 +170,7 @@ def test_warm_up_covers_the_compiled_search() -> None:
     assert all(len(v) == 1 for v in before.values()), before
     from flamectl.flame import fit_frame
 
-    for model in ("arc", "line"):
+    for model in ("arc", "line", "clothoid"):
         fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams(), model)
     assert {n: list(getattr(tube_jit, n).signatures) for n in names} == before
 
@@ -171,7 +186,7 @@ def _python_spread(prob: SearchProblem, x: Array, f: float) -> Array:
         search_jit.context = real  # type: ignore[assignment]
 
 
-@pytest.mark.parametrize("model", ["arc", "line"])
+@pytest.mark.parametrize("model", ["arc", "line", "clothoid"])
 def test_compiled_spread_equals_python(model: str) -> None:
     """tube_jit.spread = spread.py's numpy path (probes, Jacobian, covariance diagonal), also
     after a fidelity change (a new context, not the old one's tables or samples)."""
