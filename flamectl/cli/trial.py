@@ -37,6 +37,8 @@ class Wind(StrEnum):
 class FlameModelName(StrEnum):
     arc = "arc"
     line = "line"
+    clothoid = "clothoid"
+    auto = "auto"
 
 
 def results_table(res: RunResult, title: str = "Raised-bed plot experiment results") -> Table:
@@ -149,7 +151,8 @@ def run_trial(
         FlameModelName | None,
         typer.Option(
             "--flame-model",
-            help="Flame model used for aiming: the paper's arc or the straight line.",
+            help="Flame model used for aiming: the paper's arc, the straight line, the clothoid, "
+            "or auto (arc or clothoid per fit, whichever explains the silhouettes better).",
         ),
     ] = None,
     inject: Annotated[

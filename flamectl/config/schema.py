@@ -34,6 +34,17 @@ from flamectl.config.devices import (  # noqa: F401
 from flamectl.config.safety_config import KeepOutZone, SafetyConfig  # noqa: F401
 from flamectl.config.section import CalibFile, ResolvedPath, Section  # noqa: F401
 
+_AUTO_MEASURED = (
+    "``auto``: arc or clothoid per fit, whichever explains the silhouettes better (opt-in; costs "
+    "two fits, CPU 12 -> 23 ms per frame). Against arc: flame-sample per frame precision 0.857 -> "
+    "0.872, 2-D IoU 0.727 -> 0.748, 3-D IoU 0.390 -> 0.448, tip 6.7 -> 5.6 cm; flamectl's "
+    "simulator per frame (seeds 3-8, light and strong, 120 frames) 3-D IoU 0.478 -> 0.497, tip "
+    "4.04 -> 4.02 cm; fused per burn flame-burst-sample 0.541 / 5.5 -> 0.537 / 5.8 cm (worse: why "
+    "it is opt-in), simulator (15 burns) 0.507 / 4.9 -> 0.531 / 4.5 cm; Quick-start trials with "
+    "mission.flame_model auto 97.4 % / 1.36 cm (5/5 ok)"
+)
+"""The measured figures of the ``auto`` flame model (the two model fields' descriptions)."""
+
 
 class FlameFitConfig(Section):
     """Online flame estimation parameters (see :class:`flamectl.flame.FitParams` for meanings).
@@ -42,7 +53,10 @@ class FlameFitConfig(Section):
     default (a test keeps them equal).
     """
 
-    model: Literal["arc", "line"] = "arc"
+    model: Literal["arc", "line", "clothoid", "auto"] = Field(
+        default="arc",
+        description="centre curve; " + _AUTO_MEASURED,
+    )
     threshold_K: float | None = Field(default=None, gt=0, description="None: the session's")
     d_m: float = Field(default=0.01, gt=0, le=0.1, description="two-view ray gap d")
     theta_deg: float = Field(default=10.0, ge=0, lt=90, description="two-view ray angle θ")
@@ -108,7 +122,8 @@ class MissionConfig(Section):
     Detection: ``detector`` ``exg`` (excess green + Otsu, no weights: ``exg_min``, ``min_weed_area_px``)
     or ``onnx`` (a YOLO-style model file ``onnx_model``; ``onnx_input_size`` [width, height] if the
     model's input is dynamic; ``onnx_class_ids`` the classes that are weeds, all if unset).
-    Flame: ``flame_model`` used for aiming (``arc`` the paper's, ``line`` the baseline);
+    Flame: ``flame_model`` used for aiming (``arc`` the paper's, ``line`` the baseline, opt-in
+    ``clothoid`` and ``auto``: arc or clothoid per fit, figures in the field's description);
     ``nominal_flame_length_m`` plans the base stand-off before the torch is lit; ``fit_frames``
     thermal pairs are fitted at the parking pose (~2 s of flame at 8.7 Hz: longer than the wind's
     ~1.5 s fluctuations, so the median flame is the mean wind's, which the dwell integrates over),
@@ -123,7 +138,10 @@ class MissionConfig(Section):
     dwell_s: float = Field(default=3.0, gt=0, le=30)
     min_nozzle_height_m: float = Field(default=0.12, gt=0)
     max_nozzle_height_m: float = Field(default=0.55, gt=0)
-    flame_model: Literal["arc", "line"] = "arc"
+    flame_model: Literal["arc", "line", "clothoid", "auto"] = Field(
+        default="arc",
+        description="centre curve of the fits the aim uses (as flame_fit.model); " + _AUTO_MEASURED,
+    )
     detector: Literal["exg", "onnx"] = "exg"
     onnx_model: ResolvedPath | None = None
     onnx_input_size: tuple[int, int] | None = None

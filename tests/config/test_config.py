@@ -57,6 +57,15 @@ def test_relative_paths_resolve_against_the_config_folder(tmp_path: Path) -> Non
     assert load_config(p).cameras.cam0.calibration == (tmp_path / "cal" / "c0.yaml").resolve()
 
 
+@pytest.mark.parametrize("model", ["clothoid", "auto"])
+def test_flame_models_beyond_the_arc_are_configurable(tmp_path: Path, model: str) -> None:
+    """The clothoid and ``auto`` (arc or clothoid per fit), opt-in for aiming and flame-fit."""
+    data = _default_data()
+    data.update(mission={"flame_model": model}, flame_fit={"model": model})
+    cfg = load_config(_write(tmp_path, data))
+    assert (cfg.mission.flame_model, cfg.flame_fit.model) == (model, model)
+
+
 @pytest.mark.parametrize(
     ("mutate", "expected"),
     [
@@ -77,6 +86,7 @@ def test_relative_paths_resolve_against_the_config_folder(tmp_path: Path) -> Non
             "safety.ignition_safety_time_s",
         ),
         (lambda d: d.pop("arm"), "arm: required key missing"),
+        (lambda d: d.update(mission={"flame_model": "spline"}), "mission.flame_model"),
     ],
 )
 def test_bad_configs_give_one_clear_line(tmp_path: Path, mutate, expected: str) -> None:
