@@ -40,8 +40,10 @@ _AUTO_MEASURED = (
     "0.872, 2-D IoU 0.727 -> 0.748, 3-D IoU 0.390 -> 0.448, tip 6.7 -> 5.6 cm; flamectl's "
     "simulator per frame (seeds 3-8, light and strong, 120 frames) 3-D IoU 0.478 -> 0.497, tip "
     "4.04 -> 4.02 cm; fused per burn flame-burst-sample 0.541 / 5.5 -> 0.537 / 5.8 cm (worse: why "
-    "it is opt-in), simulator (15 burns) 0.507 / 4.9 -> 0.531 / 4.5 cm; Quick-start trials with "
-    "mission.flame_model auto 97.4 % / 1.36 cm (5/5 ok)"
+    "it is opt-in), simulator (15 burns) 0.507 / 4.9 -> 0.531 / 4.5 cm; Quick-start trials "
+    "(run-trial --trials 5) with mission.flame_model auto 97.4 % / 1.36 cm (5/5 ok) against arc "
+    "97.2 % / 1.71 cm; trials 1-4 at the same load, arc 97.3 / 97.1 / 99.9 / 95.9 %, 3.22 / 1.22 "
+    "/ 0.53 / 2.58 cm, auto 94.7 / 99.8 / 100.0 / 94.2 %, 3.20 / 0.84 / 0.46 / 1.06 cm"
 )
 """The measured figures of the ``auto`` flame model (the two model fields' descriptions)."""
 
