@@ -60,7 +60,11 @@ def _params_from_config(config: Path | None) -> tuple[FitParams, str | None, flo
 
 
 def _init_worker(
-    session: str, params: FitParams, threshold: float, frames: list[Frame] | None = None
+    session: str,
+    params: FitParams,
+    threshold: float,
+    frames: list[Frame] | None = None,
+    opened: Session | None = None,
 ) -> None:
     try:  # one BLAS thread per worker: the fit is many tiny solves
         from threadpoolctl import threadpool_limits
@@ -70,7 +74,7 @@ def _init_worker(
         pass
     from flamectl.io.capture import Session
 
-    s = Session.open(session)
+    s = opened if opened is not None else Session.open(session)  # the serial run's: opened once
     _worker["session"] = s
     # the frame list is parsed once per process, here (not per frame: that made a run quadratic)
     _worker["frames"] = frames if frames is not None else s.frame_list()
@@ -135,6 +139,7 @@ def _run(
     threshold: float,
     workers: int,
     frames: list[Frame],
+    sess: Session | None = None,
 ) -> list[dict[str, Any]]:
     """Fit every frame into ``out``: appended to ``out.partial`` as they come, renamed over
     ``out`` only when all are done, so an interrupted run leaves the previous ``out`` intact (and
@@ -161,7 +166,7 @@ def _run(
 
     def results() -> Iterator[dict[str, Any]]:
         if workers <= 1:
-            _init_worker(str(session), params, threshold, frames)
+            _init_worker(str(session), params, threshold, frames, sess)
             for j in jobs:
                 yield _fit_one(j)
             return
@@ -341,7 +346,7 @@ def flame_fit(
     results: dict[str, list[dict[str, Any]]] = {}
     for m, path in paths.items():
         if temporal == "off":
-            results[m] = _run(session, m, path, params, thr, workers, frames)
+            results[m] = _run(session, m, path, params, thr, workers, frames, sess)
         else:
             from flamectl.io.fused import temporal_fits  # burn by burn, in time order
 

@@ -211,12 +211,16 @@ def solve_upper(U: Array, B: Array) -> Array:
 def warm_up() -> None:
     """Compile (or load from the disk cache) every helper now (see :func:`.tube_jit.warm_up`)."""
     if available():
-        count_table(np.zeros(2, dtype=np.int64), np.ones(2, dtype=np.bool_), 3)
-        count_tables(np.zeros(2, dtype=np.int64), np.ones((2, 2), dtype=np.bool_), 3)
+        pix = np.zeros(2, dtype=np.int64)
+        pix.flags.writeable = False  # the cached pixel index, as viewset.py passes it
+        count_table(pix, np.ones(2, dtype=np.bool_), 3)
+        count_tables(pix, np.ones((2, 2), dtype=np.bool_), 3)
         thin_plate_matrix(np.zeros(2), np.ones(3), 1.25, 1.0)
         label_areas(np.zeros((2, 2), dtype=np.int32), 1)
         mask_sums(np.ones((2, 2), dtype=np.bool_))
         tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
         fill_convex(tri, np.array([3], dtype=np.int64), 3, 3)
-        solve_upper_t(np.eye(2), np.ones((2, 1)))
-        solve_upper(np.eye(2), np.ones((2, 1)))
+        U = np.eye(2)
+        U.flags.writeable = False  # the factor as width.py passes it
+        solve_upper_t(U, np.ones((2, 1)))
+        solve_upper(U, np.ones((2, 1)))

@@ -165,9 +165,7 @@ class ViewRaster:
     def __init__(self, camera: PinholeCamera, scale: int = 2) -> None:
         self.camera = camera
         self.scale = int(scale)
-        v, u = np.mgrid[0 : camera.height, 0 : camera.width]
-        px = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
-        n = camera.undistort_points(px)
+        n = camera.pixel_normalised  # every pixel centre undistorted, row by row (cached)
         ideal = np.column_stack([camera.fx * n[:, 0] + camera.cx, camera.fy * n[:, 1] + camera.cy])
         lo = np.floor(ideal.min(axis=0)) - 2.0
         hi = np.ceil(ideal.max(axis=0)) + 2.0

@@ -25,6 +25,8 @@ from flamectl.flame.objective import SumIoU
 Array = NDArray[np.float64]
 
 FAMILIES = {"arc": 0, "line": 1}  # the families tube_jit._tube_of knows
+_NONE = np.zeros(0)  # tube_jit.search's arguments that an operation does not read
+_EMPTY_M = np.zeros((0, 0))
 
 # per problem: (u, A, viewset) the tuple was built from, and the tuple
 _CONTEXTS: weakref.WeakKeyDictionary[Any, tuple[tuple[Any, Any, Any], tuple[Any, ...]]] = (
@@ -78,7 +80,23 @@ def score(prob: Any, X: Array) -> Array | None:
     P = context(prob)
     if P is None:
         return None
-    out: Array = tube_jit.score_x(np.ascontiguousarray(X, dtype=np.float64), P)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    out: Array = tube_jit.search(tube_jit.SCORE, _NONE, 0.0, _NONE, _NONE, 0, _NONE, X, P)[0]
+    return out
+
+
+def spread(
+    prob: Any, x: Array, f: float, probe: Array, delta: float, min_drop: float
+) -> Array | None:
+    """:func:`.tube_jit.spread` of ``prob`` (the tip's standard deviation (3,) per {H} axis, m), or
+    None (no compiled path); the caller counts the 6 evaluations."""
+    P = context(prob)
+    if P is None:
+        return None
+    x0 = np.ascontiguousarray(x, dtype=np.float64)
+    pr = np.ascontiguousarray(probe, dtype=np.float64)
+    lim = np.array([delta, min_drop], dtype=np.float64)
+    out: Array = tube_jit.search(tube_jit.SPREAD, x0, float(f), pr, lim, 0, _NONE, _EMPTY_M, P)[0]
     return out
 
 
@@ -92,7 +110,7 @@ def _args(x0: Array, steps: Array, min_steps: Array) -> tuple[Array, Array, Arra
 
 
 def _search(
-    kernel: Any,
+    op: int,
     prob: Any,
     off: Array,
     M: Array,
@@ -102,13 +120,13 @@ def _search(
     min_steps: Array,
     budget: int,
 ) -> tuple[Array, float, int] | None:
-    """One compiled search ``kernel`` of ``y ↦ prob.batch(off + M y)``, or None (no compiled
+    """One compiled search (``op`` of :func:`.tube_jit.search`) of ``y ↦ prob.batch(off + M y)``, or None (no compiled
     context for ``prob``); the evaluations are counted on ``prob``."""
     P = context(prob)
     if P is None:
         return None
     x0c, st, mn = _args(x0, steps, min_steps)
-    x, f, used = kernel(x0c, float(f0), st, mn, int(budget), off, M, P)
+    x, f, used = tube_jit.search(op, x0c, float(f0), st, mn, int(budget), off, M, P)
     prob.n_evals += int(used)
     return x, float(f), int(used)
 
@@ -124,7 +142,7 @@ def simplex(
     budget: int,
 ) -> tuple[Array, float, int] | None:
     """:func:`.search.batched_simplex_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
-    return _search(tube_jit.simplex, prob, off, M, x0, f0, steps, min_steps, budget)
+    return _search(tube_jit.SIMPLEX, prob, off, M, x0, f0, steps, min_steps, budget)
 
 
 def compass(
@@ -138,4 +156,4 @@ def compass(
     budget: int,
 ) -> tuple[Array, float, int] | None:
     """:func:`.search.batched_compass_search` of ``y ↦ prob.batch(off + M y)`` compiled, or None."""
-    return _search(tube_jit.compass, prob, off, M, x0, f0, steps, min_steps, budget)
+    return _search(tube_jit.COMPASS, prob, off, M, x0, f0, steps, min_steps, budget)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from flamectl.flame import search_jit, tube_jit
+from flamectl.flame import search_jit
 from flamectl.flame.problem import SearchProblem
 
 Array = NDArray[np.float64]
@@ -27,12 +27,9 @@ def tip_spread(prob: SearchProblem, x: Array, f: float) -> Array:
     """Standard deviation (3,) per {H} axis (m) of the tip of the fitted vector ``x`` whose
     objective is ``f`` (see the module docstring)."""
     delta = LOSS_PER_VIEW * len(prob.views)
-    P = search_jit.context(prob)
-    if P is not None:  # the same probes, Jacobian and covariance diagonal in one compiled call
+    out = search_jit.spread(prob, x, f, PROBE, delta, _MIN_DROP)
+    if out is not None:  # the same probes, Jacobian and covariance diagonal in one compiled call
         prob.n_evals += 6
-        out: Array = tube_jit.spread(
-            np.ascontiguousarray(x, dtype=np.float64), float(f), PROBE, delta, _MIN_DROP, P
-        )
         return out
     X = np.repeat(x[None], 6, axis=0)
     for i in range(3):

@@ -108,10 +108,10 @@ def warm_up() -> float:
             _SIN,
         )
         x = np.array([5.0, 5.0, 0.6, -4.0, -4.0])
-        score_x(x[None], P)
-        spread(x, 1.0, np.ones(3), 0.02, 1e-4, P)
-        for kernel in (simplex, compass):
-            kernel(x, 0.0, np.ones(5), np.ones(5), 3, np.zeros(5), np.eye(5), P)
+        search(SCORE, x, 0.0, x, x, 0, x, x[None], P)
+        search(SPREAD, x, 1.0, np.ones(3), np.array([0.02, 1e-4]), 0, x, x[None], P)
+        for op in (SIMPLEX, COMPASS):
+            search(op, x, 0.0, np.ones(5), np.ones(5), 3, np.zeros(5), np.eye(5), P)
         from flamectl.flame import frame_jit, surface_jit  # the frame's other compiled helpers
 
         frame_jit.warm_up()
@@ -899,6 +899,40 @@ def compass(
                 fx = fg
         disp = x - base
     return x, fx, used
+
+
+SIMPLEX, COMPASS, SCORE, SPREAD = 0, 1, 2, 3
+"""The operations of :func:`search`."""
+
+
+@_jit
+def search(
+    op: int,
+    x0: Array,
+    f0: float,
+    steps: Array,
+    min_steps: Array,
+    budget: int,
+    off: Array,
+    M: Array,
+    P: Any,
+) -> tuple[Array, float, int]:
+    """The one compiled entry of a frame's search: ``op`` :data:`SIMPLEX` or :data:`COMPASS` is
+    :func:`simplex` / :func:`compass` of these arguments; :data:`SCORE` is :func:`score_x` of the
+    rows of ``M`` (returned as ``(scores, 0.0, rows)``); :data:`SPREAD` is :func:`spread` of the
+    vector ``x0`` (value ``f0``, probes ``steps``, ``delta, min_drop = min_steps[:2]``; returned as
+    ``(std (3,), 0.0, 6)``).
+
+    Why one entry: numba loads each Python-called kernel from its on-disk cache in every new
+    process (~7 ms each plus ~0.1 ms per kB of machine code), and each of the four carried its own
+    copy of the scorer (0.27-0.61 MB each); one entry loads it once."""
+    if op == 0:
+        return simplex(x0, f0, steps, min_steps, budget, off, M, P)
+    if op == 1:
+        return compass(x0, f0, steps, min_steps, budget, off, M, P)
+    if op == 2:
+        return score_x(M, P), 0.0, M.shape[0]
+    return spread(x0, f0, steps, min_steps[0], min_steps[1], P), 0.0, 6
 
 
 _NO_FILL = np.zeros(0, dtype=np.uint8)

@@ -39,11 +39,20 @@ def cho_factor(K: Array) -> Factor:
     return U, False
 
 
+def _readonly(U: Array) -> Array:
+    """``U`` as a read-only C-contiguous float64 view: the solves read their factor only, and one
+    argument type means one compiled signature to load from numba's cache per process (a cached
+    GP's factor is read-only, a fresh one writable: that was two)."""
+    v = np.ascontiguousarray(U, dtype=np.float64).view()
+    v.flags.writeable = False
+    return v
+
+
 def _solve_t(U: Array, B: Array) -> Array:
     """X with ``Uᵀ X = B`` (U upper-triangular (N, N), B (N, M))."""
     if frame_jit.available():
         out: Array = frame_jit.solve_upper_t(
-            np.ascontiguousarray(U, dtype=np.float64), np.ascontiguousarray(B, dtype=np.float64)
+            _readonly(U), np.ascontiguousarray(B, dtype=np.float64)
         )
         return out
     return np.asarray(np.linalg.solve(U.T, B), dtype=np.float64)
@@ -58,7 +67,7 @@ def cho_solve(c: Factor, b: ArrayLike) -> Array:
     B2 = B.reshape(B.shape[0], -1)
     y = _solve_t(U, B2)
     if frame_jit.available():
-        x: Array = frame_jit.solve_upper(np.ascontiguousarray(U, dtype=np.float64), y)
+        x: Array = frame_jit.solve_upper(_readonly(U), y)
     else:
         x = np.asarray(np.linalg.solve(U, y), dtype=np.float64)
     return x.reshape(B.shape)

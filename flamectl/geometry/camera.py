@@ -185,11 +185,23 @@ class PinholeCamera:
         return T_frame_cam[:3, 3].copy(), d
 
     @cached_property
-    def pixel_rays(self) -> Array:
-        """Unit rays (camera frame) through every pixel centre, shape (height, width, 3), cached."""
+    def pixel_normalised(self) -> Array:
+        """:meth:`undistort_points` of every pixel centre, row by row (pixel (u, v) at row
+        ``v * width + u``), shape (height * width, 2), cached and read-only: the rays and every
+        raster of the camera derive from it (one undistortion of the grid, not one each)."""
         v, u = np.mgrid[0 : self.height, 0 : self.width]
         px = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
-        return self.backproject(px).reshape(self.height, self.width, 3)
+        n = self.undistort_points(px)
+        n.setflags(write=False)
+        return n
+
+    @cached_property
+    def pixel_rays(self) -> Array:
+        """Unit rays (camera frame) through every pixel centre, shape (height, width, 3), cached."""
+        n = self.pixel_normalised  # what backproject of the pixel grid undistorts
+        rays = np.column_stack([n, np.ones(n.shape[0])])
+        unit: Array = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        return unit.reshape(self.height, self.width, 3)
 
     def in_image(self, pixels: ArrayLike, margin_px: float = 0.0) -> NDArray[np.bool_]:
         """Which pixels lie inside the image (finite and within the borders less ``margin_px``)."""

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from flamectl.errors import FormatError
 from flamectl.io.atomic import atomic_write_bytes
+from flamectl.io.png16 import decode_kelvin
 
 DEFAULT_SCALE_K = 0.01  # Lepton TLinear high-resolution: 0.01 K per count, saturates at 655.35 K
 
@@ -65,13 +66,17 @@ def read_thermal_png(
                 raise FormatError(msg)
             # compressed data cannot be larger than ~the raw pixels plus chunk overhead
             limit = 2 * width * height + 64 * 1024
-            data = np.frombuffer(head + fh.read(limit), dtype=np.uint8)
+            blob = head + fh.read(limit)
     except OSError as err:  # unreadable
         msg = f"{path}: thermal image cannot be read ({err})"
         raise FormatError(msg) from err
     except ValueError as err:  # a path with a NUL byte
         msg = f"{path}: thermal image cannot be read ({err})"
         raise FormatError(msg) from err
+    fast = decode_kelvin(blob, height, width, scale_K)  # the same array, in a flame-fit process
+    if fast is not None:
+        return fast
+    data = np.frombuffer(blob, dtype=np.uint8)
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         msg = f"{path}: not a readable PNG (corrupt or truncated)"

@@ -139,7 +139,7 @@ def test_mutated_search_is_caught() -> None:
 def test_search_runs_compiled_code() -> None:
     prob = _problem("arc", 3)
     assert search_jit.context(prob) is not None
-    for name in ("score_x", "simplex", "compass", "_tube_of", "_score_y"):
+    for name in ("search", "score_x", "simplex", "compass", "_tube_of", "_score_y"):
         assert type(getattr(tube_jit, name)).__module__.startswith("numba"), name
     # a family without a compiled points kernel takes the Python search
     assert search_jit.context(_problem("clothoid", 3)) is None
@@ -149,15 +149,27 @@ def test_warm_up_covers_the_compiled_search() -> None:
     """After warm_up (run before the torch is lit) a fit compiles nothing: each kernel has the
     one signature the fit calls it with (a new one would compile for seconds, GIL held)."""
     sf = synth_flame(np.array([0.0, 0.03, 0.16]), np.array([0.008, 0.014, 0.018, 0.02, 0.016]))
+    from flamectl.flame import fit_frame, frame_jit, surface_jit
+
     tube_jit.warm_up()
-    names = ("score_x", "simplex", "compass", "tube_sums", "_sum_iou")
+    names = ("search", "tube_sums", "_sum_iou")
     before = {n: list(getattr(tube_jit, n).signatures) for n in names}
     assert all(len(v) == 1 for v in before.values()), before
-    from flamectl.flame import fit_frame
+    # the frame's other kernels too (a signature the fit adds is a compile, or one more cache
+    # load in every process: the GP's solves and the count tables read cached read-only arrays)
+    helpers = {
+        (m.__name__, n): m
+        for m in (frame_jit, surface_jit)
+        for n in m._J.kernels
+        if getattr(m, n).signatures
+    }
+    before_h = {k: list(getattr(m, k[1]).signatures) for k, m in helpers.items()}
+    assert ("flamectl.flame.frame_jit", "solve_upper") in before_h
 
     for model in ("arc", "line"):
         fit_frame(sf.images, sf.cameras, sf.T_cam_nozzle, THRESHOLD_K, FitParams(), model)
     assert {n: list(getattr(tube_jit, n).signatures) for n in names} == before
+    assert {k: list(getattr(m, k[1]).signatures) for k, m in helpers.items()} == before_h
 
 
 def _python_spread(prob: SearchProblem, x: Array, f: float) -> Array:
