@@ -52,6 +52,18 @@ def test_pixel_rays_match_backproject() -> None:
     np.testing.assert_allclose(rays[7, 11], LEPTON.backproject([[11, 7]])[0], atol=1e-12)
 
 
+def test_the_pixel_grid_is_undistorted_once_and_serves_rays_and_rasters() -> None:
+    """pixel_normalised is undistort_points of the grid row by row (bit for bit), read-only; the
+    rays are backproject of the grid, bit for bit (rasters and rays share one undistortion)."""
+    cam = PinholeCamera(LEPTON.K, LEPTON.dist, LEPTON.width, LEPTON.height)
+    v, u = np.mgrid[0 : cam.height, 0 : cam.width]
+    grid = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
+    n = cam.pixel_normalised
+    assert n is cam.pixel_normalised and not n.flags.writeable
+    assert np.array_equal(n, cam.undistort_points(grid))
+    assert np.array_equal(cam.pixel_rays.reshape(-1, 3), cam.backproject(grid))
+
+
 def test_rays_in_another_frame_pass_through_the_point() -> None:
     T_cam_world = invert(look_at([0.5, -0.4, 0.3], [0, 0, 0]))
     X = np.array([[0.01, 0.02, -0.03]])
