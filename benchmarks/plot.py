@@ -1,14 +1,18 @@
 """run-plot on the simulator: time, stops, walk and gas per weed; planning time for 200 weeds.
 
 Usage: ``python benchmarks/plot.py [--seeds 0,1,2] [--wind light|strong] [--weeds N] [--rows R]
-[--length M] [--out DIR] [--plan-only] [--stages] [--from PLOTDIR...]``
+[--length M] [--out DIR] [--plan-only] [--stages] [--profile] [--from PLOTDIR...]``
 
 For each seed it treats the default plot (2 rows × 6 m, 15 weeds; several minutes of CPU each) and
 prints one line: weeds detected/treated, time per weed (mission clock, survey and walking
 included), stops per weed, walk per weed, gas and propane per weed, and the simulator's truth
 (weeds killed, crop plants heated, mean precision and offset), then where the time per weed went
 (survey, walking, the stops' flame estimates, the weeds' stages); ``--stages`` adds the time
-per weed of every stage (from one ``stage`` event to the next). ``--from`` only reads finished
+per weed of every stage (from one ``stage`` event to the next). ``--profile`` measures the time on
+the simulator's clock by phase (survey, walking, parking burn, close-up, sighting, dwell,
+verification, ...) and activity (ignition trial, confirmed flame, arm moves, walking, frame
+waits; :mod:`plot_profile`), prints it per weed and keeps it beside the plot folder
+(``PLOTDIR.profile.json``, printed again by ``--from``). ``--from`` only reads finished
 plot folders; ``--config`` runs with another config. The planning benchmark (set cover + tour for a 200-weed, 2 × 30 m plot) always runs and
 must stay under 1 s wall.
 """
@@ -33,6 +37,9 @@ from flamectl.config.loader import load_config  # noqa: E402
 from flamectl.config.schema import PlotConfig  # noqa: E402
 from flamectl.hardware.sim.plot_field import plot_plants  # noqa: E402
 from flamectl.mission.plot_plan import Reach, plan_stops  # noqa: E402
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from plot_profile import TimeProfile, profile_lines  # noqa: E402
 
 
 def planning_s(n: int = 200, seed: int = 1) -> tuple[float, int]:
@@ -139,6 +146,7 @@ def main() -> int:
     ap.add_argument("--plan-only", action="store_true")
     ap.add_argument("--from", dest="read", nargs="*", default=None)
     ap.add_argument("--stages", action="store_true", help="time per weed of every stage too")
+    ap.add_argument("--profile", action="store_true", help="time by phase and activity")
     ap.add_argument("--config", default=None, help="a config file (default: configs/default.yaml)")
     a = ap.parse_args()
     dt, n_stops = planning_s()
@@ -153,15 +161,27 @@ def main() -> int:
             print(split_line(Path(p), r))
             if a.stages:
                 print("\n".join(stage_lines(Path(p), r)))
+            prof = Path(p).with_name(Path(p).name + ".profile.json")
+            if prof.exists():
+                rec = json.loads(prof.read_text())
+                print("\n".join(profile_lines(rec, int(r.get("weeds_treated") or 0))))
         return 0 if ok else 1
+    from flamectl.hardware.registry import open_robot
     from flamectl.mission.plot import PlotStopped, run_plot
     from flamectl.mission.runner import apply_overrides
 
     for s in (int(x) for x in a.seeds.split(",")):
         cfg = apply_overrides(load_config(a.config), seed=s, wind=a.wind)
         pc = PlotConfig.for_simulator(a.rows, a.length, a.weeds)
+        tp = TimeProfile() if a.profile else None
+
+        def opener(c: Any, seed: int, tp: TimeProfile | None = tp) -> Any:
+            robot = open_robot(c, seed=seed)
+            return robot if tp is None else tp.attach(robot)
+
+        status = tp.status if tp is not None else None
         try:
-            res = run_plot(cfg, plot=pc, out=Path(a.out))
+            res = run_plot(cfg, plot=pc, out=Path(a.out), on_status=status, open_robot=opener)
             r, root = res.result, res.root
         except PlotStopped as err:
             root = Path(str(err.root))
@@ -170,6 +190,10 @@ def main() -> int:
         print(split_line(root, r), flush=True)
         if a.stages:
             print("\n".join(stage_lines(root, r)), flush=True)
+        if tp is not None:
+            tp.save(root.with_name(root.name + ".profile.json"))
+            n = int(r.get("weeds_treated") or 0)
+            print("\n".join(profile_lines(tp.to_record(), n)), flush=True)
     return 0 if ok else 1
 
 
