@@ -64,6 +64,7 @@ class TimeProfile:
         self.stage = ("start", "")
         self._doing: list[str] = []
         self._world: Any = None
+        self.moves: list[list[Any]] = []
 
     # -- what the mission is doing ----------------------------------------------------------
     def status(self, s: dict[str, Any]) -> None:
@@ -83,6 +84,7 @@ class TimeProfile:
 
         clock.sleep = timed_sleep
         self._wrap(robot.arm, "move_joints", "arm")
+        self._log_moves(robot)
         self._wrap(robot.base, "walk_to", "walk")
         self._wrap(robot.base, "stand", "walk")
         for cam in robot.thermal.values():
@@ -90,6 +92,25 @@ class TimeProfile:
         if robot.rgbd is not None:
             self._wrap(robot.rgbd, "read", "rgbd")
         return robot
+
+    def _log_moves(self, robot: Any) -> None:
+        """Each arm move's phase, its seconds and its largest joint move (joint index, rad)."""
+        fn = robot.arm.move_joints
+        clock = robot.clock
+
+        @functools.wraps(fn)
+        def move(q: Any, *a: Any, **kw: Any) -> Any:
+            q0 = [float(v) for v in robot.arm.joint_positions()]
+            t0 = clock.now()
+            try:
+                return fn(q, *a, **kw)
+            finally:
+                d = [abs(float(b) - x) for x, b in zip(q0, q, strict=True)]
+                j = max(range(len(d)), key=d.__getitem__)
+                phase = phase_of(*self.stage)
+                self.moves.append([phase, round(clock.now() - t0, 3), j, round(d[j], 3)])
+
+        robot.arm.move_joints = move
 
     def _wrap(self, obj: Any, name: str, activity: str) -> None:
         fn: Callable[..., Any] = getattr(obj, name)
@@ -127,6 +148,7 @@ class TimeProfile:
                 p: {a: round(v, 3) for a, v in d.items()} for p, d in self.by_phase.items()
             },
             "by_stage": {k: round(v, 3) for k, v in self.by_stage.items()},
+            "arm_moves": self.moves,
         }
         return r
 

@@ -360,6 +360,19 @@ class PlotConfig(Section):
         "strong (the reused flame under-doses; the dwell's wind check finds no plausible fit to "
         "mark it stale)",
     )
+    reuse_confirmed_only: bool = Field(
+        default=True,
+        description="with reuse_estimate_s: a stop reuses the last estimate only if the last "
+        "weed's sighting burn, aimed with it, landed within resight_miss_m of the plan, and the "
+        "stop faces within reuse_max_turn_deg of that estimate's parking burn",
+    )
+    reuse_max_turn_deg: float = Field(
+        default=45.0,
+        ge=0.0,
+        le=180.0,
+        description="a reused estimate's parking burn faced at most this far from the stop "
+        "(the flame fit's camera-borne errors turn with the body)",
+    )
     keepout_at_planning: bool = Field(
         default=True,
         description="before the walk to a stop, predict each of its weeds' crop keep-out from "
@@ -390,6 +403,11 @@ class PlotConfig(Section):
     )
     aim_max_candidates: int = Field(
         default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
+    )
+    closeup_toward_aim: bool = Field(
+        default=True,
+        description="the weed's close-up from the clear view on the arm's shortest way to the "
+        "flaming pose (the largest joint move there and on), not the first clear view tried",
     )
     reestimate_no_hotspot: bool = Field(
         default=True,

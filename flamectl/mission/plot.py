@@ -223,7 +223,11 @@ def _run(run: PlotRun) -> PlotOutcome:
             stops = _plan(run, pmap)
             left = any(not pd.state().done(w) for s in stops for w in s.weeds)
             first_est = _first_estimate(run, pmap) if left else None
-            flame = StopFlame(first_est, taken_t=run.robot.clock.now() if first_est else None)
+            flame = StopFlame(
+                first_est,
+                taken_t=run.robot.clock.now() if first_est else None,
+                taken_yaw=run.robot.base.pose().yaw if first_est else None,
+            )
             here = run.robot.base.pose()
             first = True
             for stop in stops:
@@ -232,9 +236,17 @@ def _run(run: PlotRun) -> PlotOutcome:
                     todo = keepout_before_walk(run, stop, pmap, todo, flame.estimate)
                 if todo:
                     near = first and dist((here.x, here.y), stop.pose) <= REUSE_ESTIMATE_M
-                    why = reuse_reason(flame, run.robot.clock.now(), run.plot, near)
+                    now = run.robot.clock.now()
+                    why = reuse_reason(flame, now, run.plot, near, stop.pose[2])
                     flame = treat_stop(
-                        run, stop, pmap, todo, flame.estimate, why or False, flame.taken_t
+                        run,
+                        stop,
+                        pmap,
+                        todo,
+                        flame.estimate,
+                        why or False,
+                        flame.taken_t,
+                        flame.taken_yaw,
                     )
                     first = False
             ev.emit("plot_end")

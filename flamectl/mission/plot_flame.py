@@ -52,6 +52,11 @@ class StopFlame:
     detail: dict[str, Any] = field(default_factory=dict)
     #: when ``estimate``'s parking burn was taken (mission clock, s; None: unknown)
     taken_t: float | None = None
+    #: the base's yaw (odom, rad) at that parking burn (None: unknown)
+    taken_yaw: float | None = None
+    #: whether the last weed's sighting burn, aimed with ``estimate``, landed its heat within
+    #: ``plot.resight_miss_m`` of where the plan meant it (the flame measured where it was used)
+    confirmed: bool = False
 
     def mark(self, reason: str | None, **detail: Any) -> None:
         """Mark the estimate stale for ``reason`` (the first reason of a weed stands)."""

@@ -36,12 +36,19 @@ REUSE_ESTIMATE_M = 1.0
 
 
 def reuse_reason(
-    last: StopFlame, now_s: float, plot: PlotConfig, near_first: bool = False
+    last: StopFlame,
+    now_s: float,
+    plot: PlotConfig,
+    near_first: bool = False,
+    yaw: float | None = None,
 ) -> str | None:
-    """Why the next stop may aim with ``last`` (the plot's last estimate) without a parking burn
-    of its own, or None: it must exist and be trusted (no weed marked it stale); then it serves
-    if it was taken near the plot's first stop just before (``near_first``:
-    ``REUSE_ESTIMATE_M``) or at most ``plot.reuse_estimate_s`` ago (mission clock)."""
+    """Why the next stop (its base yaw ``yaw``, odom rad) may aim with ``last`` (the plot's last
+    estimate) without a parking burn of its own, or None: it must exist and be trusted (no weed
+    marked it stale); then it serves if it was taken near the plot's first stop just before
+    (``near_first``: ``REUSE_ESTIMATE_M``) or at most ``plot.reuse_estimate_s`` ago (mission
+    clock) — with ``plot.reuse_confirmed_only``, only if the last weed's sighting confirmed it
+    (:attr:`StopFlame.confirmed`) and the stop faces within ``plot.reuse_max_turn_deg`` of the
+    parking burn's yaw (the fit's camera-borne errors turn with the body, the wind does not)."""
     if last.estimate is None or last.stale is not None:
         return None
     if near_first:
@@ -51,7 +58,19 @@ def reuse_reason(
     age = now_s - last.taken_t
     if age > plot.reuse_estimate_s:
         return None
-    return f"estimated {age:.1f} s ago, no weed found it stale"
+    if not plot.reuse_confirmed_only:
+        return f"estimated {age:.1f} s ago, no weed found it stale"
+    if not last.confirmed:
+        return None
+    if yaw is None or last.taken_yaw is None:
+        return None
+    turn = abs(float(np.angle(np.exp(1j * (yaw - last.taken_yaw)))))
+    if turn > np.radians(plot.reuse_max_turn_deg):
+        return None
+    return (
+        f"estimated {age:.1f} s ago facing {np.degrees(turn):.0f} deg from here, "
+        "its last sighting confirmed it"
+    )
 
 
 def keepout_before_walk(
@@ -100,11 +119,13 @@ def treat_stop(
     previous: FlameEstimate | None,
     reuse: bool | str = False,
     taken_t: float | None = None,
+    taken_yaw: float | None = None,
 ) -> StopFlame:
     """The stop's weeds ``todo`` (not done yet); returns the flame the next stop starts from
     (its ``estimate`` None if this stop got none; ``stale`` as its last weed left it; ``taken_t``
-    when it was estimated). ``reuse``: ``previous`` (taken at ``taken_t``) serves the stop
-    (:func:`reuse_reason`, the reason): a walk there, no parking burn."""
+    when it was estimated). ``reuse``: ``previous`` (taken at ``taken_t``, facing
+    ``taken_yaw``) serves the stop (:func:`reuse_reason`, the reason): a walk there, no parking
+    burn."""
     run.pd.events.emit("stop", index=stop.index, pose=list(stop.pose), weeds=todo)
     run.status(stop=stop.index, weed=None)
     name = f"stop-{stop.index:02d}"
@@ -114,7 +135,11 @@ def treat_stop(
     else:
         res = run.unit(name, lambda ctx: _estimate(run, ctx, stop, pmap, previous))
     ok = res.get("status") == "ok"
-    sf = StopFlame(res.get("_flame") if ok else None, taken_t=res.get("_taken_t", taken_t))
+    sf = StopFlame(
+        res.get("_flame") if ok else None,
+        taken_t=res.get("_taken_t", taken_t),
+        taken_yaw=res.get("_taken_yaw", taken_yaw),
+    )
     if sf.estimate is None:
         for w in todo:
             run.pd.events.emit(
@@ -137,6 +162,8 @@ def treat_stop(
             if res.get("status") == "ok":
                 sf.estimate = res["_flame"]
                 sf.taken_t = res.get("_taken_t", sf.taken_t)
+                sf.taken_yaw = res.get("_taken_yaw", sf.taken_yaw)
+                sf.confirmed = False
             sf.stale, sf.detail = None, {}
         treat_weed(run, sf, pmap, pmap.weed(wid))
     return sf
@@ -185,7 +212,7 @@ def _estimate(
             continue
         taken_t = float(ctx.robot.clock.now())
         run.truth_after(ctx, f"stop-{stop.index:02d}", None)
-        return {"_flame": flame, "_taken_t": taken_t}
+        return {"_flame": flame, "_taken_t": taken_t, "_taken_yaw": here.yaw}
     if previous is None:
         assert last is not None
         raise last

@@ -75,7 +75,12 @@ def _treat(
     cam = run.rgbd(ctx)
     try:
         cu = approach(
-            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
+            ctx,
+            Target(plant, scene, pmap.ground_z, cam),
+            flame,
+            run.in_reach,
+            unstowed_steps=True,
+            closeup_toward_aim=plot.closeup_toward_aim,
         )
     except PlanningError as err:
         # the robot may stand beside other weeds (they are to be flamed, not spared): only the
@@ -84,7 +89,12 @@ def _treat(
         ctx.ev.emit("approach_retry", reason=str(err), obstacles="crops only")
         scene = SceneLocation([plant, *crops], pmap.ground_z, np.eye(4), None)
         cu = approach(
-            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
+            ctx,
+            Target(plant, scene, pmap.ground_z, cam),
+            flame,
+            run.in_reach,
+            unstowed_steps=True,
+            closeup_toward_aim=plot.closeup_toward_aim,
         )
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [
@@ -147,6 +157,8 @@ def _treat(
         miss = last.get("miss_m")
         # the next weed of this stop estimates the flame again
         sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
+        # the flame landed where it was meant to with this estimate (the next stop may reuse it)
+        sf.confirmed = bool(corrected and miss is not None and miss_reason(miss, plot) is None)
         if corrected:
             plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
     # a weed larger than one footprint gets several aim points, each cleared by the keep-out
@@ -228,6 +240,7 @@ def _estimate_here(
         ctx.ev.emit("flame_update_skipped", reason=str(err))
         return None
     sf.estimate, sf.taken_t = flame, float(ctx.robot.clock.now())
+    sf.taken_yaw, sf.confirmed = here.yaw, False
     return flame
 
 

@@ -20,8 +20,11 @@ from flamectl.mission.plot_flame import StopFlame
 from flamectl.mission.plot_plan import Stop
 from flamectl.mission.plot_stop import reuse_reason, treat_stop
 
-# reuse is opt-in (plot.reuse_estimate_s: 0 by default); these tests turn it on
-PLOT = PlotConfig.for_simulator(1, 2.0, 0).model_copy(update={"reuse_estimate_s": 60.0})
+# reuse is opt-in (plot.reuse_estimate_s: 0 by default); these tests turn it on, first with
+# the age and staleness rules alone (the confirmation's rules: their own test below)
+PLOT = PlotConfig.for_simulator(1, 2.0, 0).model_copy(
+    update={"reuse_estimate_s": 60.0, "reuse_confirmed_only": False}
+)
 
 
 def test_by_default_every_stop_takes_its_own_parking_burn() -> None:
@@ -103,3 +106,29 @@ def test_a_reused_stop_takes_no_parking_burn_and_a_stale_one_estimates_again(
         run, Stop(2, (2.0, 0.0, 0.0), ("w3",)), pmap, ["w3"], sf.estimate, False, sf.taken_t
     )  # type: ignore[arg-type]
     assert len(burns) == 2 and sf.estimate is not first and sf.taken_t == now[0] - 20.0
+
+
+def test_a_reused_estimate_was_confirmed_by_the_last_sighting_and_faces_the_same_way() -> None:
+    plot = PLOT.model_copy(update={"reuse_confirmed_only": True, "reuse_max_turn_deg": 45.0})
+    sf = StopFlame(_estimate("a"), taken_t=100.0, taken_yaw=0.1)
+    # not confirmed (no sighting yet, or its heat landed off the plan, or none): a parking burn
+    assert reuse_reason(sf, 110.0, plot, yaw=0.1) is None
+    sf.confirmed = True
+    why = reuse_reason(sf, 110.0, plot, yaw=0.1 + np.radians(40.0))
+    assert why is not None and "confirmed" in why and "40 deg" in why
+    # the body turned further (across the wrap-around too): the camera-borne errors turned too
+    assert reuse_reason(sf, 110.0, plot, yaw=0.1 + np.radians(50.0)) is None
+    assert reuse_reason(sf, 110.0, plot, yaw=0.1 - np.radians(50.0) + 2 * np.pi) is None
+    assert reuse_reason(sf, 110.0, plot, yaw=0.1 - np.radians(40.0) + 2 * np.pi) is not None
+    # the yaw unknown on either side: no reuse; the age and staleness rules still hold
+    assert reuse_reason(sf, 110.0, plot, yaw=None) is None
+    assert (
+        reuse_reason(StopFlame(_estimate("b"), taken_t=100.0, confirmed=True), 110.0, plot, yaw=0)
+        is None
+    )
+    assert reuse_reason(sf, 100.0 + plot.reuse_estimate_s + 1.0, plot, yaw=0.1) is None
+    sf.mark("miss", weed="w1")
+    assert reuse_reason(sf, 110.0, plot, yaw=0.1) is None
+    # near the first stop the survey's estimate serves as before (no weed has sighted with it)
+    fresh = StopFlame(_estimate("c"), taken_t=100.0, taken_yaw=3.0)
+    assert reuse_reason(fresh, 101.0, plot, near_first=True, yaw=0.0) is not None
