@@ -404,11 +404,6 @@ class PlotConfig(Section):
     aim_max_candidates: int = Field(
         default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
     )
-    closeup_toward_aim: bool = Field(
-        default=True,
-        description="the weed's close-up from the clear view on the arm's shortest way to the "
-        "flaming pose (the largest joint move there and on), not the first clear view tried",
-    )
     reestimate_no_hotspot: bool = Field(
         default=True,
         description="a sighting burn that left no hot spot has the weed's flame estimated again "

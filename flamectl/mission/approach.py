@@ -59,13 +59,11 @@ def approach(
     flame: FlameEstimate,
     in_reach: ReachTest | None = None,
     unstowed_steps: bool = False,
-    closeup_toward_aim: bool = False,
 ) -> Closeup:
     """Walk to the target, take the close-up; walk again if the nozzle target is off the sweet
     spot (at most ``max_base_corrections`` times). With ``in_reach``, no walk while it holds;
     with ``unstowed_steps``, a short step clear of the plants keeps the arm out
-    (:func:`arm_may_stay_out`); with ``closeup_toward_aim``, the close-up is the clear view on
-    the arm's shortest way to the flaming pose (:func:`hover_q`)."""
+    (:func:`arm_may_stay_out`)."""
     m = ctx.m
     ground_z = target.ground_z
     plant = target.plant
@@ -78,9 +76,8 @@ def approach(
     radius = plant.radius_m
     located: tuple[PlantLocation, ...] = ()
     for attempt in range(m.max_base_corrections + 1):
-        toward = hover_q(ctx, aim_xy, ground_z, flaming_h) if closeup_toward_aim else None
         try:
-            cu = take_closeup(ctx, expect, radius, ground_z, target.rgbd_camera, toward)
+            cu = take_closeup(ctx, expect, radius, ground_z, target.rgbd_camera)
         except NotATarget as err:
             raise NotATarget(str(err), err.ground_z, located) from err
         weed, ground_z, located = cu.weed, cu.ground_z, (cu.weed,)
@@ -107,28 +104,6 @@ def approach(
         expect = weed.center_odom[:2]
         plan_and_walk(ctx, aim_xy, [*cu.neighbours, weed], ground_z, flaming_h, unstowed_steps)
     raise AssertionError("unreachable")  # pragma: no cover
-
-
-#: The flaming pose is approached from this far (m) above it (:func:`.flaming_plan.move_to_plan`).
-HOVER_M = 0.08
-
-
-def hover_q(
-    ctx: StageContext, aim_xy: Array, ground_z: float, flaming_h: float | None
-) -> Array | None:
-    """Joint angles (rad) of about where the arm goes after the close-up: the nozzle pointing
-    down ``HOVER_M`` over the nozzle target ``aim_xy`` (odom x, y) at the flaming sweet spot's
-    height (:func:`nozzle_reach`); None if the arm cannot get there from this base pose."""
-    _, hz = nozzle_reach(ctx, ground_z, flaming_h)
-    arm = ctx.arm_model()
-    for roll in list(ctx.cache.nozzle_rolls_deg):
-        T = np.eye(4)
-        T[:3, :3] = vertical(roll)
-        T[:3, 3] = [float(aim_xy[0]), float(aim_xy[1]), ground_z + hz + HOVER_M]
-        sol = arm.solve(T, ctx.seed.q)
-        if sol is not None:
-            return np.asarray(sol[0], dtype=np.float64)
-    return None
 
 
 def nozzle_reach(

@@ -62,40 +62,21 @@ def clear_view(
     camera: PinholeCamera,
     region: Array,
     blocked: Mask | None,
-    toward: Array | None = None,
 ) -> Array | None:
     """Joint angles putting the camera ``key`` at one of ``eyes``, seeing ``target`` where the
     torch leaves the most room (and at the image centre if that fails), with every ``region``
-    point (odom) in view and off the torch; None if no candidate passes. The first candidate
-    that passes, or with ``toward`` (the joint angles (rad) the arm moves to next) the one of
-    the passing candidates the arm gets to and on from soonest (:func:`detour_s`)."""
+    point (odom) in view and off the torch; None if no candidate passes."""
     pixels = [free_pixel(blocked, camera), None]
-    q_now = np.asarray(ctx.robot.arm.joint_positions(), dtype=np.float64)
     for pixel in pixels:
-        best: tuple[float, Array] | None = None
         for eye in eyes:
             for roll in (0.0, 180.0, 90.0, -90.0):
                 T = aim_camera(eye, target, camera, pixel, np.radians(roll))
                 if not region_clear(region, camera, T, blocked):
                     continue
                 q = ik_for_camera(ctx, T, key)
-                if q is None:
-                    continue
-                if toward is None:
+                if q is not None:
                     return q
-                cost = detour_s(q_now, np.asarray(q, dtype=np.float64), toward)
-                if best is None or cost < best[0]:
-                    best = (cost, np.asarray(q, dtype=np.float64))
-        if best is not None:
-            return best[1]
     return None
-
-
-def detour_s(q_now: Array, q_via: Array, q_next: Array) -> float:
-    """The joint travel (rad; at the arm's joint speed, its time) of going from ``q_now`` to
-    ``q_next`` through ``q_via``: the largest joint move of each leg (the Z1's joints move
-    together, so the largest one sets a move's time)."""
-    return float(np.max(np.abs(q_via - q_now)) + np.max(np.abs(np.asarray(q_next) - q_via)))
 
 
 def head_mask(

@@ -52,12 +52,9 @@ def take_closeup(
     radius_m: float,
     ground_z: float,
     camera: PinholeCamera,
-    toward: Array | None = None,
 ) -> Closeup:
     """The close-up of the weed expected at ``expect_xy`` (odom) of about ``radius_m``, on the
-    ground at ``ground_z``, with the RGB-D ``camera`` (see the module docstring). ``toward``:
-    the joint angles (rad) the arm moves to after it (the flaming pose, from above): of the
-    clear views, the one on the shortest way there (:func:`.camera_poses.clear_view`)."""
+    ground at ``ground_z``, with the RGB-D ``camera`` (see the module docstring)."""
     m = ctx.m
     ctx.stage("locate", "close-up")
     ch = ctx.chain()
@@ -77,7 +74,7 @@ def take_closeup(
         blocked = torch_mask(ctx, "T_ee_rgbd", camera)
         for grow in (1.3, 1.1):
             region = disk_points(tgt, grow * radius_m + 0.02, ground_z)
-            q = clear_view(ctx, tgt, eyes, "T_ee_rgbd", camera, region, blocked, toward)
+            q = clear_view(ctx, tgt, eyes, "T_ee_rgbd", camera, region, blocked)
             if q is not None:
                 break
     clear = q is not None

@@ -75,12 +75,7 @@ def _treat(
     cam = run.rgbd(ctx)
     try:
         cu = approach(
-            ctx,
-            Target(plant, scene, pmap.ground_z, cam),
-            flame,
-            run.in_reach,
-            unstowed_steps=True,
-            closeup_toward_aim=plot.closeup_toward_aim,
+            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
         )
     except PlanningError as err:
         # the robot may stand beside other weeds (they are to be flamed, not spared): only the
@@ -89,12 +84,7 @@ def _treat(
         ctx.ev.emit("approach_retry", reason=str(err), obstacles="crops only")
         scene = SceneLocation([plant, *crops], pmap.ground_z, np.eye(4), None)
         cu = approach(
-            ctx,
-            Target(plant, scene, pmap.ground_z, cam),
-            flame,
-            run.in_reach,
-            unstowed_steps=True,
-            closeup_toward_aim=plot.closeup_toward_aim,
+            ctx, Target(plant, scene, pmap.ground_z, cam), flame, run.in_reach, unstowed_steps=True
         )
     # the map's crops as neighbours: the aim planner keeps the flame off them
     crops_near = [

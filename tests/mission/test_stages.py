@@ -147,9 +147,7 @@ def test_approach_walks_again_until_the_nozzle_target_is_at_the_sweet_spot(
     walks: list[Any] = []
     seen: list[Any] = []
 
-    def fake_closeup(
-        ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any, toward: Any = None
-    ):
+    def fake_closeup(ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any):
         seen.append((np.asarray(expect).copy(), ground_z))
         return Closeup(weeds[len(seen) - 1], (), ground_z + 0.01, np.zeros(6), cam, np.eye(4), True)
 
@@ -170,9 +168,7 @@ def test_approach_walks_again_until_the_nozzle_target_is_at_the_sweet_spot(
     located = ctx.ev.of("weed_located")
     assert [e["off_sweet_spot_m"] for e in located] == [0.2, 0.0]
 
-    def crop_on_second(
-        ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any, toward: Any = None
-    ):
+    def crop_on_second(ctx: StageContext, expect: Any, radius: float, ground_z: float, cam: Any):
         if seen:
             raise NotATarget("a crop", ground_z=0.02)
         return fake_closeup(ctx, expect, radius, ground_z, cam)
