@@ -404,6 +404,13 @@ class PlotConfig(Section):
     aim_max_candidates: int = Field(
         default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
     )
+    aim_nearest_roll: bool = Field(
+        default=False,
+        description="each weed's aim tries first the nozzle roll the arm reaches from its "
+        "close-up with the smallest joint move (the parking burn's roll, preferred since, may "
+        "turn the wrist half round: 1.6-2.4 s moves to the sighting pose on the default plot); "
+        "opt-in, not yet measured on the default plots",
+    )
     reestimate_no_hotspot: bool = Field(
         default=True,
         description="a sighting burn that left no hot spot has the weed's flame estimated again "

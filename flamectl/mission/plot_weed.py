@@ -13,8 +13,8 @@ import numpy as np
 
 from flamectl.config.schema import MissionConfig, PlotConfig
 from flamectl.flame.footprint import extend_tube
-from flamectl.mission.approach import approach
-from flamectl.mission.context import StageContext, StageError
+from flamectl.mission.approach import approach, nozzle_reach, nozzle_target
+from flamectl.mission.context import RunCache, StageContext, StageError, vertical
 from flamectl.mission.flame_estimate import FlameEstimate, depth_m
 from flamectl.mission.flaming import dwell
 from flamectl.mission.flaming_plan import FlamingPlan
@@ -94,6 +94,8 @@ def _treat(
     ]
     cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
     canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
+    if plot.aim_nearest_roll:
+        prefer_nearest_roll(ctx, flame, cu)
     first = plan_clear(
         ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
     )
@@ -165,6 +167,36 @@ def _treat(
     # (no stow here: the next weed of the stop starts from this pose; every walk stows first)
     run.truth_after(ctx, w.id, w)
     return {**out, "burn_s": round(burned, 3), "sighting_corrected": corrected}
+
+
+def prefer_nearest_roll(ctx: StageContext, flame: FlameEstimate, cu: Any) -> float | None:
+    """Put first in the run's nozzle-roll order (``RunCache.nozzle_rolls_deg``, which the aim
+    tries in turn) the roll whose flaming pose — the nozzle pointing down over the close-up's
+    nozzle target at the flaming height — the arm reaches from where it is with the smallest
+    largest joint move (the Z1's joints move together: that move's time); returns it, or None
+    if the arm reaches the pose at no roll. The flame of a nozzle pointing down is the same at
+    every roll (it is kept in odom axes), but the parking burn's roll, preferred since, may
+    need the wrist turned half round from the close-up."""
+    aim_xy, flaming_h = nozzle_target(ctx, flame, cu.weed, cu.ground_z)
+    _, hz = nozzle_reach(ctx, cu.ground_z, flaming_h)
+    q_now = np.asarray(ctx.robot.arm.joint_positions(), dtype=np.float64)
+    arm = ctx.arm_model()
+    best: tuple[float, float] | None = None
+    for roll in list(ctx.cache.nozzle_rolls_deg):
+        T = np.eye(4)
+        T[:3, :3] = vertical(roll)
+        T[:3, 3] = [float(aim_xy[0]), float(aim_xy[1]), cu.ground_z + hz]
+        sol = arm.solve(T, q_now)
+        if sol is None:
+            continue
+        move = float(np.max(np.abs(np.asarray(sol[0]) - q_now)))
+        if best is None or move < best[0]:
+            best = (move, roll)
+    if best is None:
+        return None
+    RunCache.prefer(ctx.cache.nozzle_rolls_deg, best[1])
+    ctx.ev.emit("aim_roll", roll_deg=best[1], move_rad=round(best[0], 3))
+    return best[1]
 
 
 def unsighted(last_sighting: dict[str, Any], corrected: bool, plot: PlotConfig) -> str | None:
