@@ -364,7 +364,11 @@ class PlotConfig(Section):
         default=True,
         description="with reuse_estimate_s: a stop reuses the last estimate only if the last "
         "weed's sighting burn, aimed with it, landed within resight_miss_m of the plan, and the "
-        "stop faces within reuse_max_turn_deg of that estimate's parking burn",
+        "stop faces within reuse_max_turn_deg of that estimate's parking burn. Measured with "
+        "reuse_estimate_s 60, default plot seed 2 light: 27.5 s per weed against 27.6 without "
+        "reuse, 11/15 killed against 12/15, precision 89.7 % against 91.3 %, offset 1.81 "
+        "against 1.25 cm: of 3 reused stops, 2 had their first weed's sighting leave no hot "
+        "spot, which estimated the flame again at that weed (no time saved)",
     )
     reuse_max_turn_deg: float = Field(
         default=45.0,
