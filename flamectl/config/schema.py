@@ -368,7 +368,9 @@ class PlotConfig(Section):
         "reuse_estimate_s 60, default plot seed 2 light: 27.5 s per weed against 27.6 without "
         "reuse, 11/15 killed against 12/15, precision 89.7 % against 91.3 %, offset 1.81 "
         "against 1.25 cm: of 3 reused stops, 2 had their first weed's sighting leave no hot "
-        "spot, which estimated the flame again at that weed (no time saved)",
+        "spot, which estimated the flame again at that weed (no time saved); seed 0 strong: "
+        "31.6 s per weed, 6 of 12 treated weeds killed (base 27.3 s, 12/15) before a false "
+        "person stop at 379 s",
     )
     reuse_max_turn_deg: float = Field(
         default=45.0,
@@ -412,8 +414,11 @@ class PlotConfig(Section):
         default=False,
         description="each weed's aim tries first the nozzle roll the arm reaches from its "
         "close-up with the smallest joint move (the parking burn's roll, preferred since, may "
-        "turn the wrist half round: 1.6-2.4 s moves to the sighting pose on the default plot); "
-        "opt-in, not yet measured on the default plots",
+        "turn the wrist round). Opt-in, not measured on a whole plot: on the default plot "
+        "(seed 0 light) 2 of the 14 moves to the sighting pose were set by the wrist's roll, 12 "
+        "by its pitch, which the roll does not change (expect about 0.2 s per weed); the one "
+        "run with it stopped after 3 weeds on the torch supervisor's wall-clock timeout at "
+        "load 23",
     )
     reestimate_no_hotspot: bool = Field(
         default=True,
