@@ -380,6 +380,25 @@ class PlotConfig(Section):
         "strong (the reused flame under-doses; the dwell's wind check finds no plausible fit to "
         "mark it stale)",
     )
+    reuse_confirmed_only: bool = Field(
+        default=True,
+        description="with reuse_estimate_s: a stop reuses the last estimate only if the last "
+        "weed's sighting burn, aimed with it, landed within resight_miss_m of the plan, and the "
+        "stop faces within reuse_max_turn_deg of that estimate's parking burn. Measured with "
+        "reuse_estimate_s 60, default plot seed 2 light: 27.5 s per weed against 27.6 without "
+        "reuse, 11/15 killed against 12/15, precision 89.7 % against 91.3 %, offset 1.81 "
+        "against 1.25 cm: of 3 reused stops, 2 had their first weed's sighting leave no hot "
+        "spot, which estimated the flame again at that weed (no time saved); seed 0 strong: "
+        "31.6 s per weed, 6 of 12 treated weeds killed (base 27.3 s, 12/15) before a false "
+        "person stop at 379 s",
+    )
+    reuse_max_turn_deg: float = Field(
+        default=45.0,
+        ge=0.0,
+        le=180.0,
+        description="a reused estimate's parking burn faced at most this far from the stop "
+        "(the flame fit's camera-borne errors turn with the body)",
+    )
     keepout_at_planning: bool = Field(
         default=True,
         description="before the walk to a stop, predict each of its weeds' crop keep-out from "
@@ -410,6 +429,16 @@ class PlotConfig(Section):
     )
     aim_max_candidates: int = Field(
         default=16, ge=1, le=200, description="turned-away flaming poses tried per burn"
+    )
+    aim_nearest_roll: bool = Field(
+        default=False,
+        description="each weed's aim tries first the nozzle roll the arm reaches from its "
+        "close-up with the smallest joint move (the parking burn's roll, preferred since, may "
+        "turn the wrist round). Opt-in, not measured on a whole plot: on the default plot "
+        "(seed 0 light) 2 of the 14 moves to the sighting pose were set by the wrist's roll, 12 "
+        "by its pitch, which the roll does not change (expect about 0.2 s per weed); the one "
+        "run with it stopped after 3 weeds on the torch supervisor's wall-clock timeout at "
+        "load 23",
     )
     reestimate_no_hotspot: bool = Field(
         default=True,
