@@ -434,6 +434,54 @@ class PlotConfig(Section):
         description="the predicted heat footprint's edge this far in takes a lethal dose in one "
         "dwell",
     )
+    dose_model: Literal["measured", "inset"] = Field(
+        default="measured",
+        description="how a dwell's lethal cover is predicted: 'measured', the burner's measured "
+        "ground heating (flamectl/mission/dose_model.py: lethal and hot area by the visible "
+        "tip's height above the weed and the dwell) as disks on the weed's leaves; 'inset', the "
+        "aim planner's heat footprint inset by dose_inset_m (the earlier model: it does not see "
+        "the weed's depth below the flame's tip)",
+    )
+    dose_lethal_cover: float = Field(
+        default=0.65,
+        gt=0.0,
+        le=1.0,
+        description="measured model: the dwell is the shortest whose lethal disk, moved "
+        "dose_aim_error_m in its worst direction, covers this fraction of the weed's leaves",
+    )
+    dose_aim_error_m: float = Field(
+        default=0.012,
+        ge=0.0,
+        le=0.1,
+        description="measured model: how far the heat lands off the aim (the plots' mean hot "
+        "spot offset, 1.1-1.3 cm)",
+    )
+    dose_min_dwell_s: float = Field(
+        default=2.0,
+        gt=0.0,
+        le=60.0,
+        description="measured model: the shortest dwell (a small weed near the tip takes less "
+        "than mission.dwell_s, and heats less soil beside it)",
+    )
+    dose_min_precision: float = Field(
+        default=0.95,
+        gt=0.0,
+        le=1.0,
+        description="measured model: no dwell longer than the shortest whose predicted hot spot "
+        "(15 K) has less than this share inside the weed's box",
+    )
+    dose_aim_standoff: bool = Field(
+        default=True,
+        description="measured model: the aim puts the visible flame's tip at the height above "
+        "the weed (in dose_standoff_m) whose measured dose kills it soonest with its hot spot "
+        "inside its box (a large weed gets the flame lower, a small one higher), instead of the "
+        "fixed aim_max_tip_reach_m band",
+    )
+    dose_standoff_m: tuple[float, float] = Field(
+        default=(0.02, 0.06),
+        description="measured model: the visible tip's heights above the weed's top (m) the aim "
+        "may choose from (below 0 the flame runs into the weed as a wall jet)",
+    )
     dose_max_spill: float = Field(
         default=0.1,
         ge=0.0,

@@ -3,7 +3,19 @@ cover the canopy.
 
 One dwell of ``dwell_s`` at one aim point heats the flame's footprint on the weed (20–40 cm²),
 while a weed's canopy reaches 200 cm²: a large weed then gets the lethal dose on too little of it.
-The predicted *lethal* footprint of a dwell is the aim planner's heat footprint on the target
+
+Two models predict a dwell's lethal cover (``plot.dose_model``). **measured** (default,
+:func:`measured_cover`): the burner's measured ground heating (:mod:`.dose_model`) — what drives
+the lethal cover is how far above the weed the visible flame ends and how long it dwells (the
+hot gas past the tip and its wall jet; 3 s heat 104 cm² to the dose with the tip at the weed's
+top, 54 cm² 4 cm above it, none 8 cm above), not the flame's cross-section there. The lethal and
+hot areas are disks on the weed's leaves where the plan aims; the dwell is the shortest that
+covers ``plot.dose_lethal_cover`` of the leaves with its disk off by ``plot.dose_aim_error_m``,
+its predicted hot spot kept ``plot.dose_min_precision`` inside the weed's box; and with
+``plot.dose_aim_standoff`` the aim itself puts the tip at the height (within
+``plot.dose_standoff_m``) that kills soonest (:func:`standoff_context`): a large weed gets the
+flame lower, a small one higher. **inset** (the earlier model, below):
+the predicted *lethal* footprint of a dwell is the aim planner's heat footprint on the target
 plane (:func:`heat_hull`: :func:`flamectl.flame.footprint.heat_footprint` of the plan's tube and
 extension) inset by :func:`lethal_inset_m` — near the edge of the flame's gas the surface heats
 too slowly to take the dose within the dwell: ``plot.dose_inset_m`` for the mission's ``dwell_s``,
@@ -27,7 +39,7 @@ flame's spread: a longer dwell heats more of the footprint, not beyond it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,11 +50,13 @@ from shapely.geometry import MultiPoint, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from flamectl.config.schema import PlotConfig
-from flamectl.flame.footprint import heat_footprint
+from flamectl.flame.footprint import extend_tube, heat_footprint
 from flamectl.mission.aim import AimTarget
 from flamectl.mission.burning import burn
 from flamectl.mission.closeup import Closeup
 from flamectl.mission.context import StageContext
+from flamectl.mission.dose_model import hot_area_m2, lethal_area_m2, tip_cos, tip_standoff_m
+from flamectl.mission.flame_estimate import FlameEstimate, depth_m
 from flamectl.mission.flaming_plan import FlamingPlan, aim_target, move_to_plan, retreat
 from flamectl.mission.keepout import Canopy
 from flamectl.mission.plot_aim import check, required_gap_m
@@ -71,9 +85,19 @@ class DosePlan:
     first_frac: float
     leaf_area_m2: float = 0.0
     dwell_s: float = 3.0
+    model: str = "inset"
+    standoff_m: float | None = None
+    precision_pred: float | None = None
 
     def to_record(self) -> dict[str, object]:
+        extra: dict[str, object] = {}
+        if self.standoff_m is not None:
+            extra["standoff_m"] = round(self.standoff_m, 4)
+        if self.precision_pred is not None:
+            extra["precision_pred"] = round(self.precision_pred, 4)
         return {
+            "model": self.model,
+            **extra,
             "points": len(self.points),
             "covered_frac": round(self.covered_frac, 4),
             "first_frac": round(self.first_frac, 4),
@@ -152,6 +176,185 @@ def cover(
     canopies: Sequence[Canopy],
 ) -> DosePlan:
     """The dwell's time and aim points (see the module docstring); ``first`` always among them."""
+    if plot.dose_model == "measured":
+        return measured_cover(ctx, plot, cu, first)
+    return inset_cover(ctx, plot, cu, first, canopies)
+
+
+def _disk(xy: Array, area_m2: float) -> BaseGeometry:
+    if area_m2 <= 0:
+        return Polygon()
+    return Point(float(xy[0]), float(xy[1])).buffer(float(np.sqrt(area_m2 / np.pi)), 32)
+
+
+@dataclass(frozen=True)
+class _Weed:
+    """What the measured model needs of a weed: its leaves and their area (m²), the box its hot
+    spot should stay in, the target plane's height above the ground (m)."""
+
+    leaves: BaseGeometry
+    area_m2: float
+    box: BaseGeometry
+    height_m: float
+
+
+def _weed(ctx: StageContext, cu: Closeup) -> tuple[_Weed, AimTarget]:
+    target = aim_target(ctx, cu)
+    canopy = canopy_region(target)
+    leaves = leaf_area(cu, canopy)
+    height = max(float(target.center[2]) - float(cu.ground_z), 0.0)
+    return _Weed(leaves, float(leaves.area), shapely.envelope(canopy), height), target
+
+
+def _dwell_times(plot: PlotConfig, longest: float) -> list[float]:
+    t = min(plot.dose_min_dwell_s, longest)
+    times = [t]
+    while t < longest - 1e-9:
+        t = min(t + _DWELL_STEP_S, longest)
+        times.append(t)
+    return times
+
+
+@dataclass(frozen=True)
+class _Dose:
+    dwell_s: float
+    cover: float
+    precision: float
+
+
+def _measured_dose(
+    plot: PlotConfig, weed: _Weed, centre: Array, standoff_m: float, cos: float, longest: float
+) -> tuple[_Dose, Callable[[float], float]]:
+    """The measured model's dwell for a flame whose visible tip ends ``standoff_m`` above the
+    weed's top, aimed at ``centre`` (odom x, y), and the cover it predicts for any dwell (see
+    :func:`measured_cover`)."""
+    e = plot.dose_aim_error_m
+    shifts = [np.zeros(2)] + [
+        e * np.array([np.cos(a), np.sin(a)]) for a in np.radians(np.arange(0.0, 360.0, 45.0))
+    ]
+    soil_standoff = standoff_m + weed.height_m
+
+    def frac(t: float) -> float:
+        a = lethal_area_m2(standoff_m, t, cos)
+        if weed.area_m2 <= 0:
+            return 1.0 if a > 0 else 0.0
+        return min(
+            float(_disk(centre + d, a).intersection(weed.leaves).area) / weed.area_m2
+            for d in shifts
+        )
+
+    def precision(t: float) -> float:
+        on_leaves = _disk(centre, hot_area_m2(standoff_m, t, cos)).intersection(weed.leaves)
+        on_soil = _disk(centre, hot_area_m2(soil_standoff, t, cos)).difference(weed.leaves)
+        hot = on_leaves.union(on_soil)
+        return float(hot.intersection(weed.box).area) / float(hot.area) if hot.area > 0 else 1.0
+
+    times = _dwell_times(plot, longest)
+    chosen = _Dose(times[0], frac(times[0]), precision(times[0]))
+    for t in times[1:]:
+        if chosen.cover >= plot.dose_lethal_cover:
+            break
+        p = precision(t)
+        if p < plot.dose_min_precision:
+            break
+        chosen = _Dose(t, frac(t), p)
+    return chosen, frac
+
+
+def measured_cover(
+    ctx: StageContext, plot: PlotConfig, cu: Closeup, first: FlamingPlan
+) -> DosePlan:
+    """The dwell's time from the burner's measured heating (:mod:`.dose_model`): the plan's
+    visible flame ends ``standoff`` above the weed's top (the soil beside it that much plus the
+    weed's height lower); a dwell of ``t`` heats a disk of :func:`.dose_model.lethal_area_m2`
+    to the dose, centred where the plan aims. The dwell is the shortest (from
+    ``plot.dose_min_dwell_s`` in 0.5 s steps, up to ``plot.dose_max_dwell_s`` and
+    ``safety.max_burn_s``) whose lethal disk, moved ``plot.dose_aim_error_m`` in its worst
+    direction, covers ``plot.dose_lethal_cover`` of the leaves — but none longer than the
+    shortest whose predicted hot spot (the hot disk on the leaves, the soil's hot disk off them)
+    falls below ``plot.dose_min_precision`` inside the weed's box: then the longest that keeps it.
+    One aim point (further points need the ``inset`` model)."""
+    weed, target = _weed(ctx, cu)
+    noz = np.asarray(first.aim.T_odom_nozzle, dtype=np.float64)[:3, 3]
+    C = np.asarray(first.tube.center, dtype=np.float64) @ np.asarray(first.R).T
+    standoff = tip_standoff_m(C, float(noz[2]), float(target.center[2]))
+    centre = np.asarray(first.aim.footprint_center, dtype=np.float64)[:2]
+    longest = min(plot.dose_max_dwell_s, ctx.config.safety.max_burn_s)
+    dose, frac = _measured_dose(plot, weed, centre, standoff, tip_cos(C), longest)
+    return DosePlan(
+        (first,),
+        dose.cover,
+        frac(ctx.m.dwell_s),
+        weed.area_m2,
+        dose.dwell_s,
+        model="measured",
+        standoff_m=standoff,
+        precision_pred=dose.precision,
+    )
+
+
+def best_standoff_m(
+    ctx: StageContext, plot: PlotConfig, cu: Closeup, flame: FlameEstimate
+) -> tuple[float, _Dose]:
+    """The visible tip's height above the weed's top (m, in ``plot.dose_standoff_m``'s range,
+    1 cm steps) whose measured dose kills the weed soonest: the lethal cover reached with the
+    hot spot inside its box (``plot.dose_min_precision``), the shortest dwell, the highest tip
+    on a tie (the flame spreads least); if no height does, the one that covers most with the hot
+    spot inside the box, else the one that covers most."""
+    weed, target = _weed(ctx, cu)
+    centre = np.asarray(target.center[:2], dtype=np.float64)
+    cos = tip_cos(np.asarray(flame.center_rel, dtype=np.float64))
+    longest = min(plot.dose_max_dwell_s, ctx.config.safety.max_burn_s)
+    lo, hi = plot.dose_standoff_m
+    best: tuple[tuple[bool, float, float], float, _Dose] | None = None
+    for s in np.arange(hi, lo - 1e-9, -0.01):
+        dose, _ = _measured_dose(plot, weed, centre, float(s), cos, longest)
+        clean = dose.precision >= plot.dose_min_precision
+        ok = clean and dose.cover >= plot.dose_lethal_cover
+        key = (ok, clean, -dose.dwell_s if ok else dose.cover)
+        if best is None or key > best[0]:
+            best = (key, float(s), dose)
+    assert best is not None
+    return best[1], best[2]
+
+
+def standoff_context(
+    ctx: StageContext, plot: PlotConfig, cu: Closeup, flame: FlameEstimate
+) -> StageContext:
+    """``ctx`` whose aim puts the visible tip :func:`best_standoff_m` above the weed's top
+    (``plot.dose_aim_standoff``; the aim's depth band for the extended flame, ±1 cm, moved
+    there: :func:`flamectl.flame.footprint.extend_tube`'s reach past the visible tip less the
+    standoff); event ``dose_standoff``. Unchanged when off or with the ``inset`` model."""
+    if not plot.dose_aim_standoff or plot.dose_model != "measured":
+        return ctx
+    s, dose = best_standoff_m(ctx, plot, cu, flame)
+    m = ctx.m
+    extra = max(
+        depth_m(extend_tube(flame.tube, m.flame_extension).center) - depth_m(flame.center_rel),
+        0.0,
+    )
+    reach = extra - s
+    upd = {"min_penetration_m": max(reach - 0.01, 0.0), "max_tip_reach_m": max(reach + 0.01, 0.0)}
+    ctx.ev.emit(
+        "dose_standoff",
+        standoff_m=round(s, 3),
+        dwell_s=dose.dwell_s,
+        cover_pred=round(dose.cover, 4),
+        precision_pred=round(dose.precision, 4),
+        **{k: round(v, 4) for k, v in upd.items()},
+    )
+    mission = ctx.config.mission.model_copy(update=upd)
+    return replace(ctx, config=ctx.config.model_copy(update={"mission": mission}))
+
+
+def inset_cover(
+    ctx: StageContext,
+    plot: PlotConfig,
+    cu: Closeup,
+    first: FlamingPlan,
+    canopies: Sequence[Canopy],
+) -> DosePlan:
+    """The ``inset`` model's dwell time and aim points (see the module docstring)."""
     m = ctx.m
     target = aim_target(ctx, cu)
     canopy = canopy_region(target)

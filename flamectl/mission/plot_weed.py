@@ -22,7 +22,7 @@ from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
 from flamectl.mission.plan_base import PlanningError
 from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
-from flamectl.mission.plot_dose import burn_points, cover, with_dwell
+from flamectl.mission.plot_dose import burn_points, cover, standoff_context, with_dwell
 from flamectl.mission.plot_flame import (
     StopFlame,
     check_wind,
@@ -94,8 +94,10 @@ def _treat(
     ]
     cu_k = replace(cu, neighbours=(*cu.neighbours, *crops_near))
     canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
+    # the flame's tip where the measured dose kills this weed soonest (plot.dose_aim_standoff)
+    aim_ctx = standoff_context(ctx, plot, cu_k, flame)
     first = plan_clear(
-        ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
+        aim_ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
     )
     if not first.ok:
         raise TooCloseToCrop(_too_close(first))
@@ -114,7 +116,8 @@ def _treat(
             again = _estimate_here(run, ctx, pmap, sf, w)
             if again is not None:
                 flame = again
-                first = plan_clear(ctx, plot, cu_k, flame, canopies, "sighting")
+                aim_ctx = standoff_context(ctx, plot, cu_k, flame)
+                first = plan_clear(aim_ctx, plot, cu_k, flame, canopies, "sighting")
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
@@ -136,7 +139,7 @@ def _treat(
                 ctx.ev.emit("resight_closer", ok=near.ok, height_m=round(near.plan.aim.height_m, 4))
             if near is not None and near.ok:
                 # the dwell is planned as this sighting was (the visible tip at the weed)
-                ctx, plan = cctx, near.plan
+                ctx, aim_ctx, plan = cctx, cctx, near.plan
                 plan2, corrected = sight(
                     ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
                 )
@@ -148,7 +151,7 @@ def _treat(
         # the next weed of this stop estimates the flame again
         sf.mark(miss_reason(miss, plot), weed=w.id, miss_m=miss)
         if corrected:
-            plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
+            plan, corrected = _after_sighting(aim_ctx, plot, cu_k, plan, plan2.flame, canopies)
     # a weed larger than one footprint gets several aim points, each cleared by the keep-out
     dose = cover(ctx, plot, cu_k, plan, canopies)
     ctx.ev.emit("dose_plan", **dose.to_record())
