@@ -442,6 +442,16 @@ class PlotConfig(Section):
         "aim planner's heat footprint inset by dose_inset_m (the earlier model: it does not see "
         "the weed's depth below the flame's tip)",
     )
+    dose_measured_min_cos: float = Field(
+        default=0.7,
+        ge=0.0,
+        le=1.0,
+        description="measured model: used only when the estimated flame's tip points at least "
+        "this close to straight down (cosine; light wind 0.83-1.0, strong 0.2-0.55); a "
+        "wind-bent flame's lethal region runs downwind of the aim, which the model's disk "
+        "does not see (lone simulated weeds in 2.5-4.5 m/s: 2/7 killed vs 6/7 by the inset "
+        "model), so it takes the inset model and the fixed tip band",
+    )
     dose_lethal_cover: float = Field(
         default=0.65,
         gt=0.0,

@@ -14,7 +14,9 @@ covers ``plot.dose_lethal_cover`` of the leaves with its disk off by ``plot.dose
 its predicted hot spot kept ``plot.dose_min_precision`` inside the weed's box; and with
 ``plot.dose_aim_standoff`` the aim itself puts the tip at the height (within
 ``plot.dose_standoff_m``) that kills soonest (:func:`standoff_context`): a large weed gets the
-flame lower, a small one higher. **inset** (the earlier model, below):
+flame lower, a small one higher. A flame bent by a strong wind (its tip further than
+``plot.dose_measured_min_cos`` from straight down) takes the inset model: its lethal region runs
+downwind of the aim, which the disks do not see. **inset** (the earlier model, below):
 the predicted *lethal* footprint of a dwell is the aim planner's heat footprint on the target
 plane (:func:`heat_hull`: :func:`flamectl.flame.footprint.heat_footprint` of the plan's tube and
 extension) inset by :func:`lethal_inset_m` — near the edge of the flame's gas the surface heats
@@ -176,9 +178,16 @@ def cover(
     canopies: Sequence[Canopy],
 ) -> DosePlan:
     """The dwell's time and aim points (see the module docstring); ``first`` always among them."""
-    if plot.dose_model == "measured":
+    if measured_applies(plot, np.asarray(first.tube.center) @ np.asarray(first.R).T):
         return measured_cover(ctx, plot, cu, first)
     return inset_cover(ctx, plot, cu, first, canopies)
+
+
+def measured_applies(plot: PlotConfig, center_odom_rel: Array) -> bool:
+    """Whether the ``measured`` model sizes the dose of a flame (centre (N, 3), odom axes from
+    the nozzle): chosen, and the flame's tip within ``plot.dose_measured_min_cos`` of straight
+    down (a strong wind's bent flame takes the ``inset`` model)."""
+    return plot.dose_model == "measured" and tip_cos(center_odom_rel) >= plot.dose_measured_min_cos
 
 
 def _disk(xy: Array, area_m2: float) -> BaseGeometry:
@@ -324,8 +333,9 @@ def standoff_context(
     """``ctx`` whose aim puts the visible tip :func:`best_standoff_m` above the weed's top
     (``plot.dose_aim_standoff``; the aim's depth band for the extended flame, ±1 cm, moved
     there: :func:`flamectl.flame.footprint.extend_tube`'s reach past the visible tip less the
-    standoff); event ``dose_standoff``. Unchanged when off or with the ``inset`` model."""
-    if not plot.dose_aim_standoff or plot.dose_model != "measured":
+    standoff); event ``dose_standoff``. Unchanged when off or where the ``inset`` model sizes the
+    dose (:func:`measured_applies`)."""
+    if not plot.dose_aim_standoff or not measured_applies(plot, flame.center_rel):
         return ctx
     s, dose = best_standoff_m(ctx, plot, cu, flame)
     m = ctx.m

@@ -13,6 +13,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
+from flamectl.config.schema import PlotConfig
 from flamectl.mission.dose_model import (
     DWELL_S,
     STANDOFF_M,
@@ -21,6 +22,7 @@ from flamectl.mission.dose_model import (
     tip_cos,
     tip_standoff_m,
 )
+from flamectl.mission.plot_dose import measured_applies
 
 
 def _bench() -> ModuleType:
@@ -83,3 +85,17 @@ def test_the_tips_height_and_direction_from_the_estimated_flame() -> None:
     bent[5:, 0] = [0.05, 0.10]
     bent[5:, 2] = [-0.25, -0.30]
     assert tip_cos(bent) == pytest.approx(np.cos(np.radians(45.0)), abs=1e-6)
+
+
+def test_a_flame_bent_by_a_strong_wind_takes_the_inset_model() -> None:
+    plot = PlotConfig.for_simulator(2, 6.0, 15)
+    s = np.linspace(0.0, 0.3, 7)
+    for deg, measured in ((0.0, True), (30.0, True), (60.0, False), (80.0, False)):
+        a = np.radians(deg) * s / 0.3  # the bend grows along the flame to ``deg`` at its tip
+        C = np.column_stack(
+            [np.cumsum(np.sin(a)) * 0.05, np.zeros(7), -np.cumsum(np.cos(a)) * 0.05]
+        )
+        assert measured_applies(plot, C) is measured, deg
+    straight = np.column_stack([np.zeros(7), np.zeros(7), -s])
+    assert measured_applies(plot, straight)
+    assert not measured_applies(plot.model_copy(update={"dose_model": "inset"}), straight)

@@ -1,9 +1,9 @@
 """A large weed gets the lethal dose on enough of its canopy (issue 14): from a nozzle high above
 the weed (the flame's tip reaching 4 cm past its top) one aim point's dwell heats a 20–40 cm²
 footprint, and a grass of 11 cm radius standing alone in the corridor is not killed by it; the
-dwell sized to the weed (:mod:`flamectl.mission.plot_dose`: its time from the leaves the predicted
-lethal footprint covers) kills it in truth, its aim cleared by the crop keep-out before the gas
-opened, no crop heated, and the heat still on the weed (precision ≥ 0.95). (At 9 cm the branch
+dwell sized to the weed (:mod:`flamectl.mission.plot_dose`: its time and the flame tip's
+height from the leaves the burner's measured lethal disk covers) kills it in truth, its aim
+cleared by the crop keep-out before the gas opened, no crop heated, and the heat still on the weed (precision ≥ 0.95). (At 9 cm the branch
 measured lethal coverage 0.27 after 3 s; after the merge with the nearer sighting views a 3 s
 dwell reached 0.60 there, so the scene's weed is larger.)"""
 
@@ -57,8 +57,8 @@ def _events(folder: Any) -> list[dict[str, Any]]:
 
 @pytest.fixture(scope="module")
 def one_point(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    # the dwell as before: dwell_s (3 s) at one aim point
-    return _run(tmp_path_factory.mktemp("dose1"), dose_max_dwell_s=3.0)
+    # the dwell as before: dwell_s (3 s) at one aim point, the tip's band fixed
+    return _run(tmp_path_factory.mktemp("dose1"), dose_max_dwell_s=3.0, dose_model="inset")
 
 
 @pytest.fixture(scope="module")
@@ -86,9 +86,14 @@ def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(siz
     evs = _events(sized.root / row["folder"])
     kinds = [e["event"] for e in evs]
     dose = next(e for e in evs if e["event"] == "dose_plan")
-    # the predicted leaves covered fall short of plot.dose_cover_frac at 3 s: a longer dwell
-    assert dose["first_frac"] < PlotConfig.model_fields["dose_cover_frac"].default
+    # the measured heating's lethal disk covers too few of the leaves at 3 s: a longer dwell,
+    # the flame's tip within the aim's heights
+    assert dose["model"] == "measured"
+    assert dose["first_frac"] < PlotConfig.model_fields["dose_lethal_cover"].default
     assert dose["dwell_s"] > 3.0
+    lo, hi = PlotConfig.model_fields["dose_standoff_m"].default
+    std = next(e for e in evs if e["event"] == "dose_standoff")
+    assert lo - 1e-9 <= std["standoff_m"] <= hi + 1e-9
     burns = [e for e in evs if e["event"] == "burn_end"]
     assert burns[-1]["dwell_s"] == dose["dwell_s"] and row["burn_s"] > 3.5
     # the dwell's aim was checked by the crop keep-out (and clear) before its gas opened
