@@ -452,6 +452,14 @@ class PlotConfig(Section):
         "does not see (lone simulated weeds in 2.5-4.5 m/s: 2/7 killed vs 6/7 by the inset "
         "model), so it takes the inset model and the fixed tip band",
     )
+    dose_reach_margin_m: float = Field(
+        default=0.02,
+        ge=0.0,
+        le=0.1,
+        description="measured model: the lethal cover predicted as if the visible tip ended "
+        "this much higher (a flame's reach scatters 1-2 cm between flames and fits; with none, "
+        "seed 0 light w10 got 2.5 s at a 4 cm standoff, predicted 0.71 of its leaves, got 0.18)",
+    )
     dose_lethal_cover: float = Field(
         default=0.65,
         gt=0.0,

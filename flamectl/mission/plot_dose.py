@@ -244,7 +244,9 @@ def _measured_dose(
     soil_standoff = standoff_m + weed.height_m
 
     def frac(t: float) -> float:
-        a = lethal_area_m2(standoff_m, t, cos)
+        # the flame's reach scatters 1-2 cm (flicker, wind, the fit): the lethal disk as if
+        # the tip ended that much higher (near the tip the lethal area falls steeply)
+        a = lethal_area_m2(standoff_m + plot.dose_reach_margin_m, t, cos)
         if weed.area_m2 <= 0:
             return 1.0 if a > 0 else 0.0
         return min(
