@@ -440,7 +440,9 @@ class PlotConfig(Section):
         "ground heating (flamectl/mission/dose_model.py: lethal and hot area by the visible "
         "tip's height above the weed and the dwell) as disks on the weed's leaves; 'inset', the "
         "aim planner's heat footprint inset by dose_inset_m (the earlier model: it does not see "
-        "the weed's depth below the flame's tip)",
+        "the weed's depth below the flame's tip). 12 lone simulated weeds in light wind "
+        "(benchmarks/dose_ab.py): measured 12/12 killed, precision 96.8 %, mean dwell 3.8 s; "
+        "inset 12/12, 95.1 %, 8.3 s",
     )
     dose_measured_min_cos: float = Field(
         default=0.7,
@@ -449,7 +451,7 @@ class PlotConfig(Section):
         description="measured model: used only when the estimated flame's tip points at least "
         "this close to straight down (cosine; light wind 0.83-1.0, strong 0.2-0.55); a "
         "wind-bent flame's lethal region runs downwind of the aim, which the model's disk "
-        "does not see (lone simulated weeds in 2.5-4.5 m/s: 2/7 killed vs 6/7 by the inset "
+        "does not see (lone simulated weeds in 2.5-4.5 m/s: 2/8 killed vs 7/8 by the inset "
         "model), so it takes the inset model and the fixed tip band",
     )
     dose_reach_margin_m: float = Field(
@@ -458,7 +460,9 @@ class PlotConfig(Section):
         le=0.1,
         description="measured model: the lethal cover predicted as if the visible tip ended "
         "this much higher (a flame's reach scatters 1-2 cm between flames and fits; with none, "
-        "seed 0 light w10 got 2.5 s at a 4 cm standoff, predicted 0.71 of its leaves, got 0.18)",
+        "seed 0 light w10 got 2.5 s at a 4 cm standoff, predicted 0.71 of its leaves, got 0.18; "
+        "12 lone simulated weeds, light wind: 2 cm lengthens the mean dwell 2.58 -> 3.83 s, the "
+        "lowest lethal cover 0.69 -> 0.75, precision 97.7 -> 96.8 %)",
     )
     dose_lethal_cover: float = Field(
         default=0.65,
