@@ -22,7 +22,7 @@ from flamectl.mission.keepout import Canopy
 from flamectl.mission.localize import SceneLocation
 from flamectl.mission.plan_base import PlanningError
 from flamectl.mission.plot_aim import ClearPlan, check, plan_clear, required_gap_m, tilted_flame
-from flamectl.mission.plot_dose import burn_points, cover, with_dwell
+from flamectl.mission.plot_dose import burn_points, cover, standoff_context, with_dwell
 from flamectl.mission.plot_flame import (
     StopFlame,
     check_wind,
@@ -96,8 +96,10 @@ def _treat(
     canopies = [*pmap.canopies(), *_row_neighbours(plot, cu)]
     if plot.aim_nearest_roll:
         prefer_nearest_roll(ctx, flame, cu)
+    # the flame's tip where the measured dose kills this weed soonest (plot.dose_aim_standoff)
+    aim_ctx = standoff_context(ctx, plot, cu_k, flame)
     first = plan_clear(
-        ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
+        aim_ctx, plot, cu_k, flame, canopies, "sighting" if m.sighting_s > 0 else "dwell"
     )
     if not first.ok:
         raise TooCloseToCrop(_too_close(first))
@@ -116,7 +118,8 @@ def _treat(
             again = _estimate_here(run, ctx, pmap, sf, w)
             if again is not None:
                 flame = again
-                first = plan_clear(ctx, plot, cu_k, flame, canopies, "sighting")
+                aim_ctx = standoff_context(ctx, plot, cu_k, flame)
+                first = plan_clear(aim_ctx, plot, cu_k, flame, canopies, "sighting")
                 if not first.ok:
                     raise TooCloseToCrop(_too_close(first))
                 plan = first.plan
@@ -138,7 +141,7 @@ def _treat(
                 ctx.ev.emit("resight_closer", ok=near.ok, height_m=round(near.plan.aim.height_m, 4))
             if near is not None and near.ok:
                 # the dwell is planned as this sighting was (the visible tip at the weed)
-                ctx, plan = cctx, near.plan
+                ctx, aim_ctx, plan = cctx, cctx, near.plan
                 plan2, corrected = sight(
                     ctx, cu_k, plan, from_here=True, delta_K=sight_K, near_m=near_m
                 )
@@ -152,7 +155,7 @@ def _treat(
         # the flame landed where it was meant to with this estimate (the next stop may reuse it)
         sf.confirmed = bool(corrected and miss is not None and miss_reason(miss, plot) is None)
         if corrected:
-            plan, corrected = _after_sighting(ctx, plot, cu_k, plan, plan2.flame, canopies)
+            plan, corrected = _after_sighting(aim_ctx, plot, cu_k, plan, plan2.flame, canopies)
     # a weed larger than one footprint gets several aim points, each cleared by the keep-out
     dose = cover(ctx, plot, cu_k, plan, canopies)
     ctx.ev.emit("dose_plan", **dose.to_record())
