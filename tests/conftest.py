@@ -1,4 +1,4 @@
-"""Shared test fixtures: where the shared data lives, a seeded RNG."""
+"""Shared test fixtures: where the shared data lives, a seeded RNG; the files' order for xdist."""
 
 from __future__ import annotations
 
@@ -37,3 +37,18 @@ def _isolated_state_dir(
     """No test reads or writes the user's torch lockout state (~/.local/state/flamectl)."""
     if "FLAMECTL_STATE_DIR" not in os.environ:
         monkeypatch.setenv("FLAMECTL_STATE_DIR", str(tmp_path_factory.mktemp("state")))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # xdist's loadfile hands out files by descending test count by default, which puts the long
+    # end-to-end files (few tests, minutes each) last: one worker ends minutes after the other.
+    # The order below (slow files first) is kept instead.
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Files holding a ``slow`` test run first (longest job first: the many short files after them
+    even out the two workers' ends); the order within each group, and within a file, is kept."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)

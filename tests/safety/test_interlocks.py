@@ -1183,6 +1183,7 @@ def _limbs_across_cam1s_top_border(cam, temp_K, T_gc):  # type: ignore[no-untype
                         yield img, hit, xy, r, (r, u, round(float(yaw), 2)), step
 
 
+@pytest.mark.slow  # ~36 s + 17 s: the file runs among the first (tests/conftest.py)
 @pytest.mark.parametrize("kind", ["standing", "lying"])
 def test_persons_across_cam1s_top_border_by_the_dosed_weed_are_still_seen(
     kind: str, monkeypatch: pytest.MonkeyPatch
