@@ -342,11 +342,6 @@ def _child(wfd: int, seed: int) -> None:
 
     ft.close_gas = close_gas  # type: ignore[method-assign]
     rng = np.random.default_rng(seed)
-    # a loaded host: another Python thread competes for the GIL and the interpreter switches
-    # threads often, so a handler's few bytecodes can be spread over many switches (a wider window
-    # for the second signal), as with the simulator's render threads
-    sys.setswitchinterval(1e-5)
-    threading.Thread(target=_busy, daemon=True).start()
 
     def work(frames: object) -> None:
         time.sleep(0.002)  # interruptible, like a camera wait
@@ -359,6 +354,13 @@ def _child(wfd: int, seed: int) -> None:
         with TorchController(robot, safety, events) as c, install_signal_handlers(c):
             c.arm(robot.arm.T)
             c.ignite()
+            # a loaded host from here on, the race window (the signals come after "open"):
+            # another Python thread competes for the GIL and the interpreter switches threads
+            # often, so a handler's few bytecodes can be spread over many switches (a wider
+            # window for the second signal), as with the simulator's render threads. (Not during
+            # the set-up above: there it only made each race's start-up ~3x slower.)
+            sys.setswitchinterval(1e-5)
+            threading.Thread(target=_busy, daemon=True).start()
             os.write(wfd, f"open {time.monotonic()}\n".encode())
             c.burn(50.0, on_frames=work)
         os.write(wfd, b"burn completed without the signal\n")
@@ -398,6 +400,7 @@ def _wait_exit(pid: int, timeout_s: float) -> int | None:
     return None
 
 
+@pytest.mark.slow  # ~30 s: the file runs among the first (tests/conftest.py)
 def test_200_double_signal_races_during_a_burn() -> None:
     rng = np.random.default_rng(19)
     worst = 0.0
