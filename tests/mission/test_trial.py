@@ -1,13 +1,9 @@
-"""The trial runner: end to end on the simulator, aborts that leave readable folders, signals."""
+"""The trial runner: end to end on the simulator, aborts that leave readable folders (a signal
+while burning: ``tests/safety/test_faults.py``, with the other faults' runs)."""
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -144,58 +140,6 @@ def test_sighting_can_be_switched_off(tmp_path: Path) -> None:
     rec = read_trial(find_trials(res.run_dir)[0])
     names = [e["event"] for e in rec.events]
     assert "sighting" not in names and not (rec.root / "verify" / "sighting_overlay.png").exists()
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_while_burning_closes_the_gas_first_and_finalises(tmp_path: Path, sig: int) -> None:
-    out = tmp_path / "out"
-    env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state")}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "flamectl",
-            "-q",
-            "run-trial",
-            "--trials",
-            "2",
-            "--seed",
-            "0",
-            "--out",
-            str(out),
-        ],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
-    try:
-        deadline = time.monotonic() + 240
-        events: Path | None = None
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            cand = list(out.glob("run-*/trial-001/events.jsonl"))
-            if cand and '"gas_open"' in cand[0].read_text():
-                events = cand[0]
-                break
-            time.sleep(0.05)
-        assert events is not None, "the torch never lit"
-        proc.send_signal(sig)
-        rc = proc.wait(120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert rc != 0
-    rec = read_trial(events.parent)
-    assert rec.result["status"] == "aborted"
-    assert signal.Signals(sig).name in rec.result["reason"]
-    names = [e["event"] for e in rec.events]
-    last_open = len(names) - 1 - names[::-1].index("gas_open")
-    closes = [i for i, n in enumerate(names) if n == "gas_closed" and i > last_open]
-    assert closes, "the gas was not closed after it opened"
-    assert closes[0] < names.index("aborted")  # torch off first, then the folder finalised
-    assert not list(out.glob("run-*/trial-002"))  # the run stopped: no next trial
 
 
 def test_consensus_drops_a_stray_fit_and_length_helper() -> None:

@@ -1,5 +1,6 @@
-"""The torch supervisor process: a frozen (SIGSTOP, GIL-holding native call), SIGKILLed or
-vanished mission process closes the gas within 0.5 s of wall time, recorded by the supervisor.
+"""The torch supervisor process: a frozen (SIGSTOP; a GIL-holding native call: ``run-trial
+--inject host-freeze`` in ``test_faults.py``), SIGKILLed or vanished mission process closes the gas
+within 0.5 s of wall time, recorded by the supervisor.
 
 Times are wall clock (``wall`` of events.jsonl, ``time.time()`` here); the supervisor's own record
 of the close (``source: supervisor``) lands in the same events.jsonl.
@@ -194,38 +195,6 @@ def test_mission_process_stopped_or_killed_mid_burn(tmp_path: Path, how: str) ->
         proc.kill()
         os.kill(proc.pid, signal.SIGCONT) if proc.poll() is None else None
         proc.communicate(timeout=30)
-
-
-def test_host_freeze_cli(tmp_path: Path) -> None:
-    """``flamectl run-trial --inject host-freeze``: a native call holding the GIL for 5 s."""
-    out = tmp_path / "out"
-    env = {**os.environ, "FLAMECTL_STATE_DIR": str(tmp_path / "state"), "COLUMNS": "200"}
-    cmd = [sys.executable, "-m", "flamectl", "-q", "run-trial", "-n", "1", "--seed", "3"]
-    cmd += ["-o", str(out), "--inject", "host-freeze", "-c", str(DEFAULT_CONFIG)]
-    p = subprocess.run(
-        cmd, capture_output=True, text=True, env=env, cwd=REPO, timeout=300, check=False
-    )
-    assert p.returncode != 0, p.stdout[-2000:]
-    trial = sorted(out.glob("run-*/trial-001"))[0]
-    ev = read_events(trial / "events.jsonl")
-    fi = [r for r in ev if r["event"] == "fault_injected"]
-    assert len(fi) == 1 and fi[0]["fault"] == "host-freeze"
-    assert any(r["event"] == "flame_confirmed" and r["t"] <= fi[0]["t"] for r in ev)
-    sup = [r for r in ev if r["event"] == "gas_closed" and r.get("source") == "supervisor"]
-    assert len(sup) == 1, "the supervisor did not record closing the gas"
-    latency = sup[0]["wall"] - fi[0]["wall"]
-    print(f"host-freeze: supervisor closed the gas {latency:.3f} s after the freeze began")
-    assert 0 < latency <= LIMIT_S, f"closed {latency:.3f} s after the freeze began"
-    assert sup[0]["reason"] == "torch supervisor: timeout"
-    # the mission stood still meanwhile: its next event comes after the freeze
-    later = [r for r in ev if r["wall"] > fi[0]["wall"] and r.get("source") != "supervisor"]
-    assert later and later[0]["wall"] - fi[0]["wall"] >= 4.5
-    assert not any(r["event"] == "gas_open" and r["wall"] > fi[0]["wall"] for r in ev)
-    import json
-
-    res = json.loads((trial / "result.json").read_text())
-    assert res["status"] == "aborted"
-    assert "aborted" in p.stdout + p.stderr
 
 
 # --------------------------------------------------------------------------------------------
