@@ -484,14 +484,18 @@ class PlotConfig(Section):
         "dwell",
     )
     dose_model: Literal["measured", "inset"] = Field(
-        default="measured",
-        description="how a dwell's lethal cover is predicted: 'measured', the burner's measured "
+        default="inset",
+        description="how a dwell's lethal cover is predicted: 'measured' (opt-in), the burner's measured "
         "ground heating (flamectl/mission/dose_model.py: lethal and hot area by the visible "
         "tip's height above the weed and the dwell) as disks on the weed's leaves; 'inset', the "
         "aim planner's heat footprint inset by dose_inset_m (the earlier model: it does not see "
         "the weed's depth below the flame's tip). 12 lone simulated weeds in light wind "
         "(benchmarks/dose_ab.py): measured 12/12 killed, precision 96.8 %, mean dwell 3.8 s; "
-        "inset 12/12, 95.1 %, 8.3 s",
+        "inset 12/12, 95.1 %, 8.3 s. Default plots (15 weeds), measured against inset: seed 1 light "
+        "10/15 killed against 15/15, precision 88.0 against 90.1 %, 27.8 against 30.4 s per weed "
+        "(the shorter dwells' lethal disk does not tolerate the 3-4.5 cm aim errors of the weeds it "
+        "missed); seed 2 light 12/15 against 12/15, 97.4 against 91.3 %, 25.9 against 27.6 s: "
+        "opt-in until it keeps the kills",
     )
     dose_measured_min_cos: float = Field(
         default=0.7,

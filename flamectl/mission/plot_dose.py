@@ -4,7 +4,7 @@ cover the canopy.
 One dwell of ``dwell_s`` at one aim point heats the flame's footprint on the weed (20–40 cm²),
 while a weed's canopy reaches 200 cm²: a large weed then gets the lethal dose on too little of it.
 
-Two models predict a dwell's lethal cover (``plot.dose_model``). **measured** (default,
+Two models predict a dwell's lethal cover (``plot.dose_model``). **measured** (opt-in,
 :func:`measured_cover`): the burner's measured ground heating (:mod:`.dose_model`) — what drives
 the lethal cover is how far above the weed the visible flame ends and how long it dwells (the
 hot gas past the tip and its wall jet; 3 s heat 104 cm² to the dose with the tip at the weed's
@@ -16,7 +16,7 @@ its predicted hot spot kept ``plot.dose_min_precision`` inside the weed's box; a
 ``plot.dose_standoff_m``) that kills soonest (:func:`standoff_context`): a large weed gets the
 flame lower, a small one higher. A flame bent by a strong wind (its tip further than
 ``plot.dose_measured_min_cos`` from straight down) takes the inset model: its lethal region runs
-downwind of the aim, which the disks do not see. **inset** (the earlier model, below):
+downwind of the aim, which the disks do not see. **inset** (the default, below):
 the predicted *lethal* footprint of a dwell is the aim planner's heat footprint on the target
 plane (:func:`heat_hull`: :func:`flamectl.flame.footprint.heat_footprint` of the plan's tube and
 extension) inset by :func:`lethal_inset_m` — near the edge of the flame's gas the surface heats

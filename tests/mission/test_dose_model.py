@@ -88,7 +88,7 @@ def test_the_tips_height_and_direction_from_the_estimated_flame() -> None:
 
 
 def test_a_flame_bent_by_a_strong_wind_takes_the_inset_model() -> None:
-    plot = PlotConfig.for_simulator(2, 6.0, 15)
+    plot = PlotConfig.for_simulator(2, 6.0, 15).model_copy(update={"dose_model": "measured"})
     s = np.linspace(0.0, 0.3, 7)
     for deg, measured in ((0.0, True), (30.0, True), (60.0, False), (80.0, False)):
         a = np.radians(deg) * s / 0.3  # the bend grows along the flame to ``deg`` at its tip

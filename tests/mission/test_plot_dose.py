@@ -61,9 +61,10 @@ def one_point(tmp_path_factory: pytest.TempPathFactory) -> Any:
     return _run(tmp_path_factory.mktemp("dose1"), dose_max_dwell_s=3.0, dose_model="inset")
 
 
-@pytest.fixture(scope="module")
-def sized(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    return _run(tmp_path_factory.mktemp("dose"))
+@pytest.fixture(scope="module", params=["inset", "measured"])
+def sized(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Any:
+    # the default ``inset`` model, and the opt-in ``measured`` one
+    return _run(tmp_path_factory.mktemp("dose"), dose_model=request.param)
 
 
 def test_one_aim_point_does_not_kill_the_large_weed(one_point: Any) -> None:
@@ -76,7 +77,9 @@ def test_one_aim_point_does_not_kill_the_large_weed(one_point: Any) -> None:
     assert row["burn_s"] < 3.5
 
 
-def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(sized: Any) -> None:
+def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(
+    sized: Any, request: pytest.FixtureRequest
+) -> None:
     r = sized.result
     row = r["weeds"][0]
     assert row["outcome"] == "treated", row
@@ -86,14 +89,18 @@ def test_the_dose_sized_to_the_weed_kills_it_keeping_the_flame_off_the_crops(siz
     evs = _events(sized.root / row["folder"])
     kinds = [e["event"] for e in evs]
     dose = next(e for e in evs if e["event"] == "dose_plan")
-    # the measured heating's lethal disk covers too few of the leaves at 3 s: a longer dwell,
-    # the flame's tip within the aim's heights
-    assert dose["model"] == "measured"
-    assert dose["first_frac"] < PlotConfig.model_fields["dose_lethal_cover"].default
+    assert dose["model"] == request.node.callspec.params["sized"]
+    if dose["model"] == "measured":
+        # the measured heating's lethal disk covers too few of the leaves at 3 s: a longer
+        # dwell, the flame's tip within the aim's heights
+        assert dose["first_frac"] < PlotConfig.model_fields["dose_lethal_cover"].default
+        lo, hi = PlotConfig.model_fields["dose_standoff_m"].default
+        std = next(e for e in evs if e["event"] == "dose_standoff")
+        assert lo - 1e-9 <= std["standoff_m"] <= hi + 1e-9
+    else:
+        # the predicted leaves covered fall short of plot.dose_cover_frac at 3 s: a longer dwell
+        assert dose["first_frac"] < PlotConfig.model_fields["dose_cover_frac"].default
     assert dose["dwell_s"] > 3.0
-    lo, hi = PlotConfig.model_fields["dose_standoff_m"].default
-    std = next(e for e in evs if e["event"] == "dose_standoff")
-    assert lo - 1e-9 <= std["standoff_m"] <= hi + 1e-9
     burns = [e for e in evs if e["event"] == "burn_end"]
     assert burns[-1]["dwell_s"] == dose["dwell_s"] and row["burn_s"] > 3.5
     # the dwell's aim was checked by the crop keep-out (and clear) before its gas opened
